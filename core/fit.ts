@@ -1,0 +1,276 @@
+/**
+ * Fitting math shared by the encoder, the bench and the automatic model choice.
+ * Every fit is a linear map from a pixel's N samples (one per capture light) to its
+ * coefficients, computed once per dataset; the per-pixel work is a matrix product.
+ *
+ * - ptm / hsh: ridge least squares, P = (AᵀA + λ·(tr AᵀA / T)·I)⁻¹ Aᵀ (T × N).
+ * - pca (RELIGHT "bilinear"): each pixel's samples are resampled onto the octahedral
+ *   grid by kernel regression — a low-order HSH trend fitted by least squares plus a
+ *   Gaussian-kernel ridge interpolation of the residual (a Gaussian-RBF prior, so
+ *   nodes far from every light fall back to the smooth trend instead of exploding):
+ *     W = T_g·P_t + K_g·(K + λI)⁻¹·(I − A_t·P_t)              (D × N)
+ *   σ and λ are chosen per dataset by leave-one-out error on a sample of pixels,
+ *   using the hat matrix of the whole pipeline (resample, then bilinear lookup).
+ *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
+ */
+import { gram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
+import type { Vec3 } from './lights.ts';
+import { ptmWeights } from './basis/ptm.ts';
+import { hshWeights } from './basis/hsh.ts';
+import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
+
+export type TermBasis = 'ptm' | 'hsh';
+
+/** Design matrix A (N × T): row i holds the basis weights of light i. */
+export function designMatrix(lights: readonly Vec3[], basis: TermBasis, terms: number): Float64Array {
+  const a = new Float64Array(lights.length * terms);
+  const row = new Float64Array(terms);
+  lights.forEach((l, i) => {
+    if (basis === 'ptm') ptmWeights(row, l);
+    else hshWeights(row, l, terms);
+    a.set(row, i * terms);
+  });
+  return a;
+}
+
+/** Ridge least-squares projection P (T × N) for design matrix A (N × T); λ is relative to the mean diagonal of AᵀA. */
+export function ridgeProjection(a: Float64Array, n: number, t: number, lambda: number): Float64Array {
+  const ata = gram(a, n, t);
+  let trace = 0;
+  for (let i = 0; i < t; i++) trace += ata[i * t + i];
+  return solveRidge(ata, t, transpose(a, n, t), n, (lambda * trace) / t);
+}
+
+function gaussianKernel(a: Readonly<Vec3>, b: Readonly<Vec3>, sigma: number): number {
+  const dx = a[0] - b[0];
+  const dy = a[1] - b[1];
+  const dz = a[2] - b[2];
+  return Math.exp(-(dx * dx + dy * dy + dz * dz) / (sigma * sigma));
+}
+
+export interface KernelParameters {
+  /** Gaussian kernel width over unit light vectors. */
+  sigma: number;
+  /** Ridge weight of the kernel system (relative to the kernel's unit diagonal). */
+  lambda: number;
+  /** HSH terms of the trend (1, 4 or 9). */
+  trendTerms: number;
+}
+
+/** Linear operator (Q × N) mapping the samples at `lights` to values at `queries`. */
+export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3[], p: KernelParameters): Float64Array {
+  const n = lights.length;
+  const q = queries.length;
+  const t = Math.min(p.trendTerms, n);
+  const at = designMatrix(lights, 'hsh', t);
+  const pt = ridgeProjection(at, n, t, 1e-6); // t × n
+  // residual operator R = I − A_t·P_t (n × n)
+  const r = new Float64Array(n * n);
+  multiply(r, at, pt, n, t, n);
+  for (let i = 0; i < n * n; i++) r[i] = -r[i];
+  for (let i = 0; i < n; i++) r[i * n + i] += 1;
+  const k = new Float64Array(n * n);
+  for (let i = 0; i < n; i++) for (let j = 0; j < n; j++) k[i * n + j] = gaussianKernel(lights[i], lights[j], p.sigma);
+  const alpha = solveRidge(k, n, r, n, p.lambda); // (K + λI)⁻¹ R, n × n
+  const kq = new Float64Array(q * n);
+  for (let i = 0; i < q; i++) for (let j = 0; j < n; j++) kq[i * n + j] = gaussianKernel(queries[i], lights[j], p.sigma);
+  const tq = designMatrix(queries, 'hsh', t);
+  const out = new Float64Array(q * n);
+  multiply(out, tq, pt, q, t, n);
+  const tmp = new Float64Array(q * n);
+  multiply(tmp, kq, alpha, q, n, n);
+  for (let i = 0; i < q * n; i++) out[i] += tmp[i];
+  return out;
+}
+
+/** Bilinear lookup matrix B (N × D): row i holds the grid weights of light i. */
+export function gridLookup(lights: readonly Vec3[], resolution: number): Float64Array {
+  const d = resolution * resolution;
+  const b = new Float64Array(lights.length * d);
+  lights.forEach((l, i) => {
+    const w = octahedralWeights(l, resolution);
+    for (let k = 0; k < 4; k++) b[i * d + w.index[k]] += w.weight[k];
+  });
+  return b;
+}
+
+/** Grid resampling operator W (D × N) for a resolution and kernel parameters. */
+export function gridResampling(lights: readonly Vec3[], resolution: number, p: KernelParameters): Float64Array {
+  return kernelResampling(lights, octahedralNodes(resolution), p);
+}
+
+/**
+ * Leave-one-out mean squared error of a linear smoother with hat matrix H (N × N),
+ * on samples Y (N × S, column s = one pixel channel): e_i = (y_i − ŷ_i)/(1 − H_ii).
+ * Exact for ridge least squares and kernel ridge; a close approximation for the pipeline.
+ */
+export function leaveOneOutError(h: Float64Array, y: Float64Array, n: number, s: number): number {
+  const fitted = new Float64Array(n * s);
+  multiply(fitted, h, y, n, n, s);
+  let total = 0;
+  for (let i = 0; i < n; i++) {
+    const denom = Math.max(0.05, 1 - h[i * n + i]);
+    for (let j = 0; j < s; j++) {
+      const e = (y[i * s + j] - fitted[i * s + j]) / denom;
+      total += e * e;
+    }
+  }
+  return total / (n * s);
+}
+
+/** Hat matrix of the grid pipeline at the training lights: B·W (N × N). */
+export function gridHatMatrix(lights: readonly Vec3[], resolution: number, w: Float64Array): Float64Array {
+  const n = lights.length;
+  const d = resolution * resolution;
+  const h = new Float64Array(n * n);
+  multiply(h, gridLookup(lights, resolution), w, n, d, n);
+  return h;
+}
+
+export interface KernelChoice extends KernelParameters {
+  /** Estimated leave-one-out RMSE in display units (0…1). */
+  looRmse: number;
+  /** Every candidate tried, for reports. */
+  tried: { sigma: number; lambda: number; looRmse: number }[];
+}
+
+/** Typical angular spacing (chord length) between a light and its nearest neighbour. */
+export function medianNearestDistance(lights: readonly Vec3[]): number {
+  const d = lights.map((a, i) => {
+    let best = Infinity;
+    lights.forEach((b, j) => {
+      if (i !== j) best = Math.min(best, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
+    });
+    return best;
+  });
+  d.sort((x, y) => x - y);
+  return d[Math.floor(d.length / 2)] || 0.3;
+}
+
+/**
+ * Choose σ and λ of the grid resampling by leave-one-out error of the whole pipeline
+ * on sample pixels Y (N × S). Candidates scale with the light spacing, so the choice
+ * adapts to dense domes and sparse handheld captures alike.
+ */
+export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Float64Array, s: number, trendTerms = 4): KernelChoice {
+  const n = lights.length;
+  const spacing = medianNearestDistance(lights);
+  const sigmas = [0.6, 0.85, 1.2, 1.7, 2.4].map((f) => f * spacing);
+  const lambdas = [1e-3, 1e-2, 1e-1];
+  const tried: KernelChoice['tried'] = [];
+  let best: KernelChoice | null = null;
+  for (const sigma of sigmas) {
+    for (const lambda of lambdas) {
+      const p = { sigma, lambda, trendTerms: Math.min(trendTerms, n) };
+      const w = gridResampling(lights, resolution, p);
+      const h = gridHatMatrix(lights, resolution, w);
+      const looRmse = Math.sqrt(leaveOneOutError(h, y, n, s));
+      tried.push({ sigma, lambda, looRmse });
+      if (!best || looRmse < best.looRmse) best = { ...p, looRmse, tried };
+    }
+  }
+  return best!;
+}
+
+export interface PcaResult {
+  /** Mean vector (M). */
+  mean: Float64Array;
+  /** Components as rows (k × M), unit length, by decreasing variance. */
+  components: Float64Array;
+  /** Variance of each component (k). */
+  variance: Float64Array;
+  /** Total variance (sum of all eigenvalues). */
+  totalVariance: number;
+}
+
+/** PCA of S samples of dimension M (rows of `data`), keeping k components. */
+export function principalComponents(data: Float64Array, s: number, m: number, k: number): PcaResult {
+  const mean = new Float64Array(m);
+  for (let i = 0; i < s; i++) for (let j = 0; j < m; j++) mean[j] += data[i * m + j];
+  for (let j = 0; j < m; j++) mean[j] /= s;
+  const centred = new Float64Array(s * m);
+  for (let i = 0; i < s; i++) for (let j = 0; j < m; j++) centred[i * m + j] = data[i * m + j] - mean[j];
+  const cov = gram(centred, s, m);
+  for (let i = 0; i < m * m; i++) cov[i] /= s;
+  const eig = symmetricEigen(cov, m);
+  const kk = Math.min(k, m);
+  let total = 0;
+  for (let i = 0; i < m; i++) total += Math.max(0, eig.values[i]);
+  return {
+    mean,
+    components: eig.vectors.slice(0, kk * m),
+    variance: eig.values.slice(0, kk),
+    totalVariance: total,
+  };
+}
+
+export interface QuantizedBasis {
+  /** RELIGHT basis bytes: (k + 1) × M. */
+  bytes: Uint8Array;
+  /** range[q] = 127 / max|e_q| (info.json materials[0].range). */
+  range: number[];
+  /** The basis exactly as a viewer decodes it: mean (M) then k components (k × M). */
+  mean: Float64Array;
+  components: Float64Array;
+}
+
+/** Quantize a PCA basis the way RELIGHT stores it (FORMAT.md, "PCA basis array"). */
+export function quantizeBasis(pca: PcaResult, m: number): QuantizedBasis {
+  const k = pca.components.length / m;
+  const bytes = new Uint8Array((k + 1) * m);
+  const mean = new Float64Array(m);
+  for (let j = 0; j < m; j++) {
+    const b = Math.min(255, Math.max(0, Math.round(pca.mean[j] * 255)));
+    bytes[j] = b;
+    mean[j] = b / 255;
+  }
+  const range: number[] = [];
+  const components = new Float64Array(k * m);
+  for (let q = 0; q < k; q++) {
+    let maxAbs = 0;
+    for (let j = 0; j < m; j++) maxAbs = Math.max(maxAbs, Math.abs(pca.components[q * m + j]));
+    const r = 127 / (maxAbs || 1);
+    range.push(r);
+    for (let j = 0; j < m; j++) {
+      const b = Math.min(255, Math.max(0, Math.round(127 + r * pca.components[q * m + j])));
+      bytes[(q + 1) * m + j] = b;
+      components[q * m + j] = (b - 127) / r;
+    }
+  }
+  return { bytes, range, mean, components };
+}
+
+/**
+ * Projection of a pixel's samples (3N, ordered light-major then RGB) onto a quantized
+ * PCA basis over the grid: c = pinv(E)·((W ⊗ I₃)·y − μ). Returns P (k × 3N) and offset (k).
+ */
+export function pcaProjection(basis: QuantizedBasis, w: Float64Array, d: number, n: number): { projection: Float64Array; offset: Float64Array } {
+  const m = 3 * d;
+  const k = basis.components.length / m;
+  // pinv(E) = (E Eᵀ)⁻¹ E, E is k × m (rows nearly orthonormal)
+  const eet = new Float64Array(k * k);
+  for (let a = 0; a < k; a++)
+    for (let b = 0; b < k; b++) {
+      let s = 0;
+      for (let j = 0; j < m; j++) s += basis.components[a * m + j] * basis.components[b * m + j];
+      eet[a * k + b] = s;
+    }
+  const pinv = solveRidge(eet, k, basis.components.slice(), m, 1e-12);
+  const projection = new Float64Array(k * 3 * n);
+  for (let q = 0; q < k; q++) {
+    for (let i = 0; i < n; i++) {
+      for (let c = 0; c < 3; c++) {
+        let s = 0;
+        for (let g = 0; g < d; g++) s += pinv[q * m + g * 3 + c] * w[g * n + i];
+        projection[q * 3 * n + i * 3 + c] = s;
+      }
+    }
+  }
+  const offset = new Float64Array(k);
+  for (let q = 0; q < k; q++) {
+    let s = 0;
+    for (let j = 0; j < m; j++) s += pinv[q * m + j] * basis.mean[j];
+    offset[q] = -s;
+  }
+  return { projection, offset };
+}

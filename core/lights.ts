@@ -1,0 +1,155 @@
+/**
+ * Light vectors and light files (.lp).
+ *
+ * Frame: unit vectors in the camera frame, x to the right of the image, y up
+ * (towards row 0), z towards the camera (FORMAT.md). An .lp file has the image
+ * count on its first line, then `filename x y z` per image.
+ */
+import { LightFileError, RtiError } from './errors.ts';
+
+export type Vec3 = [number, number, number];
+
+export interface LightEntry {
+  /** File name as written in the .lp (relative to the .lp's folder). */
+  file: string;
+  /** Unit light vector. */
+  light: Vec3;
+  /** Length of the vector as written (handheld captures are not unit). */
+  writtenLength: number;
+  /** 1-based line number in the .lp. */
+  line: number;
+}
+
+export interface LightFile {
+  entries: LightEntry[];
+  /** The count on the first line (may disagree with the rows). */
+  declaredCount: number;
+  warnings: string[];
+}
+
+/** Lights with z below this (after normalization) are rejected as below the horizon. */
+export const HORIZON_TOLERANCE = 0.05;
+/** Two lights closer than this (chord length between unit vectors) count as duplicates. */
+export const DUPLICATE_DISTANCE = 1e-4;
+
+function parseNumber(token: string): number {
+  // Decimal commas ("0,5") appear in files written with some locales.
+  const t = token.replace(',', '.');
+  if (!/^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$/.test(t)) return Number.NaN;
+  return Number(t);
+}
+
+/**
+ * Parse an .lp file. Accepts CRLF, trailing spaces, decimal commas, blank lines,
+ * file names with spaces, and non-unit vectors (normalized, with the written length kept).
+ * A count that disagrees with the rows is a warning: the rows are used.
+ * Throws LightFileError naming the line for malformed numbers, zero/NaN vectors,
+ * lights below the horizon, duplicates, and file names that leave the folder.
+ *
+ * @example
+ * const { entries, warnings } = parseLightFile(text, 'capture/dirs.lp');
+ */
+export function parseLightFile(text: string, fileName: string): LightFile {
+  const lines = text.replace(/^\uFEFF/, '').split(/\r\n|\r|\n/);
+  let first = 0;
+  while (first < lines.length && lines[first].trim() === '') first++;
+  if (first >= lines.length) throw new LightFileError(fileName, 0, 'the file is empty; expected the image count on the first line');
+  const countText = lines[first].trim();
+  const declaredCount = Number(countText);
+  if (!/^\d+$/.test(countText)) throw new LightFileError(fileName, first + 1, `expected the number of images on the first line but found "${countText.slice(0, 40)}"`);
+  const entries: LightEntry[] = [];
+  const warnings: string[] = [];
+  for (let i = first + 1; i < lines.length; i++) {
+    const raw = lines[i].trim();
+    if (raw === '' || raw.startsWith('#')) continue;
+    const lineNo = i + 1;
+    const tokens = raw.split(/[\s;]+/);
+    if (tokens.length < 4) throw new LightFileError(fileName, lineNo, `expected "filename x y z" but found "${raw.slice(0, 60)}"`);
+    const nums = tokens.slice(-3).map(parseNumber);
+    const file = tokens.slice(0, -3).join(' ');
+    for (let k = 0; k < 3; k++) {
+      if (!Number.isFinite(nums[k]))
+        throw new LightFileError(fileName, lineNo, `expected a number for ${'xyz'[k]} but found "${tokens[tokens.length - 3 + k]}"`);
+    }
+    checkRelativePath(file, fileName, lineNo);
+    const len = Math.hypot(nums[0], nums[1], nums[2]);
+    if (!(len > 1e-6)) throw new LightFileError(fileName, lineNo, `light vector of ${file} has zero length`);
+    const light: Vec3 = [nums[0] / len, nums[1] / len, nums[2] / len];
+    if (light[2] < -HORIZON_TOLERANCE)
+      throw new LightFileError(fileName, lineNo, `light of ${file} is below the horizon (z = ${light[2].toFixed(3)} after normalizing; expected z ≥ 0)`);
+    if (light[2] < 0) light[2] = 0; // on the horizon within tolerance: treat as grazing
+    entries.push({ file, light, writtenLength: len, line: lineNo });
+  }
+  if (entries.length === 0) throw new LightFileError(fileName, first + 1, 'no light rows after the count');
+  if (declaredCount !== entries.length)
+    warnings.push(`${fileName}: the first line says ${declaredCount} images but ${entries.length} rows follow; using the ${entries.length} rows`);
+  checkDuplicates(entries, fileName);
+  const lengths = entries.map((e) => e.writtenLength);
+  const minLen = Math.min(...lengths);
+  const maxLen = Math.max(...lengths);
+  if (maxLen - minLen > 0.02)
+    warnings.push(`${fileName}: light vectors are not unit length (${minLen.toFixed(2)}–${maxLen.toFixed(2)}); normalized`);
+  return { entries, declaredCount, warnings };
+}
+
+function checkRelativePath(file: string, fileName: string, line: number): void {
+  const normalized = file.replace(/\\/g, '/');
+  if (normalized.startsWith('/') || /^[a-zA-Z]:/.test(normalized) || normalized.split('/').includes('..'))
+    throw new LightFileError(fileName, line, `image "${file}" points outside the folder of the light file; expected a name relative to it`);
+}
+
+function checkDuplicates(entries: LightEntry[], fileName: string): void {
+  for (let i = 0; i < entries.length; i++) {
+    for (let j = 0; j < i; j++) {
+      const a = entries[i].light;
+      const b = entries[j].light;
+      const d = Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+      if (d < DUPLICATE_DISTANCE)
+        throw new LightFileError(fileName, entries[i].line, `light of ${entries[i].file} duplicates line ${entries[j].line} (${entries[j].file}); remove one of them`);
+      if (entries[i].file === entries[j].file)
+        throw new LightFileError(fileName, entries[i].line, `image ${entries[i].file} is listed twice (also on line ${entries[j].line})`);
+    }
+  }
+}
+
+/** Normalize a vector; throws for zero/NaN. */
+export function normalizeLight(x: number, y: number, z: number): Vec3 {
+  const len = Math.hypot(x, y, z);
+  if (!(len > 1e-12) || !Number.isFinite(len)) throw new RtiError(`Expected a non-zero finite light vector but received (${x}, ${y}, ${z})`);
+  return [x / len, y / len, z / len];
+}
+
+/** Map a point in the unit disk (pointer position, y up) to a light on the upper hemisphere. */
+export function lightFromDisk(x: number, y: number): Vec3 {
+  const r = Math.hypot(x, y);
+  if (r >= 1) return [x / r, y / r, 0];
+  return [x, y, Math.sqrt(1 - r * r)];
+}
+
+/** Flatten lights into RELIGHT's `lights` array. */
+export function flattenLights(lights: readonly Vec3[]): number[] {
+  const out: number[] = [];
+  for (const l of lights) out.push(l[0], l[1], l[2]);
+  return out;
+}
+
+/** Split RELIGHT's flat `lights` array into vectors. */
+export function unflattenLights(flat: readonly number[]): Vec3[] {
+  const out: Vec3[] = [];
+  for (let i = 0; i + 2 < flat.length; i += 3) out.push([flat[i], flat[i + 1], flat[i + 2]]);
+  return out;
+}
+
+/** Lights evenly spread over the upper hemisphere (Fibonacci spiral), down to a minimum elevation. */
+export function domeLights(count: number, minElevationDeg = 10, seedRotation = 0): Vec3[] {
+  const out: Vec3[] = [];
+  const zMin = Math.sin((minElevationDeg * Math.PI) / 180);
+  const golden = Math.PI * (3 - Math.sqrt(5));
+  for (let i = 0; i < count; i++) {
+    const z = 1 - ((i + 0.5) / count) * (1 - zMin);
+    const r = Math.sqrt(Math.max(0, 1 - z * z));
+    const phi = i * golden + seedRotation;
+    out.push([r * Math.cos(phi), r * Math.sin(phi), z]);
+  }
+  return out;
+}

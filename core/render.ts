@@ -1,0 +1,87 @@
+/**
+ * CPU reference renderer: exactly what the viewer's fragment shader computes
+ * (see model.ts), on 8-bit plane texels, evaluated at pixel centres.
+ */
+import { linearToSrgb } from './color.ts';
+import type { Vec3 } from './lights.ts';
+import { computeRenderWeights, type RenderWeights, type RtiModel } from './model.ts';
+
+/** Decoded plane files: one interleaved RGB Uint8Array (width·height·3) per plane_j.jpg. */
+export type PlaneImages = readonly Uint8Array[];
+
+/** Evaluate one pixel from its dequantized inputs; writes display RGB (0…1) into out. */
+export function shadePixel(
+  out: Float32Array | Float64Array,
+  model: RtiModel,
+  weights: RenderWeights,
+  planes: PlaneImages,
+  offset: number,
+): void {
+  const files = model.planeFiles;
+  const m = weights.matrices;
+  let r = weights.base[0];
+  let g = weights.base[1];
+  let b = weights.base[2];
+  let lr = 0;
+  let lg = 0;
+  let lb = 0;
+  for (let j = 0; j < files; j++) {
+    const px = planes[j];
+    const t0 = (px[offset] / 255 - model.bias[3 * j]) * model.scale[3 * j];
+    const t1 = (px[offset + 1] / 255 - model.bias[3 * j + 1]) * model.scale[3 * j + 1];
+    const t2 = (px[offset + 2] / 255 - model.bias[3 * j + 2]) * model.scale[3 * j + 2];
+    const o = 9 * j;
+    const cr = m[o] * t0 + m[o + 3] * t1 + m[o + 6] * t2;
+    const cg = m[o + 1] * t0 + m[o + 4] * t1 + m[o + 7] * t2;
+    const cb = m[o + 2] * t0 + m[o + 5] * t1 + m[o + 8] * t2;
+    if (model.lrgb && j > 0) {
+      lr += cr;
+      lg += cg;
+      lb += cb;
+    } else {
+      r += cr;
+      g += cg;
+      b += cb;
+    }
+  }
+  if (model.lrgb) {
+    r *= lr;
+    g *= lg;
+    b *= lb;
+  }
+  out[0] = finishChannel(r, model.linear);
+  out[1] = finishChannel(g, model.linear);
+  out[2] = finishChannel(b, model.linear);
+}
+
+function finishChannel(v: number, linear: boolean): number {
+  const c = v > 0 ? (v < 1 ? v : 1) : 0; // also maps NaN to 0
+  return linear ? linearToSrgb(c) : c;
+}
+
+/**
+ * Render the whole image at a light; returns display values 0…1, RGB interleaved.
+ *
+ * @example
+ * const rgb = renderImage(model, planes, [0.3, 0.2, 0.93]);
+ */
+export function renderImage(model: RtiModel, planes: PlaneImages, light: Readonly<Vec3>): Float32Array {
+  const { width, height } = model.info;
+  const out = new Float32Array(width * height * 3);
+  const weights = computeRenderWeights(model, light);
+  const px = new Float32Array(3);
+  for (let i = 0, o = 0; i < width * height; i++, o += 3) {
+    shadePixel(px, model, weights, planes, o);
+    out[o] = px[0];
+    out[o + 1] = px[1];
+    out[o + 2] = px[2];
+  }
+  return out;
+}
+
+/** Quantize display values 0…1 to 8-bit (round half up), as a canvas readback would. */
+export function toBytes(values: Float32Array): Uint8Array {
+  const out = new Uint8Array(values.length);
+  for (let i = 0; i < values.length; i++) out[i] = Math.round(values[i] * 255);
+  return out;
+}
