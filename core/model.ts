@@ -171,10 +171,16 @@ export function computeRenderWeights(model: RtiModel, light: Readonly<Vec3>, out
 }
 
 /**
- * mycc (RELIGHT): PCA in YCoCg with yccplanes = [nY, nCo, nCg] components. Component q's
- * basis holds its weight in channel 0 of the basis triple for Y, 1 for Co, 2 for Cg
- * planes (as RELIGHT's viewer reads it); the mean is a YCoCg triple. The YCoCg → RGB
- * transform is linear, so it is folded into the matrices here.
+ * mycc (RELIGHT): PCA in YCoCg with yccplanes = [nY, nCo, nCg] components (RELIGHT
+ * assumes nCo = nCg). Layout, as RELIGHT's relight.js `myccFrag` reads it: the first
+ * nCo plane files each hold one (Y, Co, Cg) component triple — channel R is a Y
+ * component weighted by basis channel 0, G a Co component weighted by channel 1, B a
+ * Cg component weighted by channel 2 — and the remaining files hold only Y components
+ * (all three channels weighted by basis channel 0). The mean is a YCoCg triple stored
+ * like any PCA mean (b/255, no chroma offset). YCoCg → RGB (relight.js `toRgb`):
+ * G = Y + Cg/2, B = Y − Co/2 − Cg/2, R = B + Co. Checked on the ycc1044 sample against
+ * rbf27 (same coin, same lights): 29–31 dB PSNR (the earlier guessed layout gave 6–7 dB).
+ * The transform is linear, so it is folded into the matrices here.
  */
 function computeYccWeights(
   model: RtiModel,
@@ -183,7 +189,7 @@ function computeYccWeights(
   result: RenderWeights,
 ): RenderWeights {
   const info = model.info;
-  const [ny, nco] = info.yccplanes!;
+  const chromaFiles = info.yccplanes![1];
   const stride = model.samples * 3;
   const basis = model.basis;
   const ycc = (q: number, ch: number): number => {
@@ -191,19 +197,14 @@ function computeYccWeights(
     for (let s = 0; s < index.length; s++) v += weight[s] * basis[q * stride + index[s] * 3 + ch];
     return v;
   };
-  // YCoCg → RGB: R = Y + Co − Cg, G = Y + Cg, B = Y − Co − Cg (Co, Cg centred at 0).
-  const toRgb = (y: number, co: number, cg: number): [number, number, number] => [y + co - cg, y + cg, y - co - cg];
-  const meanY = ycc(0, 0);
-  const meanCo = ycc(0, 1) - 0.5;
-  const meanCg = ycc(0, 2) - 0.5;
-  const base = toRgb(meanY, meanCo, meanCg);
-  result.base.set(base);
+  const toRgb = (y: number, co: number, cg: number): [number, number, number] => [y + co / 2 - cg / 2, y + cg / 2, y - co / 2 - cg / 2];
+  result.base.set(toRgb(ycc(0, 0), ycc(0, 1), ycc(0, 2)));
   for (let p = 0; p < info.nplanes; p++) {
-    const channel = p < ny ? 0 : p < ny + nco ? 1 : 2;
-    const v = ycc(p + 1, channel);
-    const rgb = channel === 0 ? toRgb(v, 0, 0) : channel === 1 ? toRgb(0, v, 0) : toRgb(0, 0, v);
     const j = Math.floor(p / 3);
     const c = p % 3;
+    const channel = j < chromaFiles ? c : 0;
+    const v = ycc(p + 1, channel);
+    const rgb = channel === 0 ? toRgb(v, 0, 0) : channel === 1 ? toRgb(0, v, 0) : toRgb(0, 0, v);
     result.matrices[9 * j + 3 * c] = rgb[0];
     result.matrices[9 * j + 3 * c + 1] = rgb[1];
     result.matrices[9 * j + 3 * c + 2] = rgb[2];
