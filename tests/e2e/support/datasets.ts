@@ -1,0 +1,175 @@
+/**
+ * Datasets the e2e tests make themselves: small PTM / HSH fits of core's synthetic scene
+ * (core/fit.ts designMatrix + ridgeProjection, planes written by sharp at 4:4:4), and
+ * broken variants for the error tests. Also the Node-side CPU reference (core renderImage).
+ */
+import { mkdirSync, readFileSync, writeFileSync, existsSync, rmSync, cpSync } from 'node:fs';
+import { join } from 'node:path';
+import sharp from 'sharp';
+import { srgbToLinear } from '../../../core/color.ts';
+import { designMatrix, ridgeProjection, type TermBasis } from '../../../core/fit.ts';
+import { needsBasis, parseInfo, planeFileCount, stringifyInfo, type RtiInfo } from '../../../core/format.ts';
+import { domeLights, flattenLights, type Vec3 } from '../../../core/lights.ts';
+import { createModel, type RtiModel } from '../../../core/model.ts';
+import { quantileRange, quantizeValue, rangeToScaleBias } from '../../../core/quantize.ts';
+import { renderImage, toBytes } from '../../../core/render.ts';
+import { createSyntheticScene, renderSyntheticImage } from '../../../core/synthetic.ts';
+
+export const REPO = new URL('../../../', import.meta.url).pathname;
+export const SAMPLES_DIR = join(REPO, '../shared/data/relight-samples');
+export const GENERATED_DIR = join(REPO, '.tmp/e2e/datasets');
+export const SAMPLE_NAMES = ['ptm', 'lptm', 'hsh', 'rbf27', 'bilinear18', 'ycc1044'] as const;
+
+export function samplesAvailable(): boolean {
+  return existsSync(join(SAMPLES_DIR, 'ptm/info.json'));
+}
+
+interface SyntheticFit {
+  name: string;
+  basis: TermBasis;
+  terms: number;
+  linear: boolean;
+  size: number;
+}
+
+export const SYNTHETIC_FITS: readonly SyntheticFit[] = [
+  { name: 'synthetic-ptm', basis: 'ptm', terms: 6, linear: false, size: 128 },
+  { name: 'synthetic-hsh', basis: 'hsh', terms: 9, linear: false, size: 96 },
+  { name: 'synthetic-hsh-linear', basis: 'hsh', terms: 4, linear: true, size: 64 },
+];
+
+async function writeFit(fit: SyntheticFit, dir: string): Promise<void> {
+  const { size, terms } = fit;
+  const scene = createSyntheticScene({ width: size, height: size, seed: 3 });
+  const lights: Vec3[] = domeLights(30, 15);
+  const images = lights.map((l) => renderSyntheticImage(scene, l));
+  const n = lights.length;
+  const a = designMatrix(lights, fit.basis, terms);
+  const p = ridgeProjection(a, n, terms, 1e-3);
+  const pixels = size * size;
+  const nplanes = terms * 3;
+  const coefficients = Array.from({ length: nplanes }, () => new Float32Array(pixels));
+  const samples = new Float64Array(n);
+  for (let i = 0; i < pixels; i++) {
+    for (let c = 0; c < 3; c++) {
+      for (let s = 0; s < n; s++) {
+        const v = images[s][3 * i + c] / 255;
+        samples[s] = fit.linear ? srgbToLinear(v) : v;
+      }
+      for (let k = 0; k < terms; k++) {
+        let sum = 0;
+        for (let s = 0; s < n; s++) sum += p[k * n + s] * samples[s];
+        coefficients[3 * k + c][i] = sum;
+      }
+    }
+  }
+  const scale: number[] = [];
+  const bias: number[] = [];
+  for (const plane of coefficients) {
+    const q = rangeToScaleBias(quantileRange(plane));
+    scale.push(q.scale);
+    bias.push(q.bias);
+  }
+  mkdirSync(dir, { recursive: true });
+  for (let j = 0; j < planeFileCount(nplanes); j++) {
+    const bytes = new Uint8Array(pixels * 3);
+    for (let c = 0; c < 3; c++) {
+      const plane = 3 * j + c;
+      if (plane >= nplanes) continue;
+      for (let i = 0; i < pixels; i++) bytes[3 * i + c] = quantizeValue(coefficients[plane][i], scale[plane], bias[plane]);
+    }
+    await sharp(bytes, { raw: { width: size, height: size, channels: 3 } }).jpeg({ quality: 95, chromaSubsampling: '4:4:4' }).toFile(join(dir, `plane_${j}.jpg`));
+  }
+  const info: RtiInfo = {
+    width: size,
+    height: size,
+    format: 'jpg',
+    type: fit.basis,
+    colorspace: 'rgb',
+    nplanes,
+    quality: 95,
+    colorprofile: fit.linear ? 'RGB' : 'sRGB',
+    lights: flattenLights(lights),
+    materials: [{ scale, bias }],
+  };
+  writeFileSync(join(dir, 'info.json'), stringifyInfo(info));
+}
+
+/** Broken datasets, each with the message the viewer must show (a substring). */
+export const BAD_DATASETS: readonly { name: string; expected: RegExp }[] = [
+  { name: 'bad-json', expected: /not valid JSON/ },
+  { name: 'bad-field', expected: /materials\[0\]\.scale/ },
+  { name: 'unknown-type', expected: /type: expected one of/ },
+  { name: 'missing-info', expected: /info\.json: HTTP 404/ },
+  { name: 'missing-plane', expected: /plane_1\.jpg: HTTP 404/ },
+  { name: 'wrong-size', expected: /plane_0\.jpg is 64×64 pixels but info\.json says 128×128/ },
+  { name: 'missing-basis', expected: /materials\.bin/ },
+  { name: 'html-in-text', expected: /<img src=x onerror=/ },
+];
+
+async function writeBadDatasets(good: string): Promise<void> {
+  const info = JSON.parse(readFileSync(join(good, 'info.json'), 'utf8'));
+  const copy = (name: string, mutate: (dir: string, info: Record<string, unknown>) => void | Promise<void>) => {
+    const dir = join(GENERATED_DIR, name);
+    cpSync(good, dir, { recursive: true });
+    const clone = structuredClone(info);
+    return Promise.resolve(mutate(dir, clone)).then(() => {
+      if (!existsSync(join(dir, 'info.json')) || name !== 'bad-json') writeFileSync(join(dir, 'info.json'), JSON.stringify(clone));
+    });
+  };
+  await copy('bad-json', (dir) => void writeFileSync(join(dir, 'info.json'), '{ "width": 128, '));
+  await copy('bad-field', (_dir, i) => void ((i.materials as { scale: unknown[] }[])[0].scale[3] = 'x'));
+  await copy('unknown-type', (_dir, i) => void (i.type = 'dmd'));
+  await copy('html-in-text', (_dir, i) => void (i.type = '<img src=x onerror=alert(1)>'));
+  await copy('missing-plane', (dir) => rmSync(join(dir, 'plane_1.jpg')));
+  await copy('wrong-size', async (dir) => {
+    await sharp(join(good, 'plane_0.jpg')).resize(64, 64).jpeg({ quality: 90, chromaSubsampling: '4:4:4' }).toFile(join(dir, 'plane_0.jpg'));
+  });
+  mkdirSync(join(GENERATED_DIR, 'missing-info'), { recursive: true });
+  // A PCA dataset with neither "basis" nor materials.bin.
+  const pcaDir = join(GENERATED_DIR, 'missing-basis');
+  cpSync(good, pcaDir, { recursive: true });
+  const pca = { ...info, type: 'bilinear', colorspace: 'mrgb', resolution: 8, nplanes: 18, materials: [{ ...info.materials[0], range: new Array(18).fill(100) }] };
+  writeFileSync(join(pcaDir, 'info.json'), JSON.stringify(pca));
+}
+
+/** Write every generated dataset (idempotent within a run). */
+export async function generateDatasets(): Promise<void> {
+  rmSync(GENERATED_DIR, { recursive: true, force: true });
+  for (const fit of SYNTHETIC_FITS) await writeFit(fit, join(GENERATED_DIR, fit.name));
+  await writeBadDatasets(join(GENERATED_DIR, 'synthetic-ptm'));
+}
+
+/** Load a dataset folder in Node as core sees it: the model and its decoded planes. */
+export async function loadReference(dir: string): Promise<{ model: RtiModel; planes: Uint8Array[] }> {
+  const info = parseInfo(readFileSync(join(dir, 'info.json'), 'utf8'), join(dir, 'info.json'));
+  const bin = needsBasis(info) && !info.basis ? new Uint8Array(readFileSync(join(dir, 'materials.bin'))) : undefined;
+  const model = createModel(info, bin);
+  const planes: Uint8Array[] = [];
+  for (let j = 0; j < model.planeFiles; j++) {
+    const { data } = await sharp(join(dir, `plane_${j}.jpg`)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
+    planes.push(new Uint8Array(data));
+  }
+  return { model, planes };
+}
+
+export interface Difference {
+  max: number;
+  mean: number;
+}
+
+/** Compare a PNG (RGB or RGBA) with the CPU reference at a light, in 8-bit units. */
+export async function compareWithReference(png: Buffer, reference: { model: RtiModel; planes: Uint8Array[] }, light: Readonly<Vec3>): Promise<Difference> {
+  const expected = toBytes(renderImage(reference.model, reference.planes, light));
+  const { data, info } = await sharp(png).removeAlpha().raw().toBuffer({ resolveWithObject: true });
+  if (info.width !== reference.model.info.width || info.height !== reference.model.info.height)
+    throw new Error(`snapshot is ${info.width}×${info.height}, expected ${reference.model.info.width}×${reference.model.info.height}`);
+  let max = 0;
+  let sum = 0;
+  for (let i = 0; i < expected.length; i++) {
+    const d = Math.abs(expected[i] - data[i]);
+    if (d > max) max = d;
+    sum += d;
+  }
+  return { max, mean: sum / expected.length };
+}

@@ -1,0 +1,103 @@
+/**
+ * Dataset loading: info.json (validated by core parseInfo), materials.bin for old RELIGHT
+ * PCA folders, and the plane JPEGs decoded without colour conversion or premultiplication
+ * (coefficients, not colours). Planes are requested together, plane_0 first, and reported
+ * one by one as they arrive so the viewer can draw before the last one is in. No GL here.
+ */
+import { FormatError } from '../core/errors.ts';
+import { needsBasis, parseInfo, planeFileCount, type RtiInfo } from '../core/format.ts';
+import { createModel, type RtiModel } from '../core/model.ts';
+import { DatasetError } from './errors.ts';
+
+export interface LoadCallbacks {
+  /** The model is known (info.json and basis parsed); planes follow. */
+  onModel?(model: RtiModel): void;
+  /** Plane file j is decoded. The receiver owns the bitmap (close it when done). */
+  onPlane?(index: number, bitmap: ImageBitmap): void;
+}
+
+/** Resolve a dataset folder URL so that relative file names append to it. */
+export function resolveDatasetUrl(src: string, base: string = document.baseURI): URL {
+  const url = new URL(src, base);
+  if (!url.pathname.endsWith('/') && !url.pathname.endsWith('.json')) url.pathname += '/';
+  return url;
+}
+
+async function fetchChecked(url: URL, what: string, signal?: AbortSignal): Promise<Response> {
+  let response: Response;
+  try {
+    response = await fetch(url, { signal });
+  } catch (e) {
+    if (signal?.aborted) throw e;
+    throw new DatasetError(url.href, `could not fetch ${what} (${(e as Error).message})`);
+  }
+  if (!response.ok) throw new DatasetError(url.href, `could not fetch ${what}: HTTP ${response.status} ${response.statusText}`.trim());
+  return response;
+}
+
+/** Fetch and validate info.json (and materials.bin when the basis is not inline); returns the model. */
+export async function loadModel(folder: URL, signal?: AbortSignal): Promise<RtiModel> {
+  const infoUrl = folder.pathname.endsWith('.json') ? folder : new URL('info.json', folder);
+  const text = await (await fetchChecked(infoUrl, 'info.json', signal)).text();
+  const info: RtiInfo = parseInfo(text, infoUrl.pathname.split('/').slice(-2).join('/'));
+  let basisBytes: Uint8Array | undefined;
+  if (needsBasis(info) && !info.basis) {
+    const binUrl = new URL('materials.bin', infoUrl);
+    const response = await fetchChecked(binUrl, `materials.bin (type "${info.type}" needs a PCA basis and info.json has no "basis")`, signal);
+    basisBytes = new Uint8Array(await response.arrayBuffer());
+  }
+  try {
+    return createModel(info, basisBytes);
+  } catch (e) {
+    if (e instanceof FormatError) throw e;
+    throw new DatasetError(infoUrl.href, (e as Error).message);
+  }
+}
+
+/** File name of plane file j. */
+export function planeFileName(info: RtiInfo, j: number): string {
+  const ext = info.format === 'png' ? 'png' : 'jpg';
+  return `plane_${j}.${ext}`;
+}
+
+/** Fetch and decode one plane file, checking its size against info.json. */
+export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal): Promise<ImageBitmap> {
+  const url = new URL(planeFileName(info, j), folder);
+  const blob = await (await fetchChecked(url, planeFileName(info, j), signal)).blob();
+  let bitmap: ImageBitmap;
+  try {
+    bitmap = await createImageBitmap(blob, { colorSpaceConversion: 'none', premultiplyAlpha: 'none', imageOrientation: 'none' } as ImageBitmapOptions);
+  } catch (e) {
+    throw new DatasetError(url.href, `could not decode ${planeFileName(info, j)} as an image (${(e as Error).message || 'invalid image data'})`);
+  }
+  if (bitmap.width !== info.width || bitmap.height !== info.height) {
+    const message = `${planeFileName(info, j)} is ${bitmap.width}×${bitmap.height} pixels but info.json says ${info.width}×${info.height}`;
+    bitmap.close();
+    throw new DatasetError(url.href, message);
+  }
+  return bitmap;
+}
+
+/**
+ * Load a whole dataset, reporting the model and then each plane as it arrives.
+ * Resolves when every plane is decoded; rejects with the first error.
+ *
+ * @example
+ * await loadDataset(resolveDatasetUrl('datasets/coin/'), { onPlane: (j, bmp) => renderer.setPlane(j, bmp) });
+ */
+export async function loadDataset(folder: URL, callbacks: LoadCallbacks, signal?: AbortSignal): Promise<RtiModel> {
+  const model = await loadModel(folder, signal);
+  callbacks.onModel?.(model);
+  const files = planeFileCount(model.info.nplanes);
+  await Promise.all(
+    Array.from({ length: files }, async (_, j) => {
+      const bitmap = await loadPlane(folder, model.info, j, signal);
+      if (signal?.aborted) {
+        bitmap.close();
+        return;
+      }
+      callbacks.onPlane?.(j, bitmap);
+    }),
+  );
+  return model;
+}
