@@ -105,17 +105,35 @@ export function gridResampling(lights: readonly Vec3[], resolution: number, p: K
  * Exact for ridge least squares and kernel ridge; a close approximation for the pipeline.
  */
 export function leaveOneOutError(h: Float64Array, y: Float64Array, n: number, s: number): number {
+  return leaveOneOutPerLight(h, y, n, s).reduce((a, b) => a + b, 0) / n;
+}
+
+/** Leave-one-out mean squared error of each light (see leaveOneOutError). */
+export function leaveOneOutPerLight(h: Float64Array, y: Float64Array, n: number, s: number): Float64Array {
   const fitted = new Float64Array(n * s);
   multiply(fitted, h, y, n, n, s);
-  let total = 0;
+  const out = new Float64Array(n);
   for (let i = 0; i < n; i++) {
     const denom = Math.max(0.05, 1 - h[i * n + i]);
+    let total = 0;
     for (let j = 0; j < s; j++) {
       const e = (y[i * s + j] - fitted[i * s + j]) / denom;
       total += e * e;
     }
+    out[i] = total / s;
   }
-  return total / (n * s);
+  return out;
+}
+
+/**
+ * Leave-one-out PSNR (dB, 8-bit display scale) averaged over lights, as the held-out
+ * protocol averages PSNR per light, so one hard grazing light does not decide alone.
+ */
+export function leaveOneOutPsnr(h: Float64Array, y: Float64Array, n: number, s: number): number {
+  const per = leaveOneOutPerLight(h, y, n, s);
+  let total = 0;
+  for (let i = 0; i < n; i++) total += per[i] > 1e-12 ? -10 * Math.log10(per[i]) : 100;
+  return total / n;
 }
 
 /** Hat matrix of the grid pipeline at the training lights: B·W (N × N). */
@@ -128,10 +146,10 @@ export function gridHatMatrix(lights: readonly Vec3[], resolution: number, w: Fl
 }
 
 export interface KernelChoice extends KernelParameters {
-  /** Estimated leave-one-out RMSE in display units (0…1). */
-  looRmse: number;
+  /** Estimated leave-one-out PSNR (dB), averaged over lights. */
+  looPsnr: number;
   /** Every candidate tried, for reports. */
-  tried: { sigma: number; lambda: number; looRmse: number }[];
+  tried: { sigma: number; lambda: number; trendTerms: number; looPsnr: number }[];
 }
 
 /** Typical angular spacing (chord length) between a light and its nearest neighbour. */
@@ -155,18 +173,20 @@ export function medianNearestDistance(lights: readonly Vec3[]): number {
 export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Float64Array, s: number, trendTerms = 4): KernelChoice {
   const n = lights.length;
   const spacing = medianNearestDistance(lights);
-  const sigmas = [0.6, 0.85, 1.2, 1.7, 2.4].map((f) => f * spacing);
-  const lambdas = [1e-3, 1e-2, 1e-1];
+  const sigmas = [0.6, 0.85, 1.2, 1.7, 2.4, 3.4].map((f) => f * spacing);
+  const lambdas = [1e-2, 1e-1, 1, 10];
+  const trends = [1, 4, 9].filter((t) => t <= Math.max(trendTerms, 9) && t < n / 2);
   const tried: KernelChoice['tried'] = [];
   let best: KernelChoice | null = null;
+  for (const trend of trends)
   for (const sigma of sigmas) {
     for (const lambda of lambdas) {
-      const p = { sigma, lambda, trendTerms: Math.min(trendTerms, n) };
+      const p = { sigma, lambda, trendTerms: trend };
       const w = gridResampling(lights, resolution, p);
       const h = gridHatMatrix(lights, resolution, w);
-      const looRmse = Math.sqrt(leaveOneOutError(h, y, n, s));
-      tried.push({ sigma, lambda, looRmse });
-      if (!best || looRmse < best.looRmse) best = { ...p, looRmse, tried };
+      const looPsnr = leaveOneOutPsnr(h, y, n, s);
+      tried.push({ sigma, lambda, trendTerms: trend, looPsnr });
+      if (!best || looPsnr > best.looPsnr) best = { ...p, looPsnr, tried };
     }
   }
   return best!;
@@ -181,6 +201,38 @@ export interface PcaResult {
   variance: Float64Array;
   /** Total variance (sum of all eigenvalues). */
   totalVariance: number;
+}
+
+/**
+ * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
+ * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
+ */
+export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: Float64Array, s: number, k: number): PcaResult {
+  const m3 = 3 * n;
+  // samples as rows of length 3N ordered (light, channel)
+  const rows = new Float64Array(s * m3);
+  for (let i = 0; i < n; i++) for (let j = 0; j < s; j++) for (let c = 0; c < 3; c++) rows[j * m3 + 3 * i + c] = y[i * 3 * s + 3 * j + c];
+  const meanY = new Float64Array(m3);
+  for (let j = 0; j < s; j++) for (let a = 0; a < m3; a++) meanY[a] += rows[j * m3 + a];
+  for (let a = 0; a < m3; a++) meanY[a] /= s;
+  for (let j = 0; j < s; j++) for (let a = 0; a < m3; a++) rows[j * m3 + a] -= meanY[a];
+  const covY = gram(rows, s, m3);
+  for (let i = 0; i < m3 * m3; i++) covY[i] /= s;
+  const m = 3 * d;
+  // Wk (m × 3N): (W ⊗ I₃)
+  const wk = new Float64Array(m * m3);
+  for (let g = 0; g < d; g++) for (let i = 0; i < n; i++) for (let c = 0; c < 3; c++) wk[(3 * g + c) * m3 + 3 * i + c] = w[g * n + i];
+  const tmp = new Float64Array(m * m3);
+  multiply(tmp, wk, covY, m, m3, m3);
+  const cov = new Float64Array(m * m);
+  multiply(cov, tmp, transpose(wk, m, m3), m, m3, m);
+  const mean = new Float64Array(m);
+  multiply(mean, wk, meanY, m, m3, 1);
+  const eig = symmetricEigen(cov, m);
+  const kk = Math.min(k, m);
+  let total = 0;
+  for (let i = 0; i < m; i++) total += Math.max(0, eig.values[i]);
+  return { mean, components: eig.vectors.slice(0, kk * m), variance: eig.values.slice(0, kk), totalVariance: total };
 }
 
 /** PCA of S samples of dimension M (rows of `data`), keeping k components. */

@@ -50,6 +50,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
   private readonly ui: ViewerUi;
   private readonly controller: PointerLightController;
   private readonly abort = new AbortController();
+  private readonly loading = new AbortController();
   private readonly resizeObserver: ResizeObserver;
   private readonly initialLight: Vec3;
   private renderer: RtiRenderer | null = null;
@@ -128,7 +129,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
           if (root.clientHeight < 2) root.style.aspectRatio = `${model.info.width} / ${model.info.height}`;
         },
         onPlane: (j, bitmap) => {
-          if (this.disposed || !this.renderer) {
+          if (this.disposed || this.failed || !this.renderer) {
             bitmap.close();
             return;
           }
@@ -137,7 +138,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
           this.ui.hideMessage();
           this.requestRender();
         },
-      }, this.abort.signal);
+      }, this.loading.signal);
       if (this.disposed) return;
       this.allPlanes = true;
       this.requestRender();
@@ -150,6 +151,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
   private fail(error: Error): void {
     if (this.failed) return;
     this.failed = error;
+    this.loading.abort(); // the other planes are of no use now
     this.ui.root.dataset.state = 'error';
     this.ui.showMessage(error.message, 'error');
     this.rejectReady(error);
@@ -264,6 +266,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
     this.disposed = true;
     if (this.frame) cancelAnimationFrame(this.frame);
     this.abort.abort();
+    this.loading.abort();
     this.resizeObserver.disconnect();
     this.controller.dispose();
     this.renderer?.dispose();

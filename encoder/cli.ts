@@ -1,0 +1,173 @@
+/**
+ * The `rti` command line: a thin layer over encodeStack / publishDataset.
+ * One top-level catch prints `error: …` and exits 1; user mistakes never show a stack trace.
+ */
+import path from 'node:path';
+import { parseArgs } from 'node:util';
+import { RtiError } from '../core/errors.ts';
+import type { EncodeResult, Progress } from './encode.ts';
+import { BASES, DEFAULTS } from './options.ts';
+
+const HELP = `rti — Reflectance Transformation Imaging for the web
+
+Usage:
+  rti encode <capture.lp | folder> [-o DIR] [options]   fit a capture, write info.json + plane_N.jpg
+  rti publish <DATASET_DIR>                             add the viewer and an index.html to a dataset
+  rti sample [-o DIR]                                   render the built-in synthetic capture and encode it
+  rti --help | --version
+
+Encode options:
+  -o, --output DIR      dataset folder (default: out/<capture folder name>)
+  --basis B             ${BASES.join(' | ')} (default ${DEFAULTS.basis})
+  --planes N            coefficient planes as info.json counts them: ptm 18, lptm 9,
+                        hsh 12 | 27 | 48, pca any 1–60 (default pca ${DEFAULTS.pcaPlanes})
+  --quality Q           JPEG quality 1–100 (default ${DEFAULTS.quality})
+  --resolution R        pca: side of the octahedral light grid 2–32 (default ${DEFAULTS.resolution})
+  --linear              fit linearized values (colorprofile "RGB") instead of display values
+  --skip-missing        drop .lp rows whose image is missing instead of failing
+  --publish             also write the viewer and index.html into the dataset
+  --force               replace an existing dataset
+  --threads N           worker threads (default: all cores)
+  --json                print one JSON object instead of the summary
+`;
+
+function fail(message: string): never {
+  throw new RtiError(message);
+}
+
+function toInteger(name: string, value: string | undefined): number | undefined {
+  if (value === undefined) return undefined;
+  if (!/^-?\d+$/.test(value)) fail(`Expected an integer for --${name} but received "${value}"`);
+  return Number(value);
+}
+
+class ProgressBar {
+  private lastStage = '';
+  private readonly tty: boolean;
+  constructor(private readonly quiet: boolean) {
+    this.tty = Boolean(process.stderr.isTTY);
+  }
+  update(p: Progress): void {
+    if (this.quiet) return;
+    if (this.tty) {
+      const width = 30;
+      const filled = p.total > 0 ? Math.round((p.done / p.total) * width) : 0;
+      process.stderr.write(`\r${p.stage.padEnd(8)} [${'#'.repeat(filled)}${'.'.repeat(width - filled)}] ${p.done}/${p.total}   `);
+      if (p.done >= p.total) process.stderr.write('\n');
+    } else if (p.stage !== this.lastStage && p.done >= p.total) {
+      process.stderr.write(`${p.stage}: done (${p.total})\n`);
+    }
+    if (p.done >= p.total) this.lastStage = p.stage;
+  }
+}
+
+function formatBytes(n: number): string {
+  return n > 1e6 ? `${(n / 1e6).toFixed(2)} MB` : `${(n / 1e3).toFixed(1)} kB`;
+}
+
+function summary(r: EncodeResult): string {
+  const lines = [
+    `dataset    ${r.output}`,
+    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values`,
+    `input      ${r.lights} lights, ${r.width}×${r.height}`,
+    `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel`,
+    `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.looPsnr ? `; ${r.looPsnr.toFixed(2)} dB estimated for unseen lights (leave-one-out)` : ''}`,
+    `time       ${r.seconds.toFixed(2)} s`,
+  ];
+  return lines.join('\n');
+}
+
+async function encodeCommand(argv: string[]): Promise<void> {
+  const { values, positionals } = parseArgs({
+    args: argv,
+    allowPositionals: true,
+    options: {
+      output: { type: 'string', short: 'o' },
+      basis: { type: 'string' },
+      planes: { type: 'string' },
+      quality: { type: 'string' },
+      resolution: { type: 'string' },
+      linear: { type: 'boolean' },
+      'skip-missing': { type: 'boolean' },
+      publish: { type: 'boolean' },
+      force: { type: 'boolean' },
+      threads: { type: 'string' },
+      json: { type: 'boolean' },
+    },
+  });
+  if (positionals.length !== 1) fail(`Expected one capture (an .lp file or a folder) for encode but received ${positionals.length}; see rti --help`);
+  const input = positionals[0];
+  const inputName = path.basename(input.toLowerCase().endsWith('.lp') ? path.dirname(path.resolve(input)) : path.resolve(input));
+  const output = values.output ?? path.join('out', inputName);
+  const { encodeStack } = await import('./encode.ts');
+  const bar = new ProgressBar(Boolean(values.json));
+  const warnings: string[] = [];
+  const result = await encodeStack({
+    input,
+    output,
+    basis: values.basis as EncodeResult['basis'] | undefined,
+    planes: toInteger('planes', values.planes),
+    quality: toInteger('quality', values.quality),
+    resolution: toInteger('resolution', values.resolution),
+    colorProfile: values.linear ? 'RGB' : 'sRGB',
+    force: values.force,
+    skipMissing: values['skip-missing'],
+    threads: toInteger('threads', values.threads),
+    onProgress: (p) => bar.update(p),
+    onWarning: (w) => warnings.push(w),
+  });
+  if (values.publish) {
+    const { publishDataset } = await import('./publish.ts');
+    await publishDataset(result.output);
+  }
+  if (values.json) {
+    const { info: _info, ...rest } = result;
+    void _info;
+    process.stdout.write(JSON.stringify({ ...rest, published: Boolean(values.publish) }) + '\n');
+  } else {
+    process.stdout.write(summary(result) + '\n');
+    if (values.publish) process.stdout.write(`published  ${path.join(result.output, 'index.html')}\n`);
+  }
+  if (warnings.length > 0) process.stderr.write(`${warnings.length} warning${warnings.length > 1 ? 's' : ''}:\n${warnings.map((w) => `  - ${w}`).join('\n')}\n`);
+}
+
+async function publishCommand(argv: string[]): Promise<void> {
+  const { positionals } = parseArgs({ args: argv, allowPositionals: true, options: {} });
+  if (positionals.length !== 1) fail('Expected one dataset folder for publish; see rti --help');
+  const { publishDataset } = await import('./publish.ts');
+  await publishDataset(positionals[0]);
+  process.stdout.write(`published ${path.join(positionals[0], 'index.html')}\n`);
+}
+
+async function sampleCommand(argv: string[]): Promise<void> {
+  const { values } = parseArgs({ args: argv, options: { output: { type: 'string', short: 'o' }, serve: { type: 'boolean' }, port: { type: 'string' } } });
+  const { runSample } = await import('./sample-command.ts');
+  await runSample({ output: values.output ?? 'out/sample', serve: Boolean(values.serve), port: toInteger('port', values.port) });
+}
+
+export async function main(argv: string[]): Promise<number> {
+  try {
+    const [command, ...rest] = argv;
+    if (!command || command === '--help' || command === '-h' || command === 'help') {
+      process.stdout.write(HELP);
+      return command ? 0 : 1;
+    }
+    if (command === '--version') {
+      process.stdout.write('0.1.0\n');
+      return 0;
+    }
+    if (command === 'encode') await encodeCommand(rest);
+    else if (command === 'publish') await publishCommand(rest);
+    else if (command === 'sample') await sampleCommand(rest);
+    else fail(`unknown command "${command}"; expected encode, publish or sample (see rti --help)`);
+    return 0;
+  } catch (e) {
+    const err = e as Error & { code?: string };
+    if (err instanceof RtiError || err.code?.startsWith('ERR_PARSE_ARGS')) {
+      process.stderr.write(`error: ${err.message}\n`);
+      return 1;
+    }
+    process.stderr.write(`error: unexpected failure: ${err.stack ?? err.message}\n`);
+    return 2;
+  }
+}

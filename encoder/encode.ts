@@ -1,0 +1,379 @@
+/**
+ * The encoder library: an image stack and its light file in, a RELIGHT-compatible
+ * dataset (info.json + plane_N.jpg) out. The CLI is a thin layer over `encodeStack`.
+ */
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import sharp from 'sharp';
+import { RtiError } from '../core/errors.ts';
+import { stringifyInfo, type RtiInfo } from '../core/format.ts';
+import { flattenLights, type Vec3 } from '../core/lights.ts';
+import { SRGB_TO_LINEAR_8BIT, srgbToLinear } from '../core/color.ts';
+import {
+  chooseKernel,
+  designMatrix,
+  gridResampling,
+  pcaProjection,
+  gridPrincipalComponents,
+  quantizeBasis,
+  ridgeProjection,
+  type KernelChoice,
+} from '../core/fit.ts';
+import type { ProjectionMode } from '../core/project.ts';
+import { quantileRange, quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
+import { createModel } from '../core/model.ts';
+import { computeRenderWeights } from '../core/model.ts';
+import { shadePixel } from '../core/render.ts';
+import { psnrFromMse } from '../core/metrics.ts';
+import { decodeCapture, readCapture, type Capture, type ImageData } from './read-stack.ts';
+import { defaultThreads, runProjection } from './parallel.ts';
+import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
+import { createRandom } from '../core/synthetic.ts';
+
+export interface Progress {
+  stage: 'read' | 'decode' | 'fit' | 'project' | 'write' | 'check';
+  done: number;
+  total: number;
+}
+
+export interface EncodeOptions {
+  /** An .lp file, or a folder holding one, with its images. */
+  input: string;
+  /** Output dataset folder (must not exist unless `force`). */
+  output: string;
+  basis?: BasisName;
+  /** Coefficient planes, counted as info.json's nplanes. */
+  planes?: number;
+  /** JPEG quality 1–100. */
+  quality?: number;
+  /** Octahedral grid side for pca (2–32). */
+  resolution?: number;
+  /** Fit on display values ("sRGB", default) or linearized values ("RGB"). */
+  colorProfile?: 'sRGB' | 'RGB';
+  force?: boolean;
+  skipMissing?: boolean;
+  /** 0-based rows of the .lp to leave out (held-out lights for evaluation). */
+  exclude?: readonly number[];
+  /** Worker threads (default: all cores). */
+  threads?: number;
+  onProgress?: (p: Progress) => void;
+  onWarning?: (message: string) => void;
+}
+
+export interface EncodeResult {
+  output: string;
+  info: RtiInfo;
+  basis: BasisName;
+  planes: number;
+  quality: number;
+  resolution?: number;
+  colorProfile: 'sRGB' | 'RGB';
+  width: number;
+  height: number;
+  lights: number;
+  /** Total bytes of info.json and the planes. */
+  bytes: number;
+  bpp: number;
+  seconds: number;
+  /** PSNR (dB) of the written dataset at the training lights, on a pixel sample. */
+  fitPsnr: number;
+  /** pca: leave-one-out RMSE estimate of the resampling (display units). */
+  looPsnr?: number;
+  warnings: string[];
+}
+
+const SAMPLE_PIXELS_KERNEL = 3000;
+const SAMPLE_PIXELS_PCA = 60000;
+const SAMPLE_PIXELS_CHECK = 20000;
+const RIDGE = 1e-6;
+
+/**
+ * Encode a capture.
+ *
+ * @example
+ * const r = await encodeStack({ input: 'capture/dirs.lp', output: 'out/coin', basis: 'pca', planes: 9 });
+ * console.log(r.bpp, r.fitPsnr);
+ */
+export async function encodeStack(options: EncodeOptions): Promise<EncodeResult> {
+  const started = performance.now();
+  const basis = checkBasis(options.basis ?? DEFAULTS.basis);
+  const planes = checkPlanes(basis, options.planes ?? defaultPlanes(basis));
+  const quality = checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
+  const resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
+  const colorProfile = options.colorProfile ?? DEFAULTS.colorProfile;
+  if (colorProfile !== 'sRGB' && colorProfile !== 'RGB') throw new RtiError(`Expected "sRGB" or "RGB" for colorProfile but received "${colorProfile}"`);
+  const threads = options.threads ?? defaultThreads();
+  const progress = options.onProgress ?? (() => {});
+  const warnings: string[] = [];
+  const warn = (m: string): void => {
+    warnings.push(m);
+    options.onWarning?.(m);
+  };
+
+  const output = path.resolve(options.output);
+  await checkOutput(output, options.force ?? false);
+
+  progress({ stage: 'read', done: 0, total: 1 });
+  const capture = await readCapture(options.input, { skipMissing: options.skipMissing, exclude: options.exclude });
+  capture.warnings.forEach(warn);
+  const lights = capture.images.map((i) => i.light);
+  const terms = basis === 'ptm' || basis === 'lptm' ? 6 : basis === 'hsh' ? planes / 3 : planes;
+  const minLights = basis === 'pca' ? Math.max(4, Math.ceil(planes / 3) + 1) : terms;
+  if (lights.length < minLights)
+    throw new RtiError(`${capture.lpPath}: ${lights.length} lights is too few for --basis ${basis} with ${planes} planes (needs at least ${minLights}); use fewer planes or a lower-order basis`);
+  progress({ stage: 'read', done: 1, total: 1 });
+
+  const images = await decodeCapture(capture, (done) => progress({ stage: 'decode', done, total: capture.images.length }));
+  const lut = makeLut(capture.depth, colorProfile);
+
+  progress({ stage: 'fit', done: 0, total: 1 });
+  const fit = buildFit(basis, planes, resolution, lights, images, capture, lut);
+  progress({ stage: 'fit', done: 1, total: 1 });
+
+  const pixels = capture.width * capture.height;
+  const planeData = Array.from({ length: planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
+  await runProjection(
+    { mode: fit.mode, images, lut, width: capture.width, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes: planeData },
+    capture.height,
+    threads,
+    (rows) => progress({ stage: 'project', done: rows, total: capture.height }),
+  );
+
+  const info: RtiInfo = {
+    width: capture.width,
+    height: capture.height,
+    format: 'jpg',
+    type: basis === 'pca' ? 'bilinear' : basis === 'lptm' ? 'ptm' : basis,
+    colorspace: basis === 'pca' ? 'mrgb' : basis === 'lptm' ? 'lrgb' : 'rgb',
+    nplanes: planes,
+    quality,
+    colorprofile: colorProfile,
+    lights: flattenLights(lights).map((v) => Number(v.toFixed(6))),
+    materials: [{ scale: [], bias: [] }],
+  };
+  if (basis === 'pca') {
+    info.resolution = resolution;
+    info.basis = Array.from(fit.basisBytes!);
+    info.materials[0].range = fit.range!;
+  }
+  // quantize planes
+  const bytes = planeData.map(() => new Uint8Array(pixels));
+  planeData.forEach((plane, p) => {
+    const fixed = basis === 'lptm' && p < 3; // albedo: scale 1, bias 0 (FORMAT.md)
+    const range = fixed ? { min: 0, max: 1 } : quantileRange(plane);
+    const { scale, bias } = rangeToScaleBias(range);
+    info.materials[0].scale.push(scale);
+    info.materials[0].bias.push(bias);
+    const out = bytes[p];
+    for (let i = 0; i < pixels; i++) out[i] = quantizeValue(plane[i], scale, bias);
+  });
+  info.rti = {
+    encoder: 'rti-web 0.1',
+    ...(fit.kernel ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
+    ...(warnings.length ? { warnings } : {}),
+  };
+
+  // write to a temporary folder next to the output, then rename into place
+  const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
+  await fs.mkdir(temporary, { recursive: true });
+  let totalBytes = 0;
+  let fitPsnr = 0;
+  try {
+    const files = Math.ceil(planes / 3);
+    for (let j = 0; j < files; j++) {
+      const rgb = new Uint8Array(pixels * 3);
+      for (let c = 0; c < 3; c++) {
+        const src = bytes[3 * j + c];
+        if (!src) continue;
+        for (let i = 0; i < pixels; i++) rgb[3 * i + c] = src[i];
+      }
+      const jpeg = await sharp(rgb, { raw: { width: capture.width, height: capture.height, channels: 3 } })
+        .jpeg({ quality, chromaSubsampling: '4:4:4' })
+        .toBuffer();
+      await fs.writeFile(path.join(temporary, `plane_${j}.jpg`), jpeg);
+      totalBytes += jpeg.length;
+      progress({ stage: 'write', done: j + 1, total: files });
+    }
+    const json = stringifyInfo(info);
+    await fs.writeFile(path.join(temporary, 'info.json'), json);
+    totalBytes += Buffer.byteLength(json);
+    progress({ stage: 'check', done: 0, total: 1 });
+    fitPsnr = await measureFitPsnr(temporary, info, images, lights, capture, colorProfile);
+    progress({ stage: 'check', done: 1, total: 1 });
+    await moveIntoPlace(temporary, output, options.force ?? false);
+  } catch (e) {
+    await fs.rm(temporary, { recursive: true, force: true });
+    throw e;
+  }
+  const seconds = (performance.now() - started) / 1000;
+  return {
+    output,
+    info,
+    basis,
+    planes,
+    quality,
+    resolution: basis === 'pca' ? resolution : undefined,
+    colorProfile,
+    width: capture.width,
+    height: capture.height,
+    lights: lights.length,
+    bytes: totalBytes,
+    bpp: totalBytes / pixels,
+    seconds,
+    fitPsnr,
+    looPsnr: fit.kernel?.looPsnr,
+    warnings,
+  };
+}
+
+function round(v: number): number {
+  return Number(v.toPrecision(4));
+}
+
+/** Sample value → fitting units. */
+export function makeLut(depth: 8 | 16, profile: 'sRGB' | 'RGB'): Float32Array {
+  if (depth === 8) {
+    if (profile === 'RGB') return SRGB_TO_LINEAR_8BIT.slice();
+    const t = new Float32Array(256);
+    for (let i = 0; i < 256; i++) t[i] = i / 255;
+    return t;
+  }
+  const t = new Float32Array(65536);
+  for (let i = 0; i < 65536; i++) t[i] = profile === 'RGB' ? srgbToLinear(i / 65535) : i / 65535;
+  return t;
+}
+
+interface Fit {
+  mode: ProjectionMode;
+  projection: Float32Array;
+  offset: Float32Array;
+  outputs: number;
+  basisBytes?: Uint8Array;
+  range?: number[];
+  kernel?: KernelChoice;
+}
+
+/** Deterministic sample of pixel indices. */
+export function samplePixels(pixels: number, count: number, seed = 7): Int32Array {
+  const n = Math.min(pixels, count);
+  const out = new Int32Array(n);
+  if (n === pixels) {
+    for (let i = 0; i < n; i++) out[i] = i;
+    return out;
+  }
+  const random = createRandom(seed);
+  const step = pixels / n;
+  for (let i = 0; i < n; i++) out[i] = Math.min(pixels - 1, Math.floor((i + random()) * step));
+  return out;
+}
+
+/** Samples of the sampled pixels: N × (3·S) matrix, column 3s + c. */
+export function gatherSamples(images: ImageData[], lut: Float32Array, pixelsIdx: Int32Array): Float64Array {
+  const n = images.length;
+  const s = pixelsIdx.length;
+  const y = new Float64Array(n * 3 * s);
+  for (let i = 0; i < n; i++) {
+    const img = images[i];
+    for (let k = 0; k < s; k++) {
+      const o = pixelsIdx[k] * 3;
+      y[i * 3 * s + 3 * k] = lut[img[o]];
+      y[i * 3 * s + 3 * k + 1] = lut[img[o + 1]];
+      y[i * 3 * s + 3 * k + 2] = lut[img[o + 2]];
+    }
+  }
+  return y;
+}
+
+function buildFit(basis: BasisName, planes: number, resolution: number, lights: Vec3[], images: ImageData[], capture: Capture, lut: Float32Array): Fit {
+  const n = lights.length;
+  if (basis === 'ptm' || basis === 'hsh' || basis === 'lptm') {
+    const terms = basis === 'hsh' ? planes / 3 : 6;
+    const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
+    const p = ridgeProjection(a, n, terms, RIDGE);
+    return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms };
+  }
+  const pixels = capture.width * capture.height;
+  const kernelSample = samplePixels(pixels, SAMPLE_PIXELS_KERNEL, 11);
+  const ky = gatherSamples(images, lut, kernelSample);
+  const kernel = chooseKernel(lights, resolution, ky, 3 * kernelSample.length);
+  const w = gridResampling(lights, resolution, kernel); // D × N
+  const d = resolution * resolution;
+  const pcaSample = samplePixels(pixels, SAMPLE_PIXELS_PCA, 13);
+  const y = gatherSamples(images, lut, pcaSample); // N × 3S
+  const pca = gridPrincipalComponents(w, d, n, y, pcaSample.length, planes);
+  const quantized = quantizeBasis(pca, 3 * d);
+  const { projection, offset } = pcaProjection(quantized, w, d, n);
+  return {
+    mode: 'joint',
+    projection: Float32Array.from(projection),
+    offset: Float32Array.from(offset),
+    outputs: planes,
+    basisBytes: quantized.bytes,
+    range: quantized.range.map(round),
+    kernel,
+  };
+}
+
+async function measureFitPsnr(
+  folder: string,
+  info: RtiInfo,
+  images: ImageData[],
+  lights: Vec3[],
+  capture: Capture,
+  profile: 'sRGB' | 'RGB',
+): Promise<number> {
+  const model = createModel(info);
+  const planes: Uint8Array[] = [];
+  for (let j = 0; j < model.planeFiles; j++) {
+    const { data } = await sharp(path.join(folder, `plane_${j}.jpg`)).raw().toBuffer({ resolveWithObject: true });
+    planes.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
+  }
+  const sample = samplePixels(capture.width * capture.height, SAMPLE_PIXELS_CHECK, 17);
+  const px = new Float32Array(3);
+  const maxValue = capture.depth === 16 ? 65535 : 255;
+  let total = 0;
+  lights.forEach((l, i) => {
+    let se = 0;
+    let count = 0;
+    const weights = computeRenderWeights(model, l);
+    const img = images[i];
+    for (const p of sample) {
+      shadePixel(px, model, weights, planes, p * 3);
+      for (let c = 0; c < 3; c++) {
+        const truth = Math.round((img[p * 3 + c] / maxValue) * 255);
+        const d = Math.round(px[c] * 255) - truth;
+        se += d * d;
+        count++;
+      }
+    }
+    total += psnrFromMse(se / count);
+  });
+  void profile;
+  return total / lights.length;
+}
+
+async function checkOutput(output: string, force: boolean): Promise<void> {
+  let stat;
+  try {
+    stat = await fs.stat(output);
+  } catch {
+    return;
+  }
+  if (!stat.isDirectory()) throw new RtiError(`${output}: the output path is a file; expected a folder for the dataset`);
+  if (!force) throw new RtiError(`${output}: a dataset already exists there; pass --force to replace it`);
+}
+
+async function moveIntoPlace(temporary: string, output: string, force: boolean): Promise<void> {
+  await fs.mkdir(path.dirname(output), { recursive: true });
+  let old: string | null = null;
+  try {
+    await fs.stat(output);
+    if (!force) throw new RtiError(`${output}: a dataset already exists there; pass --force to replace it`);
+    old = `${output}.old-${process.pid}-${Date.now()}`;
+    await fs.rename(output, old);
+  } catch (e) {
+    if (e instanceof RtiError) throw e;
+  }
+  await fs.rename(temporary, output);
+  if (old) await fs.rm(old, { recursive: true, force: true });
+}

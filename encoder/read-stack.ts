@@ -1,0 +1,160 @@
+/**
+ * Reading a capture: find the .lp, parse it, check the images, decode them with sharp.
+ * Decoded images live in SharedArrayBuffers so worker threads read them without copies.
+ */
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import sharp from 'sharp';
+import { RtiError } from '../core/errors.ts';
+import { parseLightFile, type LightEntry, type Vec3 } from '../core/lights.ts';
+
+export class InputError extends RtiError {}
+
+export interface CaptureImage {
+  file: string;
+  absolutePath: string;
+  light: Vec3;
+  line: number;
+}
+
+export interface Capture {
+  lpPath: string;
+  images: CaptureImage[];
+  width: number;
+  height: number;
+  /** 8 or 16 bits per sample. */
+  depth: 8 | 16;
+  warnings: string[];
+}
+
+export interface ReadCaptureOptions {
+  /** Drop rows whose image file is missing (with a warning) instead of failing. */
+  skipMissing?: boolean;
+  /** 0-based row indices (after missing rows are dropped) to leave out, e.g. held-out lights. */
+  exclude?: readonly number[];
+}
+
+/** Resolve `input` (an .lp file or a folder holding exactly one) to the .lp path. */
+export async function findLightFile(input: string): Promise<string> {
+  let stat;
+  try {
+    stat = await fs.stat(input);
+  } catch {
+    throw new InputError(`${input}: no such file or folder; expected an .lp light file or a folder holding one`);
+  }
+  if (stat.isFile()) return input;
+  const lps = (await fs.readdir(input)).filter((f) => f.toLowerCase().endsWith('.lp'));
+  if (lps.length === 0) throw new InputError(`${input}: the folder holds no .lp light file`);
+  if (lps.length > 1) throw new InputError(`${input}: the folder holds several .lp files (${lps.join(', ')}); name one`);
+  return path.join(input, lps[0]);
+}
+
+/**
+ * Parse the light file and check every image: it exists, sharp can read its header,
+ * and all have the same size. Does not decode pixels.
+ */
+export async function readCapture(input: string, options: ReadCaptureOptions = {}): Promise<Capture> {
+  const lpPath = await findLightFile(input);
+  let text: string;
+  try {
+    text = await fs.readFile(lpPath, 'utf8');
+  } catch (e) {
+    throw new InputError(`${lpPath}: cannot read the light file (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`);
+  }
+  const parsed = parseLightFile(text, lpPath);
+  const warnings = [...parsed.warnings];
+  const folder = path.dirname(lpPath);
+  let entries: LightEntry[] = [];
+  const missing: LightEntry[] = [];
+  for (const e of parsed.entries) {
+    const abs = path.join(folder, e.file);
+    try {
+      await fs.access(abs);
+      entries.push(e);
+    } catch {
+      missing.push(e);
+    }
+  }
+  if (missing.length > 0) {
+    const list = missing.slice(0, 3).map((m) => `${m.file} (line ${m.line})`).join(', ') + (missing.length > 3 ? `, and ${missing.length - 3} more` : '');
+    if (!options.skipMissing)
+      throw new InputError(`${lpPath}:${missing[0].line}: image ${path.join(folder, missing[0].file)} is missing (${missing.length} missing: ${list}); restore it or pass --skip-missing to drop such rows`);
+    warnings.push(`${lpPath}: dropped ${missing.length} rows whose image is missing: ${list}`);
+  }
+  if (options.exclude && options.exclude.length > 0) {
+    const ex = new Set(options.exclude);
+    entries = entries.filter((_, i) => !ex.has(i));
+  }
+  let width = 0;
+  let height = 0;
+  let depth: 8 | 16 = 8;
+  const images: CaptureImage[] = [];
+  for (const e of entries) {
+    const abs = path.join(folder, e.file);
+    let meta;
+    try {
+      meta = await sharp(abs).metadata();
+    } catch (err) {
+      throw new InputError(`${abs}: cannot read the image (${(err as Error).message.split('\n')[0]}); expected a JPEG, PNG or TIFF (listed on line ${e.line} of ${lpPath})`);
+    }
+    if (!meta.width || !meta.height) throw new InputError(`${abs}: the image has no size`);
+    const d: 8 | 16 = meta.depth === 'ushort' || meta.depth === 'short' ? 16 : 8;
+    if (images.length === 0) {
+      width = meta.width;
+      height = meta.height;
+      depth = d;
+    } else if (meta.width !== width || meta.height !== height) {
+      throw new InputError(`${abs}: the image is ${meta.width}×${meta.height} but ${images[0].file} is ${width}×${height}; all images of a capture must have the same size`);
+    } else if (d !== depth) {
+      warnings.push(`${abs}: ${d}-bit image in a ${depth}-bit stack; read as ${depth}-bit`);
+    }
+    images.push({ file: e.file, absolutePath: abs, light: e.light, line: e.line });
+  }
+  return { lpPath, images, width, height, depth, warnings };
+}
+
+/** Decoded pixels of one image: interleaved RGB, 8 or 16 bit, in a SharedArrayBuffer. */
+export type ImageData = Uint8Array | Uint16Array;
+
+/** Decode one image to RGB (alpha dropped, grey expanded), at the capture's bit depth. */
+export async function decodeImage(image: CaptureImage, capture: Capture): Promise<ImageData> {
+  const n = capture.width * capture.height * 3;
+  try {
+    if (capture.depth === 16) {
+      const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('rgb16').raw({ depth: 'ushort' }).toBuffer({ resolveWithObject: true });
+      checkDecoded(info.width, info.height, info.channels, capture, image);
+      const out = new Uint16Array(new SharedArrayBuffer(n * 2));
+      out.set(new Uint16Array(data.buffer, data.byteOffset, n));
+      return out;
+    }
+    const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('srgb').raw().toBuffer({ resolveWithObject: true });
+    checkDecoded(info.width, info.height, info.channels, capture, image);
+    const out = new Uint8Array(new SharedArrayBuffer(n));
+    out.set(data.subarray(0, n));
+    return out;
+  } catch (err) {
+    if (err instanceof RtiError) throw err;
+    throw new InputError(`${image.absolutePath}: cannot decode the image (${(err as Error).message.split('\n')[0]})`);
+  }
+}
+
+function checkDecoded(w: number, h: number, channels: number, capture: Capture, image: CaptureImage): void {
+  if (w !== capture.width || h !== capture.height || channels !== 3)
+    throw new InputError(`${image.absolutePath}: decoded to ${w}×${h}×${channels}, expected ${capture.width}×${capture.height}×3`);
+}
+
+/** Decode every image, two at a time (both cores), reporting progress. */
+export async function decodeCapture(capture: Capture, onImage?: (done: number) => void, concurrency = 2): Promise<ImageData[]> {
+  const out: ImageData[] = new Array(capture.images.length);
+  let next = 0;
+  let done = 0;
+  const work = async (): Promise<void> => {
+    while (next < capture.images.length) {
+      const i = next++;
+      out[i] = await decodeImage(capture.images[i], capture);
+      onImage?.(++done);
+    }
+  };
+  await Promise.all(Array.from({ length: Math.min(concurrency, capture.images.length) }, work));
+  return out;
+}

@@ -1,0 +1,96 @@
+import { describe, expect, it } from 'vitest';
+import { ptmWeights } from '../core/basis/ptm.ts';
+import { hshWeights, associatedLegendre } from '../core/basis/hsh.ts';
+import { octahedralNode, octahedralWeights } from '../core/basis/octahedral.ts';
+import { rbfWeights } from '../core/basis/rbf.ts';
+import { normalizeLight } from '../core/lights.ts';
+
+describe('PTM weights', () => {
+  it('are 1, lx, ly, lx², lx·ly, ly² (RELIGHT order)', () => {
+    const w = new Float64Array(6);
+    ptmWeights(w, [0.3, -0.4, Math.sqrt(1 - 0.25)]);
+    expect(Array.from(w)).toEqual([1, 0.3, -0.4, 0.09, 0.3 * -0.4, 0.16000000000000003]);
+  });
+});
+
+describe('HSH weights', () => {
+  // Hand-computed from the closed forms RELIGHT and OpenLIME use (Gautron et al. 2004).
+  const l = normalizeLight(0.3, 0.2, 0.9);
+  const phi = Math.atan2(l[1], l[0]);
+  const c = l[2];
+  const s = Math.sqrt(c - c * c);
+  const expected = [
+    1 / Math.sqrt(2 * Math.PI),
+    Math.sqrt(6 / Math.PI) * Math.cos(phi) * s,
+    Math.sqrt(3 / (2 * Math.PI)) * (-1 + 2 * c),
+    Math.sqrt(6 / Math.PI) * s * Math.sin(phi),
+    Math.sqrt(30 / Math.PI) * Math.cos(2 * phi) * (-c + c * c),
+    Math.sqrt(30 / Math.PI) * Math.cos(phi) * (-1 + 2 * c) * s,
+    Math.sqrt(5 / (2 * Math.PI)) * (1 - 6 * c + 6 * c * c),
+    Math.sqrt(30 / Math.PI) * (-1 + 2 * c) * s * Math.sin(phi),
+    Math.sqrt(30 / Math.PI) * (-c + c * c) * Math.sin(2 * phi),
+  ];
+  it('match the 9 closed-form functions', () => {
+    const w = new Float64Array(9);
+    hshWeights(w, l, 9);
+    expected.forEach((e, i) => expect(w[i]).toBeCloseTo(e, 12));
+  });
+  it('the 16-term basis extends the 9-term one and is orthonormal on the hemisphere', () => {
+    const w = new Float64Array(16);
+    hshWeights(w, l, 16);
+    expected.forEach((e, i) => expect(w[i]).toBeCloseTo(e, 12));
+    // numerical integration over the hemisphere
+    const gram = new Float64Array(256);
+    const steps = 200;
+    const row = new Float64Array(16);
+    for (let a = 0; a < steps; a++) {
+      const theta = ((a + 0.5) / steps) * (Math.PI / 2);
+      for (let b = 0; b < 2 * steps; b++) {
+        const ph = ((b + 0.5) / (2 * steps)) * 2 * Math.PI;
+        hshWeights(row, [Math.sin(theta) * Math.cos(ph), Math.sin(theta) * Math.sin(ph), Math.cos(theta)], 16);
+        const dA = Math.sin(theta) * ((Math.PI / 2) / steps) * (Math.PI / steps);
+        for (let i = 0; i < 16; i++) for (let j = 0; j < 16; j++) gram[i * 16 + j] += row[i] * row[j] * dA;
+      }
+    }
+    for (let i = 0; i < 16; i++) for (let j = 0; j < 16; j++) expect(Math.abs(gram[i * 16 + j] - (i === j ? 1 : 0))).toBeLessThan(0.02);
+  });
+  it('uses the associated Legendre polynomials without the Condon–Shortley phase', () => {
+    expect(associatedLegendre(2, 1, 0.5)).toBeCloseTo(3 * 0.5 * Math.sqrt(0.75), 12);
+    expect(associatedLegendre(3, 0, 0.5)).toBeCloseTo(0.5 * (5 * 0.125 - 3 * 0.5), 12);
+  });
+});
+
+describe('octahedral grid', () => {
+  it('puts node centres where FORMAT.md says', () => {
+    expect(octahedralNode(4, 4, 9)).toEqual([0, 0, 1]);
+    const corner = octahedralNode(8, 4, 9); // u = 1, v = 0 → x = y = 0.5, z = 0
+    expect(corner[0]).toBeCloseTo(Math.SQRT1_2);
+    expect(corner[1]).toBeCloseTo(Math.SQRT1_2);
+    expect(corner[2]).toBeCloseTo(0);
+  });
+  it('gives bilinear weights that reproduce a node exactly and sum to 1', () => {
+    const w = octahedralWeights(octahedralNode(3, 5, 9), 9);
+    const at = Array.from(w.index).findIndex((_, k) => w.weight[k] > 0.999);
+    expect(w.index[at]).toBe(3 + 5 * 9);
+    const w2 = octahedralWeights(normalizeLight(0.2, -0.3, 0.8), 8);
+    expect(w2.weight.reduce((a, b) => a + b, 0)).toBeCloseTo(1, 12);
+  });
+  it('maps a light to u, v by hand', () => {
+    // l = (0.2, 0.1, 0.7): s = 1, u = 0.3, v = -0.1 → grid (0.65·7, 0.45·7) = (4.55, 3.15)
+    const w = octahedralWeights([0.2, 0.1, 0.7], 8);
+    expect(Array.from(w.index)).toEqual([4 + 3 * 8, 5 + 3 * 8, 4 + 4 * 8, 5 + 4 * 8]);
+    expect(w.weight[0]).toBeCloseTo(0.45 * 0.85, 9);
+    expect(w.weight[3]).toBeCloseTo(0.55 * 0.15, 9);
+  });
+});
+
+describe('rbf weights', () => {
+  it('are normalized Gaussians with small weights dropped', () => {
+    const lights = [0, 0, 1, 0.6, 0, 0.8, -0.6, 0, 0.8, 0, 0.99, 0.141];
+    const { index, weight } = rbfWeights([0, 0, 1], lights, 0.3);
+    const raw = [1, Math.exp(-(0.36 + 0.04) / 0.09), Math.exp(-(0.36 + 0.04) / 0.09)];
+    const total = raw[0] + raw[1] + raw[2];
+    expect(index).toEqual([0, 1, 2]);
+    expect(weight[0]).toBeCloseTo(raw[0] / total, 9);
+  });
+});

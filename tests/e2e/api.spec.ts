@@ -1,0 +1,128 @@
+/**
+ * The element / createViewer API, events, several viewers on a page, the visible canvas,
+ * progressive display and dispose().
+ */
+import { join } from 'node:path';
+import { compareWithReference, GENERATED_DIR, loadReference } from './support/datasets.ts';
+import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
+
+type ViewerElement = HTMLElement & {
+  setLight(x: number, y: number, z: number): void;
+  getLight(): [number, number, number];
+  loaded: boolean;
+  ready: Promise<void>;
+  snapshot(): Promise<Blob>;
+  dispose(): void;
+  viewerInstance: { loadedPlanes: number; totalPlanes: number; getView(): { zoom: number; centerX: number; centerY: number } } | null;
+};
+
+test('element API: light, events, loaded, snapshot size', async ({ page, server }) => {
+  await openViewers(page, server, ['/gen/synthetic-ptm/'], '&light=0.3,0.2,0.9');
+  expect(await waitReady(page)).toBeNull();
+  const state = await page.evaluate(() => {
+    const el = document.querySelector('rti-viewer') as ViewerElement;
+    const initial = el.getLight();
+    el.setLight(1, 0, 1);
+    const after = el.getLight();
+    el.setLight(1, 0, 1); // unchanged: no second event
+    return { initial, after, loaded: el.loaded, events: (window as unknown as { viewerEvents: unknown[] }).viewerEvents };
+  });
+  expect(state.loaded).toBe(true);
+  expect(Math.hypot(...state.initial)).toBeCloseTo(1, 6);
+  expect(state.initial[0] / state.initial[2]).toBeCloseTo(0.3 / 0.9, 6);
+  expect(state.after[0]).toBeCloseTo(Math.SQRT1_2, 6);
+  expect(state.events).toEqual([{ type: 'load' }, { type: 'lightchange', light: state.after }]);
+});
+
+test('several viewers on one page, and createViewer', async ({ page, server }) => {
+  await openViewers(page, server, ['/gen/synthetic-ptm/', '/gen/synthetic-hsh/', '/gen/synthetic-hsh-linear/']);
+  for (let i = 0; i < 3; i++) expect(await waitReady(page, i)).toBeNull();
+  const viaFunction = await page.evaluate(async () => {
+    const { createViewer } = await import('/viewer/rti-viewer.js' as string);
+    const div = document.createElement('div');
+    div.style.cssText = 'width:200px;height:150px';
+    document.body.append(div);
+    const viewer = createViewer(div, { src: '/gen/synthetic-hsh/', light: [0, 0.5, 0.8] });
+    const events: string[] = [];
+    viewer.addEventListener('load', () => events.push('load'));
+    viewer.addEventListener('lightchange', () => events.push('lightchange'));
+    await viewer.ready;
+    viewer.setLight(0, 0, 1);
+    const blob: Blob = await viewer.snapshot();
+    const bitmap = await createImageBitmap(blob);
+    viewer.dispose();
+    return { events, width: bitmap.width, type: blob.type, loaded: viewer.loaded, left: div.childElementCount };
+  });
+  expect(viaFunction).toEqual({ events: ['load', 'lightchange'], width: 96, type: 'image/png', loaded: true, left: 0 });
+  // the three element viewers still render correctly beside each other
+  const reference = await loadReference(join(GENERATED_DIR, 'synthetic-hsh'));
+  const d = await compareWithReference(await snapshotPng(page, 1), reference, [0, 0, 1]);
+  expect(d.max).toBeLessThanOrEqual(3);
+});
+
+test('the visible canvas shows the relit image (screenshot vs CPU reference)', async ({ page, server }) => {
+  // 128×128 CSS pixels at devicePixelRatio 1 and zoom 1: one canvas pixel per image pixel
+  await openViewers(page, server, ['/gen/synthetic-ptm/'], '&size=128x128');
+  expect(await waitReady(page)).toBeNull();
+  const light: [number, number, number] = [0.4, -0.3, Math.sqrt(1 - 0.25)];
+  await page.evaluate((l) => (document.querySelector('rti-viewer') as ViewerElement).setLight(...l), light);
+  // the overlays (reset button, light indicator) cover image pixels: hide them for the comparison
+  await page.evaluate(() => {
+    for (const e of document.querySelector('rti-viewer')!.shadowRoot!.querySelectorAll<HTMLElement>('.rti-reset, .rti-indicator')) e.style.visibility = 'hidden';
+  });
+  await page.waitForTimeout(100);
+  const png = await page.locator('rti-viewer').screenshot();
+  const reference = await loadReference(join(GENERATED_DIR, 'synthetic-ptm'));
+  const d = await compareWithReference(png, reference, light);
+  console.log(`visible canvas vs CPU reference: mean ${d.mean.toFixed(4)}/255 max ${d.max}/255`);
+  expect(d.mean).toBeLessThanOrEqual(0.5);
+  expect(d.max).toBeLessThanOrEqual(3);
+});
+
+test('devicePixelRatio 2 sizes the drawing buffer', async ({ browser, server }) => {
+  const context = await browser.newContext({ deviceScaleFactor: 2 });
+  const page = await context.newPage();
+  await openViewers(page, server, ['/gen/synthetic-ptm/'], '&size=150x100');
+  expect(await waitReady(page)).toBeNull();
+  const size = await page.evaluate(() => {
+    const c = document.querySelector('rti-viewer')!.shadowRoot!.querySelector('canvas')!;
+    return [c.width, c.height];
+  });
+  expect(size).toEqual([300, 200]);
+  await page.evaluate(() => ((document.querySelector('rti-viewer') as HTMLElement).style.width = '200px'));
+  await expect.poll(() => page.evaluate(() => document.querySelector('rti-viewer')!.shadowRoot!.querySelector('canvas')!.width)).toBe(400);
+  await context.close();
+});
+
+test('progressive: draws before the last plane arrives', async ({ page, server }) => {
+  let release!: () => void;
+  const held = new Promise<void>((r) => (release = r));
+  await page.route(/plane_[1-9]\.jpg$/, async (route) => {
+    await held;
+    await route.continue();
+  });
+  await openViewers(page, server, ['/gen/synthetic-hsh/'], '&size=96x96');
+  await expect.poll(() => page.evaluate(() => document.querySelector('rti-viewer')!.shadowRoot!.querySelector('.rti-root')!.getAttribute('data-state'))).toBe('partial');
+  const partial = await page.evaluate(() => {
+    const el = document.querySelector('rti-viewer') as ViewerElement;
+    return { loaded: el.loaded, planes: el.viewerInstance!.loadedPlanes, total: el.viewerInstance!.totalPlanes };
+  });
+  expect(partial).toEqual({ loaded: false, planes: 1, total: 9 });
+  const shot = await page.locator('rti-viewer').screenshot();
+  const sharp = (await import('sharp')).default;
+  const stats = await sharp(shot).stats();
+  expect(stats.channels[0].mean).toBeGreaterThan(10); // not blank
+  release();
+  expect(await waitReady(page)).toBeNull();
+});
+
+test('dispose() removes the viewer and its canvas', async ({ page, server }) => {
+  await openViewers(page, server, ['/gen/synthetic-ptm/']);
+  expect(await waitReady(page)).toBeNull();
+  const left = await page.evaluate(() => {
+    const el = document.querySelector('rti-viewer') as ViewerElement;
+    el.dispose();
+    return el.shadowRoot!.querySelectorAll('canvas').length;
+  });
+  expect(left).toBe(0);
+});
