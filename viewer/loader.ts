@@ -1,8 +1,8 @@
 /**
  * Dataset loading: info.json (validated by core parseInfo), materials.bin for old RELIGHT
  * PCA folders, and the plane JPEGs decoded without colour conversion or premultiplication
- * (coefficients, not colours). Planes are requested together, plane_0 first, and reported
- * one by one as they arrive so the viewer can draw before the last one is in. No GL here.
+ * (coefficients, not colours). plane_0 is fetched first on its own, then the others together;
+ * each is reported as it arrives so the viewer can draw before the last one is in. No GL here.
  */
 import { FormatError } from '../core/errors.ts';
 import { needsBasis, parseInfo, planeFileCount, type RtiInfo } from '../core/format.ts';
@@ -89,15 +89,17 @@ export async function loadDataset(folder: URL, callbacks: LoadCallbacks, signal?
   const model = await loadModel(folder, signal);
   callbacks.onModel?.(model);
   const files = planeFileCount(model.info.nplanes);
-  await Promise.all(
-    Array.from({ length: files }, async (_, j) => {
-      const bitmap = await loadPlane(folder, model.info, j, signal);
-      if (signal?.aborted) {
-        bitmap.close();
-        return;
-      }
-      callbacks.onPlane?.(j, bitmap);
-    }),
-  );
+  const deliver = async (j: number): Promise<void> => {
+    const bitmap = await loadPlane(folder, model.info, j, signal);
+    if (signal?.aborted) {
+      bitmap.close();
+      return;
+    }
+    callbacks.onPlane?.(j, bitmap);
+  };
+  // plane_0 alone first (it carries the constant / mean term, enough for a first image),
+  // so it does not share the bandwidth with the others; then the rest together.
+  await deliver(0);
+  await Promise.all(Array.from({ length: files - 1 }, (_, k) => deliver(k + 1)));
   return model;
 }

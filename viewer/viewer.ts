@@ -3,6 +3,7 @@
  * Shared by `createViewer(element, options)` and the `<rti-viewer>` element.
  *
  * Events (dispatched on the viewer, or on the `<rti-viewer>` element):
+ * - `firstimage`: the first (possibly partial) image is shown, detail `{ planes, total }`;
  * - `load`: the first full image (all planes) is shown;
  * - `lightchange`: detail `{ light: [x, y, z] }`;
  * - `error`: detail `{ error, message }` (also shown in the viewer).
@@ -186,6 +187,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
     this.updateSize();
     renderer.setView(computeViewRect(this.view, model.info.width, model.info.height, this.cssWidth || 1, this.cssHeight || 1));
     renderer.render();
+    if (!this.ui.root.dataset.state) this.target.dispatchEvent(new CustomEvent('firstimage', { detail: { planes: this.loadedPlanes, total: this.totalPlanes } }));
     this.ui.root.dataset.state = this.allPlanes ? 'ready' : 'partial';
     if (this.allPlanes && !this.isLoaded && !renderer.contextLost) {
       this.isLoaded = true;
