@@ -13,6 +13,7 @@ export default defineConfig({
     target: 'es2022',
     sourcemap: false,
     minify: true,
+    rolldownOptions: { output: { minify: true } },
     lib: {
       entry: 'viewer/index.ts',
       formats: ['es'],
