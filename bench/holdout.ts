@@ -42,6 +42,8 @@ for (const config of configs) {
       quality: quality ? Number(quality) : undefined,
       resolution: resolution ? Number(resolution) : undefined,
       colorProfile: (profile || 'sRGB') as 'sRGB' | 'RGB',
+      sharedScale: !args.includes('--per-plane'),
+      mozjpeg: args.includes('--mozjpeg'),
     });
     const score = await scoreDataset(await loadDataset(out), split.heldOut, !args.includes('--no-ssim'));
     rows.push({ psnr: score.psnr, ssim: score.ssim, bpp: r.bpp });

@@ -226,8 +226,19 @@ export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y
   multiply(tmp, wk, covY, m, m3, m3);
   const cov = new Float64Array(m * m);
   multiply(cov, tmp, transpose(wk, m, m3), m, m3, m);
+  const trueMean = new Float64Array(m);
+  multiply(trueMean, wk, meanY, m, m3, 1);
+  // The format stores the mean as bytes in 0…255, so extrapolated grid nodes whose mean
+  // is negative or above 1 would be clamped — a bias the components could not undo
+  // (3–4 dB of held-out PSNR on real captures). Centre the PCA on the storable mean
+  // instead: the second moment about it, Cov + δδᵀ, lets the components absorb δ.
   const mean = new Float64Array(m);
-  multiply(mean, wk, meanY, m, m3, 1);
+  for (let j = 0; j < m; j++) mean[j] = Math.min(255, Math.max(0, Math.round(trueMean[j] * 255))) / 255;
+  for (let a = 0; a < m; a++) {
+    const da = trueMean[a] - mean[a];
+    if (da === 0) continue;
+    for (let b = 0; b < m; b++) cov[a * m + b] += da * (trueMean[b] - mean[b]);
+  }
   const eig = symmetricEigen(cov, m);
   const kk = Math.min(k, m);
   let total = 0;
@@ -235,25 +246,34 @@ export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y
   return { mean, components: eig.vectors.slice(0, kk * m), variance: eig.values.slice(0, kk), totalVariance: total };
 }
 
-/** PCA of S samples of dimension M (rows of `data`), keeping k components. */
-export function principalComponents(data: Float64Array, s: number, m: number, k: number): PcaResult {
-  const mean = new Float64Array(m);
-  for (let i = 0; i < s; i++) for (let j = 0; j < m; j++) mean[j] += data[i * m + j];
-  for (let j = 0; j < m; j++) mean[j] /= s;
-  const centred = new Float64Array(s * m);
-  for (let i = 0; i < s; i++) for (let j = 0; j < m; j++) centred[i * m + j] = data[i * m + j] - mean[j];
-  const cov = gram(centred, s, m);
-  for (let i = 0; i < m * m; i++) cov[i] /= s;
-  const eig = symmetricEigen(cov, m);
-  const kk = Math.min(k, m);
-  let total = 0;
-  for (let i = 0; i < m; i++) total += Math.max(0, eig.values[i]);
-  return {
-    mean,
-    components: eig.vectors.slice(0, kk * m),
-    variance: eig.values.slice(0, kk),
-    totalVariance: total,
-  };
+/** JFIF RGB → YCbCr (without offsets), rows Y, Cb, Cr. */
+const RGB_TO_YCBCR = [
+  [0.299, 0.587, 0.114],
+  [-0.168736, -0.331264, 0.5],
+  [0.5, -0.418688, -0.081312],
+];
+
+/**
+ * Re-express each group of three components so that JPEG's own colour transform
+ * decorrelates them back: the plane file's R, G, B hold M⁻¹·(c₁, c₂, c₃), so its luma
+ * channel carries the strongest component c₁ (fine quantization table) and the chroma
+ * channels the weaker c₂, c₃. The rendered image is unchanged — the basis vectors of
+ * the planes become ẽ_p = Σ_q M_qp e_q — but JPEG errors land where they cost least.
+ * A trailing group of fewer than three components is left as it is.
+ */
+export function alignComponentsToJpeg(pca: PcaResult, m: number): PcaResult {
+  const k = pca.components.length / m;
+  const components = pca.components.slice();
+  for (let g = 0; g + 3 <= k; g += 3) {
+    for (let p = 0; p < 3; p++) {
+      for (let j = 0; j < m; j++) {
+        let v = 0;
+        for (let q = 0; q < 3; q++) v += RGB_TO_YCBCR[q][p] * pca.components[(g + q) * m + j];
+        components[(g + p) * m + j] = v;
+      }
+    }
+  }
+  return { ...pca, components };
 }
 
 export interface QuantizedBasis {

@@ -15,6 +15,7 @@ import {
   gridResampling,
   pcaProjection,
   gridPrincipalComponents,
+  alignComponentsToJpeg,
   quantizeBasis,
   ridgeProjection,
   type KernelChoice,
@@ -54,6 +55,10 @@ export interface EncodeOptions {
   skipMissing?: boolean;
   /** 0-based rows of the .lp to leave out (held-out lights for evaluation). */
   exclude?: readonly number[];
+  /** Smaller JPEGs with mozjpeg's trellis quantization (about 10× slower to write). */
+  mozjpeg?: boolean;
+  /** One quantization step for all planes (default true) instead of a range per plane. */
+  sharedScale?: boolean;
   /** Worker threads (default: all cores). */
   threads?: number;
   onProgress?: (p: Progress) => void;
@@ -156,11 +161,19 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     info.basis = Array.from(fit.basisBytes!);
     info.materials[0].range = fit.range!;
   }
-  // quantize planes
+  // quantize planes: one shared step for all coefficient planes (equal error per plane,
+  // so low-variance planes become low-contrast images that JPEG stores almost for free)
   const bytes = planeData.map(() => new Uint8Array(pixels));
+  const ranges = planeData.map((plane, p) => (basis === 'lptm' && p < 3 ? { min: 0, max: 1 } : quantileRange(plane)));
+  const shared = options.sharedScale ?? true;
+  const fixed = (p: number): boolean => basis === 'lptm' && p < 3; // albedo: scale 1, bias 0 (FORMAT.md)
+  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   planeData.forEach((plane, p) => {
-    const fixed = basis === 'lptm' && p < 3; // albedo: scale 1, bias 0 (FORMAT.md)
-    const range = fixed ? { min: 0, max: 1 } : quantileRange(plane);
+    let range = ranges[p];
+    if (shared && !fixed(p)) {
+      const mid = (range.min + range.max) / 2;
+      range = { min: mid - step / 2, max: mid + step / 2 };
+    }
     const { scale, bias } = rangeToScaleBias(range);
     info.materials[0].scale.push(scale);
     info.materials[0].bias.push(bias);
@@ -188,7 +201,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
         for (let i = 0; i < pixels; i++) rgb[3 * i + c] = src[i];
       }
       const jpeg = await sharp(rgb, { raw: { width: capture.width, height: capture.height, channels: 3 } })
-        .jpeg({ quality, chromaSubsampling: '4:4:4' })
+        .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg: options.mozjpeg ?? false })
         .toBuffer();
       await fs.writeFile(path.join(temporary, `plane_${j}.jpg`), jpeg);
       totalBytes += jpeg.length;
@@ -301,7 +314,8 @@ function buildFit(basis: BasisName, planes: number, resolution: number, lights: 
   const pcaSample = samplePixels(pixels, SAMPLE_PIXELS_PCA, 13);
   const y = gatherSamples(images, lut, pcaSample); // N × 3S
   const pca = gridPrincipalComponents(w, d, n, y, pcaSample.length, planes);
-  const quantized = quantizeBasis(pca, 3 * d);
+  const aligned = (process.env.RTI_NO_ALIGN ? pca : alignComponentsToJpeg(pca, 3 * d));
+  const quantized = quantizeBasis(aligned, 3 * d);
   const { projection, offset } = pcaProjection(quantized, w, d, n);
   return {
     mode: 'joint',
