@@ -8,7 +8,7 @@ import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import { flattenLights, type Vec3 } from '../core/lights.ts';
-import { SRGB_TO_LINEAR_8BIT, srgbToLinear } from '../core/color.ts';
+import { SRGB_TO_LINEAR_8BIT, linearToSrgb, srgbToLinear } from '../core/color.ts';
 import {
   chooseKernel,
   designMatrix,
@@ -20,14 +20,14 @@ import {
   ridgeProjection,
   type KernelChoice,
 } from '../core/fit.ts';
-import type { ProjectionMode } from '../core/project.ts';
 import { quantileRange, quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { createModel } from '../core/model.ts';
 import { computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
-import { decodeCapture, readCapture, type Capture, type ImageData } from './read-stack.ts';
-import { defaultThreads, runProjection } from './parallel.ts';
+import { readCapture } from './read-stack.ts';
+import { defaultThreads } from './parallel.ts';
+import { computePlanes, type Fit } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { createRandom } from '../core/synthetic.ts';
 
@@ -88,8 +88,7 @@ export interface EncodeResult {
 }
 
 const SAMPLE_PIXELS_KERNEL = 3000;
-const SAMPLE_PIXELS_PCA = 60000;
-const SAMPLE_PIXELS_CHECK = 20000;
+const SAMPLE_PIXELS = 60000;
 const RIDGE = 1e-6;
 
 /**
@@ -128,21 +127,27 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     throw new RtiError(`${capture.lpPath}: ${lights.length} lights is too few for --basis ${basis} with ${planes} planes (needs at least ${minLights}); use fewer planes or a lower-order basis`);
   progress({ stage: 'read', done: 1, total: 1 });
 
-  const images = await decodeCapture(capture, (done) => progress({ stage: 'decode', done, total: capture.images.length }));
   const lut = makeLut(capture.depth, colorProfile);
-
-  progress({ stage: 'fit', done: 0, total: 1 });
-  const fit = buildFit(basis, planes, resolution, lights, images, capture, lut);
-  progress({ stage: 'fit', done: 1, total: 1 });
-
   const pixels = capture.width * capture.height;
-  const planeData = Array.from({ length: planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-  await runProjection(
-    { mode: fit.mode, images, lut, width: capture.width, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes: planeData },
-    capture.height,
-    threads,
-    (rows) => progress({ stage: 'project', done: rows, total: capture.height }),
+  const sample = samplePixels(pixels, SAMPLE_PIXELS, 13);
+  let pcaFit: PcaFit | undefined;
+  const { planes: planeData, samples } = await computePlanes(
+    {
+      capture,
+      lut,
+      threads,
+      samplePixels: sample,
+      onDecode: (done, total) => progress({ stage: 'decode', done, total }),
+      onProject: (rows, total) => progress({ stage: 'project', done: rows, total }),
+    },
+    (y) => {
+      progress({ stage: 'fit', done: 0, total: 1 });
+      const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : buildTermFit(basis, planes, lights);
+      progress({ stage: 'fit', done: 1, total: 1 });
+      return fit;
+    },
   );
+  const fit = pcaFit;
 
   const info: RtiInfo = {
     width: capture.width,
@@ -158,8 +163,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   };
   if (basis === 'pca') {
     info.resolution = resolution;
-    info.basis = Array.from(fit.basisBytes!);
-    info.materials[0].range = fit.range!;
+    info.basis = Array.from(fit!.basisBytes);
+    info.materials[0].range = fit!.range;
   }
   // quantize planes: one shared step for all coefficient planes (equal error per plane,
   // so low-variance planes become low-contrast images that JPEG stores almost for free)
@@ -182,7 +187,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   });
   info.rti = {
     encoder: 'rti-web 0.1',
-    ...(fit.kernel ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
+    ...(fit ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
     ...(warnings.length ? { warnings } : {}),
   };
 
@@ -211,7 +216,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     await fs.writeFile(path.join(temporary, 'info.json'), json);
     totalBytes += Buffer.byteLength(json);
     progress({ stage: 'check', done: 0, total: 1 });
-    fitPsnr = await measureFitPsnr(temporary, info, images, lights, capture, colorProfile);
+    fitPsnr = await measureFitPsnr(temporary, info, samples, sample, lights, colorProfile);
     progress({ stage: 'check', done: 1, total: 1 });
     await moveIntoPlace(temporary, output, options.force ?? false);
   } catch (e) {
@@ -234,7 +239,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     bpp: totalBytes / pixels,
     seconds,
     fitPsnr,
-    looPsnr: fit.kernel?.looPsnr,
+    looPsnr: fit?.kernel.looPsnr,
     warnings,
   };
 }
@@ -256,14 +261,10 @@ export function makeLut(depth: 8 | 16, profile: 'sRGB' | 'RGB'): Float32Array {
   return t;
 }
 
-interface Fit {
-  mode: ProjectionMode;
-  projection: Float32Array;
-  offset: Float32Array;
-  outputs: number;
-  basisBytes?: Uint8Array;
-  range?: number[];
-  kernel?: KernelChoice;
+interface PcaFit extends Fit {
+  basisBytes: Uint8Array;
+  range: number[];
+  kernel: KernelChoice;
 }
 
 /** Deterministic sample of pixel indices. */
@@ -280,48 +281,39 @@ export function samplePixels(pixels: number, count: number, seed = 7): Int32Arra
   return out;
 }
 
-/** Samples of the sampled pixels: N × (3·S) matrix, column 3s + c. */
-export function gatherSamples(images: ImageData[], lut: Float32Array, pixelsIdx: Int32Array): Float64Array {
-  const n = images.length;
-  const s = pixelsIdx.length;
-  const y = new Float64Array(n * 3 * s);
-  for (let i = 0; i < n; i++) {
-    const img = images[i];
-    for (let k = 0; k < s; k++) {
-      const o = pixelsIdx[k] * 3;
-      y[i * 3 * s + 3 * k] = lut[img[o]];
-      y[i * 3 * s + 3 * k + 1] = lut[img[o + 1]];
-      y[i * 3 * s + 3 * k + 2] = lut[img[o + 2]];
-    }
-  }
-  return y;
+function buildTermFit(basis: BasisName, planes: number, lights: Vec3[]): Fit {
+  const n = lights.length;
+  const terms = basis === 'hsh' ? planes / 3 : 6;
+  const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
+  const p = ridgeProjection(a, n, terms, RIDGE);
+  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes };
 }
 
-function buildFit(basis: BasisName, planes: number, resolution: number, lights: Vec3[], images: ImageData[], capture: Capture, lut: Float32Array): Fit {
+/** Every `step`-th column pixel of an N × 3S sample matrix. */
+function subsampleColumns(y: Float64Array, n: number, s: number, count: number): { y: Float64Array; s: number } {
+  const step = Math.max(1, Math.floor(s / count));
+  const k = Math.ceil(s / step);
+  const out = new Float64Array(n * 3 * k);
+  for (let i = 0; i < n; i++)
+    for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * j * step + c];
+  return { y: out, s: k };
+}
+
+function buildPcaFit(planes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaFit {
   const n = lights.length;
-  if (basis === 'ptm' || basis === 'hsh' || basis === 'lptm') {
-    const terms = basis === 'hsh' ? planes / 3 : 6;
-    const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
-    const p = ridgeProjection(a, n, terms, RIDGE);
-    return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms };
-  }
-  const pixels = capture.width * capture.height;
-  const kernelSample = samplePixels(pixels, SAMPLE_PIXELS_KERNEL, 11);
-  const ky = gatherSamples(images, lut, kernelSample);
-  const kernel = chooseKernel(lights, resolution, ky, 3 * kernelSample.length);
+  const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
+  const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);
   const w = gridResampling(lights, resolution, kernel); // D × N
   const d = resolution * resolution;
-  const pcaSample = samplePixels(pixels, SAMPLE_PIXELS_PCA, 13);
-  const y = gatherSamples(images, lut, pcaSample); // N × 3S
-  const pca = gridPrincipalComponents(w, d, n, y, pcaSample.length, planes);
-  const aligned = (process.env.RTI_NO_ALIGN ? pca : alignComponentsToJpeg(pca, 3 * d));
-  const quantized = quantizeBasis(aligned, 3 * d);
+  const pca = gridPrincipalComponents(w, d, n, y, s, planes);
+  const quantized = quantizeBasis(alignComponentsToJpeg(pca, 3 * d), 3 * d);
   const { projection, offset } = pcaProjection(quantized, w, d, n);
   return {
     mode: 'joint',
     projection: Float32Array.from(projection),
     offset: Float32Array.from(offset),
     outputs: planes,
+    planes,
     basisBytes: quantized.bytes,
     range: quantized.range.map(round),
     kernel,
@@ -331,9 +323,9 @@ function buildFit(basis: BasisName, planes: number, resolution: number, lights: 
 async function measureFitPsnr(
   folder: string,
   info: RtiInfo,
-  images: ImageData[],
+  samples: Float64Array,
+  sample: Int32Array,
   lights: Vec3[],
-  capture: Capture,
   profile: 'sRGB' | 'RGB',
 ): Promise<number> {
   const model = createModel(info);
@@ -342,27 +334,23 @@ async function measureFitPsnr(
     const { data } = await sharp(path.join(folder, `plane_${j}.jpg`)).raw().toBuffer({ resolveWithObject: true });
     planes.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
   }
-  const sample = samplePixels(capture.width * capture.height, SAMPLE_PIXELS_CHECK, 17);
+  const s = sample.length;
   const px = new Float32Array(3);
-  const maxValue = capture.depth === 16 ? 65535 : 255;
   let total = 0;
   lights.forEach((l, i) => {
-    let se = 0;
-    let count = 0;
     const weights = computeRenderWeights(model, l);
-    const img = images[i];
-    for (const p of sample) {
-      shadePixel(px, model, weights, planes, p * 3);
+    let se = 0;
+    for (let k = 0; k < s; k++) {
+      shadePixel(px, model, weights, planes, sample[k] * 3);
       for (let c = 0; c < 3; c++) {
-        const truth = Math.round((img[p * 3 + c] / maxValue) * 255);
+        const v = samples[i * 3 * s + 3 * k + c];
+        const truth = Math.round((profile === 'RGB' ? linearToSrgb(v) : v) * 255);
         const d = Math.round(px[c] * 255) - truth;
         se += d * d;
-        count++;
       }
     }
-    total += psnrFromMse(se / count);
+    total += psnrFromMse(se / (3 * s));
   });
-  void profile;
   return total / lights.length;
 }
 
