@@ -55,6 +55,8 @@ export async function rerunRow(row: ResultRow, options: { scratch: string; datas
   return { command: `npx rti ${args.map((a) => (a === output ? 'DIR' : a)).join(' ')}`, psnr: score.psnr, bytes: json.bytes, deltaPsnr, deltaBytes: json.bytes - row.bytes, ok: Math.abs(deltaPsnr) <= RERUN_TOLERANCE_DB };
 }
 
+const signed = (v: number): string => (Math.abs(v) < 5e-4 ? '0.000' : `${v > 0 ? '+' : ''}${v.toFixed(3)}`);
+
 async function main(): Promise<void> {
   const args = process.argv.slice(2);
   const csvIndex = args.indexOf('--csv');
@@ -66,7 +68,7 @@ async function main(): Promise<void> {
   console.log(`row ${n}: ${row.dataset} ${row.config} (${row.options}): ${row.psnr.toFixed(3)} dB, ${row.bytes} bytes`);
   const r = await rerunRow(row, { scratch: path.join(REPO, '.tmp/bench-runs') });
   console.log(`re-run: ${r.command}`);
-  console.log(`        ${r.psnr.toFixed(3)} dB (Δ ${r.deltaPsnr >= 0 ? '+' : ''}${r.deltaPsnr.toFixed(3)} dB), ${r.bytes} bytes (Δ ${r.deltaBytes})`);
+  console.log(`        ${r.psnr.toFixed(3)} dB (Δ ${signed(r.deltaPsnr)} dB), ${r.bytes} bytes (Δ ${r.deltaBytes})`);
   console.log(r.ok ? `ok: within ${RERUN_TOLERANCE_DB} dB` : `FAILED: PSNR differs by more than ${RERUN_TOLERANCE_DB} dB`);
   if (!r.ok) process.exitCode = 1;
 }
