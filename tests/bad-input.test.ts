@@ -1,0 +1,205 @@
+import { describe, expect, it, beforeAll } from 'vitest';
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import { spawnSync } from 'node:child_process';
+import { encodeStack } from '../encoder/encode.ts';
+import { RtiError } from '../core/errors.ts';
+import { makeCapture, makeTempDir } from './helpers.ts';
+
+const ROOT = path.resolve(import.meta.dirname, '..');
+
+/** A copy of a small capture whose .lp / images a test can break. */
+async function brokenCapture(edit: (dir: string, lpText: string) => Promise<string | void>): Promise<{ dir: string; lp: string; out: string }> {
+  const { dir, lp } = await makeCapture({ width: 16, height: 16, lights: 12 });
+  const text = await fs.readFile(lp, 'utf8');
+  const replaced = await edit(path.dirname(lp), text);
+  if (typeof replaced === 'string') await fs.writeFile(lp, replaced);
+  return { dir, lp, out: path.join(dir, 'out') };
+}
+
+async function expectFailure(lp: string, out: string, message: RegExp, extra: Partial<Parameters<typeof encodeStack>[0]> = {}): Promise<void> {
+  let error: unknown;
+  try {
+    await encodeStack({ input: lp, output: out, basis: 'hsh', planes: 27, ...extra });
+  } catch (e) {
+    error = e;
+  }
+  expect(error, 'the encoder should have failed').toBeInstanceOf(RtiError);
+  expect((error as Error).message).toMatch(message);
+  // nothing half-written: no dataset, no temporary folder
+  const left = await fs.readdir(path.dirname(out));
+  expect(left.filter((f) => f.includes('.tmp-'))).toEqual([]);
+  const outputWasThere = Boolean(extra.output);
+  expect(left.includes(path.basename(out))).toBe(outputWasThere);
+}
+
+const rows = (text: string): string[] => text.trim().split('\n');
+
+describe('bad input gives one clear error naming the file or line', () => {
+  it('missing image', async () => {
+    const c = await brokenCapture(async (dir) => {
+      await fs.rm(path.join(dir, 'image03.png'));
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:5: image .*image03\.png is missing .*--skip-missing/);
+  });
+
+  it('missing image with --skip-missing drops the row with a warning', async () => {
+    const c = await brokenCapture(async (dir) => {
+      await fs.rm(path.join(dir, 'image03.png'));
+    });
+    const r = await encodeStack({ input: c.lp, output: c.out, basis: 'ptm', skipMissing: true });
+    expect(r.lights).toBe(11);
+    expect(r.warnings.join()).toMatch(/dropped 1 rows whose image is missing: image03\.png \(line 5\)/);
+  });
+
+  it('unreadable image', async () => {
+    const c = await brokenCapture(async (dir) => {
+      await fs.writeFile(path.join(dir, 'image02.png'), 'not an image');
+    });
+    await expectFailure(c.lp, c.out, /image02\.png: cannot read the image .*listed on line 4/);
+  });
+
+  it('images of different sizes', async () => {
+    const c = await brokenCapture(async (dir) => {
+      const sharp = (await import('sharp')).default;
+      await sharp({ create: { width: 20, height: 16, channels: 3, background: '#808080' } }).png().toFile(path.join(dir, 'image05.png'));
+    });
+    await expectFailure(c.lp, c.out, /image05\.png: the image is 20×16 but image00\.png is 16×16/);
+  });
+
+  it('a count that disagrees with the rows is a warning; the rows are used', async () => {
+    const c = await brokenCapture(async (_dir, text) => text.replace(/^12/, '15'));
+    const r = await encodeStack({ input: c.lp, output: c.out, basis: 'ptm' });
+    expect(r.lights).toBe(12);
+    expect(r.warnings.join()).toMatch(/says 15 images but 12 rows follow/);
+  });
+
+  it('malformed number', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[3] = r[3].replace(/ [-0-9.]+$/, ' 0.9x');
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:4: expected a number for z but found "0\.9x"/);
+  });
+
+  it('zero vector', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[2] = 'image01.png 0 0 0';
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:3: light vector of image01\.png has zero length/);
+  });
+
+  it('NaN vector', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[2] = 'image01.png NaN 0 1';
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:3: expected a number for x but found "NaN"/);
+  });
+
+  it('light below the horizon', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[6] = 'image05.png 0.6 0 -0.8';
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:7: light of image05\.png is below the horizon/);
+  });
+
+  it('duplicate lights', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[5] = `image04.png ${r[2].split(' ').slice(1).join(' ')}`;
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:6: light of image04\.png duplicates line 3/);
+  });
+
+  it('fewer lights than the model has terms', async () => {
+    const c = await brokenCapture(async (_dir, text) => rows(text).slice(0, 9).join('\n'));
+    await expectFailure(c.lp, c.out, /8 lights is too few for --basis hsh with 27 planes \(needs at least 9\)/);
+  });
+
+  it('a file name that points outside the folder', async () => {
+    const c = await brokenCapture(async (_dir, text) => {
+      const r = rows(text);
+      r[1] = r[1].replace('image00.png', '../image00.png');
+      return r.join('\n');
+    });
+    await expectFailure(c.lp, c.out, /dirs\.lp:2: image "\.\.\/image00\.png" points outside the folder/);
+  });
+
+  it('an output path that is a file', async () => {
+    const c = await brokenCapture(async () => {});
+    await fs.writeFile(c.out, 'x');
+    await expectFailure(c.lp, c.out, /the output path is a file/, { output: c.out });
+  });
+
+  it('an existing dataset is not replaced without force, and is replaced with it', async () => {
+    const c = await brokenCapture(async () => {});
+    await encodeStack({ input: c.lp, output: c.out, basis: 'ptm' });
+    await expect(encodeStack({ input: c.lp, output: c.out, basis: 'ptm' })).rejects.toThrow(/already exists there; pass --force/);
+    const r = await encodeStack({ input: c.lp, output: c.out, basis: 'hsh', planes: 12, force: true });
+    expect(r.info.type).toBe('hsh');
+    expect((await fs.readdir(c.dir)).filter((f) => f.includes('.tmp-') || f.includes('.old-'))).toEqual([]);
+  });
+
+  it('a folder without an .lp file', async () => {
+    const dir = await makeTempDir();
+    await expect(encodeStack({ input: dir, output: path.join(dir, 'out') })).rejects.toThrow(/the folder holds no \.lp light file/);
+  });
+
+  it('bad options name the option and the value', async () => {
+    const c = await brokenCapture(async () => {});
+    await expect(encodeStack({ input: c.lp, output: c.out, basis: 'hsh', planes: 10 })).rejects.toThrow(
+      'Expected 12 or 27 or 48 (for --basis hsh) for planes but received 10 of type number',
+    );
+    await expect(encodeStack({ input: c.lp, output: c.out, quality: 0 })).rejects.toThrow('Expected integer from 1 to 100 for quality but received 0 of type number');
+    await expect(encodeStack({ input: c.lp, output: c.out, basis: 'rbf' as never })).rejects.toThrow(/Expected one of ptm, lptm, hsh, pca for basis but received "rbf"/);
+  });
+});
+
+describe('the CLI', () => {
+  const rti = (args: string[]): { status: number | null; stdout: string; stderr: string } => {
+    const r = spawnSync(process.execPath, [path.join(ROOT, 'bin/rti.mjs'), ...args], { encoding: 'utf8', cwd: ROOT });
+    return { status: r.status, stdout: r.stdout, stderr: r.stderr };
+  };
+
+  it('prints one error line and exits 1 for a user mistake, without a stack trace', async () => {
+    const c = await brokenCapture(async (dir) => {
+      await fs.rm(path.join(dir, 'image03.png'));
+    });
+    const r = rti(['encode', c.lp, '-o', c.out]);
+    expect(r.status).toBe(1);
+    expect(r.stderr).toMatch(/^error: .*image03\.png is missing/);
+    expect(r.stderr).not.toMatch(/\n\s+at /);
+    expect(r.stderr.trim().split('\n')).toHaveLength(1);
+  });
+
+  it('rejects unknown options and non-numeric values', () => {
+    expect(rti(['encode', 'x.lp', '--bogus']).stderr).toMatch(/^error: Unknown option '--bogus'/);
+    expect(rti(['encode', 'x.lp', '--planes', 'nine']).stderr).toMatch(/^error: Expected an integer for --planes but received "nine"/);
+  });
+
+  it('--json prints one object with the documented fields', async () => {
+    const c = await brokenCapture(async () => {});
+    const r = rti(['encode', path.dirname(c.lp), '-o', c.out, '--basis', 'ptm', '--quality', '70', '--json']);
+    expect(r.status).toBe(0);
+    const json = JSON.parse(r.stdout);
+    for (const key of ['basis', 'planes', 'quality', 'bytes', 'bpp', 'seconds']) expect(json).toHaveProperty(key);
+    expect(json.basis).toBe('ptm');
+    expect(json.planes).toBe(18);
+    expect(json.quality).toBe(70);
+    expect(json.bpp).toBeGreaterThan(0);
+  });
+
+  it('--help lists the options', () => {
+    const r = rti(['--help']);
+    expect(r.status).toBe(0);
+    for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish']) expect(r.stdout).toContain(flag);
+  });
+});

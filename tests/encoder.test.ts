@@ -1,0 +1,109 @@
+import { describe, expect, it, beforeAll } from 'vitest';
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import sharp from 'sharp';
+import { encodeStack } from '../encoder/encode.ts';
+import { loadDataset } from '../encoder/evaluate.ts';
+import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts';
+import { renderImage, toBytes } from '../core/render.ts';
+import { psnr } from '../core/metrics.ts';
+import { parseInfo } from '../core/format.ts';
+import { randomLights } from '../encoder/sample-command.ts';
+import { makeCapture } from './helpers.ts';
+import { decodeImage, readCapture } from '../encoder/read-stack.ts';
+
+const SCENE = { width: 48, height: 48, seed: 1 };
+
+describe('round trip on a synthetic stack', () => {
+  let lp: string;
+  let dir: string;
+  beforeAll(async () => {
+    ({ lp, dir } = await makeCapture({ ...SCENE, lights: 40 }));
+  });
+  const scene = createSyntheticScene(SCENE);
+  const fresh = randomLights(6, 5);
+  const truth = fresh.map((l) => renderSyntheticImage(scene, l));
+  // Thresholds: measured PSNR minus a margin (see README "Defaults"); a broken fit, basis
+  // order or quantization drops far below them.
+  const cases: [string, Parameters<typeof encodeStack>[0]['basis'], number | undefined, number][] = [
+    ['ptm', 'ptm', 18, 22],
+    ['lptm', 'lptm', 9, 20],
+    ['hsh 4 terms', 'hsh', 12, 21],
+    ['hsh 9 terms', 'hsh', 27, 24],
+    ['hsh 16 terms', 'hsh', 48, 24],
+    ['pca 9 planes', 'pca', 9, 22],
+    ['pca 18 planes', 'pca', 18, 25],
+  ];
+  for (const [name, basis, planes, minPsnr] of cases) {
+    it(`${name}: writes a valid dataset that relights fresh lights within ${minPsnr} dB`, async () => {
+      const out = path.join(dir, `out-${name.replace(/ /g, '-')}`);
+      const r = await encodeStack({ input: lp, output: out, basis, planes, quality: 90 });
+      const info = parseInfo(await fs.readFile(path.join(out, 'info.json'), 'utf8'));
+      expect(info.nplanes).toBe(planes);
+      const files = (await fs.readdir(out)).filter((f) => f.startsWith('plane_'));
+      expect(files).toHaveLength(Math.ceil(planes! / 3));
+      expect(r.bytes).toBeGreaterThan(0);
+      expect(Number.isFinite(r.fitPsnr)).toBe(true);
+      const ds = await loadDataset(out);
+      const scores = fresh.map((l, i) => psnr(toBytes(renderImage(ds.model, ds.planes, l)), truth[i]));
+      const mean = scores.reduce((a, b) => a + b, 0) / scores.length;
+      expect(mean).toBeGreaterThan(minPsnr);
+      // the JPEGs are 4:4:4 (no chroma subsampling)
+      const meta = await sharp(path.join(out, 'plane_0.jpg')).metadata();
+      expect(meta.chromaSubsampling).toBe('4:4:4');
+    });
+  }
+
+  it('pca beats ptm with as many planes on held-out light (it models highlights)', async () => {
+    const a = await encodeStack({ input: lp, output: path.join(dir, 'cmp-pca'), basis: 'pca', planes: 18, quality: 95 });
+    const b = await encodeStack({ input: lp, output: path.join(dir, 'cmp-ptm'), basis: 'ptm', quality: 95 });
+    const score = async (out: string): Promise<number> => {
+      const ds = await loadDataset(out);
+      return fresh.reduce((s, l, i) => s + psnr(toBytes(renderImage(ds.model, ds.planes, l)), truth[i]), 0) / fresh.length;
+    };
+    expect(await score(a.output)).toBeGreaterThan((await score(b.output)) + 1);
+  });
+
+  it('writes colorprofile RGB when fitting linear values', async () => {
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'linear'), basis: 'hsh', planes: 27, colorProfile: 'RGB' });
+    expect(r.info.colorprofile).toBe('RGB');
+    const ds = await loadDataset(r.output);
+    const scores = fresh.map((l, i) => psnr(toBytes(renderImage(ds.model, ds.planes, l)), truth[i]));
+    expect(scores.reduce((a, b) => a + b, 0) / scores.length).toBeGreaterThan(20);
+  });
+
+  it('reads 16-bit PNG stacks exactly', async () => {
+    const src = path.join(dir, 'capture');
+    const dst = path.join(dir, 'capture16');
+    await fs.mkdir(dst);
+    const text = await fs.readFile(path.join(src, 'dirs.lp'), 'utf8');
+    for (const line of text.trim().split('\n').slice(1)) {
+      const file = line.split(' ')[0];
+      const { data, info } = await sharp(path.join(src, file)).raw().toBuffer({ resolveWithObject: true });
+      const wide = new Uint16Array(data.length);
+      for (let i = 0; i < data.length; i++) wide[i] = data[i] * 257;
+      await sharp(wide, { raw: { width: info.width, height: info.height, channels: 3 } })
+        .toColourspace('rgb16')
+        .png()
+        .toFile(path.join(dst, file));
+    }
+    await fs.writeFile(path.join(dst, 'dirs.lp'), text);
+    const a = await encodeStack({ input: src, output: path.join(dir, 'from8'), basis: 'hsh', planes: 27, quality: 95 });
+    const b = await encodeStack({ input: dst, output: path.join(dir, 'from16'), basis: 'hsh', planes: 27, quality: 95 });
+    expect(b.info.width).toBe(a.info.width);
+    expect(Math.abs(a.fitPsnr - b.fitPsnr)).toBeLessThan(0.05);
+  });
+
+  it('decodes 16-bit samples without rounding them to 8 bits', async () => {
+    const capture16 = path.join(dir, 'ramp16');
+    await fs.mkdir(capture16);
+    const ramp = new Uint16Array(64 * 4 * 3);
+    for (let i = 0; i < ramp.length; i++) ramp[i] = (i * 97) % 65536;
+    await sharp(ramp, { raw: { width: 64, height: 4, channels: 3 } }).toColourspace('rgb16').png().toFile(path.join(capture16, 'a.png'));
+    await fs.writeFile(path.join(capture16, 'dirs.lp'), '1\na.png 0 0 1\n');
+    const capture = await readCapture(capture16);
+    expect(capture.depth).toBe(16);
+    const decoded = await decodeImage(capture.images[0], capture);
+    expect(Array.from(decoded)).toEqual(Array.from(ramp));
+  });
+});
