@@ -7,29 +7,16 @@ import path from 'node:path';
 import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
-import { flattenLights, type Vec3 } from '../core/lights.ts';
-import { SRGB_TO_LINEAR_8BIT, linearToSrgb, srgbToLinear } from '../core/color.ts';
-import {
-  chooseKernel,
-  designMatrix,
-  gridResampling,
-  pcaProjection,
-  gridPrincipalComponents,
-  alignComponentsToJpeg,
-  quantizeBasis,
-  ridgeProjection,
-  type KernelChoice,
-} from '../core/fit.ts';
-import { quantileRange, quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
-import { createModel } from '../core/model.ts';
-import { computeRenderWeights } from '../core/model.ts';
+import type { Vec3 } from '../core/lights.ts';
+import { linearToSrgb } from '../core/color.ts';
+import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
-import { computePlanes, type Fit } from './pipeline.ts';
+import { computePlanes } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
-import { createRandom } from '../core/synthetic.ts';
+import { buildPcaFit, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'fit' | 'project' | 'write' | 'check';
@@ -87,9 +74,7 @@ export interface EncodeResult {
   warnings: string[];
 }
 
-const SAMPLE_PIXELS_KERNEL = 3000;
 const SAMPLE_PIXELS = 60000;
-const RIDGE = 1e-6;
 
 /**
  * Encode a capture.
@@ -149,42 +134,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   );
   const fit = pcaFit;
 
-  const info: RtiInfo = {
-    width: capture.width,
-    height: capture.height,
-    format: 'jpg',
-    type: basis === 'pca' ? 'bilinear' : basis === 'lptm' ? 'ptm' : basis,
-    colorspace: basis === 'pca' ? 'mrgb' : basis === 'lptm' ? 'lrgb' : 'rgb',
-    nplanes: planes,
-    quality,
-    colorprofile: colorProfile,
-    lights: flattenLights(lights).map((v) => Number(v.toFixed(6))),
-    materials: [{ scale: [], bias: [] }],
-  };
-  if (basis === 'pca') {
-    info.resolution = resolution;
-    info.basis = Array.from(fit!.basisBytes);
-    info.materials[0].range = fit!.range;
-  }
-  // quantize planes: one shared step for all coefficient planes (equal error per plane,
-  // so low-variance planes become low-contrast images that JPEG stores almost for free)
-  const bytes = planeData.map(() => new Uint8Array(pixels));
-  const ranges = planeData.map((plane, p) => (basis === 'lptm' && p < 3 ? { min: 0, max: 1 } : quantileRange(plane)));
-  const shared = options.sharedScale ?? true;
-  const fixed = (p: number): boolean => basis === 'lptm' && p < 3; // albedo: scale 1, bias 0 (FORMAT.md)
-  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
-  planeData.forEach((plane, p) => {
-    let range = ranges[p];
-    if (shared && !fixed(p)) {
-      const mid = (range.min + range.max) / 2;
-      range = { min: mid - step / 2, max: mid + step / 2 };
-    }
-    const { scale, bias } = rangeToScaleBias(range);
-    info.materials[0].scale.push(scale);
-    info.materials[0].bias.push(bias);
-    const out = bytes[p];
-    for (let i = 0; i < pixels; i++) out[i] = quantizeValue(plane[i], scale, bias);
-  });
+  const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
+  const { bytes } = quantizePlanes(planeData, info, options.sharedScale ?? true);
   info.rti = {
     encoder: 'rti-web 0.1',
     ...(fit ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
@@ -197,20 +148,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let totalBytes = 0;
   let fitPsnr = 0;
   try {
-    const files = Math.ceil(planes / 3);
-    for (let j = 0; j < files; j++) {
-      const rgb = new Uint8Array(pixels * 3);
-      for (let c = 0; c < 3; c++) {
-        const src = bytes[3 * j + c];
-        if (!src) continue;
-        for (let i = 0; i < pixels; i++) rgb[3 * i + c] = src[i];
-      }
-      const jpeg = await sharp(rgb, { raw: { width: capture.width, height: capture.height, channels: 3 } })
-        .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg: options.mozjpeg ?? false })
-        .toBuffer();
-      await fs.writeFile(path.join(temporary, `plane_${j}.jpg`), jpeg);
-      totalBytes += jpeg.length;
-      progress({ stage: 'write', done: j + 1, total: files });
+    const jpegs = await encodePlaneFiles(bytes, capture.width, capture.height, quality, options.mozjpeg ?? false);
+    for (let j = 0; j < jpegs.length; j++) {
+      await fs.writeFile(path.join(temporary, `plane_${j}.jpg`), jpegs[j]);
+      totalBytes += jpegs[j].length;
+      progress({ stage: 'write', done: j + 1, total: jpegs.length });
     }
     const json = stringifyInfo(info);
     await fs.writeFile(path.join(temporary, 'info.json'), json);
@@ -241,82 +183,6 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     fitPsnr,
     looPsnr: fit?.kernel.looPsnr,
     warnings,
-  };
-}
-
-function round(v: number): number {
-  return Number(v.toPrecision(4));
-}
-
-/** Sample value → fitting units. */
-export function makeLut(depth: 8 | 16, profile: 'sRGB' | 'RGB'): Float32Array {
-  if (depth === 8) {
-    if (profile === 'RGB') return SRGB_TO_LINEAR_8BIT.slice();
-    const t = new Float32Array(256);
-    for (let i = 0; i < 256; i++) t[i] = i / 255;
-    return t;
-  }
-  const t = new Float32Array(65536);
-  for (let i = 0; i < 65536; i++) t[i] = profile === 'RGB' ? srgbToLinear(i / 65535) : i / 65535;
-  return t;
-}
-
-interface PcaFit extends Fit {
-  basisBytes: Uint8Array;
-  range: number[];
-  kernel: KernelChoice;
-}
-
-/** Deterministic sample of pixel indices. */
-export function samplePixels(pixels: number, count: number, seed = 7): Int32Array {
-  const n = Math.min(pixels, count);
-  const out = new Int32Array(n);
-  if (n === pixels) {
-    for (let i = 0; i < n; i++) out[i] = i;
-    return out;
-  }
-  const random = createRandom(seed);
-  const step = pixels / n;
-  for (let i = 0; i < n; i++) out[i] = Math.min(pixels - 1, Math.floor((i + random()) * step));
-  return out;
-}
-
-function buildTermFit(basis: BasisName, planes: number, lights: Vec3[]): Fit {
-  const n = lights.length;
-  const terms = basis === 'hsh' ? planes / 3 : 6;
-  const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
-  const p = ridgeProjection(a, n, terms, RIDGE);
-  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes };
-}
-
-/** Every `step`-th column pixel of an N × 3S sample matrix. */
-function subsampleColumns(y: Float64Array, n: number, s: number, count: number): { y: Float64Array; s: number } {
-  const step = Math.max(1, Math.floor(s / count));
-  const k = Math.ceil(s / step);
-  const out = new Float64Array(n * 3 * k);
-  for (let i = 0; i < n; i++)
-    for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * j * step + c];
-  return { y: out, s: k };
-}
-
-function buildPcaFit(planes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaFit {
-  const n = lights.length;
-  const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
-  const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);
-  const w = gridResampling(lights, resolution, kernel); // D × N
-  const d = resolution * resolution;
-  const pca = gridPrincipalComponents(w, d, n, y, s, planes);
-  const quantized = quantizeBasis(alignComponentsToJpeg(pca, 3 * d), 3 * d);
-  const { projection, offset } = pcaProjection(quantized, w, d, n);
-  return {
-    mode: 'joint',
-    projection: Float32Array.from(projection),
-    offset: Float32Array.from(offset),
-    outputs: planes,
-    planes,
-    basisBytes: quantized.bytes,
-    range: quantized.range.map(round),
-    kernel,
   };
 }
 
