@@ -16,6 +16,8 @@ export interface Fit {
   outputs: number;
   /** Number of planes the fit writes. */
   planes: number;
+  /** Sample value → fitting units for the projection, when it differs from the sampling LUT (e.g. linear fitting chosen after sampling). */
+  lut?: Float32Array;
 }
 
 export interface PipelineOptions {
@@ -66,7 +68,7 @@ export async function computePlanes(options: PipelineOptions, buildFit: (samples
   const pixels = capture.width * capture.height;
   const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
   await runProjection(
-    { mode: fit.mode, images, lut, width: capture.width, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes },
+    { mode: fit.mode, images, lut: fit.lut ?? lut, width: capture.width, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes },
     capture.height,
     options.threads,
     (rows) => options.onProject?.(rows, capture.height),
