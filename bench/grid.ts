@@ -48,7 +48,7 @@ export function defaultConfig(): BenchConfig {
     planes: DEFAULTS.basis === 'pca' ? DEFAULTS.pcaPlanes : DEFAULTS.basis === 'ptm' ? 18 : DEFAULTS.basis === 'lptm' ? 9 : 27,
     quality: DEFAULTS.quality,
     resolution: DEFAULTS.basis === 'pca' ? DEFAULTS.resolution : undefined,
-    profile: DEFAULTS.colorProfile,
+    profile: DEFAULTS.colorProfile === 'RGB' ? 'RGB' : 'sRGB', // TODO(bench): 'auto' rows
   };
 }
 

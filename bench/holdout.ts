@@ -41,7 +41,7 @@ for (const config of configs) {
       planes: planes ? Number(planes) : undefined,
       quality: quality ? Number(quality) : undefined,
       resolution: resolution ? Number(resolution) : undefined,
-      colorProfile: (profile || 'sRGB') as 'sRGB' | 'RGB',
+      colorProfile: (profile || 'auto') as 'sRGB' | 'RGB' | 'auto',
       sharedScale: !args.includes('--per-plane'),
       mozjpeg: args.includes('--mozjpeg'),
     });

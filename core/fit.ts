@@ -126,6 +126,30 @@ export function leaveOneOutPerLight(h: Float64Array, y: Float64Array, n: number,
 }
 
 /**
+ * The same per-light leave-one-out errors from G = Y·Yᵀ (N × N, computed once for many
+ * candidate smoothers): Σ_j e_ij² = (G_ii − 2·H_i·G_i + H_i·G·H_iᵀ) / (1 − H_ii)², divided by S.
+ */
+export function leaveOneOutFromGram(h: Float64Array, g: Float64Array, n: number, s: number): Float64Array {
+  const hg = new Float64Array(n * n);
+  multiply(hg, h, g, n, n, n);
+  const out = new Float64Array(n);
+  for (let i = 0; i < n; i++) {
+    let quad = 0;
+    for (let k = 0; k < n; k++) quad += hg[i * n + k] * h[i * n + k];
+    const denom = Math.max(0.05, 1 - h[i * n + i]);
+    out[i] = Math.max(0, g[i * n + i] - 2 * hg[i * n + i] + quad) / (denom * denom * s);
+  }
+  return out;
+}
+
+/** Mean over lights of per-light PSNR (dB, 8-bit display scale) from per-light MSEs in 0…1 units. */
+export function meanPsnrOfErrors(per: Float64Array): number {
+  let total = 0;
+  for (let i = 0; i < per.length; i++) total += per[i] > 1e-12 ? -10 * Math.log10(per[i]) : 100;
+  return total / per.length;
+}
+
+/**
  * Leave-one-out PSNR (dB, 8-bit display scale) averaged over lights, as the held-out
  * protocol averages PSNR per light, so one hard grazing light does not decide alone.
  */
@@ -178,13 +202,20 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Flo
   const trends = [1, 4, 9].filter((t) => t <= Math.max(trendTerms, 9) && t < n / 2);
   const tried: KernelChoice['tried'] = [];
   let best: KernelChoice | null = null;
+  const g = new Float64Array(n * n); // Y·Yᵀ, shared by every candidate's LOO error
+  for (let i = 0; i < n; i++)
+    for (let j = i; j < n; j++) {
+      let v = 0;
+      for (let k = 0; k < s; k++) v += y[i * s + k] * y[j * s + k];
+      g[i * n + j] = g[j * n + i] = v;
+    }
   for (const trend of trends)
   for (const sigma of sigmas) {
     for (const lambda of lambdas) {
       const p = { sigma, lambda, trendTerms: trend };
       const w = gridResampling(lights, resolution, p);
       const h = gridHatMatrix(lights, resolution, w);
-      const looPsnr = leaveOneOutPsnr(h, y, n, s);
+      const looPsnr = meanPsnrOfErrors(leaveOneOutFromGram(h, g, n, s));
       tried.push({ sigma, lambda, trendTerms: trend, looPsnr });
       if (!best || looPsnr > best.looPsnr) best = { ...p, looPsnr, tried };
     }
@@ -219,13 +250,9 @@ export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y
   const covY = gram(rows, s, m3);
   for (let i = 0; i < m3 * m3; i++) covY[i] /= s;
   const m = 3 * d;
-  // Wk (m × 3N): (W ⊗ I₃)
+  // Wk (m × 3N) = W ⊗ I₃ maps a pixel's samples to its grid vector.
   const wk = new Float64Array(m * m3);
   for (let g = 0; g < d; g++) for (let i = 0; i < n; i++) for (let c = 0; c < 3; c++) wk[(3 * g + c) * m3 + 3 * i + c] = w[g * n + i];
-  const tmp = new Float64Array(m * m3);
-  multiply(tmp, wk, covY, m, m3, m3);
-  const cov = new Float64Array(m * m);
-  multiply(cov, tmp, transpose(wk, m, m3), m, m3, m);
   const trueMean = new Float64Array(m);
   multiply(trueMean, wk, meanY, m, m3, 1);
   // The format stores the mean as bytes in 0…255, so extrapolated grid nodes whose mean
@@ -233,17 +260,53 @@ export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y
   // (3–4 dB of held-out PSNR on real captures). Centre the PCA on the storable mean
   // instead: the second moment about it, Cov + δδᵀ, lets the components absorb δ.
   const mean = new Float64Array(m);
-  for (let j = 0; j < m; j++) mean[j] = Math.min(255, Math.max(0, Math.round(trueMean[j] * 255))) / 255;
-  for (let a = 0; a < m; a++) {
-    const da = trueMean[a] - mean[a];
-    if (da === 0) continue;
-    for (let b = 0; b < m; b++) cov[a * m + b] += da * (trueMean[b] - mean[b]);
+  const delta = new Float64Array(m);
+  for (let j = 0; j < m; j++) {
+    mean[j] = Math.min(255, Math.max(0, Math.round(trueMean[j] * 255))) / 255;
+    delta[j] = trueMean[j] - mean[j];
   }
-  const eig = symmetricEigen(cov, m);
-  const kk = Math.min(k, m);
+  // Cov' = A·C·Aᵀ with A = [Wk | δ] (m × a) and C = diag(Cov(y), 1) (a × a), a = 3N + 1.
+  // Its nonzero eigenpairs come from the small a × a matrix C^½·AᵀA·C^½: if v is an
+  // eigenvector there with eigenvalue λ, e = A·C^½·v / √λ is a unit eigenvector of Cov'.
+  // So the decomposition costs O(a³) instead of O(m³) (m = 768 at grid 16).
+  const a = m3 + 1;
+  const big = new Float64Array(m * a);
+  for (let r = 0; r < m; r++) {
+    big.set(wk.subarray(r * m3, (r + 1) * m3), r * a);
+    big[r * a + m3] = delta[r];
+  }
+  const c = new Float64Array(a * a);
+  for (let i = 0; i < m3; i++) for (let j = 0; j < m3; j++) c[i * a + j] = covY[i * m3 + j];
+  c[a * a - 1] = 1;
+  const ce = symmetricEigen(c, a);
+  const root = new Float64Array(a * a); // C^½ = V·diag(√λ)·Vᵀ
+  for (let q = 0; q < a; q++) {
+    const sq = Math.sqrt(Math.max(0, ce.values[q]));
+    if (sq === 0) continue;
+    for (let i = 0; i < a; i++) {
+      const vi = ce.vectors[q * a + i] * sq;
+      for (let j = 0; j < a; j++) root[i * a + j] += vi * ce.vectors[q * a + j];
+    }
+  }
+  const aRoot = new Float64Array(m * a);
+  multiply(aRoot, big, root, m, a, a); // A·C^½
+  const small = gram(aRoot, m, a); // C^½·AᵀA·C^½
+  const eig = symmetricEigen(small, a);
+  const kk = Math.min(k, a, m);
+  const components = new Float64Array(kk * m);
+  for (let q = 0; q < kk; q++) {
+    const lambda = eig.values[q];
+    if (!(lambda > 1e-18)) continue; // a null direction: leave the component zero
+    const inv = 1 / Math.sqrt(lambda);
+    for (let r = 0; r < m; r++) {
+      let v = 0;
+      for (let j = 0; j < a; j++) v += aRoot[r * a + j] * eig.vectors[q * a + j];
+      components[q * m + r] = v * inv;
+    }
+  }
   let total = 0;
-  for (let i = 0; i < m; i++) total += Math.max(0, eig.values[i]);
-  return { mean, components: eig.vectors.slice(0, kk * m), variance: eig.values.slice(0, kk), totalVariance: total };
+  for (let i = 0; i < a; i++) total += Math.max(0, eig.values[i]);
+  return { mean, components, variance: eig.values.slice(0, kk), totalVariance: total };
 }
 
 /** JFIF RGB → YCbCr (without offsets), rows Y, Cb, Cr. */

@@ -23,7 +23,9 @@ Encode options:
                         hsh 12 | 27 | 48, pca any 1–60 (default pca ${DEFAULTS.pcaPlanes})
   --quality Q           JPEG quality 1–100 (default ${DEFAULTS.quality})
   --resolution R        pca: side of the octahedral light grid 2–32 (default ${DEFAULTS.resolution})
-  --linear              fit linearized values (colorprofile "RGB") instead of display values
+  --profile P           fit display values (srgb), linearized values (linear, colorprofile "RGB"),
+                        or auto: the one a held-out estimate on image tiles prefers (default auto)
+  --linear, --srgb      shorthands for --profile linear / --profile srgb
   --skip-missing        drop .lp rows whose image is missing instead of failing
   --publish             also write the viewer and index.html into the dataset
   --force               replace an existing dataset
@@ -68,13 +70,23 @@ function formatBytes(n: number): string {
 function summary(r: EncodeResult): string {
   const lines = [
     `dataset    ${r.output}`,
-    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values`,
+    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
     `input      ${r.lights} lights, ${r.width}×${r.height}`,
     `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel`,
-    `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.looPsnr ? `; ${r.looPsnr.toFixed(2)} dB estimated for unseen lights (leave-one-out)` : ''}`,
+    `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.estimatedPsnr !== undefined ? `; ${r.estimatedPsnr.toFixed(2)} dB estimated for unseen lights (cross-validation on tiles)` : ''}`,
     `time       ${r.seconds.toFixed(2)} s`,
   ];
   return lines.join('\n');
+}
+
+function profileFrom(values: { linear?: boolean; srgb?: boolean; profile?: string }): 'sRGB' | 'RGB' | 'auto' {
+  const chosen = [values.linear && 'linear', values.srgb && 'srgb', values.profile].filter(Boolean) as string[];
+  if (new Set(chosen).size > 1) fail(`Expected one colour profile but received ${chosen.join(' and ')}`);
+  const p = chosen[0] ?? 'auto';
+  if (p === 'linear') return 'RGB';
+  if (p === 'srgb') return 'sRGB';
+  if (p === 'auto') return 'auto';
+  return fail(`Expected srgb, linear or auto for --profile but received "${p}"`);
 }
 
 async function encodeCommand(argv: string[]): Promise<void> {
@@ -88,6 +100,8 @@ async function encodeCommand(argv: string[]): Promise<void> {
       quality: { type: 'string' },
       resolution: { type: 'string' },
       linear: { type: 'boolean' },
+      srgb: { type: 'boolean' },
+      profile: { type: 'string' },
       'skip-missing': { type: 'boolean' },
       publish: { type: 'boolean' },
       force: { type: 'boolean' },
@@ -109,7 +123,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
     planes: toInteger('planes', values.planes),
     quality: toInteger('quality', values.quality),
     resolution: toInteger('resolution', values.resolution),
-    colorProfile: values.linear ? 'RGB' : 'sRGB',
+    colorProfile: profileFrom(values),
     force: values.force,
     skipMissing: values['skip-missing'],
     threads: toInteger('threads', values.threads),

@@ -8,7 +8,8 @@ import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { linearToSrgb } from '../core/color.ts';
+import { srgbToLinear } from '../core/color.ts';
+import { estimateCandidate, estimateInput, tileLayout } from './estimate.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
@@ -19,7 +20,7 @@ import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type Ba
 import { buildPcaFit, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
 
 export interface Progress {
-  stage: 'read' | 'decode' | 'fit' | 'project' | 'write' | 'check';
+  stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
   done: number;
   total: number;
 }
@@ -36,8 +37,11 @@ export interface EncodeOptions {
   quality?: number;
   /** Octahedral grid side for pca (2–32). */
   resolution?: number;
-  /** Fit on display values ("sRGB", default) or linearized values ("RGB"). */
-  colorProfile?: 'sRGB' | 'RGB';
+  /**
+   * Fit on display values ("sRGB"), linearized values ("RGB"), or "auto" (default): the
+   * one the held-out estimate on image tiles prefers (linear must win by 0.3 dB).
+   */
+  colorProfile?: 'sRGB' | 'RGB' | 'auto';
   force?: boolean;
   skipMissing?: boolean;
   /** 0-based rows of the .lp to leave out (held-out lights for evaluation). */
@@ -69,12 +73,20 @@ export interface EncodeResult {
   seconds: number;
   /** PSNR (dB) of the written dataset at the training lights, on a pixel sample. */
   fitPsnr: number;
-  /** pca: leave-one-out RMSE estimate of the resampling (display units). */
+  /** pca: leave-one-out PSNR of the resampling alone (dB). */
   looPsnr?: number;
+  /** Held-out PSNR (dB) estimated by cross-validation over lights on tiles, full pipeline. */
+  estimatedPsnr?: number;
+  /** The estimates behind an automatic choice. */
+  estimates?: { colorProfile: 'sRGB' | 'RGB'; psnr: number; bpp: number }[];
   warnings: string[];
 }
 
 const SAMPLE_PIXELS = 60000;
+/** Random pixels (besides the tiles) the estimator fits its PCA on. */
+const ESTIMATE_RANDOM_PIXELS = 10000;
+/** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
+const LINEAR_MARGIN_DB = 0.3;
 
 /**
  * Encode a capture.
@@ -89,8 +101,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const planes = checkPlanes(basis, options.planes ?? defaultPlanes(basis));
   const quality = checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
   const resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
-  const colorProfile = options.colorProfile ?? DEFAULTS.colorProfile;
-  if (colorProfile !== 'sRGB' && colorProfile !== 'RGB') throw new RtiError(`Expected "sRGB" or "RGB" for colorProfile but received "${colorProfile}"`);
+  const profileOption = options.colorProfile ?? DEFAULTS.colorProfile;
+  if (profileOption !== 'sRGB' && profileOption !== 'RGB' && profileOption !== 'auto')
+    throw new RtiError(`Expected "sRGB", "RGB" or "auto" for colorProfile but received "${profileOption}"`);
   const threads = options.threads ?? defaultThreads();
   const progress = options.onProgress ?? (() => {});
   const warnings: string[] = [];
@@ -112,22 +125,43 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     throw new RtiError(`${capture.lpPath}: ${lights.length} lights is too few for --basis ${basis} with ${planes} planes (needs at least ${minLights}); use fewer planes or a lower-order basis`);
   progress({ stage: 'read', done: 1, total: 1 });
 
-  const lut = makeLut(capture.depth, colorProfile);
+  const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
-  const sample = samplePixels(pixels, SAMPLE_PIXELS, 13);
+  const layout = tileLayout(capture.width, capture.height);
+  const random = samplePixels(pixels, SAMPLE_PIXELS, 13);
+  const sample = new Int32Array(layout.pixels.length + random.length);
+  sample.set(layout.pixels);
+  sample.set(random, layout.pixels.length);
   let pcaFit: PcaFit | undefined;
+  let colorProfile: 'sRGB' | 'RGB' = profileOption === 'RGB' ? 'RGB' : 'sRGB';
+  let estimates: EncodeResult['estimates'];
+  let estimatedPsnr: number | undefined;
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
-      lut,
+      lut: displayLut,
       threads,
       samplePixels: sample,
       onDecode: (done, total) => progress({ stage: 'decode', done, total }),
       onProject: (rows, total) => progress({ stage: 'project', done: rows, total }),
     },
-    (y) => {
+    async (display) => {
+      const candidate = { basis, planes, quality, resolution };
+      if (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1) {
+        progress({ stage: 'estimate', done: 0, total: 2 });
+        const input = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+        const srgb = await estimateCandidate(input, { ...candidate, colorProfile: 'sRGB' });
+        progress({ stage: 'estimate', done: 1, total: 2 });
+        const linear = await estimateCandidate(input, { ...candidate, colorProfile: 'RGB' });
+        progress({ stage: 'estimate', done: 2, total: 2 });
+        estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
+        colorProfile = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
+        estimatedPsnr = colorProfile === 'RGB' ? linear.psnr : srgb.psnr;
+      }
       progress({ stage: 'fit', done: 0, total: 1 });
+      const y = colorProfile === 'RGB' ? display.map(srgbToLinear) : display;
       const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : buildTermFit(basis, planes, lights);
+      fit.lut = makeLut(capture.depth, colorProfile);
       progress({ stage: 'fit', done: 1, total: 1 });
       return fit;
     },
@@ -139,6 +173,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   info.rti = {
     encoder: 'rti-web 0.1',
     ...(fit ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
+    ...(estimatedPsnr !== undefined ? { estimatedPsnr: Number(estimatedPsnr.toFixed(2)) } : {}),
     ...(warnings.length ? { warnings } : {}),
   };
 
@@ -158,7 +193,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     await fs.writeFile(path.join(temporary, 'info.json'), json);
     totalBytes += Buffer.byteLength(json);
     progress({ stage: 'check', done: 0, total: 1 });
-    fitPsnr = await measureFitPsnr(temporary, info, samples, sample, lights, colorProfile);
+    fitPsnr = await measureFitPsnr(temporary, info, samples, sample, lights);
     progress({ stage: 'check', done: 1, total: 1 });
     await moveIntoPlace(temporary, output, options.force ?? false);
   } catch (e) {
@@ -182,6 +217,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     seconds,
     fitPsnr,
     looPsnr: fit?.kernel.looPsnr,
+    estimatedPsnr,
+    estimates,
     warnings,
   };
 }
@@ -192,7 +229,6 @@ async function measureFitPsnr(
   samples: Float64Array,
   sample: Int32Array,
   lights: Vec3[],
-  profile: 'sRGB' | 'RGB',
 ): Promise<number> {
   const model = createModel(info);
   const planes: Uint8Array[] = [];
@@ -209,8 +245,7 @@ async function measureFitPsnr(
     for (let k = 0; k < s; k++) {
       shadePixel(px, model, weights, planes, sample[k] * 3);
       for (let c = 0; c < 3; c++) {
-        const v = samples[i * 3 * s + 3 * k + c];
-        const truth = Math.round((profile === 'RGB' ? linearToSrgb(v) : v) * 255);
+        const truth = Math.round(samples[i * 3 * s + 3 * k + c] * 255);
         const d = Math.round(px[c] * 255) - truth;
         se += d * d;
       }

@@ -23,7 +23,7 @@ import { createRandom } from '../core/synthetic.ts';
 import type { Fit } from './pipeline.ts';
 import type { BasisName } from './options.ts';
 
-const SAMPLE_PIXELS_KERNEL = 3000;
+const SAMPLE_PIXELS_KERNEL = 4000;
 const RIDGE = 1e-6;
 
 /** Sample value → fitting units. */

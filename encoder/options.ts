@@ -11,9 +11,9 @@ export const BASES: readonly BasisName[] = ['ptm', 'lptm', 'hsh', 'pca'];
 export const DEFAULTS = {
   basis: 'pca' as BasisName,
   pcaPlanes: 9,
-  quality: 80,
-  resolution: 12,
-  colorProfile: 'sRGB' as 'sRGB' | 'RGB',
+  quality: 75,
+  resolution: 16,
+  colorProfile: 'auto' as 'sRGB' | 'RGB' | 'auto',
 };
 
 /** Planes each basis accepts (pca: any from 1 to 60). */

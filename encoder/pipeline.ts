@@ -59,12 +59,12 @@ function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLik
  * Decode, fit and project. `buildFit` receives the gathered samples (it may ignore
  * them: ptm/hsh fits depend on the lights only).
  */
-export async function computePlanes(options: PipelineOptions, buildFit: (samples: Float64Array) => Fit): Promise<PipelineResult> {
+export async function computePlanes(options: PipelineOptions, buildFit: (samples: Float64Array) => Fit | Promise<Fit>): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const images: ImageData[] = await decodeCapture(capture, (done) => options.onDecode?.(done, n));
   const samples = gatherSamples(images, lut, options.samplePixels);
-  const fit = buildFit(samples);
+  const fit = await buildFit(samples);
   const pixels = capture.width * capture.height;
   const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
   await runProjection(

@@ -94,3 +94,20 @@ describe('rbf weights', () => {
     expect(weight[0]).toBeCloseTo(raw[0] / total, 9);
   });
 });
+
+describe('fit helpers', () => {
+  it('leave-one-out errors from the Gram matrix equal the direct computation', async () => {
+    const { leaveOneOutFromGram, leaveOneOutPerLight, gridResampling, gridHatMatrix } = await import('../core/fit.ts');
+    const { domeLights } = await import('../core/lights.ts');
+    const lights = domeLights(20, 15);
+    const n = lights.length;
+    const s = 30;
+    const y = Float64Array.from({ length: n * s }, (_, i) => Math.sin(i * 0.37) * 0.5 + 0.5);
+    const h = gridHatMatrix(lights, 8, gridResampling(lights, 8, { sigma: 0.4, lambda: 0.1, trendTerms: 4 }));
+    const g = new Float64Array(n * n);
+    for (let i = 0; i < n; i++) for (let j = 0; j < n; j++) for (let k = 0; k < s; k++) g[i * n + j] += y[i * s + k] * y[j * s + k];
+    const a = leaveOneOutFromGram(h, g, n, s);
+    const b = leaveOneOutPerLight(h, y, n, s);
+    for (let i = 0; i < n; i++) expect(a[i]).toBeCloseTo(b[i], 10);
+  });
+});
