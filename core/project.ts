@@ -8,7 +8,12 @@
  * - joint (pca): P is K × 3N over (light, channel) pairs, plus an offset; plane q = component q.
  * - lrgb (ptm lrgb): luminance S = R + G + B is fitted with P (T × N) into planes 3…3+T−1;
  *   planes 0–2 hold the albedo a_c = Σ y_c S / Σ S², so that colour ≈ a · S.
+ *
+ * separable and joint run as WebAssembly SIMD (core/project-wasm.ts) where the runtime
+ * has it, about 10× the plain JavaScript loops, which remain as `projectBandJs` (lrgb,
+ * and the fallback). Both round to float32 after every product and sum, in the same order.
  */
+import { MAX_CHUNK, createWasmKernels, macColumns, wasmKernels, type WasmKernels } from './project-wasm.ts';
 
 export type ProjectionMode = 'separable' | 'joint' | 'lrgb';
 
@@ -29,14 +34,30 @@ export interface ProjectionJob {
   outputs: number;
   /** Output planes, full image size each. */
   planes: Float32Array[];
+  /**
+   * Add to the planes instead of overwriting them (separable, joint): projecting the
+   * images in groups, each with its columns of P, sums to the projection of all. The
+   * joint offset is then not added (add it with the first group only).
+   */
+  accumulate?: boolean;
+  /** Joint mode with accumulate: add the offset too (the first group). */
+  addOffset?: boolean;
 }
 
 const BLOCK = 256;
 
 /** Run a projection job over its band of rows, writing into job.planes. */
 export function projectBand(job: ProjectionJob): void {
+  const kernels = job.mode === 'lrgb' || job.images.length === 0 ? null : wasmKernels();
+  if (kernels) projectBandWasm(job, kernels);
+  else projectBandJs(job);
+}
+
+/** The plain JavaScript kernels (every mode). */
+export function projectBandJs(job: ProjectionJob): void {
   const start = job.rowStart * job.width;
   const end = job.rowEnd * job.width;
+  if (job.accumulate && job.mode === 'lrgb') throw new Error('lrgb projection cannot accumulate (its albedo is a ratio over all images)');
   if (job.mode === 'separable') projectSeparable(job, start, end);
   else if (job.mode === 'joint') projectJoint(job, start, end);
   else projectLrgb(job, start, end);
@@ -63,7 +84,8 @@ function projectSeparable(job: ProjectionJob, start: number, end: number): void 
     for (let px = 0; px < len; px++) {
       for (let c = 0; c < 3; c++) {
         const o = (px * 3 + c) * t;
-        for (let k = 0; k < t; k++) planes[3 * k + c][p0 + px] = acc[o + k];
+        if (job.accumulate) for (let k = 0; k < t; k++) planes[3 * k + c][p0 + px] += acc[o + k];
+        else for (let k = 0; k < t; k++) planes[3 * k + c][p0 + px] = acc[o + k];
       }
     }
   }
@@ -78,7 +100,8 @@ function projectJoint(job: ProjectionJob, start: number, end: number): void {
   const c2 = new Float32Array(k);
   for (let p0 = start; p0 < end; p0 += BLOCK) {
     const len = Math.min(BLOCK, end - p0);
-    for (let px = 0; px < len; px++) for (let q = 0; q < k; q++) acc[px * k + q] = offset[q];
+    if (job.accumulate) for (let px = 0; px < len; px++) for (let q = 0; q < k; q++) acc[px * k + q] = planes[q][p0 + px] + (job.addOffset ? offset[q] : 0);
+    else for (let px = 0; px < len; px++) for (let q = 0; q < k; q++) acc[px * k + q] = offset[q];
     for (let i = 0; i < n; i++) {
       const img = images[i];
       for (let q = 0; q < k; q++) {
@@ -130,6 +153,247 @@ function projectLrgb(job: ProjectionJob, start: number, end: number): void {
       const ss = acc[o + t + 3];
       for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? acc[o + t + c] / ss : 1 / 3;
       for (let k = 0; k < t; k++) planes[3 + k][p0 + px] = acc[o + k];
+    }
+  }
+}
+
+/** Pixels per wasm block: a multiple of 16 (convert8) and of every macColumns (48). */
+const WASM_BLOCK = 768;
+const linearScales = new WeakMap<Float32Array, number>();
+
+/** The scale s with lut[v] = v·s to float32 rounding (8-bit display values), or NaN. */
+function linearScale(lut: Float32Array): number {
+  let s = linearScales.get(lut);
+  if (s !== undefined) return s;
+  const last = lut.length - 1;
+  s = Math.fround(lut[last] / last);
+  if (lut.length !== 256 || lut[0] !== 0) s = NaN;
+  else
+    for (let v = 1; v <= last; v++)
+      if (Math.abs(lut[v] - Math.fround(v * s)) > 2 ** -22 * Math.abs(lut[v])) {
+        s = NaN;
+        break;
+      }
+  linearScales.set(lut, s);
+  return s;
+}
+
+/** Output chunks of at most MAX_CHUNK, as equal as possible (equal chunks hide latency better than a full one and a remainder). */
+function outputChunks(outputs: number): [number, number][] {
+  const count = Math.ceil(outputs / MAX_CHUNK);
+  const chunks: [number, number][] = [];
+  for (let j = 0, k0 = 0; j < count; j++) {
+    const kc = Math.ceil((outputs - k0) / (count - j));
+    chunks.push([k0, kc]);
+    k0 += kc;
+  }
+  return chunks;
+}
+
+const align = (v: number): number => (v + 15) & ~15;
+
+/** Where everything lives in a kernel instance's memory, for n images and `outputs` outputs. */
+interface Layout {
+  n: number;
+  bps: 1 | 2;
+  joint: boolean;
+  rows: number;
+  lutOff: number;
+  stageOff: number;
+  stageStride: number;
+  xOff: number;
+  coefOff: number;
+  initOff: number;
+  outOff: number;
+  tmpOff: number;
+  end: number;
+}
+
+function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: number, outputs: number): Layout {
+  const b = WASM_BLOCK;
+  const joint = mode === 'joint';
+  const rows = joint ? 3 * n : n;
+  const lutOff = 0;
+  const stageOff = align(lutLength * 4);
+  const stageStride = align(3 * b * bps + 48);
+  const xOff = stageOff + n * stageStride;
+  const coefOff = xOff + n * 3 * b * 4;
+  const initOff = coefOff + rows * outputs * 16;
+  const outOff = initOff + outputs * 16;
+  // joint: planar out, K × B; separable: interleaved out, T × 3B, then planar tmp, 3T × B
+  const tmpOff = outOff + (joint ? outputs : 3 * outputs) * b * 4;
+  const end = tmpOff + (joint ? 0 : 3 * outputs * b * 4);
+  return { n, bps, joint, rows, lutOff, stageOff, stageStride, xOff, coefOff, initOff, outOff, tmpOff, end };
+}
+
+/** Kernel state of one instance: which LUT its memory holds. */
+const lutHeld = new WeakMap<WasmKernels, Float32Array>();
+
+function ensureMemory(w: WasmKernels, bytes: number): void {
+  const have = w.memory.buffer.byteLength;
+  if (have < bytes) {
+    w.memory.grow(Math.ceil((bytes - have) / 65536));
+    lutHeld.delete(w);
+  }
+}
+
+/** Write the LUT (when needed), splatted coefficients (scaled by `scale` for byte input) and init. */
+function prepare(w: WasmKernels, l: Layout, lut: Float32Array, projection: ArrayLike<number>, offset: ArrayLike<number>, outputs: number, useLut: boolean, scale: number): void {
+  const f32 = new Float32Array(w.memory.buffer);
+  if (useLut && lutHeld.get(w) !== lut) {
+    f32.set(lut, l.lutOff / 4);
+    lutHeld.set(w, lut);
+  }
+  for (const [k0, kc] of outputChunks(outputs)) {
+    let o = (l.coefOff + 16 * l.rows * k0) / 4;
+    for (let r = 0; r < l.rows; r++)
+      for (let k = k0; k < k0 + kc; k++) {
+        const v = Math.fround(projection[k * l.rows + r] * scale);
+        f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
+        o += 4;
+      }
+  }
+  for (let k = 0; k < outputs; k++) {
+    const v = l.joint ? offset[k] : 0;
+    const o = l.initOff / 4 + 4 * k;
+    f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
+  }
+}
+
+/** Copy the samples of pixels [p0, p0 + len) of every image into the staging area. */
+function stage(w: WasmKernels, l: Layout, images: ArrayLike<number>[], p0: number, len: number): void {
+  if (l.bps === 1) {
+    const u8 = new Uint8Array(w.memory.buffer);
+    for (let i = 0; i < l.n; i++) u8.set((images[i] as Uint8Array).subarray(3 * p0, 3 * (p0 + len)), l.stageOff + i * l.stageStride);
+  } else {
+    const u16 = new Uint16Array(w.memory.buffer);
+    for (let i = 0; i < l.n; i++) u16.set((images[i] as Uint16Array).subarray(3 * p0, 3 * (p0 + len)), (l.stageOff + i * l.stageStride) / 2);
+  }
+}
+
+/** Separable: interleaved sums of one block into l.outOff (T rows of 3B floats). */
+function separableBlock(w: WasmKernels, l: Layout, outputs: number, useLut: boolean, len: number): void {
+  const b = WASM_BLOCK;
+  let x = l.stageOff;
+  let rowStride = l.stageStride;
+  if (useLut) {
+    (l.bps === 1 ? w.convertLutInterleaved8 : w.convertLutInterleaved16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, 3 * len, 0, l.lutOff);
+    x = l.xOff;
+    rowStride = 3 * b * 4;
+  }
+  for (const [k0, kc] of outputChunks(outputs)) {
+    const mac = useLut ? w.mac[kc - 1].set : w.mac[kc - 1].u8;
+    mac(x, rowStride, l.n, Math.ceil((3 * len) / macColumns(kc)), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, l.outOff + k0 * 3 * b * 4, 3 * b * 4);
+  }
+}
+
+function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
+  const { images, lut, projection, offset, planes, outputs } = job;
+  const b = WASM_BLOCK;
+  const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
+  const scale = bps === 1 ? linearScale(lut) : NaN;
+  const useLut = Number.isNaN(scale);
+  const l = layout(job.mode as 'separable' | 'joint', images.length, bps, lut.length, outputs);
+  ensureMemory(w, l.end);
+  // joint always converts to planar floats (the byte→value map is applied there)
+  prepare(w, l, lut, projection, offset, outputs, useLut, l.joint || useLut ? 1 : scale);
+  const f32 = new Float32Array(w.memory.buffer);
+  const start = job.rowStart * job.width;
+  const stop = job.rowEnd * job.width;
+  const accumulate = job.accumulate ?? false;
+  const outPlanes = l.joint ? outputs : 3 * outputs;
+  const dest = l.joint ? l.outOff / 4 : l.tmpOff / 4;
+  for (let p0 = start; p0 < stop; p0 += b) {
+    const len = Math.min(b, stop - p0);
+    stage(w, l, images, p0, len);
+    if (accumulate)
+      for (let j = 0; j < outPlanes; j++) {
+        f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
+        if (l.joint && job.addOffset) for (let q = dest + j * b, e = q + len; q < e; q++) f32[q] += offset[j];
+      }
+    if (l.joint) {
+      if (!useLut) w.convert8(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
+      else (bps === 1 ? w.convertLut8 : w.convertLut16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
+      for (const [k0, kc] of outputChunks(outputs)) {
+        const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
+        mac(l.xOff, b * 4, l.rows, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4);
+      }
+    } else {
+      separableBlock(w, l, outputs, useLut, len);
+      if (!accumulate) f32.fill(0, dest, dest + outPlanes * b);
+      w.deinterleaveAdd(l.outOff, 3 * b * 4, l.tmpOff, b * 4, outputs, Math.ceil(len / 4));
+    }
+    for (let j = 0; j < outPlanes; j++) planes[j].set(f32.subarray(dest + j * b, dest + j * b + len), p0);
+  }
+}
+
+/**
+ * Separable projection accumulated over groups of images into planes that live in the
+ * kernels' own memory (no copy in or out per group): for streaming, where each image
+ * is added as soon as it is decoded and then dropped. Float32 planes; null from
+ * `create` where WebAssembly SIMD is unavailable or the planes do not fit its 4 GiB.
+ *
+ * @example
+ * const acc = PlaneAccumulator.create(width, height, 6, 60, lut)!;
+ * acc.add(images.slice(0, 10), columnsOfP, 0, height); // P's columns for those images, T × 10
+ * const planes = acc.planes; // 3T planes, plane 3k + c = term k of channel c
+ */
+export class PlaneAccumulator {
+  readonly planes: Float32Array[];
+  private readonly w: WasmKernels;
+  private readonly base: number;
+
+  private constructor(
+    w: WasmKernels,
+    base: number,
+    readonly width: number,
+    readonly height: number,
+    readonly terms: number,
+    readonly maxImages: number,
+    readonly lut: Float32Array,
+  ) {
+    this.w = w;
+    this.base = base;
+    const pixels = width * height;
+    this.planes = Array.from({ length: 3 * terms }, (_, j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels));
+  }
+
+  /** Planes of width × height for `terms` terms, groups of at most `maxImages` images of `depth` bits. */
+  static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, depth: 8 | 16 = 8): PlaneAccumulator | null {
+    const l = layout('separable', maxImages, depth === 8 ? 1 : 2, lut.length, terms);
+    const base = align(l.end);
+    const bytes = base + 3 * terms * width * height * 4;
+    if (bytes > 65535 * 65536) return null;
+    const w = createWasmKernels(Math.ceil(bytes / 65536));
+    return w ? new PlaneAccumulator(w, base, width, height, terms, maxImages, lut) : null;
+  }
+
+  /** Add the projection of `images` (P's columns for them: T × images.length, row-major) over rows [rowStart, rowEnd). */
+  add(images: ArrayLike<number>[], projection: ArrayLike<number>, rowStart: number, rowEnd: number): void {
+    const n = images.length;
+    if (n === 0) return;
+    if (n > this.maxImages) throw new Error(`PlaneAccumulator: ${n} images in one group, more than the ${this.maxImages} it was made for`);
+    const b = WASM_BLOCK;
+    const w = this.w;
+    const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
+    const scale = bps === 1 ? linearScale(this.lut) : NaN;
+    const useLut = Number.isNaN(scale);
+    const l = layout('separable', n, bps, this.lut.length, this.terms);
+    prepare(w, l, this.lut, projection, [], this.terms, useLut, useLut ? 1 : scale);
+    const f32 = new Float32Array(w.memory.buffer);
+    const pixels = this.width * this.height;
+    const t = this.terms;
+    const stop = rowEnd * this.width;
+    for (let p0 = rowStart * this.width; p0 < stop; p0 += b) {
+      const len = Math.min(b, stop - p0);
+      stage(w, l, images, p0, len);
+      separableBlock(w, l, t, useLut, len);
+      const groups = len >> 2;
+      if (groups > 0) w.deinterleaveAdd(l.outOff, 3 * b * 4, this.base + p0 * 4, pixels * 4, t, groups);
+      // the last pixels of a block that is not a multiple of 4 (SIMD would spill into the next band)
+      for (let p = groups * 4; p < len; p++)
+        for (let k = 0; k < t; k++)
+          for (let c = 0; c < 3; c++) f32[this.base / 4 + (3 * k + c) * pixels + p0 + p] += f32[l.outOff / 4 + k * 3 * b + 3 * p + c];
     }
   }
 }

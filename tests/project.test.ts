@@ -1,0 +1,172 @@
+/**
+ * Projection kernels (core/project.ts) against a plain float64 reference, on random
+ * small data: the WebAssembly kernels and the JavaScript ones, every mode, 8- and 16-bit
+ * samples, linear and non-linear lookup tables, partial blocks, grouped accumulation.
+ * Tolerance: 1e-5 of the sum of the absolute terms of each output (float32 rounding of
+ * up to a few hundred products; the outputs themselves may cancel to near zero).
+ */
+import { describe, expect, it } from 'vitest';
+import { PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
+import { wasmKernels } from '../core/project-wasm.ts';
+import { createRandom } from '../core/synthetic.ts';
+
+const TOLERANCE = 1e-5;
+
+interface Case {
+  mode: ProjectionMode;
+  width: number;
+  height: number;
+  lights: number;
+  outputs: number;
+  depth: 8 | 16;
+  lut: 'linear' | 'curve';
+}
+
+function makeJob(c: Case, seed: number): ProjectionJob {
+  const random = createRandom(seed);
+  const pixels = c.width * c.height;
+  const max = c.depth === 8 ? 255 : 65535;
+  const images = Array.from({ length: c.lights }, () => {
+    const img = c.depth === 8 ? new Uint8Array(pixels * 3) : new Uint16Array(pixels * 3);
+    for (let i = 0; i < img.length; i++) img[i] = Math.floor(random() * (max + 1));
+    return img;
+  });
+  const lut = new Float32Array(max + 1);
+  for (let v = 0; v <= max; v++) lut[v] = c.lut === 'linear' ? v / max : (v / max) ** 2.2;
+  const cols = c.mode === 'joint' ? 3 * c.lights : c.lights;
+  const projection = Float32Array.from({ length: c.outputs * cols }, () => random() * 2 - 1);
+  const offset = c.mode === 'joint' ? Float32Array.from({ length: c.outputs }, () => random() - 0.5) : new Float32Array(0);
+  const planeCount = c.mode === 'joint' ? c.outputs : c.mode === 'separable' ? 3 * c.outputs : 3 + c.outputs;
+  const planes = Array.from({ length: planeCount }, () => new Float32Array(pixels).fill(NaN));
+  return { mode: c.mode, images, lut, width: c.width, rowStart: 0, rowEnd: c.height, projection, offset, outputs: c.outputs, planes };
+}
+
+/** Straightforward float64 reference: value and the sum of absolute terms of every output. */
+function reference(job: ProjectionJob): { value: Float64Array[]; magnitude: Float64Array[] } {
+  const { images, lut, projection: p, offset, outputs, width } = job;
+  const n = images.length;
+  const pixels = width * (job.rowEnd - job.rowStart);
+  const count = job.planes.length;
+  const value = Array.from({ length: count }, () => new Float64Array(pixels));
+  const magnitude = Array.from({ length: count }, () => new Float64Array(pixels));
+  for (let px = 0; px < pixels; px++) {
+    const y = (i: number, c: number): number => lut[images[i][3 * px + c]];
+    if (job.mode === 'separable') {
+      for (let k = 0; k < outputs; k++)
+        for (let c = 0; c < 3; c++)
+          for (let i = 0; i < n; i++) {
+            value[3 * k + c][px] += p[k * n + i] * y(i, c);
+            magnitude[3 * k + c][px] += Math.abs(p[k * n + i] * y(i, c));
+          }
+    } else if (job.mode === 'joint') {
+      for (let q = 0; q < outputs; q++) {
+        value[q][px] = offset[q];
+        magnitude[q][px] = Math.abs(offset[q]);
+        for (let i = 0; i < n; i++)
+          for (let c = 0; c < 3; c++) {
+            value[q][px] += p[q * 3 * n + 3 * i + c] * y(i, c);
+            magnitude[q][px] += Math.abs(p[q * 3 * n + 3 * i + c] * y(i, c));
+          }
+      }
+    } else {
+      let ss = 0;
+      const sy = [0, 0, 0];
+      for (let i = 0; i < n; i++) {
+        const s = y(i, 0) + y(i, 1) + y(i, 2);
+        ss += s * s;
+        for (let c = 0; c < 3; c++) sy[c] += y(i, c) * s;
+        for (let k = 0; k < outputs; k++) {
+          value[3 + k][px] += p[k * n + i] * s;
+          magnitude[3 + k][px] += Math.abs(p[k * n + i] * s);
+        }
+      }
+      for (let c = 0; c < 3; c++) {
+        value[c][px] = ss > 1e-9 ? sy[c] / ss : 1 / 3;
+        magnitude[c][px] = Math.abs(value[c][px]);
+      }
+    }
+  }
+  return { value, magnitude };
+}
+
+function worstError(job: ProjectionJob, ref: { value: Float64Array[]; magnitude: Float64Array[] }): number {
+  let worst = 0;
+  job.planes.forEach((plane, j) => {
+    for (let px = 0; px < plane.length; px++) {
+      const e = Math.abs(plane[px] - ref.value[j][px]) / Math.max(1e-6, ref.magnitude[j][px]);
+      worst = Math.max(worst, Number.isNaN(e) ? Infinity : e);
+    }
+  });
+  return worst;
+}
+
+const CASES: Case[] = [
+  { mode: 'separable', width: 41, height: 29, lights: 13, outputs: 6, depth: 8, lut: 'linear' }, // ptm, partial blocks
+  { mode: 'separable', width: 67, height: 23, lights: 20, outputs: 9, depth: 8, lut: 'linear' }, // hsh 27
+  { mode: 'separable', width: 30, height: 7, lights: 17, outputs: 16, depth: 8, lut: 'curve' }, // hsh 48, linear profile
+  { mode: 'separable', width: 25, height: 9, lights: 9, outputs: 4, depth: 16, lut: 'curve' },
+  { mode: 'joint', width: 53, height: 31, lights: 15, outputs: 9, depth: 8, lut: 'linear' }, // pca 9
+  { mode: 'joint', width: 19, height: 11, lights: 7, outputs: 1, depth: 8, lut: 'curve' },
+  { mode: 'joint', width: 40, height: 21, lights: 12, outputs: 13, depth: 16, lut: 'linear' },
+  { mode: 'lrgb', width: 37, height: 13, lights: 11, outputs: 6, depth: 8, lut: 'linear' },
+];
+
+describe('projection kernels', () => {
+  it('has WebAssembly SIMD on this runtime', () => {
+    expect(wasmKernels()).not.toBeNull();
+  });
+
+  for (const [index, c] of CASES.entries()) {
+    const label = `${c.mode} ${c.outputs} outputs, ${c.lights} lights, ${c.width}×${c.height}, ${c.depth}-bit ${c.lut}`;
+    it(`${label}: projectBand and projectBandJs match the float64 reference`, () => {
+      const ref = reference(makeJob(c, 100 + index));
+      for (const run of [projectBand, projectBandJs]) {
+        const job = makeJob(c, 100 + index);
+        run(job);
+        expect(worstError(job, ref)).toBeLessThan(TOLERANCE);
+      }
+    });
+
+    if (c.mode === 'lrgb') continue;
+    it(`${label}: grouped accumulation over bands sums to the whole`, () => {
+      const ref = reference(makeJob(c, 100 + index));
+      for (const run of [projectBand, projectBandJs]) {
+        const job = makeJob(c, 100 + index);
+        const n = job.images.length;
+        const cols = c.mode === 'joint' ? 3 : 1;
+        job.planes.forEach((p) => p.fill(0));
+        const cuts = [0, Math.floor(n / 3), n];
+        for (let g = 0; g + 1 < cuts.length; g++) {
+          const [a, z] = [cuts[g], cuts[g + 1]];
+          const projection = new Float32Array(c.outputs * (z - a) * cols);
+          for (let k = 0; k < c.outputs; k++)
+            for (let i = a; i < z; i++) for (let ch = 0; ch < cols; ch++) projection[k * (z - a) * cols + (i - a) * cols + ch] = job.projection[k * n * cols + i * cols + ch];
+          // two bands of rows, so band edges are exercised too
+          const mid = Math.floor(c.height / 2);
+          for (const [r0, r1] of [[0, mid], [mid, c.height]])
+            run({ ...job, images: job.images.slice(a, z), projection, rowStart: r0, rowEnd: r1, accumulate: true, addOffset: g === 0 });
+        }
+        expect(worstError(job, ref)).toBeLessThan(TOLERANCE);
+      }
+    });
+  }
+
+  for (const [index, c] of CASES.filter((c) => c.mode === 'separable').entries()) {
+    it(`PlaneAccumulator, ${c.outputs} terms, ${c.lights} lights, ${c.width}×${c.height}, ${c.depth}-bit ${c.lut}: groups and bands sum to the whole`, () => {
+      const job = makeJob(c, 200 + index);
+      const ref = reference(job);
+      const n = job.images.length;
+      const acc = PlaneAccumulator.create(c.width, c.height, c.outputs, 8, job.lut, c.depth)!;
+      expect(acc).not.toBeNull();
+      for (let a = 0; a < n; a += 8) {
+        const z = Math.min(n, a + 8);
+        const projection = new Float32Array(c.outputs * (z - a));
+        for (let k = 0; k < c.outputs; k++) for (let i = a; i < z; i++) projection[k * (z - a) + i - a] = job.projection[k * n + i];
+        const mid = Math.floor(c.height / 3);
+        acc.add(job.images.slice(a, z), projection, 0, mid);
+        acc.add(job.images.slice(a, z), projection, mid, c.height);
+      }
+      expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
+    });
+  }
+});
