@@ -231,5 +231,10 @@ export function stringifyInfo(info: RtiInfo): string {
   for (const key of ['yccplanes', 'resolution', 'sigma', 'quality', 'colorprofile', 'lights', 'basis', 'materials', 'rti'] as const) {
     if (info[key] !== undefined) ordered[key] = info[key];
   }
-  return JSON.stringify(ordered, (_k, v) => (typeof v === 'number' && !Number.isInteger(v) ? Number(v.toPrecision(7)) : v), 1) + '\n';
+  // One field per line, arrays on one line: the basis alone is thousands of numbers, and
+  // one number per line would double the file.
+  const compact = (v: unknown): string =>
+    JSON.stringify(v, (_k, x) => (typeof x === 'number' && !Number.isInteger(x) ? Number(x.toPrecision(7)) : x));
+  const lines = Object.entries(ordered).map(([k, v]) => `  ${JSON.stringify(k)}: ${compact(v)}`);
+  return `{\n${lines.join(',\n')}\n}\n`;
 }
