@@ -37,8 +37,9 @@ for (const config of configs) {
       force: true,
       skipMissing: true,
       exclude: split.exclude,
-      basis: basis as BasisName,
-      planes: planes ? Number(planes) : undefined,
+      basis: basis as BasisName | 'auto',
+      ...(basis === 'auto' ? { targetPsnr: Number(planes) } : {}),
+      planes: planes && basis !== 'auto' ? Number(planes) : undefined,
       quality: quality ? Number(quality) : undefined,
       resolution: resolution ? Number(resolution) : undefined,
       colorProfile: (profile || 'auto') as 'sRGB' | 'RGB' | 'auto',
@@ -47,7 +48,8 @@ for (const config of configs) {
     });
     const score = await scoreDataset(await loadDataset(out), split.heldOut, !args.includes('--no-ssim'));
     rows.push({ psnr: score.psnr, ssim: score.ssim, bpp: r.bpp });
-    console.log(`${config} ${item}: psnr ${score.psnr.toFixed(2)} ssim ${score.ssim.toFixed(4)} bpp ${r.bpp.toFixed(3)} fit ${r.fitPsnr.toFixed(2)}${r.looPsnr ? ` loo ${r.looPsnr.toFixed(2)}` : ''} ${((performance.now() - t0) / 1000).toFixed(1)}s`);
+    const chosen = r.auto ? ` chose ${r.basis} ${r.planes}p q${r.quality} r${r.resolution ?? '-'} ${r.colorProfile}` : '';
+    console.log(`${config} ${item}: psnr ${score.psnr.toFixed(2)} ssim ${score.ssim.toFixed(4)} bpp ${r.bpp.toFixed(3)} bytes ${r.bytes} fit ${r.fitPsnr.toFixed(2)}${r.looPsnr ? ` loo ${r.looPsnr.toFixed(2)}` : ''}${r.estimatedPsnr !== undefined ? ` est ${r.estimatedPsnr.toFixed(2)}` : ''}${chosen} ${((performance.now() - t0) / 1000).toFixed(1)}s`);
   }
   const mean = (k: 'psnr' | 'ssim' | 'bpp'): number => rows.reduce((s, r) => s + r[k], 0) / rows.length;
   console.log(`== ${config}: mean psnr ${mean('psnr').toFixed(2)} ssim ${mean('ssim').toFixed(4)} bpp ${mean('bpp').toFixed(3)}`);

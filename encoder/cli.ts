@@ -7,6 +7,7 @@ import { parseArgs } from 'node:util';
 import { RtiError } from '../core/errors.ts';
 import type { EncodeResult, Progress } from './encode.ts';
 import { BASES, DEFAULTS } from './options.ts';
+import { parseBytes } from './auto.ts';
 
 const HELP = `rti — Reflectance Transformation Imaging for the web
 
@@ -18,7 +19,10 @@ Usage:
 
 Encode options:
   -o, --output DIR      dataset folder (default: out/<capture folder name>)
-  --basis B             ${BASES.join(' | ')} (default ${DEFAULTS.basis})
+  --basis B             ${BASES.join(' | ')} | auto (default ${DEFAULTS.basis})
+  --target-psnr DB      with --basis auto: the smallest dataset estimated to reach DB on unseen lights
+  --max-bytes SIZE      with --basis auto: the most accurate dataset within SIZE (e.g. 2MB, 500kB)
+  --max-bpp N           with --basis auto: the most accurate dataset within N bytes per pixel
   --planes N            coefficient planes as info.json counts them: ptm 18, lptm 9,
                         hsh 12 | 27 | 48, pca any 1–60 (default pca ${DEFAULTS.pcaPlanes})
   --quality Q           JPEG quality 1–100 (default ${DEFAULTS.quality})
@@ -41,6 +45,25 @@ function toInteger(name: string, value: string | undefined): number | undefined 
   if (value === undefined) return undefined;
   if (!/^-?\d+$/.test(value)) fail(`Expected an integer for --${name} but received "${value}"`);
   return Number(value);
+}
+
+function toNumber(name: string, value: string | undefined): number | undefined {
+  if (value === undefined) return undefined;
+  const v = Number(value.replace(',', '.'));
+  if (!Number.isFinite(v)) fail(`Expected a number for --${name} but received "${value}"`);
+  return v;
+}
+
+function describeCandidate(c: { basis: string; planes: number; quality: number; resolution: number }): string {
+  return `${c.basis} ${c.planes} planes${c.basis === 'pca' ? ` grid ${c.resolution}` : ''} q${c.quality}`;
+}
+
+function autoSummary(r: EncodeResult): string {
+  const a = r.auto!;
+  const rows = a.pareto.map(
+    (p) => `  ${p === a.chosen ? '→' : ' '} ${describeCandidate(p.candidate).padEnd(28)} ${p.psnr.toFixed(2).padStart(6)} dB  ${formatBytes(p.bytes).padStart(9)}`,
+  );
+  return [`auto       ${a.message}; ${a.curve.length} candidates measured, the Pareto front:`, ...rows].join('\n');
 }
 
 class ProgressBar {
@@ -96,6 +119,9 @@ async function encodeCommand(argv: string[]): Promise<void> {
     options: {
       output: { type: 'string', short: 'o' },
       basis: { type: 'string' },
+      'target-psnr': { type: 'string' },
+      'max-bytes': { type: 'string' },
+      'max-bpp': { type: 'string' },
       planes: { type: 'string' },
       quality: { type: 'string' },
       resolution: { type: 'string' },
@@ -120,6 +146,9 @@ async function encodeCommand(argv: string[]): Promise<void> {
     input,
     output,
     basis: values.basis as EncodeResult['basis'] | undefined,
+    targetPsnr: toNumber('target-psnr', values['target-psnr']),
+    maxBytes: values['max-bytes'] === undefined ? undefined : parseBytes(values['max-bytes']),
+    maxBpp: toNumber('max-bpp', values['max-bpp']),
     planes: toInteger('planes', values.planes),
     quality: toInteger('quality', values.quality),
     resolution: toInteger('resolution', values.resolution),
@@ -135,10 +164,12 @@ async function encodeCommand(argv: string[]): Promise<void> {
     await publishDataset(result.output);
   }
   if (values.json) {
-    const { info: _info, ...rest } = result;
+    const { info: _info, auto, ...rest } = result;
     void _info;
-    process.stdout.write(JSON.stringify({ ...rest, published: Boolean(values.publish) }) + '\n');
+    const autoJson = auto && { chosen: auto.chosen, met: auto.met, message: auto.message, pareto: auto.pareto };
+    process.stdout.write(JSON.stringify({ ...rest, ...(autoJson ? { auto: autoJson } : {}), published: Boolean(values.publish) }) + '\n');
   } else {
+    if (result.auto) process.stdout.write(autoSummary(result) + '\n');
     process.stdout.write(summary(result) + '\n');
     if (values.publish) process.stdout.write(`published  ${path.join(result.output, 'index.html')}\n`);
   }

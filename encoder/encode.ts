@@ -10,6 +10,7 @@ import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
 import { estimateCandidate, estimateInput, tileLayout } from './estimate.ts';
+import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
@@ -17,7 +18,8 @@ import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
 import { computePlanes } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
-import { buildPcaFit, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
+import { lightWarnings } from '../core/stability.ts';
+import { buildPcaFit, termFitWithNote, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -30,7 +32,14 @@ export interface EncodeOptions {
   input: string;
   /** Output dataset folder (must not exist unless `force`). */
   output: string;
-  basis?: BasisName;
+  /** A basis, or "auto" with one of targetPsnr / maxBytes / maxBpp. */
+  basis?: BasisName | 'auto';
+  /** --basis auto: smallest dataset estimated to reach this held-out PSNR (dB). */
+  targetPsnr?: number;
+  /** --basis auto: most accurate dataset estimated to fit this many bytes. */
+  maxBytes?: number;
+  /** --basis auto: most accurate dataset estimated to fit this many bytes per pixel. */
+  maxBpp?: number;
   /** Coefficient planes, counted as info.json's nplanes. */
   planes?: number;
   /** JPEG quality 1–100. */
@@ -77,8 +86,10 @@ export interface EncodeResult {
   looPsnr?: number;
   /** Held-out PSNR (dB) estimated by cross-validation over lights on tiles, full pipeline. */
   estimatedPsnr?: number;
-  /** The estimates behind an automatic choice. */
+  /** The estimates behind the colour-profile choice. */
   estimates?: { colorProfile: 'sRGB' | 'RGB'; psnr: number; bpp: number }[];
+  /** --basis auto: the candidates measured, the Pareto front and the choice. */
+  auto?: AutoChoice;
   warnings: string[];
 }
 
@@ -87,6 +98,8 @@ const SAMPLE_PIXELS = 60000;
 const ESTIMATE_RANDOM_PIXELS = 10000;
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
+/** Folds of the automatic choice: lights with index mod 5 in these are left out in turn. */
+const AUTO_FOLDS = [0, 2, 4];
 
 /**
  * Encode a capture.
@@ -97,10 +110,14 @@ const LINEAR_MARGIN_DB = 0.3;
  */
 export async function encodeStack(options: EncodeOptions): Promise<EncodeResult> {
   const started = performance.now();
-  const basis = checkBasis(options.basis ?? DEFAULTS.basis);
-  const planes = checkPlanes(basis, options.planes ?? defaultPlanes(basis));
-  const quality = checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
-  const resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
+  const auto = options.basis === 'auto';
+  if (auto) checkTarget(options);
+  else if (options.targetPsnr !== undefined || options.maxBytes !== undefined || options.maxBpp !== undefined)
+    throw new RtiError('--target-psnr, --max-bytes and --max-bpp need --basis auto');
+  let basis = auto ? 'pca' : checkBasis(options.basis ?? DEFAULTS.basis);
+  let planes = checkPlanes(basis, options.planes ?? defaultPlanes(basis));
+  let quality = checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
+  let resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
   const profileOption = options.colorProfile ?? DEFAULTS.colorProfile;
   if (profileOption !== 'sRGB' && profileOption !== 'RGB' && profileOption !== 'auto')
     throw new RtiError(`Expected "sRGB", "RGB" or "auto" for colorProfile but received "${profileOption}"`);
@@ -120,9 +137,12 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   capture.warnings.forEach(warn);
   const lights = capture.images.map((i) => i.light);
   const terms = basis === 'ptm' || basis === 'lptm' ? 6 : basis === 'hsh' ? planes / 3 : planes;
-  const minLights = basis === 'pca' ? Math.max(4, Math.ceil(planes / 3) + 1) : terms;
+  const minLights = auto ? 4 : basis === 'pca' ? Math.max(4, Math.ceil(planes / 3) + 1) : terms;
   if (lights.length < minLights)
     throw new RtiError(`${capture.lpPath}: ${lights.length} lights is too few for --basis ${basis} with ${planes} planes (needs at least ${minLights}); use fewer planes or a lower-order basis`);
+  // stability guard (docs/stability): unsampled hemisphere cells, high lowest light, fragile light counts
+  const guardLabel = String(options.basis) === 'auto' ? '--basis auto' : `--basis ${basis} with ${planes} planes`;
+  lightWarnings(lights, guardLabel, basis === 'pca' ? minLights : terms).forEach(warn);
   progress({ stage: 'read', done: 1, total: 1 });
 
   const displayLut = makeLut(capture.depth, 'sRGB');
@@ -136,6 +156,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let colorProfile: 'sRGB' | 'RGB' = profileOption === 'RGB' ? 'RGB' : 'sRGB';
   let estimates: EncodeResult['estimates'];
   let estimatedPsnr: number | undefined;
+  let autoChoice: AutoChoice | undefined;
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
@@ -158,9 +179,18 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
         colorProfile = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
         estimatedPsnr = colorProfile === 'RGB' ? linear.psnr : srgb.psnr;
       }
+      if (auto) {
+        const input = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, AUTO_FOLDS);
+        autoChoice = await chooseAutomatically(input, autoFamilies(lights.length, colorProfile, pixels), pixels, options, (done, total) =>
+          progress({ stage: 'estimate', done, total }),
+        );
+        ({ basis, planes, quality, resolution } = autoChoice.chosen.candidate);
+        estimatedPsnr = autoChoice.chosen.psnr;
+        if (!autoChoice.met) warn(`--basis auto: ${autoChoice.message}`);
+      }
       progress({ stage: 'fit', done: 0, total: 1 });
       const y = colorProfile === 'RGB' ? display.map(srgbToLinear) : display;
-      const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : buildTermFit(basis, planes, lights);
+      const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, warn);
       fit.lut = makeLut(capture.depth, colorProfile);
       progress({ stage: 'fit', done: 1, total: 1 });
       return fit;
@@ -174,6 +204,16 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     encoder: 'rti-web 0.1',
     ...(fit ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
     ...(estimatedPsnr !== undefined ? { estimatedPsnr: Number(estimatedPsnr.toFixed(2)) } : {}),
+    ...(autoChoice
+      ? {
+          auto: {
+            target: { targetPsnr: options.targetPsnr, maxBytes: options.maxBytes, maxBpp: options.maxBpp },
+            met: autoChoice.met,
+            estimatedBytes: autoChoice.chosen.bytes,
+            candidates: autoChoice.curve.length,
+          },
+        }
+      : {}),
     ...(warnings.length ? { warnings } : {}),
   };
 
@@ -219,6 +259,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     looPsnr: fit?.kernel.looPsnr,
     estimatedPsnr,
     estimates,
+    auto: autoChoice,
     warnings,
   };
 }

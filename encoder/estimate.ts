@@ -15,7 +15,8 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaFit, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, type PcaFit } from './fits.ts';
+import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
 
 export interface Candidate {
@@ -84,10 +85,19 @@ export interface Estimate {
   candidate: Candidate;
   /** Mean held-out PSNR (dB) over the left-out lights of all folds. */
   psnr: number;
-  /** Bytes per pixel of the planes on the tiles (JPEG), excluding info.json. */
+  /** Bytes per pixel of the plane JPEGs on the tiles. */
   bpp: number;
-  /** Bytes of info.json's basis (pca), which does not scale with the image. */
-  basisBytes: number;
+  /** Bytes of info.json (the pca basis does not scale with the image). */
+  infoBytes: number;
+}
+
+/** A family of candidates that share their fits: one basis, several plane counts and qualities. */
+export interface Family {
+  basis: BasisName;
+  planes: number[];
+  qualities: number[];
+  resolution: number;
+  colorProfile: 'sRGB' | 'RGB';
 }
 
 const DEFAULT_FOLDS = [1, 3];
@@ -96,12 +106,12 @@ const DEFAULT_FOLDS = [1, 3];
  * Estimator input from the encoder's gathered samples (tiles first, then random pixels),
  * keeping the tiles and the first `randomPixels` random ones.
  */
-export function estimateInput(lights: Vec3[], display: Float64Array, samples: number, layout: TileLayout, randomPixels: number): EstimateInput {
+export function estimateInput(lights: Vec3[], display: Float64Array, samples: number, layout: TileLayout, randomPixels: number, folds?: number[]): EstimateInput {
   const keep = Math.min(samples, layout.pixels.length + randomPixels);
   const n = lights.length;
   const out = new Float64Array(n * 3 * keep);
   for (let i = 0; i < n; i++) out.set(display.subarray(i * 3 * samples, i * 3 * samples + 3 * keep), i * 3 * keep);
-  return { lights, display: out, samples: keep, layout };
+  return { lights, display: out, samples: keep, layout, folds };
 }
 
 /** Columns of an N × 3S matrix restricted to the given rows (lights). */
@@ -111,64 +121,114 @@ function selectRows(y: Float64Array, cols: number, rows: number[]): Float64Array
   return out;
 }
 
-/** Estimate held-out PSNR and size of one candidate. */
-export async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
+/** Columns for the PCA: every 4th tile pixel and all random pixels after the tiles. */
+function pcaSubset(y: Float64Array, n: number, s: number, tiles: number): { y: Float64Array; s: number } {
+  const keep: number[] = [];
+  for (let k = 0; k < tiles; k += 4) keep.push(k);
+  for (let k = tiles; k < s; k++) keep.push(k);
+  const out = new Float64Array(n * 3 * keep.length);
+  for (let i = 0; i < n; i++)
+    keep.forEach((k, j) => {
+      out[i * 3 * keep.length + 3 * j] = y[i * 3 * s + 3 * k];
+      out[i * 3 * keep.length + 3 * j + 1] = y[i * 3 * s + 3 * k + 1];
+      out[i * 3 * keep.length + 3 * j + 2] = y[i * 3 * s + 3 * k + 2];
+    });
+  return { y: out, s: keep.length };
+}
+
+/** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
+function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], display: Float64Array, cols: number, tilePixels: number): number[] {
+  const model = createModel(info);
+  const px = new Float32Array(3);
+  return test.map((t) => {
+    const weights = computeRenderWeights(model, lights[t]);
+    let se = 0;
+    let count = 0;
+    // every other pixel: the JPEG saw all of them, half are enough to score
+    for (let k = 0; k < tilePixels; k += 2) {
+      count++;
+      shadePixel(px, model, weights, decoded, k * 3);
+      for (let c = 0; c < 3; c++) {
+        const d = Math.round(px[c] * 255) - Math.round(display[t * cols + 3 * k + c] * 255);
+        se += d * d;
+      }
+    }
+    return psnrFromMse(se / (3 * count));
+  });
+}
+
+/** Estimate held-out PSNR and size of every (planes, quality) of a family, sharing the fits. */
+export async function estimateFamily(input: EstimateInput, family: Family): Promise<Estimate[]> {
   const { lights, display, samples: s, layout } = input;
   const n = lights.length;
   const cols = 3 * s;
-  const linear = candidate.colorProfile === 'RGB';
-  const fitValues = linear ? display.map(srgbToLinear) : display;
+  const fitValues = family.colorProfile === 'RGB' ? display.map(srgbToLinear) : display;
   const mosaicW = layout.columns * layout.size;
   const mosaicH = layout.rows * layout.size;
   const tilePixels = mosaicW * mosaicH;
-  const lut = makeLut(16, candidate.colorProfile);
-  let psnrTotal = 0;
-  let psnrCount = 0;
-  let bytes = 0;
-  let basisBytes = 0;
+  const lut = makeLut(16, family.colorProfile);
+  const key = (k: number, q: number): string => `${k}/${q}`;
+  const sums = new Map<string, { psnr: number; count: number; bytes: number; infoBytes: number }>();
   const folds = input.folds ?? DEFAULT_FOLDS;
+  let foldsUsed = 0;
   for (const fold of folds) {
     const train: number[] = [];
     const test: number[] = [];
     for (let i = 0; i < n; i++) (i % 5 === fold ? test : train).push(i);
     if (test.length === 0 || train.length < 4) continue;
+    foldsUsed++;
     const trainLights = train.map((i) => lights[i]);
     const y = selectRows(fitValues, cols, train);
-    let pca: PcaFit | undefined;
-    const fit = candidate.basis === 'pca' ? (pca = buildPcaFit(candidate.planes, candidate.resolution, trainLights, y, s)) : buildTermFit(candidate.basis, candidate.planes, trainLights);
+    // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
+    const pcaColumns = family.basis === 'pca' ? pcaSubset(y, train.length, s, layout.pixels.length) : undefined;
+    const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
     // the tile mosaic as 16-bit "images" (display ×65535 is exact for 8-bit input)
     const images = train.map((i) => {
       const img = new Uint16Array(tilePixels * 3);
       for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(display[i * cols + k] * 65535);
       return img;
     });
-    const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
-    projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
-    const info = datasetInfo({ width: mosaicW, height: mosaicH, ...candidate, lights: trainLights, pca });
-    const { bytes: planeBytes } = quantizePlanes(planes, info, true);
-    const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, candidate.quality, false);
-    bytes += jpegs.reduce((a, b) => a + b.length, 0);
-    basisBytes = pca ? pca.basisBytes.length * 4 : 0; // JSON text: ~4 characters per byte
-    const decoded: Uint8Array[] = [];
-    for (const jpeg of jpegs) {
-      const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
-      decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
-    }
-    const model = createModel(info);
-    const px = new Float32Array(3);
-    for (const t of test) {
-      const weights = computeRenderWeights(model, lights[t]);
-      let se = 0;
-      for (let k = 0; k < tilePixels; k++) {
-        shadePixel(px, model, weights, decoded, k * 3);
-        for (let c = 0; c < 3; c++) {
-          const d = Math.round(px[c] * 255) - Math.round(display[t * cols + 3 * k + c] * 255);
-          se += d * d;
+    for (const k of family.planes) {
+      let pca: PcaFit | undefined;
+      const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
+      const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
+      projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
+      const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: family.qualities[0], lights: trainLights, pca });
+      const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
+      const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
+      for (const q of family.qualities) {
+        const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, q, false);
+        const decoded: Uint8Array[] = [];
+        for (const jpeg of jpegs) {
+          const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
+          decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
         }
+        const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
+        const entry = sums.get(key(k, q)) ?? { psnr: 0, count: 0, bytes: 0, infoBytes };
+        entry.psnr += scores.reduce((a, b) => a + b, 0);
+        entry.count += scores.length;
+        entry.bytes += jpegs.reduce((a, b) => a + b.length, 0);
+        sums.set(key(k, q), entry);
       }
-      psnrTotal += psnrFromMse(se / (3 * tilePixels));
-      psnrCount++;
     }
   }
-  return { candidate, psnr: psnrCount ? psnrTotal / psnrCount : 0, bpp: bytes / (tilePixels * Math.max(1, folds.length)), basisBytes };
+  const out: Estimate[] = [];
+  for (const k of family.planes)
+    for (const q of family.qualities) {
+      const e = sums.get(key(k, q));
+      if (!e) continue;
+      out.push({
+        candidate: { basis: family.basis, planes: k, quality: q, resolution: family.resolution, colorProfile: family.colorProfile },
+        psnr: e.count ? e.psnr / e.count : 0,
+        bpp: e.bytes / (tilePixels * Math.max(1, foldsUsed)),
+        infoBytes: e.infoBytes,
+      });
+    }
+  return out;
+}
+
+/** Estimate held-out PSNR and size of one candidate. */
+export async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
+  const [e] = await estimateFamily(input, { ...candidate, planes: [candidate.planes], qualities: [candidate.quality] });
+  return e;
 }

@@ -17,9 +17,11 @@ import {
   quantizeBasis,
   ridgeProjection,
   type KernelChoice,
+  type PcaResult,
 } from '../core/fit.ts';
 import { quantileRange, quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
+import { chooseTermFit, choiceProjection, nestedOrders, sampleGram, type TermFitChoice } from '../core/stability.ts';
 import type { Fit } from './pipeline.ts';
 import type { BasisName } from './options.ts';
 
@@ -59,12 +61,67 @@ export function samplePixels(pixels: number, count: number, seed = 7): Int32Arra
   return out;
 }
 
-export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[]): Fit {
+/** Sample pixels for the order/ridge choice of a ptm/hsh fit (core/stability.ts chooseTermFit). */
+export interface TermFitSamples {
+  /** Fitting values, N × columns (the encoder's gathered samples). */
+  y: Float64Array;
+  columns: number;
+}
+
+export interface TermFit extends Fit {
+  /** Present when samples were given: the order and ridge chosen by leave-one-out. */
+  choice?: TermFitChoice;
+}
+
+/** Pixel columns used for the leave-one-out choice (G = Y·Yᵀ costs N²·columns). */
+const TERM_CHOICE_COLUMNS = 30000;
+
+/**
+ * ptm/hsh least squares. Without samples: the fixed tiny ridge (RIDGE). With samples:
+ * order (a prefix of the terms; the rest get zero planes) and ridge chosen by exact
+ * leave-one-out over lights (stability guard, docs/stability), unchanged unless that
+ * wins by TERM_FIT_MARGIN_DB.
+ */
+export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples): TermFit {
   const n = lights.length;
   const terms = basis === 'hsh' ? planes / 3 : 6;
-  const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
-  const p = ridgeProjection(a, n, terms, RIDGE);
-  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes };
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  const a = designMatrix(lights, family, terms);
+  let p: Float64Array;
+  let choice: TermFitChoice | undefined;
+  if (samples && n >= 3) {
+    const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
+    const g = sampleGram(step === 1 ? samples.y : strideColumns(samples.y, n, samples.columns, step), n, Math.ceil(samples.columns / step));
+    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, Math.ceil(samples.columns / step));
+    p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
+  } else p = ridgeProjection(a, n, terms, RIDGE);
+  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
+}
+
+/** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
+export const ILL_CONDITIONED = 1e4;
+
+/** buildTermFit with samples, reporting through `warn` what the guard found and did. */
+export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void): TermFit {
+  const fit = buildTermFit(basis, planes, lights, samples);
+  const c = fit.choice;
+  if (!c) return fit;
+  const terms = basis === 'hsh' ? planes / 3 : 6;
+  if (c.condition > ILL_CONDITIONED)
+    warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
+  if (c.terms < terms || c.lambda !== RIDGE)
+    warn(
+      `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
+    );
+  return fit;
+}
+
+/** Every `step`-th column of an N × C matrix. */
+function strideColumns(y: Float64Array, n: number, columns: number, step: number): Float64Array {
+  const k = Math.ceil(columns / step);
+  const out = new Float64Array(n * k);
+  for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = y[i * columns + j * step];
+  return out;
 }
 
 /** Every `step`-th column pixel of an N × 3S sample matrix. */
@@ -77,25 +134,53 @@ function subsampleColumns(y: Float64Array, n: number, s: number, count: number):
   return { y: out, s: k };
 }
 
-export function buildPcaFit(planes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaFit {
+/** The part of a PCA fit that does not depend on the number of planes kept. */
+export interface PcaModel {
+  lights: Vec3[];
+  resolution: number;
+  kernel: KernelChoice;
+  /** Grid resampling operator (D × N). */
+  w: Float64Array;
+  /** Components by decreasing variance (up to the most planes asked for). */
+  pca: PcaResult;
+}
+
+/** Kernel choice, grid resampling and PCA with up to `maxPlanes` components. */
+export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaModel {
   const n = lights.length;
   const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
   const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);
   const w = gridResampling(lights, resolution, kernel); // D × N
   const d = resolution * resolution;
-  const pca = gridPrincipalComponents(w, d, n, y, s, planes);
-  const quantized = quantizeBasis(alignComponentsToJpeg(pca, 3 * d), 3 * d);
-  const { projection, offset } = pcaProjection(quantized, w, d, n);
+  return { lights, resolution, kernel, w, pca: gridPrincipalComponents(w, d, n, y, s, maxPlanes) };
+}
+
+/** The fit keeping the first `planes` components of a PCA model (components are nested). */
+export function pcaFitFromModel(model: PcaModel, planes: number): PcaFit {
+  const d = model.resolution * model.resolution;
+  const m = 3 * d;
+  const kept = Math.min(planes, model.pca.components.length / m);
+  const truncated: PcaResult = {
+    ...model.pca,
+    components: model.pca.components.slice(0, kept * m),
+    variance: model.pca.variance.slice(0, kept),
+  };
+  const quantized = quantizeBasis(alignComponentsToJpeg(truncated, m), m);
+  const { projection, offset } = pcaProjection(quantized, model.w, d, model.lights.length);
   return {
     mode: 'joint',
     projection: Float32Array.from(projection),
     offset: Float32Array.from(offset),
-    outputs: planes,
-    planes,
+    outputs: kept,
+    planes: kept,
     basisBytes: quantized.bytes,
     range: quantized.range.map(round),
-    kernel,
+    kernel: model.kernel,
   };
+}
+
+export function buildPcaFit(planes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaFit {
+  return pcaFitFromModel(buildPcaModel(planes, resolution, lights, y, s), planes);
 }
 
 export function round(v: number): number {
@@ -144,9 +229,9 @@ export function datasetInfo(d: DatasetDescription): RtiInfo {
  * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
  * scale 1, bias 0 (FORMAT.md).
  */
-export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean): { bytes: Uint8Array[] } {
+export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): { bytes: Uint8Array[] } {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane)));
+  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane, undefined, quantileSamples)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   info.materials[0].scale = [];
   info.materials[0].bias = [];

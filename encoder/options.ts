@@ -11,7 +11,7 @@ export const BASES: readonly BasisName[] = ['ptm', 'lptm', 'hsh', 'pca'];
 export const DEFAULTS = {
   basis: 'pca' as BasisName,
   pcaPlanes: 9,
-  quality: 75,
+  quality: 80,
   resolution: 16,
   colorProfile: 'auto' as 'sRGB' | 'RGB' | 'auto',
 };

@@ -1,0 +1,120 @@
+/**
+ * `--basis auto`: walk the candidates (basis × planes × quality, and grid resolution for
+ * pca) with the tile estimator, and pick the smallest dataset that meets a held-out PSNR
+ * target, or the most accurate one that fits a byte budget. Families share their fits,
+ * so the whole walk costs a few fits, not one encode per candidate.
+ */
+import { RtiError } from '../core/errors.ts';
+import { estimateFamily, type Estimate, type EstimateInput, type Family } from './estimate.ts';
+
+export interface AutoTarget {
+  /** Held-out PSNR (dB) to reach with the fewest bytes. */
+  targetPsnr?: number;
+  /** Byte budget of the whole dataset (info.json + planes). */
+  maxBytes?: number;
+  /** Byte budget per pixel. */
+  maxBpp?: number;
+}
+
+export interface AutoPoint extends Estimate {
+  /** Estimated dataset size: planes at the tile rate plus info.json. */
+  bytes: number;
+}
+
+export interface AutoChoice {
+  chosen: AutoPoint;
+  /** Whether the target (or budget) is met by the estimate. */
+  met: boolean;
+  /** Every candidate measured. */
+  curve: AutoPoint[];
+  /** The candidates no other beats on both PSNR and bytes, by increasing bytes. */
+  pareto: AutoPoint[];
+  message: string;
+}
+
+/** Below this many pixels the pca basis in info.json is a sizeable share of the dataset. */
+export const SMALL_IMAGE_PIXELS = 2_000_000;
+export const AUTO_QUALITIES = [50, 65, 80, 92];
+export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
+
+/** The candidate families for a capture of `lights` lights. */
+export function autoFamilies(lights: number, colorProfile: 'sRGB' | 'RGB', pixels = 0): Family[] {
+  const families: Family[] = [
+    { basis: 'ptm', planes: [18], qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    { basis: 'lptm', planes: [9], qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    { basis: 'hsh', planes: [12, 27, 48].filter((p) => p / 3 < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    // a coarser grid only pays where info.json's basis is a large share of the bytes
+    ...(pixels < SMALL_IMAGE_PIXELS ? [{ basis: 'pca' as const, planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 12, colorProfile }] : []),
+    { basis: 'pca', planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+  ];
+  return families.filter((f) => f.planes.length > 0 && (f.basis !== 'ptm' && f.basis !== 'lptm' ? true : lights * 0.8 > 7));
+}
+
+export function checkTarget(target: AutoTarget): void {
+  const given = [target.targetPsnr, target.maxBytes, target.maxBpp].filter((v) => v !== undefined);
+  if (given.length !== 1) throw new RtiError('--basis auto needs exactly one of --target-psnr DB, --max-bytes SIZE or --max-bpp N');
+  for (const [name, v] of [['target-psnr', target.targetPsnr], ['max-bytes', target.maxBytes], ['max-bpp', target.maxBpp]] as const)
+    if (v !== undefined && !(Number.isFinite(v) && v > 0)) throw new RtiError(`Expected a positive number for --${name} but received ${v}`);
+}
+
+/** Parse sizes like 2MB, 500kB, 1.5M, 2000000 (bytes; k/M/G are powers of 1000). */
+export function parseBytes(text: string): number {
+  const m = /^\s*(\d+(?:\.\d+)?)\s*([kKmMgG]?)(i?)[bB]?\s*$/.exec(text);
+  if (!m) throw new RtiError(`Expected a size like 2MB, 500kB or 1500000 for --max-bytes but received "${text}"`);
+  const unit = m[2].toLowerCase();
+  const base = m[3] ? 1024 : 1000;
+  const power = unit === 'k' ? 1 : unit === 'm' ? 2 : unit === 'g' ? 3 : 0;
+  return Math.round(Number(m[1]) * base ** power);
+}
+
+function paretoFront(points: AutoPoint[]): AutoPoint[] {
+  const sorted = [...points].sort((a, b) => a.bytes - b.bytes || b.psnr - a.psnr);
+  const front: AutoPoint[] = [];
+  let best = -Infinity;
+  for (const p of sorted) {
+    if (p.psnr > best + 1e-9) {
+      front.push(p);
+      best = p.psnr;
+    }
+  }
+  return front;
+}
+
+/** Measure every family and choose. */
+export async function chooseAutomatically(
+  input: EstimateInput,
+  families: Family[],
+  pixels: number,
+  target: AutoTarget,
+  onFamily?: (done: number, total: number) => void,
+): Promise<AutoChoice> {
+  checkTarget(target);
+  const curve: AutoPoint[] = [];
+  for (let i = 0; i < families.length; i++) {
+    const estimates = await estimateFamily(input, families[i]);
+    for (const e of estimates) curve.push({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) });
+    onFamily?.(i + 1, families.length);
+  }
+  if (curve.length === 0) throw new RtiError('--basis auto: too few lights to cross-validate any candidate');
+  const pareto = paretoFront(curve);
+  const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);
+  let chosen: AutoPoint;
+  let met: boolean;
+  let message: string;
+  if (target.targetPsnr !== undefined) {
+    const ok = pareto.filter((p) => p.psnr >= target.targetPsnr!);
+    met = ok.length > 0;
+    chosen = met ? ok[0] : pareto[pareto.length - 1];
+    message = met
+      ? `smallest candidate estimated to reach ${target.targetPsnr} dB`
+      : `no candidate is estimated to reach ${target.targetPsnr} dB; writing the most accurate (${chosen.psnr.toFixed(2)} dB)`;
+  } else {
+    const ok = pareto.filter((p) => p.bytes <= budget!);
+    met = ok.length > 0;
+    chosen = met ? ok[ok.length - 1] : pareto[0];
+    message = met
+      ? `most accurate candidate estimated to fit ${Math.round(budget!)} bytes`
+      : `no candidate is estimated to fit ${Math.round(budget!)} bytes; writing the smallest (${chosen.bytes} bytes)`;
+  }
+  return { chosen, met, curve, pareto, message };
+}
