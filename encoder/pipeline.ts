@@ -4,9 +4,22 @@
  * are decoded, kept and projected (bands, workers, memory). Every run also gathers the
  * samples of a fixed set of pixels (for model choice, PCA and the fit check), so no
  * caller needs the decoded stack itself.
+ *
+ * Two ways through, both decoding two images at a time (sharp on libuv threads, as
+ * the decode floor does):
+ * - streaming, when the caller hands over a separable fit up front (ptm, hsh: the fit
+ *   depends on the lights only): images are projected in groups as soon as they are
+ *   decoded, into planes held in the kernels' WebAssembly memory, and dropped, so at
+ *   most two groups of images are ever in memory and projection overlaps decoding;
+ * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
+ *   them): every image is kept, the fit is built, then projected band by band.
+ * Projection runs on the main thread with the WebAssembly kernels, reading sharp's
+ * buffers in place (a copy into shared memory for worker threads costs about as much
+ * as the second core would save); lrgb, whose kernel is plain JavaScript, still copies
+ * the stack into shared memory and projects on worker threads.
  */
-import type { ProjectionMode } from '../core/project.ts';
-import { decodeCapture, type Capture, type ImageData } from './read-stack.ts';
+import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
+import { decodeImage, type Capture, type ImageData } from './read-stack.ts';
 import { runProjection } from './parallel.ts';
 
 export interface Fit {
@@ -28,6 +41,8 @@ export interface PipelineOptions {
   samplePixels: Int32Array;
   onDecode?: (done: number, total: number) => void;
   onProject?: (rows: number, total: number) => void;
+  /** Streaming: images per group (default: about GROUP_BYTES of decoded images). */
+  groupImages?: number;
 }
 
 export interface PipelineResult {
@@ -55,23 +70,151 @@ function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLik
   }
 }
 
+/** Images per streaming group: about this many bytes of decoded images (at most two groups' worth are held, decoding included). */
+const GROUP_BYTES = 480e6;
+/** Pixels per band of rows: the unit of main-thread work between two looks at the event loop. */
+const BAND_PIXELS = 1 << 18;
+
+const nextTurn = (): Promise<void> => new Promise((resolve) => setImmediate(resolve));
+
 /**
- * Decode, fit and project. `buildFit` receives the gathered samples (it may ignore
- * them: ptm/hsh fits depend on the lights only).
+ * Decode, fit and project. `fit` is either a fit known before any pixel is read (it
+ * then streams, see above) or a builder that receives the gathered samples (N × 3S).
+ *
+ * @example
+ * const { planes, samples } = await computePlanes({ capture, lut, threads: 2, samplePixels }, buildTermFit('ptm', 18, lights));
  */
-export async function computePlanes(options: PipelineOptions, buildFit: (samples: Float64Array) => Fit | Promise<Fit>): Promise<PipelineResult> {
+export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: Float64Array) => Fit | Promise<Fit>)): Promise<PipelineResult> {
+  if (typeof fit !== 'function' && fit.mode === 'separable') {
+    const streamed = await streamSeparable(options, fit);
+    if (streamed) return streamed;
+  }
   const { capture, lut } = options;
   const n = capture.images.length;
-  const images: ImageData[] = await decodeCapture(capture, (done) => options.onDecode?.(done, n));
-  const samples = gatherSamples(images, lut, options.samplePixels);
-  const fit = await buildFit(samples);
+  const s = options.samplePixels.length;
+  const samples = new Float64Array(n * 3 * s);
+  const images: ImageData[] = new Array(n);
+  await decodeAll(options, (i, data) => {
+    gatherImageSamples(samples, i, s, data, lut, options.samplePixels);
+    images[i] = data;
+  });
+  const built = typeof fit === 'function' ? await fit(samples) : fit;
   const pixels = capture.width * capture.height;
-  const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-  await runProjection(
-    { mode: fit.mode, images, lut: fit.lut ?? lut, width: capture.width, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes },
-    capture.height,
-    options.threads,
-    (rows) => options.onProject?.(rows, capture.height),
-  );
-  return { planes, samples, fit };
+  const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
+  if (built.mode === 'lrgb') {
+    const shared = images.map((img) => {
+      const copy = img instanceof Uint8Array ? new Uint8Array(new SharedArrayBuffer(img.length)) : new Uint16Array(new SharedArrayBuffer(img.length * 2));
+      copy.set(img);
+      return copy;
+    });
+    images.length = 0;
+    const planes = Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
+    await runProjection({ ...job, images: shared, planes }, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height));
+    return { planes, samples, fit: built };
+  }
+  const planes = Array.from({ length: built.planes }, () => new Float32Array(pixels));
+  const band = Math.max(1, Math.floor(BAND_PIXELS / capture.width));
+  for (let r = 0; r < capture.height; r += band) {
+    const rowEnd = Math.min(capture.height, r + band);
+    projectBand({ ...job, planes, rowStart: r, rowEnd });
+    options.onProject?.(rowEnd, capture.height);
+  }
+  return { planes, samples, fit: built };
+}
+
+/** Decode every image, `threads` at a time (at least 1), handing each over as it arrives. */
+async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
+  const { capture } = options;
+  const n = capture.images.length;
+  let next = 0;
+  let done = 0;
+  const work = async (): Promise<void> => {
+    while (next < n) {
+      if (waitForRoom) await waitForRoom();
+      if (next >= n) return;
+      const i = next++;
+      const data = await decodeImage(capture.images[i], capture, { shared: false });
+      await onImage(i, data);
+      options.onDecode?.(++done, n);
+    }
+  };
+  await Promise.all(Array.from({ length: Math.min(Math.max(1, options.threads), n) }, work));
+}
+
+/** The streaming path; null where the planes cannot live in WebAssembly memory. */
+async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<PipelineResult | null> {
+  const { capture } = options;
+  const n = capture.images.length;
+  const s = options.samplePixels.length;
+  const { width, height } = capture;
+  const imageBytes = width * height * 3 * (capture.depth / 8);
+  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.floor(GROUP_BYTES / imageBytes)));
+  const lut = fit.lut ?? options.lut;
+  const accumulator = PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
+  if (!accumulator) return null;
+  const samples = new Float64Array(n * 3 * s);
+  const ready: { index: number; data: ImageData }[] = [];
+  let decoding = true;
+  let failure: unknown = null;
+  // one waiter at a time on each side: the projector waits for images, decoders for room
+  let wakeProjector: (() => void) | null = null;
+  const roomWaiters: (() => void)[] = [];
+  const changed = (): void => {
+    wakeProjector?.();
+    wakeProjector = null;
+  };
+  let projecting = 0;
+  // images held: the group being projected, those waiting, and those being decoded
+  const waitForRoom = async (): Promise<void> => {
+    while (projecting + ready.length + inFlight >= 2 * group && !failure) await new Promise<void>((resolve) => roomWaiters.push(resolve));
+    inFlight++;
+  };
+  let inFlight = 0;
+  const decoder = decodeAll(
+    options,
+    (i, data) => {
+      gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels);
+      inFlight--;
+      ready.push({ index: i, data });
+      changed();
+    },
+    waitForRoom,
+  )
+    .catch((e) => {
+      failure = e;
+    })
+    .finally(() => {
+      decoding = false;
+      changed();
+    });
+  const band = Math.max(1, Math.floor(BAND_PIXELS / width));
+  const t = fit.outputs;
+  let projected = 0;
+  while (projected < n) {
+    while (!failure && ready.length < group && (decoding || ready.length === 0)) {
+      if (!decoding) break;
+      await new Promise<void>((resolve) => (wakeProjector = resolve));
+    }
+    if (failure) break;
+    const take = ready.splice(0, group);
+    if (take.length === 0) break;
+    projecting = take.length;
+    const g = take.length;
+    const columns = new Float32Array(t * g);
+    for (let k = 0; k < t; k++) for (let j = 0; j < g; j++) columns[k * g + j] = fit.projection[k * n + take[j].index];
+    const images = take.map((e) => e.data);
+    for (let r = 0; r < height; r += band) {
+      accumulator.add(images, columns, r, Math.min(height, r + band));
+      await nextTurn();
+    }
+    projected += g;
+    projecting = 0;
+    take.length = 0;
+    images.length = 0;
+    roomWaiters.splice(0).forEach((r) => r());
+    options.onProject?.(Math.round((height * projected) / n), height);
+  }
+  await decoder;
+  if (failure) throw failure;
+  return { planes: accumulator.planes, samples, fit };
 }

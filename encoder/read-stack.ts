@@ -113,22 +113,29 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
   return { lpPath, images, width, height, depth, warnings };
 }
 
-/** Decoded pixels of one image: interleaved RGB, 8 or 16 bit, in a SharedArrayBuffer. */
+/** Decoded pixels of one image: interleaved RGB, 8 or 16 bit (in a SharedArrayBuffer unless decoded with shared: false). */
 export type ImageData = Uint8Array | Uint16Array;
 
-/** Decode one image to RGB (alpha dropped, grey expanded), at the capture's bit depth. */
-export async function decodeImage(image: CaptureImage, capture: Capture): Promise<ImageData> {
+/**
+ * Decode one image to RGB (alpha dropped, grey expanded), at the capture's bit depth.
+ * By default the pixels are copied into a SharedArrayBuffer (for worker threads);
+ * `shared: false` returns a view of sharp's own buffer, without the copy.
+ */
+export async function decodeImage(image: CaptureImage, capture: Capture, options: { shared?: boolean } = {}): Promise<ImageData> {
   const n = capture.width * capture.height * 3;
+  const shared = options.shared ?? true;
   try {
     if (capture.depth === 16) {
       const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('rgb16').raw({ depth: 'ushort' }).toBuffer({ resolveWithObject: true });
       checkDecoded(info.width, info.height, info.channels, capture, image);
-      const out = new Uint16Array(new SharedArrayBuffer(n * 2));
-      out.set(new Uint16Array(data.buffer, data.byteOffset, n));
+      if (!shared && data.byteOffset % 2 === 0) return new Uint16Array(data.buffer, data.byteOffset, n);
+      const out = new Uint16Array(shared ? new SharedArrayBuffer(n * 2) : new ArrayBuffer(n * 2));
+      out.set(new Uint16Array(data.buffer.slice(data.byteOffset, data.byteOffset + n * 2)));
       return out;
     }
     const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('srgb').raw().toBuffer({ resolveWithObject: true });
     checkDecoded(info.width, info.height, info.channels, capture, image);
+    if (!shared) return new Uint8Array(data.buffer, data.byteOffset, n);
     const out = new Uint8Array(new SharedArrayBuffer(n));
     out.set(data.subarray(0, n));
     return out;
