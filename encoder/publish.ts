@@ -59,6 +59,10 @@ function checkDatasetDir(datasetDir: string): void {
   if (typeof datasetDir !== 'string' || datasetDir === '') throw new PublishError(`Expected a dataset folder for datasetDir but received ${JSON.stringify(datasetDir)}`);
   if (!existsSync(datasetDir) || !statSync(datasetDir).isDirectory()) throw new PublishError(`Dataset folder ${datasetDir} does not exist`);
   if (!existsSync(path.join(datasetDir, 'info.json'))) throw new PublishError(`${datasetDir} has no info.json; expected an RTI dataset folder (info.json and plane_*.jpg)`);
+  // Mode bits, not access(): as root every folder is writable, and a read-only folder
+  // (a mounted archive, someone else's data) must not be changed by surprise.
+  if ((statSync(datasetDir).mode & 0o222) === 0)
+    throw new PublishError(`${datasetDir} is read-only; copy the dataset to a folder of yours and publish the copy`);
 }
 
 const PAGE_STYLE = `html, body { margin: 0; height: 100%; background: #111; color: #eee; font: 14px/1.4 system-ui, sans-serif; }

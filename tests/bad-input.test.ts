@@ -203,3 +203,18 @@ describe('the CLI', () => {
     for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish']) expect(r.stdout).toContain(flag);
   });
 });
+
+describe('publish', () => {
+  it('refuses a read-only dataset folder instead of writing into it', async () => {
+    const { publishDataset } = await import('../encoder/publish.ts');
+    const dir = await makeTempDir();
+    await fs.writeFile(path.join(dir, 'info.json'), '{}');
+    await fs.chmod(dir, 0o555);
+    try {
+      await expect(publishDataset(dir)).rejects.toThrow(/is read-only; copy the dataset/);
+      expect(await fs.readdir(dir)).toEqual(['info.json']);
+    } finally {
+      await fs.chmod(dir, 0o755);
+    }
+  });
+});
