@@ -10,6 +10,15 @@
  * (column k = RGB contribution of coefficient plane 3j + k). For `lrgb`, file 0 is
  * the albedo and the rest a luminance model: colour = albedo · Σ_{j≥1} (M_j · t_j).
  * Finally colours are clamped to 0…1 and, for colorprofile "RGB" (linear), encoded to sRGB.
+ *
+ * Extrapolation guard: before any basis is evaluated the light is sanitized (NaN, zero
+ * length, below the horizon) and, when the capture lights are known (info.lights),
+ * held inside the captured range (core/stability.ts guardLight: elevation raised to
+ * the lowest capture light, pulled back towards the nearest one when far from all;
+ * below the lowest capture light the weights are also scaled by a cosine falloff, so
+ * the image fades towards the horizon — for lrgb only the luminance files).
+ * Both renderers go through computeRenderWeights, so the viewer and the CPU reference
+ * agree; non-finite weights (a corrupt dataset) become 0.
  */
 import { attachBasis, basisSampleCount, needsBasis, planeFileCount, type RtiInfo } from './format.ts';
 import { FormatError } from './errors.ts';
@@ -18,6 +27,7 @@ import { ptmWeights, PTM_TERMS } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
 import { octahedralWeights } from './basis/octahedral.ts';
 import { rbfWeights } from './basis/rbf.ts';
+import { extrapolationDamping, guardLight, lightRange, sanitizeLight, type LightRange } from './stability.ts';
 
 export interface RtiModel {
   info: RtiInfo;
@@ -32,6 +42,13 @@ export interface RtiModel {
   scale: Float32Array;
   lrgb: boolean;
   linear: boolean;
+  /** Captured light range the guard holds lights in; null when unknown or the guard is off. */
+  lightRange: LightRange | null;
+}
+
+export interface ModelOptions {
+  /** 'clamp' (default): hold lights inside the captured range; 'none': evaluate the basis anywhere (for studies). */
+  extrapolation?: 'clamp' | 'none';
 }
 
 export interface RenderWeights {
@@ -48,7 +65,7 @@ export interface RenderWeights {
  * const model = createModel(parseInfo(json));
  * const w = computeRenderWeights(model, [0, 0, 1]);
  */
-export function createModel(info: RtiInfo, basisBytes?: Uint8Array): RtiModel {
+export function createModel(info: RtiInfo, basisBytes?: Uint8Array, options: ModelOptions = {}): RtiModel {
   let full = info;
   if (needsBasis(info) && !info.basis) {
     if (!basisBytes) throw new FormatError('basis', `type "${info.type}" needs a basis: add "basis" to info.json or provide materials.bin`);
@@ -84,6 +101,7 @@ export function createModel(info: RtiInfo, basisBytes?: Uint8Array): RtiModel {
     scale,
     lrgb: full.colorspace === 'lrgb',
     linear: full.colorprofile === 'RGB',
+    lightRange: options.extrapolation === 'none' ? null : lightRange(full.lights),
   };
 }
 
@@ -111,8 +129,24 @@ export function sampleWeights(model: RtiModel, light: Readonly<Vec3>): { index: 
   return rbfWeights(light, info.lights!, info.sigma!);
 }
 
+/** The light a model is evaluated at for a requested light (the extrapolation guard, see the file comment). */
+export function effectiveLight(model: RtiModel, light: Readonly<Vec3>): Vec3 {
+  return model.lightRange ? guardLight(model.lightRange, light) : sanitizeLight(light);
+}
+
 /** The light weights both renderers use (see the file comment). */
 export function computeRenderWeights(model: RtiModel, light: Readonly<Vec3>, out?: RenderWeights): RenderWeights {
+  const result = computeBasisWeights(model, effectiveLight(model, light), out);
+  const damping = model.lightRange ? extrapolationDamping(model.lightRange, light, model.linear) : 1;
+  if (damping !== 1) {
+    if (!model.lrgb) for (let i = 0; i < 3; i++) result.base[i] *= damping;
+    for (let i = model.lrgb ? 9 : 0; i < result.matrices.length; i++) result.matrices[i] *= damping;
+  }
+  for (const a of [result.base, result.matrices]) for (let i = 0; i < a.length; i++) if (!Number.isFinite(a[i])) a[i] = 0;
+  return result;
+}
+
+function computeBasisWeights(model: RtiModel, light: Readonly<Vec3>, out?: RenderWeights): RenderWeights {
   const info = model.info;
   const files = model.planeFiles;
   const result = out ?? { base: new Float32Array(3), matrices: new Float32Array(9 * files) };

@@ -90,9 +90,8 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   let p: Float64Array;
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
-    const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
-    const g = sampleGram(step === 1 ? samples.y : strideColumns(samples.y, n, samples.columns, step), n, Math.ceil(samples.columns / step));
-    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, Math.ceil(samples.columns / step));
+    const { g, columns, storage } = termSampleGram(samples, n);
+    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, columns, storage);
     p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
   } else p = ridgeProjection(a, n, terms, RIDGE);
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
@@ -113,8 +112,33 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(
       `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
+  // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
+  const alternatives = basis === 'hsh' ? (terms > 6 ? [{ option: '--basis ptm', family: 'ptm' as const, terms: 6 }] : []) : [{ option: '--basis hsh --planes 12', family: 'hsh' as const, terms: 4 }];
+  if (alternatives.length) {
+    const { g, columns, storage } = termSampleGram(samples, lights.length);
+    for (const alt of alternatives) {
+      const loo = chooseTermFit(designMatrix(lights, alt.family, alt.terms), lights.length, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage).looPsnr;
+      if (loo > c.looPsnr + SUGGEST_MARGIN_DB)
+        warn(`--basis ${basis} with ${planes} planes: with these ${lights.length} lights, leave-one-out estimates ${alt.option} ${(loo - c.looPsnr).toFixed(1)} dB better on unseen lights (${loo.toFixed(1)} vs ${c.looPsnr.toFixed(1)} dB); consider it`);
+    }
+  }
   return fit;
 }
+
+/** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns. */
+function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; columns: number; storage: { y: Float64Array; columns: number } } {
+  const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
+  const columns = Math.ceil(samples.columns / step);
+  const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
+  const storage = { y: strideColumns(samples.y, n, samples.columns, storageStep), columns: Math.ceil(samples.columns / storageStep) };
+  return { g: sampleGram(step === 1 ? samples.y : strideColumns(samples.y, n, samples.columns, step), n, columns), columns, storage };
+}
+
+/** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */
+const STORAGE_COLUMNS = 3000;
+
+/** A lower-order basis of the other family must beat the chosen fit by this much in leave-one-out PSNR to be suggested. */
+export const SUGGEST_MARGIN_DB = 0.5;
 
 /** Every `step`-th column of an N × C matrix. */
 function strideColumns(y: Float64Array, n: number, columns: number, step: number): Float64Array {

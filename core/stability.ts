@@ -1,0 +1,370 @@
+/**
+ * Where a capture's lights leave a model without support, and what to do about it.
+ * Pure functions shared by the encoder (warnings, the order/ridge choice of ptm/hsh
+ * fits) and both renderers (the extrapolation guard in model.ts). Measured in
+ * docs/stability/ (`npm run bench:stability`).
+ *
+ * - `lightRange` / `guardLight`: a light outside the captured range is moved back to
+ *   its edge before any basis is evaluated — its elevation is raised to the lowest
+ *   capture elevation, and a light farther than `radius` (chord length) from every
+ *   capture light is pulled along the great circle towards the nearest one until it
+ *   is `radius` away. Polynomial bases (PTM, HSH, and the HSH trend of the PCA grid)
+ *   grow without bound outside their support; the guarded render is the nearest image
+ *   the capture can vouch for. Any light (NaN, zero length, below the horizon) gives
+ *   a finite one.
+ * - `coverageGaps`: hemisphere cells (4 quadrants × 2 elevation bands) with no light.
+ * - `chooseTermFit`: nested order (prefix of the basis terms) and ridge λ of a
+ *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
+ */
+import type { Vec3 } from './lights.ts';
+import { gram, conditionNumber } from './linalg.ts';
+import { ridgeProjection } from './fit.ts';
+
+/** The captured range of light directions a renderer trusts. */
+export interface LightRange {
+  /** Capture lights, flat xyz (unit). */
+  lights: Float64Array;
+  /** Lowest capture light z (= sin of the lowest elevation). */
+  minZ: number;
+  /** Farthest a rendered light may be from its nearest capture light (chord length). */
+  radius: number;
+}
+
+/** The pull radius is this many times the median spacing of the capture lights… */
+export const GUARD_SPACING_FACTOR = 2.5;
+/** …and at least this (chord length; about 29°). */
+export const GUARD_MIN_RADIUS = 0.5;
+
+/** A unit light on the upper hemisphere from anything: NaN, zero length or z < 0 give the nearest sane light ([0, 0, 1] if none). */
+export function sanitizeLight(l: Readonly<ArrayLike<number>>): Vec3 {
+  let x = Number.isFinite(l[0]) ? l[0] : 0;
+  let y = Number.isFinite(l[1]) ? l[1] : 0;
+  let z = Number.isFinite(l[2]) ? Math.max(0, l[2]) : 0;
+  const len = Math.hypot(x, y, z);
+  if (!(len > 1e-9) || !Number.isFinite(len)) return [0, 0, 1];
+  x /= len;
+  y /= len;
+  z /= len;
+  return [x, y, z];
+}
+
+function chord(a: ArrayLike<number>, o: number, b: Readonly<Vec3>): number {
+  return Math.hypot(a[o] - b[0], a[o + 1] - b[1], a[o + 2] - b[2]);
+}
+
+/** Median distance (chord length) from each light to its nearest neighbour. */
+export function medianSpacing(lights: readonly Readonly<Vec3>[]): number {
+  if (lights.length < 2) return 0;
+  const d = lights.map((a, i) => {
+    let best = Infinity;
+    lights.forEach((b, j) => {
+      if (i !== j) best = Math.min(best, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
+    });
+    return best;
+  });
+  d.sort((p, q) => p - q);
+  return d[Math.floor(d.length / 2)];
+}
+
+/** The range of a capture's lights (flat xyz or vectors), or null when there are none. */
+export function lightRange(lights: readonly number[] | readonly Readonly<Vec3>[] | undefined): LightRange | null {
+  if (!lights || lights.length === 0) return null;
+  const vectors: Vec3[] =
+    typeof lights[0] === 'number'
+      ? Array.from({ length: Math.floor(lights.length / 3) }, (_, i) => sanitizeLight((lights as number[]).slice(3 * i, 3 * i + 3)))
+      : (lights as Vec3[]).map((l) => sanitizeLight(l));
+  if (vectors.length === 0) return null;
+  const flat = new Float64Array(vectors.length * 3);
+  vectors.forEach((v, i) => flat.set(v, 3 * i));
+  const minZ = Math.min(...vectors.map((v) => v[2]));
+  const radius = Math.max(GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR * medianSpacing(vectors));
+  return { lights: flat, minZ, radius };
+}
+
+/**
+ * The light a renderer evaluates for a requested light (see the file comment).
+ * Continuous in the requested light except where its nearest capture light changes
+ * while it is beyond the radius (far outside the capture anyway).
+ *
+ * @example
+ * const range = lightRange(info.lights);
+ * const l = range ? guardLight(range, [1, 0, 0]) : sanitizeLight([1, 0, 0]);
+ */
+export function guardLight(range: LightRange, light: Readonly<ArrayLike<number>>): Vec3 {
+  let [x, y, z] = sanitizeLight(light);
+  if (z < range.minZ) {
+    const rxy = Math.hypot(x, y);
+    const target = Math.sqrt(Math.max(0, 1 - range.minZ * range.minZ));
+    if (rxy > 1e-12) {
+      x *= target / rxy;
+      y *= target / rxy;
+    }
+    z = range.minZ;
+  }
+  const count = range.lights.length / 3;
+  let nearest = 0;
+  let best = Infinity;
+  const l: Vec3 = [x, y, z];
+  for (let i = 0; i < count; i++) {
+    const d = chord(range.lights, 3 * i, l);
+    if (d < best) {
+      best = d;
+      nearest = i;
+    }
+  }
+  if (best <= range.radius) return l;
+  // Along the great circle from the nearest capture light n towards l, stop at chord = radius.
+  const n: Vec3 = [range.lights[3 * nearest], range.lights[3 * nearest + 1], range.lights[3 * nearest + 2]];
+  const total = 2 * Math.asin(Math.min(1, best / 2));
+  const keep = 2 * Math.asin(Math.min(1, range.radius / 2));
+  const sinTotal = Math.sin(total);
+  if (!(sinTotal > 1e-9)) return n; // opposite (impossible on the upper hemisphere) or coincident
+  const a = Math.sin(total - keep) / sinTotal;
+  const b = Math.sin(keep) / sinTotal;
+  return sanitizeLight([a * n[0] + b * x, a * n[1] + b * y, a * n[2] + b * z]);
+}
+
+/**
+ * Brightness factor for a light below the lowest capture light: the image rendered at
+ * the raised light is dimmed by the cosine falloff a roughly camera-facing surface
+ * would see, z / z_min — in linear units, or (z / z_min)^(1/2.2) on display values —
+ * so a light sinking to the horizon fades towards dark instead of holding the lowest
+ * capture's brightness (or blowing up, as the unguarded polynomial does). 1 inside.
+ * Measured in docs/stability: 4–8 dB closer to the truth than either at grazing lights.
+ */
+export function extrapolationDamping(range: LightRange, light: Readonly<ArrayLike<number>>, linear: boolean): number {
+  const z = sanitizeLight(light)[2];
+  if (z >= range.minZ || !(range.minZ > 0)) return 1;
+  const f = z / range.minZ;
+  return linear ? f : Math.pow(f, 1 / 2.2);
+}
+
+/** Elevation in degrees of a unit light. */
+export function elevationDegrees(l: Readonly<Vec3>): number {
+  return (Math.asin(Math.max(-1, Math.min(1, l[2]))) * 180) / Math.PI;
+}
+
+export interface CoverageGap {
+  quadrant: 'upper-right' | 'upper-left' | 'lower-left' | 'lower-right';
+  /** 'low' below `splitDegrees`, 'high' at or above. */
+  band: 'low' | 'high' | 'all';
+  message: string;
+}
+
+const QUADRANTS = ['upper-right', 'upper-left', 'lower-left', 'lower-right'] as const;
+
+/** Image quadrant of a light's azimuth (x right, y up = towards row 0). Lights near the pole belong to none. */
+function quadrantOf(l: Readonly<Vec3>): number {
+  if (Math.hypot(l[0], l[1]) < 0.05) return -1;
+  return l[0] >= 0 ? (l[1] >= 0 ? 0 : 3) : l[1] >= 0 ? 1 : 2;
+}
+
+/**
+ * Hemisphere cells without any light: each image quadrant of azimuth, split at
+ * `splitDegrees` of elevation. A quadrant empty in both bands is one gap ('all').
+ *
+ * @example
+ * coverageGaps(lights).map((g) => g.message); // ["no light in the lower-left quadrant below 40° elevation"]
+ */
+export function coverageGaps(lights: readonly Readonly<Vec3>[], splitDegrees = 40): CoverageGap[] {
+  const seen = QUADRANTS.map(() => ({ low: false, high: false }));
+  for (const l of lights) {
+    const q = quadrantOf(l);
+    if (q < 0) continue;
+    if (elevationDegrees(l) < splitDegrees) seen[q].low = true;
+    else seen[q].high = true;
+  }
+  const gaps: CoverageGap[] = [];
+  seen.forEach((s, q) => {
+    const quadrant = QUADRANTS[q];
+    if (!s.low && !s.high) gaps.push({ quadrant, band: 'all', message: `no light in the ${quadrant} quadrant at any elevation` });
+    else if (!s.low) gaps.push({ quadrant, band: 'low', message: `no light in the ${quadrant} quadrant below ${splitDegrees}° elevation` });
+    else if (!s.high) gaps.push({ quadrant, band: 'high', message: `no light in the ${quadrant} quadrant at or above ${splitDegrees}° elevation` });
+  });
+  return gaps;
+}
+
+/** Condition number of AᵀA for a design matrix A (N × T). */
+export function designCondition(a: Float64Array, n: number, t: number): number {
+  return conditionNumber(gram(a, n, t), t);
+}
+
+/** Columns 0…k−1 of an N × T matrix. */
+export function leadingColumns(a: Float64Array, n: number, t: number, k: number): Float64Array {
+  if (k === t) return a;
+  const out = new Float64Array(n * k);
+  for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = a[i * t + j];
+  return out;
+}
+
+/** G = Y·Yᵀ (N × N) of samples Y (N × C). */
+export function sampleGram(y: Float64Array, n: number, columns: number): Float64Array {
+  const g = new Float64Array(n * n);
+  for (let i = 0; i < n; i++)
+    for (let j = i; j < n; j++) {
+      let v = 0;
+      const oi = i * columns;
+      const oj = j * columns;
+      for (let k = 0; k < columns; k++) v += y[oi + k] * y[oj + k];
+      g[i * n + j] = g[j * n + i] = v;
+    }
+  return g;
+}
+
+/**
+ * Exact leave-one-out mean squared error of each light for ridge least squares with
+ * design A (N × T) and relative ridge λ: light i is predicted by the fit on the other
+ * N − 1 lights, ŷ_i = h_i·Y, so Σ_c e_ic² = (δ_i − h_i)·G·(δ_i − h_i)ᵀ with G = Y·Yᵀ.
+ * Unlike the hat-matrix shortcut it stays right when N is close to T (H_ii → 1).
+ */
+export function ridgeLeaveOneOut(a: Float64Array, n: number, t: number, lambda: number, g: Float64Array, columns: number): Float64Array {
+  const out = new Float64Array(n);
+  const sub = new Float64Array((n - 1) * t);
+  const h = new Float64Array(n);
+  for (let i = 0; i < n; i++) {
+    for (let r = 0, o = 0; r < n; r++) if (r !== i) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
+    const p = ridgeProjection(sub, n - 1, t, lambda); // t × (n−1)
+    h.fill(0);
+    for (let k = 0, o = 0; k < n; k++) {
+      if (k === i) continue;
+      let v = 0;
+      for (let q = 0; q < t; q++) v += a[i * t + q] * p[q * (n - 1) + o];
+      h[k] = v;
+      o++;
+    }
+    h[i] = -1; // e_i = y_i − h·Y = −(h − δ_i)·Y
+    let quad = 0;
+    for (let r = 0; r < n; r++) {
+      if (h[r] === 0) continue;
+      let v = 0;
+      for (let k = 0; k < n; k++) v += g[r * n + k] * h[k];
+      quad += h[r] * v;
+    }
+    out[i] = Math.max(0, quad) / columns;
+  }
+  return out;
+}
+
+export interface TermFitChoice {
+  /** Terms actually fitted (a prefix of the basis order); the rest get zero coefficients. */
+  terms: number;
+  /** Relative ridge weight (see ridgeProjection). */
+  lambda: number;
+  /** Leave-one-out PSNR (dB, mean over lights) of the choice and of the plain full-order fit. */
+  looPsnr: number;
+  defaultLooPsnr: number;
+  /** Condition number of AᵀA at the requested order. */
+  condition: number;
+  tried: { terms: number; lambda: number; looPsnr: number }[];
+}
+
+/** Relative ridge weights tried; the first is the encoder's historical fixed ridge. */
+export const RIDGE_CANDIDATES = [1e-6, 1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3];
+/** A choice other than (full order, 1e-6) must beat it by this much in leave-one-out PSNR. */
+export const TERM_FIT_MARGIN_DB = 0.1;
+
+/**
+ * Choose the order (among `orders`, nested prefixes of A's columns) and ridge λ of a
+ * least-squares fit by exact leave-one-out over lights on sample pixels (G = Y·Yᵀ).
+ * Well-spread lights keep the full order and the tiny ridge unless another candidate
+ * wins by TERM_FIT_MARGIN_DB.
+ */
+export function chooseTermFit(
+  a: Float64Array,
+  n: number,
+  t: number,
+  orders: readonly number[],
+  g: Float64Array,
+  columns: number,
+  storage?: { y: Float64Array; columns: number },
+): TermFitChoice {
+  const condition = designCondition(a, n, t);
+  const tried: TermFitChoice['tried'] = [];
+  let best = { terms: t, lambda: RIDGE_CANDIDATES[0], looPsnr: -Infinity };
+  let defaultLooPsnr = -Infinity;
+  for (const k of orders.filter((o) => o <= t)) {
+    const ak = leadingColumns(a, n, t, k);
+    for (const lambda of RIDGE_CANDIDATES) {
+      const errors = ridgeLeaveOneOut(ak, n, k, lambda, g, columns);
+      if (storage) addStorageNoise(errors, ak, n, k, ridgeProjection(ak, n, k, lambda), storage);
+      const looPsnr = meanPsnr(errors);
+      tried.push({ terms: k, lambda, looPsnr });
+      if (k === t && lambda === RIDGE_CANDIDATES[0]) defaultLooPsnr = looPsnr;
+      if (looPsnr > best.looPsnr) best = { terms: k, lambda, looPsnr };
+    }
+  }
+  if (!(best.looPsnr > defaultLooPsnr + TERM_FIT_MARGIN_DB)) best = { terms: t, lambda: RIDGE_CANDIDATES[0], looPsnr: defaultLooPsnr };
+  return { ...best, defaultLooPsnr, condition, tried };
+}
+
+/** Bytes of coefficient range per quantization step (planes are stored as 8-bit JPEG). */
+const STORAGE_LEVELS = 255;
+/** Noise variance of a stored plane in quantization steps² (rounding 1/12 plus JPEG at usual qualities). */
+const STORAGE_NOISE_STEPS2 = 0.25;
+
+/**
+ * Add to per-light errors what 8-bit storage will cost: every plane shares one
+ * quantization step (the widest plane's range / 255, encoder/fits.ts quantizePlanes),
+ * and plane noise reaches light i as Σ_k w_ik²·noise. An ill-conditioned fit has huge
+ * coefficient ranges, so this is where it fails, not in the float fit.
+ */
+function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, p: Float64Array, storage: { y: Float64Array; columns: number }): void {
+  const c = storage.columns;
+  let widest = 0;
+  for (let q = 0; q < t; q++) {
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (let j = 0; j < c; j++) {
+      let v = 0;
+      for (let i = 0; i < n; i++) v += p[q * n + i] * storage.y[i * c + j];
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+    widest = Math.max(widest, hi - lo);
+  }
+  const noise = (widest / STORAGE_LEVELS) ** 2 * STORAGE_NOISE_STEPS2;
+  for (let i = 0; i < n; i++) {
+    let w2 = 0;
+    for (let q = 0; q < t; q++) w2 += a[i * t + q] * a[i * t + q];
+    errors[i] += noise * w2;
+  }
+}
+
+function meanPsnr(per: Float64Array): number {
+  let total = 0;
+  for (let i = 0; i < per.length; i++) total += per[i] > 1e-12 ? -10 * Math.log10(per[i]) : 100;
+  return total / per.length;
+}
+
+/** Projection (T × N) of a choice: ridge fit on the first `terms` columns, zero rows after. */
+export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number): Float64Array {
+  const p = ridgeProjection(leadingColumns(a, n, t, terms), n, terms, lambda);
+  if (terms === t) return p;
+  const out = new Float64Array(t * n);
+  out.set(p);
+  return out;
+}
+
+/** Nested orders a basis can fall back to: prefixes of its coefficient order. */
+export function nestedOrders(basis: 'ptm' | 'hsh', terms: number): number[] {
+  return (basis === 'ptm' ? [1, 3, 6] : [1, 4, 9, 16]).filter((k) => k <= terms);
+}
+
+/** Lights per term below which a fit gets the fragile-fit warning. */
+export const FRAGILE_LIGHTS_PER_TERM = 1.5;
+
+/**
+ * Warnings about a capture's lights for a model needing `terms` unknowns per channel:
+ * unsampled hemisphere cells, a high lowest elevation (the viewer clamps below it),
+ * and a light count between the terms and 1.5× the terms.
+ */
+export function lightWarnings(lights: readonly Readonly<Vec3>[], label: string, terms: number): string[] {
+  const out: string[] = [];
+  const gaps = coverageGaps(lights);
+  if (gaps.length) out.push(`lights leave parts of the hemisphere unsampled: ${gaps.map((g) => g.message).join('; ')}; relighting there is extrapolated (the viewer holds lights at the edge of the captured range)`);
+  const lowest = Math.min(...lights.map((l) => elevationDegrees(l)));
+  if (lowest > 25) out.push(`the lowest light is at ${lowest.toFixed(0)}° elevation; lower lights are extrapolated, and the viewer clamps them to ${lowest.toFixed(0)}°`);
+  if (lights.length < FRAGILE_LIGHTS_PER_TERM * terms)
+    out.push(`${lights.length} lights for ${label} (${terms} unknowns per channel, fewer than ${FRAGILE_LIGHTS_PER_TERM}× as many lights): the fit is fragile (the encoder chooses its order and ridge, or the PCA kernel, by leave-one-out over lights)`);
+  return out;
+}

@@ -1,0 +1,173 @@
+/**
+ * Stability guards (docs/stability): data-chosen order and ridge for ill-conditioned
+ * light sets, too-few-lights messages, coverage warnings, and the viewer's
+ * extrapolation guard (finite, in 0…1, no blow-up at grazing lights). Synthetic
+ * captures generated here, ground truth from core's scene; the RELIGHT sweep skips
+ * with a message when ../shared/data is absent.
+ */
+import { describe, expect, it } from 'vitest';
+import path from 'node:path';
+import { existsSync } from 'node:fs';
+import { domeLights, type Vec3 } from '../core/lights.ts';
+import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts';
+import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
+import { renderImage, toBytes } from '../core/render.ts';
+import { psnr } from '../core/metrics.ts';
+import { coverageGaps, guardLight, lightRange, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { leaveOneOutFromGram, ridgeProjection } from '../core/fit.ts';
+import { multiply } from '../core/linalg.ts';
+import { encodeStack } from '../encoder/encode.ts';
+import { loadDataset } from '../encoder/evaluate.ts';
+import { writeSampleCapture } from '../encoder/sample.ts';
+import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
+import { makeTempDir, SHARED_DATA } from './helpers.ts';
+
+const SIZE = 48;
+const SEED = 3;
+const scene = createSyntheticScene({ width: SIZE, height: SIZE, seed: SEED });
+
+function fromAngles(elevationDeg: number, azimuthDeg: number): Vec3 {
+  const e = (elevationDeg * Math.PI) / 180;
+  const a = (azimuthDeg * Math.PI) / 180;
+  return [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
+}
+
+async function encodeLights(lights: Vec3[], basis: 'ptm' | 'hsh' | 'pca' | 'lptm', planes: number) {
+  const dir = await makeTempDir('rti-stability-');
+  const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights, format: 'png' });
+  const result = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis, planes, quality: 95, colorProfile: 'sRGB', threads: 1 });
+  return { result, dataset: await loadDataset(path.join(dir, 'out')) };
+}
+
+function heldOutPsnr(ds: Awaited<ReturnType<typeof loadDataset>>, lights: Vec3[], guard = true): number {
+  const model = guard ? ds.model : createModel(ds.model.info, undefined, { extrapolation: 'none' });
+  return lights.reduce((s, l) => s + psnr(toBytes(renderImage(model, ds.planes, l)), renderSyntheticImage(scene, l)), 0) / lights.length;
+}
+
+describe('extrapolation guard (core/stability.ts, used by computeRenderWeights)', () => {
+  const range = lightRange(domeLights(24, 30))!;
+  it('turns any light into a finite unit light on the upper hemisphere', () => {
+    for (const l of [[Number.NaN, 0, 1], [0, 0, 0], [1, 0, -0.5], [Infinity, 1, 1], [0, 0, -1]] as Vec3[]) {
+      for (const out of [sanitizeLight(l), guardLight(range, l)]) {
+        expect(out.every(Number.isFinite)).toBe(true);
+        expect(Math.hypot(...out)).toBeCloseTo(1, 9);
+        expect(out[2]).toBeGreaterThanOrEqual(0);
+      }
+    }
+  });
+  it('leaves lights inside the captured range alone and raises lower ones to the lowest capture elevation', () => {
+    const inside = fromAngles(50, 20);
+    expect(guardLight(range, inside)).toEqual(inside.map((v) => expect.closeTo(v, 12)));
+    const low = guardLight(range, fromAngles(5, 20));
+    expect(low[2]).toBeCloseTo(range.minZ, 9);
+    expect(Math.atan2(low[1], low[0])).toBeCloseTo((20 * Math.PI) / 180, 9);
+  });
+  it('pulls a light far from every capture light back to within the radius', () => {
+    const quadrant = lightRange([fromAngles(40, 30), fromAngles(50, 45), fromAngles(35, 60), fromAngles(60, 40)])!;
+    const far = guardLight(quadrant, fromAngles(40, 210));
+    const nearest = Math.min(...[0, 1, 2, 3].map((i) => Math.hypot(far[0] - quadrant.lights[3 * i], far[1] - quadrant.lights[3 * i + 1], far[2] - quadrant.lights[3 * i + 2])));
+    expect(nearest).toBeLessThanOrEqual(quadrant.radius + 1e-9);
+  });
+});
+
+describe('leave-one-out', () => {
+  it('exact ridge leave-one-out matches the hat-matrix formula where that is exact', () => {
+    const lights = domeLights(20, 15);
+    const t = 6;
+    const a = new Float64Array(20 * t);
+    lights.forEach((l, i) => a.set([1, l[0], l[1], l[0] * l[0], l[0] * l[1], l[1] * l[1]], i * t));
+    const y = new Float64Array(20 * 5).map((_, k) => Math.sin(k * 1.7) + 0.3 * Math.cos(k * 0.3));
+    const g = sampleGram(y, 20, 5);
+    const p = ridgeProjection(a, 20, t, 0); // λ = 0: plain least squares, where e_i = r_i / (1 − H_ii) is exact
+    const h = new Float64Array(400);
+    multiply(h, a, p, 20, t, 20);
+    const exact = ridgeLeaveOneOut(a, 20, t, 0, g, 5);
+    const shortcut = leaveOneOutFromGram(h, g, 20, 5);
+    for (let i = 0; i < 20; i++) expect(exact[i]).toBeCloseTo(shortcut[i], 6);
+  });
+});
+
+describe('encoder guards', () => {
+  it('refuses too few lights with a message naming the count, the need and the way out', async () => {
+    await expect(encodeLights(domeLights(7, 20), 'hsh', 27)).rejects.toThrow(/7 lights is too few for --basis hsh with 27 planes \(needs at least 9\); use fewer planes or a lower-order basis/);
+  });
+
+  it('warns, between the terms and 1.5× the terms, that the fit is fragile', async () => {
+    const { result } = await encodeLights(domeLights(12, 15), 'hsh', 27);
+    expect(result.warnings.join('\n')).toMatch(/12 lights for --basis hsh with 27 planes \(9 unknowns per channel, fewer than 1.5× as many lights\)/);
+  });
+
+  it('names the unsampled part of the hemisphere for a one-quadrant stack', async () => {
+    const lights = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    expect(coverageGaps(lights).map((g) => g.message)).toEqual([
+      'no light in the upper-left quadrant at any elevation',
+      'no light in the lower-left quadrant at any elevation',
+      'no light in the lower-right quadrant at any elevation',
+    ]);
+    const { result, dataset } = await encodeLights(lights, 'ptm', 18);
+    expect(result.warnings.join('\n')).toMatch(/no light in the lower-left quadrant at any elevation/);
+    expect(dataset.model.info.rti?.warnings?.join('\n')).toMatch(/unsampled/);
+    expect(coverageGaps(domeLights(48, 10)).length).toBe(0);
+    expect(coverageGaps(domeLights(48, 45)).map((g) => g.message)).toContain('no light in the lower-left quadrant below 40° elevation');
+  });
+
+  it('regularizes an ill-conditioned system (all lights within 12° of one direction): held-out error near a well-spread reference', async () => {
+    // lights in a small cone; held out: other lights in the same cone (interpolation)
+    const cone = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11].map((k) => fromAngles(60 + 10 * Math.cos(k * 2.4), 30 + 14 * Math.sin(k * 2.4) * (k / 12)));
+    const heldOut = [fromAngles(62, 28), fromAngles(57, 35), fromAngles(66, 31)];
+    const { result, dataset } = await encodeLights(cone, 'hsh', 27);
+    const text = result.warnings.join('\n');
+    expect(text).toMatch(/ill-conditioned \(condition number [\d.]+e\+\d+\)/);
+    const guarded = heldOutPsnr(dataset, heldOut);
+    const reference = heldOutPsnr((await encodeLights(domeLights(48, 10), 'hsh', 27)).dataset, heldOut);
+    // stated margin: within 3 dB of the 48-light dome fit at the same lights
+    expect(guarded).toBeGreaterThan(reference - 3);
+  });
+
+  it('falls back to a lower order when the lights cannot support the one asked (hsh 16 terms, 18 lights)', async () => {
+    const lights = domeLights(18, 10, 0.4);
+    const heldOut = domeLights(12, 12, 1.234);
+    const high = heldOutPsnr((await encodeLights(lights, 'hsh', 48)).dataset, heldOut);
+    const lower = heldOutPsnr((await encodeLights(lights, 'hsh', 27)).dataset, heldOut);
+    expect(high).toBeGreaterThan(lower - 0.5);
+  });
+
+  it('keeps well-spread lights essentially as before (full order, tiny ridge)', async () => {
+    const { result } = await encodeLights(domeLights(48, 10), 'hsh', 27);
+    expect(result.warnings.join('\n')).not.toMatch(/prefers|ill-conditioned|fragile/);
+  });
+});
+
+describe('grazing lights and the render guard', () => {
+  it('renders finite values in 0…1 at the horizon and below the lowest light, closer to the truth than the raw extrapolation', async () => {
+    const lights = domeLights(32, 35);
+    const grazing = [fromAngles(0, 10), fromAngles(8, 100), fromAngles(15, 200), fromAngles(20, 300)];
+    for (const basis of ['ptm', 'hsh', 'pca'] as const) {
+      const { dataset } = await encodeLights(lights, basis, basis === 'ptm' ? 18 : 27);
+      for (const l of grazing) {
+        const w = computeRenderWeights(dataset.model, l);
+        expect([...w.base, ...w.matrices].every(Number.isFinite)).toBe(true);
+        const img = renderImage(dataset.model, dataset.planes, l);
+        expect(img.every((v) => v >= 0 && v <= 1)).toBe(true);
+        expect(effectiveLight(dataset.model, l)[2]).toBeCloseTo(dataset.model.lightRange!.minZ, 6);
+      }
+      const guarded = heldOutPsnr(dataset, grazing);
+      const raw = heldOutPsnr(dataset, grazing, false);
+      // stated margin: the guard (raise + cosine fade) beats the raw extrapolation by at least 1 dB and stays above 15 dB
+      expect(guarded, `${basis}: guarded ${guarded.toFixed(2)} vs unguarded ${raw.toFixed(2)} dB`).toBeGreaterThan(raw + 1);
+      expect(guarded).toBeGreaterThan(15);
+    }
+  }, 60_000);
+
+  const samples = path.join(SHARED_DATA, 'relight-samples');
+  const have = existsSync(samples);
+  if (!have) console.log(`SKIPPED relight-samples sweep: ${samples} not found`);
+  it.skipIf(!have)('RELIGHT samples: finite weights and pixels in 0…1 at every sweep direction (horizon included)', async () => {
+    for (const name of ['ptm', 'lptm', 'hsh', 'rbf27', 'bilinear18', 'ycc1044']) {
+      const ds = await loadDataset(path.join(samples, name));
+      const s = sweepModel(ds.model, ds.planes, sweepDirections(5, 16), 211);
+      expect(s.nonFiniteWeights, name).toBe(0);
+      expect(s.outOfRange, name).toBe(0);
+    }
+  }, 60_000);
+});
