@@ -1,0 +1,63 @@
+/** The per-basis narrative of docs/stability/README.md, with numbers pulled from the rows. */
+import type { StudyRow } from './stability.ts';
+
+const FAILURE: Record<string, string> = {
+  hsh4: 'too smooth to hold highlights and shadows, but the most robust: it degrades last as lights get few or clustered.',
+  ptm: 'a quadratic in (lx, ly) with no term for elevation: cannot hold highlights or shadows, falls well below hsh4 once lights are few or clustered, and its quadratic runs away when extrapolated to grazing light.',
+  lptm: 'PTM luminance × RGB albedo: PTM\'s failures plus colour that cannot change with light (coloured speculars); same fallbacks as ptm.',
+  hsh9: 'rings and overfits when lights are few (9 unknowns per channel) or clustered; ill-conditioned when lights do not span the hemisphere (a ring at one elevation leaves the polar terms undetermined).',
+  hsh16: 'the most expressive term basis and the most fragile: needs ≥ 16 lights, overfits below ~24, ill-conditioned on rings and one-quadrant sets.',
+  pca9: 'needs enough lights for its grid resampling; grid nodes that no light is near fall back on the kernel\'s HSH trend, which is extrapolated at grazing light.',
+};
+
+const GUARD: Record<string, string> = {
+  hsh4: 'refused below 4 lights; ridge chosen by leave-one-out (with 8-bit storage noise) when lights are few or clustered; viewer guard at grazing light.',
+  ptm: 'refused below 6 lights; order (6 → 3 → 1 terms, unused planes left zero) and ridge chosen by leave-one-out; when leave-one-out says hsh 12 planes would be ≥ 0.5 dB better, the encoder says so (it does not change the basis asked for); viewer guard.',
+  lptm: 'as ptm.',
+  hsh9: 'refused below 9 lights; nested order (9 → 4 → 1) and ridge chosen by leave-one-out with storage noise; condition number reported when > 1e4; ptm suggested when leave-one-out prefers it by 0.5 dB; viewer guard.',
+  hsh16: 'refused below 16 lights; nested order (16 → 9 → 4 → 1) and ridge by leave-one-out; as hsh9 otherwise.',
+  pca9: 'refused below max(4, planes/3 + 1) lights; kernel width, ridge and trend order chosen by leave-one-out (core/fit.ts chooseKernel, unchanged); viewer guard.',
+};
+
+function f(v: number): string {
+  return Number.isFinite(v) ? v.toFixed(2) : '—';
+}
+
+export function basisNotes(rows: StudyRow[]): string {
+  const methods = [...new Set(rows.map((r) => r.method))];
+  const out: string[] = [];
+  for (const m of methods) {
+    const rs = rows.filter((r) => r.method === m);
+    const parts: string[] = [];
+    for (const source of ['synthetic', 'realrti']) {
+      const src = rs.filter((r) => (source === 'synthetic' ? r.source === 'synthetic' : r.source !== 'synthetic'));
+      if (!src.length) continue;
+      const conds = [...new Set(src.map((r) => r.condition))].map((c) => {
+        const cr = src.filter((r) => r.condition === c && Number.isFinite(r.psnr));
+        const base = cr.filter((r) => r.order === 0);
+        const worst = cr.reduce<StudyRow | undefined>((w, r) => (!w || r.psnr < w.psnr ? r : w), undefined);
+        const mean = (xs: StudyRow[]): number => xs.reduce((s, r) => s + r.psnr, 0) / xs.length;
+        return worst ? `${c} ${f(mean(base))} → ${f(worst.psnr)} dB (${source === 'synthetic' ? worst.level : `${worst.source} ${worst.level}`})` : `${c}: always refused`;
+      });
+      parts.push(`${source}: ${conds.join('; ')}`);
+    }
+    const scored = rs.filter((r) => Number.isFinite(r.gap));
+    const worstGap = scored.reduce<StudyRow | undefined>((w, r) => (!w || r.gap > w.gap ? r : w), undefined);
+    const famScored = rs.filter((r) => Number.isFinite(r.gapFamily));
+    const worstFam = famScored.reduce<StudyRow | undefined>((w, r) => (!w || r.gapFamily > w.gapFamily ? r : w), undefined);
+    const extra = rs.filter((r) => r.condition.startsWith('extrapolation') && Number.isFinite(r.psnr));
+    const guardGain = extra.length ? extra.reduce((s, r) => s + r.psnr - r.psnrUnguarded, 0) / extra.length : Number.NaN;
+    const refused = rs.filter((r) => r.refused).length;
+    out.push(`### ${m}`);
+    out.push('');
+    out.push(`- **Fails:** ${FAILURE[m] ?? ''}`);
+    out.push(`- **Measured** (first level → worst level, held-out PSNR): ${parts.join('. ')}.`);
+    out.push(
+      `- **Against lower orders:** worst gap ${worstGap ? `${f(worstGap.gap)} dB (${worstGap.source}, ${worstGap.condition}, ${worstGap.level})` : '— (lowest order)'}${worstFam ? `; against its own family's lower orders (what the nested order choice can reach) ${f(worstFam.gapFamily)} dB (${worstFam.source}, ${worstFam.condition}, ${worstFam.level})` : ''}. Refused ${refused} of ${rs.length} encodes (too few lights).`,
+    );
+    if (Number.isFinite(guardGain)) out.push(`- **Viewer guard at lights below the lowest capture light:** ${guardGain >= 0 ? '+' : ''}${f(guardGain)} dB on average over the unguarded render.`);
+    out.push(`- **Now:** ${GUARD[m] ?? ''}`);
+    out.push('');
+  }
+  return out.join('\n');
+}
