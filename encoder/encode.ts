@@ -98,8 +98,8 @@ const SAMPLE_PIXELS = 60000;
 const ESTIMATE_RANDOM_PIXELS = 10000;
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
-/** Folds of the automatic choice: lights with index mod 5 in these are left out in turn. */
-const AUTO_FOLDS = [0, 2, 4];
+/** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
+const AUTO_FOLDS = [1, 4, 7];
 
 /**
  * Encode a capture.

@@ -77,7 +77,11 @@ export interface EstimateInput {
   samples: number;
   /** The first layout.pixels.length samples are the tile mosaic, in raster order. */
   layout: TileLayout;
-  /** Light folds to leave out: fold f holds out lights with index mod 5 = f. */
+  /**
+   * Light folds to leave out: fold f holds out lights with index mod FOLD_PERIOD = f. A
+   * period of 10 trains each fold on 90 % of the lights, close to the final model's 100 %
+   * (a period of 5 made the estimate 1–2 dB pessimistic).
+   */
   folds?: number[];
 }
 
@@ -100,7 +104,8 @@ export interface Family {
   colorProfile: 'sRGB' | 'RGB';
 }
 
-const DEFAULT_FOLDS = [1, 3];
+export const FOLD_PERIOD = 10;
+const DEFAULT_FOLDS = [1, 4, 7];
 
 /**
  * Estimator input from the encoder's gathered samples (tiles first, then random pixels),
@@ -174,7 +179,7 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
   for (const fold of folds) {
     const train: number[] = [];
     const test: number[] = [];
-    for (let i = 0; i < n; i++) (i % 5 === fold ? test : train).push(i);
+    for (let i = 0; i < n; i++) (i % FOLD_PERIOD === fold ? test : train).push(i);
     if (test.length === 0 || train.length < 4) continue;
     foldsUsed++;
     const trainLights = train.map((i) => lights[i]);
