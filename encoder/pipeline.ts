@@ -10,7 +10,8 @@
  * - streaming, when the caller hands over a separable fit up front (ptm, hsh: the fit
  *   depends on the lights only): images are projected in groups as soon as they are
  *   decoded, into planes held in the kernels' WebAssembly memory, and dropped, so at
- *   most two groups of images are ever in memory and projection overlaps decoding;
+ *   most two groups of images are ever in memory (less than the whole stack, see
+ *   STREAM_BYTES) and projection overlaps decoding;
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
  * Projection runs on the main thread with the WebAssembly kernels, reading sharp's
@@ -41,7 +42,7 @@ export interface PipelineOptions {
   samplePixels: Int32Array;
   onDecode?: (done: number, total: number) => void;
   onProject?: (rows: number, total: number) => void;
-  /** Streaming: images per group (default: about GROUP_BYTES of decoded images). */
+  /** Streaming: images per group (default: as many as STREAM_BYTES allows). */
   groupImages?: number;
 }
 
@@ -70,8 +71,15 @@ function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLik
   }
 }
 
-/** Images per streaming group: about this many bytes of decoded images (at most two groups' worth are held, decoding included). */
-const GROUP_BYTES = 480e6;
+/**
+ * Streaming memory: the float planes plus the images held (at most two groups' worth,
+ * decoding included) stay under this many bytes. Each group is one pass over the planes
+ * (read and written), so the bigger the groups the less memory traffic; at 4096² × 60
+ * this gives groups of 20 images for ptm (1.2 GB of planes), 15 for hsh 27 (1.8 GB).
+ */
+const STREAM_BYTES = 3.3e9;
+/** Smallest group (below it the passes over the planes cost more than they save). */
+const MIN_GROUP = 4;
 /** Pixels per band of rows: the unit of main-thread work between two looks at the event loop. */
 const BAND_PIXELS = 1 << 18;
 
@@ -148,7 +156,8 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const s = options.samplePixels.length;
   const { width, height } = capture;
   const imageBytes = width * height * 3 * (capture.depth / 8);
-  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.floor(GROUP_BYTES / imageBytes)));
+  const planeBytes = 3 * fit.outputs * width * height * 4;
+  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((STREAM_BYTES - planeBytes) / (2 * imageBytes)))));
   const lut = fit.lut ?? options.lut;
   const accumulator = PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;

@@ -1,0 +1,267 @@
+/**
+ * Encode speed against the decode floor (issue 2).
+ *
+ *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh]
+ *       [--no-real] [--no-synthetic] [--csv file] [--encoder module]
+ *
+ * A config is basis[:colour profile]; without a profile the encoder's default. --encoder
+ * times another module exporting encodeStack (e.g. a patched copy).
+ *
+ * The floor is the time to decode every image of the stack with sharp to raw RGB and
+ * nothing else, two decodes in flight (both cores); the single-stream floor (one at a
+ * time) is reported beside it. Every measurement runs in a fresh child process, so its
+ * peak resident set (process.resourceUsage().maxRSS, which includes Node and worker
+ * threads) is its own; within one repeat the floor and the encodes run back to back, so
+ * their ratio is measured under the same machine load.
+ *
+ * The synthetic stack (cached under .tmp/speed/) is the core synthetic scene rendered by
+ * writeSampleCapture at 1024² (PNG), tiled to the requested size and written as camera-like
+ * JPEGs (quality 90, 4:2:0 like the real captures) with a fixed surface texture and sensor
+ * noise added (see addTexture).
+ */
+import { spawnSync } from 'node:child_process';
+import { existsSync, promises as fs } from 'node:fs';
+import path from 'node:path';
+import sharp from 'sharp';
+import { writeSampleCapture } from '../encoder/sample.ts';
+
+const ROOT = path.resolve(import.meta.dirname, '..');
+const TMP = path.join(ROOT, '.tmp', 'speed');
+const REAL = path.resolve(ROOT, '../shared/data/realrti');
+const TILE = 1024;
+
+interface ChildResult {
+  seconds: number;
+  /** CPU seconds of the whole process (all threads) over the measurement: robust to other load on the machine. */
+  cpuSeconds: number;
+  maxRssMb: number;
+  /** Stage → [first, last] progress event, seconds from the start. */
+  stages?: Record<string, [number, number]>;
+}
+
+interface Row {
+  dataset: string;
+  width: number;
+  height: number;
+  lights: number;
+  repeat: number;
+  basis: string;
+  planes: number;
+  floor2: number;
+  floor1: number;
+  seconds: number;
+  ratio: number;
+  floorCpu: number;
+  cpu: number;
+  cpuRatio: number;
+  peakMb: number;
+  stackMb: number;
+  memoryRatio: number;
+  memoryBarMb: number;
+  stages: string;
+}
+
+function argValue(name: string, fallback: string): string {
+  const i = process.argv.indexOf(`--${name}`);
+  return i >= 0 && process.argv[i + 1] ? process.argv[i + 1] : fallback;
+}
+
+/** Render (once) the synthetic stack of `size`² under `lights` lights; returns its .lp. */
+async function ensureStack(size: number, lights: number): Promise<string> {
+  const dir = path.join(TMP, `stack-${size}-${lights}-v2`);
+  const lp = path.join(dir, 'dirs.lp');
+  if (existsSync(path.join(dir, 'complete'))) return lp;
+  const tileDir = path.join(TMP, `tile-${Math.min(size, TILE)}-${lights}`);
+  if (!existsSync(path.join(tileDir, 'complete'))) {
+    console.log(`rendering the ${Math.min(size, TILE)}² synthetic scene under ${lights} lights…`);
+    await writeSampleCapture(tileDir, { width: Math.min(size, TILE), height: Math.min(size, TILE), lights, format: 'png', seed: 3 });
+    await fs.writeFile(path.join(tileDir, 'complete'), '');
+  }
+  console.log(`tiling to ${size}² JPEGs (q90)…`);
+  await fs.mkdir(dir, { recursive: true });
+  const rows = (await fs.readFile(path.join(tileDir, 'dirs.lp'), 'utf8')).trim().split('\n');
+  const out = [rows[0]];
+  for (const row of rows.slice(1)) {
+    const [name, ...rest] = row.split(/\s+/);
+    const { data, info } = await sharp(path.join(tileDir, name)).raw().toBuffer({ resolveWithObject: true });
+    const big = Buffer.alloc(size * size * 3);
+    for (let y = 0; y < size; y++) {
+      const src = (y % info.height) * info.width * 3;
+      for (let x = 0; x < size; x += info.width) {
+        const w = Math.min(info.width, size - x);
+        data.copy(big, (y * size + x) * 3, src, src + w * 3);
+      }
+    }
+    addTexture(big, size, Number(name.replace(/\D/g, '')));
+    const jpg = name.replace(/\.png$/, '.jpg');
+    await sharp(big, { raw: { width: size, height: size, channels: 3 } }).jpeg({ quality: 90 }).toFile(path.join(dir, jpg));
+    out.push([jpg, ...rest].join(' '));
+  }
+  await fs.writeFile(lp, out.join('\n') + '\n');
+  await fs.writeFile(path.join(dir, 'complete'), '');
+  return lp;
+}
+
+/**
+ * Give the tiled renders a camera photo's entropy: a fixed fine surface texture
+ * (±5 %, the same under every light, so it is relightable detail) and sensor noise
+ * (about ±2 levels, new in every image). Without them the smooth synthetic scene
+ * compresses to 0.7 bit/pixel, below every real capture (0.75–2.8), and decodes
+ * faster than a photograph would.
+ */
+function addTexture(rgb: Buffer, size: number, image: number): void {
+  let noise = (image + 1) * 0x9e3779b1;
+  for (let p = 0; p < size * size; p++) {
+    let h = Math.imul(p ^ (p >>> 13), 0x85ebca6b);
+    h = Math.imul(h ^ (h >>> 16), 0xc2b2ae35);
+    const texture = 1 + 0.05 * (((h >>> 8) & 0xffff) / 32768 - 1);
+    for (let c = 0; c < 3; c++) {
+      noise = Math.imul(noise ^ (noise >>> 15), 0x2c1b3c6d) + 0x6d2b79f5;
+      const sensor = ((noise >>> 24) & 3) - 1.5;
+      const v = rgb[3 * p + c] * texture + sensor;
+      rgb[3 * p + c] = v < 0 ? 0 : v > 255 ? 255 : Math.round(v);
+    }
+  }
+}
+
+/** Run one measurement in a fresh Node process. */
+function runChild(kind: 'floor' | 'encode', args: string[]): ChildResult {
+  const r = spawnSync(process.execPath, ['--import', 'tsx', import.meta.filename, '--child', kind, ...args], { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
+  if (r.status !== 0) throw new Error(`child ${args.join(' ')} failed (${r.status}):\n${r.stderr}`);
+  const line = r.stdout.trim().split('\n').pop()!;
+  return JSON.parse(line) as ChildResult;
+}
+
+async function childMain(): Promise<void> {
+  const cpuBefore = (process.cpuUsage().user + process.cpuUsage().system) / 1e6;
+  const kind = argValue('child', '');
+  const lp = argValue('lp', '');
+  let seconds: number;
+  let stages: Record<string, [number, number]> | undefined;
+  if (kind === 'floor') {
+    const inFlight = Number(argValue('in-flight', '2'));
+    const folder = path.dirname(lp);
+    const files = (await fs.readFile(lp, 'utf8')).trim().split('\n').slice(1).map((r) => path.join(folder, r.split(/\s+/)[0]));
+    const t = performance.now();
+    let next = 0;
+    const work = async (): Promise<void> => {
+      while (next < files.length) await sharp(files[next++]).raw().toBuffer();
+    };
+    await Promise.all(Array.from({ length: inFlight }, work));
+    seconds = (performance.now() - t) / 1000;
+  } else {
+    const { encodeStack } = (await import(argValue('encoder', '../encoder/encode.ts'))) as typeof import('../encoder/encode.ts');
+    const basis = argValue('basis', 'ptm') as 'ptm' | 'hsh' | 'pca';
+    const planes = Number(argValue('planes', '0')) || undefined;
+    const output = argValue('output', path.join(TMP, 'out'));
+    const t = performance.now();
+    const firstAt: Record<string, number> = {};
+    const lastAt: Record<string, number> = {};
+    await encodeStack({
+      input: lp,
+      output,
+      force: true,
+      basis,
+      planes,
+      ...(argValue('profile', '') ? { colorProfile: argValue('profile', '') as 'sRGB' } : {}),
+      onProgress: (p) => {
+        firstAt[p.stage] ??= (performance.now() - t) / 1000;
+        lastAt[p.stage] = (performance.now() - t) / 1000;
+      },
+    });
+    seconds = (performance.now() - t) / 1000;
+    stages = Object.fromEntries(Object.entries(firstAt).map(([k, v]) => [k, [v, lastAt[k]] as [number, number]]));
+    await fs.rm(output, { recursive: true, force: true });
+  }
+  const u = process.resourceUsage();
+  console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages }));
+}
+
+/** "decode 0.10-5.20; fit …": first and last progress event of each stage, seconds from the start of the encode. */
+function formatStages(stages: Record<string, [number, number]> | undefined): string {
+  if (!stages) return '';
+  return Object.entries(stages)
+    .map(([k, [a, b]]) => `${k} ${a.toFixed(2)}-${b.toFixed(2)}`)
+    .join('; ');
+}
+
+const BASES: Record<string, number> = { ptm: 18, hsh: 27, pca: 9 };
+
+async function measureDataset(name: string, lp: string, bases: string[], repeats: number, rows: Row[]): Promise<void> {
+  const meta = await sharp(path.join(path.dirname(lp), (await fs.readFile(lp, 'utf8')).trim().split('\n')[1].split(/\s+/)[0])).metadata();
+  const lights = Number((await fs.readFile(lp, 'utf8')).trim().split('\n')[0]);
+  const stackMb = (lights * meta.width! * meta.height! * 3) / 1e6;
+  for (let repeat = 1; repeat <= repeats; repeat++) {
+    const floorRun = runChild('floor', ['--lp', lp, '--in-flight', '2']);
+    const floor2 = floorRun.seconds;
+    const floor1 = runChild('floor', ['--lp', lp, '--in-flight', '1']).seconds;
+    for (const config of bases) {
+      const [basis, profile] = config.split(':');
+      const extra = [...(profile ? ['--profile', profile] : []), ...(argValue('encoder', '') ? ['--encoder', argValue('encoder', '')] : [])];
+      const r = runChild('encode', ['--lp', lp, '--basis', basis, '--planes', String(BASES[basis]), '--output', path.join(TMP, `out-${name}-${basis}`), ...extra]);
+      // the floor again right after, so a change of load shows up in the ratio's spread
+      const afterRun = runChild('floor', ['--lp', lp, '--in-flight', '2']);
+      const floor = Math.min(floor2, afterRun.seconds);
+      const floorCpu = Math.min(floorRun.cpuSeconds, afterRun.cpuSeconds);
+      const row: Row = {
+        dataset: name,
+        width: meta.width!,
+        height: meta.height!,
+        lights,
+        repeat,
+        basis: config,
+        planes: BASES[basis],
+        floor2: floor,
+        floor1,
+        seconds: r.seconds,
+        ratio: r.seconds / floor,
+        floorCpu,
+        cpu: r.cpuSeconds,
+        cpuRatio: r.cpuSeconds / floorCpu,
+        peakMb: r.maxRssMb,
+        stackMb,
+        memoryRatio: (r.maxRssMb) / stackMb,
+        memoryBarMb: 1.3 * stackMb + 300,
+        stages: formatStages(r.stages),
+      };
+      rows.push(row);
+      console.log(
+        `${name.padEnd(14)} ${config.padEnd(9)} r${repeat}  floor ${floor.toFixed(2)} s (1-stream ${floor1.toFixed(2)})  encode ${r.seconds.toFixed(2)} s  ×${row.ratio.toFixed(2)}  cpu ${r.cpuSeconds.toFixed(1)}/${floorCpu.toFixed(1)} s ×${row.cpuRatio.toFixed(2)}  peak ${row.peakMb.toFixed(0)} MB (${row.memoryRatio.toFixed(2)}× stack, bar ${row.memoryBarMb.toFixed(0)})  ${row.stages}`,
+      );
+    }
+  }
+}
+
+async function main(): Promise<void> {
+  const size = Number(argValue('size', '4096'));
+  const lights = Number(argValue('lights', '60'));
+  const repeats = Number(argValue('repeat', '2'));
+  // basis[:colour profile]; without a profile the encoder's default ("auto")
+  const bases = argValue('bases', 'ptm:sRGB,hsh:sRGB,pca,ptm,hsh').split(',');
+  const csv = argValue('csv', path.join(ROOT, 'docs/bench/encode-speed.csv'));
+  const rows: Row[] = [];
+  if (!process.argv.includes('--no-synthetic')) {
+    const lp = await ensureStack(size, lights);
+    await measureDataset(`synthetic-${size}`, lp, bases, repeats, rows);
+  }
+  if (!process.argv.includes('--no-real') && existsSync(REAL)) {
+    const items = (await fs.readdir(REAL)).filter((d) => /^item\d+$/.test(d)).sort((a, b) => Number(a.slice(4)) - Number(b.slice(4)));
+    for (const item of items) await measureDataset(`realrti-${item}`, path.join(REAL, item, 'dirs.lp'), bases, Math.min(repeats, 2), rows);
+  }
+  const header = Object.keys(rows[0]) as (keyof Row)[];
+  const text = [header.join(','), ...rows.map((r) => header.map((h) => (typeof r[h] === 'number' ? Number((r[h] as number).toFixed(3)) : `"${r[h]}"`)).join(','))].join('\n') + '\n';
+  await fs.mkdir(path.dirname(csv), { recursive: true });
+  await fs.writeFile(csv, text);
+  console.log(`\nwrote ${path.relative(ROOT, csv)}`);
+  console.log('\ndataset         config    floor2 s  floor1 s  encode s  ratio  cpu ratio  peak MB  peak/stack');
+  const groups = new Map<string, Row[]>();
+  for (const r of rows) groups.set(`${r.dataset} ${r.basis}`, [...(groups.get(`${r.dataset} ${r.basis}`) ?? []), r]);
+  for (const [, g] of groups) {
+    const m = (f: (r: Row) => number): string => g.map(f).map((v) => v.toFixed(2)).join('/');
+    const cell = (v: string, w: number): string => v.padEnd(Math.max(w, v.length + 1));
+    console.log(`${cell(g[0].dataset, 16)}${cell(g[0].basis, 10)}${cell(m((r) => r.floor2), 10)}${cell(m((r) => r.floor1), 10)}${cell(m((r) => r.seconds), 10)}${cell(m((r) => r.ratio), 7)}${cell(m((r) => r.cpuRatio), 11)}${cell(g.map((r) => r.peakMb.toFixed(0)).join('/'), 9)}${m((r) => r.memoryRatio)}`);
+  }
+}
+
+if (process.argv.includes('--child')) await childMain();
+else await main();
