@@ -272,18 +272,23 @@ async function measureFitPsnr(
   lights: Vec3[],
 ): Promise<number> {
   const model = createModel(info);
-  const planes: Uint8Array[] = [];
-  for (let j = 0; j < model.planeFiles; j++) {
-    const { data } = await sharp(path.join(folder, `plane_${j}.jpg`)).raw().toBuffer({ resolveWithObject: true });
-    planes.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
-  }
+  const planes = await Promise.all(
+    Array.from({ length: model.planeFiles }, async (_, j) => {
+      const { data } = await sharp(path.join(folder, `plane_${j}.jpg`)).raw().toBuffer({ resolveWithObject: true });
+      return new Uint8Array(data.buffer, data.byteOffset, data.length);
+    }),
+  );
   const s = sample.length;
+  // every stride-th sampled pixel is plenty for a PSNR (≥ 15 000 of them)
+  const stride = Math.max(1, Math.floor(s / 15000));
   const px = new Float32Array(3);
   let total = 0;
   lights.forEach((l, i) => {
     const weights = computeRenderWeights(model, l);
     let se = 0;
-    for (let k = 0; k < s; k++) {
+    let count = 0;
+    for (let k = 0; k < s; k += stride) {
+      count++;
       shadePixel(px, model, weights, planes, sample[k] * 3);
       for (let c = 0; c < 3; c++) {
         const truth = Math.round(samples[i * 3 * s + 3 * k + c] * 255);
@@ -291,7 +296,7 @@ async function measureFitPsnr(
         se += d * d;
       }
     }
-    total += psnrFromMse(se / (3 * s));
+    total += psnrFromMse(se / (3 * count));
   });
   return total / lights.length;
 }

@@ -3,7 +3,6 @@
  * dataset's info.json skeleton, the quantization of coefficient planes and their JPEG
  * files. Shared by the encoder (whole image) and the estimator (tiles, held-out folds).
  */
-import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { flattenLights, type Vec3 } from '../core/lights.ts';
 import { SRGB_TO_LINEAR_8BIT, srgbToLinear } from '../core/color.ts';
@@ -19,7 +18,6 @@ import {
   type KernelChoice,
   type PcaResult,
 } from '../core/fit.ts';
-import { quantileRange, quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { chooseTermFit, choiceProjection, nestedOrders, sampleGram, type TermFitChoice } from '../core/stability.ts';
 import type { Fit } from './pipeline.ts';
@@ -246,48 +244,4 @@ export function datasetInfo(d: DatasetDescription): RtiInfo {
   return info;
 }
 
-/**
- * Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias.
- * With `shared`, every plane gets the same step (the widest plane's quantile range),
- * centred on its own range: equal error per plane, so low-variance planes become
- * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
- * scale 1, bias 0 (FORMAT.md).
- */
-export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): { bytes: Uint8Array[] } {
-  const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane, undefined, quantileSamples)));
-  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
-  info.materials[0].scale = [];
-  info.materials[0].bias = [];
-  const bytes = planeData.map((plane, p) => {
-    let range = ranges[p];
-    if (shared && !fixed(p)) {
-      const mid = (range.min + range.max) / 2;
-      range = { min: mid - step / 2, max: mid + step / 2 };
-    }
-    const { scale, bias } = rangeToScaleBias(range);
-    info.materials[0].scale.push(scale);
-    info.materials[0].bias.push(bias);
-    const out = new Uint8Array(plane.length);
-    for (let i = 0; i < plane.length; i++) out[i] = quantizeValue(plane[i], scale, bias);
-    return out;
-  });
-  return { bytes };
-}
-
-/** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B. */
-export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: number, mozjpeg: boolean): Promise<Buffer[]> {
-  const pixels = width * height;
-  const files = Math.ceil(bytes.length / 3);
-  const out: Buffer[] = [];
-  for (let j = 0; j < files; j++) {
-    const rgb = new Uint8Array(pixels * 3);
-    for (let c = 0; c < 3; c++) {
-      const src = bytes[3 * j + c];
-      if (!src) continue;
-      for (let i = 0; i < pixels; i++) rgb[3 * i + c] = src[i];
-    }
-    out.push(await sharp(rgb, { raw: { width, height, channels: 3 } }).jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg }).toBuffer());
-  }
-  return out;
-}
+export { encodePlaneFiles, quantizePlanes } from './write-planes.ts';

@@ -57,10 +57,16 @@ function sortedPair(s: Float64Array, quantile: number): [number, number] {
   return [sorted[Math.min(k - 1, Math.floor(quantile * (k - 1)))], sorted[Math.max(0, Math.ceil((1 - quantile) * (k - 1)))]];
 }
 
-/** fits.ts quantizePlanes, same bytes and same info.materials[0] scale/bias. */
-export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean): { bytes: Uint8Array[] } {
+/**
+ * Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias.
+ * With `shared`, every plane gets the same step (the widest plane's quantile range),
+ * centred on its own range: equal error per plane, so low-variance planes become
+ * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
+ * scale 1, bias 0 (FORMAT.md).
+ */
+export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): { bytes: Uint8Array[] } {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRangeBySelection(plane)));
+  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRangeBySelection(plane, undefined, quantileSamples)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   info.materials[0].scale = [];
   info.materials[0].bias = [];
@@ -83,7 +89,7 @@ export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared:
   return { bytes };
 }
 
-/** fits.ts encodePlaneFiles, `concurrency` files at a time (default 2). */
+/** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files at a time. */
 export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: number, mozjpeg: boolean, concurrency = 2): Promise<Buffer[]> {
   const pixels = width * height;
   const files = Math.ceil(bytes.length / 3);

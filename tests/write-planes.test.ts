@@ -1,9 +1,59 @@
-/** encoder/write-planes.ts gives the same bytes, scales, biases and JPEG files as fits.ts. */
+/** encoder/write-planes.ts gives the same bytes, scales, biases and JPEG files as a straightforward reference. */
 import { describe, expect, it } from 'vitest';
-import { datasetInfo, encodePlaneFiles as encodeReference, quantizePlanes as quantizeReference } from '../encoder/fits.ts';
+import sharp from 'sharp';
+import type { RtiInfo } from '../core/format.ts';
+import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
+import { datasetInfo } from '../encoder/fits.ts';
 import { encodePlaneFiles, quantileRangeBySelection, quantizePlanes } from '../encoder/write-planes.ts';
 import { quantileRange } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
+
+/* The straightforward implementations (sort-based quantiles, one JPEG at a time) the fast ones must match. */
+/**
+ * Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias.
+ * With `shared`, every plane gets the same step (the widest plane's quantile range),
+ * centred on its own range: equal error per plane, so low-variance planes become
+ * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
+ * scale 1, bias 0 (FORMAT.md).
+ */
+function quantizeReference(planeData: Float32Array[], info: RtiInfo, shared: boolean): { bytes: Uint8Array[] } {
+  const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
+  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane)));
+  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
+  info.materials[0].scale = [];
+  info.materials[0].bias = [];
+  const bytes = planeData.map((plane, p) => {
+    let range = ranges[p];
+    if (shared && !fixed(p)) {
+      const mid = (range.min + range.max) / 2;
+      range = { min: mid - step / 2, max: mid + step / 2 };
+    }
+    const { scale, bias } = rangeToScaleBias(range);
+    info.materials[0].scale.push(scale);
+    info.materials[0].bias.push(bias);
+    const out = new Uint8Array(plane.length);
+    for (let i = 0; i < plane.length; i++) out[i] = quantizeValue(plane[i], scale, bias);
+    return out;
+  });
+  return { bytes };
+}
+
+/** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B. */
+async function encodeReference(bytes: Uint8Array[], width: number, height: number, quality: number, mozjpeg: boolean): Promise<Buffer[]> {
+  const pixels = width * height;
+  const files = Math.ceil(bytes.length / 3);
+  const out: Buffer[] = [];
+  for (let j = 0; j < files; j++) {
+    const rgb = new Uint8Array(pixels * 3);
+    for (let c = 0; c < 3; c++) {
+      const src = bytes[3 * j + c];
+      if (!src) continue;
+      for (let i = 0; i < pixels; i++) rgb[3 * i + c] = src[i];
+    }
+    out.push(await sharp(rgb, { raw: { width, height, channels: 3 } }).jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg }).toBuffer());
+  }
+  return out;
+}
 
 describe('write-planes', () => {
   it('quantile ranges by selection equal the sorted ones', () => {
@@ -16,7 +66,7 @@ describe('write-planes', () => {
     expect(quantileRangeBySelection(withNaN, 0.2)).toEqual(quantileRange(withNaN, 0.2));
   });
 
-  it('quantizes and writes planes exactly like fits.ts', async () => {
+  it('quantizes and writes planes exactly like the reference', async () => {
     const random = createRandom(9);
     const [w, h] = [33, 21];
     const planes = Array.from({ length: 9 }, (_, j) => Float32Array.from({ length: w * h }, () => (random() - 0.5) * (j + 1)));
