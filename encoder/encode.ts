@@ -18,8 +18,10 @@ import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
 import { computePlanes } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
-import { lightWarnings } from '../core/stability.ts';
-import { buildPcaFit, termFitWithNote, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
+import { designCondition, lightWarnings } from '../core/stability.ts';
+import { designMatrix } from '../core/fit.ts';
+import type { Fit } from './pipeline.ts';
+import { buildPcaFit, buildTermFit, ILL_CONDITIONED, termFitWithNote, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -59,6 +61,8 @@ export interface EncodeOptions {
   mozjpeg?: boolean;
   /** One quantization step for all planes (default true) instead of a range per plane. */
   sharedScale?: boolean;
+  /** ptm/hsh: stream stacks larger than this many decoded bytes (default 1 GiB). */
+  streamAboveBytes?: number;
   /** Worker threads (default: all cores). */
   threads?: number;
   onProgress?: (p: Progress) => void;
@@ -94,6 +98,8 @@ export interface EncodeResult {
 }
 
 const SAMPLE_PIXELS = 60000;
+/** ptm/hsh stacks larger than this (decoded) stream instead of being held whole. */
+const STREAM_STACK_BYTES = 1 << 30;
 /** Random pixels (besides the tiles) the estimator fits its PCA on. */
 const ESTIMATE_RANDOM_PIXELS = 10000;
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
@@ -157,6 +163,21 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let estimates: EncodeResult['estimates'];
   let estimatedPsnr: number | undefined;
   let autoChoice: AutoChoice | undefined;
+  // A large ptm/hsh stack on well-spread lights streams: the fit depends on the lights
+  // only, so each image is projected as it is decoded and dropped (memory: the planes,
+  // not the stack). The data-driven order/ridge guard and the profile estimate need
+  // every image's samples first, so they run only where streaming is not needed or the
+  // lights are ill-conditioned.
+  let knownFit: Fit | undefined;
+  const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
+  if ((basis === 'ptm' || basis === 'hsh') && stackBytes > (options.streamAboveBytes ?? STREAM_STACK_BYTES) && profileOption !== 'RGB') {
+    const a = designMatrix(lights, basis, terms);
+    if (lights.length >= 1.5 * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED) {
+      progress({ stage: 'fit', done: 0, total: 1 });
+      knownFit = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, 'sRGB') };
+      progress({ stage: 'fit', done: 1, total: 1 });
+    }
+  }
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
@@ -166,7 +187,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       onDecode: (done, total) => progress({ stage: 'decode', done, total }),
       onProject: (rows, total) => progress({ stage: 'project', done: rows, total }),
     },
-    async (display) => {
+    knownFit ??
+    (async (display) => {
       const candidate = { basis, planes, quality, resolution };
       if (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1) {
         progress({ stage: 'estimate', done: 0, total: 2 });
@@ -194,7 +216,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       fit.lut = makeLut(capture.depth, colorProfile);
       progress({ stage: 'fit', done: 1, total: 1 });
       return fit;
-    },
+    }),
   );
   const fit = pcaFit;
 

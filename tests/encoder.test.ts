@@ -64,6 +64,15 @@ describe('round trip on a synthetic stack', () => {
     expect(await score(a.output)).toBeGreaterThan((await score(b.output)) + 1);
   });
 
+  it('streams a large ptm/hsh stack (images projected as decoded) with the same result', async () => {
+    for (const [basis, planes] of [['ptm', 18], ['hsh', 27]] as const) {
+      const whole = await encodeStack({ input: lp, output: path.join(dir, `whole-${basis}`), basis, planes, colorProfile: 'sRGB' });
+      const streamed = await encodeStack({ input: lp, output: path.join(dir, `stream-${basis}`), basis, planes, colorProfile: 'sRGB', streamAboveBytes: 0 });
+      expect(Math.abs(streamed.fitPsnr - whole.fitPsnr)).toBeLessThan(0.1);
+      expect(Math.abs(streamed.bytes - whole.bytes) / whole.bytes).toBeLessThan(0.02);
+    }
+  });
+
   it('writes colorprofile RGB when fitting linear values', async () => {
     const r = await encodeStack({ input: lp, output: path.join(dir, 'linear'), basis: 'hsh', planes: 27, colorProfile: 'RGB' });
     expect(r.info.colorprofile).toBe('RGB');
