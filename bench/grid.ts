@@ -32,7 +32,8 @@ export function parseConfigId(id: string): BenchConfig {
 export function configOptions(c: BenchConfig): string {
   const parts = [`--basis ${c.basis}`, `--planes ${c.planes}`, `--quality ${c.quality}`];
   if (c.basis === 'pca') parts.push(`--resolution ${c.resolution}`);
-  if (c.profile === 'RGB') parts.push('--linear');
+  // explicit either way: the encoder's own default chooses the profile per capture
+  parts.push(c.profile === 'RGB' ? '--linear' : '--srgb');
   return parts.join(' ');
 }
 
@@ -56,13 +57,13 @@ const FULL_GRID = [
   // fixed-basis fits (about 1–2 s each): every basis at q85, quality and linear variants
   'ptm18-q85', 'ptm18-q85-lin', 'lptm9-q85', 'hsh12-q85', 'hsh27-q85', 'hsh48-q85', 'hsh27-q75', 'hsh27-q95',
   // pca (about 8–10 s each here): the rate axis (planes) at r12 q85
-  'pca3-r12-q85', 'pca6-r12-q85', 'pca9-r12-q85', 'pca18-r12-q85', 'pca27-r12-q85',
+  'pca3-r12-q85', 'pca6-r12-q85', 'pca9-r12-q85', 'pca18-r12-q85', 'pca27-r12-q85', 'pca9-r16-q80',
   // pca: light-grid resolution, JPEG quality and linear fitting around pca9, and the high-rate end
   'pca9-r8-q85', 'pca9-r16-q85', 'pca9-r12-q75', 'pca9-r12-q95', 'pca9-r12-q85-lin', 'pca27-r12-q95',
 ];
 
 // synthrti (5 sets, 20 test lights each) gets a subset so the full bench fits in about 25 minutes
-const SYNTHRTI_GRID = ['ptm18-q85', 'hsh27-q85', 'hsh48-q85', 'pca9-r12-q85', 'pca18-r12-q85', 'pca9-r12-q85-lin', 'pca27-r12-q95'];
+const SYNTHRTI_GRID = ['ptm18-q85', 'hsh27-q85', 'hsh48-q85', 'pca9-r12-q85', 'pca18-r12-q85', 'pca9-r12-q85-lin', 'pca27-r12-q95', 'pca9-r16-q80', 'pca9-r16-q80-lin'];
 
 const QUICK_GRID = ['ptm18-q85', 'hsh27-q85', 'pca9-r12-q85', 'pca9-r12-q85-lin', 'pca27-r12-q95'];
 
