@@ -13,7 +13,7 @@ describe('configuration ids', () => {
   it('round-trip and map to rti encode options', () => {
     for (const id of ['pca9-r12-q85', 'pca27-r8-q95-lin', 'ptm18-q85', 'hsh48-q75', 'lptm9-q85-lin']) expect(configId(parseConfigId(id))).toBe(id);
     expect(configOptions(parseConfigId('pca9-r12-q85-lin'))).toBe('--basis pca --planes 9 --quality 85 --resolution 12 --linear');
-    expect(configOptions(parseConfigId('hsh27-q95'))).toBe('--basis hsh --planes 27 --quality 95');
+    expect(configOptions(parseConfigId('hsh27-q95'))).toBe('--basis hsh --planes 27 --quality 95 --srgb');
     expect(() => parseConfigId('pca9-q85')).toThrow(/resolution/);
   });
 
