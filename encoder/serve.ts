@@ -3,12 +3,14 @@ import { createReadStream, promises as fs } from 'node:fs';
 import http from 'node:http';
 import path from 'node:path';
 
-const TYPES: Record<string, string> = {
+/** Content types of the files a dataset folder and the viewer bundle hold. */
+export const CONTENT_TYPES: Record<string, string> = {
   '.html': 'text/html; charset=utf-8',
   '.js': 'text/javascript; charset=utf-8',
   '.mjs': 'text/javascript; charset=utf-8',
   '.json': 'application/json',
   '.jpg': 'image/jpeg',
+  '.jpeg': 'image/jpeg',
   '.png': 'image/png',
   '.css': 'text/css',
   '.bin': 'application/octet-stream',
@@ -28,7 +30,7 @@ export async function serveFolder(root: string, port: number): Promise<string> {
     try {
       if ((await fs.stat(file)).isDirectory()) file = path.join(file, 'index.html');
       await fs.access(file);
-      res.writeHead(200, { 'content-type': TYPES[path.extname(file)] ?? 'application/octet-stream' });
+      res.writeHead(200, { 'content-type': CONTENT_TYPES[path.extname(file)] ?? 'application/octet-stream' });
       createReadStream(file).pipe(res);
     } catch {
       res.writeHead(404).end('not found');

@@ -6,11 +6,8 @@
  */
 import { join } from 'node:path';
 import type { Vec3 } from '../../core/lights.ts';
-import { compareWithReference, GENERATED_DIR, loadReference, SAMPLE_NAMES, samplesAvailable, SAMPLES_DIR, SYNTHETIC_FITS } from './support/datasets.ts';
-import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
-
-const MEAN_TOLERANCE = 0.5;
-const MAX_TOLERANCE = 3;
+import { GENERATED_DIR, SAMPLE_NAMES, SAMPLES_DIR, SYNTHETIC_FITS } from './support/datasets.ts';
+import { expectRendersLikeReference, test, type PixelCase } from './support/fixtures.ts';
 
 const LIGHTS: Vec3[] = [
   [1, 0, 0],
@@ -22,29 +19,13 @@ const LIGHTS: Vec3[] = [
   [0.7, 0.2, -0.3],
 ];
 
-const cases = [
+const cases: PixelCase[] = [
   ...SAMPLE_NAMES.map((name) => ({ name, url: `/samples/${name}/`, dir: join(SAMPLES_DIR, name), sample: true })),
   ...SYNTHETIC_FITS.slice(0, 2).map((f) => ({ name: f.name, url: `/gen/${f.name}/`, dir: join(GENERATED_DIR, f.name), sample: false })),
 ];
 
 for (const c of cases) {
   test(`guards grazing and degenerate lights on ${c.name} like the CPU reference`, async ({ page, server }, testInfo) => {
-    if (c.sample && !samplesAvailable()) {
-      console.log(`SKIPPED ${c.name}: ../shared/data/relight-samples not found`);
-      test.skip(true, '../shared/data/relight-samples not found');
-    }
-    const reference = await loadReference(c.dir);
-    await openViewers(page, server, [c.url]);
-    expect(await waitReady(page)).toBeNull();
-    const lines: string[] = [];
-    for (const light of LIGHTS) {
-      await page.evaluate((l) => (document.querySelector('rti-viewer') as unknown as { setLight(x: number, y: number, z: number): void }).setLight(l[0], l[1], l[2]), light);
-      const d = await compareWithReference(await snapshotPng(page), reference, light);
-      lines.push(`${c.name} light (${light.map((v) => v.toFixed(2)).join(', ')}): mean ${d.mean.toFixed(4)}/255 max ${d.max}/255`);
-      expect.soft(d.mean, lines.at(-1)).toBeLessThanOrEqual(MEAN_TOLERANCE);
-      expect.soft(d.max, lines.at(-1)).toBeLessThanOrEqual(MAX_TOLERANCE);
-    }
-    console.log(lines.join('\n'));
-    testInfo.annotations.push({ type: 'difference', description: lines.join('; ') });
+    await expectRendersLikeReference(page, server, c, LIGHTS, testInfo);
   });
 }

@@ -1,7 +1,8 @@
 /** Playwright fixtures: a loopback static server (one per worker) and page helpers. */
-import { test as base, type Page } from '@playwright/test';
+import { expect, test as base, type Page, type TestInfo } from '@playwright/test';
 import { join } from 'node:path';
-import { GENERATED_DIR, REPO, SAMPLES_DIR } from './datasets.ts';
+import type { Vec3 } from '../../../core/lights.ts';
+import { compareWithReference, GENERATED_DIR, loadReference, REPO, samplesAvailable, SAMPLES_DIR } from './datasets.ts';
 import { startStaticServer, type StaticServer } from './server.ts';
 
 export const test = base.extend<{}, { server: StaticServer }>({
@@ -53,4 +54,41 @@ export async function waitReady(page: Page, index = 0): Promise<string | null> {
       return (e as Error).message;
     }
   }, index);
+}
+
+/** A dataset the pixel tests open: its URL on the test server and its folder on disk. */
+export interface PixelCase {
+  name: string;
+  url: string;
+  dir: string;
+  /** A RELIGHT sample from ../shared/data (skipped with a message when absent). */
+  sample: boolean;
+}
+
+/** Pixel tolerance (8-bit units) of WebGL against the CPU reference: float32 GPU math and rounding. */
+export const PIXEL_TOLERANCE = { mean: 0.5, max: 3 };
+
+/**
+ * Open one dataset, set each light, and compare the full-resolution snapshot with core's
+ * CPU reference render (soft assertions, one line per light in the report).
+ */
+export async function expectRendersLikeReference(page: Page, server: StaticServer, c: PixelCase, lights: readonly Vec3[], testInfo: TestInfo): Promise<void> {
+  if (c.sample && !samplesAvailable()) {
+    testInfo.annotations.push({ type: 'skip', description: `../shared/data/relight-samples is absent` });
+    console.log(`SKIPPED ${c.name}: ../shared/data/relight-samples not found`);
+    base.skip(true, '../shared/data/relight-samples not found');
+  }
+  const reference = await loadReference(c.dir);
+  await openViewers(page, server, [c.url]);
+  expect(await waitReady(page)).toBeNull();
+  const lines: string[] = [];
+  for (const light of lights) {
+    await page.evaluate((l) => (document.querySelector('rti-viewer') as unknown as { setLight(x: number, y: number, z: number): void }).setLight(l[0], l[1], l[2]), light);
+    const d = await compareWithReference(await snapshotPng(page), reference, light);
+    lines.push(`${c.name} light (${light.map((v) => v.toFixed(2)).join(', ')}): mean ${d.mean.toFixed(4)}/255 max ${d.max}/255`);
+    expect.soft(d.mean, lines.at(-1)).toBeLessThanOrEqual(PIXEL_TOLERANCE.mean);
+    expect.soft(d.max, lines.at(-1)).toBeLessThanOrEqual(PIXEL_TOLERANCE.max);
+  }
+  console.log(lines.join('\n'));
+  testInfo.annotations.push({ type: 'difference', description: lines.join('; ') });
 }
