@@ -14,7 +14,8 @@ const HELP = `rti — Reflectance Transformation Imaging for the web
 Usage:
   rti encode <capture.lp | folder> [-o DIR] [options]   fit a capture, write info.json + plane_N.jpg
   rti publish <DATASET_DIR>                             add the viewer and an index.html to a dataset
-  rti sample [-o DIR]                                   render the built-in synthetic capture and encode it
+  rti sample [-o DIR] [--serve] [--port N]              render the built-in synthetic capture, encode it with
+                                                        each basis, and (--serve) show them side by side
   rti --help | --version
 
 Encode options:

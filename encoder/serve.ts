@@ -2,6 +2,7 @@
 import { createReadStream, promises as fs } from 'node:fs';
 import http from 'node:http';
 import path from 'node:path';
+import { RtiError } from '../core/errors.ts';
 
 /** Content types of the files a dataset folder and the viewer bundle hold. */
 export const CONTENT_TYPES: Record<string, string> = {
@@ -36,6 +37,11 @@ export async function serveFolder(root: string, port: number): Promise<string> {
       res.writeHead(404).end('not found');
     }
   });
-  await new Promise<void>((resolve) => server.listen(port, '127.0.0.1', resolve));
+  await new Promise<void>((resolve, reject) => {
+    server.once('error', (e: NodeJS.ErrnoException) =>
+      reject(new RtiError(e.code === 'EADDRINUSE' ? `port ${port} is in use; pass --port N to serve on another one` : `cannot serve on port ${port} (${e.message})`)),
+    );
+    server.listen(port, '127.0.0.1', resolve);
+  });
   return `http://127.0.0.1:${port}/`;
 }
