@@ -100,15 +100,10 @@ export function gridResampling(lights: readonly Vec3[], resolution: number, p: K
 }
 
 /**
- * Leave-one-out mean squared error of a linear smoother with hat matrix H (N × N),
- * on samples Y (N × S, column s = one pixel channel): e_i = (y_i − ŷ_i)/(1 − H_ii).
- * Exact for ridge least squares and kernel ridge; a close approximation for the pipeline.
+ * Leave-one-out mean squared error of each light for a linear smoother with hat matrix H
+ * (N × N) on samples Y (N × S): e_i = (y_i − ŷ_i)/(1 − H_ii). Exact for ridge least squares
+ * and kernel ridge; a close approximation for the resample-then-bilinear pipeline.
  */
-export function leaveOneOutError(h: Float64Array, y: Float64Array, n: number, s: number): number {
-  return leaveOneOutPerLight(h, y, n, s).reduce((a, b) => a + b, 0) / n;
-}
-
-/** Leave-one-out mean squared error of each light (see leaveOneOutError). */
 export function leaveOneOutPerLight(h: Float64Array, y: Float64Array, n: number, s: number): Float64Array {
   const fitted = new Float64Array(n * s);
   multiply(fitted, h, y, n, n, s);
@@ -149,16 +144,6 @@ export function meanPsnrOfErrors(per: Float64Array): number {
   return total / per.length;
 }
 
-/**
- * Leave-one-out PSNR (dB, 8-bit display scale) averaged over lights, as the held-out
- * protocol averages PSNR per light, so one hard grazing light does not decide alone.
- */
-export function leaveOneOutPsnr(h: Float64Array, y: Float64Array, n: number, s: number): number {
-  const per = leaveOneOutPerLight(h, y, n, s);
-  let total = 0;
-  for (let i = 0; i < n; i++) total += per[i] > 1e-12 ? -10 * Math.log10(per[i]) : 100;
-  return total / n;
-}
 
 /** Hat matrix of the grid pipeline at the training lights: B·W (N × N). */
 export function gridHatMatrix(lights: readonly Vec3[], resolution: number, w: Float64Array): Float64Array {

@@ -13,17 +13,52 @@ export interface PlaneRange {
   max: number;
 }
 
-/** Quantile range of a strided sample of values (a histogram would do for huge planes; a sort of ≤ 1M samples is fast enough). */
+/** k-th smallest of a (reordered in place), Floyd–Rivest-free Hoare quickselect. */
+function select(a: Float64Array, k: number, lo = 0, hi = a.length - 1): number {
+  while (hi > lo) {
+    const pivot = a[(lo + hi) >> 1];
+    let i = lo;
+    let j = hi;
+    while (i <= j) {
+      while (a[i] < pivot) i++;
+      while (a[j] > pivot) j--;
+      if (i <= j) {
+        const t = a[i];
+        a[i] = a[j];
+        a[j] = t;
+        i++;
+        j--;
+      }
+    }
+    if (k <= j) hi = j;
+    else if (k >= i) lo = i;
+    else return a[k];
+  }
+  return a[k];
+}
+
+/**
+ * Quantile range of a strided sample of at most `maxSamples` values, by selection
+ * (quickselect) rather than a full sort: the same order statistics, in linear time.
+ */
 export function quantileRange(values: ArrayLike<number>, quantile = DEFAULT_QUANTILE, maxSamples = 1 << 20): PlaneRange {
   const n = values.length;
   const step = Math.max(1, Math.floor(n / maxSamples));
   const sample = new Float64Array(Math.ceil(n / step));
   let k = 0;
   for (let i = 0; i < n; i += step) sample[k++] = values[i];
-  const sorted = sample.subarray(0, k).sort();
-  const lo = sorted[Math.min(k - 1, Math.floor(quantile * (k - 1)))];
-  const hi = sorted[Math.max(0, Math.ceil((1 - quantile) * (k - 1)))];
+  const s = sample.subarray(0, k);
+  // NaN sorts last in TypedArray sort; selection would misplace it, so fall back
+  for (let i = 0; i < k; i++) if (s[i] !== s[i]) return widenRange(...sortedPair(s, quantile));
+  const lo = select(s, Math.min(k - 1, Math.floor(quantile * (k - 1))));
+  const hi = select(s, Math.max(0, Math.ceil((1 - quantile) * (k - 1))));
   return widenRange(lo, hi);
+}
+
+function sortedPair(s: Float64Array, quantile: number): [number, number] {
+  const k = s.length;
+  const sorted = s.sort();
+  return [sorted[Math.min(k - 1, Math.floor(quantile * (k - 1)))], sorted[Math.max(0, Math.ceil((1 - quantile) * (k - 1)))]];
 }
 
 /** Make sure a range is finite and not degenerate. */

@@ -4,9 +4,20 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { encodePlaneFiles, quantileRangeBySelection, quantizePlanes } from '../encoder/write-planes.ts';
-import { quantileRange } from '../core/quantize.ts';
+import { encodePlaneFiles, quantizePlanes } from '../encoder/write-planes.ts';
+import { quantileRange, widenRange, type PlaneRange } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
+
+/* Quantile range by a full sort of the same strided sample. */
+function sortedQuantileRange(values: ArrayLike<number>, quantile = 0.0025, maxSamples = 1 << 20): PlaneRange {
+  const n = values.length;
+  const step = Math.max(1, Math.floor(n / maxSamples));
+  const sample = new Float64Array(Math.ceil(n / step));
+  let k = 0;
+  for (let i = 0; i < n; i += step) sample[k++] = values[i];
+  const sorted = sample.subarray(0, k).sort();
+  return widenRange(sorted[Math.min(k - 1, Math.floor(quantile * (k - 1)))], sorted[Math.max(0, Math.ceil((1 - quantile) * (k - 1)))]);
+}
 
 /* The straightforward implementations (sort-based quantiles, one JPEG at a time) the fast ones must match. */
 /**
@@ -18,7 +29,7 @@ import { createRandom } from '../core/synthetic.ts';
  */
 function quantizeReference(planeData: Float32Array[], info: RtiInfo, shared: boolean): { bytes: Uint8Array[] } {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane)));
+  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : sortedQuantileRange(plane)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   info.materials[0].scale = [];
   info.materials[0].bias = [];
@@ -60,10 +71,10 @@ describe('write-planes', () => {
     const random = createRandom(4);
     for (const n of [1, 2, 7, 1000, 5000]) {
       const v = Float32Array.from({ length: n }, () => (random() - 0.3) ** 3);
-      expect(quantileRangeBySelection(v, 0.0025, 1024)).toEqual(quantileRange(v, 0.0025, 1024));
+      expect(quantileRange(v, 0.0025, 1024)).toEqual(sortedQuantileRange(v, 0.0025, 1024));
     }
     const withNaN = Float32Array.from([3, NaN, 1, 2, 5, NaN, 0]);
-    expect(quantileRangeBySelection(withNaN, 0.2)).toEqual(quantileRange(withNaN, 0.2));
+    expect(quantileRange(withNaN, 0.2)).toEqual(sortedQuantileRange(withNaN, 0.2));
   });
 
   it('quantizes and writes planes exactly like the reference', async () => {
