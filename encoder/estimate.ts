@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, type PcaFit } from './fits.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
 
@@ -131,14 +131,7 @@ function pcaSubset(y: Float64Array, n: number, s: number, tiles: number): { y: F
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
   for (let k = tiles; k < s; k++) keep.push(k);
-  const out = new Float64Array(n * 3 * keep.length);
-  for (let i = 0; i < n; i++)
-    keep.forEach((k, j) => {
-      out[i * 3 * keep.length + 3 * j] = y[i * 3 * s + 3 * k];
-      out[i * 3 * keep.length + 3 * j + 1] = y[i * 3 * s + 3 * k + 1];
-      out[i * 3 * keep.length + 3 * j + 2] = y[i * 3 * s + 3 * k + 2];
-    });
-  return { y: out, s: keep.length };
+  return selectSamplePixels(y, n, s, keep);
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */

@@ -146,14 +146,19 @@ function strideColumns(y: Float64Array, n: number, columns: number, step: number
   return out;
 }
 
-/** Every `step`-th column pixel of an N × 3S sample matrix. */
-function subsampleColumns(y: Float64Array, n: number, s: number, count: number): { y: Float64Array; s: number } {
-  const step = Math.max(1, Math.floor(s / count));
-  const k = Math.ceil(s / step);
+/** The given sampled pixels (columns of an N × 3S sample matrix, 3 per pixel), as an N × 3K matrix. */
+export function selectSamplePixels(y: Float64Array, n: number, s: number, keep: ArrayLike<number>): { y: Float64Array; s: number } {
+  const k = keep.length;
   const out = new Float64Array(n * 3 * k);
   for (let i = 0; i < n; i++)
-    for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * j * step + c];
+    for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * keep[j] + c];
   return { y: out, s: k };
+}
+
+/** Every `step`-th sampled pixel, about `count` of them. */
+function subsampleColumns(y: Float64Array, n: number, s: number, count: number): { y: Float64Array; s: number } {
+  const step = Math.max(1, Math.floor(s / count));
+  return selectSamplePixels(y, n, s, Array.from({ length: Math.ceil(s / step) }, (_, j) => j * step));
 }
 
 /** The part of a PCA fit that does not depend on the number of planes kept. */
