@@ -81,11 +81,9 @@ const HINT = 'Drag to move the light (arrow keys too) · wheel or pinch to zoom 
  * Copy the viewer into `datasetDir/viewer/` and write `datasetDir/index.html`.
  * The folder is written to in place: to publish a read-only folder, copy it first.
  */
-export async function publishDataset(datasetDir: string, options: { title?: string } = {}): Promise<void> {
-  checkDatasetDir(datasetDir);
-  await copyBundle(datasetDir);
-  const title = options.title ?? path.basename(path.resolve(datasetDir));
-  const html = `<!doctype html>
+/** The start of a page that loads the viewer bundle, up to and including <body>. */
+function pageHead(title: string): string {
+  return `<!doctype html>
 <html lang="en">
 <head>
 <meta charset="utf-8">
@@ -96,7 +94,14 @@ ${PAGE_STYLE}
 </style>
 <script type="module" src="${VIEWER_FOLDER}/${BUNDLE}"></script>
 </head>
-<body>
+<body>`;
+}
+
+export async function publishDataset(datasetDir: string, options: { title?: string } = {}): Promise<void> {
+  checkDatasetDir(datasetDir);
+  await copyBundle(datasetDir);
+  const title = options.title ?? path.basename(path.resolve(datasetDir));
+  const html = `${pageHead(title)}
 <main>
 <h1>${escapeHtml(title)}</h1>
 <rti-viewer src="./"></rti-viewer>
@@ -134,18 +139,7 @@ export async function writeGallery(outDir: string, datasets: { name: string; dir
   const figures = datasets
     .map((d) => `<figure><figcaption>${escapeHtml(d.name)}</figcaption><rti-viewer src="${escapeHtml(relativeFolderUrl(outDir, d.dir))}"></rti-viewer></figure>`)
     .join('\n');
-  const html = `<!doctype html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>RTI datasets side by side</title>
-<style>
-${PAGE_STYLE}
-</style>
-<script type="module" src="${VIEWER_FOLDER}/${BUNDLE}"></script>
-</head>
-<body>
+  const html = `${pageHead('RTI datasets side by side')}
 <main>
 <h1>RTI datasets side by side (shared light)</h1>
 <p class="hint">${HINT}</p>
