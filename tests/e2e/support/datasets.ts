@@ -1,19 +1,18 @@
 /**
- * Datasets the e2e tests make themselves: small PTM / HSH fits of core's synthetic scene
- * (core/fit.ts designMatrix + ridgeProjection, planes written by sharp at 4:4:4), and
+ * Datasets the e2e tests make themselves: the synthetic scene encoded by the real encoder
+ * (ptm, hsh, linear hsh, pca), and
  * broken variants for the error tests. Also the Node-side CPU reference (core renderImage).
  */
 import { mkdirSync, readFileSync, writeFileSync, existsSync, rmSync, cpSync } from 'node:fs';
 import { join } from 'node:path';
 import sharp from 'sharp';
-import { srgbToLinear } from '../../../core/color.ts';
-import { designMatrix, ridgeProjection, type TermBasis } from '../../../core/fit.ts';
-import { needsBasis, parseInfo, planeFileCount, stringifyInfo, type RtiInfo } from '../../../core/format.ts';
-import { domeLights, flattenLights, type Vec3 } from '../../../core/lights.ts';
+import { needsBasis, parseInfo } from '../../../core/format.ts';
+import type { Vec3 } from '../../../core/lights.ts';
 import { createModel, type RtiModel } from '../../../core/model.ts';
-import { quantileRange, quantizeValue, rangeToScaleBias } from '../../../core/quantize.ts';
 import { renderImage, toBytes } from '../../../core/render.ts';
-import { createSyntheticScene, renderSyntheticImage } from '../../../core/synthetic.ts';
+import { encodeStack } from '../../../encoder/encode.ts';
+import type { BasisName } from '../../../encoder/options.ts';
+import { writeSampleCapture } from '../../../encoder/sample.ts';
 
 export const REPO = new URL('../../../', import.meta.url).pathname;
 export const SAMPLES_DIR = join(REPO, '../shared/data/relight-samples');
@@ -26,73 +25,34 @@ export function samplesAvailable(): boolean {
 
 interface SyntheticFit {
   name: string;
-  basis: TermBasis;
-  terms: number;
+  basis: BasisName;
+  planes: number;
   linear: boolean;
   size: number;
 }
 
 export const SYNTHETIC_FITS: readonly SyntheticFit[] = [
-  { name: 'synthetic-ptm', basis: 'ptm', terms: 6, linear: false, size: 128 },
-  { name: 'synthetic-hsh', basis: 'hsh', terms: 9, linear: false, size: 96 },
-  { name: 'synthetic-hsh-linear', basis: 'hsh', terms: 4, linear: true, size: 64 },
+  { name: 'synthetic-ptm', basis: 'ptm', planes: 18, linear: false, size: 128 },
+  { name: 'synthetic-hsh', basis: 'hsh', planes: 27, linear: false, size: 96 },
+  { name: 'synthetic-hsh-linear', basis: 'hsh', planes: 12, linear: true, size: 64 },
+  { name: 'synthetic-pca', basis: 'pca', planes: 9, linear: false, size: 96 },
 ];
 
+/** Encode the synthetic scene with the real encoder (a small capture written as PNG first). */
 async function writeFit(fit: SyntheticFit, dir: string): Promise<void> {
-  const { size, terms } = fit;
-  const scene = createSyntheticScene({ width: size, height: size, seed: 3 });
-  const lights: Vec3[] = domeLights(30, 15);
-  const images = lights.map((l) => renderSyntheticImage(scene, l));
-  const n = lights.length;
-  const a = designMatrix(lights, fit.basis, terms);
-  const p = ridgeProjection(a, n, terms, 1e-3);
-  const pixels = size * size;
-  const nplanes = terms * 3;
-  const coefficients = Array.from({ length: nplanes }, () => new Float32Array(pixels));
-  const samples = new Float64Array(n);
-  for (let i = 0; i < pixels; i++) {
-    for (let c = 0; c < 3; c++) {
-      for (let s = 0; s < n; s++) {
-        const v = images[s][3 * i + c] / 255;
-        samples[s] = fit.linear ? srgbToLinear(v) : v;
-      }
-      for (let k = 0; k < terms; k++) {
-        let sum = 0;
-        for (let s = 0; s < n; s++) sum += p[k * n + s] * samples[s];
-        coefficients[3 * k + c][i] = sum;
-      }
-    }
-  }
-  const scale: number[] = [];
-  const bias: number[] = [];
-  for (const plane of coefficients) {
-    const q = rangeToScaleBias(quantileRange(plane));
-    scale.push(q.scale);
-    bias.push(q.bias);
-  }
-  mkdirSync(dir, { recursive: true });
-  for (let j = 0; j < planeFileCount(nplanes); j++) {
-    const bytes = new Uint8Array(pixels * 3);
-    for (let c = 0; c < 3; c++) {
-      const plane = 3 * j + c;
-      if (plane >= nplanes) continue;
-      for (let i = 0; i < pixels; i++) bytes[3 * i + c] = quantizeValue(coefficients[plane][i], scale[plane], bias[plane]);
-    }
-    await sharp(bytes, { raw: { width: size, height: size, channels: 3 } }).jpeg({ quality: 95, chromaSubsampling: '4:4:4' }).toFile(join(dir, `plane_${j}.jpg`));
-  }
-  const info: RtiInfo = {
-    width: size,
-    height: size,
-    format: 'jpg',
-    type: fit.basis,
-    colorspace: 'rgb',
-    nplanes,
+  const capture = `${dir}-capture`;
+  rmSync(capture, { recursive: true, force: true });
+  await writeSampleCapture(capture, { width: fit.size, height: fit.size, seed: 3, lights: 30, format: 'png' });
+  await encodeStack({
+    input: capture,
+    output: dir,
+    basis: fit.basis,
+    planes: fit.planes,
     quality: 95,
-    colorprofile: fit.linear ? 'RGB' : 'sRGB',
-    lights: flattenLights(lights),
-    materials: [{ scale, bias }],
-  };
-  writeFileSync(join(dir, 'info.json'), stringifyInfo(info));
+    colorProfile: fit.linear ? 'RGB' : 'sRGB',
+    force: true,
+  });
+  rmSync(capture, { recursive: true, force: true });
 }
 
 /** Broken datasets, each with the message the viewer must show (a substring). */
