@@ -13,7 +13,8 @@
  *   using the hat matrix of the whole pipeline (resample, then bilinear lookup).
  *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
  */
-import { gram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
+import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
+import { rowGramWasm } from './gram-wasm.ts';
 import type { Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
@@ -225,14 +226,20 @@ export interface PcaResult {
  */
 export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: Float64Array, s: number, k: number): PcaResult {
   const m3 = 3 * n;
-  // samples as rows of length 3N ordered (light, channel)
-  const rows = new Float64Array(s * m3);
-  for (let i = 0; i < n; i++) for (let j = 0; j < s; j++) for (let c = 0; c < 3; c++) rows[j * m3 + 3 * i + c] = y[i * 3 * s + 3 * j + c];
+  // centred samples as 3N long rows, one per (light, channel): Cov(y) = X·Xᵀ / S
   const meanY = new Float64Array(m3);
-  for (let j = 0; j < s; j++) for (let a = 0; a < m3; a++) meanY[a] += rows[j * m3 + a];
-  for (let a = 0; a < m3; a++) meanY[a] /= s;
-  for (let j = 0; j < s; j++) for (let a = 0; a < m3; a++) rows[j * m3 + a] -= meanY[a];
-  const covY = gram(rows, s, m3);
+  const x = new Float64Array(m3 * s);
+  for (let i = 0; i < n; i++)
+    for (let c = 0; c < 3; c++) {
+      const src = i * 3 * s + c;
+      const dst = (3 * i + c) * s;
+      let sum = 0;
+      for (let j = 0; j < s; j++) sum += x[dst + j] = y[src + 3 * j];
+      const mu = sum / s;
+      meanY[3 * i + c] = mu;
+      for (let j = 0; j < s; j++) x[dst + j] -= mu;
+    }
+  const covY = rowGramWasm(x, m3, s) ?? rowGram(x, m3, s);
   for (let i = 0; i < m3 * m3; i++) covY[i] /= s;
   const m = 3 * d;
   // Wk (m × 3N) = W ⊗ I₃ maps a pixel's samples to its grid vector.

@@ -15,9 +15,9 @@
  * JavaScript kernels round their accumulators to float32 after every addition.
  */
 
-const I32 = 0x7f;
-const F32 = 0x7d;
-const V128 = 0x7b;
+export const I32 = 0x7f;
+export const F32 = 0x7d;
+export const V128 = 0x7b;
 
 function uleb(n: number): number[] {
   const out: number[] = [];
@@ -57,9 +57,10 @@ function name(s: string): number[] {
 }
 
 /** A tiny instruction writer over numbered locals. */
-class Code {
+export class Code {
   bytes: number[] = [];
-  private op(...b: number[]): this {
+  /** Raw instruction bytes (for opcodes without a helper). */
+  op(...b: number[]): this {
     this.bytes.push(...b);
     return this;
   }
@@ -143,7 +144,7 @@ const OP = {
   f32x4RelaxedMadd: 0x105,
 };
 
-interface FunctionDef {
+export interface FunctionDef {
   name: string;
   params: number[];
   locals: number[];
@@ -355,7 +356,7 @@ export function macColumns(kc: number): number {
 /** The largest output chunk one mac call takes. */
 export const MAX_CHUNK = 8;
 
-function buildModule(functions: FunctionDef[]): Uint8Array<ArrayBuffer> {
+export function buildModule(functions: FunctionDef[]): Uint8Array<ArrayBuffer> {
   const types = functions.map((f) => [0x60, ...vec(f.params.map((p) => [p])), 0]);
   const imports = [[...name('env'), ...name('memory'), 0x02, 0x00, 1]];
   const exports = functions.map((f, i) => [...name(f.name), 0x00, ...uleb(i)]);

@@ -5,7 +5,7 @@
  * so the whole walk costs a few fits, not one encode per candidate.
  */
 import { RtiError } from '../core/errors.ts';
-import { estimateFamily, type Estimate, type EstimateInput, type Family } from './estimate.ts';
+import type { Estimate, Family } from './estimate.ts';
 
 export interface AutoTarget {
   /** Held-out PSNR (dB) to reach with the fewest bytes. */
@@ -82,7 +82,7 @@ function paretoFront(points: AutoPoint[]): AutoPoint[] {
 
 /** Measure every family and choose. */
 export async function chooseAutomatically(
-  input: EstimateInput,
+  estimate: (family: Family) => Promise<Estimate[]>,
   families: Family[],
   pixels: number,
   target: AutoTarget,
@@ -90,11 +90,16 @@ export async function chooseAutomatically(
 ): Promise<AutoChoice> {
   checkTarget(target);
   const curve: AutoPoint[] = [];
-  for (let i = 0; i < families.length; i++) {
-    const estimates = await estimateFamily(input, families[i]);
-    for (const e of estimates) curve.push({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) });
-    onFamily?.(i + 1, families.length);
-  }
+  // all families at once: with an estimator pool they run on every core
+  let done = 0;
+  const measured = await Promise.all(
+    families.map(async (f) => {
+      const estimates = await estimate(f);
+      onFamily?.(++done, families.length);
+      return estimates;
+    }),
+  );
+  for (const estimates of measured) for (const e of estimates) curve.push({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) });
   if (curve.length === 0) throw new RtiError('--basis auto: too few lights to cross-validate any candidate');
   const pareto = paretoFront(curve);
   const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);

@@ -9,7 +9,8 @@ import { RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { estimateCandidate, estimateInput, tileLayout } from './estimate.ts';
+import { estimateInput, tileLayout } from './estimate.ts';
+import { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
@@ -178,6 +179,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       progress({ stage: 'fit', done: 1, total: 1 });
     }
   }
+  const estimating = !knownFit && (auto || (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1));
+  const pool = new EstimatorPool(estimating && threads > 1 ? Math.min(2, threads) : 0);
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
@@ -190,34 +193,60 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     knownFit ??
     (async (display) => {
       const candidate = { basis, planes, quality, resolution };
-      if (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1) {
-        progress({ stage: 'estimate', done: 0, total: 2 });
-        const input = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
-        const srgb = await estimateCandidate(input, { ...candidate, colorProfile: 'sRGB' });
-        progress({ stage: 'estimate', done: 1, total: 2 });
-        const linear = await estimateCandidate(input, { ...candidate, colorProfile: 'RGB' });
-        progress({ stage: 'estimate', done: 2, total: 2 });
-        estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
-        colorProfile = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
-        estimatedPsnr = colorProfile === 'RGB' ? linear.psnr : srgb.psnr;
-      }
+      const buildFit = (profile: 'sRGB' | 'RGB', note: (m: string) => void = warn): Fit => {
+        const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
+        const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note);
+        fit.lut = makeLut(capture.depth, profile);
+        return fit;
+      };
+      const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
+      if (estimateProfile || auto) pool.setInput(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, AUTO_FOLDS));
+      // the profile estimate runs on worker threads while this thread fits and projects
+      // the display-value model, the usual winner; a linear win re-fits and re-projects
+      const profileChoice = estimateProfile
+        ? Promise.all((['sRGB', 'RGB'] as const).map((colorProfile) => pool.estimate({ ...candidate, planes: [planes], qualities: [quality], colorProfile }))).then(([[srgb], [linear]]) => {
+            estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
+            const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
+            estimatedPsnr = chosen === 'RGB' ? linear.psnr : srgb.psnr;
+            return chosen;
+          })
+        : Promise.resolve(colorProfile);
       if (auto) {
-        const input = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, AUTO_FOLDS);
-        autoChoice = await chooseAutomatically(input, autoFamilies(lights.length, colorProfile, pixels), pixels, options, (done, total) =>
+        progress({ stage: 'estimate', done: 0, total: 1 });
+        colorProfile = await profileChoice;
+        autoChoice = await chooseAutomatically((f) => pool.estimate(f), autoFamilies(lights.length, colorProfile, pixels), pixels, options, (done, total) =>
           progress({ stage: 'estimate', done, total }),
         );
         ({ basis, planes, quality, resolution } = autoChoice.chosen.candidate);
         estimatedPsnr = autoChoice.chosen.psnr;
         if (!autoChoice.met) warn(`--basis auto: ${autoChoice.message}`);
+        progress({ stage: 'fit', done: 0, total: 1 });
+        const fit = buildFit(colorProfile);
+        progress({ stage: 'fit', done: 1, total: 1 });
+        return fit;
       }
       progress({ stage: 'fit', done: 0, total: 1 });
-      const y = colorProfile === 'RGB' ? display.map(srgbToLinear) : display;
-      const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, warn);
-      fit.lut = makeLut(capture.depth, colorProfile);
+      // notes of the speculative fit are given only if it is kept
+      const notes: string[] = [];
+      const fit = estimateProfile ? buildFit('sRGB', (m) => notes.push(m)) : buildFit(colorProfile);
       progress({ stage: 'fit', done: 1, total: 1 });
-      return fit;
+      if (!estimateProfile) return fit;
+      return {
+        fit,
+        confirm: profileChoice.then((chosen) => {
+          colorProfile = chosen;
+          if (chosen === 'sRGB') {
+            notes.forEach(warn);
+            return null;
+          }
+          progress({ stage: 'fit', done: 0, total: 1 });
+          const linear = buildFit('RGB');
+          progress({ stage: 'fit', done: 1, total: 1 });
+          return linear;
+        }),
+      };
     }),
-  );
+  ).finally(() => pool.close());
   const fit = pcaFit;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });

@@ -34,6 +34,16 @@ export interface Fit {
   lut?: Float32Array;
 }
 
+/**
+ * A fit built before a choice it depends on is settled: the planes are projected with
+ * `fit` while `confirm` settles; it resolves to null (keep them) or to the fit to
+ * project instead.
+ */
+export interface SpeculativeFit {
+  fit: Fit;
+  confirm: Promise<Fit | null>;
+}
+
 export interface PipelineOptions {
   capture: Capture;
   lut: Float32Array;
@@ -92,7 +102,7 @@ const nextTurn = (): Promise<void> => new Promise((resolve) => setImmediate(reso
  * @example
  * const { planes, samples } = await computePlanes({ capture, lut, threads: 2, samplePixels }, buildTermFit('ptm', 18, lights));
  */
-export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: Float64Array) => Fit | Promise<Fit>)): Promise<PipelineResult> {
+export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: Float64Array) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
   if (typeof fit !== 'function' && fit.mode === 'separable') {
     const streamed = await streamSeparable(options, fit);
     if (streamed) return streamed;
@@ -106,20 +116,44 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
     gatherImageSamples(samples, i, s, data, lut, options.samplePixels);
     images[i] = data;
   });
-  const built = typeof fit === 'function' ? await fit(samples) : fit;
+  const result = typeof fit === 'function' ? await fit(samples) : fit;
+  const speculative = 'confirm' in result ? result : null;
+  const first = speculative ? speculative.fit : (result as Fit);
+  if (first.mode === 'lrgb') {
+    // projected on worker threads from a copy of the stack: settle the choice first
+    const built = (await speculative?.confirm) ?? first;
+    return { planes: await projectLrgb(options, images, built), samples, fit: built };
+  }
+  let built = first;
+  let planes = projectWhole(options, images, built);
+  const replacement = await speculative?.confirm;
+  if (replacement) {
+    built = replacement;
+    planes = projectWhole(options, images, built);
+  }
+  return { planes, samples, fit: built };
+}
+
+async function projectLrgb(options: PipelineOptions, images: ImageData[], built: Fit): Promise<Float32Array[]> {
+  const { capture, lut } = options;
+  const pixels = capture.width * capture.height;
+  const shared = images.map((img) => {
+    const copy = img instanceof Uint8Array ? new Uint8Array(new SharedArrayBuffer(img.length)) : new Uint16Array(new SharedArrayBuffer(img.length * 2));
+    copy.set(img);
+    return copy;
+  });
+  images.length = 0;
+  const planes = Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
+  const job = { mode: built.mode, images: shared, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs, planes };
+  await runProjection(job, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height));
+  return planes;
+}
+
+/** Project the whole stack band by band on this thread (WebAssembly kernels). */
+function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit): Float32Array[] {
+  const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
-  if (built.mode === 'lrgb') {
-    const shared = images.map((img) => {
-      const copy = img instanceof Uint8Array ? new Uint8Array(new SharedArrayBuffer(img.length)) : new Uint16Array(new SharedArrayBuffer(img.length * 2));
-      copy.set(img);
-      return copy;
-    });
-    images.length = 0;
-    const planes = Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-    await runProjection({ ...job, images: shared, planes }, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height));
-    return { planes, samples, fit: built };
-  }
   const planes = Array.from({ length: built.planes }, () => new Float32Array(pixels));
   const band = Math.max(1, Math.floor(BAND_PIXELS / capture.width));
   for (let r = 0; r < capture.height; r += band) {
@@ -127,7 +161,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
     projectBand({ ...job, planes, rowStart: r, rowEnd });
     options.onProject?.(rowEnd, capture.height);
   }
-  return { planes, samples, fit: built };
+  return planes;
 }
 
 /** Decode every image, `threads` at a time (at least 1), handing each over as it arrives. */

@@ -6,6 +6,8 @@
  * up to a few hundred products; the outputs themselves may cancel to near zero).
  */
 import { describe, expect, it } from 'vitest';
+import { gram, rowGram, transpose } from '../core/linalg.ts';
+import { rowGramWasm } from '../core/gram-wasm.ts';
 import { PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
@@ -169,4 +171,23 @@ describe('projection kernels', () => {
       expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
     });
   }
+});
+
+describe('row Gram matrices (the PCA covariance)', () => {
+  it('rowGram and its WebAssembly kernel equal AᵀA of the transpose, odd sizes and chunk edges included', () => {
+    let seed = 11;
+    const random = (): number => ((seed = (seed * 16807) % 2147483647) / 2147483647) - 0.5;
+    for (const [m, s] of [[1, 1], [1, 6], [2, 3], [3, 7], [7, 2049], [12, 4100]]) {
+      const x = Float64Array.from({ length: m * s }, random);
+      const reference = gram(transpose(x, m, s), s, m);
+      const js = rowGram(x, m, s);
+      const wasm = rowGramWasm(x, m, s);
+      expect(wasm).not.toBeNull();
+      for (let i = 0; i < m * m; i++) {
+        const tolerance = 1e-12 * Math.max(1, Math.abs(reference[i]));
+        expect(Math.abs(js[i] - reference[i])).toBeLessThan(tolerance);
+        expect(Math.abs(wasm![i] - reference[i])).toBeLessThan(tolerance);
+      }
+    }
+  });
 });

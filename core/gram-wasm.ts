@@ -1,0 +1,99 @@
+/**
+ * X·Xᵀ of a matrix with long rows (the PCA's covariance of 3N light samples over tens of
+ * thousands of pixels) with a WebAssembly SIMD kernel in float64: pairs of rows against
+ * pairs of rows, two lanes at a time, over column chunks that stay in cache. The same
+ * sums as linalg.rowGram (in another order), 3–4× faster; null where WebAssembly SIMD
+ * is unavailable.
+ */
+import { buildModule, Code, I32, V128, type FunctionDef } from './project-wasm.ts';
+
+const F64X2_ADD = 0xf0;
+const F64X2_MUL = 0xf2;
+const F64X2_EXTRACT_LANE = 0x21;
+
+/**
+ * dot2x2(a0, a1, b0, b1, steps, out): the four dot products a_p·b_q over `steps` pairs of
+ * float64 (byte addresses), written to out[0..3] = a0·b0, a0·b1, a1·b0, a1·b1.
+ */
+function dot2x2(): FunctionDef {
+  const [a0, a1, b0, b1, steps, out] = [0, 1, 2, 3, 4, 5];
+  const acc = [6, 7, 8, 9];
+  const [va0, va1, vb0, vb1] = [10, 11, 12, 13];
+  const c = new Code();
+  c.loop();
+  c.get(a0).vload(0).set(va0).get(a1).vload(0).set(va1).get(b0).vload(0).set(vb0).get(b1).vload(0).set(vb1);
+  const pairs: [number, number][] = [
+    [va0, vb0],
+    [va0, vb1],
+    [va1, vb0],
+    [va1, vb1],
+  ];
+  pairs.forEach(([x, y], k) => {
+    c.get(acc[k]).get(x).get(y).simd(F64X2_MUL).simd(F64X2_ADD).set(acc[k]);
+  });
+  c.inc(a0, 16).inc(a1, 16).inc(b0, 16).inc(b1, 16);
+  c.get(steps).i32(1).sub().tee(steps).brIf(0);
+  c.end();
+  acc.forEach((v, k) => {
+    c.get(out);
+    c.get(v).simd(F64X2_EXTRACT_LANE, 0).get(v).simd(F64X2_EXTRACT_LANE, 1).op(0xa0); // f64.add
+    c.op(0x39, 3, 8 * k); // f64.store align=8 offset
+  });
+  return { name: 'dot2x2', params: [I32, I32, I32, I32, I32, I32], locals: [V128, V128, V128, V128, V128, V128, V128, V128], body: c };
+}
+
+type Dot = (a0: number, a1: number, b0: number, b1: number, steps: number, out: number) => void;
+
+let kernel: { memory: WebAssembly.Memory; dot: Dot } | null | undefined;
+
+function gramKernel(): { memory: WebAssembly.Memory; dot: Dot } | null {
+  if (kernel !== undefined) return kernel;
+  try {
+    const memory = new WebAssembly.Memory({ initial: 16 });
+    const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([dot2x2()])), { env: { memory } });
+    kernel = { memory, dot: instance.exports.dot2x2 as Dot };
+  } catch {
+    kernel = null;
+  }
+  return kernel;
+}
+
+/** Columns per chunk: m rows × CHUNK float64 stay in cache while every row pair is summed. */
+const CHUNK = 2048;
+
+/** X·Xᵀ (m×m) of an m×s row-major matrix, or null without WebAssembly SIMD. */
+export function rowGramWasm(x: Float64Array, m: number, s: number): Float64Array | null {
+  const k = gramKernel();
+  if (!k) return null;
+  const out = new Float64Array(m * m);
+  const stride = Math.min(CHUNK, s + (s & 1)); // float64 per row in wasm memory (even)
+  const need = m * stride * 8 + 64;
+  if (k.memory.buffer.byteLength < need) k.memory.grow(Math.ceil((need - k.memory.buffer.byteLength) / 65536));
+  const resultAt = m * stride * 8;
+  for (let c0 = 0; c0 < s; c0 += CHUNK) {
+    const len = Math.min(CHUNK, s - c0);
+    const padded = len + (len & 1);
+    const mem = new Float64Array(k.memory.buffer);
+    for (let i = 0; i < m; i++) {
+      mem.set(x.subarray(i * s + c0, i * s + c0 + len), i * stride);
+      if (padded > len) mem[i * stride + len] = 0;
+    }
+    const result = new Float64Array(k.memory.buffer, resultAt, 4);
+    for (let i = 0; i < m; i += 2) {
+      const i1 = Math.min(i + 1, m - 1);
+      for (let j = i; j < m; j += 2) {
+        const j1 = Math.min(j + 1, m - 1);
+        k.dot(i * stride * 8, i1 * stride * 8, j * stride * 8, j1 * stride * 8, padded / 2, resultAt);
+        // upper triangle only (j ≥ i); a clamped index repeats a row already counted
+        out[i * m + j] += result[0];
+        if (j1 !== j) out[i * m + j1] += result[1];
+        if (i1 !== i) {
+          if (j > i) out[i1 * m + j] += result[2];
+          if (j1 !== j) out[i1 * m + j1] += result[3];
+        }
+      }
+    }
+  }
+  for (let i = 0; i < m; i++) for (let j = 0; j < i; j++) out[i * m + j] = out[j * m + i];
+  return out;
+}
