@@ -193,10 +193,15 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     knownFit ??
     (async (display) => {
       const candidate = { basis, planes, quality, resolution };
+      let askedPlanes = planes;
       const buildFit = (profile: 'sRGB' | 'RGB', note: (m: string) => void = warn): Fit => {
         const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
-        const fit = basis === 'pca' ? (pcaFit = buildPcaFit(planes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note);
+        const fit = basis === 'pca' ? (pcaFit = buildPcaFit(askedPlanes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note);
         fit.lut = makeLut(capture.depth, profile);
+        if (basis === 'pca') {
+          planes = fit.planes;
+          if (planes < askedPlanes) note(`pca: components ${planes + 1}–${askedPlanes} carry less signal than 8-bit storage noise; writing ${planes} planes instead of ${askedPlanes}`);
+        }
         return fit;
       };
       const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
@@ -218,6 +223,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
           progress({ stage: 'estimate', done, total }),
         );
         ({ basis, planes, quality, resolution } = autoChoice.chosen.candidate);
+        askedPlanes = planes;
         estimatedPsnr = autoChoice.chosen.psnr;
         if (!autoChoice.met) warn(`--basis auto: ${autoChoice.message}`);
         progress({ stage: 'fit', done: 0, total: 1 });

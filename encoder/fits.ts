@@ -183,10 +183,30 @@ export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec
 }
 
 /** The fit keeping the first `planes` components of a PCA model (components are nested). */
+/**
+ * A component whose variance is below this fraction of the first component's carries
+ * less than the 8-bit storage noise of its plane: all planes share one quantization step,
+ * about 6·√λ₁/255 (the first coefficient's quantile range over 255 levels), whose
+ * rounding noise has variance step²/12 = λ₁·36/(255²·12) ≈ 4.6e-5·λ₁.
+ */
+export const NOISE_VARIANCE_FRACTION = 36 / (255 * 255 * 12);
+
+/**
+ * Planes worth writing of the first `planes` components: whole files (three planes each)
+ * up to the last component above the storage noise, at least one file.
+ */
+export function signalPlanes(variance: ArrayLike<number>, planes: number): number {
+  const floor = (variance[0] ?? 0) * NOISE_VARIANCE_FRACTION;
+  let signal = 0;
+  for (let q = 0; q < Math.min(planes, variance.length); q++) if (variance[q] > floor) signal = q + 1;
+  return Math.min(planes, Math.max(3, Math.ceil(signal / 3) * 3));
+}
+
 export function pcaFitFromModel(model: PcaModel, planes: number): PcaFit {
   const d = model.resolution * model.resolution;
   const m = 3 * d;
-  const kept = Math.min(planes, model.pca.components.length / m);
+  // planes that would store only noise are not written (their files would be flat)
+  const kept = Math.min(signalPlanes(model.pca.variance, planes), model.pca.components.length / m);
   const truncated: PcaResult = {
     ...model.pca,
     components: model.pca.components.slice(0, kept * m),

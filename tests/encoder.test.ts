@@ -9,7 +9,8 @@ import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
 import { parseInfo } from '../core/format.ts';
 import { randomLights } from '../encoder/sample-command.ts';
-import { makeCapture } from './helpers.ts';
+import { makeCapture, makeTempDir } from './helpers.ts';
+import { NOISE_VARIANCE_FRACTION, signalPlanes } from '../encoder/fits.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 
 const SCENE = { width: 48, height: 48, seed: 1 };
@@ -114,5 +115,46 @@ describe('round trip on a synthetic stack', () => {
     expect(capture.depth).toBe(16);
     const decoded = await decodeImage(capture.images[0], capture);
     expect(Array.from(decoded)).toEqual(Array.from(ramp));
+  });
+});
+
+describe('planes that carry no signal', () => {
+  it('signalPlanes keeps whole files up to the last component above the storage noise', () => {
+    const l1 = 0.5;
+    const noise = l1 * NOISE_VARIANCE_FRACTION;
+    expect(signalPlanes([l1, 0.1, 0.01, 0.001, 0.0001, 2 * noise, noise / 2, 0, 0], 9)).toBe(6);
+    expect(signalPlanes([l1, noise / 2, 0, 0, 0, 0], 6)).toBe(3);
+    expect(signalPlanes([l1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1], 9)).toBe(9);
+    expect(signalPlanes([0, 0, 0], 3)).toBe(3);
+  });
+
+  it('a matte flat surface asked for 18 pca planes gets only the files that carry signal', async () => {
+    // a Lambertian plane tilted toward +x: across pixels only the albedo varies, so a few
+    // components (the albedo and the storable-mean correction) carry all the signal
+    const dir = await makeTempDir();
+    const lights = randomLights(30, 3);
+    const normal = [0.3, 0, Math.sqrt(1 - 0.09)];
+    const w = 32;
+    const lines = [String(lights.length)];
+    for (let i = 0; i < lights.length; i++) {
+      const l = lights[i];
+      const shade = Math.max(0, l[0] * normal[0] + l[1] * normal[1] + l[2] * normal[2]);
+      const rgb = new Uint8Array(w * w * 3);
+      for (let p = 0; p < w * w; p++) {
+        const albedo = 0.5 + 0.4 * ((p % w) / w);
+        rgb[3 * p] = Math.round(255 * albedo * shade);
+        rgb[3 * p + 1] = Math.round(200 * albedo * shade);
+        rgb[3 * p + 2] = Math.round(120 * shade);
+      }
+      await sharp(rgb, { raw: { width: w, height: w, channels: 3 } }).png().toFile(path.join(dir, `l${i}.png`));
+      lines.push(`l${i}.png ${l.join(' ')}`);
+    }
+    await fs.writeFile(path.join(dir, 'dirs.lp'), lines.join('\n'));
+    const r = await encodeStack({ input: path.join(dir, 'dirs.lp'), output: path.join(dir, 'out'), basis: 'pca', planes: 18, quality: 90, colorProfile: 'sRGB' });
+    expect(r.planes).toBeLessThanOrEqual(9);
+    expect(r.info.nplanes).toBe(r.planes);
+    expect((await fs.readdir(path.join(dir, 'out'))).filter((f) => f.endsWith('.jpg'))).toHaveLength(r.planes / 3);
+    expect(r.warnings.some((m) => m.includes(`writing ${r.planes} planes instead of 18`))).toBe(true);
+    expect(r.fitPsnr).toBeGreaterThan(38);
   });
 });
