@@ -35,6 +35,13 @@ export interface AutoChoice {
 /** Below this many pixels the pca basis in info.json is a sizeable share of the dataset. */
 export const SMALL_IMAGE_PIXELS = 2_000_000;
 export const AUTO_QUALITIES = [50, 65, 80, 92];
+/**
+ * --target-psnr picks the smallest candidate estimated at least this far above the
+ * target (where one is): the tile estimate averages a few left-out lights, and was up to
+ * 0.6 dB optimistic on the real captures, so aiming 0.3 dB high keeps such a miss within
+ * 0.3 dB of the target.
+ */
+export const TARGET_MARGIN_DB = 0.3;
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
 
 /** The candidate families for a capture of `lights` lights. */
@@ -107,7 +114,9 @@ export async function chooseAutomatically(
   let met: boolean;
   let message: string;
   if (target.targetPsnr !== undefined) {
-    const ok = pareto.filter((p) => p.psnr >= target.targetPsnr!);
+    // aim a little above the target: the estimate is a mean over a few left-out lights
+    const safe = pareto.filter((p) => p.psnr >= target.targetPsnr! + TARGET_MARGIN_DB);
+    const ok = safe.length > 0 ? safe : pareto.filter((p) => p.psnr >= target.targetPsnr!);
     met = ok.length > 0;
     chosen = met ? ok[0] : pareto[pareto.length - 1];
     message = met

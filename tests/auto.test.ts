@@ -1,0 +1,87 @@
+/**
+ * --basis auto: the choice on a measured curve (a stand-in estimator, so the rule itself
+ * is tested), and the whole encode on the synthetic capture.
+ */
+import { describe, expect, it } from 'vitest';
+import path from 'node:path';
+import { chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
+import type { Estimate, Family } from '../encoder/estimate.ts';
+import { encodeStack } from '../encoder/encode.ts';
+import { makeCapture } from './helpers.ts';
+
+const PIXELS = 1_000_000;
+
+/** Estimates from a table: planes → [psnr, bpp] at quality 80. */
+function estimator(table: Record<number, [number, number]>): (f: Family) => Promise<Estimate[]> {
+  return async (f) =>
+    f.planes.map((k) => ({
+      candidate: { basis: f.basis, planes: k, quality: 80, resolution: f.resolution, colorProfile: f.colorProfile },
+      psnr: table[k][0],
+      bpp: table[k][1],
+      infoBytes: 1000,
+    }));
+}
+
+const family: Family = { basis: 'pca', planes: [3, 6, 9, 12], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+const curve = estimator({ 3: [30.0, 0.2], 6: [31.2, 0.3], 9: [32.1, 0.45], 12: [32.5, 0.6] });
+
+describe('chooseAutomatically', () => {
+  it('picks the smallest candidate estimated at least the margin above the target', async () => {
+    expect(TARGET_MARGIN_DB).toBeGreaterThan(0);
+    expect(TARGET_MARGIN_DB).toBeLessThan(1.2); // 31.2 (6 planes) is under 31 + margin
+    const c = await chooseAutomatically(curve, [family], PIXELS, { targetPsnr: 31 });
+    expect(c.met).toBe(true);
+    expect(c.chosen.candidate.planes).toBe(9);
+    expect(c.curve).toHaveLength(4);
+    expect(c.pareto.map((p) => p.candidate.planes)).toEqual([3, 6, 9, 12]);
+  });
+
+  it('takes a candidate that reaches the target without the margin when none has it', async () => {
+    const c = await chooseAutomatically(curve, [family], PIXELS, { targetPsnr: 32.4 });
+    expect(c.met).toBe(true);
+    expect(c.chosen.candidate.planes).toBe(12);
+  });
+
+  it('says so and writes the most accurate when no candidate reaches the target', async () => {
+    const c = await chooseAutomatically(curve, [family], PIXELS, { targetPsnr: 40 });
+    expect(c.met).toBe(false);
+    expect(c.chosen.candidate.planes).toBe(12);
+    expect(c.message).toMatch(/no candidate is estimated to reach 40 dB/);
+  });
+
+  it('with a byte budget, picks the most accurate that fits, or the smallest', async () => {
+    const fits = await chooseAutomatically(curve, [family], PIXELS, { maxBpp: 0.35 });
+    expect(fits.met).toBe(true);
+    expect(fits.chosen.candidate.planes).toBe(6);
+    expect(fits.chosen.bytes).toBe(0.3 * PIXELS + 1000);
+    const tight = await chooseAutomatically(curve, [family], PIXELS, { maxBytes: 100 });
+    expect(tight.met).toBe(false);
+    expect(tight.chosen.candidate.planes).toBe(3);
+  });
+});
+
+describe('encode --basis auto', () => {
+  it('chooses, records the choice and its estimate, and reports it', async () => {
+    const { lp, dir } = await makeCapture({ width: 48, height: 48, lights: 30 });
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', targetPsnr: 25 });
+    expect(r.auto).toBeDefined();
+    expect(r.auto!.curve.length).toBeGreaterThan(10);
+    expect(r.estimatedPsnr).toBe(r.auto!.chosen.psnr);
+    expect(r.basis).toBe(r.auto!.chosen.candidate.basis);
+    expect(r.info.rti?.estimatedPsnr).toBeCloseTo(r.estimatedPsnr!, 2);
+    expect((r.info.rti?.auto as { met: boolean }).met).toBe(r.auto!.met);
+    expect(Number.isFinite(r.bytes) && r.bytes > 0).toBe(true);
+  });
+
+  it('an unreachable target is a warning and the most accurate candidate', async () => {
+    const { lp, dir } = await makeCapture({ width: 32, height: 32, lights: 24 });
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', targetPsnr: 90 });
+    expect(r.auto!.met).toBe(false);
+    expect(r.warnings.some((m) => m.includes('no candidate is estimated to reach 90 dB'))).toBe(true);
+    const best = Math.max(...r.auto!.curve.map((p) => p.psnr));
+    expect(r.estimatedPsnr).toBe(best);
+    // the estimates on worker threads equal those on the calling thread
+    const inline = await encodeStack({ input: lp, output: path.join(dir, 'auto-inline'), basis: 'auto', targetPsnr: 90, threads: 1 });
+    expect(inline.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes])).toEqual(r.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes]));
+  });
+});
