@@ -14,6 +14,7 @@ import vm from 'node:vm';
 import { encodeStack, type EncodeResult } from '../encoder/encode.ts';
 import { loadDataset, readPhoto, scoreDataset, type LoadedDataset, type Score } from '../encoder/evaluate.ts';
 import { decodeCapture, readCapture } from '../encoder/read-stack.ts';
+import { estimateCapture } from '../encoder/estimate.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import type { BenchConfig } from './grid.ts';
 import type { BenchDataset } from './datasets.ts';
@@ -43,6 +44,8 @@ function peakMemoryMb(source: MemorySource): number {
 export interface RunMeasurement {
   result: EncodeResult;
   score: Score;
+  /** The encoder's estimate of the held-out PSNR (encoder/estimate.ts), null where too few lights to cross-validate. */
+  estimatedPsnr: number | null;
   /** Seconds to decode the training images (decodeCapture, 2 at a time): the faster of a decode right before and right after the encode. */
   decodeSeconds: number;
   peakRssMb: number;
@@ -78,9 +81,18 @@ export async function measureRun(dataset: BenchDataset, config: BenchConfig, out
   const after = await timeDecode(dataset.lp);
   const loaded = await loadDataset(output);
   const score = await scoreDataset(loaded, dataset.heldOut, true);
+  // the encoder's own held-out estimate of this configuration (tiles, folds over the
+  // training lights), to compare with the score on the held-out photos
+  const estimate = await estimateCapture(dataset.lp, {
+    basis: config.basis,
+    planes: config.planes,
+    quality: config.quality,
+    resolution: config.resolution ?? 16,
+    colorProfile: result.colorProfile,
+  }).catch(() => undefined);
   const { statSync } = await import('node:fs');
   const firstPlaneBytes = statSync(path.join(output, 'info.json')).size + statSync(path.join(output, 'plane_0.jpg')).size;
-  return { result, score, decodeSeconds: Math.min(before, after), peakRssMb, memorySource, firstPlaneBytes };
+  return { result, score, estimatedPsnr: estimate?.psnr ?? null, decodeSeconds: Math.min(before, after), peakRssMb, memorySource, firstPlaneBytes };
 }
 
 const ERROR_GAIN = 4;

@@ -2,7 +2,7 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { RELIGHT_REFERENCE } from './relight-reference.ts';
-import { aggregateByConfig, paretoFront, type AggregateRow, type ResultRow } from './results.ts';
+import { aggregateByConfig, mean, paretoFront, type AggregateRow, type ResultRow } from './results.ts';
 import { chartFileName } from './figures.ts';
 import type { BenchDataset } from './datasets.ts';
 import type { MemorySource } from './measure.ts';
@@ -150,6 +150,31 @@ function findings(rows: readonly ResultRow[], agg: AggregateRow[], summary: RunS
   return out;
 }
 
+/** The encoder's held-out estimate against the PSNR measured on the held-out photos (issue #6). */
+function estimateSection(rows: readonly ResultRow[], datasets: readonly BenchDataset[], defaultConfig: string): string[] {
+  const with_ = rows.filter((r) => r.estimated_psnr !== null && r.estimated_psnr !== undefined && Number.isFinite(r.estimated_psnr));
+  if (with_.length === 0) return [];
+  const lines = [
+    '## Is the estimate honest? (estimated − measured held-out PSNR)',
+    '',
+    "For every run, the encoder's own estimate of the held-out PSNR (encoder/estimate.ts: cross-validation over the training lights on 12 image tiles, through fit, 8-bit storage and JPEG; what `--basis auto` and the colour-profile choice rely on) against the PSNR measured on the held-out photos at full resolution. Positive = optimistic.",
+    '',
+    '| dataset | runs | mean difference dB | mean absolute dB | worst dB | default config: estimated / measured |',
+    '| --- | --- | --- | --- | --- | --- |',
+  ];
+  for (const d of datasets) {
+    const own = with_.filter((r) => r.dataset === d.name);
+    if (own.length === 0) continue;
+    const diff = own.map((r) => r.estimated_psnr! - r.psnr);
+    const worst = diff.reduce((a, b) => (Math.abs(b) > Math.abs(a) ? b : a), 0);
+    const def = own.find((r) => r.config === defaultConfig);
+    lines.push(`| ${d.name} | ${own.length} | ${f(mean(diff))} | ${f(mean(diff.map(Math.abs)))} | ${f(worst)} | ${def ? `${f(def.estimated_psnr!)} / ${f(def.psnr)}` : '–'} |`);
+  }
+  const all = with_.map((r) => r.estimated_psnr! - r.psnr);
+  lines.push('', `Over all ${with_.length} runs: mean difference ${f(mean(all))} dB, mean absolute ${f(mean(all.map(Math.abs)))} dB. The estimate averages a few left-out training lights; where a capture's held-out photos are easier or harder than its typical light (realrti item3 and item5: inconsistent first photos) it is off by the difference, whatever the configuration — which is why the same offset runs through all of a dataset's rows.`, '');
+  return lines;
+}
+
 export async function writeReadme(file: string, rows: readonly ResultRow[], summary: RunSummary): Promise<void> {
   const agg = aggregateByConfig(rows);
   const dir = path.dirname(file);
@@ -180,6 +205,7 @@ export async function writeReadme(file: string, rows: readonly ResultRow[], summ
   L.push('## Mean over datasets, per configuration', '', '| config | PSNR dB | SSIM | B/px | encode s | encode × decode | peak RSS MB | render × | options |', '| --- | --- | --- | --- | --- | --- | --- | --- | --- |');
   for (const a of agg) L.push(`| ${a.config}${a.config === summary.defaultConfig ? ' (default)' : ''} | ${f(a.psnr)} | ${f(a.ssim, 4)} | ${f(a.bpp, 3)} | ${f(a.encode_s, 1)} | ${f(a.encode_ratio, 1)} | ${f(a.peak_rss_mb, 0)} | ${f(a.render_ratio)} | ${code(a.options)} |`);
   L.push('');
+  L.push(...estimateSection(rows, summary.datasets, summary.defaultConfig));
   L.push(...paretoTables(rows, summary.datasets));
   L.push('## Error maps', '', 'Best and worst configuration of each dataset by held-out PSNR: per-pixel absolute error of the CPU reference rendering against the held-out photo, in 8-bit display units, averaged over the held-out lights and the channels, ×4, inferno colours (black 0, white ≥ 64).', '', '| dataset | best | worst |', '| --- | --- | --- |');
   for (const d of summary.datasets) {
@@ -204,7 +230,7 @@ export async function writeReadme(file: string, rows: readonly ResultRow[], summ
     '',
     '## Columns of results.csv',
     '',
-    'dataset, group (synthetic | realrti | synthrti), config (id), series (chart series), basis, planes, quality, resolution (pca), profile (sRGB = display values, RGB = `--linear`), width, height, lights (fitted), held_out, bytes, bpp, psnr, ssim, fit_psnr, encode_s, decode_s, encode_ratio, peak_rss_mb, render_ratio, render_frame_ms, render_baseline_ms, bytes_to_first_image, render_measured_on, input, options.',
+    'dataset, group (synthetic | realrti | synthrti), config (id), series (chart series), basis, planes, quality, resolution (pca), profile (sRGB = display values, RGB = `--linear`), width, height, lights (fitted), held_out, bytes, bpp, psnr, ssim, fit_psnr, encode_s, decode_s, encode_ratio, peak_rss_mb, render_ratio, render_frame_ms, render_baseline_ms, bytes_to_first_image, render_measured_on, input, options, estimated_psnr (the encoder\'s cross-validated estimate of psnr).',
     '',
   );
   await fs.writeFile(file, L.join('\n'));

@@ -36,18 +36,20 @@ export interface ResultRow {
   input: string;
   /** `rti encode` options that reproduce the row. */
   options: string;
+  /** The encoder's cross-validated estimate of psnr (tiles, folds over the training lights); null where it could not be made. */
+  estimated_psnr: number | null;
 }
 
 export const COLUMNS: (keyof ResultRow)[] = [
   'dataset', 'group', 'config', 'series', 'basis', 'planes', 'quality', 'resolution', 'profile', 'width', 'height', 'lights', 'held_out',
   'bytes', 'bpp', 'psnr', 'ssim', 'fit_psnr', 'encode_s', 'decode_s', 'encode_ratio', 'peak_rss_mb',
-  'render_ratio', 'render_frame_ms', 'render_baseline_ms', 'bytes_to_first_image', 'render_measured_on', 'input', 'options',
+  'render_ratio', 'render_frame_ms', 'render_baseline_ms', 'bytes_to_first_image', 'render_measured_on', 'input', 'options', 'estimated_psnr',
 ];
 
 const TEXT_COLUMNS = new Set<keyof ResultRow>(['dataset', 'group', 'config', 'series', 'basis', 'profile', 'render_measured_on', 'input', 'options']);
 
 const DECIMALS: Partial<Record<keyof ResultRow, number>> = {
-  bpp: 4, psnr: 3, ssim: 5, fit_psnr: 3, encode_s: 3, decode_s: 3, encode_ratio: 2, peak_rss_mb: 1, render_ratio: 3, render_frame_ms: 2, render_baseline_ms: 2,
+  bpp: 4, psnr: 3, ssim: 5, fit_psnr: 3, estimated_psnr: 3, encode_s: 3, decode_s: 3, encode_ratio: 2, peak_rss_mb: 1, render_ratio: 3, render_frame_ms: 2, render_baseline_ms: 2,
 };
 
 function formatCell(key: keyof ResultRow, value: unknown): string {

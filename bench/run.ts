@@ -112,6 +112,7 @@ export async function runBench(options: BenchOptions = {}): Promise<BenchOutput>
         render_measured_on: '',
         input: input.startsWith('../..') ? dataset.lp : input,
         options: configOptions(config),
+        estimated_psnr: m.estimatedPsnr,
       };
       rows.push(row);
       runDirs.set(row, dir);

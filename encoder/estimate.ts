@@ -15,7 +15,8 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { decodeImage, readCapture } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
 
@@ -112,11 +113,52 @@ const DEFAULT_FOLDS = [1, 4, 7];
  * keeping the tiles and the first `randomPixels` random ones.
  */
 export function estimateInput(lights: Vec3[], display: Float64Array, samples: number, layout: TileLayout, randomPixels: number, folds?: number[]): EstimateInput {
-  const keep = Math.min(samples, layout.pixels.length + randomPixels);
-  const n = lights.length;
-  const out = new Float64Array(n * 3 * keep);
-  for (let i = 0; i < n; i++) out.set(display.subarray(i * 3 * samples, i * 3 * samples + 3 * keep), i * 3 * keep);
-  return { lights, display: out, samples: keep, layout, folds };
+  const tiles = layout.pixels.length;
+  // the random pixels are stratified in raster order: take every k-th, so they still
+  // cover the whole image (the first ones alone would all lie near the top)
+  const random = samples - tiles;
+  const step = Math.max(1, Math.floor(random / Math.max(1, randomPixels)));
+  const keep: number[] = [];
+  for (let k = 0; k < tiles; k++) keep.push(k);
+  for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
+  const { y } = selectSamplePixels(display, lights.length, samples, keep);
+  return { lights, display: y, samples: keep.length, layout, folds };
+}
+
+/** Pixels the encoder samples besides the tiles (seed and count shared with encodeStack). */
+export const SAMPLE_PIXELS = 60000;
+export const SAMPLE_SEED = 13;
+/** Random pixels (besides the tiles) the estimator keeps. */
+export const ESTIMATE_RANDOM_PIXELS = 10000;
+
+/** The encoder's sampled pixels of a capture: the tile mosaic, then stratified random pixels. */
+export function encoderSample(width: number, height: number): { layout: TileLayout; sample: Int32Array } {
+  const layout = tileLayout(width, height);
+  const random = samplePixels(width * height, SAMPLE_PIXELS, SAMPLE_SEED);
+  const sample = new Int32Array(layout.pixels.length + random.length);
+  sample.set(layout.pixels);
+  sample.set(random, layout.pixels.length);
+  return { layout, sample };
+}
+
+/**
+ * The held-out estimate of one configuration on a capture, as the encoder would make it
+ * (same sampled pixels, same folds), without encoding: for reports that compare it with
+ * the PSNR measured on held-out photos.
+ */
+export async function estimateCapture(input: string, candidate: Candidate, options: { skipMissing?: boolean; exclude?: readonly number[] } = {}): Promise<Estimate> {
+  const capture = await readCapture(input, options);
+  const { layout, sample } = encoderSample(capture.width, capture.height);
+  const lut = makeLut(capture.depth, 'sRGB');
+  const n = capture.images.length;
+  const display = new Float64Array(n * 3 * sample.length);
+  for (let i = 0; i < n; i++) {
+    const img = await decodeImage(capture.images[i], capture, { shared: false });
+    const row = i * 3 * sample.length;
+    for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[row + 3 * k + c] = lut[img[sample[k] * 3 + c]];
+  }
+  const lights = capture.images.map((im) => im.light);
+  return estimateCandidate(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), candidate);
 }
 
 /** Columns of an N × 3S matrix restricted to the given rows (lights). */

@@ -7,7 +7,7 @@ import { parseCsv, splitCsvLine, paretoFront } from '../bench/results.ts';
 import { configId, configOptions, parseConfigId } from '../bench/grid.ts';
 
 const REQUIRED = ['dataset', 'basis', 'planes', 'quality', 'bytes', 'bpp', 'psnr', 'ssim', 'encode_s', 'encode_ratio', 'render_ratio', 'options'];
-const NUMERIC = ['planes', 'quality', 'bytes', 'bpp', 'psnr', 'ssim', 'encode_s', 'decode_s', 'encode_ratio', 'peak_rss_mb', 'fit_psnr'];
+const NUMERIC = ['planes', 'quality', 'bytes', 'bpp', 'psnr', 'ssim', 'encode_s', 'decode_s', 'encode_ratio', 'peak_rss_mb', 'fit_psnr', 'estimated_psnr'];
 
 describe('configuration ids', () => {
   it('round-trip and map to rti encode options', () => {
@@ -56,6 +56,8 @@ describe('tiny bench', () => {
       expect(row.ssim).toBeGreaterThan(0);
       expect(row.ssim).toBeLessThanOrEqual(1);
       expect(row.render_ratio).toBeNull(); // --no-render
+      // the encoder's estimate is of the same scene and configuration: near the measured PSNR
+      expect(Math.abs(row.estimated_psnr! - row.psnr)).toBeLessThan(4);
     }
     expect(parseCsv(text)[1].options).toContain('--linear');
 
@@ -68,5 +70,6 @@ describe('tiny bench', () => {
     const readme = readFileSync(path.join(out, 'README.md'), 'utf8');
     expect(readme).toContain('rd-average.svg');
     expect(readme).toContain('bench/rerun.ts');
+    expect(readme).toContain('Is the estimate honest?');
   }, 30_000);
 });
