@@ -16,7 +16,7 @@ const GUARD: Record<string, string> = {
   lptm: 'as ptm.',
   hsh9: 'refused below 9 lights; nested order (9 → 4 → 1) and ridge chosen by leave-one-out with storage noise; condition number reported when > 1e4; ptm suggested when leave-one-out prefers it by 0.5 dB; viewer guard.',
   hsh16: 'refused below 16 lights; nested order (16 → 9 → 4 → 1) and ridge by leave-one-out; as hsh9 otherwise.',
-  pca9: 'refused below max(4, planes/3 + 1) lights; kernel width, ridge and trend order chosen by leave-one-out (core/fit.ts chooseKernel, unchanged); viewer guard.',
+  pca9: 'refused below max(4, planes/3 + 1) lights; kernel width, ridge, trend order (4 terms from 5 lights) and trend ridge chosen by leave-one-out, the neighbours of each light left out with it where lights are sparse or clustered; below 12 lights the kernel must beat the 4-term trend alone by 1 dB, else the trend alone is used (core/fit.ts chooseKernel); viewer guard.',
 };
 
 function f(v: number): string {

@@ -9,13 +9,13 @@
  *   Gaussian-kernel ridge interpolation of the residual (a Gaussian-RBF prior, so
  *   nodes far from every light fall back to the smooth trend instead of exploding):
  *     W = T_g·P_t + K_g·(K + λI)⁻¹·(I − A_t·P_t)              (D × N)
- *   σ and λ are chosen per dataset by leave-one-out error on a sample of pixels,
- *   using the hat matrix of the whole pipeline (resample, then bilinear lookup).
+ *   σ, λ, the trend order and its ridge are chosen per dataset by leave-one-out error
+ *   on a sample of pixels, of the whole pipeline (resample, then bilinear lookup).
  *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
 import { rowGramWasm } from './gram-wasm.ts';
-import type { Vec3 } from './lights.ts';
+import { domeLights, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
 import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
@@ -52,11 +52,16 @@ function gaussianKernel(a: Readonly<Vec3>, b: Readonly<Vec3>, sigma: number): nu
 export interface KernelParameters {
   /** Gaussian kernel width over unit light vectors. */
   sigma: number;
-  /** Ridge weight of the kernel system (relative to the kernel's unit diagonal). */
+  /** Ridge weight of the kernel system (relative to the kernel's unit diagonal); Infinity turns the kernel off (the trend alone). */
   lambda: number;
   /** HSH terms of the trend (1, 4 or 9). */
   trendTerms: number;
+  /** Relative ridge of the trend's least squares (see ridgeProjection); TREND_RIDGES[0] when absent. */
+  trendLambda?: number;
 }
+
+/** Relative ridge weights tried for the kernel's HSH trend; the first is the historical fixed one. */
+export const TREND_RIDGES = [1e-6, 1e-3, 1e-2, 3e-2, 0.1, 0.3];
 
 /** Linear operator (Q × N) mapping the samples at `lights` to values at `queries`. */
 export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3[], p: KernelParameters): Float64Array {
@@ -64,7 +69,11 @@ export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3
   const q = queries.length;
   const t = Math.min(p.trendTerms, n);
   const at = designMatrix(lights, 'hsh', t);
-  const pt = ridgeProjection(at, n, t, 1e-6); // t × n
+  const pt = ridgeProjection(at, n, t, p.trendLambda ?? TREND_RIDGES[0]); // t × n
+  const tq = designMatrix(queries, 'hsh', t);
+  const out = new Float64Array(q * n);
+  multiply(out, tq, pt, q, t, n);
+  if (!Number.isFinite(p.lambda)) return out;
   // residual operator R = I − A_t·P_t (n × n)
   const r = new Float64Array(n * n);
   multiply(r, at, pt, n, t, n);
@@ -75,9 +84,6 @@ export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3
   const alpha = solveRidge(k, n, r, n, p.lambda); // (K + λI)⁻¹ R, n × n
   const kq = new Float64Array(q * n);
   for (let i = 0; i < q; i++) for (let j = 0; j < n; j++) kq[i * n + j] = gaussianKernel(queries[i], lights[j], p.sigma);
-  const tq = designMatrix(queries, 'hsh', t);
-  const out = new Float64Array(q * n);
-  multiply(out, tq, pt, q, t, n);
   const tmp = new Float64Array(q * n);
   multiply(tmp, kq, alpha, q, n, n);
   for (let i = 0; i < q * n; i++) out[i] += tmp[i];
@@ -159,7 +165,7 @@ export interface KernelChoice extends KernelParameters {
   /** Estimated leave-one-out PSNR (dB), averaged over lights. */
   looPsnr: number;
   /** Every candidate tried, for reports. */
-  tried: { sigma: number; lambda: number; trendTerms: number; looPsnr: number }[];
+  tried: { sigma: number; lambda: number; trendTerms: number; trendLambda: number; looPsnr: number }[];
 }
 
 /** Typical angular spacing (chord length) between a light and its nearest neighbour. */
@@ -175,19 +181,81 @@ export function medianNearestDistance(lights: readonly Vec3[]): number {
   return d[Math.floor(d.length / 2)] || 0.3;
 }
 
+/** Up to this many lights the pipeline's leave-one-out is exact (a refit without each light); above, the hat-matrix shortcut (its H_ii are small there). */
+export const EXACT_LOO_LIGHTS = 24;
+
+/** Squared leave-one-out error of light i predicted by weights w (length N, w[i] unused) over the other lights' samples: (δ_i − w)·G·(δ_i − w)ᵀ / S. */
+function looErrorFromWeights(g: Float64Array, n: number, s: number, i: number, w: Float64Array): number {
+  let quad = 0;
+  for (let r = 0; r < n; r++) {
+    const hr = r === i ? 1 : -w[r];
+    if (hr === 0) continue;
+    let v = 0;
+    for (let k = 0; k < n; k++) v += g[r * n + k] * (k === i ? 1 : -w[k]);
+    quad += hr * v;
+  }
+  return Math.max(0, quad) / s;
+}
+
+/** The given rows of an N × T matrix. */
+function selectRows(a: Float64Array, t: number, keep: readonly number[]): Float64Array {
+  const out = new Float64Array(keep.length * t);
+  keep.forEach((r, o) => out.set(a.subarray(r * t, (r + 1) * t), o * t));
+  return out;
+}
+
 /**
- * Choose σ and λ of the grid resampling by leave-one-out error of the whole pipeline
- * on sample pixels Y (N × S). Candidates scale with the light spacing, so the choice
- * adapts to dense domes and sparse handheld captures alike.
+ * Lights left out with each light i in the leave-one-out of a sparse or clustered set:
+ * i and every light closer to it than the typical distance from a rendered light to its
+ * nearest capture light (hemisphere directions, capped at the viewer's pull radius),
+ * so that each light is predicted from as far away as unseen lights will be. On a dense
+ * dome that distance is below the light spacing and the blocks are single lights. A
+ * block never leaves fewer than `minimum` lights.
+ */
+export function leaveOutBlocks(lights: readonly Vec3[], minimum: number): number[][] {
+  const n = lights.length;
+  const spacing = medianNearestDistance(lights);
+  const cap = Math.max(0.5, 2.5 * spacing); // core/stability.ts GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR
+  const queries = domeLights(200, 5, 0.77);
+  let reach = 0;
+  for (const q of queries) {
+    let best = Infinity;
+    for (const l of lights) best = Math.min(best, Math.hypot(q[0] - l[0], q[1] - l[1], q[2] - l[2]));
+    reach += Math.min(cap, best);
+  }
+  reach /= queries.length;
+  return lights.map((a, i) => {
+    const near = lights
+      .map((b, j) => ({ j, d: Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]) }))
+      .filter((x) => x.j === i || x.d < reach)
+      .sort((x, y) => x.d - y.d)
+      .map((x) => x.j);
+    return near.slice(0, Math.max(1, n - minimum));
+  });
+}
+
+/**
+ * Choose σ and λ of the grid resampling, the trend order and the trend's ridge by
+ * leave-one-out error of the whole pipeline on sample pixels Y (N × S). Candidates
+ * scale with the light spacing, so the choice adapts to dense domes and sparse
+ * handheld captures alike. The trend's ridge is chosen first, by the exact
+ * leave-one-out of the trend alone; the trend alone (kernel off) is a candidate too,
+ * and with few lights (where leave-one-out is noisy and blind to extrapolation) a
+ * kernel must beat it by KERNEL_MARGIN_DB. Up to EXACT_LOO_LIGHTS lights every
+ * candidate is refitted without each light's block (leaveOutBlocks); above, the
+ * hat matrix B·W of the candidate gives the leave-one-out error. Kernel matrices are
+ * computed once per σ and the grid lookup B only at the 4 nodes around each light.
  */
 export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Float64Array, s: number, trendTerms = 4): KernelChoice {
   const n = lights.length;
   const spacing = medianNearestDistance(lights);
   const sigmas = [0.6, 0.85, 1.2, 1.7, 2.4, 3.4].map((f) => f * spacing);
   const lambdas = [1e-2, 1e-1, 1, 10];
-  const trends = [1, 4, 9].filter((t) => t <= Math.max(trendTerms, 9) && t < n / 2);
+  // trend 4 as soon as one light is left over (its ridge is chosen below), trend 9 with twice as many lights
+  const trends = [1, 4, 9].filter((t) => t <= Math.max(trendTerms, 9) && (t === 1 || (t === 4 ? n > 4 : t < n / 2)));
   const tried: KernelChoice['tried'] = [];
   let best: KernelChoice | null = null;
+  let simple: KernelChoice | null = null;
   const g = new Float64Array(n * n); // Y·Yᵀ, shared by every candidate's LOO error
   for (let i = 0; i < n; i++)
     for (let j = i; j < n; j++) {
@@ -195,18 +263,150 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Flo
       for (let k = 0; k < s; k++) v += y[i * s + k] * y[j * s + k];
       g[i * n + j] = g[j * n + i] = v;
     }
-  for (const trend of trends)
-  for (const sigma of sigmas) {
-    for (const lambda of lambdas) {
-      const p = { sigma, lambda, trendTerms: trend };
-      const w = gridResampling(lights, resolution, p);
-      const h = gridHatMatrix(lights, resolution, w);
-      const looPsnr = meanPsnrOfErrors(leaveOneOutFromGram(h, g, n, s));
-      tried.push({ sigma, lambda, trendTerms: trend, looPsnr });
-      if (!best || looPsnr > best.looPsnr) best = { ...p, looPsnr, tried };
+  const nodes = octahedralNodes(resolution);
+  const lookups = lights.map((l) => octahedralWeights(l, resolution));
+  /** B·F (N × cols) for F given row by row at the grid nodes: the bilinear lookup at each light. */
+  const lookupRows = (cols: number, f: (node: Readonly<Vec3>, row: Float64Array) => void): Float64Array => {
+    const out = new Float64Array(n * cols);
+    const row = new Float64Array(cols);
+    lookups.forEach((w, i) => {
+      for (let k = 0; k < 4; k++) {
+        f(nodes[w.index[k]], row);
+        for (let c = 0; c < cols; c++) out[i * cols + c] += w.weight[k] * row[c];
+      }
+    });
+    return out;
+  };
+  // per σ: the kernel at the lights (N × N) and looked up from the grid (B·K_g, N × N)
+  const kernels = sigmas.map((sigma) => {
+    const k = new Float64Array(n * n);
+    for (let i = 0; i < n; i++) for (let j = 0; j < n; j++) k[i * n + j] = gaussianKernel(lights[i], lights[j], sigma);
+    const bk = lookupRows(n, (node, row) => {
+      for (let j = 0; j < n; j++) row[j] = gaussianKernel(node, lights[j], sigma);
+    });
+    return { sigma, k, bk };
+  });
+  const exact = n <= EXACT_LOO_LIGHTS;
+  // with few lights, each light is predicted without its block (leaveOutBlocks); with many, without itself
+  const blocks = exact ? leaveOutBlocks(lights, 5) : lights.map((_, i) => [i]);
+  const keeps = blocks.map((b) => lights.map((_, j) => j).filter((j) => !b.includes(j)));
+  const consider = (p: KernelParameters, errors: Float64Array): void => {
+    const looPsnr = meanPsnrOfErrors(errors);
+    tried.push({ sigma: p.sigma, lambda: p.lambda, trendTerms: p.trendTerms, trendLambda: p.trendLambda ?? TREND_RIDGES[0], looPsnr });
+    const c = { ...p, looPsnr, tried };
+    if (!best || looPsnr > best.looPsnr) best = c;
+    if (!Number.isFinite(p.lambda) && p.trendTerms <= 4 && (!simple || p.trendTerms > simple.trendTerms)) simple = c;
+  };
+  const w = new Float64Array(n);
+  for (const trend of trends) {
+    const at = designMatrix(lights, 'hsh', trend);
+    const bt = lookupRows(trend, (node, row) => hshWeights(row, node, trend));
+    // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through the grid lookup
+    let trendLambda = TREND_RIDGES[0];
+    let trendErrors = new Float64Array(n);
+    let trendPsnr = -Infinity;
+    for (const mu of TREND_RIDGES) {
+      const errors = new Float64Array(n);
+      for (let i = 0; i < n; i++) {
+        const keep = keeps[i];
+        const pt = ridgeProjection(selectRows(at, trend, keep), keep.length, trend, mu);
+        trendWeights(w, bt, pt, trend, i, keep);
+        errors[i] = looErrorFromWeights(g, n, s, i, w);
+      }
+      const psnr = meanPsnrOfErrors(errors);
+      if (psnr > trendPsnr) {
+        trendPsnr = psnr;
+        trendLambda = mu;
+        trendErrors = errors;
+      }
+    }
+    // the trend alone is a candidate at 4 terms only (what hsh with 12 planes fits; 9 terms alone lost 0.7 dB on a dense synthetic dome)
+    if (trend === 4) consider({ sigma: 0, lambda: Infinity, trendTerms: trend, trendLambda }, trendErrors);
+    if (exact) {
+      // per left-out light: the trend weights at it and the residual operator of the lights kept
+      const parts = keeps.map((keep, i) => {
+        const m = keep.length;
+        const sub = selectRows(at, trend, keep);
+        const pt = ridgeProjection(sub, m, trend, trendLambda);
+        const tw = new Float64Array(n);
+        trendWeights(tw, bt, pt, trend, i, keep);
+        const r = new Float64Array(m * m);
+        multiply(r, sub, pt, m, trend, m);
+        for (let q = 0; q < m * m; q++) r[q] = -r[q];
+        for (let q = 0; q < m; q++) r[q * m + q] += 1;
+        return { tw, r };
+      });
+      for (const { sigma, k, bk } of kernels)
+        for (const lambda of lambdas) {
+          const errors = new Float64Array(n);
+          for (let i = 0; i < n; i++) {
+            const keep = keeps[i];
+            const m = keep.length;
+            // kernel weights at light i from the lights kept: (K_o + λI)⁻¹ B_i K_g,o, applied to their residuals
+            const ko = new Float64Array(m * m);
+            const bko = new Float64Array(m);
+            for (let a = 0; a < m; a++) {
+              bko[a] = bk[i * n + keep[a]];
+              for (let b = 0; b < m; b++) ko[a * m + b] = k[keep[a] * n + keep[b]];
+            }
+            const v = solveRidge(ko, m, bko, 1, lambda);
+            const r = parts[i].r;
+            w.set(parts[i].tw);
+            for (let a = 0; a < m; a++) {
+              const va = v[a];
+              for (let b = 0; b < m; b++) w[keep[b]] += va * r[a * m + b];
+            }
+            errors[i] = looErrorFromWeights(g, n, s, i, w);
+          }
+          consider({ sigma, lambda, trendTerms: trend, trendLambda }, errors);
+        }
+    } else {
+      // many lights: the kernel keeps the historical tiny trend ridge (a ridge chosen for the trend alone cost 0.7 dB on a dense synthetic dome)
+      const kernelTrendLambda = TREND_RIDGES[0];
+      const pt = ridgeProjection(at, n, trend, kernelTrendLambda);
+      const r = new Float64Array(n * n); // R = I − A_t·P_t
+      multiply(r, at, pt, n, trend, n);
+      for (let q = 0; q < n * n; q++) r[q] = -r[q];
+      for (let q = 0; q < n; q++) r[q * n + q] += 1;
+      const hTrend = new Float64Array(n * n);
+      multiply(hTrend, bt, pt, n, trend, n);
+      const h = new Float64Array(n * n);
+      const kt = new Float64Array(n * n);
+      for (const { sigma, k, bk } of kernels)
+        for (const lambda of lambdas) {
+          // H = B·T_g·P_t + B·K_g·(K + λI)⁻¹·R; (K + λI)⁻¹ is symmetric, so B·K_g·(K + λI)⁻¹ = ((K + λI)⁻¹·(B·K_g)ᵀ)ᵀ
+          const x = solveRidge(k, n, transpose(bk, n, n), n, lambda);
+          for (let a = 0; a < n; a++) for (let b = 0; b < n; b++) kt[a * n + b] = x[b * n + a];
+          multiply(h, kt, r, n, n, n);
+          for (let q = 0; q < n * n; q++) h[q] += hTrend[q];
+          consider({ sigma, lambda, trendTerms: trend, trendLambda: kernelTrendLambda }, leaveOneOutFromGram(h, g, n, s));
+        }
     }
   }
-  return best!;
+  let chosen = best as unknown as KernelChoice;
+  const fallback = simple as KernelChoice | null;
+  if (fallback && n < KERNEL_MARGIN_LIGHTS && chosen !== fallback && !(chosen.looPsnr > fallback.looPsnr + KERNEL_MARGIN_DB)) chosen = fallback;
+  return chosen;
+}
+
+/**
+ * With fewer lights than this, a kernel candidate must beat the trend alone (4 terms,
+ * what hsh with 12 planes would fit) by KERNEL_MARGIN_DB of leave-one-out PSNR: at 5–11
+ * lights the estimate is noisy, and a kernel fitted to a few lights can cost several dB
+ * at unseen ones (docs/stability: 2–5 dB below hsh4 on item5, item7, item9).
+ */
+export const KERNEL_MARGIN_LIGHTS = 12;
+export const KERNEL_MARGIN_DB = 1;
+
+/** Weights (length N, zero outside `keep`) at light i of a trend fitted on the lights kept: B_i·T_g·P_t, P_t being T × |keep|. */
+function trendWeights(w: Float64Array, bt: Float64Array, pt: Float64Array, t: number, i: number, keep: readonly number[]): void {
+  const m = keep.length;
+  w.fill(0);
+  for (let o = 0; o < m; o++) {
+    let v = 0;
+    for (let q = 0; q < t; q++) v += bt[i * t + q] * pt[q * m + o];
+    w[keep[o]] = v;
+  }
 }
 
 export interface PcaResult {

@@ -259,7 +259,13 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const { bytes } = quantizePlanes(planeData, info, options.sharedScale ?? true);
   info.rti = {
     encoder: 'rti-web 0.1',
-    ...(fit ? { kernel: { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms } } : {}),
+    ...(fit
+      ? {
+          kernel: Number.isFinite(fit.kernel.lambda)
+            ? { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda }
+            : { trendOnly: true, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda },
+        }
+      : {}),
     ...(estimatedPsnr !== undefined ? { estimatedPsnr: Number(estimatedPsnr.toFixed(2)) } : {}),
     ...(autoChoice
       ? {

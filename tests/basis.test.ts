@@ -111,3 +111,116 @@ describe('fit helpers', () => {
     for (let i = 0; i < n; i++) expect(a[i]).toBeCloseTo(b[i], 10);
   });
 });
+
+describe('kernel choice (core/fit.ts chooseKernel)', () => {
+  /** Samples (N × S) of a smooth function of the light plus a small pixel-dependent wiggle. */
+  function samplesAt(lights: readonly (readonly number[])[], s: number, wiggle = 0.02): Float64Array {
+    const y = new Float64Array(lights.length * s);
+    lights.forEach((l, i) => {
+      for (let j = 0; j < s; j++) y[i * s + j] = 0.4 + 0.25 * l[0] * Math.cos(j) + 0.2 * l[1] * Math.sin(0.7 * j) + 0.15 * l[2] + wiggle * Math.sin(7 * l[0] + 5 * l[1] + j);
+    });
+    return y;
+  }
+
+  async function bruteForceLoo(lights: import('../core/lights.ts').Vec3[], y: Float64Array, s: number, resolution: number, p: import('../core/fit.ts').KernelParameters, blocks: number[][]) {
+    const { gridResampling, gridLookup } = await import('../core/fit.ts');
+    const n = lights.length;
+    const d = resolution * resolution;
+    const errors = new Float64Array(n);
+    for (let i = 0; i < n; i++) {
+      const keep = lights.map((_, j) => j).filter((j) => !blocks[i].includes(j));
+      const w = gridResampling(keep.map((j) => lights[j]), resolution, p); // D × |keep|
+      const b = gridLookup([lights[i]], resolution); // 1 × D
+      let total = 0;
+      for (let c = 0; c < s; c++) {
+        let v = 0;
+        for (let g = 0; g < d; g++) {
+          if (b[g] === 0) continue;
+          for (let o = 0; o < keep.length; o++) v += b[g] * w[g * keep.length + o] * y[keep[o] * s + c];
+        }
+        total += (y[i * s + c] - v) ** 2;
+      }
+      errors[i] = total / s;
+    }
+    return errors;
+  }
+
+  it('scores every candidate by the leave-one-out of the full pipeline: exact refits with few lights, the hat-matrix shortcut with many', async () => {
+    const { chooseKernel, gridHatMatrix, gridResampling, leaveOneOutFromGram, leaveOutBlocks, meanPsnrOfErrors } = await import('../core/fit.ts');
+    const { domeLights } = await import('../core/lights.ts');
+    const s = 12;
+    // many lights: the shortcut on B·W of the same candidate
+    const dome = domeLights(30, 10, 0.4);
+    const yDome = samplesAt(dome, s);
+    const many = chooseKernel(dome, 8, yDome, s);
+    const g = new Float64Array(30 * 30);
+    for (let i = 0; i < 30; i++) for (let j = 0; j < 30; j++) for (let k = 0; k < s; k++) g[i * 30 + j] += yDome[i * s + k] * yDome[j * s + k];
+    for (const c of many.tried.filter((t) => Number.isFinite(t.lambda)).slice(0, 3)) {
+      const h = gridHatMatrix(dome, 8, gridResampling(dome, 8, c));
+      expect(c.looPsnr).toBeCloseTo(meanPsnrOfErrors(leaveOneOutFromGram(h, g, 30, s)), 8);
+    }
+    // few lights: a refit without each light's block, predicted through the grid lookup
+    const few = domeLights(9, 10, 0.4);
+    const yFew = samplesAt(few, s);
+    const choice = chooseKernel(few, 8, yFew, s);
+    const blocks = leaveOutBlocks(few, 5);
+    for (const c of [choice.tried[0], ...choice.tried.filter((t) => t.trendTerms === 4 && Number.isFinite(t.lambda)).slice(0, 2)]) {
+      const brute = meanPsnrOfErrors(await bruteForceLoo(few, yFew, s, 8, c, blocks));
+      expect(c.looPsnr).toBeCloseTo(brute, 6);
+    }
+  });
+
+  it('with 6 lights in one quadrant fits a 4-term trend and extrapolates it to the other quadrants instead of falling back to the mean', async () => {
+    const { chooseKernel, kernelResampling } = await import('../core/fit.ts');
+    const { domeLights } = await import('../core/lights.ts');
+    const s = 16;
+    const inQuadrant = (l: readonly number[]): boolean => l[0] > 0 && l[1] > 0;
+    const lights = domeLights(40, 15, 0.4).filter(inQuadrant).slice(0, 6);
+    const n = lights.length;
+    const y = samplesAt(lights, s, 0.002);
+    const choice = chooseKernel(lights, 16, y, s);
+    expect(choice.trendTerms).toBe(4);
+    // held out: the other three quadrants; the truth is the same smooth function
+    const heldOut = domeLights(24, 15, 1.234).filter((l) => !inQuadrant(l));
+    const truth = samplesAt(heldOut, s, 0.002);
+    const w = kernelResampling(lights, heldOut, choice); // Q × N
+    let mse = 0;
+    for (let q = 0; q < heldOut.length; q++)
+      for (let j = 0; j < s; j++) {
+        let v = 0;
+        for (let i = 0; i < n; i++) v += w[q * n + i] * y[i * s + j];
+        mse += (v - truth[q * s + j]) ** 2 / (heldOut.length * s);
+      }
+    // a constant trend with a kernel (all the choice could use below 9 lights before) gives 18.7 dB here, the 4-term trend 25.8 dB
+    expect(-10 * Math.log10(mse)).toBeGreaterThan(23);
+  });
+
+  it('turns the kernel off with λ = Infinity: the trend\'s ridge least squares alone', async () => {
+    const { kernelResampling, designMatrix, ridgeProjection } = await import('../core/fit.ts');
+    const { domeLights } = await import('../core/lights.ts');
+    const lights = domeLights(7, 20, 0.4);
+    const queries = domeLights(5, 30, 1.1);
+    const w = kernelResampling(lights, queries, { sigma: 0, lambda: Infinity, trendTerms: 4, trendLambda: 0.03 });
+    const p = ridgeProjection(designMatrix(lights, 'hsh', 4), 7, 4, 0.03);
+    const tq = designMatrix(queries, 'hsh', 4);
+    for (let q = 0; q < 5; q++)
+      for (let i = 0; i < 7; i++) {
+        let v = 0;
+        for (let k = 0; k < 4; k++) v += tq[q * 4 + k] * p[k * 7 + i];
+        expect(w[q * 7 + i]).toBeCloseTo(v, 12);
+      }
+  });
+
+  it('leaves out single lights on a dense dome and neighbourhoods on a one-quadrant set, never below the minimum kept', async () => {
+    const { leaveOutBlocks } = await import('../core/fit.ts');
+    const { domeLights } = await import('../core/lights.ts');
+    expect(leaveOutBlocks(domeLights(60, 10, 0.4), 5).every((b) => b.length === 1)).toBe(true);
+    const quadrant = domeLights(60, 10, 0.4).filter((l) => l[0] > 0 && l[1] > 0);
+    const blocks = leaveOutBlocks(quadrant, 5);
+    blocks.forEach((b, i) => {
+      expect(b[0]).toBe(i);
+      expect(quadrant.length - b.length).toBeGreaterThanOrEqual(5);
+    });
+    expect(blocks.some((b) => b.length > 1)).toBe(true);
+  });
+});

@@ -132,6 +132,16 @@ describe('encoder guards', () => {
     expect(high).toBeGreaterThan(lower - 0.5);
   });
 
+  it('keeps pca (9 planes) within 0.5 dB of hsh (12 planes) at unseen lights with few lights: 6 over the dome, 8 in one quadrant', async () => {
+    const heldOut = domeLights(24, 15, 1.234);
+    const quadrant = domeLights(64, 10, 0.4).filter((l) => l[0] > 0 && l[1] > 0).slice(0, 8);
+    for (const lights of [domeLights(6, 10, 0.4), quadrant]) {
+      const pca = heldOutPsnr((await encodeLights(lights, 'pca', 9)).dataset, heldOut);
+      const hsh = heldOutPsnr((await encodeLights(lights, 'hsh', 12)).dataset, heldOut);
+      expect(pca).toBeGreaterThan(hsh - 0.5);
+    }
+  });
+
   it('keeps well-spread lights essentially as before (full order, tiny ridge)', async () => {
     const { result } = await encodeLights(domeLights(48, 10), 'hsh', 27);
     expect(result.warnings.join('\n')).not.toMatch(/prefers|ill-conditioned|fragile/);
