@@ -4,12 +4,11 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { estimateInput, tileLayout } from './estimate.ts';
+import { encoderSample, estimateInput, ESTIMATE_RANDOM_PIXELS } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
@@ -22,7 +21,8 @@ import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type Ba
 import { designCondition, lightWarnings } from '../core/stability.ts';
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
-import { buildPcaFit, buildTermFit, ILL_CONDITIONED, termFitWithNote, datasetInfo, encodePlaneFiles, makeLut, quantizePlanes, round, samplePixels, type PcaFit } from './fits.ts';
+import { planeQuantization, writePlaneFiles } from './write-planes.ts';
+import { buildPcaFit, buildTermFit, ILL_CONDITIONED, termFitWithNote, datasetInfo, makeLut, round, type PcaFit } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -98,11 +98,8 @@ export interface EncodeResult {
   warnings: string[];
 }
 
-const SAMPLE_PIXELS = 60000;
 /** ptm/hsh stacks larger than this (decoded) stream instead of being held whole. */
 const STREAM_STACK_BYTES = 1 << 30;
-/** Random pixels (besides the tiles) the estimator fits its PCA on. */
-const ESTIMATE_RANDOM_PIXELS = 10000;
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
 /** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
@@ -154,11 +151,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
-  const layout = tileLayout(capture.width, capture.height);
-  const random = samplePixels(pixels, SAMPLE_PIXELS, 13);
-  const sample = new Int32Array(layout.pixels.length + random.length);
-  sample.set(layout.pixels);
-  sample.set(random, layout.pixels.length);
+  const { layout, sample } = encoderSample(capture.width, capture.height);
   let pcaFit: PcaFit | undefined;
   let colorProfile: 'sRGB' | 'RGB' = profileOption === 'RGB' ? 'RGB' : 'sRGB';
   let estimates: EncodeResult['estimates'];
@@ -180,7 +173,10 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     }
   }
   const estimating = !knownFit && (auto || (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1));
-  const pool = new EstimatorPool(estimating && threads > 1 ? Math.min(2, threads) : 0);
+  // the profile estimate needs one worker beside the main thread's fit and projection;
+  // --basis auto, whose estimates are the critical path, gets one per core (memory: each
+  // worker holds its folds' copies of the samples, ~100–200 MB)
+  const pool = new EstimatorPool(estimating && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0);
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
@@ -256,7 +252,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const fit = pcaFit;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
-  const { bytes } = quantizePlanes(planeData, info, options.sharedScale ?? true);
+  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true);
   info.rti = {
     encoder: 'rti-web 0.1',
     ...(fit
@@ -286,17 +282,26 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let totalBytes = 0;
   let fitPsnr = 0;
   try {
-    const jpegs = await encodePlaneFiles(bytes, capture.width, capture.height, quality, options.mozjpeg ?? false);
-    for (let j = 0; j < jpegs.length; j++) {
-      await fs.writeFile(path.join(temporary, `plane_${j}.jpg`), jpegs[j]);
-      totalBytes += jpegs[j].length;
-      progress({ stage: 'write', done: j + 1, total: jpegs.length });
-    }
+    // the fit check reads the JPEGs back as they are encoded, at every stride-th sampled pixel
+    const stride = checkStride(sample.length);
+    const checkPixels = Int32Array.from({ length: Math.ceil(sample.length / stride) }, (_, m) => sample[m * stride]);
+    const written = await writePlaneFiles({
+      folder: temporary,
+      planeData,
+      quantization,
+      width: capture.width,
+      height: capture.height,
+      quality,
+      mozjpeg: options.mozjpeg ?? false,
+      checkPixels,
+      onFile: (done, total) => progress({ stage: 'write', done, total }),
+    });
+    totalBytes += written.bytes;
     const json = stringifyInfo(info);
     await fs.writeFile(path.join(temporary, 'info.json'), json);
     totalBytes += Buffer.byteLength(json);
     progress({ stage: 'check', done: 0, total: 1 });
-    fitPsnr = await measureFitPsnr(temporary, info, samples, sample, lights);
+    fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, stride, lights);
     progress({ stage: 'check', done: 1, total: 1 });
     await moveIntoPlace(temporary, output, options.force ?? false);
   } catch (e) {
@@ -327,32 +332,33 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   };
 }
 
-async function measureFitPsnr(
-  folder: string,
+/** Every stride-th sampled pixel is checked: plenty for a PSNR (≥ 15 000 of them). */
+function checkStride(samples: number): number {
+  return Math.max(1, Math.floor(samples / 15000));
+}
+
+/**
+ * PSNR of the written dataset at the training lights: `texels[j]` holds plane_j.jpg's
+ * decoded RGB at sampled pixels 0, stride, 2·stride, … (writePlaneFiles' checkPixels).
+ */
+export function measureFitPsnr(
   info: RtiInfo,
+  texels: Uint8Array[],
   samples: Float64Array,
-  sample: Int32Array,
+  s: number,
+  stride: number,
   lights: Vec3[],
-): Promise<number> {
+): number {
   const model = createModel(info);
-  const planes = await Promise.all(
-    Array.from({ length: model.planeFiles }, async (_, j) => {
-      const { data } = await sharp(path.join(folder, `plane_${j}.jpg`)).raw().toBuffer({ resolveWithObject: true });
-      return new Uint8Array(data.buffer, data.byteOffset, data.length);
-    }),
-  );
-  const s = sample.length;
-  // every stride-th sampled pixel is plenty for a PSNR (≥ 15 000 of them)
-  const stride = Math.max(1, Math.floor(s / 15000));
   const px = new Float32Array(3);
   let total = 0;
   lights.forEach((l, i) => {
     const weights = computeRenderWeights(model, l);
     let se = 0;
     let count = 0;
-    for (let k = 0; k < s; k += stride) {
+    for (let k = 0, m = 0; k < s; k += stride, m++) {
       count++;
-      shadePixel(px, model, weights, planes, sample[k] * 3);
+      shadePixel(px, model, weights, texels, 3 * m);
       for (let c = 0; c < 3; c++) {
         const truth = Math.round(samples[i * 3 * s + 3 * k + c] * 255);
         const d = Math.round(px[c] * 255) - truth;

@@ -1,66 +1,205 @@
 /**
- * Plane quantization and JPEG writing, built for speed (the first versions' loops and
- * one-at-a-time JPEG encodes, at 4096² their single-threaded loops and one-at-a-time JPEG encodes took
- * longer than decoding the whole stack (docs/encode-speed.md).
+ * Plane quantization and JPEG writing, built for speed (at 4096² the first versions'
+ * single-threaded loops and one-at-a-time JPEG encodes took longer than decoding the
+ * whole stack; docs/encode-speed.md).
  *
- * - quantile ranges by selection (core/quantize.ts);
- * - the quantize loop inlined (the same expression as quantizeValue, so the same bytes);
- * - JPEG files encoded two at a time (sharp runs each on a libuv thread: both cores).
+ * - quantile ranges by selection, among the values beyond thresholds from a pilot sample (core/quantize.ts);
+ * - quantization without a division (a multiply–add, truncated by the byte store), fused
+ *   with the RGB interleave: each file's three planes go straight into its RGB buffer, by a
+ *   WebAssembly SIMD kernel (quantize-wasm.ts; the same bytes as the scalar loop);
+ * - pipelined: file j's JPEG is encoded (sharp, on a libuv thread) while file j + 1 is
+ *   quantized, two files in flight (both cores);
+ * - the fit check reads the written JPEGs from memory as each is encoded, and keeps only
+ *   the texels of the pixels it checks (no second pass over the files, no decoded files held).
  */
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
 import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantileRange, rangeToScaleBias } from '../core/quantize.ts';
+import { quantizeRgbWasm } from './quantize-wasm.ts';
+
+/** Per-plane scale and bias (FORMAT.md), as info.materials[0] stores them. */
+export interface PlaneQuantization {
+  scale: number[];
+  bias: number[];
+}
 
 /**
- * Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias.
+ * Scale and bias of every plane, filling info.materials[0].scale/bias.
  * With `shared`, every plane gets the same step (the widest plane's quantile range),
  * centred on its own range: equal error per plane, so low-variance planes become
  * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
  * scale 1, bias 0 (FORMAT.md).
  */
-export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): { bytes: Uint8Array[] } {
+export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): PlaneQuantization {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
   const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane, undefined, quantileSamples)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
-  info.materials[0].scale = [];
-  info.materials[0].bias = [];
-  const bytes = planeData.map((plane, p) => {
-    let range = ranges[p];
+  const scale: number[] = [];
+  const bias: number[] = [];
+  ranges.forEach((r, p) => {
+    let range = r;
     if (shared && !fixed(p)) {
       const mid = (range.min + range.max) / 2;
       range = { min: mid - step / 2, max: mid + step / 2 };
     }
-    const { scale, bias } = rangeToScaleBias(range);
-    info.materials[0].scale.push(scale);
-    info.materials[0].bias.push(bias);
+    const sb = rangeToScaleBias(range);
+    scale.push(sb.scale);
+    bias.push(sb.bias);
+  });
+  info.materials[0].scale = scale.slice();
+  info.materials[0].bias = bias.slice();
+  return { scale, bias };
+}
+
+/**
+ * Bytes of one plane into channel `channel` of an interleaved buffer of `channels` channels:
+ * b = clamp(round((c / scale + bias) · 255), 0, 255) (quantizeValue), computed as
+ * trunc(c · 255/scale + (255·bias + 0.5)) after clamping to 0…255 (the byte store
+ * truncates). Both round half up; they can differ only where the value lies within a
+ * few ulps of a half-integer (then by one level), which float planes practically never hit.
+ * NaN gives 0, as before.
+ */
+export function quantizePlaneInto(out: Uint8Array, channel: number, channels: number, plane: Float32Array, scale: number, bias: number): void {
+  const k = 255 / scale;
+  const c0 = 255 * bias + 0.5;
+  const n = plane.length;
+  for (let i = 0, o = channel; i < n; i++, o += channels) {
+    const v = plane[i] * k + c0;
+    out[o] = v < 0 ? 0 : v > 255 ? 255 : v;
+  }
+}
+
+/** Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias (see planeQuantization). */
+export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): { bytes: Uint8Array[] } {
+  const { scale, bias } = planeQuantization(planeData, info, shared, quantileSamples);
+  const bytes = planeData.map((plane, p) => {
     const out = new Uint8Array(plane.length);
-    for (let i = 0; i < plane.length; i++) {
-      const b = Math.round((plane[i] / scale + bias) * 255);
-      out[i] = b < 0 ? 0 : b > 255 ? 255 : b;
-    }
+    quantizePlaneInto(out, 0, 1, plane, scale[p], bias[p]);
     return out;
   });
   return { bytes };
 }
 
+/**
+ * Plane file j's RGB bytes (planes 3j, 3j + 1, 3j + 2; past the last plane, 0s as
+ * encodePlaneFiles leaves them): the WebAssembly SIMD kernel, or the scalar loop (the same bytes).
+ */
+export function quantizeFile(planeData: Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true): Uint8Array {
+  const rgb = new Uint8Array(pixels * 3);
+  const planes = [0, 1, 2].map((c) => planeData[3 * j + c] as Float32Array | undefined);
+  const k = planes.map((_, c) => 255 / scale[3 * j + c]);
+  const c0 = planes.map((_, c) => 255 * bias[3 * j + c] + 0.5);
+  if (simd && quantizeRgbWasm(rgb, planes, k, c0)) return rgb;
+  planes.forEach((plane, c) => plane && quantizePlaneInto(rgb, c, 3, plane, scale[3 * j + c], bias[3 * j + c]));
+  return rgb;
+}
+
+function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean): Promise<Buffer> {
+  return sharp(rgb, { raw: { width, height, channels: 3 } }).jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg }).toBuffer();
+}
+
+/**
+ * Run `task(j)` for j = 0…count−1 in order of start, at most `limit` at a time; the
+ * synchronous part of each task (before its first await) runs on the caller's thread.
+ */
+async function inOrder(count: number, limit: number, task: (j: number) => Promise<void>): Promise<void> {
+  const running = new Set<Promise<void>>();
+  let failure: { error: unknown } | undefined;
+  for (let j = 0; j < count && !failure; j++) {
+    while (running.size >= limit && !failure) await Promise.race(running);
+    if (failure) break;
+    const p: Promise<void> = task(j).then(
+      () => void running.delete(p),
+      (error) => {
+        running.delete(p);
+        failure ??= { error };
+      },
+    );
+    running.add(p);
+  }
+  await Promise.all(running);
+  if (failure) throw failure.error;
+}
+
 /** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files at a time. */
 export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: number, mozjpeg: boolean, concurrency = 2): Promise<Buffer[]> {
   const pixels = width * height;
-  const files = Math.ceil(bytes.length / 3);
-  const out: Buffer[] = new Array(files);
-  let next = 0;
-  const work = async (): Promise<void> => {
-    while (next < files) {
-      const j = next++;
-      const rgb = new Uint8Array(pixels * 3);
-      for (let c = 0; c < 3; c++) {
-        const src = bytes[3 * j + c];
-        if (!src) continue;
-        for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
-      }
-      out[j] = await sharp(rgb, { raw: { width, height, channels: 3 } }).jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg }).toBuffer();
+  const out: Buffer[] = new Array(Math.ceil(bytes.length / 3));
+  await inOrder(out.length, concurrency, async (j) => {
+    const rgb = new Uint8Array(pixels * 3);
+    for (let c = 0; c < 3; c++) {
+      const src = bytes[3 * j + c];
+      if (!src) continue;
+      for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
     }
-  };
-  await Promise.all(Array.from({ length: Math.min(concurrency, files) }, work));
+    out[j] = await jpegOf(rgb, width, height, quality, mozjpeg);
+  });
   return out;
+}
+
+/** Decoded RGB of a JPEG at the given pixels (3 bytes each). */
+async function texelsOf(jpeg: Buffer, pixels: Int32Array): Promise<Uint8Array> {
+  const t = new Uint8Array(pixels.length * 3);
+  if (!pixels.length) return t;
+  const decoded = await sharp(jpeg).raw().toBuffer();
+  for (let m = 0; m < pixels.length; m++) {
+    const s = pixels[m] * 3;
+    t[3 * m] = decoded[s];
+    t[3 * m + 1] = decoded[s + 1];
+    t[3 * m + 2] = decoded[s + 2];
+  }
+  return t;
+}
+
+export interface WritePlanesOptions {
+  /** Folder the plane_j.jpg files go into. */
+  folder: string;
+  planeData: Float32Array[];
+  quantization: PlaneQuantization;
+  width: number;
+  height: number;
+  quality: number;
+  mozjpeg: boolean;
+  /** Pixel indices whose decoded texels (from the written JPEGs) are returned for the fit check. */
+  checkPixels?: Int32Array;
+  /** Files in flight (default 2). */
+  concurrency?: number;
+  /** At the start (0) and after each file is written: files written so far, and of how many. */
+  onFile?: (done: number, total: number) => void;
+}
+
+export interface WrittenPlanes {
+  /** Bytes of the plane files. */
+  bytes: number;
+  /** Per file, the decoded RGB texels of the check pixels (3 bytes each, in checkPixels order). */
+  texels: Uint8Array[];
+}
+
+/**
+ * Quantize, encode and write plane_0.jpg … (three planes per file, 4:4:4), pipelined:
+ * each file is quantized straight into its RGB buffer on this thread while the previous
+ * files encode, are written, and are decoded again (from memory) for the texels of
+ * `checkPixels`. The same files as quantizePlanes + encodePlaneFiles.
+ */
+export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPlanes> {
+  const { planeData, width, height, quality, mozjpeg } = o;
+  const { scale, bias } = o.quantization;
+  const pixels = width * height;
+  const files = Math.ceil(planeData.length / 3);
+  const check = o.checkPixels ?? new Int32Array(0);
+  const texels: Uint8Array[] = new Array(files);
+  let bytes = 0;
+  let done = 0;
+  o.onFile?.(0, files);
+  await inOrder(files, o.concurrency ?? 2, async (j) => {
+    const rgb = quantizeFile(planeData, scale, bias, j, pixels);
+    const jpeg = await jpegOf(rgb, width, height, quality, mozjpeg);
+    const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), texelsOf(jpeg, check)]);
+    texels[j] = t;
+    bytes += jpeg.length;
+    o.onFile?.(++done, files);
+  });
+  return { bytes, texels };
 }

@@ -1,10 +1,14 @@
 /** encoder/write-planes.ts gives the same bytes, scales, biases and JPEG files as a straightforward reference. */
+import { mkdtemp, readFile, rm } from 'node:fs/promises';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
 import { describe, expect, it } from 'vitest';
 import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { encodePlaneFiles, quantizePlanes } from '../encoder/write-planes.ts';
+import { encodePlaneFiles, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
 import { quantileRange, widenRange, type PlaneRange } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 
@@ -73,6 +77,16 @@ describe('write-planes', () => {
       const v = Float32Array.from({ length: n }, () => (random() - 0.3) ** 3);
       expect(quantileRange(v, 0.0025, 1024)).toEqual(sortedQuantileRange(v, 0.0025, 1024));
     }
+    // large samples take the threshold path (core/quantize.ts tailQuantiles): skewed, tied, constant, with NaN
+    const big = 200_000;
+    const cases = [
+      Float32Array.from({ length: big }, () => (random() - 0.3) ** 3),
+      Float32Array.from({ length: big }, () => Math.round(random() * 4) / 4),
+      Float32Array.from({ length: big }, (_, i) => (i % 1000 === 0 ? 10 * random() : 0.5)),
+      new Float32Array(big),
+      Float32Array.from({ length: big }, (_, i) => (i === 77_777 ? NaN : random())),
+    ];
+    for (const v of cases) for (const max of [1 << 20, 50_000]) for (const q of [0.0025, 0.1]) expect(quantileRange(v, q, max)).toEqual(sortedQuantileRange(v, q, max));
     const withNaN = Float32Array.from([3, NaN, 1, 2, 5, NaN, 0]);
     expect(quantileRange(withNaN, 0.2)).toEqual(sortedQuantileRange(withNaN, 0.2));
   });
@@ -91,6 +105,61 @@ describe('write-planes', () => {
       ours.bytes.forEach((bytes, j) => expect(Buffer.compare(Buffer.from(bytes), Buffer.from(ref.bytes[j]))).toBe(0));
       const [x, y] = [await encodeReference(ref.bytes, w, h, 85, false), await encodePlaneFiles(ours.bytes, w, h, 85, false)];
       y.forEach((jpeg, j) => expect(jpeg.equals(x[j])).toBe(true));
+    }
+  });
+
+  it('the SIMD quantizer gives the scalar bytes, edge values included', () => {
+    expect(hasQuantizeKernel()).toBe(true);
+    const random = createRandom(5);
+    const edge = [NaN, Infinity, -Infinity, -1e30, 1e30, -0.6, -0.5, -0.4, 0, 0.5, 254.5, 255.4, 255.6, 256, 300];
+    for (const n of [1, 15, 16, 17, 16384 + 21, 40000]) {
+      const planes = Array.from({ length: 8 }, (_, p) =>
+        Float32Array.from({ length: n }, (_, i) => (p === 0 && i < edge.length ? edge[i] / 255 : (random() - 0.5) * 1.3 + 0.05 * p)),
+      );
+      const { scale, bias } = { scale: planes.map((_, p) => 0.9 + 0.1 * p), bias: planes.map((_, p) => 0.4 + 0.01 * p) };
+      // 8 planes: the last file has two (its third channel stays 0)
+      for (let j = 0; j < 3; j++) {
+        const simd = quantizeFile(planes, scale, bias, j, n, true);
+        const scalar = quantizeFile(planes, scale, bias, j, n, false);
+        expect(Buffer.compare(Buffer.from(simd), Buffer.from(scalar))).toBe(0);
+        // the reference's rounding (a division, Math.round); a missing plane gives 0s
+        const expected = new Uint8Array(3 * n);
+        for (let c = 0; c < 3; c++) {
+          const p = planes[3 * j + c];
+          if (p) for (let i = 0; i < n; i++) expected[3 * i + c] = quantizeValue(p[i], scale[3 * j + c], bias[3 * j + c]);
+        }
+        expect(Buffer.compare(Buffer.from(simd), Buffer.from(expected))).toBe(0);
+      }
+    }
+  });
+
+  it('writePlaneFiles writes the reference files and returns their decoded texels at the check pixels', async () => {
+    const random = createRandom(11);
+    const [w, h] = [37, 29];
+    const dir = await mkdtemp(path.join(tmpdir(), 'write-planes-'));
+    try {
+      for (const nplanes of [9, 8]) {
+        const planes = Array.from({ length: nplanes }, (_, j) => Float32Array.from({ length: w * h }, () => (random() - 0.5) * (j + 1)));
+        const describe = { width: w, height: h, basis: 'pca' as const, planes: nplanes, quality: 80, resolution: 12, colorProfile: 'sRGB' as const, lights: [[0, 0, 1] as [number, number, number]] };
+        const info = { ...datasetInfo({ ...describe, basis: 'hsh', planes: 9 }), nplanes };
+        const ref = quantizeReference(planes, { ...info, materials: [{ scale: [], bias: [] }] }, true);
+        const jpegs = await encodeReference(ref.bytes, w, h, 80, false);
+        const checkPixels = Int32Array.from([0, 5, 17, w * h - 1, 300]);
+        const quantization = planeQuantization(planes, info, true);
+        const done: number[] = [];
+        const written = await writePlaneFiles({ folder: dir, planeData: planes, quantization, width: w, height: h, quality: 80, mozjpeg: false, checkPixels, onFile: (d) => done.push(d) });
+        expect(done).toEqual([0, 1, 2, 3]);
+        expect(written.bytes).toBe(jpegs.reduce((t, j) => t + j.length, 0));
+        for (let j = 0; j < jpegs.length; j++) {
+          expect((await readFile(path.join(dir, `plane_${j}.jpg`))).equals(jpegs[j])).toBe(true);
+          const decoded = await sharp(jpegs[j]).raw().toBuffer();
+          checkPixels.forEach((px, m) => {
+            for (let c = 0; c < 3; c++) expect(written.texels[j][3 * m + c]).toBe(decoded[3 * px + c]);
+          });
+        }
+      }
+    } finally {
+      await rm(dir, { recursive: true, force: true });
     }
   });
 });
