@@ -14,7 +14,7 @@
  *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
-import { rowGramWasm } from './gram-wasm.ts';
+import { sampleCovariance } from './gram-wasm.ts';
 import { domeLights, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
@@ -420,14 +420,10 @@ export interface PcaResult {
   totalVariance: number;
 }
 
-/**
- * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
- * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
- */
-export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: Float64Array, s: number, k: number): PcaResult {
+/** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix. */
+function sampleCovarianceJs(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
   const m3 = 3 * n;
-  // centred samples as 3N long rows, one per (light, channel): Cov(y) = X·Xᵀ / S
-  const meanY = new Float64Array(m3);
+  const mean = new Float64Array(m3);
   const x = new Float64Array(m3 * s);
   for (let i = 0; i < n; i++)
     for (let c = 0; c < 3; c++) {
@@ -436,11 +432,22 @@ export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y
       let sum = 0;
       for (let j = 0; j < s; j++) sum += x[dst + j] = y[src + 3 * j];
       const mu = sum / s;
-      meanY[3 * i + c] = mu;
+      mean[3 * i + c] = mu;
       for (let j = 0; j < s; j++) x[dst + j] -= mu;
     }
-  const covY = rowGramWasm(x, m3, s) ?? rowGram(x, m3, s);
-  for (let i = 0; i < m3 * m3; i++) covY[i] /= s;
+  const cov = rowGram(x, m3, s);
+  for (let i = 0; i < m3 * m3; i++) cov[i] /= s;
+  return { mean, cov };
+}
+
+/**
+ * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
+ * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
+ */
+export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: Float64Array, s: number, k: number): PcaResult {
+  const m3 = 3 * n;
+  // mean and covariance of the samples as 3N-vectors ordered (light, channel)
+  const { mean: meanY, cov: covY } = sampleCovariance(y, n, s) ?? sampleCovarianceJs(y, n, s);
   const m = 3 * d;
   // Wk (m × 3N) = W ⊗ I₃ maps a pixel's samples to its grid vector.
   const wk = new Float64Array(m * m3);

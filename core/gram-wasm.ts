@@ -63,6 +63,41 @@ const CHUNK = 2048;
 
 /** X·Xᵀ (m×m) of an m×s row-major matrix, or null without WebAssembly SIMD. */
 export function rowGramWasm(x: Float64Array, m: number, s: number): Float64Array | null {
+  return chunkedGram(m, s, (mem, stride, c0, len) => {
+    for (let i = 0; i < m; i++) mem.set(x.subarray(i * s + c0, i * s + c0 + len), i * stride);
+  });
+}
+
+/**
+ * Mean and second moment about it (X·Xᵀ/S of the centred rows) of the N × 3S sample
+ * matrix y (column 3s + c), rows ordered (light, channel), without forming the 3N × S
+ * centred matrix (each column chunk is centred as it is copied into the kernel's memory).
+ * Null without WebAssembly SIMD.
+ */
+export function sampleCovariance(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } | null {
+  const m = 3 * n;
+  const mean = new Float64Array(m);
+  for (let i = 0; i < n; i++) {
+    const row = i * 3 * s;
+    for (let j = 0; j < s; j++) for (let c = 0; c < 3; c++) mean[3 * i + c] += y[row + 3 * j + c];
+  }
+  for (let a = 0; a < m; a++) mean[a] /= s;
+  const gram = chunkedGram(m, s, (mem, stride, c0, len) => {
+    for (let i = 0; i < n; i++)
+      for (let c = 0; c < 3; c++) {
+        const src = i * 3 * s + 3 * c0 + c;
+        const dst = (3 * i + c) * stride;
+        const mu = mean[3 * i + c];
+        for (let j = 0; j < len; j++) mem[dst + j] = y[src + 3 * j] - mu;
+      }
+  });
+  if (!gram) return null;
+  for (let i = 0; i < m * m; i++) gram[i] /= s;
+  return { mean, cov: gram };
+}
+
+/** X·Xᵀ over column chunks that `fill` writes (rows `stride` float64 apart, odd lengths zero-padded). */
+function chunkedGram(m: number, s: number, fill: (mem: Float64Array, stride: number, c0: number, len: number) => void): Float64Array | null {
   const k = gramKernel();
   if (!k) return null;
   const out = new Float64Array(m * m);
@@ -74,10 +109,8 @@ export function rowGramWasm(x: Float64Array, m: number, s: number): Float64Array
     const len = Math.min(CHUNK, s - c0);
     const padded = len + (len & 1);
     const mem = new Float64Array(k.memory.buffer);
-    for (let i = 0; i < m; i++) {
-      mem.set(x.subarray(i * s + c0, i * s + c0 + len), i * stride);
-      if (padded > len) mem[i * stride + len] = 0;
-    }
+    fill(mem, stride, c0, len);
+    if (padded > len) for (let i = 0; i < m; i++) mem[i * stride + len] = 0;
     const result = new Float64Array(k.memory.buffer, resultAt, 4);
     for (let i = 0; i < m; i += 2) {
       const i1 = Math.min(i + 1, m - 1);

@@ -129,7 +129,8 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
   const replacement = await speculative?.confirm;
   if (replacement) {
     built = replacement;
-    planes = projectWhole(options, images, built);
+    // the same number of planes: overwrite them rather than hold two sets
+    planes = projectWhole(options, images, built, planes.length === built.planes ? planes : undefined);
   }
   return { planes, samples, fit: built };
 }
@@ -150,11 +151,11 @@ async function projectLrgb(options: PipelineOptions, images: ImageData[], built:
 }
 
 /** Project the whole stack band by band on this thread (WebAssembly kernels). */
-function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit): Float32Array[] {
+function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[]): Float32Array[] {
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
-  const planes = Array.from({ length: built.planes }, () => new Float32Array(pixels));
+  const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(pixels));
   const band = Math.max(1, Math.floor(BAND_PIXELS / capture.width));
   for (let r = 0; r < capture.height; r += band) {
     const rowEnd = Math.min(capture.height, r + band);
