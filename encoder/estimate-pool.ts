@@ -52,10 +52,13 @@ export class EstimatorPool {
     this.pending.clear();
   }
 
-  /** The samples every later estimate uses (copied once into shared memory). */
+  /** The samples every later estimate uses (shared with the workers, copied into shared memory unless already there). */
   setInput(input: EstimateInput): void {
-    const display = new Float64Array(new SharedArrayBuffer(input.display.length * 8));
-    display.set(input.display);
+    let display = input.display;
+    if (!(display.buffer instanceof SharedArrayBuffer) && this.slots.length > 0) {
+      display = new Float64Array(new SharedArrayBuffer(input.display.length * 8));
+      display.set(input.display);
+    }
     this.input = { ...input, display };
     for (const s of this.slots) s.worker.postMessage({ id: -1, input: this.input });
   }

@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadePixel } from '../core/render.ts';
 import { psnrFromMse } from '../core/metrics.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
 import { decodeImage, readCapture } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
@@ -121,7 +121,12 @@ export function estimateInput(lights: Vec3[], display: Float64Array, samples: nu
   const keep: number[] = [];
   for (let k = 0; k < tiles; k++) keep.push(k);
   for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
-  const { y } = selectSamplePixels(display, lights.length, samples, keep);
+  // in shared memory: the estimator's worker threads read it in place
+  const n = lights.length;
+  const k3 = 3 * keep.length;
+  const y = new Float64Array(new SharedArrayBuffer(n * k3 * 8));
+  for (let i = 0; i < n; i++)
+    for (let j = 0; j < keep.length; j++) for (let c = 0; c < 3; c++) y[i * k3 + 3 * j + c] = display[i * 3 * samples + 3 * keep[j] + c];
   return { lights, display: y, samples: keep.length, layout, folds };
 }
 
@@ -161,19 +166,27 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
   return estimateCandidate(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), candidate);
 }
 
-/** Columns of an N × 3S matrix restricted to the given rows (lights). */
-function selectRows(y: Float64Array, cols: number, rows: number[]): Float64Array {
-  const out = new Float64Array(rows.length * cols);
-  rows.forEach((r, i) => out.set(y.subarray(r * cols, (r + 1) * cols), i * cols));
-  return out;
-}
-
-/** Columns for the PCA: every 4th tile pixel and all random pixels after the tiles. */
-function pcaSubset(y: Float64Array, n: number, s: number, tiles: number): { y: Float64Array; s: number } {
+/**
+ * The PCA's sample for one fold, straight from the display values (no copy of the whole
+ * fold): the training lights' rows, every 4th tile pixel and all random pixels after the
+ * tiles, in fitting units (`curve`, e.g. sRGB → linear; identity when absent).
+ */
+function pcaSubset(display: Float64Array, s: number, rows: readonly number[], tiles: number, curve?: (v: number) => number): { y: Float64Array; s: number } {
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
   for (let k = tiles; k < s; k++) keep.push(k);
-  return selectSamplePixels(y, n, s, keep);
+  const k3 = 3 * keep.length;
+  const y = new Float64Array(rows.length * k3);
+  rows.forEach((r, i) => {
+    const src = r * 3 * s;
+    const dst = i * k3;
+    for (let j = 0; j < keep.length; j++)
+      for (let c = 0; c < 3; c++) {
+        const v = display[src + 3 * keep[j] + c];
+        y[dst + 3 * j + c] = curve ? curve(v) : v;
+      }
+  });
+  return { y, s: keep.length };
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
@@ -202,7 +215,6 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
   const { lights, display, samples: s, layout } = input;
   const n = lights.length;
   const cols = 3 * s;
-  const fitValues = family.colorProfile === 'RGB' ? display.map(srgbToLinear) : display;
   const mosaicW = layout.columns * layout.size;
   const mosaicH = layout.rows * layout.size;
   const tilePixels = mosaicW * mosaicH;
@@ -218,9 +230,8 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
     if (test.length === 0 || train.length < 4) continue;
     foldsUsed++;
     const trainLights = train.map((i) => lights[i]);
-    const y = selectRows(fitValues, cols, train);
     // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
-    const pcaColumns = family.basis === 'pca' ? pcaSubset(y, train.length, s, layout.pixels.length) : undefined;
+    const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
     const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
     // the tile mosaic as 16-bit "images" (display ×65535 is exact for 8-bit input)
     const images = train.map((i) => {
