@@ -4,7 +4,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import { RtiError } from '../core/errors.ts';
+import { expectationError, RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
@@ -21,7 +21,7 @@ import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type Ba
 import { designCondition, lightWarnings } from '../core/stability.ts';
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
-import { planeQuantization, writePlaneFiles } from './write-planes.ts';
+import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
 import { buildPcaFit, buildTermFit, ILL_CONDITIONED, termFitWithNote, datasetInfo, makeLut, round, type PcaFit } from './fits.ts';
 
 export interface Progress {
@@ -47,6 +47,12 @@ export interface EncodeOptions {
   planes?: number;
   /** JPEG quality 1–100. */
   quality?: number;
+  /**
+   * JPEG quality per plane file (plane_0.jpg, plane_1.jpg, …; the last entry applies to the
+   * remaining files), each 1–100; overrides `quality`. [90, 80] stores the strongest pca
+   * components at 90 and the rest at 80 (issue #6). Recorded as info.json rti.fileQualities.
+   */
+  fileQualities?: number[];
   /** Octahedral grid side for pca (2–32). */
   resolution?: number;
   /**
@@ -75,7 +81,10 @@ export interface EncodeResult {
   info: RtiInfo;
   basis: BasisName;
   planes: number;
+  /** JPEG quality (with fileQualities: the last file's). */
   quality: number;
+  /** JPEG quality of each plane file, where not all files share `quality`. */
+  fileQualities?: number[];
   resolution?: number;
   colorProfile: 'sRGB' | 'RGB';
   width: number;
@@ -120,7 +129,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     throw new RtiError('--target-psnr, --max-bytes and --max-bpp need --basis auto');
   let basis = auto ? 'pca' : checkBasis(options.basis ?? DEFAULTS.basis);
   let planes = checkPlanes(basis, options.planes ?? defaultPlanes(basis));
-  let quality = checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
+  let fileQualities = checkFileQualities(options.fileQualities);
+  let quality = fileQualities ? fileQualities[fileQualities.length - 1] : checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
   let resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
   const profileOption = options.colorProfile ?? DEFAULTS.colorProfile;
   if (profileOption !== 'sRGB' && profileOption !== 'RGB' && profileOption !== 'auto')
@@ -189,6 +199,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     knownFit ??
     (async (display) => {
       const candidate = { basis, planes, quality, resolution };
+      const qualityChoice = fileQualities ? { qualities: [], schedules: [fileQualities] } : { qualities: [quality] };
       let askedPlanes = planes;
       const buildFit = (profile: 'sRGB' | 'RGB', note: (m: string) => void = warn): Fit => {
         const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
@@ -205,7 +216,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       // the profile estimate runs on worker threads while this thread fits and projects
       // the display-value model, the usual winner; a linear win re-fits and re-projects
       const profileChoice = estimateProfile
-        ? Promise.all((['sRGB', 'RGB'] as const).map((colorProfile) => pool.estimate({ ...candidate, planes: [planes], qualities: [quality], colorProfile }))).then(([[srgb], [linear]]) => {
+        ? Promise.all((['sRGB', 'RGB'] as const).map((colorProfile) => pool.estimate({ ...candidate, planes: [planes], ...qualityChoice, colorProfile }))).then(([[srgb], [linear]]) => {
             estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
             const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
             estimatedPsnr = chosen === 'RGB' ? linear.psnr : srgb.psnr;
@@ -214,11 +225,19 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
         : Promise.resolve(colorProfile);
       if (auto) {
         progress({ stage: 'estimate', done: 0, total: 1 });
+        const walk = (profile: 'sRGB' | 'RGB'): Promise<AutoChoice> =>
+          chooseAutomatically((f) => pool.estimate(f), autoFamilies(lights.length, profile, pixels), pixels, options, (done, total) => progress({ stage: 'estimate', done, total }));
+        // the candidates are measured on display values while the profile estimate runs
+        // (queued behind it: the usual winner), and again on linear values if those win
+        const speculative = estimateProfile ? walk('sRGB') : null;
+        speculative?.catch(() => undefined); // handled below, whichever profile wins
         colorProfile = await profileChoice;
-        autoChoice = await chooseAutomatically((f) => pool.estimate(f), autoFamilies(lights.length, colorProfile, pixels), pixels, options, (done, total) =>
-          progress({ stage: 'estimate', done, total }),
-        );
-        ({ basis, planes, quality, resolution } = autoChoice.chosen.candidate);
+        if (speculative && colorProfile === 'sRGB') autoChoice = await speculative;
+        else {
+          await speculative?.catch(() => undefined);
+          autoChoice = await walk(colorProfile);
+        }
+        ({ basis, planes, quality, resolution, fileQualities } = autoChoice.chosen.candidate);
         askedPlanes = planes;
         estimatedPsnr = autoChoice.chosen.psnr;
         if (!autoChoice.met) warn(`--basis auto: ${autoChoice.message}`);
@@ -253,8 +272,13 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
   const quantization = planeQuantization(planeData, info, options.sharedScale ?? true);
+  const files = Math.ceil(planeData.length / 3);
+  const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
+  const perFile = writtenQualities && writtenQualities.some((q) => q !== writtenQualities[0]) ? writtenQualities : undefined;
+  if (writtenQualities && !perFile) info.quality = quality = writtenQualities[0];
   info.rti = {
     encoder: 'rti-web 0.1',
+    ...(perFile ? { fileQualities: perFile } : {}),
     ...(fit
       ? {
           kernel: Number.isFinite(fit.kernel.lambda)
@@ -291,7 +315,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       quantization,
       width: capture.width,
       height: capture.height,
-      quality,
+      quality: perFile ?? quality,
       mozjpeg: options.mozjpeg ?? false,
       checkPixels,
       onFile: (done, total) => progress({ stage: 'write', done, total }),
@@ -315,6 +339,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     basis,
     planes,
     quality,
+    ...(perFile ? { fileQualities: perFile } : {}),
     resolution: basis === 'pca' ? resolution : undefined,
     colorProfile,
     width: capture.width,
@@ -330,6 +355,12 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     auto: autoChoice,
     warnings,
   };
+}
+
+function checkFileQualities(value: unknown): number[] | undefined {
+  if (value === undefined) return undefined;
+  if (!Array.isArray(value) || value.length === 0) throw expectationError('non-empty list of integers from 1 to 100', 'fileQualities', value);
+  return value.map((q, j) => checkInteger(`fileQualities[${j}]`, q, 1, 100));
 }
 
 /** Every stride-th sampled pixel is checked: plenty for a PSNR (≥ 15 000 of them). */
