@@ -2,6 +2,7 @@
  * Held-out accuracy of encoder configurations on ../shared/data (realrti: every fifth
  * light held out; synthrti: fit Dome/, score Test/). Prints one line per run.
  * Usage: npx tsx bench/holdout.ts [--basis pca --planes 9 --quality 80 --resolution 12 --profile sRGB] [--items item1,item3] [--synth]
+ *        [--file-qualities 90,80]  (per-file JPEG quality, overriding the configs' quality; issue #6)
  */
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
@@ -41,6 +42,7 @@ for (const config of configs) {
       ...(basis === 'auto' ? { targetPsnr: Number(planes) } : {}),
       planes: planes && basis !== 'auto' ? Number(planes) : undefined,
       quality: quality ? Number(quality) : undefined,
+      fileQualities: get('file-qualities')?.split(',').map(Number),
       resolution: resolution ? Number(resolution) : undefined,
       colorProfile: (profile || 'auto') as 'sRGB' | 'RGB' | 'auto',
       sharedScale: !args.includes('--per-plane'),

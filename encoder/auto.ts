@@ -43,6 +43,16 @@ export const AUTO_QUALITIES = [50, 65, 80, 92];
  */
 export const TARGET_MARGIN_DB = 0.3;
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
+/**
+ * pca candidates besides the uniform qualities: plane_0.jpg (the strongest components)
+ * 10 higher than the other files. On the real captures (issue #6, .tmp/quality-schedule)
+ * these reached the held-out PSNR of the uniform-quality curve with 3 % (base 65) and
+ * 6–11 % (base 80) fewer bytes, on every item; ptm/hsh schedules were inconsistent.
+ */
+export const AUTO_PCA_SCHEDULES = [
+  [75, 65],
+  [90, 80],
+];
 
 /** The candidate families for a capture of `lights` lights. */
 export function autoFamilies(lights: number, colorProfile: 'sRGB' | 'RGB', pixels = 0): Family[] {
@@ -51,8 +61,10 @@ export function autoFamilies(lights: number, colorProfile: 'sRGB' | 'RGB', pixel
     { basis: 'lptm', planes: [9], qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
     { basis: 'hsh', planes: [12, 27, 48].filter((p) => p / 3 < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
     // a coarser grid only pays where info.json's basis is a large share of the bytes
-    ...(pixels < SMALL_IMAGE_PIXELS ? [{ basis: 'pca' as const, planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 12, colorProfile }] : []),
-    { basis: 'pca', planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    ...(pixels < SMALL_IMAGE_PIXELS
+      ? [{ basis: 'pca' as const, planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, schedules: AUTO_PCA_SCHEDULES, resolution: 12, colorProfile }]
+      : []),
+    { basis: 'pca', planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, schedules: AUTO_PCA_SCHEDULES, resolution: 16, colorProfile },
   ];
   return families.filter((f) => f.planes.length > 0 && (f.basis !== 'ptm' && f.basis !== 'lptm' ? true : lights * 0.8 > 7));
 }

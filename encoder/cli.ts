@@ -27,6 +27,8 @@ Encode options:
   --planes N            coefficient planes as info.json counts them: ptm 18, lptm 9,
                         hsh 12 | 27 | 48, pca any 1–60 (default pca ${DEFAULTS.pcaPlanes})
   --quality Q           JPEG quality 1–100 (default ${DEFAULTS.quality})
+  --file-qualities LIST JPEG quality per plane file, the last for the rest (e.g. 90,80:
+                        plane_0.jpg at 90, the others at 80); overrides --quality
   --resolution R        pca: side of the octahedral light grid 2–32 (default ${DEFAULTS.resolution})
   --profile P           fit display values (srgb), linearized values (linear, colorprofile "RGB"),
                         or auto: the one a held-out estimate on image tiles prefers (default auto)
@@ -55,8 +57,13 @@ function toNumber(name: string, value: string | undefined): number | undefined {
   return v;
 }
 
-function describeCandidate(c: { basis: string; planes: number; quality: number; resolution: number }): string {
-  return `${c.basis} ${c.planes} planes${c.basis === 'pca' ? ` grid ${c.resolution}` : ''} q${c.quality}`;
+function toIntegers(name: string, value: string | undefined): number[] | undefined {
+  if (value === undefined) return undefined;
+  return value.split(',').map((v) => toInteger(name, v.trim())!);
+}
+
+function describeCandidate(c: { basis: string; planes: number; quality: number; fileQualities?: number[]; resolution: number }): string {
+  return `${c.basis} ${c.planes} planes${c.basis === 'pca' ? ` grid ${c.resolution}` : ''} q${c.fileQualities ? c.fileQualities.join('/') : c.quality}`;
 }
 
 function autoSummary(r: EncodeResult): string {
@@ -94,7 +101,7 @@ function formatBytes(n: number): string {
 function summary(r: EncodeResult): string {
   const lines = [
     `dataset    ${r.output}`,
-    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
+    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.fileQualities ? `${r.fileQualities.join('/')} (per file)` : r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
     `input      ${r.lights} lights, ${r.width}×${r.height}`,
     `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel`,
     `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.estimatedPsnr !== undefined ? `; ${r.estimatedPsnr.toFixed(2)} dB estimated for unseen lights (cross-validation on tiles)` : ''}`,
@@ -125,6 +132,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
       'max-bpp': { type: 'string' },
       planes: { type: 'string' },
       quality: { type: 'string' },
+      'file-qualities': { type: 'string' },
       resolution: { type: 'string' },
       linear: { type: 'boolean' },
       srgb: { type: 'boolean' },
@@ -152,6 +160,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
     maxBpp: toNumber('max-bpp', values['max-bpp']),
     planes: toInteger('planes', values.planes),
     quality: toInteger('quality', values.quality),
+    fileQualities: toIntegers('file-qualities', values['file-qualities']),
     resolution: toInteger('resolution', values.resolution),
     colorProfile: profileFrom(values),
     force: values.force,

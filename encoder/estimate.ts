@@ -24,6 +24,11 @@ export interface Candidate {
   basis: BasisName;
   planes: number;
   quality: number;
+  /**
+   * Per-file JPEG qualities (plane_0.jpg, plane_1.jpg, …; the last entry applies to the
+   * remaining files), overriding `quality`, which is then the last entry.
+   */
+  fileQualities?: number[];
   resolution: number;
   colorProfile: 'sRGB' | 'RGB';
 }
@@ -101,8 +106,18 @@ export interface Family {
   basis: BasisName;
   planes: number[];
   qualities: number[];
+  /** Per-file quality schedules measured besides the uniform qualities (Candidate.fileQualities). */
+  schedules?: number[][];
   resolution: number;
   colorProfile: 'sRGB' | 'RGB';
+}
+
+/** The uniform qualities, then the schedules, of a family: what each candidate writes. */
+function familyQualities(family: Family): { key: string; quality: number; fileQualities?: number[] }[] {
+  return [
+    ...family.qualities.map((q) => ({ key: String(q), quality: q })),
+    ...(family.schedules ?? []).map((s) => ({ key: s.join(','), quality: s[s.length - 1], fileQualities: s })),
+  ];
 }
 
 export const FOLD_PERIOD = 10;
@@ -219,7 +234,8 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
   const mosaicH = layout.rows * layout.size;
   const tilePixels = mosaicW * mosaicH;
   const lut = makeLut(16, family.colorProfile);
-  const key = (k: number, q: number): string => `${k}/${q}`;
+  const key = (k: number, q: string): string => `${k}/${q}`;
+  const variants = familyQualities(family);
   const sums = new Map<string, { psnr: number; count: number; bytes: number; infoBytes: number }>();
   const folds = input.folds ?? DEFAULT_FOLDS;
   let foldsUsed = 0;
@@ -244,32 +260,39 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
       const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
       const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
       projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
-      const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: family.qualities[0], lights: trainLights, pca });
+      const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
       const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
       const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
-      for (const q of family.qualities) {
-        const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, q, false);
+      for (const v of variants) {
+        const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false);
         const decoded: Uint8Array[] = [];
         for (const jpeg of jpegs) {
           const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
           decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
         }
         const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
-        const entry = sums.get(key(k, q)) ?? { psnr: 0, count: 0, bytes: 0, infoBytes };
+        const entry = sums.get(key(k, v.key)) ?? { psnr: 0, count: 0, bytes: 0, infoBytes };
         entry.psnr += scores.reduce((a, b) => a + b, 0);
         entry.count += scores.length;
         entry.bytes += jpegs.reduce((a, b) => a + b.length, 0);
-        sums.set(key(k, q), entry);
+        sums.set(key(k, v.key), entry);
       }
     }
   }
   const out: Estimate[] = [];
   for (const k of family.planes)
-    for (const q of family.qualities) {
-      const e = sums.get(key(k, q));
+    for (const v of variants) {
+      const e = sums.get(key(k, v.key));
       if (!e) continue;
       out.push({
-        candidate: { basis: family.basis, planes: k, quality: q, resolution: family.resolution, colorProfile: family.colorProfile },
+        candidate: {
+          basis: family.basis,
+          planes: k,
+          quality: v.quality,
+          ...(v.fileQualities ? { fileQualities: v.fileQualities } : {}),
+          resolution: family.resolution,
+          colorProfile: family.colorProfile,
+        },
         psnr: e.count ? e.psnr / e.count : 0,
         bpp: e.bytes / (tilePixels * Math.max(1, foldsUsed)),
         infoBytes: e.infoBytes,
@@ -280,6 +303,7 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
 
 /** Estimate held-out PSNR and size of one candidate. */
 export async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
-  const [e] = await estimateFamily(input, { ...candidate, planes: [candidate.planes], qualities: [candidate.quality] });
+  const { fileQualities, ...rest } = candidate;
+  const [e] = await estimateFamily(input, { ...rest, planes: [candidate.planes], qualities: fileQualities ? [] : [candidate.quality], schedules: fileQualities ? [fileQualities] : [] });
   return e;
 }

@@ -101,6 +101,21 @@ function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number,
 }
 
 /**
+ * JPEG quality of plane file j: a number for every file, or a per-file list whose last
+ * entry applies to the remaining files ([90, 80]: plane_0.jpg at 90, the rest at 80).
+ */
+export type FileQualities = number | readonly number[];
+
+export function fileQuality(quality: FileQualities, j: number): number {
+  return typeof quality === 'number' ? quality : quality[Math.min(j, quality.length - 1)];
+}
+
+/** The quality of each of `files` plane files. */
+export function expandFileQualities(quality: FileQualities, files: number): number[] {
+  return Array.from({ length: files }, (_, j) => fileQuality(quality, j));
+}
+
+/**
  * Run `task(j)` for j = 0…count−1 in order of start, at most `limit` at a time; the
  * synchronous part of each task (before its first await) runs on the caller's thread.
  */
@@ -123,8 +138,11 @@ async function inOrder(count: number, limit: number, task: (j: number) => Promis
   if (failure) throw failure.error;
 }
 
-/** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files at a time. */
-export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: number, mozjpeg: boolean, concurrency = 2): Promise<Buffer[]> {
+/**
+ * JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files
+ * at a time; `quality` per file as in FileQualities.
+ */
+export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: FileQualities, mozjpeg: boolean, concurrency = 2): Promise<Buffer[]> {
   const pixels = width * height;
   const out: Buffer[] = new Array(Math.ceil(bytes.length / 3));
   await inOrder(out.length, concurrency, async (j) => {
@@ -134,7 +152,7 @@ export async function encodePlaneFiles(bytes: Uint8Array[], width: number, heigh
       if (!src) continue;
       for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
     }
-    out[j] = await jpegOf(rgb, width, height, quality, mozjpeg);
+    out[j] = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg);
   });
   return out;
 }
@@ -160,7 +178,8 @@ export interface WritePlanesOptions {
   quantization: PlaneQuantization;
   width: number;
   height: number;
-  quality: number;
+  /** JPEG quality of every file, or per file (FileQualities: the last entry applies to the rest). */
+  quality: FileQualities;
   mozjpeg: boolean;
   /** Pixel indices whose decoded texels (from the written JPEGs) are returned for the fit check. */
   checkPixels?: Int32Array;
@@ -195,7 +214,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   o.onFile?.(0, files);
   await inOrder(files, o.concurrency ?? 2, async (j) => {
     const rgb = quantizeFile(planeData, scale, bias, j, pixels);
-    const jpeg = await jpegOf(rgb, width, height, quality, mozjpeg);
+    const jpeg = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg);
     const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), texelsOf(jpeg, check)]);
     texels[j] = t;
     bytes += jpeg.length;

@@ -4,7 +4,9 @@
  */
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
-import { chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
+import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
+import { estimateCapture } from '../encoder/estimate.ts';
+import { readCapture } from '../encoder/read-stack.ts';
 import type { Estimate, Family } from '../encoder/estimate.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeCapture } from './helpers.ts';
@@ -57,6 +59,23 @@ describe('chooseAutomatically', () => {
     const tight = await chooseAutomatically(curve, [family], PIXELS, { maxBytes: 100 });
     expect(tight.met).toBe(false);
     expect(tight.chosen.candidate.planes).toBe(3);
+  });
+});
+
+describe('per-file quality candidates', () => {
+  it('pca families carry the schedules; the estimator measures them as candidates with fileQualities', async () => {
+    const fams = autoFamilies(30, 'sRGB', 48 * 48);
+    for (const f of fams) expect(f.schedules ?? []).toEqual(f.basis === 'pca' ? AUTO_PCA_SCHEDULES : []);
+    const { lp } = await makeCapture({ width: 48, height: 48, lights: 30 });
+    const capture = await readCapture(lp);
+    const candidate = { basis: 'pca' as const, planes: 6, quality: 65, resolution: 8, colorProfile: 'sRGB' as const };
+    const uniform = await estimateCapture(lp, candidate);
+    const mixed = await estimateCapture(lp, { ...candidate, fileQualities: [95, 65] });
+    expect(capture.images.length).toBe(30);
+    expect(mixed.candidate.fileQualities).toEqual([95, 65]);
+    expect(mixed.candidate.quality).toBe(65);
+    expect(uniform.candidate.fileQualities).toBeUndefined();
+    expect(mixed.bpp).toBeGreaterThan(uniform.bpp);
   });
 });
 

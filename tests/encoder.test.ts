@@ -55,6 +55,27 @@ describe('round trip on a synthetic stack', () => {
     });
   }
 
+  it('fileQualities: plane_0.jpg at the first quality, the rest at the last, recorded under rti', async () => {
+    const a = await encodeStack({ input: lp, output: path.join(dir, 'fq-uniform'), basis: 'pca', planes: 9, quality: 60, colorProfile: 'sRGB' });
+    const b = await encodeStack({ input: lp, output: path.join(dir, 'fq-mixed'), basis: 'pca', planes: 9, fileQualities: [95, 60], colorProfile: 'sRGB' });
+    expect(b.quality).toBe(60);
+    expect(b.fileQualities).toEqual([95, 60, 60]);
+    const info = parseInfo(await fs.readFile(path.join(b.output, 'info.json'), 'utf8'));
+    expect(info.rti?.fileQualities).toEqual([95, 60, 60]);
+    expect(info.quality).toBe(60);
+    expect(a.info.rti?.fileQualities).toBeUndefined();
+    const read = (o: string, j: number): Promise<Buffer> => fs.readFile(path.join(o, `plane_${j}.jpg`));
+    // the same planes (same fit): file 0 grows, files 1 and 2 are the uniform run's
+    expect((await read(b.output, 0)).length).toBeGreaterThan((await read(a.output, 0)).length);
+    for (const j of [1, 2]) expect((await read(b.output, j)).equals(await read(a.output, j))).toBe(true);
+    // all entries equal is uniform quality; bad entries are option errors
+    const c = await encodeStack({ input: lp, output: path.join(dir, 'fq-same'), basis: 'pca', planes: 9, fileQualities: [70, 70], colorProfile: 'sRGB' });
+    expect(c.fileQualities).toBeUndefined();
+    expect(c.info.quality).toBe(70);
+    await expect(encodeStack({ input: lp, output: path.join(dir, 'fq-bad'), fileQualities: [90, 0] })).rejects.toThrow(/fileQualities\[1\]/);
+    await expect(encodeStack({ input: lp, output: path.join(dir, 'fq-empty'), fileQualities: [] })).rejects.toThrow(/fileQualities/);
+  });
+
   it('pca beats ptm with as many planes on held-out light (it models highlights)', async () => {
     const a = await encodeStack({ input: lp, output: path.join(dir, 'cmp-pca'), basis: 'pca', planes: 18, quality: 95 });
     const b = await encodeStack({ input: lp, output: path.join(dir, 'cmp-ptm'), basis: 'ptm', quality: 95 });

@@ -7,7 +7,7 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { encodePlaneFiles, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { encodePlaneFiles, expandFileQualities, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
 import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
 import { quantileRange, widenRange, type PlaneRange } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
@@ -130,6 +130,30 @@ describe('write-planes', () => {
         }
         expect(Buffer.compare(Buffer.from(simd), Buffer.from(expected))).toBe(0);
       }
+    }
+  });
+
+  it('per-file qualities: each file is the uniform-quality file of its own quality, the last entry for the rest', async () => {
+    expect(expandFileQualities(80, 3)).toEqual([80, 80, 80]);
+    expect(expandFileQualities([90, 70], 4)).toEqual([90, 70, 70, 70]);
+    expect(expandFileQualities([90, 80, 70, 60], 2)).toEqual([90, 80]);
+    const random = createRandom(12);
+    const [w, h] = [40, 24];
+    const planes = Array.from({ length: 9 }, (_, j) => Float32Array.from({ length: w * h }, () => (random() - 0.5) / (j + 1)));
+    const info = datasetInfo({ width: w, height: h, basis: 'hsh', planes: 9, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] });
+    const quantization = planeQuantization(planes, info, true);
+    const { bytes } = quantizePlanes(planes, structuredClone(info), true);
+    const at = async (q: number): Promise<Buffer[]> => encodePlaneFiles(bytes, w, h, q, false);
+    const [q90, q60] = [await at(90), await at(60)];
+    const mixed = await encodePlaneFiles(bytes, w, h, [90, 60], false);
+    expect(mixed.map((b, j) => b.equals(j === 0 ? q90[j] : q60[j]))).toEqual([true, true, true]);
+    const dir = await mkdtemp(path.join(tmpdir(), 'write-planes-q-'));
+    try {
+      const written = await writePlaneFiles({ folder: dir, planeData: planes, quantization, width: w, height: h, quality: [90, 60], mozjpeg: false });
+      expect(written.bytes).toBe(mixed.reduce((t, b) => t + b.length, 0));
+      for (let j = 0; j < 3; j++) expect((await readFile(path.join(dir, `plane_${j}.jpg`))).equals(mixed[j])).toBe(true);
+    } finally {
+      await rm(dir, { recursive: true, force: true });
     }
   });
 
