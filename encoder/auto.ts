@@ -36,12 +36,20 @@ export interface AutoChoice {
 export const SMALL_IMAGE_PIXELS = 2_000_000;
 export const AUTO_QUALITIES = [50, 65, 80, 92];
 /**
- * --target-psnr picks the smallest candidate estimated at least this far above the
- * target (where one is): the tile estimate averages a few left-out lights, and was up to
- * 0.6 dB optimistic on the real captures, so aiming 0.3 dB high keeps such a miss within
- * 0.3 dB of the target.
+ * --target-psnr picks the smallest candidate whose estimate clears the target by a
+ * margin (where one does): at least TARGET_MARGIN_DB, and at least its standard error
+ * less TARGET_TOLERANCE_DB. The estimate is a mean over a few left-out lights (standard
+ * error 0.6–1.5 dB on the real captures); with this margin, an estimate that is one
+ * standard error optimistic still lands within the tolerance of the target.
  */
 export const TARGET_MARGIN_DB = 0.3;
+/** How far under the target a result still counts as meeting it (issue #6: 0.3 dB). */
+export const TARGET_TOLERANCE_DB = 0.3;
+
+/** The margin a candidate's estimate must clear the target by. */
+export function targetMargin(p: { standardError: number }): number {
+  return Math.max(TARGET_MARGIN_DB, p.standardError - TARGET_TOLERANCE_DB);
+}
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
 /**
  * pca candidates besides the uniform qualities: plane_0.jpg (the strongest components)
@@ -126,8 +134,8 @@ export async function chooseAutomatically(
   let met: boolean;
   let message: string;
   if (target.targetPsnr !== undefined) {
-    // aim a little above the target: the estimate is a mean over a few left-out lights
-    const safe = pareto.filter((p) => p.psnr >= target.targetPsnr! + TARGET_MARGIN_DB);
+    // aim above the target by the estimate's uncertainty (targetMargin)
+    const safe = pareto.filter((p) => p.psnr >= target.targetPsnr! + targetMargin(p));
     const ok = safe.length > 0 ? safe : pareto.filter((p) => p.psnr >= target.targetPsnr!);
     met = ok.length > 0;
     chosen = met ? ok[0] : pareto[pareto.length - 1];

@@ -95,6 +95,8 @@ export interface Estimate {
   candidate: Candidate;
   /** Mean held-out PSNR (dB) over the left-out lights of all folds. */
   psnr: number;
+  /** Standard error of that mean (dB): the spread of the per-light PSNRs over √(lights). */
+  standardError: number;
   /** Bytes per pixel of the plane JPEGs on the tiles. */
   bpp: number;
   /** Bytes of info.json (the pca basis does not scale with the image). */
@@ -225,6 +227,13 @@ function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights:
   });
 }
 
+/** Standard error of a mean from the sum and the sum of squares of `count` values (sample variance). */
+function standardError(sum: number, squares: number, count: number): number {
+  if (count < 2) return 0;
+  const variance = Math.max(0, (squares - (sum * sum) / count) / (count - 1));
+  return Math.sqrt(variance / count);
+}
+
 /** Estimate held-out PSNR and size of every (planes, quality) of a family, sharing the fits. */
 export async function estimateFamily(input: EstimateInput, family: Family): Promise<Estimate[]> {
   const { lights, display, samples: s, layout } = input;
@@ -236,7 +245,7 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
   const lut = makeLut(16, family.colorProfile);
   const key = (k: number, q: string): string => `${k}/${q}`;
   const variants = familyQualities(family);
-  const sums = new Map<string, { psnr: number; count: number; bytes: number; infoBytes: number }>();
+  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
   const folds = input.folds ?? DEFAULT_FOLDS;
   let foldsUsed = 0;
   for (const fold of folds) {
@@ -271,8 +280,9 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
           decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
         }
         const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
-        const entry = sums.get(key(k, v.key)) ?? { psnr: 0, count: 0, bytes: 0, infoBytes };
+        const entry = sums.get(key(k, v.key)) ?? { psnr: 0, squares: 0, count: 0, bytes: 0, infoBytes };
         entry.psnr += scores.reduce((a, b) => a + b, 0);
+        entry.squares += scores.reduce((a, b) => a + b * b, 0);
         entry.count += scores.length;
         entry.bytes += jpegs.reduce((a, b) => a + b.length, 0);
         sums.set(key(k, v.key), entry);
@@ -294,6 +304,7 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
           colorProfile: family.colorProfile,
         },
         psnr: e.count ? e.psnr / e.count : 0,
+        standardError: standardError(e.psnr, e.squares, e.count),
         bpp: e.bytes / (tilePixels * Math.max(1, foldsUsed)),
         infoBytes: e.infoBytes,
       });

@@ -13,12 +13,13 @@ import { makeCapture } from './helpers.ts';
 
 const PIXELS = 1_000_000;
 
-/** Estimates from a table: planes → [psnr, bpp] at quality 80. */
-function estimator(table: Record<number, [number, number]>): (f: Family) => Promise<Estimate[]> {
+/** Estimates from a table: planes → [psnr, bpp, standard error] at quality 80. */
+function estimator(table: Record<number, [number, number, number?]>): (f: Family) => Promise<Estimate[]> {
   return async (f) =>
     f.planes.map((k) => ({
       candidate: { basis: f.basis, planes: k, quality: 80, resolution: f.resolution, colorProfile: f.colorProfile },
       psnr: table[k][0],
+      standardError: table[k][2] ?? 0,
       bpp: table[k][1],
       infoBytes: 1000,
     }));
@@ -36,6 +37,13 @@ describe('chooseAutomatically', () => {
     expect(c.chosen.candidate.planes).toBe(9);
     expect(c.curve).toHaveLength(4);
     expect(c.pareto.map((p) => p.candidate.planes)).toEqual([3, 6, 9, 12]);
+  });
+
+  it('widens the margin by an uncertain estimate', async () => {
+    // 9 planes: 32.1 ± 1.5 dB needs 31 + (1.5 − 0.3) = 32.2; 12 planes (32.5 ± 0.2) clears it
+    const uncertain = estimator({ 3: [30.0, 0.2], 6: [31.2, 0.3], 9: [32.1, 0.45, 1.5], 12: [32.5, 0.6, 0.2] });
+    const c = await chooseAutomatically(uncertain, [family], PIXELS, { targetPsnr: 31 });
+    expect(c.chosen.candidate.planes).toBe(12);
   });
 
   it('takes a candidate that reaches the target without the margin when none has it', async () => {

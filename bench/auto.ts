@@ -1,0 +1,126 @@
+/**
+ * `--basis auto` against its bar (issue #6) on the real captures:
+ *
+ *   npx tsx bench/auto.ts [--targets 30,33] [--items item1,item3] [--results docs/bench/results.csv] [--out docs/bench]
+ *
+ * For each item (every fifth light held out, as in the bench) and each target T it runs
+ * `encodeStack({ basis: 'auto', targetPsnr: T })`, scores the dataset on the held-out
+ * photos, and compares it with
+ * - the oracle: the smallest run of the same item in the bench grid (results.csv) whose
+ *   held-out PSNR meets T within 0.3 dB, found by encoding them all;
+ * - "RELIGHT's default settings" (pca 9 planes at quality 95, bench row pca9-r12-q95):
+ *   auto with T set to that row's held-out PSNR, bytes against that row's bytes;
+ * - the time of one fixed encode with the default options, run side by side.
+ * Writes auto.csv and auto.md under --out.
+ */
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import { encodeStack } from '../encoder/encode.ts';
+import { holdOutSplit, loadDataset, scoreDataset } from '../encoder/evaluate.ts';
+import { parseCsv, type ResultRow } from './results.ts';
+
+const args = process.argv.slice(2);
+const get = (name: string, fallback: string): string => {
+  const i = args.indexOf(`--${name}`);
+  return i >= 0 && args[i + 1] ? args[i + 1] : fallback;
+};
+const ROOT = path.resolve(import.meta.dirname, '..');
+const DATA = path.resolve(ROOT, '../shared/data/realrti');
+const SCRATCH = path.join(ROOT, '.tmp', 'bench-auto');
+const TOLERANCE = 0.3;
+const RELIGHT_DEFAULT = 'pca9-r12-q95';
+
+interface AutoRow {
+  item: string;
+  kind: 'target' | 'relight-default';
+  target: number;
+  chosen: string;
+  estimated: number;
+  psnr: number;
+  met: boolean;
+  bytes: number;
+  bpp: number;
+  oracle: string;
+  oracle_bytes: number | null;
+  bytes_vs_oracle: number | null;
+  auto_s: number;
+  fixed_s: number;
+  time_ratio: number;
+}
+
+const f = (v: number | null, d = 2): string => (v === null || !Number.isFinite(v) ? '' : v.toFixed(d));
+
+async function main(): Promise<void> {
+  const targets = get('targets', '30,33').split(',').map(Number);
+  const items = get('items', 'item1,item3,item5,item7,item9,item11').split(',');
+  const results = parseCsv(await fs.readFile(path.resolve(ROOT, get('results', 'docs/bench/results.csv')), 'utf8'));
+  const outDir = path.resolve(ROOT, get('out', 'docs/bench'));
+  const rows: AutoRow[] = [];
+  for (const item of items) {
+    const lp = path.join(DATA, item, 'dirs.lp');
+    const split = await holdOutSplit(lp);
+    const base = { input: lp, force: true, skipMissing: true, exclude: split.exclude };
+    const score = async (dir: string): Promise<number> => (await scoreDataset(await loadDataset(dir), split.heldOut, false)).psnr;
+    const t0 = performance.now();
+    await encodeStack({ ...base, output: path.join(SCRATCH, `${item}-fixed`) });
+    const fixedSeconds = (performance.now() - t0) / 1000;
+    const grid = results.filter((r) => r.dataset === item);
+    const relight = grid.find((r) => r.config === RELIGHT_DEFAULT);
+    const runs: { kind: AutoRow['kind']; target: number }[] = targets.map((t) => ({ kind: 'target' as const, target: t }));
+    if (relight) runs.push({ kind: 'relight-default', target: Number(relight.psnr.toFixed(2)) });
+    for (const run of runs) {
+      const dir = path.join(SCRATCH, `${item}-auto-${run.target}`);
+      const t1 = performance.now();
+      const r = await encodeStack({ ...base, output: dir, basis: 'auto', targetPsnr: run.target });
+      const autoSeconds = (performance.now() - t1) / 1000;
+      const psnr = await score(dir);
+      const meeting = grid.filter((g) => g.psnr >= run.target - TOLERANCE).sort((a, b) => a.bytes - b.bytes);
+      const oracle: ResultRow | undefined = run.kind === 'relight-default' ? relight : meeting[0];
+      const row: AutoRow = {
+        item,
+        kind: run.kind,
+        target: run.target,
+        chosen: `${r.basis}${r.planes}${r.basis === 'pca' ? `-r${r.resolution}` : ''}-q${r.fileQualities ? r.fileQualities.join('/') : r.quality}${r.colorProfile === 'RGB' ? '-lin' : ''}`,
+        estimated: r.estimatedPsnr ?? NaN,
+        psnr,
+        met: psnr >= run.target - TOLERANCE,
+        bytes: r.bytes,
+        bpp: r.bpp,
+        oracle: oracle?.config ?? '',
+        oracle_bytes: oracle?.bytes ?? null,
+        bytes_vs_oracle: oracle ? r.bytes / oracle.bytes : null,
+        auto_s: autoSeconds,
+        fixed_s: fixedSeconds,
+        time_ratio: autoSeconds / fixedSeconds,
+      };
+      rows.push(row);
+      console.log(
+        `${item} ${run.kind} T=${run.target}: chose ${row.chosen} est ${f(row.estimated)} measured ${f(psnr)} ${row.met ? 'met' : 'NOT met'} bytes ${row.bytes} oracle ${row.oracle || '-'} ${row.oracle_bytes ?? '-'} (×${f(row.bytes_vs_oracle)}) time ${f(autoSeconds, 1)} s vs fixed ${f(fixedSeconds, 1)} s`,
+      );
+    }
+  }
+  const columns = Object.keys(rows[0]) as (keyof AutoRow)[];
+  const csv = [columns.join(','), ...rows.map((r) => columns.map((c) => (typeof r[c] === 'number' ? f(r[c] as number, c === 'bytes' || c === 'oracle_bytes' ? 0 : 3) : String(r[c]))).join(','))].join('\n') + '\n';
+  await fs.writeFile(path.join(outDir, 'auto.csv'), csv);
+  const md: string[] = [
+    '# `--basis auto` on the real captures',
+    '',
+    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; "RELIGHT default" rows set the target to the held-out PSNR of ${RELIGHT_DEFAULT} (RELIGHT's default settings: pca 9 planes, quality 95) and compare bytes with it.`,
+    '',
+    '| item | target dB | chosen | estimated dB | measured dB | met | bytes | oracle (bytes) | bytes ÷ oracle | auto s ÷ fixed s |',
+    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (RELIGHT default)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
+    '',
+  ];
+  for (const t of targets) {
+    const at = rows.filter((r) => r.kind === 'target' && r.target === t);
+    md.push(`- T = ${t} dB: met on ${at.filter((r) => r.met).length} of ${at.length} items; bytes within 5 % of the oracle on ${at.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 1.05).length}.`);
+  }
+  const rel = rows.filter((r) => r.kind === 'relight-default');
+  if (rel.length) md.push(`- At RELIGHT's default settings' PSNR: met on ${rel.filter((r) => r.met).length} of ${rel.length}; at most half their bytes on ${rel.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 0.5).length}.`);
+  md.push('');
+  await fs.writeFile(path.join(outDir, 'auto.md'), md.join('\n'));
+  console.log(`wrote ${path.relative(ROOT, path.join(outDir, 'auto.md'))}`);
+}
+
+await main();
