@@ -157,7 +157,7 @@ function estimateSection(rows: readonly ResultRow[], datasets: readonly BenchDat
   const lines = [
     '## Is the estimate honest? (estimated − measured held-out PSNR)',
     '',
-    "For every run, the encoder's own estimate of the held-out PSNR (encoder/estimate.ts: cross-validation over the training lights on 12 image tiles, through fit, 8-bit storage and JPEG; what `--basis auto` and the colour-profile choice rely on) against the PSNR measured on the held-out photos at full resolution. Positive = optimistic.",
+    "For every run, the encoder's own estimate of the held-out PSNR (encoder/estimate.ts: cross-validation over the training lights on 12 image tiles, through fit, 8-bit storage and JPEG: the estimate behind the colour-profile choice; `--basis auto` uses 24 tiles) against the PSNR measured on the held-out photos at full resolution. Positive = optimistic.",
     '',
     '| dataset | runs | mean difference dB | mean absolute dB | worst dB | default config: estimated / measured |',
     '| --- | --- | --- | --- | --- | --- |',

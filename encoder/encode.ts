@@ -8,7 +8,7 @@ import { expectationError, RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { encoderSample, estimateInput, ESTIMATE_RANDOM_PIXELS } from './estimate.ts';
+import { AUTO_TILES, encoderSample, estimateInput, ESTIMATE_RANDOM_PIXELS, PROFILE_TILES } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
@@ -161,7 +161,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
-  const { layout, sample } = encoderSample(capture.width, capture.height);
+  const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
   let pcaFit: PcaFit | undefined;
   let colorProfile: 'sRGB' | 'RGB' = profileOption === 'RGB' ? 'RGB' : 'sRGB';
   let estimates: EncodeResult['estimates'];

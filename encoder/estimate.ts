@@ -153,9 +153,18 @@ export const SAMPLE_SEED = 13;
 /** Random pixels (besides the tiles) the estimator keeps. */
 export const ESTIMATE_RANDOM_PIXELS = 10000;
 
+/**
+ * Tiles of the estimate: 12 for the colour-profile choice (a difference between two
+ * estimates on the same tiles), twice as many for --basis auto, whose choice rests on the
+ * estimate's absolute value (more tiles, less spatial sampling error: on the real
+ * captures the optimistic errors fell from up to 1.2 dB to 0.7, for a third more time).
+ */
+export const PROFILE_TILES = 12;
+export const AUTO_TILES = 24;
+
 /** The encoder's sampled pixels of a capture: the tile mosaic, then stratified random pixels. */
-export function encoderSample(width: number, height: number): { layout: TileLayout; sample: Int32Array } {
-  const layout = tileLayout(width, height);
+export function encoderSample(width: number, height: number, tiles = PROFILE_TILES): { layout: TileLayout; sample: Int32Array } {
+  const layout = tileLayout(width, height, tiles);
   const random = samplePixels(width * height, SAMPLE_PIXELS, SAMPLE_SEED);
   const sample = new Int32Array(layout.pixels.length + random.length);
   sample.set(layout.pixels);
