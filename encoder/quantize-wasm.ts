@@ -12,6 +12,7 @@
  * copies stay in cache), so any Float32Array can be used, including views into another
  * module's memory.
  */
+import { I32, name, section, sleb, uleb, V128, vec } from '../core/project-wasm.ts';
 
 const CHUNK = 16384;
 /** Byte offsets in the module memory: three input blocks of CHUNK floats, then the RGB output. */
@@ -19,24 +20,7 @@ const IN = [0, CHUNK * 4, CHUNK * 8];
 const OUT = CHUNK * 12;
 const PAGES = Math.ceil((OUT + CHUNK * 3) / 65536);
 
-function uleb(n: number): number[] {
-  const out: number[] = [];
-  do {
-    let b = n & 0x7f;
-    n >>>= 7;
-    if (n !== 0) b |= 0x80;
-    out.push(b);
-  } while (n !== 0);
-  return out;
-}
-
-const vec = (items: number[][]): number[] => [...uleb(items.length), ...items.flat()];
-const section = (id: number, body: number[]): number[] => [id, ...uleb(body.length), ...body];
-const name = (s: string): number[] => [...uleb(s.length), ...[...s].map((ch) => ch.charCodeAt(0))];
-
-const I32 = 0x7f;
 const F64 = 0x7c;
-const V128 = 0x7b;
 
 /** SIMD opcodes used (0xfd prefix). */
 const SIMD = {
@@ -81,24 +65,23 @@ function q3Body(): number[] {
   const lowPairs = [0, 1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21, 22, 23];
   for (let c = 0; c < 3; c++) {
     for (let q = 0; q < 4; q++) {
+      // the two low lanes promoted to float64, scaled, offset and truncated
+      const scaleLowPair = (): void => {
+        simd(SIMD.f64x2PromoteLow);
+        get(K[c]);
+        simd(SIMD.f64x2Mul);
+        get(C[c]);
+        simd(SIMD.f64x2Add);
+        simd(SIMD.i32x4TruncSatF64x2SZero);
+      };
       get(p);
       simd(SIMD.load, ...memarg(IN[c] + 16 * q));
       tee(x);
-      simd(SIMD.f64x2PromoteLow);
-      get(K[c]);
-      simd(SIMD.f64x2Mul);
-      get(C[c]);
-      simd(SIMD.f64x2Add);
-      simd(SIMD.i32x4TruncSatF64x2SZero);
+      scaleLowPair();
       get(x);
       get(x);
       simd(SIMD.shuffle, ...swapHalves);
-      simd(SIMD.f64x2PromoteLow);
-      get(K[c]);
-      simd(SIMD.f64x2Mul);
-      get(C[c]);
-      simd(SIMD.f64x2Add);
-      simd(SIMD.i32x4TruncSatF64x2SZero);
+      scaleLowPair();
       simd(SIMD.shuffle, ...lowPairs);
       if (q % 2 === 1) simd(SIMD.i16x8NarrowS);
     }
@@ -143,19 +126,6 @@ function q3Body(): number[] {
     [10, V128],
   ]);
   return [...locals, ...b];
-}
-
-function sleb(n: number): number[] {
-  const out: number[] = [];
-  for (;;) {
-    const b = n & 0x7f;
-    n >>= 7;
-    if ((n === 0 && (b & 0x40) === 0) || (n === -1 && (b & 0x40) !== 0)) {
-      out.push(b);
-      return out;
-    }
-    out.push(b | 0x80);
-  }
 }
 
 function buildModule(): Uint8Array<ArrayBuffer> {
