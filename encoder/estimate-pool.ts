@@ -10,6 +10,7 @@ import { Worker } from 'node:worker_threads';
 import { estimateFamily, type Estimate, type EstimateInput, type Family } from './estimate.ts';
 
 interface Pending {
+  family: Family;
   resolve: (e: Estimate[]) => void;
   reject: (e: Error) => void;
 }
@@ -27,10 +28,12 @@ export class EstimatorPool {
   private input: EstimateInput | null = null;
   private failed: Error | null = null;
 
-  /** `threads` workers (none: estimates run inline on the caller's thread). */
-  constructor(threads: number) {
+  private closing = false;
+
+  /** `threads` workers (none: estimates run inline on the caller's thread); `entry` is the worker script (tests). */
+  constructor(threads: number, entry = new URL('./estimate-worker-entry.mjs', import.meta.url)) {
     for (let i = 0; i < threads; i++) {
-      const worker = new Worker(new URL('./estimate-worker-entry.mjs', import.meta.url));
+      const worker = new Worker(entry);
       worker.unref();
       const slot: Slot = { worker, busy: false };
       worker.on('message', (msg: { id: number; ok: boolean; estimates?: Estimate[]; message?: string }) => {
@@ -42,14 +45,30 @@ export class EstimatorPool {
         this.dispatch();
       });
       worker.on('error', (e) => this.fail(e));
+      worker.on('exit', (code) => {
+        if (!this.closing) this.fail(new Error(`estimate worker exited (code ${code})`));
+      });
       this.slots.push(slot);
     }
   }
 
+  /** A worker that cannot run (it failed to start, or crashed): every estimate runs inline from now on. */
   private fail(e: Error): void {
+    if (this.failed) return;
     this.failed = e;
-    for (const p of this.pending.values()) p.reject(e);
+    this.queue.length = 0;
+    const pending = [...this.pending.values()];
     this.pending.clear();
+    for (const p of pending) this.runInline(p);
+  }
+
+  private runInline(p: Pending): void {
+    estimateFamily(this.input!, p.family).then(p.resolve, p.reject);
+  }
+
+  /** Whether the estimates run on the calling thread (no workers, or a worker failed). */
+  get inline(): boolean {
+    return this.slots.length === 0 || this.failed !== null;
   }
 
   /** The samples every later estimate uses (shared with the workers, copied into shared memory unless already there). */
@@ -66,10 +85,9 @@ export class EstimatorPool {
   /** Estimates of one family (see estimateFamily), on the first free worker. */
   estimate(family: Family): Promise<Estimate[]> {
     if (!this.input) return Promise.reject(new Error('EstimatorPool: setInput first'));
-    if (this.slots.length === 0) return estimateFamily(this.input, family);
-    if (this.failed) return Promise.reject(this.failed);
+    if (this.slots.length === 0 || this.failed) return estimateFamily(this.input, family);
     const id = this.nextId++;
-    const promise = new Promise<Estimate[]>((resolve, reject) => this.pending.set(id, { resolve, reject }));
+    const promise = new Promise<Estimate[]>((resolve, reject) => this.pending.set(id, { family, resolve, reject }));
     this.queue.push({ family, id });
     this.dispatch();
     return promise;
@@ -85,6 +103,7 @@ export class EstimatorPool {
   }
 
   async close(): Promise<void> {
+    this.closing = true;
     await Promise.all(this.slots.map((s) => s.worker.terminate()));
     this.slots = [];
   }

@@ -5,9 +5,9 @@
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
-import { estimateCapture } from '../encoder/estimate.ts';
-import { readCapture } from '../encoder/read-stack.ts';
-import type { Estimate, Family } from '../encoder/estimate.ts';
+import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type Family } from '../encoder/estimate.ts';
+import { EstimatorPool } from '../encoder/estimate-pool.ts';
+import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeCapture } from './helpers.ts';
 
@@ -110,5 +110,28 @@ describe('encode --basis auto', () => {
     // the estimates on worker threads equal those on the calling thread
     const inline = await encodeStack({ input: lp, output: path.join(dir, 'auto-inline'), basis: 'auto', targetPsnr: 90, threads: 1 });
     expect(inline.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes])).toEqual(r.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes]));
+  });
+});
+
+describe('estimator pool', () => {
+  it('runs the estimates inline when its worker cannot start', async () => {
+    const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
+    const capture = await readCapture(lp);
+    const { layout, sample } = encoderSample(32, 32);
+    const n = capture.images.length;
+    const display = new Float64Array(n * 3 * sample.length);
+    for (let i = 0; i < n; i++) {
+      const img = await decodeImage(capture.images[i], capture, { shared: false });
+      for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
+    }
+    const input = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+    const ptm: Family = { basis: 'ptm', planes: [18], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+    const broken = new EstimatorPool(1, new URL('./no-such-worker.mjs', import.meta.url));
+    broken.setInput(input);
+    const got = await broken.estimate(ptm);
+    expect(broken.inline).toBe(true);
+    await broken.close();
+    expect(got).toEqual(await estimateFamily(input, ptm));
+    expect(got[0].psnr).toBeGreaterThan(15);
   });
 });
