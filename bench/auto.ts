@@ -8,8 +8,9 @@
  * photos, and compares it with
  * - the oracle: the smallest run of the same item in the bench grid (results.csv) whose
  *   held-out PSNR meets T within 0.3 dB, found by encoding them all;
- * - "RELIGHT's default settings" (pca 9 planes at quality 95, bench row pca9-r12-q95):
- *   auto with T set to that row's held-out PSNR, bytes against that row's bytes;
+ * - "RELIGHT's default settings", with our encoder: pca 9 planes at quality 95 (bench row
+ *   pca9-r12-q95) and ptm 18 planes at quality 95 (encoded here): auto with T set to their
+ *   held-out PSNR, bytes against theirs;
  * - the time of one fixed encode with the default options, run side by side.
  * Writes auto.csv and auto.md under --out.
  */
@@ -32,7 +33,7 @@ const RELIGHT_DEFAULT = 'pca9-r12-q95';
 
 interface AutoRow {
   item: string;
-  kind: 'target' | 'relight-default';
+  kind: 'target' | 'relight-default' | 'relight-ptm';
   target: number;
   chosen: string;
   estimated: number;
@@ -68,6 +69,11 @@ async function main(): Promise<void> {
     const relight = grid.find((r) => r.config === RELIGHT_DEFAULT);
     const runs: { kind: AutoRow['kind']; target: number }[] = targets.map((t) => ({ kind: 'target' as const, target: t }));
     if (relight) runs.push({ kind: 'relight-default', target: Number(relight.psnr.toFixed(2)) });
+    // RELIGHT's other default, PTM 18 planes at quality 95 (encoded here: not in the bench grid)
+    const ptmDir = path.join(SCRATCH, `${item}-ptm18-q95`);
+    const ptm = await encodeStack({ ...base, output: ptmDir, basis: 'ptm', planes: 18, quality: 95 });
+    const ptmRow = { config: 'ptm18-q95', bytes: ptm.bytes, psnr: await score(ptmDir) } as ResultRow;
+    runs.push({ kind: 'relight-ptm', target: Number(ptmRow.psnr.toFixed(2)) });
     for (const run of runs) {
       const dir = path.join(SCRATCH, `${item}-auto-${run.target}`);
       const t1 = performance.now();
@@ -75,7 +81,7 @@ async function main(): Promise<void> {
       const autoSeconds = (performance.now() - t1) / 1000;
       const psnr = await score(dir);
       const meeting = grid.filter((g) => g.psnr >= run.target - TOLERANCE).sort((a, b) => a.bytes - b.bytes);
-      const oracle: ResultRow | undefined = run.kind === 'relight-default' ? relight : meeting[0];
+      const oracle: ResultRow | undefined = run.kind === 'relight-default' ? relight : run.kind === 'relight-ptm' ? ptmRow : meeting[0];
       const row: AutoRow = {
         item,
         kind: run.kind,
@@ -105,19 +111,21 @@ async function main(): Promise<void> {
   const md: string[] = [
     '# `--basis auto` on the real captures',
     '',
-    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; "RELIGHT default" rows set the target to the held-out PSNR of ${RELIGHT_DEFAULT} (RELIGHT's default settings: pca 9 planes, quality 95) and compare bytes with it.`,
+    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; the "pca 9 q95" and "ptm 18 q95" rows (RELIGHT's default settings, encoded with our encoder: ${RELIGHT_DEFAULT} from the bench grid, ptm 18 q95 here) set the target to their held-out PSNR and compare bytes with theirs.`,
     '',
     '| item | target dB | chosen | estimated dB | measured dB | met | bytes | oracle (bytes) | bytes ÷ oracle | auto s ÷ fixed s |',
     '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
-    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (RELIGHT default)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
+    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (pca 9 q95)` : r.kind === 'relight-ptm' ? `${f(r.target)} (ptm 18 q95)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
     '',
   ];
   for (const t of targets) {
     const at = rows.filter((r) => r.kind === 'target' && r.target === t);
     md.push(`- T = ${t} dB: met on ${at.filter((r) => r.met).length} of ${at.length} items; bytes within 5 % of the oracle on ${at.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 1.05).length}.`);
   }
-  const rel = rows.filter((r) => r.kind === 'relight-default');
-  if (rel.length) md.push(`- At RELIGHT's default settings' PSNR: met on ${rel.filter((r) => r.met).length} of ${rel.length}; at most half their bytes on ${rel.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 0.5).length}.`);
+  for (const [kind, label] of [['relight-default', 'pca 9 planes at q95'], ['relight-ptm', 'ptm 18 planes at q95']] as const) {
+    const rel = rows.filter((r) => r.kind === kind);
+    if (rel.length) md.push(`- At the PSNR of RELIGHT's default settings ${label} (our encoder): met on ${rel.filter((r) => r.met).length} of ${rel.length}; at most half their bytes on ${rel.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 0.5).length} (bytes ÷ theirs ${rel.map((r) => f(r.bytes_vs_oracle)).join(', ')}).`);
+  }
   md.push('');
   await fs.writeFile(path.join(outDir, 'auto.md'), md.join('\n'));
   console.log(`wrote ${path.relative(ROOT, path.join(outDir, 'auto.md'))}`);
