@@ -254,6 +254,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       if (!estimateProfile) return fit;
       return {
         fit,
+        // projected: this thread takes the estimate's queued folds instead of waiting for them
+        whileWaiting: () => pool.helpInline(),
         confirm: profileChoice.then((chosen) => {
           colorProfile = chosen;
           if (chosen === 'sRGB') {

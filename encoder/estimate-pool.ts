@@ -2,32 +2,35 @@
  * Held-out estimates on worker threads, so they run beside the main thread's work (the
  * fit and projection of the likely choice) and on both cores at once. The workers start
  * when the pool is created (early in an encode: their start-up overlaps decoding); the
- * estimate input is shared with them once, in shared memory.
+ * estimate input is shared with them once, in shared memory. Each fold of a family is a
+ * job of its own, so a caller with nothing else to do can take queued folds itself
+ * (`helpInline`).
  *
  * With one thread, or where workers cannot start, the estimates run inline.
  */
 import { Worker } from 'node:worker_threads';
-import { estimateFamily, type Estimate, type EstimateInput, type Family } from './estimate.ts';
+import { estimateFold, estimateFolds, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
 
-interface Pending {
+interface Job {
+  id: number;
   family: Family;
-  resolve: (e: Estimate[]) => void;
+  fold: number;
+  resolve: (f: FoldSums) => void;
   reject: (e: Error) => void;
 }
 
 interface Slot {
   worker: Worker;
-  busy: boolean;
+  /** The job it runs, if any. */
+  job: Job | null;
 }
 
 export class EstimatorPool {
   private slots: Slot[] = [];
-  private queue: { family: Family; id: number }[] = [];
-  private pending = new Map<number, Pending>();
+  private queue: Job[] = [];
   private nextId = 0;
   private input: EstimateInput | null = null;
   private failed: Error | null = null;
-
   private closing = false;
 
   /** `threads` workers (none: estimates run inline on the caller's thread); `entry` is the worker script (tests). */
@@ -35,13 +38,14 @@ export class EstimatorPool {
     for (let i = 0; i < threads; i++) {
       const worker = new Worker(entry);
       worker.unref();
-      const slot: Slot = { worker, busy: false };
-      worker.on('message', (msg: { id: number; ok: boolean; estimates?: Estimate[]; message?: string }) => {
-        slot.busy = false;
-        const p = this.pending.get(msg.id);
-        this.pending.delete(msg.id);
-        if (msg.ok) p?.resolve(msg.estimates!);
-        else p?.reject(new Error(`estimate worker failed: ${msg.message}`));
+      const slot: Slot = { worker, job: null };
+      worker.on('message', (msg: { id: number; ok: boolean; fold?: FoldSums; message?: string }) => {
+        const job = slot.job;
+        slot.job = null;
+        if (job && job.id === msg.id) {
+          if (msg.ok) job.resolve(msg.fold!);
+          else job.reject(new Error(`estimate worker failed: ${msg.message}`));
+        }
         this.dispatch();
       });
       worker.on('error', (e) => this.fail(e));
@@ -50,20 +54,6 @@ export class EstimatorPool {
       });
       this.slots.push(slot);
     }
-  }
-
-  /** A worker that cannot run (it failed to start, or crashed): every estimate runs inline from now on. */
-  private fail(e: Error): void {
-    if (this.failed) return;
-    this.failed = e;
-    this.queue.length = 0;
-    const pending = [...this.pending.values()];
-    this.pending.clear();
-    for (const p of pending) this.runInline(p);
-  }
-
-  private runInline(p: Pending): void {
-    estimateFamily(this.input!, p.family).then(p.resolve, p.reject);
   }
 
   /** Whether the estimates run on the calling thread (no workers, or a worker failed). */
@@ -82,24 +72,48 @@ export class EstimatorPool {
     for (const s of this.slots) s.worker.postMessage({ id: -1, input: this.input });
   }
 
-  /** Estimates of one family (see estimateFamily), on the first free worker. */
-  estimate(family: Family): Promise<Estimate[]> {
-    if (!this.input) return Promise.reject(new Error('EstimatorPool: setInput first'));
-    if (this.slots.length === 0 || this.failed) return estimateFamily(this.input, family);
-    const id = this.nextId++;
-    const promise = new Promise<Estimate[]>((resolve, reject) => this.pending.set(id, { family, resolve, reject }));
-    this.queue.push({ family, id });
+  /** Estimates of one family (see estimateFamily): its folds queued for the workers, merged in fold order. */
+  async estimate(family: Family): Promise<Estimate[]> {
+    const input = this.input;
+    if (!input) throw new Error('EstimatorPool: setInput first');
+    const folds = estimateFolds(input).map(
+      (fold) =>
+        new Promise<FoldSums>((resolve, reject) => {
+          const job: Job = { id: this.nextId++, family, fold, resolve, reject };
+          if (this.inline) this.runInline(job);
+          else this.queue.push(job);
+        }),
+    );
     this.dispatch();
-    return promise;
+    return mergeFolds(input, family, await Promise.all(folds));
+  }
+
+  /** Run the queued folds on the calling thread (it has nothing else to do); resolves when the queue is empty. */
+  async helpInline(): Promise<void> {
+    for (let job = this.queue.shift(); job; job = this.queue.shift()) await this.runInline(job);
+  }
+
+  private runInline(job: Job): Promise<void> {
+    return estimateFold(this.input!, job.family, job.fold).then(job.resolve, job.reject);
   }
 
   private dispatch(): void {
+    if (this.failed) return;
     for (const slot of this.slots) {
-      if (slot.busy || this.queue.length === 0) continue;
+      if (slot.job || this.queue.length === 0) continue;
       const job = this.queue.shift()!;
-      slot.busy = true;
-      slot.worker.postMessage({ id: job.id, family: job.family });
+      slot.job = job;
+      slot.worker.postMessage({ id: job.id, family: job.family, fold: job.fold });
     }
+  }
+
+  /** A worker that cannot run (it failed to start, or crashed): every estimate runs inline from now on. */
+  private fail(e: Error): void {
+    if (this.failed) return;
+    this.failed = e;
+    const stranded = [...this.slots.map((s) => s.job).filter((j): j is Job => j !== null), ...this.queue.splice(0)];
+    for (const s of this.slots) s.job = null;
+    for (const job of stranded) this.runInline(job);
   }
 
   async close(): Promise<void> {

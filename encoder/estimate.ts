@@ -243,65 +243,97 @@ function standardError(sum: number, squares: number, count: number): number {
   return Math.sqrt(variance / count);
 }
 
-/** Estimate held-out PSNR and size of every (planes, quality) of a family, sharing the fits. */
-export async function estimateFamily(input: EstimateInput, family: Family): Promise<Estimate[]> {
+/** Per-candidate sums of one fold (see estimateFold); `used` is false where the fold had too few lights. */
+export interface FoldSums {
+  used: boolean;
+  sums: [string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }][];
+}
+
+const variantKey = (k: number, q: string): string => `${k}/${q}`;
+
+function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; tilePixels: number } {
+  const mosaicW = layout.columns * layout.size;
+  const mosaicH = layout.rows * layout.size;
+  return { mosaicW, mosaicH, tilePixels: mosaicW * mosaicH };
+}
+
+/** The folds of an estimate (light index mod FOLD_PERIOD left out in turn). */
+export function estimateFolds(input: EstimateInput): number[] {
+  return input.folds ?? DEFAULT_FOLDS;
+}
+
+/** One fold of estimateFamily: fit on the other lights, score the left-out ones, for every (planes, quality) of the family. */
+export async function estimateFold(input: EstimateInput, family: Family, fold: number): Promise<FoldSums> {
   const { lights, display, samples: s, layout } = input;
   const n = lights.length;
   const cols = 3 * s;
-  const mosaicW = layout.columns * layout.size;
-  const mosaicH = layout.rows * layout.size;
-  const tilePixels = mosaicW * mosaicH;
+  const { mosaicW, mosaicH, tilePixels } = mosaicSize(layout);
   const lut = makeLut(16, family.colorProfile);
-  const key = (k: number, q: string): string => `${k}/${q}`;
   const variants = familyQualities(family);
   const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
-  const folds = input.folds ?? DEFAULT_FOLDS;
-  let foldsUsed = 0;
-  for (const fold of folds) {
-    const train: number[] = [];
-    const test: number[] = [];
-    for (let i = 0; i < n; i++) (i % FOLD_PERIOD === fold ? test : train).push(i);
-    if (test.length === 0 || train.length < 4) continue;
-    foldsUsed++;
-    const trainLights = train.map((i) => lights[i]);
-    // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
-    const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
-    const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
-    // the tile mosaic as 16-bit "images" (display ×65535 is exact for 8-bit input)
-    const images = train.map((i) => {
-      const img = new Uint16Array(tilePixels * 3);
-      for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(display[i * cols + k] * 65535);
-      return img;
-    });
-    for (const k of family.planes) {
-      let pca: PcaFit | undefined;
-      const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
-      const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
-      projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
-      const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
-      const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
-      const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
-      for (const v of variants) {
-        const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false);
-        const decoded: Uint8Array[] = [];
-        for (const jpeg of jpegs) {
-          const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
-          decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
-        }
-        const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
-        const entry = sums.get(key(k, v.key)) ?? { psnr: 0, squares: 0, count: 0, bytes: 0, infoBytes };
-        entry.psnr += scores.reduce((a, b) => a + b, 0);
-        entry.squares += scores.reduce((a, b) => a + b * b, 0);
-        entry.count += scores.length;
-        entry.bytes += jpegs.reduce((a, b) => a + b.length, 0);
-        sums.set(key(k, v.key), entry);
+  const train: number[] = [];
+  const test: number[] = [];
+  for (let i = 0; i < n; i++) (i % FOLD_PERIOD === fold ? test : train).push(i);
+  if (test.length === 0 || train.length < 4) return { used: false, sums: [] };
+  const trainLights = train.map((i) => lights[i]);
+  // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
+  const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
+  const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
+  // the tile mosaic as 16-bit "images" (display ×65535 is exact for 8-bit input)
+  const images = train.map((i) => {
+    const img = new Uint16Array(tilePixels * 3);
+    for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(display[i * cols + k] * 65535);
+    return img;
+  });
+  for (const k of family.planes) {
+    let pca: PcaFit | undefined;
+    const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
+    const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
+    projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
+    const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
+    const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
+    const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
+    for (const v of variants) {
+      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false);
+      const decoded: Uint8Array[] = [];
+      for (const jpeg of jpegs) {
+        const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
+        decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
       }
+      const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
+      sums.set(variantKey(k, v.key), {
+        psnr: scores.reduce((a, b) => a + b, 0),
+        squares: scores.reduce((a, b) => a + b * b, 0),
+        count: scores.length,
+        bytes: jpegs.reduce((a, b) => a + b.length, 0),
+        infoBytes,
+      });
+    }
+  }
+  return { used: true, sums: [...sums] };
+}
+
+/** The estimates of a family from its folds' sums, in fold order. */
+export function mergeFolds(input: EstimateInput, family: Family, folds: readonly FoldSums[]): Estimate[] {
+  const { tilePixels } = mosaicSize(input.layout);
+  const variants = familyQualities(family);
+  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
+  let foldsUsed = 0;
+  for (const f of folds) {
+    if (f.used) foldsUsed++;
+    for (const [key, part] of f.sums) {
+      const entry = sums.get(key) ?? { psnr: 0, squares: 0, count: 0, bytes: 0, infoBytes: part.infoBytes };
+      entry.psnr += part.psnr;
+      entry.squares += part.squares;
+      entry.count += part.count;
+      entry.bytes += part.bytes;
+      sums.set(key, entry);
     }
   }
   const out: Estimate[] = [];
   for (const k of family.planes)
     for (const v of variants) {
-      const e = sums.get(key(k, v.key));
+      const e = sums.get(variantKey(k, v.key));
       if (!e) continue;
       out.push({
         candidate: {
@@ -319,6 +351,13 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
       });
     }
   return out;
+}
+
+/** Estimate held-out PSNR and size of every (planes, quality) of a family, sharing the fits. */
+export async function estimateFamily(input: EstimateInput, family: Family): Promise<Estimate[]> {
+  const parts: FoldSums[] = [];
+  for (const fold of estimateFolds(input)) parts.push(await estimateFold(input, family, fold));
+  return mergeFolds(input, family, parts);
 }
 
 /** Estimate held-out PSNR and size of one candidate. */

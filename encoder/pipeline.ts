@@ -42,6 +42,8 @@ export interface Fit {
 export interface SpeculativeFit {
   fit: Fit;
   confirm: Promise<Fit | null>;
+  /** Called once the planes are projected, before waiting for `confirm` (e.g. to help settle it). */
+  whileWaiting?: () => Promise<void>;
 }
 
 export interface PipelineOptions {
@@ -125,12 +127,13 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
     return { planes: await projectLrgb(options, images, built), samples, fit: built };
   }
   let built = first;
-  let planes = projectWhole(options, images, built);
+  let planes = await projectWhole(options, images, built);
+  await speculative?.whileWaiting?.();
   const replacement = await speculative?.confirm;
   if (replacement) {
     built = replacement;
     // the same number of planes: overwrite them rather than hold two sets
-    planes = projectWhole(options, images, built, planes.length === built.planes ? planes : undefined);
+    planes = await projectWhole(options, images, built, planes.length === built.planes ? planes : undefined);
   }
   return { planes, samples, fit: built };
 }
@@ -150,8 +153,12 @@ async function projectLrgb(options: PipelineOptions, images: ImageData[], built:
   return planes;
 }
 
-/** Project the whole stack band by band on this thread (WebAssembly kernels). */
-function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[]): Float32Array[] {
+/**
+ * Project the whole stack band by band on this thread (WebAssembly kernels), looking at
+ * the event loop between bands (so worker threads waiting on this one, e.g. for their
+ * next estimate job, are not held up for the whole projection).
+ */
+async function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[]): Promise<Float32Array[]> {
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
@@ -161,6 +168,7 @@ function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit,
     const rowEnd = Math.min(capture.height, r + band);
     projectBand({ ...job, planes, rowStart: r, rowEnd });
     options.onProject?.(rowEnd, capture.height);
+    await nextTurn();
   }
   return planes;
 }

@@ -5,7 +5,7 @@
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
-import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type Family } from '../encoder/estimate.ts';
+import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -114,7 +114,9 @@ describe('encode --basis auto', () => {
 });
 
 describe('estimator pool', () => {
-  it('runs the estimates inline when its worker cannot start', async () => {
+  const ptm: Family = { basis: 'ptm', planes: [18], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+  const pca: Family = { basis: 'pca', planes: [3, 6], qualities: [65], resolution: 8, colorProfile: 'RGB' };
+  async function input(): Promise<EstimateInput> {
     const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
     const capture = await readCapture(lp);
     const { layout, sample } = encoderSample(32, 32);
@@ -124,14 +126,31 @@ describe('estimator pool', () => {
       const img = await decodeImage(capture.images[i], capture, { shared: false });
       for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
     }
-    const input = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
-    const ptm: Family = { basis: 'ptm', planes: [18], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+    return estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+  }
+
+  it('gives the same estimates on a worker, split into folds, with the caller taking queued folds', async () => {
+    const data = await input();
+    const pool = new EstimatorPool(1);
+    pool.setInput(data);
+    const both = Promise.all([pool.estimate(ptm), pool.estimate(pca)]);
+    await pool.helpInline(); // takes whatever the worker has not started
+    const [a, b] = await both;
+    await pool.close();
+    expect(pool.inline).toBe(true); // closed: no workers left
+    expect(a).toEqual(await estimateFamily(data, ptm));
+    expect(b).toEqual(await estimateFamily(data, pca));
+    expect(b).toHaveLength(2);
+  });
+
+  it('runs the estimates inline when its worker cannot start', async () => {
+    const data = await input();
     const broken = new EstimatorPool(1, new URL('./no-such-worker.mjs', import.meta.url));
-    broken.setInput(input);
+    broken.setInput(data);
     const got = await broken.estimate(ptm);
     expect(broken.inline).toBe(true);
     await broken.close();
-    expect(got).toEqual(await estimateFamily(input, ptm));
+    expect(got).toEqual(await estimateFamily(data, ptm));
     expect(got[0].psnr).toBeGreaterThan(15);
   });
 });
