@@ -17,16 +17,12 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { encodeStack } from '../encoder/encode.ts';
+import { argValue, REALRTI, ROOT } from './args.ts';
 import { holdOutSplit, loadDataset, scoreDataset } from '../encoder/evaluate.ts';
 import { parseCsv, type ResultRow } from './results.ts';
 
-const args = process.argv.slice(2);
-const get = (name: string, fallback: string): string => {
-  const i = args.indexOf(`--${name}`);
-  return i >= 0 && args[i + 1] ? args[i + 1] : fallback;
-};
-const ROOT = path.resolve(import.meta.dirname, '..');
-const DATA = path.resolve(ROOT, '../shared/data/realrti');
+const get = argValue;
+const DATA = REALRTI;
 const SCRATCH = path.join(ROOT, '.tmp', 'bench-auto');
 const TOLERANCE = 0.3;
 const RELIGHT_DEFAULT = 'pca9-r12-q95';
