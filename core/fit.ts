@@ -15,7 +15,7 @@
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
 import { sampleCovariance } from './gram-wasm.ts';
-import { domeLights, type Vec3 } from './lights.ts';
+import { domeLights, medianSpacing, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
 import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
@@ -168,17 +168,9 @@ export interface KernelChoice extends KernelParameters {
   tried: { sigma: number; lambda: number; trendTerms: number; trendLambda: number; looPsnr: number }[];
 }
 
-/** Typical angular spacing (chord length) between a light and its nearest neighbour. */
+/** Typical angular spacing (chord length) between a light and its nearest neighbour (0.3 where undefined). */
 export function medianNearestDistance(lights: readonly Vec3[]): number {
-  const d = lights.map((a, i) => {
-    let best = Infinity;
-    lights.forEach((b, j) => {
-      if (i !== j) best = Math.min(best, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
-    });
-    return best;
-  });
-  d.sort((x, y) => x - y);
-  return d[Math.floor(d.length / 2)] || 0.3;
+  return medianSpacing(lights) || 0.3;
 }
 
 /** Up to this many lights the pipeline's leave-one-out is exact (a refit without each light); above, the hat-matrix shortcut (its H_ii are small there). */

@@ -153,3 +153,17 @@ export function domeLights(count: number, minElevationDeg = 10, seedRotation = 0
   }
   return out;
 }
+
+/** Median distance (chord length) from each light to its nearest neighbour. */
+export function medianSpacing(lights: readonly Readonly<Vec3>[]): number {
+  if (lights.length < 2) return 0;
+  const d = lights.map((a, i) => {
+    let best = Infinity;
+    lights.forEach((b, j) => {
+      if (i !== j) best = Math.min(best, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
+    });
+    return best;
+  });
+  d.sort((p, q) => p - q);
+  return d[Math.floor(d.length / 2)];
+}

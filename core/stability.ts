@@ -16,7 +16,7 @@
  * - `chooseTermFit`: nested order (prefix of the basis terms) and ridge λ of a
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
-import type { Vec3 } from './lights.ts';
+import { medianSpacing, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
 import { ridgeProjection } from './fit.ts';
 
@@ -52,19 +52,6 @@ function chord(a: ArrayLike<number>, o: number, b: Readonly<Vec3>): number {
   return Math.hypot(a[o] - b[0], a[o + 1] - b[1], a[o + 2] - b[2]);
 }
 
-/** Median distance (chord length) from each light to its nearest neighbour. */
-export function medianSpacing(lights: readonly Readonly<Vec3>[]): number {
-  if (lights.length < 2) return 0;
-  const d = lights.map((a, i) => {
-    let best = Infinity;
-    lights.forEach((b, j) => {
-      if (i !== j) best = Math.min(best, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
-    });
-    return best;
-  });
-  d.sort((p, q) => p - q);
-  return d[Math.floor(d.length / 2)];
-}
 
 /** The range of a capture's lights (flat xyz or vectors), or null when there are none. */
 export function lightRange(lights: readonly number[] | readonly Readonly<Vec3>[] | undefined): LightRange | null {
