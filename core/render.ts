@@ -5,6 +5,7 @@
 import { linearToSrgb } from './color.ts';
 import type { Vec3 } from './lights.ts';
 import { computeRenderWeights, type RenderWeights, type RtiModel } from './model.ts';
+import { psnrFromMse } from './metrics.ts';
 
 /** Decoded plane files: one interleaved RGB Uint8Array (width·height·3) per plane_j.jpg. */
 export type PlaneImages = readonly Uint8Array[];
@@ -84,4 +85,32 @@ export function toBytes(values: Float32Array): Uint8Array {
   const out = new Uint8Array(values.length);
   for (let i = 0; i < values.length; i++) out[i] = Math.round(values[i] * 255);
   return out;
+}
+
+/**
+ * PSNR (dB, 8-bit display values) of the rendering at one light against known values
+ * (0…1): texel j·texelStep of `planes` against truth[truthOffset + 3·j·truthStep + c],
+ * for j < count. Used to score sampled pixels (the encoder's fit check, the estimator).
+ */
+export function shadedPsnr(
+  model: RtiModel,
+  weights: RenderWeights,
+  planes: PlaneImages,
+  truth: ArrayLike<number>,
+  truthOffset: number,
+  count: number,
+  texelStep: number,
+  truthStep: number,
+): number {
+  const px = new Float32Array(3);
+  let se = 0;
+  for (let j = 0; j < count; j++) {
+    shadePixel(px, model, weights, planes, 3 * j * texelStep);
+    const o = truthOffset + 3 * j * truthStep;
+    for (let c = 0; c < 3; c++) {
+      const d = Math.round(px[c] * 255) - Math.round(truth[o + c] * 255);
+      se += d * d;
+    }
+  }
+  return psnrFromMse(se / (3 * count));
 }

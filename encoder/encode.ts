@@ -12,8 +12,7 @@ import { AUTO_TILES, encoderSample, estimateInput, ESTIMATE_RANDOM_PIXELS, PROFI
 import { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
-import { shadePixel } from '../core/render.ts';
-import { psnrFromMse } from '../core/metrics.ts';
+import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
 import { computePlanes } from './pipeline.ts';
@@ -374,32 +373,11 @@ function checkStride(samples: number): number {
  * PSNR of the written dataset at the training lights: `texels[j]` holds plane_j.jpg's
  * decoded RGB at sampled pixels 0, stride, 2·stride, … (writePlaneFiles' checkPixels).
  */
-export function measureFitPsnr(
-  info: RtiInfo,
-  texels: Uint8Array[],
-  samples: Float64Array,
-  s: number,
-  stride: number,
-  lights: Vec3[],
-): number {
+export function measureFitPsnr(info: RtiInfo, texels: Uint8Array[], samples: Float64Array, s: number, stride: number, lights: Vec3[]): number {
   const model = createModel(info);
-  const px = new Float32Array(3);
+  const count = Math.ceil(s / stride);
   let total = 0;
-  lights.forEach((l, i) => {
-    const weights = computeRenderWeights(model, l);
-    let se = 0;
-    let count = 0;
-    for (let k = 0, m = 0; k < s; k += stride, m++) {
-      count++;
-      shadePixel(px, model, weights, texels, 3 * m);
-      for (let c = 0; c < 3; c++) {
-        const truth = Math.round(samples[i * 3 * s + 3 * k + c] * 255);
-        const d = Math.round(px[c] * 255) - truth;
-        se += d * d;
-      }
-    }
-    total += psnrFromMse(se / (3 * count));
-  });
+  lights.forEach((l, i) => (total += shadedPsnr(model, computeRenderWeights(model, l), texels, samples, i * 3 * s, count, 1, stride)));
   return total / lights.length;
 }
 

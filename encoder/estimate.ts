@@ -12,8 +12,7 @@ import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
 import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
-import { shadePixel } from '../core/render.ts';
-import { psnrFromMse } from '../core/metrics.ts';
+import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { buildPcaModel, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
 import { decodeImage, readCapture } from './read-stack.ts';
@@ -218,22 +217,9 @@ function pcaSubset(display: Float64Array, s: number, rows: readonly number[], ti
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
 function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], display: Float64Array, cols: number, tilePixels: number): number[] {
   const model = createModel(info);
-  const px = new Float32Array(3);
-  return test.map((t) => {
-    const weights = computeRenderWeights(model, lights[t]);
-    let se = 0;
-    let count = 0;
-    // every other pixel: the JPEG saw all of them, half are enough to score
-    for (let k = 0; k < tilePixels; k += 2) {
-      count++;
-      shadePixel(px, model, weights, decoded, k * 3);
-      for (let c = 0; c < 3; c++) {
-        const d = Math.round(px[c] * 255) - Math.round(display[t * cols + 3 * k + c] * 255);
-        se += d * d;
-      }
-    }
-    return psnrFromMse(se / (3 * count));
-  });
+  // every other pixel: the JPEG saw all of them, half are enough to score
+  const count = Math.ceil(tilePixels / 2);
+  return test.map((t) => shadedPsnr(model, computeRenderWeights(model, lights[t]), decoded, display, t * cols, count, 2, 2));
 }
 
 /** Standard error of a mean from the sum and the sum of squares of `count` values (sample variance). */
