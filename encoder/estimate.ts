@@ -14,8 +14,9 @@ import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
 import { decodeImage, readCapture } from './read-stack.ts';
+import { gatherImageSamples } from './pipeline.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
 
@@ -138,11 +139,8 @@ export function estimateInput(lights: Vec3[], display: Float64Array, samples: nu
   for (let k = 0; k < tiles; k++) keep.push(k);
   for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
   // in shared memory: the estimator's worker threads read it in place
-  const n = lights.length;
-  const k3 = 3 * keep.length;
-  const y = new Float64Array(new SharedArrayBuffer(n * k3 * 8));
-  for (let i = 0; i < n; i++)
-    for (let j = 0; j < keep.length; j++) for (let c = 0; c < 3; c++) y[i * k3 + 3 * j + c] = display[i * 3 * samples + 3 * keep[j] + c];
+  const shared = new Float64Array(new SharedArrayBuffer(lights.length * 3 * keep.length * 8));
+  const { y } = selectSamplePixels(display, lights.length, samples, keep, shared);
   return { lights, display: y, samples: keep.length, layout, folds };
 }
 
@@ -182,11 +180,8 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
   const lut = makeLut(capture.depth, 'sRGB');
   const n = capture.images.length;
   const display = new Float64Array(n * 3 * sample.length);
-  for (let i = 0; i < n; i++) {
-    const img = await decodeImage(capture.images[i], capture, { shared: false });
-    const row = i * 3 * sample.length;
-    for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[row + 3 * k + c] = lut[img[sample[k] * 3 + c]];
-  }
+  // one image at a time (the whole stack is never held)
+  for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture, { shared: false }), lut, sample);
   const lights = capture.images.map((im) => im.light);
   return estimateCandidate(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), candidate);
 }

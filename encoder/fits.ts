@@ -147,9 +147,8 @@ function strideColumns(y: Float64Array, n: number, columns: number, step: number
 }
 
 /** The given sampled pixels (columns of an N × 3S sample matrix, 3 per pixel), as an N × 3K matrix. */
-export function selectSamplePixels(y: Float64Array, n: number, s: number, keep: ArrayLike<number>): { y: Float64Array; s: number } {
+export function selectSamplePixels(y: Float64Array, n: number, s: number, keep: ArrayLike<number>, out: Float64Array<ArrayBufferLike> = new Float64Array(n * 3 * keep.length)): { y: Float64Array<ArrayBufferLike>; s: number } {
   const k = keep.length;
-  const out = new Float64Array(n * 3 * k);
   for (let i = 0; i < n; i++)
     for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * keep[j] + c];
   return { y: out, s: k };

@@ -73,7 +73,8 @@ export function gatherSamples(images: ArrayLike<number>[], lut: Float32Array, pi
   return y;
 }
 
-function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
+/** Gather image i's samples into row i of an N × 3S matrix (see gatherSamples). */
+export function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
   const row = i * 3 * s;
   for (let k = 0; k < s; k++) {
     const o = pixelsIdx[k] * 3;
