@@ -67,7 +67,7 @@ async function main(): Promise<void> {
     if (relight) runs.push({ kind: 'relight-default', target: Number(relight.psnr.toFixed(2)) });
     // RELIGHT's other default, PTM 18 planes at quality 95 (encoded here: not in the bench grid)
     const ptmDir = path.join(SCRATCH, `${item}-ptm18-q95`);
-    const ptm = await encodeStack({ ...base, output: ptmDir, basis: 'ptm', planes: 18, quality: 95 });
+    const ptm = await encodeStack({ ...base, output: ptmDir, basis: 'ptm', planes: 18, quality: 95, exactBasis: true });
     const ptmRow = { config: 'ptm18-q95', bytes: ptm.bytes, psnr: await score(ptmDir) } as ResultRow;
     runs.push({ kind: 'relight-ptm', target: Number(ptmRow.psnr.toFixed(2)) });
     for (const run of runs) {

@@ -3,6 +3,7 @@
  * light held out; synthrti: fit Dome/, score Test/). Prints one line per run.
  * Usage: npx tsx bench/holdout.ts [--basis pca --planes 9 --quality 80 --resolution 12 --profile sRGB] [--items item1,item3] [--synth]
  *        [--file-qualities 90,80]  (per-file JPEG quality, overriding the configs' quality; issue #6)
+ *        [--basis-guard]  (let ptm/lptm/hsh fall back to the lower-order basis leave-one-out prefers; default: the basis as asked)
  */
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
@@ -47,6 +48,7 @@ for (const config of configs) {
       colorProfile: (profile || 'auto') as 'sRGB' | 'RGB' | 'auto',
       sharedScale: !args.includes('--per-plane'),
       mozjpeg: args.includes('--mozjpeg'),
+      exactBasis: !args.includes('--basis-guard'),
     });
     const score = await scoreDataset(await loadDataset(out), split.heldOut, !args.includes('--no-ssim'));
     rows.push({ psnr: score.psnr, ssim: score.ssim, bpp: r.bpp });

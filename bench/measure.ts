@@ -76,6 +76,8 @@ export async function measureRun(dataset: BenchDataset, config: BenchConfig, out
     quality: config.quality,
     resolution: config.resolution,
     colorProfile: config.profile,
+    // the grid measures each configuration as asked, not the lower-order basis the guard may prefer
+    exactBasis: true,
   });
   const peakRssMb = peakMemoryMb(memorySource);
   const after = await timeDecode(dataset.lp);

@@ -12,9 +12,9 @@ const FAILURE: Record<string, string> = {
 
 const GUARD: Record<string, string> = {
   hsh4: 'refused below 4 lights; ridge chosen by leave-one-out (with 8-bit storage noise) when lights are few or clustered; viewer guard at grazing light.',
-  ptm: 'refused below 6 lights; order (6 → 3 → 1 terms, unused planes left zero) and ridge chosen by leave-one-out; when leave-one-out says hsh 12 planes would be ≥ 0.5 dB better, the encoder says so (it does not change the basis asked for); viewer guard.',
+  ptm: 'refused below 6 lights; order (6 → 3 → 1 terms, unused planes left zero) and ridge chosen by leave-one-out; when leave-one-out says hsh 12 planes is ≥ 1 dB better on unseen lights, the encoder writes hsh 12 planes instead and says so (`--exact-basis` keeps ptm and only suggests it, as it does at 0.5–1 dB); viewer guard.',
   lptm: 'as ptm.',
-  hsh9: 'refused below 9 lights; nested order (9 → 4 → 1) and ridge chosen by leave-one-out with storage noise; condition number reported when > 1e4; ptm suggested when leave-one-out prefers it by 0.5 dB; viewer guard.',
+  hsh9: 'refused below 9 lights; nested order (9 → 4 → 1) and ridge chosen by leave-one-out with storage noise; condition number reported when > 1e4; ptm written instead when leave-one-out prefers it by 1 dB (suggested from 0.5 dB, or with `--exact-basis`); viewer guard.',
   hsh16: 'refused below 16 lights; nested order (16 → 9 → 4 → 1) and ridge by leave-one-out; as hsh9 otherwise.',
   pca9: 'refused below max(4, planes/3 + 1) lights; kernel width, ridge, trend order (4 terms from 5 lights) and trend ridge chosen by leave-one-out, the neighbours of each light left out with it where lights are sparse or clustered; below 12 lights the kernel must beat the 4-term trend alone by 1 dB, else the trend alone is used (core/fit.ts chooseKernel); viewer guard.',
 };
@@ -55,6 +55,11 @@ export function basisNotes(rows: StudyRow[]): string {
     out.push(
       `- **Against lower orders:** worst gap ${worstGap ? `${f(worstGap.gap)} dB (${worstGap.source}, ${worstGap.condition}, ${worstGap.level})` : '— (lowest order)'}${worstFam ? `; against its own family's lower orders (what the nested order choice can reach) ${f(worstFam.gapFamily)} dB (${worstFam.source}, ${worstFam.condition}, ${worstFam.level})` : ''}. Refused ${refused} of ${rs.length} encodes (too few lights).`,
     );
+    const swapped = rs.filter((r) => r.written && Number.isFinite(r.psnrExact));
+    if (swapped.length) {
+      const gains = swapped.map((r) => r.psnr - r.psnrExact);
+      out.push(`- **Basis guard:** wrote ${[...new Set(swapped.map((r) => r.written))].join(' / ')} instead in ${swapped.length} of ${rs.length} encodes; against the basis as asked ${f(gains.reduce((a, b) => a + b, 0) / gains.length)} dB on average (${f(Math.min(...gains))} … +${f(Math.max(...gains))}).`);
+    }
     if (Number.isFinite(guardGain)) out.push(`- **Viewer guard at lights below the lowest capture light:** ${guardGain >= 0 ? '+' : ''}${f(guardGain)} dB on average over the unguarded render.`);
     out.push(`- **Now:** ${GUARD[m] ?? ''}`);
     out.push('');

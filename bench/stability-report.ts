@@ -84,6 +84,15 @@ export async function writeStabilityReadme(file: string, rows: StudyRow[], sweep
     ),
   );
   lines.push('');
+  const swapped = rows.filter((r) => r.written && Number.isFinite(r.psnrExact) && Number.isFinite(r.psnr));
+  if (swapped.length) {
+    const gains = swapped.map((r) => r.psnr - r.psnrExact);
+    const hurt = swapped.filter((r) => r.psnr < r.psnrExact);
+    lines.push(
+      `Basis guard: in ${swapped.length} of ${scored.length} encodes leave-one-out preferred a lower-order basis of the other family by ≥ 1 dB and the encoder wrote it instead (with a warning; \`--exact-basis\` keeps the one asked for). Against the basis as asked, on held-out lights, the swap gained ${f(gains.reduce((a, b) => a + b, 0) / gains.length)} dB on average (best ${f(Math.max(...gains))}); it lost in ${hurt.length} of them${hurt.length ? ` (worst ${f(Math.min(...gains))} dB: ${hurt.map((r) => `${r.method} → ${r.written} ${r.source}/${r.condition}/${r.level} ${f(r.psnr - r.psnrExact)}`).join('; ')})` : ''}. The gaps above are those of what was written.`,
+    );
+    lines.push('');
+  }
   const refused = rows.filter((r) => r.refused);
   lines.push(`Too few lights: ${refused.length} encodes refused, each with a message, e.g. "${refused[0]?.refused ?? '—'}".`);
   lines.push('');

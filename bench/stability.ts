@@ -43,6 +43,10 @@ export interface StudyRow {
   refused: string;
   warnings: string;
   seconds: number;
+  /** What the encoder wrote when the basis guard swapped in a lower-order basis ("" = as asked). */
+  written: string;
+  /** Held-out PSNR of the basis as asked (--exact-basis), measured only where it was swapped. */
+  psnrExact: number;
 }
 
 interface Options {
@@ -78,10 +82,18 @@ async function runCase(c: StudyCase, work: string, log: (s: string) => void): Pr
   for (const m of METHODS) {
     const started = performance.now();
     const output = path.join(work, 'out', `${c.source}-${c.condition}-${c.level}-${m.name}`.replace(/[^\w.-]+/g, '_'));
-    const row: StudyRow = { source: c.source, condition: c.condition, level: c.level, order: c.order, method: m.name, trainingLights: c.trainingLights, psnr: Number.NaN, psnrUnguarded: Number.NaN, gap: Number.NaN, gapFamily: Number.NaN, refused: '', warnings: '', seconds: 0 };
+    const row: StudyRow = { source: c.source, condition: c.condition, level: c.level, order: c.order, method: m.name, trainingLights: c.trainingLights, psnr: Number.NaN, psnrUnguarded: Number.NaN, gap: Number.NaN, gapFamily: Number.NaN, refused: '', warnings: '', seconds: 0, written: '', psnrExact: Number.NaN };
     try {
-      const r = await encodeStack({ input: c.lp, output, basis: m.basis, planes: m.planes, quality: 90, colorProfile: 'sRGB', force: true, threads: 2 });
+      const options = { input: c.lp, output, basis: m.basis, planes: m.planes, quality: 90, colorProfile: 'sRGB', force: true, threads: 2 } as const;
+      const r = await encodeStack(options);
       row.warnings = r.warnings.join(' | ');
+      if (r.basis !== m.basis || r.planes !== m.planes) {
+        row.written = `${r.basis} ${r.planes}`;
+        await encodeStack({ ...options, exactBasis: true });
+        const exact = await loadDataset(output);
+        row.psnrExact = meanPsnr(exact.model, exact.planes, c);
+        await encodeStack(options);
+      }
       const ds = await loadDataset(output);
       row.psnr = meanPsnr(ds.model, ds.planes, c);
       row.psnrUnguarded = meanPsnr(createModel(ds.model.info, undefined, { extrapolation: 'none' }), ds.planes, c);
@@ -165,10 +177,10 @@ async function main(): Promise<void> {
   else console.log(`SKIPPED relight-samples: ${samples} not found`);
   await fs.rm(work, { recursive: true, force: true });
 
-  const header = ['source', 'condition', 'level', 'method', 'training_lights', 'psnr', 'psnr_unguarded', 'gap_to_lower_order', 'gap_to_same_family_lower_order', 'refused', 'warnings', 'seconds'];
+  const header = ['source', 'condition', 'level', 'method', 'training_lights', 'psnr', 'psnr_unguarded', 'gap_to_lower_order', 'gap_to_same_family_lower_order', 'refused', 'warnings', 'seconds', 'written', 'psnr_exact_basis'];
   await fs.writeFile(
     path.join(o.out, 'results.csv'),
-    [header.join(','), ...rows.map((r) => csvLine([r.source, r.condition, r.level, r.method, r.trainingLights, r.psnr, r.psnrUnguarded, r.gap, r.gapFamily, r.refused, r.warnings, r.seconds]))].join('\n') + '\n',
+    [header.join(','), ...rows.map((r) => csvLine([r.source, r.condition, r.level, r.method, r.trainingLights, r.psnr, r.psnrUnguarded, r.gap, r.gapFamily, r.refused, r.warnings, r.seconds, r.written, r.psnrExact]))].join('\n') + '\n',
   );
   await fs.writeFile(
     path.join(o.out, 'sweep.csv'),

@@ -33,6 +33,8 @@ Encode options:
   --profile P           fit display values (srgb), linearized values (linear, colorprofile "RGB"),
                         or auto: the one a held-out estimate on image tiles prefers (default auto)
   --linear, --srgb      shorthands for --profile linear / --profile srgb
+  --exact-basis         ptm/lptm/hsh: keep the basis asked for even where leave-one-out
+                        says a lower-order one (hsh 12 planes, or ptm) is 0.5 dB better
   --skip-missing        drop .lp rows whose image is missing instead of failing
   --publish             also write the viewer and index.html into the dataset
   --force               replace an existing dataset
@@ -138,6 +140,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
       srgb: { type: 'boolean' },
       profile: { type: 'string' },
       'skip-missing': { type: 'boolean' },
+      'exact-basis': { type: 'boolean' },
       publish: { type: 'boolean' },
       force: { type: 'boolean' },
       threads: { type: 'string' },
@@ -165,6 +168,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
     colorProfile: profileFrom(values),
     force: values.force,
     skipMissing: values['skip-missing'],
+    exactBasis: values['exact-basis'],
     threads: toInteger('threads', values.threads),
     onProgress: (p) => bar.update(p),
     onWarning: (w) => warnings.push(w),

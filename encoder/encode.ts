@@ -60,6 +60,12 @@ export interface EncodeOptions {
    */
   colorProfile?: 'sRGB' | 'RGB' | 'auto';
   force?: boolean;
+  /**
+   * ptm/lptm/hsh: write the basis asked for even where leave-one-out over the lights says
+   * a lower-order basis of the other family is better by 0.5 dB (default: write that one,
+   * with a warning).
+   */
+  exactBasis?: boolean;
   skipMissing?: boolean;
   /** 0-based rows of the .lp to leave out (held-out lights for evaluation). */
   exclude?: readonly number[];
@@ -202,7 +208,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       let askedPlanes = planes;
       const buildFit = (profile: 'sRGB' | 'RGB', note: (m: string) => void = warn): Fit => {
         const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
-        const fit = basis === 'pca' ? (pcaFit = buildPcaFit(askedPlanes, resolution, lights, y, sample.length)) : termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note);
+        let fit: Fit;
+        if (basis === 'pca') fit = pcaFit = buildPcaFit(askedPlanes, resolution, lights, y, sample.length);
+        else ({ fit, basis, planes } = termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note, options.exactBasis));
         fit.lut = makeLut(capture.depth, profile);
         if (basis === 'pca') {
           planes = fit.planes;

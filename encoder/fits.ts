@@ -98,11 +98,23 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
 export const ILL_CONDITIONED = 1e4;
 
-/** buildTermFit with samples, reporting through `warn` what the guard found and did. */
-export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void): TermFit {
+/** A ptm/hsh fit with the basis and plane count it was built for (the asked one, or the lower-order one written instead). */
+export interface NotedTermFit {
+  fit: TermFit;
+  basis: BasisName;
+  planes: number;
+}
+
+/**
+ * buildTermFit with samples, reporting through `warn` what the guard found and did.
+ * When leave-one-out says a lower-order basis of the other family (hsh 12 planes for
+ * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by SWITCH_MARGIN_DB, that one
+ * is fitted and written instead unless `exactBasis` (then it is only suggested).
+ */
+export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, exactBasis = false): NotedTermFit {
   const fit = buildTermFit(basis, planes, lights, samples);
   const c = fit.choice;
-  if (!c) return fit;
+  if (!c) return { fit, basis, planes };
   const terms = basis === 'hsh' ? planes / 3 : 6;
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
@@ -111,16 +123,25 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
-  const alternatives = basis === 'hsh' ? (terms > 6 ? [{ option: '--basis ptm', family: 'ptm' as const, terms: 6 }] : []) : [{ option: '--basis hsh --planes 12', family: 'hsh' as const, terms: 4 }];
+  const alternatives =
+    basis === 'hsh' ? (terms > 6 ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }] : []) : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
+  let best: { basis: BasisName; planes: number; loo: number } | undefined;
   if (alternatives.length) {
     const { g, columns, storage } = termSampleGram(samples, lights.length);
     for (const alt of alternatives) {
       const loo = chooseTermFit(designMatrix(lights, alt.family, alt.terms), lights.length, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage).looPsnr;
-      if (loo > c.looPsnr + SUGGEST_MARGIN_DB)
-        warn(`--basis ${basis} with ${planes} planes: with these ${lights.length} lights, leave-one-out estimates ${alt.option} ${(loo - c.looPsnr).toFixed(1)} dB better on unseen lights (${loo.toFixed(1)} vs ${c.looPsnr.toFixed(1)} dB); consider it`);
+      if (loo > c.looPsnr + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
     }
   }
-  return fit;
+  if (!best) return { fit, basis, planes };
+  const option = `--basis ${best.basis} --planes ${best.planes}`;
+  const gain = `with these ${lights.length} lights, leave-one-out estimates ${option} ${(best.loo - c.looPsnr).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${c.looPsnr.toFixed(1)} dB)`;
+  if (exactBasis || best.loo < c.looPsnr + SWITCH_MARGIN_DB) {
+    warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
+    return { fit, basis, planes };
+  }
+  warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
+  return { fit: buildTermFit(best.basis, best.planes, lights, samples), basis: best.basis, planes: best.planes };
 }
 
 /** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns. */
@@ -135,8 +156,16 @@ function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; 
 /** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */
 const STORAGE_COLUMNS = 3000;
 
-/** A lower-order basis of the other family must beat the chosen fit by this much in leave-one-out PSNR to be suggested. */
+/** A lower-order basis of the other family must beat the chosen fit by this much in leave-one-out PSNR to be suggested… */
 export const SUGGEST_MARGIN_DB = 0.5;
+
+/**
+ * … and by this much to be written instead (unless --exact-basis): about the standard
+ * error of a PSNR averaged over a few dozen lights, so that noise in the estimate rarely
+ * swaps out a basis that would have been better (docs/stability lists every swap the
+ * study makes and what it did on held-out lights).
+ */
+export const SWITCH_MARGIN_DB = 1;
 
 /** Every `step`-th column of an N × C matrix. */
 function strideColumns(y: Float64Array, n: number, columns: number, step: number): Float64Array {

@@ -187,7 +187,7 @@ describe('the CLI', () => {
 
   it('--json prints one object with the documented fields', async () => {
     const c = await brokenCapture(async () => {});
-    const r = rti(['encode', path.dirname(c.lp), '-o', c.out, '--basis', 'ptm', '--quality', '70', '--json']);
+    const r = rti(['encode', path.dirname(c.lp), '-o', c.out, '--basis', 'ptm', '--exact-basis', '--quality', '70', '--json']);
     expect(r.status).toBe(0);
     const json = JSON.parse(r.stdout);
     for (const key of ['basis', 'planes', 'quality', 'bytes', 'bpp', 'seconds']) expect(json).toHaveProperty(key);

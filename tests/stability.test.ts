@@ -32,10 +32,10 @@ function fromAngles(elevationDeg: number, azimuthDeg: number): Vec3 {
   return [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
 }
 
-async function encodeLights(lights: Vec3[], basis: 'ptm' | 'hsh' | 'pca' | 'lptm', planes: number) {
+async function encodeLights(lights: Vec3[], basis: 'ptm' | 'hsh' | 'pca' | 'lptm', planes: number, exactBasis = false) {
   const dir = await makeTempDir('rti-stability-');
   const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights, format: 'png' });
-  const result = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis, planes, quality: 95, colorProfile: 'sRGB', threads: 1 });
+  const result = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis, planes, quality: 95, colorProfile: 'sRGB', threads: 1, exactBasis });
   return { result, dataset: await loadDataset(path.join(dir, 'out')) };
 }
 
@@ -140,6 +140,28 @@ describe('encoder guards', () => {
       const hsh = heldOutPsnr((await encodeLights(lights, 'hsh', 12)).dataset, heldOut);
       expect(pca).toBeGreaterThan(hsh - 0.5);
     }
+  });
+
+  it('writes hsh 12 planes instead of ptm where leave-one-out says it is clearly better (8 lights), and ptm with --exact-basis', async () => {
+    const lights = domeLights(8, 10, 0.4);
+    const heldOut = domeLights(24, 15, 1.234);
+    const swapped = await encodeLights(lights, 'ptm', 18);
+    expect(swapped.result.basis).toBe('hsh');
+    expect(swapped.result.planes).toBe(12);
+    expect(swapped.dataset.model.info.type).toBe('hsh');
+    expect(swapped.result.warnings.join('\n')).toMatch(/--basis ptm with 18 planes: .*leave-one-out estimates --basis hsh --planes 12 [\d.]+ dB better.*writing that instead \(--exact-basis keeps ptm\)/);
+    const exact = await encodeLights(lights, 'ptm', 18, true);
+    expect(exact.result.basis).toBe('ptm');
+    expect(exact.dataset.model.info.type).toBe('ptm');
+    expect(exact.result.warnings.join('\n')).toMatch(/consider it/);
+    // the swap pays on unseen lights (the stated margin: at least 1 dB here)
+    expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+  });
+
+  it('keeps ptm on well-spread lights, where it is as good as hsh 12 planes', async () => {
+    const { result } = await encodeLights(domeLights(48, 10), 'ptm', 18);
+    expect(result.basis).toBe('ptm');
+    expect(result.warnings.join('\n')).not.toMatch(/better on unseen lights/);
   });
 
   it('keeps well-spread lights essentially as before (full order, tiny ridge)', async () => {
