@@ -1,7 +1,21 @@
 /** sRGB transfer functions (IEC 61966-2-1), on values in 0…1. */
 
-export function srgbToLinear(v: number): number {
+function srgbToLinearFormula(v: number): number {
   return v <= 0.04045 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4;
+}
+
+/** srgbToLinear at k / 65535 (k = 0…65535): every 8-bit (i / 255 = 257·i / 65535) and 16-bit value. */
+let table: Float64Array | undefined;
+
+export function srgbToLinear(v: number): number {
+  // sample values are exact multiples of 1/65535: look them up (the same numbers, no pow)
+  const k = v * 65535;
+  const r = Math.round(k);
+  if (k === r && r >= 0 && r <= 65535 && r / 65535 === v) {
+    table ??= Float64Array.from({ length: 65536 }, (_, i) => srgbToLinearFormula(i / 65535));
+    return table[r];
+  }
+  return srgbToLinearFormula(v);
 }
 
 export function linearToSrgb(v: number): number {

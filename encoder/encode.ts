@@ -118,6 +118,14 @@ const STREAM_STACK_BYTES = 1 << 30;
 const LINEAR_MARGIN_DB = 0.3;
 /** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
 const AUTO_FOLDS = [1, 4, 7];
+/**
+ * Folds of the colour-profile choice alone: one. It compares two estimates on the same
+ * tiles and lights, and on the bench captures one fold picks the same profile as three
+ * (the sRGB − linear differences, 0.3–9 dB, keep their sign) for a third of the CPU,
+ * which the encode needs (docs/encode-speed.md). Its absolute value is noisier: the
+ * estimatedPsnr it records rests on a tenth of the lights.
+ */
+const PROFILE_FOLDS = [4];
 
 /**
  * Encode a capture.
@@ -219,7 +227,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
         return fit;
       };
       const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
-      if (estimateProfile || auto) pool.setInput(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, AUTO_FOLDS));
+      if (estimateProfile || auto) pool.setInput(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, auto ? AUTO_FOLDS : PROFILE_FOLDS));
       // the profile estimate runs on worker threads while this thread fits and projects
       // the display-value model, the usual winner; a linear win re-fits and re-projects
       const profileChoice = estimateProfile

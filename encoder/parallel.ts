@@ -14,22 +14,44 @@ export function defaultThreads(): number {
   return Math.max(1, Math.min(8, os.availableParallelism?.() ?? os.cpus().length));
 }
 
-/** Project every row of the image, reporting progress in rows. */
+/** Whether runProjection uses worker threads for an image of this many pixels. */
+export function projectsInParallel(pixels: number, threads: number): boolean {
+  return threads > 1 && pixels >= INLINE_PIXELS;
+}
+
+/**
+ * Projection workers started ahead of their first job (their start-up, ~0.4 s, then
+ * overlaps decoding); pass them to runProjection and terminate them when done.
+ */
+export function startProjectionWorkers(threads: number): Worker[] {
+  return Array.from({ length: threads }, () => {
+    const worker = new Worker(new URL('./worker-entry.mjs', import.meta.url));
+    // a failure before the first job is kept for runProjection to report
+    worker.on('error', (e) => failures.set(worker, e));
+    worker.on('exit', (code) => failures.set(worker, failures.get(worker) ?? new Error(`projection worker exited (code ${code})`)));
+    return worker;
+  });
+}
+
+const failures = new WeakMap<Worker, Error>();
+
+/** Project every row of the image, reporting progress in rows (on `started` workers if given; they are left running). */
 export async function runProjection(
   job: Omit<ProjectionJob, 'rowStart' | 'rowEnd'>,
   height: number,
   threads: number,
   onRows?: (done: number) => void,
+  started?: Worker[],
 ): Promise<void> {
   const pixels = job.width * height;
-  if (threads <= 1 || pixels < INLINE_PIXELS) {
+  if (!projectsInParallel(pixels, threads)) {
     for (let r = 0; r < height; r += BAND_ROWS) {
       projectBand({ ...job, rowStart: r, rowEnd: Math.min(height, r + BAND_ROWS) });
       onRows?.(Math.min(height, r + BAND_ROWS));
     }
     return;
   }
-  const workers = Array.from({ length: threads }, () => new Worker(new URL('./worker-entry.mjs', import.meta.url)));
+  const workers = started ?? startProjectionWorkers(threads);
   let nextRow = 0;
   let done = 0;
   let id = 0;
@@ -48,6 +70,11 @@ export async function runProjection(
               nextRow = rowEnd;
               worker.postMessage({ ...job, rowStart, rowEnd, id: id++ });
             };
+            const failed = failures.get(worker);
+            if (failed) {
+              reject(failed);
+              return;
+            }
             worker.on('message', (msg: { ok: boolean; message?: string }) => {
               if (!msg.ok) {
                 reject(new Error(`worker failed: ${msg.message}`));
@@ -57,12 +84,14 @@ export async function runProjection(
               onRows?.(Math.min(height, done));
               send();
             });
-            worker.on('error', reject);
+            worker.once('error', reject);
+            worker.once('exit', () => reject(failures.get(worker) ?? new Error('projection worker exited')));
             send();
           }),
       ),
     );
   } finally {
-    await Promise.all(workers.map((w) => w.terminate()));
+    if (started) for (const w of workers) w.removeAllListeners('message');
+    else await Promise.all(workers.map((w) => w.terminate()));
   }
 }

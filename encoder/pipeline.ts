@@ -21,7 +21,8 @@
  */
 import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImage, type Capture, type ImageData } from './read-stack.ts';
-import { runProjection } from './parallel.ts';
+import type { Worker } from 'node:worker_threads';
+import { projectsInParallel, runProjection, startProjectionWorkers } from './parallel.ts';
 
 export interface Fit {
   mode: ProjectionMode;
@@ -110,39 +111,58 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
     const streamed = await streamSeparable(options, fit);
     if (streamed) return streamed;
   }
+  // the stack in shared memory where the projection runs on worker threads (a copy per
+  // image, made while the next ones decode); the workers start now, their start-up
+  // overlapping the decoding
+  const parallel = projectsInParallel(options.capture.width * options.capture.height, options.threads);
+  const workers = parallel ? startProjectionWorkers(options.threads) : undefined;
+  try {
+    return await decodeFitProject(options, fit, parallel, workers);
+  } finally {
+    await Promise.all(workers?.map((w) => w.terminate()) ?? []);
+  }
+}
+
+async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], shared: boolean, workers?: Worker[]): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
   const samples = new Float64Array(n * 3 * s);
   const images: ImageData[] = new Array(n);
-  await decodeAll(options, (i, data) => {
-    gatherImageSamples(samples, i, s, data, lut, options.samplePixels);
-    images[i] = data;
-  });
+  await decodeAll(
+    options,
+    (i, data) => {
+      gatherImageSamples(samples, i, s, data, lut, options.samplePixels);
+      images[i] = data;
+    },
+    undefined,
+    shared,
+  );
   const result = typeof fit === 'function' ? await fit(samples) : fit;
   const speculative = 'confirm' in result ? result : null;
   const first = speculative ? speculative.fit : (result as Fit);
   if (first.mode === 'lrgb') {
     // projected on worker threads from a copy of the stack: settle the choice first
     const built = (await speculative?.confirm) ?? first;
-    return { planes: await projectLrgb(options, images, built), samples, fit: built };
+    return { planes: await projectLrgb(options, images, built, workers), samples, fit: built };
   }
   let built = first;
-  let planes = await projectWhole(options, images, built);
+  let planes = await projectWhole(options, images, built, undefined, workers);
   await speculative?.whileWaiting?.();
   const replacement = await speculative?.confirm;
   if (replacement) {
     built = replacement;
     // the same number of planes: overwrite them rather than hold two sets
-    planes = await projectWhole(options, images, built, planes.length === built.planes ? planes : undefined);
+    planes = await projectWhole(options, images, built, planes.length === built.planes ? planes : undefined, workers);
   }
   return { planes, samples, fit: built };
 }
 
-async function projectLrgb(options: PipelineOptions, images: ImageData[], built: Fit): Promise<Float32Array[]> {
+async function projectLrgb(options: PipelineOptions, images: ImageData[], built: Fit, workers?: Worker[]): Promise<Float32Array[]> {
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const shared = images.map((img) => {
+    if (img.buffer instanceof SharedArrayBuffer) return img;
     const copy = img instanceof Uint8Array ? new Uint8Array(new SharedArrayBuffer(img.length)) : new Uint16Array(new SharedArrayBuffer(img.length * 2));
     copy.set(img);
     return copy;
@@ -150,19 +170,25 @@ async function projectLrgb(options: PipelineOptions, images: ImageData[], built:
   images.length = 0;
   const planes = Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
   const job = { mode: built.mode, images: shared, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs, planes };
-  await runProjection(job, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height));
+  await runProjection(job, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height), workers);
   return planes;
 }
 
 /**
- * Project the whole stack band by band on this thread (WebAssembly kernels), looking at
- * the event loop between bands (so worker threads waiting on this one, e.g. for their
- * next estimate job, are not held up for the whole projection).
+ * Project the whole stack: on worker threads over shared memory where the stack was
+ * decoded there (projectsInParallel), else band by band on this thread (WebAssembly
+ * kernels), looking at the event loop between bands (so worker threads waiting on this
+ * one, e.g. for their next estimate job, are not held up for the whole projection).
  */
-async function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[]): Promise<Float32Array[]> {
+async function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[], workers?: Worker[]): Promise<Float32Array[]> {
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
+  if (images.every((img) => img.buffer instanceof SharedArrayBuffer)) {
+    const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
+    await runProjection({ ...job, planes }, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height), workers);
+    return planes;
+  }
   const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(pixels));
   const band = Math.max(1, Math.floor(BAND_PIXELS / capture.width));
   for (let r = 0; r < capture.height; r += band) {
@@ -175,7 +201,7 @@ async function projectWhole(options: PipelineOptions, images: ImageData[], built
 }
 
 /** Decode every image, `threads` at a time (at least 1), handing each over as it arrives. */
-async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
+async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>, shared = false): Promise<void> {
   const { capture } = options;
   const n = capture.images.length;
   let next = 0;
@@ -185,7 +211,7 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
       if (waitForRoom) await waitForRoom();
       if (next >= n) return;
       const i = next++;
-      const data = await decodeImage(capture.images[i], capture, { shared: false });
+      const data = await decodeImage(capture.images[i], capture, { shared });
       await onImage(i, data);
       options.onDecode?.(++done, n);
     }

@@ -7,7 +7,11 @@ import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { readCapture } from '../encoder/read-stack.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
-import { makeCapture } from './helpers.ts';
+import path from 'node:path';
+import { promises as fs } from 'node:fs';
+import sharp from 'sharp';
+import { domeLights } from '../core/lights.ts';
+import { makeCapture, makeTempDir } from './helpers.ts';
 
 describe('computePlanes', () => {
   it('streams a separable fit to the same planes and samples as the whole-stack path', async () => {
@@ -24,6 +28,35 @@ describe('computePlanes', () => {
     let worst = 0;
     streamed.planes.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - whole.planes[j][i])))));
     expect(worst).toBeLessThan(1e-5);
+  });
+
+  it('projects a large stack on worker threads over shared memory to the same planes as one thread, confirmed or replaced', async () => {
+    // 640 × 480 is over the size at which the projection goes to worker threads; plain
+    // generated images (the synthetic scene would take seconds to render at this size)
+    const dir = await makeTempDir();
+    const rows = ['8'];
+    for (const [i, l] of domeLights(8, 20).entries()) {
+      const px = new Uint8Array(640 * 480 * 3).map((_, k) => (k * (i + 3) * 2654435761) >>> 24);
+      await sharp(px, { raw: { width: 640, height: 480, channels: 3 } }).png({ compressionLevel: 1 }).toFile(path.join(dir, `i${i}.png`));
+      rows.push(`i${i}.png ${l.join(' ')}`);
+    }
+    await fs.writeFile(path.join(dir, 'dirs.lp'), rows.join('\n') + '\n');
+    const capture = await readCapture(path.join(dir, 'dirs.lp'));
+    const lights = capture.images.map((i) => i.light);
+    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(640 * 480, 500, 3) };
+    const display = { ...buildTermFit('hsh', 12, lights), lut: makeLut(8, 'sRGB') };
+    const linear = { ...buildTermFit('hsh', 12, lights), lut: makeLut(8, 'RGB') };
+    const one = await computePlanes({ ...base, threads: 1 }, () => display);
+    const two = await computePlanes({ ...base, threads: 2 }, () => display);
+    expect(one.planes[0].buffer).not.toBeInstanceOf(SharedArrayBuffer);
+    expect(two.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
+    // (element loops: toEqual on millions of floats takes seconds)
+    const differing = (a: Float32Array[], b: Float32Array[]): number => a.reduce((n, p, j) => n + p.reduce((m, v, i) => m + (v === b[j][i] ? 0 : 1), 0), 0);
+    expect(two.planes.length).toBe(12);
+    expect(differing(two.planes, one.planes)).toBe(0);
+    const replaced = await computePlanes({ ...base, threads: 2 }, () => ({ fit: display, confirm: Promise.resolve(linear) }));
+    expect(differing(replaced.planes, (await computePlanes({ ...base, threads: 1 }, () => linear)).planes)).toBe(0);
+    expect(differing(replaced.planes, one.planes)).toBeGreaterThan(0);
   });
 
   it('re-projects when a speculative fit is replaced, and keeps it when confirmed', async () => {
