@@ -204,18 +204,24 @@ export function sampleGram(y: Float64Array, n: number, columns: number): Float64
  * N − 1 lights, ŷ_i = h_i·Y, so Σ_c e_ic² = (δ_i − h_i)·G·(δ_i − h_i)ᵀ with G = Y·Yᵀ.
  * Unlike the hat-matrix shortcut it stays right when N is close to T (H_ii → 1).
  */
-export function ridgeLeaveOneOut(a: Float64Array, n: number, t: number, lambda: number, g: Float64Array, columns: number): Float64Array {
+export function ridgeLeaveOneOut(a: Float64Array, n: number, t: number, lambda: number, g: Float64Array, columns: number, blocks?: readonly (readonly number[])[]): Float64Array {
   const out = new Float64Array(n);
-  const sub = new Float64Array((n - 1) * t);
   const h = new Float64Array(n);
+  const out_ = new Uint8Array(n);
   for (let i = 0; i < n; i++) {
-    for (let r = 0, o = 0; r < n; r++) if (r !== i) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
-    const p = ridgeProjection(sub, n - 1, t, lambda); // t × (n−1)
+    // light i, and with `blocks` the lights near it, left out
+    out_.fill(0);
+    out_[i] = 1;
+    for (const j of blocks?.[i] ?? []) out_[j] = 1;
+    const kept = n - out_.reduce((x, v) => x + v, 0);
+    const sub = new Float64Array(kept * t);
+    for (let r = 0, o = 0; r < n; r++) if (!out_[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
+    const p = ridgeProjection(sub, kept, t, lambda); // t × kept
     h.fill(0);
     for (let k = 0, o = 0; k < n; k++) {
-      if (k === i) continue;
+      if (out_[k]) continue;
       let v = 0;
-      for (let q = 0; q < t; q++) v += a[i * t + q] * p[q * (n - 1) + o];
+      for (let q = 0; q < t; q++) v += a[i * t + q] * p[q * kept + o];
       h[k] = v;
       o++;
     }
@@ -315,6 +321,93 @@ function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: nu
     for (let q = 0; q < t; q++) w2 += a[i * t + q] * a[i * t + q];
     errors[i] += noise * w2;
   }
+}
+
+/**
+ * For each light, the other lights within `radius` (chord) of it, nearest first, at most
+ * as many as leave `minKept` lights to fit: the blocks of a neighbour-block
+ * cross-validation, which makes each prediction an extrapolation over about `radius`.
+ */
+export function neighbourBlocks(lights: readonly Readonly<Vec3>[], radius: number, minKept: number): number[][] {
+  const n = lights.length;
+  const cap = Math.max(0, n - 1 - minKept);
+  return lights.map((l, i) =>
+    lights
+      .map((m, j) => ({ j, d: Math.hypot(l[0] - m[0], l[1] - m[1], l[2] - m[2]) }))
+      .filter((e) => e.j !== i && e.d < radius)
+      .sort((x, y) => x.d - y.d)
+      .slice(0, cap)
+      .map((e) => e.j),
+  );
+}
+
+/**
+ * The leave-one-out PSNR of chooseTermFit for one order and ridge (storage noise
+ * included when `storage` is given), each light left out with its `blocks` neighbours.
+ */
+export function blockedLeaveOneOutPsnr(
+  a: Float64Array,
+  n: number,
+  t: number,
+  choice: { terms: number; lambda: number },
+  g: Float64Array,
+  columns: number,
+  blocks: readonly (readonly number[])[],
+  storage?: { y: Float64Array; columns: number },
+): number {
+  const ak = leadingColumns(a, n, t, choice.terms);
+  const errors = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, g, columns, blocks);
+  if (storage) addStorageNoise(errors, ak, n, choice.terms, ridgeProjection(ak, n, choice.terms, choice.lambda), storage);
+  return meanPsnr(errors);
+}
+
+/**
+ * Leave-one-out PSNR (dB, mean over lights) of the ptm lrgb model, and of the rgb model
+ * with the same fit on the same pixels, (core/project.ts: the
+ * luminance S = R + G + B fitted with design A, colour = a · S with a per-pixel albedo
+ * a_c = Σ y_c·S / Σ S²) on samples Y (N × 3P, RGB interleaved per pixel), with the order
+ * and ridge of `choice`. Colour y_c = a_c·S + r_c: the left-out error is a_c times the
+ * luminance's left-out error plus the part of the colour the albedo cannot follow, r_c
+ * (coloured highlights; taken at the full fit, as the albedo barely moves with one light).
+ */
+export function lrgbLeaveOneOutPsnr(
+  a: Float64Array,
+  n: number,
+  t: number,
+  choice: { terms: number; lambda: number },
+  y: Float64Array,
+  columns: number,
+  blocks?: readonly (readonly number[])[],
+): { lrgb: number; rgb: number } {
+  const pixels = Math.floor(columns / 3);
+  const weighted = new Float64Array(n * pixels);
+  const chroma = new Float64Array(n);
+  const lum = new Float64Array(n);
+  for (let p = 0; p < pixels; p++) {
+    let ss = 0;
+    for (let i = 0; i < n; i++) {
+      const o = i * columns + 3 * p;
+      lum[i] = y[o] + y[o + 1] + y[o + 2];
+      ss += lum[i] * lum[i];
+    }
+    if (!(ss > 0)) continue;
+    let w2 = 0;
+    for (let c = 0; c < 3; c++) {
+      let sy = 0;
+      for (let i = 0; i < n; i++) sy += y[i * columns + 3 * p + c] * lum[i];
+      const albedo = sy / ss;
+      w2 += albedo * albedo;
+      for (let i = 0; i < n; i++) chroma[i] += (y[i * columns + 3 * p + c] - albedo * lum[i]) ** 2;
+    }
+    const w = Math.sqrt(w2);
+    for (let i = 0; i < n; i++) weighted[i * pixels + p] = w * lum[i];
+  }
+  const ak = leadingColumns(a, n, t, choice.terms);
+  const errors = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, sampleGram(weighted, n, pixels), 3 * pixels, blocks);
+  for (let i = 0; i < n; i++) errors[i] += chroma[i] / (3 * pixels);
+  // the same fit per channel on the same pixels, for the difference the colour model makes
+  const rgb = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, sampleGram(y, n, 3 * pixels), 3 * pixels, blocks);
+  return { lrgb: meanPsnr(errors), rgb: meanPsnr(rgb) };
 }
 
 function meanPsnr(per: Float64Array): number {

@@ -180,6 +180,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let estimates: EncodeResult['estimates'];
   let estimatedPsnr: number | undefined;
   let autoChoice: AutoChoice | undefined;
+  // the basis guard wrote another basis than the one the profile estimate measured
+  let swapped = false;
   // A large ptm/hsh stack on well-spread lights streams: the fit depends on the lights
   // only, so each image is projected as it is decoded and dropped (memory: the planes,
   // not the stack). The data-driven order/ridge guard and the profile estimate need
@@ -218,7 +220,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
         const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
         let fit: Fit;
         if (basis === 'pca') fit = pcaFit = buildPcaFit(askedPlanes, resolution, lights, y, sample.length);
-        else ({ fit, basis, planes } = termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note, options.exactBasis));
+        else {
+          const asked = basis;
+          ({ fit, basis, planes } = termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note, options.exactBasis));
+          swapped ||= basis !== asked;
+        }
         fit.lut = makeLut(capture.depth, profile);
         if (basis === 'pca') {
           planes = fit.planes;
@@ -286,6 +292,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     }),
   ).finally(() => pool.close());
   const fit = pcaFit;
+  if (swapped) estimatedPsnr = undefined;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
   const quantization = planeQuantization(planeData, info, options.sharedScale ?? true);

@@ -19,7 +19,18 @@ import {
   type PcaResult,
 } from '../core/fit.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { chooseTermFit, choiceProjection, nestedOrders, sampleGram, type TermFitChoice } from '../core/stability.ts';
+import {
+  chooseTermFit,
+  choiceProjection,
+  coverageGaps,
+  blockedLeaveOneOutPsnr,
+  lightRange,
+  lrgbLeaveOneOutPsnr,
+  nestedOrders,
+  neighbourBlocks,
+  sampleGram,
+  type TermFitChoice,
+} from '../core/stability.ts';
 import type { Fit } from './pipeline.ts';
 import type { BasisName } from './options.ts';
 
@@ -125,23 +136,56 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
   const alternatives =
     basis === 'hsh' ? (terms > 6 ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }] : []) : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
+  if (!alternatives.length) return { fit, basis, planes };
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
-  if (alternatives.length) {
-    const { g, columns, storage } = termSampleGram(samples, lights.length);
-    for (const alt of alternatives) {
-      const loo = chooseTermFit(designMatrix(lights, alt.family, alt.terms), lights.length, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage).looPsnr;
-      if (loo > c.looPsnr + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
-    }
+  const n = lights.length;
+  // ptm/lptm: where the lights leave parts of the hemisphere unsampled, unseen lights lie
+  // beyond the captured ones and the viewer extrapolates up to its guard radius, where
+  // PTM's quadratic runs away: score both bases by leaving out each light with its
+  // neighbours within that radius. (Tried for hsh 27/48 against ptm and hsh 12 as well:
+  // it swapped 25 more times in the stability study and lost in 16 of them, so hsh keeps
+  // plain leave-one-out.)
+  const range = basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
+  const neighbours = range ? neighbourBlocks(lights, range.radius, Math.max(terms, ...alternatives.map((a) => a.terms)) + 1) : [];
+  const blocks = neighbours.some((b) => b.length > 0) ? neighbours : undefined;
+  const { g, columns, storage } = termSampleGram(samples, n);
+  const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
+    blocks ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, blocks, storage) : choice.looPsnr;
+  // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, blocks) : 0);
+  for (const alt of alternatives) {
+    const a = designMatrix(lights, alt.family, alt.terms);
+    const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage));
+    if (loo > own + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
-  const gain = `with these ${lights.length} lights, leave-one-out estimates ${option} ${(best.loo - c.looPsnr).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${c.looPsnr.toFixed(1)} dB)`;
-  if (exactBasis || best.loo < c.looPsnr + SWITCH_MARGIN_DB) {
+  const how =
+    range && blocks
+      ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
+      : 'leave-one-out';
+  const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${(best.loo - own).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
+  if (exactBasis || best.loo < own + SWITCH_MARGIN_DB) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
   }
   warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
   return { fit: buildTermFit(best.basis, best.planes, lights, samples), basis: best.basis, planes: best.planes };
+}
+
+/** Sample pixels for the lrgb estimate (each a whole RGB triple). */
+const LRGB_CHOICE_PIXELS = 10000;
+
+/** Leave-one-out dB the lrgb colour model loses against rgb with the same fit (core/stability.ts lrgbLeaveOneOutPsnr). */
+function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitChoice, blocks?: number[][]): number {
+  const n = lights.length;
+  const pixels = Math.floor(samples.columns / 3);
+  const step = Math.max(1, Math.floor(pixels / LRGB_CHOICE_PIXELS));
+  const keep = Array.from({ length: Math.ceil(pixels / step) }, (_, k) => k * step);
+  const { y, s } = selectSamplePixels(samples.y, n, pixels, keep);
+  const { lrgb, rgb } = lrgbLeaveOneOutPsnr(designMatrix(lights, 'ptm', 6), n, 6, choice, y as Float64Array, 3 * s, blocks);
+  return Math.max(0, rgb - lrgb);
 }
 
 /** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns. */

@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { coverageGaps, guardLight, lightRange, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, neighbourBlocks, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
 import { leaveOneOutFromGram, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -85,6 +85,67 @@ describe('leave-one-out', () => {
     const shortcut = leaveOneOutFromGram(h, g, 20, 5);
     for (let i = 0; i < 20; i++) expect(exact[i]).toBeCloseTo(shortcut[i], 6);
   });
+
+  const ptmRows = (lights: Vec3[]): Float64Array => {
+    const a = new Float64Array(lights.length * 6);
+    lights.forEach((l, i) => a.set([1, l[0], l[1], l[0] * l[0], l[0] * l[1], l[1] * l[1]], i * 6));
+    return a;
+  };
+  /** Brute force: refit without light i and `out`, predict light i, mean squared error over the columns. */
+  const refitError = (a: Float64Array, y: Float64Array, n: number, t: number, cols: number, lambda: number, i: number, out: number[]): number => {
+    const keep = Array.from({ length: n }, (_, r) => r).filter((r) => r !== i && !out.includes(r));
+    const sub = new Float64Array(keep.length * t);
+    keep.forEach((r, o) => sub.set(a.subarray(r * t, (r + 1) * t), o * t));
+    const p = ridgeProjection(sub, keep.length, t, lambda);
+    let e = 0;
+    for (let c = 0; c < cols; c++) {
+      let pred = 0;
+      for (let q = 0; q < t; q++) {
+        let coef = 0;
+        keep.forEach((r, o) => (coef += p[q * keep.length + o] * y[r * cols + c]));
+        pred += a[i * t + q] * coef;
+      }
+      e += (y[i * cols + c] - pred) ** 2;
+    }
+    return e / cols;
+  };
+
+  it('neighbour blocks: each light is predicted without the lights within the radius, as a brute-force refit', () => {
+    const lights = domeLights(18, 15);
+    const a = ptmRows(lights);
+    const y = new Float64Array(18 * 4).map((_, k) => Math.sin(k * 0.9) + 0.5);
+    const blocks = neighbourBlocks(lights, 0.6, 7);
+    expect(blocks.some((b) => b.length > 0)).toBe(true);
+    for (const [i, b] of blocks.entries()) {
+      expect(b).not.toContain(i);
+      expect(18 - 1 - b.length).toBeGreaterThanOrEqual(7);
+      for (const j of b) expect(Math.hypot(lights[i][0] - lights[j][0], lights[i][1] - lights[j][1], lights[i][2] - lights[j][2])).toBeLessThan(0.6);
+    }
+    const blocked = ridgeLeaveOneOut(a, 18, 6, 1e-3, sampleGram(y, 18, 4), 4, blocks);
+    for (let i = 0; i < 18; i++) expect(blocked[i]).toBeCloseTo(refitError(a, y, 18, 6, 4, 1e-3, i, blocks[i]), 8);
+    // extrapolating over a block costs more than leaving one light out
+    const plain = ridgeLeaveOneOut(a, 18, 6, 1e-3, sampleGram(y, 18, 4), 4);
+    expect(blocked.reduce((x, v) => x + v, 0)).toBeGreaterThan(plain.reduce((x, v) => x + v, 0));
+  });
+
+  it('lrgb leave-one-out: equals the rgb one where colour is albedo × luminance, and is worse where colour changes with the light', () => {
+    const lights = domeLights(16, 15);
+    const a = ptmRows(lights);
+    const pixels = 5;
+    const y = new Float64Array(16 * 3 * pixels);
+    const albedo = [0.5, 0.3, 0.2];
+    const shade = (l: Vec3, p: number): number => 0.2 + 0.5 * l[2] + 0.1 * p * l[0] + 0.05 * Math.sin(7 * l[1]);
+    const fill = (tint: (l: Vec3, c: number) => number): void =>
+      lights.forEach((l, i) => {
+        for (let p = 0; p < pixels; p++) for (let c = 0; c < 3; c++) y[i * 3 * pixels + 3 * p + c] = albedo[c] * shade(l, p) * tint(l, c);
+      });
+    fill(() => 1);
+    const grey = lrgbLeaveOneOutPsnr(a, 16, 6, { terms: 6, lambda: 1e-6 }, y, 3 * pixels);
+    expect(grey.lrgb).toBeCloseTo(grey.rgb, 6);
+    fill((l, c) => (c === 0 ? 1 + 0.8 * l[0] : 1)); // red highlight towards +x
+    const tinted = lrgbLeaveOneOutPsnr(a, 16, 6, { terms: 6, lambda: 1e-6 }, y, 3 * pixels);
+    expect(tinted.lrgb).toBeLessThan(tinted.rgb - 1);
+  });
 });
 
 describe('encoder guards', () => {
@@ -155,6 +216,16 @@ describe('encoder guards', () => {
     expect(exact.dataset.model.info.type).toBe('ptm');
     expect(exact.result.warnings.join('\n')).toMatch(/consider it/);
     // the swap pays on unseen lights (the stated margin: at least 1 dB here)
+    expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+  });
+
+  it('on one quadrant of lights, scores ptm against hsh 12 planes with neighbour blocks and writes hsh, which extrapolates better', async () => {
+    const lights = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const heldOut = domeLights(24, 15, 1.234);
+    const swapped = await encodeLights(lights, 'ptm', 18);
+    expect(swapped.result.basis).toBe('hsh');
+    expect(swapped.result.warnings.join('\n')).toMatch(/leave-one-out \(each light with its neighbours within \d+°, [\d.]+ on average, as the lights leave parts of the hemisphere unsampled\) estimates --basis hsh --planes 12/);
+    const exact = await encodeLights(lights, 'ptm', 18, true);
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
   });
 
