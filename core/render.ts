@@ -102,15 +102,64 @@ export function shadedPsnr(
   texelStep: number,
   truthStep: number,
 ): number {
-  const px = new Float32Array(3);
+  if (model.lrgb || model.planeFiles > MAX_FOLDED_FILES) {
+    const px = new Float32Array(3);
+    let se = 0;
+    for (let j = 0; j < count; j++) {
+      shadePixel(px, model, weights, planes, 3 * j * texelStep);
+      const o = truthOffset + 3 * j * truthStep;
+      for (let c = 0; c < 3; c++) {
+        const d = Math.round(px[c] * 255) - Math.round(truth[o + c] * 255);
+        se += d * d;
+      }
+    }
+    return psnrFromMse(se / (3 * count));
+  }
+  // the hot loop of the estimator: dequantization folded into the weights once per light
+  // (colour_c = base'_c + Σ w'·byte), the same sum as shadePixel up to float rounding
+  const files = model.planeFiles;
+  const m = weights.matrices;
+  const w = folded.subarray(0, 9 * files);
+  let b0 = weights.base[0];
+  let b1 = weights.base[1];
+  let b2 = weights.base[2];
+  for (let j = 0; j < files; j++)
+    for (let t = 0; t < 3; t++) {
+      const s = model.scale[3 * j + t];
+      const bias = model.bias[3 * j + t];
+      for (let c = 0; c < 3; c++) {
+        const k = m[9 * j + 3 * t + c] * s;
+        w[9 * j + 3 * t + c] = k / 255;
+        if (c === 0) b0 -= k * bias;
+        else if (c === 1) b1 -= k * bias;
+        else b2 -= k * bias;
+      }
+    }
+  const linear = model.linear;
   let se = 0;
   for (let j = 0; j < count; j++) {
-    shadePixel(px, model, weights, planes, 3 * j * texelStep);
-    const o = truthOffset + 3 * j * truthStep;
-    for (let c = 0; c < 3; c++) {
-      const d = Math.round(px[c] * 255) - Math.round(truth[o + c] * 255);
-      se += d * d;
+    const p = 3 * j * texelStep;
+    let r = b0;
+    let g = b1;
+    let b = b2;
+    for (let f = 0, o = 0; f < files; f++, o += 9) {
+      const px = planes[f];
+      const t0 = px[p];
+      const t1 = px[p + 1];
+      const t2 = px[p + 2];
+      r += w[o] * t0 + w[o + 3] * t1 + w[o + 6] * t2;
+      g += w[o + 1] * t0 + w[o + 4] * t1 + w[o + 7] * t2;
+      b += w[o + 2] * t0 + w[o + 5] * t1 + w[o + 8] * t2;
     }
+    const o = truthOffset + 3 * j * truthStep;
+    const dr = Math.round(finishChannel(r, linear) * 255) - Math.round(truth[o] * 255);
+    const dg = Math.round(finishChannel(g, linear) * 255) - Math.round(truth[o + 1] * 255);
+    const db = Math.round(finishChannel(b, linear) * 255) - Math.round(truth[o + 2] * 255);
+    se += dr * dr + dg * dg + db * db;
   }
   return psnrFromMse(se / (3 * count));
 }
+
+/** Plane files the folded scoring loop handles (its weights live in one scratch array). */
+const MAX_FOLDED_FILES = 32;
+const folded = new Float64Array(9 * MAX_FOLDED_FILES);
