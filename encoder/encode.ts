@@ -7,10 +7,10 @@ import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { srgbToLinear } from '../core/color.ts';
-import { AUTO_TILES, encoderSample, estimateInput, ESTIMATE_RANDOM_PIXELS, PROFILE_TILES } from './estimate.ts';
+import { AUTO_TILES, encoderSample, PROFILE_TILES } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
-import { autoFamilies, checkTarget, chooseAutomatically, type AutoChoice } from './auto.ts';
+import { checkTarget, type AutoChoice } from './auto.ts';
+import { FitPlan } from './fit-plan.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
@@ -21,7 +21,7 @@ import { designCondition, lightWarnings } from '../core/stability.ts';
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
-import { buildPcaFit, buildTermFit, ILL_CONDITIONED, termFitWithNote, datasetInfo, makeLut, round, type PcaFit } from './fits.ts';
+import { buildTermFit, ILL_CONDITIONED, datasetInfo, makeLut, round } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -114,18 +114,6 @@ export interface EncodeResult {
 
 /** ptm/hsh stacks larger than this (decoded) stream instead of being held whole. */
 const STREAM_STACK_BYTES = 1 << 30;
-/** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
-const LINEAR_MARGIN_DB = 0.3;
-/** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
-const AUTO_FOLDS = [1, 4, 7];
-/**
- * Folds of the colour-profile choice alone: one. It compares two estimates on the same
- * tiles and lights, and on the bench captures one fold picks the same profile as three
- * (the sRGB − linear differences, 0.3–9 dB, keep their sign) for a third of the CPU,
- * which the encode needs (docs/encode-speed.md). Its absolute value is noisier: the
- * estimatedPsnr it records rests on a tenth of the lights.
- */
-const PROFILE_FOLDS = [4];
 
 /**
  * Encode a capture.
@@ -175,13 +163,6 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
-  let pcaFit: PcaFit | undefined;
-  let colorProfile: 'sRGB' | 'RGB' = profileOption === 'RGB' ? 'RGB' : 'sRGB';
-  let estimates: EncodeResult['estimates'];
-  let estimatedPsnr: number | undefined;
-  let autoChoice: AutoChoice | undefined;
-  // the basis guard wrote another basis than the one the profile estimate measured
-  let swapped = false;
   // A large ptm/hsh stack on well-spread lights streams: the fit depends on the lights
   // only, so each image is projected as it is decoded and dropped (memory: the planes,
   // not the stack). The data-driven order/ridge guard and the profile estimate need
@@ -197,11 +178,27 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       progress({ stage: 'fit', done: 1, total: 1 });
     }
   }
-  const estimating = !knownFit && (auto || (profileOption === 'auto' && lights.length * 0.8 >= minLights + 1));
+  const estimateProfile = !knownFit && profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // the profile estimate needs one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
   // worker holds its folds' copies of the samples, ~100–200 MB)
-  const pool = new EstimatorPool(estimating && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0);
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0);
+  const plan = new FitPlan(
+    { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
+    {
+      lights,
+      depth: capture.depth,
+      pixels,
+      samples: sample.length,
+      layout,
+      auto: auto ? options : null,
+      estimateProfile,
+      exactBasis: options.exactBasis ?? false,
+      pool,
+      warn,
+      progress: (stage, done, total) => progress({ stage, done, total }),
+    },
+  );
   const { planes: planeData, samples } = await computePlanes(
     {
       capture,
@@ -211,88 +208,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       onDecode: (done, total) => progress({ stage: 'decode', done, total }),
       onProject: (rows, total) => progress({ stage: 'project', done: rows, total }),
     },
-    knownFit ??
-    (async (display) => {
-      const candidate = { basis, planes, quality, resolution };
-      const qualityChoice = fileQualities ? { qualities: [], schedules: [fileQualities] } : { qualities: [quality] };
-      let askedPlanes = planes;
-      const buildFit = (profile: 'sRGB' | 'RGB', note: (m: string) => void = warn): Fit => {
-        const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
-        let fit: Fit;
-        if (basis === 'pca') fit = pcaFit = buildPcaFit(askedPlanes, resolution, lights, y, sample.length);
-        else {
-          const asked = basis;
-          ({ fit, basis, planes } = termFitWithNote(basis, planes, lights, { y, columns: 3 * sample.length }, note, options.exactBasis));
-          swapped ||= basis !== asked;
-        }
-        fit.lut = makeLut(capture.depth, profile);
-        if (basis === 'pca') {
-          planes = fit.planes;
-          if (planes < askedPlanes) note(`pca: components ${planes + 1}–${askedPlanes} carry less signal than 8-bit storage noise; writing ${planes} planes instead of ${askedPlanes}`);
-        }
-        return fit;
-      };
-      const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
-      if (estimateProfile || auto) pool.setInput(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, auto ? AUTO_FOLDS : PROFILE_FOLDS));
-      // the profile estimate runs on worker threads while this thread fits and projects
-      // the display-value model, the usual winner; a linear win re-fits and re-projects
-      const profileChoice = estimateProfile
-        ? Promise.all((['sRGB', 'RGB'] as const).map((colorProfile) => pool.estimate({ ...candidate, planes: [planes], ...qualityChoice, colorProfile }))).then(([[srgb], [linear]]) => {
-            estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
-            const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
-            estimatedPsnr = chosen === 'RGB' ? linear.psnr : srgb.psnr;
-            return chosen;
-          })
-        : Promise.resolve(colorProfile);
-      if (auto) {
-        progress({ stage: 'estimate', done: 0, total: 1 });
-        const walk = (profile: 'sRGB' | 'RGB'): Promise<AutoChoice> =>
-          chooseAutomatically((f) => pool.estimate(f), autoFamilies(lights.length, profile, pixels), pixels, options, (done, total) => progress({ stage: 'estimate', done, total }));
-        // the candidates are measured on display values while the profile estimate runs
-        // (queued behind it: the usual winner), and again on linear values if those win
-        const speculative = estimateProfile ? walk('sRGB') : null;
-        speculative?.catch(() => undefined); // handled below, whichever profile wins
-        colorProfile = await profileChoice;
-        if (speculative && colorProfile === 'sRGB') autoChoice = await speculative;
-        else {
-          await speculative?.catch(() => undefined);
-          autoChoice = await walk(colorProfile);
-        }
-        ({ basis, planes, quality, resolution, fileQualities } = autoChoice.chosen.candidate);
-        askedPlanes = planes;
-        estimatedPsnr = autoChoice.chosen.psnr;
-        if (!autoChoice.met) warn(`--basis auto: ${autoChoice.message}`);
-        progress({ stage: 'fit', done: 0, total: 1 });
-        const fit = buildFit(colorProfile);
-        progress({ stage: 'fit', done: 1, total: 1 });
-        return fit;
-      }
-      progress({ stage: 'fit', done: 0, total: 1 });
-      // notes of the speculative fit are given only if it is kept
-      const notes: string[] = [];
-      const fit = estimateProfile ? buildFit('sRGB', (m) => notes.push(m)) : buildFit(colorProfile);
-      progress({ stage: 'fit', done: 1, total: 1 });
-      if (!estimateProfile) return fit;
-      return {
-        fit,
-        // projected: this thread takes the estimate's queued folds instead of waiting for them
-        whileWaiting: () => pool.helpInline(),
-        confirm: profileChoice.then((chosen) => {
-          colorProfile = chosen;
-          if (chosen === 'sRGB') {
-            notes.forEach(warn);
-            return null;
-          }
-          progress({ stage: 'fit', done: 0, total: 1 });
-          const linear = buildFit('RGB');
-          progress({ stage: 'fit', done: 1, total: 1 });
-          return linear;
-        }),
-      };
-    }),
+    knownFit ?? plan.build,
   ).finally(() => pool.close());
-  const fit = pcaFit;
-  if (swapped) estimatedPsnr = undefined;
+  ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
+  const { colorProfile } = plan.choice;
+  const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
   const quantization = planeQuantization(planeData, info, options.sharedScale ?? true);

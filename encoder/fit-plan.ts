@@ -1,0 +1,177 @@
+/**
+ * What an encode writes, decided once the samples are gathered: the colour profile the
+ * held-out estimate prefers, for --basis auto the candidate its walk chooses, and the fit
+ * itself (of the basis asked for, or the lower-order one the basis guard swaps in).
+ * encodeStack hands `FitPlan.build` to computePlanes and reads the choices back when the
+ * planes are projected.
+ *
+ * The profile estimate runs on worker threads while this thread fits and projects the
+ * display-value model, the usual winner (a speculative fit: a linear win re-fits and the
+ * pipeline re-projects).
+ */
+import type { Vec3 } from '../core/lights.ts';
+import { srgbToLinear } from '../core/color.ts';
+import { estimateInput, ESTIMATE_RANDOM_PIXELS, type TileLayout } from './estimate.ts';
+import type { EstimatorPool } from './estimate-pool.ts';
+import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoTarget } from './auto.ts';
+import type { Fit, SpeculativeFit } from './pipeline.ts';
+import type { BasisName } from './options.ts';
+import { buildPcaFit, makeLut, termFitWithNote, type PcaFit } from './fits.ts';
+
+/** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
+const LINEAR_MARGIN_DB = 0.3;
+/** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
+const AUTO_FOLDS = [1, 4, 7];
+/**
+ * Folds of the colour-profile choice alone: one. It compares two estimates on the same
+ * tiles and lights, and on the bench captures one fold picks the same profile as three
+ * (the sRGB − linear differences, 0.3–9 dB, keep their sign) for a third of the CPU,
+ * which the encode needs (docs/encode-speed.md). Its absolute value is noisier: the
+ * estimatedPsnr it records rests on a tenth of the lights.
+ */
+const PROFILE_FOLDS = [4];
+
+type Profile = 'sRGB' | 'RGB';
+
+/** The configuration being written; FitPlan updates it as the choices are made. */
+export interface PlanChoice {
+  basis: BasisName;
+  planes: number;
+  quality: number;
+  resolution: number;
+  fileQualities?: number[];
+  colorProfile: Profile;
+}
+
+export interface PlanContext {
+  lights: Vec3[];
+  depth: 8 | 16;
+  pixels: number;
+  /** The encoder's sampled pixels (computePlanes' samplePixels) and their tile layout. */
+  samples: number;
+  layout: TileLayout;
+  /** --basis auto with its target. */
+  auto: AutoTarget | null;
+  /** Estimate the colour profile (--profile auto with enough lights to leave some out). */
+  estimateProfile: boolean;
+  exactBasis: boolean;
+  pool: EstimatorPool;
+  warn: (m: string) => void;
+  progress: (stage: 'estimate' | 'fit', done: number, total: number) => void;
+}
+
+export class FitPlan {
+  /** The estimates behind the colour-profile choice. */
+  estimates?: { colorProfile: Profile; psnr: number; bpp: number }[];
+  autoChoice?: AutoChoice;
+  pcaFit?: PcaFit;
+  private estimate?: number;
+  /** The basis guard wrote another basis than the one the profile estimate measured. */
+  private swapped = false;
+
+  constructor(
+    readonly choice: PlanChoice,
+    private readonly ctx: PlanContext,
+  ) {}
+
+  /** The held-out PSNR to record: none where the estimate measured a basis that was not written. */
+  get estimatedPsnr(): number | undefined {
+    return this.swapped ? undefined : this.estimate;
+  }
+
+  /** computePlanes' fit builder: the samples (N × 3S display values) in, the fit to project out. */
+  build = async (display: Float64Array): Promise<Fit | SpeculativeFit> => {
+    const { ctx } = this;
+    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, ctx.auto ? AUTO_FOLDS : PROFILE_FOLDS));
+    const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
+    if (ctx.auto) {
+      await this.chooseAutomatically(ctx.auto, profile);
+      return this.timedFit(display, this.choice.colorProfile);
+    }
+    if (!ctx.estimateProfile) return this.timedFit(display, this.choice.colorProfile);
+    // the display-value fit is speculative: its notes are given only if it is kept
+    const notes: string[] = [];
+    const fit = this.timedFit(display, 'sRGB', (m) => notes.push(m));
+    return {
+      fit,
+      // projected: this thread takes the estimate's queued folds instead of waiting for them
+      whileWaiting: () => ctx.pool.helpInline(),
+      confirm: profile.then((chosen) => {
+        this.choice.colorProfile = chosen;
+        if (chosen === 'sRGB') {
+          notes.forEach(ctx.warn);
+          return null;
+        }
+        return this.timedFit(display, 'RGB');
+      }),
+    };
+  };
+
+  /** sRGB or linear fitting, by the held-out estimate of the configuration asked for. */
+  private chooseProfile(): Promise<Profile> {
+    const { basis, planes, quality, resolution, fileQualities } = this.choice;
+    const qualities = fileQualities ? { qualities: [], schedules: [fileQualities] } : { qualities: [quality] };
+    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate({ basis, planes: [planes], resolution, ...qualities, colorProfile });
+    return Promise.all([estimate('sRGB'), estimate('RGB')]).then(([[srgb], [linear]]) => {
+      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
+      const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
+      this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
+      return chosen;
+    });
+  }
+
+  /**
+   * --basis auto: the candidates are measured on display values while the profile
+   * estimate runs (queued behind it: the usual winner), and again on linear values if
+   * those win; the choice becomes this plan's configuration.
+   */
+  private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>): Promise<void> {
+    const { ctx } = this;
+    ctx.progress('estimate', 0, 1);
+    const walk = (p: Profile): Promise<AutoChoice> =>
+      chooseAutomatically((f) => ctx.pool.estimate(f), autoFamilies(ctx.lights.length, p, ctx.pixels), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
+    const speculative = ctx.estimateProfile ? walk('sRGB') : null;
+    speculative?.catch(() => undefined); // handled below, whichever profile wins
+    const chosen = await profile;
+    let choice: AutoChoice;
+    if (speculative && chosen === 'sRGB') choice = await speculative;
+    else {
+      await speculative?.catch(() => undefined);
+      choice = await walk(chosen);
+    }
+    this.autoChoice = choice;
+    Object.assign(this.choice, { ...choice.chosen.candidate, colorProfile: chosen });
+    this.estimate = choice.chosen.psnr;
+    if (!choice.met) ctx.warn(`--basis auto: ${choice.message}`);
+  }
+
+  private timedFit(display: Float64Array, profile: Profile, note: (m: string) => void = this.ctx.warn): Fit {
+    this.ctx.progress('fit', 0, 1);
+    const fit = this.fit(display, profile, note);
+    this.ctx.progress('fit', 1, 1);
+    return fit;
+  }
+
+  /** The fit of the current choice on display or linear values (pca drops planes below storage noise; ptm/hsh may swap basis). */
+  private fit(display: Float64Array, profile: Profile, note: (m: string) => void): Fit {
+    const { ctx, choice } = this;
+    const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
+    let fit: Fit;
+    if (choice.basis === 'pca') {
+      // the planes asked for (a linear re-fit starts again from them)
+      const asked = this.askedPlanes ?? choice.planes;
+      this.askedPlanes = asked;
+      fit = this.pcaFit = buildPcaFit(asked, choice.resolution, ctx.lights, y, ctx.samples);
+      choice.planes = fit.planes;
+      if (fit.planes < asked) note(`pca: components ${fit.planes + 1}–${asked} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked}`);
+    } else {
+      const asked = choice.basis;
+      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(choice.basis, choice.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
+      this.swapped ||= choice.basis !== asked;
+    }
+    fit.lut = makeLut(ctx.depth, profile);
+    return fit;
+  }
+
+  private askedPlanes?: number;
+}
