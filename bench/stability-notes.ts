@@ -12,7 +12,7 @@ const FAILURE: Record<string, string> = {
 
 const GUARD: Record<string, string> = {
   hsh4: 'refused below 4 lights; ridge chosen by leave-one-out (with 8-bit storage noise) when lights are few or clustered; viewer guard at grazing light.',
-  ptm: 'refused below 6 lights; order (6 → 3 → 1 terms, unused planes left zero) and ridge chosen by leave-one-out; when leave-one-out says hsh 12 planes is ≥ 1 dB better on unseen lights, the encoder writes hsh 12 planes instead and says so (`--exact-basis` keeps ptm and only suggests it, as it does at 0.5–1 dB); where the lights leave parts of the hemisphere unsampled, both are scored leaving each light out with its neighbours within the viewer's guard radius; viewer guard.',
+  ptm: 'refused below 6 lights; order (6 → 3 → 1 terms, unused planes left zero) and ridge chosen by leave-one-out; when leave-one-out says hsh 12 planes is ≥ 1 dB better on unseen lights, the encoder writes hsh 12 planes instead and says so (`--exact-basis` keeps ptm and only suggests it, as it does at 0.5–1 dB); where the lights leave parts of the hemisphere unsampled, both are scored leaving each light out with its neighbours within the viewer\'s guard radius; viewer guard.',
   lptm: 'as ptm, its leave-one-out charged for writing colour as albedo × luminance (core/stability.ts lrgbLeaveOneOutPsnr).',
   hsh9: 'refused below 9 lights; nested order (9 → 4 → 1) and ridge chosen by leave-one-out with storage noise; condition number reported when > 1e4; ptm written instead when leave-one-out prefers it by 1 dB (suggested from 0.5 dB, or with `--exact-basis`); viewer guard.',
   hsh16: 'refused below 16 lights; nested order (16 → 9 → 4 → 1) and ridge by leave-one-out; as hsh9 otherwise.',
