@@ -44,7 +44,8 @@ export async function runSample(options: { output: string; serve: boolean; port?
   ];
   const results: { name: string; result: EncodeResult; heldOut: number }[] = [];
   for (const c of configs) {
-    const result = await encodeStack({ input: lp, output: path.join(root, c.name), basis: c.basis, planes: c.planes, force: true });
+    // each basis as named (the basis guard could swap a ptm for hsh on other lights)
+    const result = await encodeStack({ input: lp, output: path.join(root, c.name), basis: c.basis, planes: c.planes, force: true, exactBasis: true });
     const dataset = await loadDataset(result.output);
     const heldOut =
       testLights.reduce((s, l, i) => s + psnr(toBytes(renderImage(dataset.model, dataset.planes, l)), truths[i]), 0) / testLights.length;
