@@ -163,6 +163,7 @@ async function childMain(): Promise<void> {
       force: true,
       basis,
       planes,
+      exactBasis: true,
       ...(argValue('profile', '') ? { colorProfile: argValue('profile', '') as 'sRGB' } : {}),
       onProgress: (p) => {
         firstAt[p.stage] ??= (performance.now() - t) / 1000;

@@ -51,6 +51,8 @@ async function writeFit(fit: SyntheticFit, dir: string): Promise<void> {
     quality: 95,
     colorProfile: fit.linear ? 'RGB' : 'sRGB',
     force: true,
+    // the dataset is named by its basis: keep it whatever the basis guard would prefer
+    exactBasis: true,
   });
   rmSync(capture, { recursive: true, force: true });
 }
