@@ -1,11 +1,12 @@
 /**
  * Runs projection jobs on both cores: the image is split into bands of rows and
- * each band goes to a worker thread over shared memory. Small images run inline,
- * where starting workers would cost more than it saves.
+ * each band goes to a worker thread over shared memory. Small images are projected
+ * on the calling thread (projectsInParallel), where starting workers would cost more
+ * than it saves.
  */
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
-import { projectBand, type ProjectionJob } from '../core/project.ts';
+import type { ProjectionJob } from '../core/project.ts';
 
 const INLINE_PIXELS = 300_000;
 const BAND_ROWS = 64;
@@ -35,23 +36,11 @@ export function startProjectionWorkers(threads: number): Worker[] {
 
 const failures = new WeakMap<Worker, Error>();
 
-/** Project every row of the image, reporting progress in rows (on `started` workers if given; they are left running). */
-export async function runProjection(
-  job: Omit<ProjectionJob, 'rowStart' | 'rowEnd'>,
-  height: number,
-  threads: number,
-  onRows?: (done: number) => void,
-  started?: Worker[],
-): Promise<void> {
-  const pixels = job.width * height;
-  if (!projectsInParallel(pixels, threads)) {
-    for (let r = 0; r < height; r += BAND_ROWS) {
-      projectBand({ ...job, rowStart: r, rowEnd: Math.min(height, r + BAND_ROWS) });
-      onRows?.(Math.min(height, r + BAND_ROWS));
-    }
-    return;
-  }
-  const workers = started ?? startProjectionWorkers(threads);
+/**
+ * Project every row of the image on the started `workers` (shared-memory images and
+ * planes), reporting progress in rows; the workers are left running for the next job.
+ */
+export async function runProjection(job: Omit<ProjectionJob, 'rowStart' | 'rowEnd'>, height: number, workers: Worker[], onRows?: (done: number) => void): Promise<void> {
   let nextRow = 0;
   let done = 0;
   let id = 0;
@@ -91,7 +80,6 @@ export async function runProjection(
       ),
     );
   } finally {
-    if (started) for (const w of workers) w.removeAllListeners('message');
-    else await Promise.all(workers.map((w) => w.terminate()));
+    for (const w of workers) w.removeAllListeners('message');
   }
 }

@@ -14,10 +14,10 @@
  *   STREAM_BYTES) and projection overlaps decoding;
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
- * Projection runs on the main thread with the WebAssembly kernels, reading sharp's
- * buffers in place (a copy into shared memory for worker threads costs about as much
- * as the second core would save); lrgb, whose kernel is plain JavaScript, still copies
- * the stack into shared memory and projects on worker threads.
+ * The whole stack is projected on two worker threads: each image is decoded into
+ * shared memory (a copy of sharp's buffer, made while the next images decode; the
+ * workers start before decoding, so their start-up is hidden). Small images, or one
+ * thread, are projected on the main thread from sharp's buffers in place.
  */
 import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImage, type Capture, type ImageData } from './read-stack.ts';
@@ -114,16 +114,15 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
   // the stack in shared memory where the projection runs on worker threads (a copy per
   // image, made while the next ones decode); the workers start now, their start-up
   // overlapping the decoding
-  const parallel = projectsInParallel(options.capture.width * options.capture.height, options.threads);
-  const workers = parallel ? startProjectionWorkers(options.threads) : undefined;
+  const workers = projectsInParallel(options.capture.width * options.capture.height, options.threads) ? startProjectionWorkers(options.threads) : undefined;
   try {
-    return await decodeFitProject(options, fit, parallel, workers);
+    return await decodeFitProject(options, fit, workers);
   } finally {
     await Promise.all(workers?.map((w) => w.terminate()) ?? []);
   }
 }
 
-async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], shared: boolean, workers?: Worker[]): Promise<PipelineResult> {
+async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], workers?: Worker[]): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
@@ -136,17 +135,11 @@ async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof
       images[i] = data;
     },
     undefined,
-    shared,
+    workers !== undefined,
   );
   const result = typeof fit === 'function' ? await fit(samples) : fit;
   const speculative = 'confirm' in result ? result : null;
-  const first = speculative ? speculative.fit : (result as Fit);
-  if (first.mode === 'lrgb') {
-    // projected on worker threads from a copy of the stack: settle the choice first
-    const built = (await speculative?.confirm) ?? first;
-    return { planes: await projectLrgb(options, images, built, workers), samples, fit: built };
-  }
-  let built = first;
+  let built = speculative ? speculative.fit : (result as Fit);
   let planes = await projectWhole(options, images, built, undefined, workers);
   await speculative?.whileWaiting?.();
   const replacement = await speculative?.confirm;
@@ -158,25 +151,9 @@ async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof
   return { planes, samples, fit: built };
 }
 
-async function projectLrgb(options: PipelineOptions, images: ImageData[], built: Fit, workers?: Worker[]): Promise<Float32Array[]> {
-  const { capture, lut } = options;
-  const pixels = capture.width * capture.height;
-  const shared = images.map((img) => {
-    if (img.buffer instanceof SharedArrayBuffer) return img;
-    const copy = img instanceof Uint8Array ? new Uint8Array(new SharedArrayBuffer(img.length)) : new Uint16Array(new SharedArrayBuffer(img.length * 2));
-    copy.set(img);
-    return copy;
-  });
-  images.length = 0;
-  const planes = Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-  const job = { mode: built.mode, images: shared, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs, planes };
-  await runProjection(job, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height), workers);
-  return planes;
-}
-
 /**
- * Project the whole stack: on worker threads over shared memory where the stack was
- * decoded there (projectsInParallel), else band by band on this thread (WebAssembly
+ * Project the whole stack: on the projection `workers` where there are some (the stack
+ * was then decoded into shared memory), else band by band on this thread (WebAssembly
  * kernels), looking at the event loop between bands (so worker threads waiting on this
  * one, e.g. for their next estimate job, are not held up for the whole projection).
  */
@@ -184,9 +161,9 @@ async function projectWhole(options: PipelineOptions, images: ImageData[], built
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
-  if (images.every((img) => img.buffer instanceof SharedArrayBuffer)) {
+  if (workers) {
     const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-    await runProjection({ ...job, planes }, capture.height, options.threads, (rows) => options.onProject?.(rows, capture.height), workers);
+    await runProjection({ ...job, planes }, capture.height, workers, (rows) => options.onProject?.(rows, capture.height));
     return planes;
   }
   const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(pixels));

@@ -57,6 +57,11 @@ describe('computePlanes', () => {
     const replaced = await computePlanes({ ...base, threads: 2 }, () => ({ fit: display, confirm: Promise.resolve(linear) }));
     expect(differing(replaced.planes, (await computePlanes({ ...base, threads: 1 }, () => linear)).planes)).toBe(0);
     expect(differing(replaced.planes, one.planes)).toBeGreaterThan(0);
+    // lptm (albedo × luminance, the JavaScript kernel) takes the same path
+    const lrgb = { ...buildTermFit('lptm', 9, lights), lut: makeLut(8, 'sRGB') };
+    const lrgbTwo = await computePlanes({ ...base, threads: 2 }, () => lrgb);
+    expect(lrgbTwo.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
+    expect(differing(lrgbTwo.planes, (await computePlanes({ ...base, threads: 1 }, () => lrgb)).planes)).toBe(0);
   });
 
   it('re-projects when a speculative fit is replaced, and keeps it when confirmed', async () => {
