@@ -52,7 +52,6 @@ function chord(a: ArrayLike<number>, o: number, b: Readonly<Vec3>): number {
   return Math.hypot(a[o] - b[0], a[o + 1] - b[1], a[o + 2] - b[2]);
 }
 
-
 /** The range of a capture's lights (flat xyz or vectors), or null when there are none. */
 export function lightRange(lights: readonly number[] | readonly Readonly<Vec3>[] | undefined): LightRange | null {
   if (!lights || lights.length === 0) return null;
@@ -207,19 +206,19 @@ export function sampleGram(y: Float64Array, n: number, columns: number): Float64
 export function ridgeLeaveOneOut(a: Float64Array, n: number, t: number, lambda: number, g: Float64Array, columns: number, blocks?: readonly (readonly number[])[]): Float64Array {
   const out = new Float64Array(n);
   const h = new Float64Array(n);
-  const out_ = new Uint8Array(n);
+  const left = new Uint8Array(n);
   for (let i = 0; i < n; i++) {
     // light i, and with `blocks` the lights near it, left out
-    out_.fill(0);
-    out_[i] = 1;
-    for (const j of blocks?.[i] ?? []) out_[j] = 1;
-    const kept = n - out_.reduce((x, v) => x + v, 0);
+    left.fill(0);
+    left[i] = 1;
+    for (const j of blocks?.[i] ?? []) left[j] = 1;
+    const kept = n - left.reduce((x, v) => x + v, 0);
     const sub = new Float64Array(kept * t);
-    for (let r = 0, o = 0; r < n; r++) if (!out_[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
+    for (let r = 0, o = 0; r < n; r++) if (!left[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
     const p = ridgeProjection(sub, kept, t, lambda); // t × kept
     h.fill(0);
     for (let k = 0, o = 0; k < n; k++) {
-      if (out_[k]) continue;
+      if (left[k]) continue;
       let v = 0;
       for (let q = 0; q < t; q++) v += a[i * t + q] * p[q * kept + o];
       h[k] = v;
@@ -278,9 +277,7 @@ export function chooseTermFit(
   for (const k of orders.filter((o) => o <= t)) {
     const ak = leadingColumns(a, n, t, k);
     for (const lambda of RIDGE_CANDIDATES) {
-      const errors = ridgeLeaveOneOut(ak, n, k, lambda, g, columns);
-      if (storage) addStorageNoise(errors, ak, n, k, ridgeProjection(ak, n, k, lambda), storage);
-      const looPsnr = meanPsnr(errors);
+      const looPsnr = scoredLeaveOneOut(ak, n, k, lambda, g, columns, storage);
       tried.push({ terms: k, lambda, looPsnr });
       if (k === t && lambda === RIDGE_CANDIDATES[0]) defaultLooPsnr = looPsnr;
       if (looPsnr > best.looPsnr) best = { terms: k, lambda, looPsnr };
@@ -355,9 +352,22 @@ export function blockedLeaveOneOutPsnr(
   blocks: readonly (readonly number[])[],
   storage?: { y: Float64Array; columns: number },
 ): number {
-  const ak = leadingColumns(a, n, t, choice.terms);
-  const errors = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, g, columns, blocks);
-  if (storage) addStorageNoise(errors, ak, n, choice.terms, ridgeProjection(ak, n, choice.terms, choice.lambda), storage);
+  return scoredLeaveOneOut(leadingColumns(a, n, t, choice.terms), n, choice.terms, choice.lambda, g, columns, storage, blocks);
+}
+
+/** Mean leave-one-out PSNR of one candidate fit (design A, N × T), with what 8-bit storage adds when `storage` is given. */
+function scoredLeaveOneOut(
+  a: Float64Array,
+  n: number,
+  t: number,
+  lambda: number,
+  g: Float64Array,
+  columns: number,
+  storage?: { y: Float64Array; columns: number },
+  blocks?: readonly (readonly number[])[],
+): number {
+  const errors = ridgeLeaveOneOut(a, n, t, lambda, g, columns, blocks);
+  if (storage) addStorageNoise(errors, a, n, t, ridgeProjection(a, n, t, lambda), storage);
   return meanPsnr(errors);
 }
 
