@@ -27,6 +27,6 @@ export function linearToSrgb(v: number): number {
 /** Lookup table from an 8-bit sRGB byte to linear 0…1. */
 export const SRGB_TO_LINEAR_8BIT: Float32Array = (() => {
   const t = new Float32Array(256);
-  for (let i = 0; i < 256; i++) t[i] = srgbToLinear(i / 255);
+  for (let i = 0; i < 256; i++) t[i] = srgbToLinearFormula(i / 255); // the same values as srgbToLinear, without building its table at import
   return t;
 })();

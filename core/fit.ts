@@ -15,7 +15,7 @@
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
 import { sampleCovariance } from './gram-wasm.ts';
-import { domeLights, medianSpacing, type Vec3 } from './lights.ts';
+import { domeLights, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, neighbourBlocks, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
 import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
@@ -40,6 +40,71 @@ export function ridgeProjection(a: Float64Array, n: number, t: number, lambda: n
   let trace = 0;
   for (let i = 0; i < t; i++) trace += ata[i * t + i];
   return solveRidge(ata, t, transpose(a, n, t), n, (lambda * trace) / t);
+}
+
+/** G = Y·Yᵀ (N × N) of samples Y (N × C). */
+export function sampleGram(y: Float64Array, n: number, columns: number): Float64Array {
+  const g = new Float64Array(n * n);
+  for (let i = 0; i < n; i++)
+    for (let j = i; j < n; j++) {
+      let v = 0;
+      const oi = i * columns;
+      const oj = j * columns;
+      for (let k = 0; k < columns; k++) v += y[oi + k] * y[oj + k];
+      g[i * n + j] = g[j * n + i] = v;
+    }
+  return g;
+}
+
+/**
+ * Exact leave-one-out mean squared error of each light for ridge least squares with
+ * design A (N × T) and relative ridge λ: light i is predicted by the fit on the other
+ * N − 1 lights, ŷ_i = h_i·Y, so Σ_c e_ic² = (δ_i − h_i)·G·(δ_i − h_i)ᵀ with G = Y·Yᵀ.
+ * Unlike the hat-matrix shortcut it stays right when N is close to T (H_ii → 1).
+ * With `blocks`, light i is left out together with blocks[i]; with `predictAt` (N × T),
+ * light i is predicted from row i of it instead of A's (e.g. through a grid lookup).
+ */
+export function ridgeLeaveOneOut(
+  a: Float64Array,
+  n: number,
+  t: number,
+  lambda: number,
+  g: Float64Array,
+  columns: number,
+  blocks?: readonly (readonly number[])[],
+  predictAt: Float64Array = a,
+): Float64Array {
+  const out = new Float64Array(n);
+  const h = new Float64Array(n);
+  const left = new Uint8Array(n);
+  for (let i = 0; i < n; i++) {
+    // light i, and with `blocks` the lights near it, left out
+    left.fill(0);
+    left[i] = 1;
+    for (const j of blocks?.[i] ?? []) left[j] = 1;
+    const kept = n - left.reduce((x, v) => x + v, 0);
+    const sub = new Float64Array(kept * t);
+    for (let r = 0, o = 0; r < n; r++) if (!left[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
+    const p = ridgeProjection(sub, kept, t, lambda); // t × kept
+    h.fill(0);
+    for (let k = 0, o = 0; k < n; k++) {
+      if (left[k]) continue;
+      let v = 0;
+      for (let q = 0; q < t; q++) v += predictAt[i * t + q] * p[q * kept + o];
+      h[k] = v;
+      o++;
+    }
+    h[i] = -1; // e_i = y_i − h·Y = −(h − δ_i)·Y
+    let quad = 0;
+    for (let r = 0; r < n; r++) {
+      if (h[r] === 0) continue;
+      let v = 0;
+      for (let k = 0; k < n; k++) v += g[r * n + k] * h[k];
+      quad += h[r] * v;
+    }
+    out[i] = Math.max(0, quad) / columns;
+  }
+  return out;
 }
 
 function gaussianKernel(a: Readonly<Vec3>, b: Readonly<Vec3>, sigma: number): number {
@@ -205,9 +270,8 @@ function selectRows(a: Float64Array, t: number, keep: readonly number[]): Float6
  * block never leaves fewer than `minimum` lights.
  */
 export function leaveOutBlocks(lights: readonly Vec3[], minimum: number): number[][] {
-  const n = lights.length;
   const spacing = medianNearestDistance(lights);
-  const cap = Math.max(0.5, 2.5 * spacing); // core/stability.ts GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR
+  const cap = Math.max(GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR * spacing);
   const queries = domeLights(200, 5, 0.77);
   let reach = 0;
   for (const q of queries) {
@@ -216,14 +280,7 @@ export function leaveOutBlocks(lights: readonly Vec3[], minimum: number): number
     reach += Math.min(cap, best);
   }
   reach /= queries.length;
-  return lights.map((a, i) => {
-    const near = lights
-      .map((b, j) => ({ j, d: Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]) }))
-      .filter((x) => x.j === i || x.d < reach)
-      .sort((x, y) => x.d - y.d)
-      .map((x) => x.j);
-    return near.slice(0, Math.max(1, n - minimum));
-  });
+  return neighbourBlocks(lights, reach, minimum).map((near, i) => [i, ...near]);
 }
 
 /**
@@ -248,13 +305,7 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Flo
   const tried: KernelChoice['tried'] = [];
   let best: KernelChoice | null = null;
   let simple: KernelChoice | null = null;
-  const g = new Float64Array(n * n); // Y·Yᵀ, shared by every candidate's LOO error
-  for (let i = 0; i < n; i++)
-    for (let j = i; j < n; j++) {
-      let v = 0;
-      for (let k = 0; k < s; k++) v += y[i * s + k] * y[j * s + k];
-      g[i * n + j] = g[j * n + i] = v;
-    }
+  const g = sampleGram(y, n, s); // Y·Yᵀ, shared by every candidate's LOO error
   const nodes = octahedralNodes(resolution);
   const lookups = lights.map((l) => octahedralWeights(l, resolution));
   /** B·F (N × cols) for F given row by row at the grid nodes: the bilinear lookup at each light. */
@@ -293,18 +344,13 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Flo
   for (const trend of trends) {
     const at = designMatrix(lights, 'hsh', trend);
     const bt = lookupRows(trend, (node, row) => hshWeights(row, node, trend));
-    // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through the grid lookup
+    // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through
+    // the grid lookup (with many lights only the 4-term trend, the trend-alone candidate, needs it)
     let trendLambda = TREND_RIDGES[0];
-    let trendErrors = new Float64Array(n);
+    let trendErrors: Float64Array = new Float64Array(n);
     let trendPsnr = -Infinity;
-    for (const mu of TREND_RIDGES) {
-      const errors = new Float64Array(n);
-      for (let i = 0; i < n; i++) {
-        const keep = keeps[i];
-        const pt = ridgeProjection(selectRows(at, trend, keep), keep.length, trend, mu);
-        trendWeights(w, bt, pt, trend, i, keep);
-        errors[i] = looErrorFromWeights(g, n, s, i, w);
-      }
+    for (const mu of exact || trend === 4 ? TREND_RIDGES : []) {
+      const errors = ridgeLeaveOneOut(at, n, trend, mu, g, s, blocks, bt);
       const psnr = meanPsnrOfErrors(errors);
       if (psnr > trendPsnr) {
         trendPsnr = psnr;

@@ -167,3 +167,26 @@ export function medianSpacing(lights: readonly Readonly<Vec3>[]): number {
   d.sort((p, q) => p - q);
   return d[Math.floor(d.length / 2)];
 }
+
+/** The pull radius is this many times the median spacing of the capture lights (the viewer pulls a rendered light to within this of its nearest capture light, core/stability.ts guardLight)… */
+export const GUARD_SPACING_FACTOR = 2.5;
+/** …and at least this (chord length; about 29°). */
+export const GUARD_MIN_RADIUS = 0.5;
+
+/**
+ * For each light, the other lights within `radius` (chord) of it, nearest first, at most
+ * as many as leave `minKept` lights to fit: the blocks of a neighbour-block
+ * cross-validation, which makes each prediction an extrapolation over about `radius`.
+ */
+export function neighbourBlocks(lights: readonly Readonly<Vec3>[], radius: number, minKept: number): number[][] {
+  const n = lights.length;
+  const cap = Math.max(0, n - 1 - minKept);
+  return lights.map((l, i) =>
+    lights
+      .map((m, j) => ({ j, d: Math.hypot(l[0] - m[0], l[1] - m[1], l[2] - m[2]) }))
+      .filter((e) => e.j !== i && e.d < radius)
+      .sort((x, y) => x.d - y.d)
+      .slice(0, cap)
+      .map((e) => e.j),
+  );
+}

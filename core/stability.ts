@@ -16,9 +16,13 @@
  * - `chooseTermFit`: nested order (prefix of the basis terms) and ridge λ of a
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
-import { medianSpacing, type Vec3 } from './lights.ts';
+import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { ridgeProjection } from './fit.ts';
+import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram } from './fit.ts';
+
+// the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
+export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
+export { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, neighbourBlocks } from './lights.ts';
 
 /** The captured range of light directions a renderer trusts. */
 export interface LightRange {
@@ -30,10 +34,6 @@ export interface LightRange {
   radius: number;
 }
 
-/** The pull radius is this many times the median spacing of the capture lights… */
-export const GUARD_SPACING_FACTOR = 2.5;
-/** …and at least this (chord length; about 29°). */
-export const GUARD_MIN_RADIUS = 0.5;
 
 /** A unit light on the upper hemisphere from anything: NaN, zero length or z < 0 give the nearest sane light ([0, 0, 1] if none). */
 export function sanitizeLight(l: Readonly<ArrayLike<number>>): Vec3 {
@@ -183,60 +183,6 @@ export function leadingColumns(a: Float64Array, n: number, t: number, k: number)
   return out;
 }
 
-/** G = Y·Yᵀ (N × N) of samples Y (N × C). */
-export function sampleGram(y: Float64Array, n: number, columns: number): Float64Array {
-  const g = new Float64Array(n * n);
-  for (let i = 0; i < n; i++)
-    for (let j = i; j < n; j++) {
-      let v = 0;
-      const oi = i * columns;
-      const oj = j * columns;
-      for (let k = 0; k < columns; k++) v += y[oi + k] * y[oj + k];
-      g[i * n + j] = g[j * n + i] = v;
-    }
-  return g;
-}
-
-/**
- * Exact leave-one-out mean squared error of each light for ridge least squares with
- * design A (N × T) and relative ridge λ: light i is predicted by the fit on the other
- * N − 1 lights, ŷ_i = h_i·Y, so Σ_c e_ic² = (δ_i − h_i)·G·(δ_i − h_i)ᵀ with G = Y·Yᵀ.
- * Unlike the hat-matrix shortcut it stays right when N is close to T (H_ii → 1).
- */
-export function ridgeLeaveOneOut(a: Float64Array, n: number, t: number, lambda: number, g: Float64Array, columns: number, blocks?: readonly (readonly number[])[]): Float64Array {
-  const out = new Float64Array(n);
-  const h = new Float64Array(n);
-  const left = new Uint8Array(n);
-  for (let i = 0; i < n; i++) {
-    // light i, and with `blocks` the lights near it, left out
-    left.fill(0);
-    left[i] = 1;
-    for (const j of blocks?.[i] ?? []) left[j] = 1;
-    const kept = n - left.reduce((x, v) => x + v, 0);
-    const sub = new Float64Array(kept * t);
-    for (let r = 0, o = 0; r < n; r++) if (!left[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
-    const p = ridgeProjection(sub, kept, t, lambda); // t × kept
-    h.fill(0);
-    for (let k = 0, o = 0; k < n; k++) {
-      if (left[k]) continue;
-      let v = 0;
-      for (let q = 0; q < t; q++) v += a[i * t + q] * p[q * kept + o];
-      h[k] = v;
-      o++;
-    }
-    h[i] = -1; // e_i = y_i − h·Y = −(h − δ_i)·Y
-    let quad = 0;
-    for (let r = 0; r < n; r++) {
-      if (h[r] === 0) continue;
-      let v = 0;
-      for (let k = 0; k < n; k++) v += g[r * n + k] * h[k];
-      quad += h[r] * v;
-    }
-    out[i] = Math.max(0, quad) / columns;
-  }
-  return out;
-}
-
 export interface TermFitChoice {
   /** Terms actually fitted (a prefix of the basis order); the rest get zero coefficients. */
   terms: number;
@@ -321,24 +267,6 @@ function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: nu
 }
 
 /**
- * For each light, the other lights within `radius` (chord) of it, nearest first, at most
- * as many as leave `minKept` lights to fit: the blocks of a neighbour-block
- * cross-validation, which makes each prediction an extrapolation over about `radius`.
- */
-export function neighbourBlocks(lights: readonly Readonly<Vec3>[], radius: number, minKept: number): number[][] {
-  const n = lights.length;
-  const cap = Math.max(0, n - 1 - minKept);
-  return lights.map((l, i) =>
-    lights
-      .map((m, j) => ({ j, d: Math.hypot(l[0] - m[0], l[1] - m[1], l[2] - m[2]) }))
-      .filter((e) => e.j !== i && e.d < radius)
-      .sort((x, y) => x.d - y.d)
-      .slice(0, cap)
-      .map((e) => e.j),
-  );
-}
-
-/**
  * The leave-one-out PSNR of chooseTermFit for one order and ridge (storage noise
  * included when `storage` is given), each light left out with its `blocks` neighbours.
  */
@@ -368,7 +296,7 @@ function scoredLeaveOneOut(
 ): number {
   const errors = ridgeLeaveOneOut(a, n, t, lambda, g, columns, blocks);
   if (storage) addStorageNoise(errors, a, n, t, ridgeProjection(a, n, t, lambda), storage);
-  return meanPsnr(errors);
+  return meanPsnrOfErrors(errors);
 }
 
 /**
@@ -417,14 +345,9 @@ export function lrgbLeaveOneOutPsnr(
   for (let i = 0; i < n; i++) errors[i] += chroma[i] / (3 * pixels);
   // the same fit per channel on the same pixels, for the difference the colour model makes
   const rgb = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, sampleGram(y, n, 3 * pixels), 3 * pixels, blocks);
-  return { lrgb: meanPsnr(errors), rgb: meanPsnr(rgb) };
+  return { lrgb: meanPsnrOfErrors(errors), rgb: meanPsnrOfErrors(rgb) };
 }
 
-function meanPsnr(per: Float64Array): number {
-  let total = 0;
-  for (let i = 0; i < per.length; i++) total += per[i] > 1e-12 ? -10 * Math.log10(per[i]) : 100;
-  return total / per.length;
-}
 
 /** Projection (T × N) of a choice: ridge fit on the first `terms` columns, zero rows after. */
 export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number): Float64Array {
