@@ -140,7 +140,8 @@ export class FitPlan {
       choice = await walk(chosen);
     }
     this.autoChoice = choice;
-    Object.assign(this.choice, { ...choice.chosen.candidate, colorProfile: chosen });
+    // the chosen candidate's qualities replace any given (fileQualities absent: uniform quality)
+    Object.assign(this.choice, { ...choice.chosen.candidate, fileQualities: choice.chosen.candidate.fileQualities, colorProfile: chosen });
     this.estimate = choice.chosen.psnr;
     if (!choice.met) ctx.warn(`--basis auto: ${choice.message}`);
   }

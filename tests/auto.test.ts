@@ -100,6 +100,15 @@ describe('encode --basis auto', () => {
     expect(Number.isFinite(r.bytes) && r.bytes > 0).toBe(true);
   });
 
+  it('writes the chosen candidate\'s JPEG qualities, not the --file-qualities given', async () => {
+    const { lp, dir } = await makeCapture({ width: 32, height: 32, lights: 24 });
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto-fq'), basis: 'auto', targetPsnr: 25, fileQualities: [97, 93] });
+    const chosen = r.auto!.chosen.candidate;
+    expect(r.quality).toBe(chosen.quality);
+    expect(r.fileQualities).toEqual(chosen.fileQualities);
+    expect(r.info.rti?.fileQualities).toEqual(chosen.fileQualities);
+  });
+
   it('an unreachable target is a warning and the most accurate candidate', async () => {
     const { lp, dir } = await makeCapture({ width: 32, height: 32, lights: 24 });
     const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', targetPsnr: 90 });
