@@ -44,10 +44,10 @@ export const AUTO_QUALITIES = [50, 65, 80, 92];
  */
 export const TARGET_MARGIN_DB = 0.3;
 /** How far under the target a result still counts as meeting it (issue #6: 0.3 dB). */
-export const TARGET_TOLERANCE_DB = 0.3;
+const TARGET_TOLERANCE_DB = 0.3;
 
 /** The margin a candidate's estimate must clear the target by. */
-export function targetMargin(p: { standardError: number }): number {
+function targetMargin(p: { standardError: number }): number {
   return Math.max(TARGET_MARGIN_DB, p.standardError - TARGET_TOLERANCE_DB);
 }
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];

@@ -123,7 +123,8 @@ function familyQualities(family: Family): { key: string; quality: number; fileQu
 }
 
 export const FOLD_PERIOD = 10;
-const DEFAULT_FOLDS = [1, 4, 7];
+/** Folds left out in turn unless the input names others (lights with index mod FOLD_PERIOD in these). */
+export const DEFAULT_FOLDS = [1, 4, 7];
 
 /**
  * Estimator input from the encoder's gathered samples (tiles first, then random pixels),
@@ -145,8 +146,8 @@ export function estimateInput(lights: Vec3[], display: Float64Array, samples: nu
 }
 
 /** Pixels the encoder samples besides the tiles (seed and count shared with encodeStack). */
-export const SAMPLE_PIXELS = 60000;
-export const SAMPLE_SEED = 13;
+const SAMPLE_PIXELS = 60000;
+const SAMPLE_SEED = 13;
 /** Random pixels (besides the tiles) the estimator keeps. */
 export const ESTIMATE_RANDOM_PIXELS = 10000;
 
@@ -170,9 +171,10 @@ export function encoderSample(width: number, height: number, tiles = PROFILE_TIL
 }
 
 /**
- * The held-out estimate of one configuration on a capture, as the encoder would make it
- * (same sampled pixels, same folds), without encoding: for reports that compare it with
- * the PSNR measured on held-out photos.
+ * The held-out estimate of one configuration on a capture from the encoder's sampled
+ * pixels (the profile choice's 12 tiles) and the three default folds, without encoding:
+ * for reports that compare it with the PSNR measured on held-out photos. (A fixed encode
+ * records a one-fold estimate, --basis auto one on 24 tiles.)
  */
 export async function estimateCapture(input: string, candidate: Candidate, options: { skipMissing?: boolean; exclude?: readonly number[] } = {}): Promise<Estimate> {
   const capture = await readCapture(input, options);
@@ -341,9 +343,14 @@ export async function estimateFamily(input: EstimateInput, family: Family): Prom
   return mergeFolds(input, family, parts);
 }
 
-/** Estimate held-out PSNR and size of one candidate. */
-export async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
+/** The family of one candidate alone (its quality, or its per-file schedule). */
+export function candidateFamily(candidate: Candidate): Family {
   const { fileQualities, ...rest } = candidate;
-  const [e] = await estimateFamily(input, { ...rest, planes: [candidate.planes], qualities: fileQualities ? [] : [candidate.quality], schedules: fileQualities ? [fileQualities] : [] });
+  return { ...rest, planes: [candidate.planes], qualities: fileQualities ? [] : [candidate.quality], schedules: fileQualities ? [fileQualities] : [] };
+}
+
+/** Estimate held-out PSNR and size of one candidate. */
+async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
+  const [e] = await estimateFamily(input, candidateFamily(candidate));
   return e;
 }

@@ -11,17 +11,14 @@
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { estimateInput, ESTIMATE_RANDOM_PIXELS, type TileLayout } from './estimate.ts';
+import { candidateFamily, DEFAULT_FOLDS, estimateInput, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
-import type { BasisName } from './options.ts';
 import { buildPcaFit, makeLut, termFitWithNote, type PcaFit } from './fits.ts';
 
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
-/** Folds of the automatic choice: lights with index mod 10 in these are left out in turn. */
-const AUTO_FOLDS = [1, 4, 7];
 /**
  * Folds of the colour-profile choice alone: one. It compares two estimates on the same
  * tiles and lights, and on the bench captures one fold picks the same profile as three
@@ -33,15 +30,8 @@ const PROFILE_FOLDS = [4];
 
 type Profile = 'sRGB' | 'RGB';
 
-/** The configuration being written; FitPlan updates it as the choices are made. */
-export interface PlanChoice {
-  basis: BasisName;
-  planes: number;
-  quality: number;
-  resolution: number;
-  fileQualities?: number[];
-  colorProfile: Profile;
-}
+/** The configuration being written (a candidate of the estimator); FitPlan updates it as the choices are made. */
+export type PlanChoice = Candidate;
 
 export interface PlanContext {
   lights: Vec3[];
@@ -82,7 +72,7 @@ export class FitPlan {
   /** computePlanes' fit builder: the samples (N × 3S display values) in, the fit to project out. */
   build = async (display: Float64Array): Promise<Fit | SpeculativeFit> => {
     const { ctx } = this;
-    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, ctx.auto ? AUTO_FOLDS : PROFILE_FOLDS));
+    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, ctx.auto ? DEFAULT_FOLDS : PROFILE_FOLDS));
     const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
     if (ctx.auto) {
       await this.chooseAutomatically(ctx.auto, profile);
@@ -109,9 +99,7 @@ export class FitPlan {
 
   /** sRGB or linear fitting, by the held-out estimate of the configuration asked for. */
   private chooseProfile(): Promise<Profile> {
-    const { basis, planes, quality, resolution, fileQualities } = this.choice;
-    const qualities = fileQualities ? { qualities: [], schedules: [fileQualities] } : { qualities: [quality] };
-    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate({ basis, planes: [planes], resolution, ...qualities, colorProfile });
+    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate(candidateFamily({ ...this.choice, colorProfile }));
     return Promise.all([estimate('sRGB'), estimate('RGB')]).then(([[srgb], [linear]]) => {
       this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';

@@ -61,7 +61,7 @@ export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shar
  * few ulps of a half-integer (then by one level), which float planes practically never hit.
  * NaN gives 0, as before.
  */
-export function quantizePlaneInto(out: Uint8Array, channel: number, channels: number, plane: Float32Array, scale: number, bias: number): void {
+function quantizePlaneInto(out: Uint8Array, channel: number, channels: number, plane: Float32Array, scale: number, bias: number): void {
   const k = 255 / scale;
   const c0 = 255 * bias + 0.5;
   const n = plane.length;
@@ -106,7 +106,7 @@ function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number,
  */
 export type FileQualities = number | readonly number[];
 
-export function fileQuality(quality: FileQualities, j: number): number {
+function fileQuality(quality: FileQualities, j: number): number {
   return typeof quality === 'number' ? quality : quality[Math.min(j, quality.length - 1)];
 }
 
