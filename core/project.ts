@@ -35,16 +35,37 @@ export interface ProjectionJob {
   /** Output planes, full image size each. */
   planes: Float32Array[];
   /**
-   * Add to the planes instead of overwriting them (separable, joint): projecting the
-   * images in groups, each with its columns of P, sums to the projection of all. The
-   * joint offset is then not added (add it with the first group only).
+   * Add to the planes instead of overwriting them: projecting the images in groups,
+   * each with its columns of P, sums to the projection of all. The joint offset is then
+   * not added (add it with the first group only); lrgb adds to the sums of a partial
+   * job (see `partial`).
    */
   accumulate?: boolean;
   /** Joint mode with accumulate: add the offset too (the first group). */
   addOffset?: boolean;
+  /**
+   * lrgb over groups of images: write the group's sums (planes 0–2: Σ y_c·S, planes 3…:
+   * the luminance terms, `sumSquares`: Σ S²) instead of the albedo, for a later group to
+   * accumulate; the last group (not partial) divides.
+   */
+  partial?: boolean;
+  /** lrgb with partial or accumulate: Σ S² per pixel. */
+  sumSquares?: Float32Array;
 }
 
 const BLOCK = 256;
+
+/**
+ * The columns of P for images `first … first + count − 1` of `n`, for a job that projects
+ * that group alone (separable and lrgb: T × N; joint: K × 3N, three columns per image).
+ */
+export function groupColumns(mode: ProjectionMode, projection: Float32Array, outputs: number, n: number, first: number, count: number): Float32Array {
+  const per = mode === 'joint' ? 3 : 1;
+  const cols = per * count;
+  const out = new Float32Array(outputs * cols);
+  for (let k = 0; k < outputs; k++) out.set(projection.subarray(k * per * n + per * first, k * per * n + per * first + cols), k * cols);
+  return out;
+}
 
 /** Run a projection job over its band of rows, writing into job.planes. */
 export function projectBand(job: ProjectionJob): void {
@@ -57,7 +78,7 @@ export function projectBand(job: ProjectionJob): void {
 export function projectBandJs(job: ProjectionJob): void {
   const start = job.rowStart * job.width;
   const end = job.rowEnd * job.width;
-  if (job.accumulate && job.mode === 'lrgb') throw new Error('lrgb projection cannot accumulate (its albedo is a ratio over all images)');
+  if ((job.accumulate || job.partial) && job.mode === 'lrgb' && !job.sumSquares) throw new Error('lrgb projection over groups of images needs sumSquares');
   if (job.mode === 'separable') projectSeparable(job, start, end);
   else if (job.mode === 'joint') projectJoint(job, start, end);
   else projectLrgb(job, start, end);
@@ -123,14 +144,21 @@ function projectJoint(job: ProjectionJob, start: number, end: number): void {
 }
 
 function projectLrgb(job: ProjectionJob, start: number, end: number): void {
-  const { images, lut, projection, outputs: t, planes } = job;
+  const { images, lut, projection, outputs: t, planes, sumSquares } = job;
   const n = images.length;
   const stride = t + 4; // T luminance terms, 3 Σ y_c·S, Σ S²
   const acc = new Float64Array(BLOCK * stride);
   const col = new Float64Array(t);
   for (let p0 = start; p0 < end; p0 += BLOCK) {
     const len = Math.min(BLOCK, end - p0);
-    acc.fill(0);
+    if (job.accumulate)
+      for (let px = 0; px < len; px++) {
+        const o = px * stride;
+        for (let k = 0; k < t; k++) acc[o + k] = planes[3 + k][p0 + px];
+        for (let c = 0; c < 3; c++) acc[o + t + c] = planes[c][p0 + px];
+        acc[o + t + 3] = sumSquares![p0 + px];
+      }
+    else acc.fill(0);
     for (let i = 0; i < n; i++) {
       const img = images[i];
       for (let k = 0; k < t; k++) col[k] = projection[k * n + i];
@@ -151,7 +179,10 @@ function projectLrgb(job: ProjectionJob, start: number, end: number): void {
     for (let px = 0; px < len; px++) {
       const o = px * stride;
       const ss = acc[o + t + 3];
-      for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? acc[o + t + c] / ss : 1 / 3;
+      if (job.partial) {
+        for (let c = 0; c < 3; c++) planes[c][p0 + px] = acc[o + t + c];
+        sumSquares![p0 + px] = ss;
+      } else for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? acc[o + t + c] / ss : 1 / 3;
       for (let k = 0; k < t; k++) planes[3 + k][p0 + px] = acc[o + k];
     }
   }

@@ -183,7 +183,7 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
   const n = capture.images.length;
   const display = new Float64Array(n * 3 * sample.length);
   // one image at a time (the whole stack is never held)
-  for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture, { shared: false }), lut, sample);
+  for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
   const lights = capture.images.map((im) => im.light);
   return estimateCandidate(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), candidate);
 }

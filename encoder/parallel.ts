@@ -1,12 +1,19 @@
 /**
- * Runs projection jobs on both cores: the image is split into bands of rows and
- * each band goes to a worker thread over shared memory. Small images are projected
- * on the calling thread (projectsInParallel), where starting workers would cost more
- * than it saves.
+ * The whole stack on worker threads, one run of consecutive images each: every worker
+ * decodes its images with sharp and keeps sharp's buffers (no copy into shared memory:
+ * decoding runs at the speed of the decode floor), writing their samples into a shared
+ * matrix. The projection is linear in the images, so each worker adds its own share to
+ * every band of the shared planes, in a fixed order per band (see worker.ts; lrgb hands
+ * on its sums and Σ S², the last to add divides). The planes equal one thread's to
+ * float32 rounding (partial sums are rounded once), whatever the timing.
+ * Small images are decoded and projected on the calling thread (projectsInParallel),
+ * where starting workers would cost more than it saves.
  */
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
-import type { ProjectionJob } from '../core/project.ts';
+import type { ProjectionMode } from '../core/project.ts';
+import { InputError, type Capture } from './read-stack.ts';
+import type { DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
 
 const INLINE_PIXELS = 300_000;
 const BAND_ROWS = 64;
@@ -15,71 +22,132 @@ export function defaultThreads(): number {
   return Math.max(1, Math.min(8, os.availableParallelism?.() ?? os.cpus().length));
 }
 
-/** Whether runProjection uses worker threads for an image of this many pixels. */
+/** Whether an image of this many pixels is decoded and projected on worker threads. */
 export function projectsInParallel(pixels: number, threads: number): boolean {
   return threads > 1 && pixels >= INLINE_PIXELS;
 }
 
-/**
- * Projection workers started ahead of their first job (their start-up, ~0.4 s, then
- * overlaps decoding); pass them to runProjection and terminate them when done.
- */
-export function startProjectionWorkers(threads: number): Worker[] {
-  return Array.from({ length: threads }, () => {
-    const worker = new Worker(new URL('./worker-entry.mjs', import.meta.url));
-    // a failure before the first job is kept for runProjection to report
-    worker.on('error', (e) => failures.set(worker, e));
-    worker.on('exit', (code) => failures.set(worker, failures.get(worker) ?? new Error(`projection worker exited (code ${code})`)));
-    return worker;
-  });
+export interface StackProjection {
+  mode: ProjectionMode;
+  lut: Float32Array;
+  projection: Float32Array;
+  offset: Float32Array;
+  outputs: number;
+  /** Shared planes, full image size each. */
+  planes: Float32Array[];
 }
 
-const failures = new WeakMap<Worker, Error>();
-
 /**
- * Project every row of the image on the started `workers` (shared-memory images and
- * planes), reporting progress in rows; the workers are left running for the next job.
+ * Worker threads that hold a capture's stack between decoding and projection. They
+ * start when created (start-up, ~0.4 s, then overlaps the caller's other work); close
+ * them when done.
  */
-export async function runProjection(job: Omit<ProjectionJob, 'rowStart' | 'rowEnd'>, height: number, workers: Worker[], onRows?: (done: number) => void): Promise<void> {
-  let nextRow = 0;
-  let done = 0;
-  let id = 0;
-  try {
+export class StackWorkers {
+  private readonly workers: Worker[];
+  private readonly failures: (Error | null)[];
+  private capture: Capture | null = null;
+
+  constructor(threads: number, images: number) {
+    this.workers = Array.from({ length: Math.max(1, Math.min(threads, images)) }, () => new Worker(new URL('./worker-entry.mjs', import.meta.url)));
+    this.failures = this.workers.map(() => null);
+    this.workers.forEach((w, i) => {
+      // a failure before the first job is kept for it to report
+      w.on('error', (e) => (this.failures[i] ??= e));
+      w.on('exit', (code) => (this.failures[i] ??= new Error(`stack worker exited (code ${code})`)));
+    });
+  }
+
+  /** Decode every image, gathering samples (N × 3S, column 3s + c) of `samplePixels` in fitting units of `lut`. */
+  async decode(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float64Array> {
+    this.capture = capture;
+    const n = capture.images.length;
+    const samples = new Float64Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 8));
+    const links = this.workers.length;
+    let done = 0;
     await Promise.all(
-      workers.map(
-        (worker) =>
-          new Promise<void>((resolve, reject) => {
-            const send = (): void => {
-              if (nextRow >= height) {
-                resolve();
-                return;
-              }
-              const rowStart = nextRow;
-              const rowEnd = Math.min(height, rowStart + BAND_ROWS);
-              nextRow = rowEnd;
-              worker.postMessage({ ...job, rowStart, rowEnd, id: id++ });
-            };
-            const failed = failures.get(worker);
-            if (failed) {
-              reject(failed);
-              return;
-            }
-            worker.on('message', (msg: { ok: boolean; message?: string }) => {
-              if (!msg.ok) {
-                reject(new Error(`worker failed: ${msg.message}`));
-                return;
-              }
-              done += BAND_ROWS;
-              onRows?.(Math.min(height, done));
-              send();
-            });
-            worker.once('error', reject);
-            worker.once('exit', () => reject(failures.get(worker) ?? new Error('projection worker exited')));
-            send();
-          }),
-      ),
+      this.workers.map((w, link) => {
+        const first = Math.round((link * n) / links);
+        const end = Math.round(((link + 1) * n) / links);
+        const message: DecodeMessage = {
+          type: 'decode',
+          capture: { width: capture.width, height: capture.height, depth: capture.depth },
+          images: capture.images.slice(first, end),
+          first,
+          lut,
+          samplePixels,
+          samples,
+        };
+        return this.run(link, message, (reply) => {
+          if (reply.type === 'decoded') onDecode?.(++done, n);
+        });
+      }),
     );
-  } finally {
-    for (const w of workers) w.removeAllListeners('message');
+    return samples;
+  }
+
+  /** Project the decoded stack into `job.planes`, reporting progress in rows (each worker's share of a band counting for its part). */
+  async project(job: StackProjection, onRows?: (rows: number) => void): Promise<void> {
+    const capture = this.capture;
+    if (!capture) throw new Error('StackWorkers: decode first');
+    const links = this.workers.length;
+    const done = new Int32Array(new SharedArrayBuffer(4 * (Math.ceil(capture.height / BAND_ROWS) + 1)));
+    const sumSquares = job.mode === 'lrgb' && links > 1 ? new Float32Array(new SharedArrayBuffer(4 * capture.width * capture.height)) : undefined;
+    const base = { type: 'project' as const, ...job, width: capture.width, height: capture.height, n: capture.images.length, sumSquares, links, done, bandRows: BAND_ROWS };
+    let added = 0;
+    try {
+      await Promise.all(
+        this.workers.map((_, link) =>
+          this.run(link, { ...base, link } satisfies ProjectMessage, (reply) => {
+            if (reply.type === 'rows') onRows?.(Math.floor((added += reply.rows) / links));
+          }),
+        ),
+      );
+    } catch (e) {
+      // the others stop at their next band
+      Atomics.store(done, done.length - 1, 1);
+      throw e;
+    }
+  }
+
+  /** Send one job to worker `i`, resolving on its 'done' (user errors in the images come back as InputError). */
+  private run(i: number, message: DecodeMessage | ProjectMessage, onReply: (r: WorkerReply) => void): Promise<void> {
+    const worker = this.workers[i];
+    return new Promise<void>((resolve, reject) => {
+      const failed = this.failures[i];
+      if (failed) {
+        reject(failed);
+        return;
+      }
+      const cleanup = (): void => {
+        worker.off('message', onMessage);
+        worker.off('error', onError);
+        worker.off('exit', onExit);
+      };
+      const onMessage = (reply: WorkerReply): void => {
+        if (reply.type === 'done') {
+          cleanup();
+          resolve();
+        } else if (reply.type === 'error') {
+          cleanup();
+          reject(reply.input ? new InputError(reply.message) : new Error(`stack worker failed: ${reply.message}`));
+        } else onReply(reply);
+      };
+      const onError = (e: Error): void => {
+        cleanup();
+        reject(e);
+      };
+      const onExit = (): void => {
+        cleanup();
+        reject(this.failures[i] ?? new Error('stack worker exited'));
+      };
+      worker.on('message', onMessage);
+      worker.on('error', onError);
+      worker.on('exit', onExit);
+      worker.postMessage(message);
+    });
+  }
+
+  async close(): Promise<void> {
+    await Promise.all(this.workers.map((w) => w.terminate()));
   }
 }

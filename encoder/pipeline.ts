@@ -14,15 +14,13 @@
  *   STREAM_BYTES) and projection overlaps decoding;
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
- * The whole stack is projected on two worker threads: each image is decoded into
- * shared memory (a copy of sharp's buffer, made while the next images decode; the
- * workers start before decoding, so their start-up is hidden). Small images, or one
- * thread, are projected on the main thread from sharp's buffers in place.
+ * The whole stack is decoded, held and projected on worker threads, a run of
+ * consecutive images each (parallel.ts StackWorkers). Small images, or one thread, are
+ * decoded and projected on the main thread from sharp's buffers in place.
  */
 import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImage, type Capture, type ImageData } from './read-stack.ts';
-import type { Worker } from 'node:worker_threads';
-import { projectsInParallel, runProjection, startProjectionWorkers } from './parallel.ts';
+import { projectsInParallel, StackWorkers } from './parallel.ts';
 
 export interface Fit {
   mode: ProjectionMode;
@@ -111,66 +109,65 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | ((sampl
     const streamed = await streamSeparable(options, fit);
     if (streamed) return streamed;
   }
-  // the stack in shared memory where the projection runs on worker threads (a copy per
-  // image, made while the next ones decode); the workers start now, their start-up
-  // overlapping the decoding
-  const workers = projectsInParallel(options.capture.width * options.capture.height, options.threads) ? startProjectionWorkers(options.threads) : undefined;
+  // large images: the stack lives on worker threads, which start now (before the
+  // capture is decoded)
+  const stack = projectsInParallel(options.capture.width * options.capture.height, options.threads) ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
   try {
-    return await decodeFitProject(options, fit, workers);
+    return await decodeFitProject(options, fit, stack);
   } finally {
-    await Promise.all(workers?.map((w) => w.terminate()) ?? []);
+    await stack?.close();
   }
 }
 
-async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], workers?: Worker[]): Promise<PipelineResult> {
+async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], stack?: StackWorkers): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
-  const samples = new Float64Array(n * 3 * s);
   const images: ImageData[] = new Array(n);
-  await decodeAll(
-    options,
-    (i, data) => {
-      gatherImageSamples(samples, i, s, data, lut, options.samplePixels);
+  let samples: Float64Array;
+  if (stack) samples = await stack.decode(capture, lut, options.samplePixels, options.onDecode);
+  else {
+    const gathered = new Float64Array(n * 3 * s);
+    await decodeAll(options, (i, data) => {
+      gatherImageSamples(gathered, i, s, data, lut, options.samplePixels);
       images[i] = data;
-    },
-    undefined,
-    workers !== undefined,
-  );
+    });
+    samples = gathered;
+  }
   const result = typeof fit === 'function' ? await fit(samples) : fit;
   const speculative = 'confirm' in result ? result : null;
   let built = speculative ? speculative.fit : (result as Fit);
-  let planes = await projectWhole(options, images, built, undefined, workers);
+  let planes = await projectWhole(options, stack ?? images, built);
   await speculative?.whileWaiting?.();
   const replacement = await speculative?.confirm;
   if (replacement) {
     built = replacement;
     // the same number of planes: overwrite them rather than hold two sets
-    planes = await projectWhole(options, images, built, planes.length === built.planes ? planes : undefined, workers);
+    planes = await projectWhole(options, stack ?? images, built, planes.length === built.planes ? planes : undefined);
   }
   return { planes, samples, fit: built };
 }
 
 /**
- * Project the whole stack: on the projection `workers` where there are some (the stack
- * was then decoded into shared memory), else band by band on this thread (WebAssembly
- * kernels), looking at the event loop between bands (so worker threads waiting on this
- * one, e.g. for their next estimate job, are not held up for the whole projection).
+ * Project the whole stack: on the stack's worker threads (shared planes), else band by
+ * band on this thread (WebAssembly kernels), looking at the event loop between bands (so
+ * worker threads waiting on this one, e.g. for their next estimate job, are not held up
+ * for the whole projection).
  */
-async function projectWhole(options: PipelineOptions, images: ImageData[], built: Fit, reuse?: Float32Array[], workers?: Worker[]): Promise<Float32Array[]> {
+async function projectWhole(options: PipelineOptions, stack: ImageData[] | StackWorkers, built: Fit, reuse?: Float32Array[]): Promise<Float32Array[]> {
   const { capture, lut } = options;
   const pixels = capture.width * capture.height;
-  const job = { mode: built.mode, images, lut: built.lut ?? lut, width: capture.width, projection: built.projection, offset: built.offset, outputs: built.outputs };
-  if (workers) {
+  const job = { mode: built.mode, lut: built.lut ?? lut, projection: built.projection, offset: built.offset, outputs: built.outputs };
+  if (stack instanceof StackWorkers) {
     const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
-    await runProjection({ ...job, planes }, capture.height, workers, (rows) => options.onProject?.(rows, capture.height));
+    await stack.project({ ...job, planes }, (rows) => options.onProject?.(rows, capture.height));
     return planes;
   }
   const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(pixels));
   const band = Math.max(1, Math.floor(BAND_PIXELS / capture.width));
   for (let r = 0; r < capture.height; r += band) {
     const rowEnd = Math.min(capture.height, r + band);
-    projectBand({ ...job, planes, rowStart: r, rowEnd });
+    projectBand({ ...job, images: stack, width: capture.width, planes, rowStart: r, rowEnd });
     options.onProject?.(rowEnd, capture.height);
     await nextTurn();
   }
@@ -178,7 +175,7 @@ async function projectWhole(options: PipelineOptions, images: ImageData[], built
 }
 
 /** Decode every image, `threads` at a time (at least 1), handing each over as it arrives. */
-async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>, shared = false): Promise<void> {
+async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
   const { capture } = options;
   const n = capture.images.length;
   let next = 0;
@@ -188,7 +185,7 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
       if (waitForRoom) await waitForRoom();
       if (next >= n) return;
       const i = next++;
-      const data = await decodeImage(capture.images[i], capture, { shared });
+      const data = await decodeImage(capture.images[i], capture);
       await onImage(i, data);
       options.onDecode?.(++done, n);
     }

@@ -1,6 +1,5 @@
 /**
  * Reading a capture: find the .lp, parse it, check the images, decode them with sharp.
- * Decoded images live in SharedArrayBuffers so worker threads read them without copies.
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
@@ -113,39 +112,32 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
   return { lpPath, images, width, height, depth, warnings };
 }
 
-/** Decoded pixels of one image: interleaved RGB, 8 or 16 bit (in a SharedArrayBuffer unless decoded with shared: false). */
+/** Decoded pixels of one image: interleaved RGB, 8 or 16 bit. */
 export type ImageData = Uint8Array | Uint16Array;
 
 /**
- * Decode one image to RGB (alpha dropped, grey expanded), at the capture's bit depth.
- * By default the pixels are copied into a SharedArrayBuffer (for worker threads);
- * `shared: false` returns a view of sharp's own buffer, without the copy.
+ * Decode one image to RGB (alpha dropped, grey expanded), at the capture's bit depth:
+ * a view of sharp's own buffer (16-bit: copied where sharp's buffer is not 2-aligned).
  */
-export async function decodeImage(image: CaptureImage, capture: Capture, options: { shared?: boolean } = {}): Promise<ImageData> {
+export async function decodeImage(image: CaptureImage, capture: Pick<Capture, 'width' | 'height' | 'depth'>): Promise<ImageData> {
   const n = capture.width * capture.height * 3;
-  const shared = options.shared ?? true;
   try {
     if (capture.depth === 16) {
       const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('rgb16').raw({ depth: 'ushort' }).toBuffer({ resolveWithObject: true });
       checkDecoded(info.width, info.height, info.channels, capture, image);
-      if (!shared && data.byteOffset % 2 === 0) return new Uint16Array(data.buffer, data.byteOffset, n);
-      const out = new Uint16Array(shared ? new SharedArrayBuffer(n * 2) : new ArrayBuffer(n * 2));
-      out.set(new Uint16Array(data.buffer.slice(data.byteOffset, data.byteOffset + n * 2)));
-      return out;
+      if (data.byteOffset % 2 === 0) return new Uint16Array(data.buffer, data.byteOffset, n);
+      return new Uint16Array(data.buffer.slice(data.byteOffset, data.byteOffset + n * 2));
     }
     const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('srgb').raw().toBuffer({ resolveWithObject: true });
     checkDecoded(info.width, info.height, info.channels, capture, image);
-    if (!shared) return new Uint8Array(data.buffer, data.byteOffset, n);
-    const out = new Uint8Array(new SharedArrayBuffer(n));
-    out.set(data.subarray(0, n));
-    return out;
+    return new Uint8Array(data.buffer, data.byteOffset, n);
   } catch (err) {
     if (err instanceof RtiError) throw err;
     throw new InputError(`${image.absolutePath}: cannot decode the image (${(err as Error).message.split('\n')[0]})`);
   }
 }
 
-function checkDecoded(w: number, h: number, channels: number, capture: Capture, image: CaptureImage): void {
+function checkDecoded(w: number, h: number, channels: number, capture: Pick<Capture, 'width' | 'height'>, image: CaptureImage): void {
   if (w !== capture.width || h !== capture.height || channels !== 3)
     throw new InputError(`${image.absolutePath}: decoded to ${w}×${h}×${channels}, expected ${capture.width}×${capture.height}×3`);
 }

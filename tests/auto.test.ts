@@ -132,7 +132,7 @@ describe('estimator pool', () => {
     const n = capture.images.length;
     const display = new Float64Array(n * 3 * sample.length);
     for (let i = 0; i < n; i++) {
-      const img = await decodeImage(capture.images[i], capture, { shared: false });
+      const img = await decodeImage(capture.images[i], capture);
       for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
     }
     return estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);

@@ -5,7 +5,7 @@
  */
 import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
-import { readCapture } from '../encoder/read-stack.ts';
+import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
@@ -30,12 +30,12 @@ describe('computePlanes', () => {
     expect(worst).toBeLessThan(1e-5);
   });
 
-  it('projects a large stack on worker threads over shared memory to the same planes as one thread, confirmed or replaced', async () => {
-    // 640 × 480 is over the size at which the projection goes to worker threads; plain
+  it('decodes and projects a large stack on worker threads to the planes of one thread, confirmed or replaced', async () => {
+    // 640 × 480 is over the size at which the stack goes to worker threads; plain
     // generated images (the synthetic scene would take seconds to render at this size)
     const dir = await makeTempDir();
-    const rows = ['8'];
-    for (const [i, l] of domeLights(8, 20).entries()) {
+    const rows = ['9'];
+    for (const [i, l] of domeLights(9, 20).entries()) {
       const px = new Uint8Array(640 * 480 * 3).map((_, k) => (k * (i + 3) * 2654435761) >>> 24);
       await sharp(px, { raw: { width: 640, height: 480, channels: 3 } }).png({ compressionLevel: 1 }).toFile(path.join(dir, `i${i}.png`));
       rows.push(`i${i}.png ${l.join(' ')}`);
@@ -44,24 +44,41 @@ describe('computePlanes', () => {
     const capture = await readCapture(path.join(dir, 'dirs.lp'));
     const lights = capture.images.map((i) => i.light);
     const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(640 * 480, 500, 3) };
+    // (element loops: toEqual on millions of floats takes seconds)
+    const differing = (a: Float32Array[], b: Float32Array[]): number => a.reduce((n, p, j) => n + p.reduce((m, v, i) => m + (v === b[j][i] ? 0 : 1), 0), 0);
+    const worst = (a: Float32Array[], b: Float32Array[]): number => a.reduce((w, p, j) => p.reduce((m, v, i) => Math.max(m, Math.abs(v - b[j][i]) / (1 + Math.abs(b[j][i]))), w), 0);
+    // each worker adds its images' share to every band: the planes equal one thread's to
+    // float32 rounding, and do not depend on timing (two runs, the same bits); three
+    // workers, so that some add neither first nor last
+    const k = 5;
+    const joint = { mode: 'joint' as const, projection: Float32Array.from({ length: k * 3 * 9 }, (_, i) => Math.sin(i * 1.7) * 0.3), offset: Float32Array.from({ length: k }, (_, i) => i * 0.1 - 0.2), outputs: k, planes: k };
+    const jointOne = await computePlanes({ ...base, threads: 1 }, () => joint);
+    const jointThree = await computePlanes({ ...base, threads: 3 }, () => joint);
+    expect(jointOne.planes[0].buffer).not.toBeInstanceOf(SharedArrayBuffer);
+    expect(jointThree.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
+    expect(jointThree.samples).toEqual(jointOne.samples);
+    expect(worst(jointThree.planes, jointOne.planes)).toBeLessThan(1e-6);
+    expect(differing((await computePlanes({ ...base, threads: 3 }, () => joint)).planes, jointThree.planes)).toBe(0);
     const display = { ...buildTermFit('hsh', 12, lights), lut: makeLut(8, 'sRGB') };
     const linear = { ...buildTermFit('hsh', 12, lights), lut: makeLut(8, 'RGB') };
     const one = await computePlanes({ ...base, threads: 1 }, () => display);
     const two = await computePlanes({ ...base, threads: 2 }, () => display);
-    expect(one.planes[0].buffer).not.toBeInstanceOf(SharedArrayBuffer);
-    expect(two.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
-    // (element loops: toEqual on millions of floats takes seconds)
-    const differing = (a: Float32Array[], b: Float32Array[]): number => a.reduce((n, p, j) => n + p.reduce((m, v, i) => m + (v === b[j][i] ? 0 : 1), 0), 0);
     expect(two.planes.length).toBe(12);
-    expect(differing(two.planes, one.planes)).toBe(0);
+    expect(worst(two.planes, one.planes)).toBeLessThan(1e-6);
     const replaced = await computePlanes({ ...base, threads: 2 }, () => ({ fit: display, confirm: Promise.resolve(linear) }));
-    expect(differing(replaced.planes, (await computePlanes({ ...base, threads: 1 }, () => linear)).planes)).toBe(0);
-    expect(differing(replaced.planes, one.planes)).toBeGreaterThan(0);
-    // lptm (albedo × luminance, the JavaScript kernel) takes the same path
+    expect(worst(replaced.planes, (await computePlanes({ ...base, threads: 1 }, () => linear)).planes)).toBeLessThan(1e-6);
+    expect(worst(replaced.planes, one.planes)).toBeGreaterThan(1e-3);
     const lrgb = { ...buildTermFit('lptm', 9, lights), lut: makeLut(8, 'sRGB') };
-    const lrgbTwo = await computePlanes({ ...base, threads: 2 }, () => lrgb);
-    expect(lrgbTwo.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
-    expect(differing(lrgbTwo.planes, (await computePlanes({ ...base, threads: 1 }, () => lrgb)).planes)).toBe(0);
+    const lrgbOne = await computePlanes({ ...base, threads: 1 }, () => lrgb);
+    for (const threads of [2, 3]) {
+      const lrgbMany = await computePlanes({ ...base, threads }, () => lrgb);
+      expect(lrgbMany.planes[0].buffer).toBeInstanceOf(SharedArrayBuffer);
+      expect(worst(lrgbMany.planes, lrgbOne.planes)).toBeLessThan(1e-6);
+    }
+    // an image that cannot be decoded, on a worker: the user's error, naming the file
+    await fs.writeFile(path.join(dir, 'i7.png'), 'not a png');
+    await expect(computePlanes({ ...base, threads: 2 }, () => joint)).rejects.toThrow(/i7\.png: cannot decode the image/);
+    await expect(computePlanes({ ...base, threads: 2 }, () => joint)).rejects.toBeInstanceOf(InputError);
   });
 
   it('re-projects when a speculative fit is replaced, and keeps it when confirmed', async () => {
