@@ -72,11 +72,11 @@ export class EstimatorPool {
     for (const s of this.slots) s.worker.postMessage({ id: -1, input: this.input });
   }
 
-  /** Estimates of one family (see estimateFamily): its folds queued for the workers, merged in fold order. */
-  async estimate(family: Family): Promise<Estimate[]> {
+  /** Estimates of one family (see estimateFamily) on the input's folds or the ones given: each fold queued for the workers, merged in fold order. */
+  async estimate(family: Family, foldsOf?: readonly number[]): Promise<Estimate[]> {
     const input = this.input;
     if (!input) throw new Error('EstimatorPool: setInput first');
-    const folds = estimateFolds(input).map(
+    const folds = (foldsOf ?? estimateFolds(input)).map(
       (fold) =>
         new Promise<FoldSums>((resolve, reject) => {
           const job: Job = { id: this.nextId++, family, fold, resolve, reject };

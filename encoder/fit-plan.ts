@@ -20,11 +20,13 @@ import { buildPcaFit, makeLut, termFitWithNote, type PcaFit } from './fits.ts';
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
 /**
- * Folds of the colour-profile choice alone: one. It compares two estimates on the same
- * tiles and lights, and on the bench captures one fold picks the same profile as three
- * (the sRGB − linear differences, 0.3–9 dB, keep their sign) for a third of the CPU,
- * which the encode needs (docs/encode-speed.md). Its absolute value is noisier: the
- * estimatedPsnr it records rests on a tenth of the lights.
+ * Folds of the colour-profile choice alone: one, in fixed encodes and in --basis auto.
+ * It compares two estimates on the same tiles and lights, and on the 11 bench captures
+ * one fold picks the same profile as three (the sRGB − linear differences, 0.3–10 dB,
+ * keep their sign, on the 12 tiles of a fixed encode and the 24 of auto) for a third of
+ * the CPU (docs/encode-speed.md). Its absolute value is noisier: the estimatedPsnr a
+ * fixed encode records rests on a tenth of the lights (auto records its walk's, on three
+ * folds).
  */
 const PROFILE_FOLDS = [4];
 
@@ -72,7 +74,7 @@ export class FitPlan {
   /** computePlanes' fit builder: the samples (N × 3S display values) in, the fit to project out. */
   build = async (display: Float64Array): Promise<Fit | SpeculativeFit> => {
     const { ctx } = this;
-    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, ctx.auto ? DEFAULT_FOLDS : PROFILE_FOLDS));
+    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS));
     const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
     if (ctx.auto) {
       await this.chooseAutomatically(ctx.auto, profile);
@@ -99,7 +101,7 @@ export class FitPlan {
 
   /** sRGB or linear fitting, by the held-out estimate of the configuration asked for. */
   private chooseProfile(): Promise<Profile> {
-    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate(candidateFamily({ ...this.choice, colorProfile }));
+    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate(candidateFamily({ ...this.choice, colorProfile }), PROFILE_FOLDS);
     return Promise.all([estimate('sRGB'), estimate('RGB')]).then(([[srgb], [linear]]) => {
       this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
