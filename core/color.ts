@@ -4,16 +4,26 @@ function srgbToLinearFormula(v: number): number {
   return v <= 0.04045 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4;
 }
 
-/** srgbToLinear at k / 65535 (k = 0…65535): every 8-bit (i / 255 = 257·i / 65535) and 16-bit value. */
-let table: Float64Array | undefined;
+/**
+ * srgbToLinear at k / 65535 (k = 0…65535): every 8-bit (i / 255 = 257·i / 65535) and
+ * 16-bit value, exact (`exact`) and rounded to float32 (`single`: the encoder's sample
+ * values come from Float32 lookup tables).
+ */
+let exact: Float64Array | undefined;
+let single: Float64Array | undefined;
 
 export function srgbToLinear(v: number): number {
-  // sample values are exact multiples of 1/65535: look them up (the same numbers, no pow)
-  const k = v * 65535;
-  const r = Math.round(k);
-  if (k === r && r >= 0 && r <= 65535 && r / 65535 === v) {
-    table ??= Float64Array.from({ length: 65536 }, (_, i) => srgbToLinearFormula(i / 65535));
-    return table[r];
+  // sample values are multiples of 1/65535: look them up (the same numbers, no pow)
+  const r = Math.round(v * 65535);
+  if (r >= 0 && r <= 65535) {
+    if (r / 65535 === v) {
+      exact ??= Float64Array.from({ length: 65536 }, (_, i) => srgbToLinearFormula(i / 65535));
+      return exact[r];
+    }
+    if (Math.fround(r / 65535) === v) {
+      single ??= Float64Array.from({ length: 65536 }, (_, i) => srgbToLinearFormula(Math.fround(i / 65535)));
+      return single[r];
+    }
   }
   return srgbToLinearFormula(v);
 }

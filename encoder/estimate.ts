@@ -240,6 +240,22 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
   return { mosaicW, mosaicH, tilePixels: mosaicW * mosaicH };
 }
 
+/** Each light's tile mosaic as a 16-bit "image" (display × 65535 is exact for 8-bit input), made once per input (every fold and family projects it). */
+const mosaics = new WeakMap<Float64Array, Uint16Array[]>();
+function mosaicImages(input: EstimateInput, tilePixels: number): Uint16Array[] {
+  let images = mosaics.get(input.display);
+  if (!images) {
+    const cols = 3 * input.samples;
+    images = input.lights.map((_, i) => {
+      const img = new Uint16Array(tilePixels * 3);
+      for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(input.display[i * cols + k] * 65535);
+      return img;
+    });
+    mosaics.set(input.display, images);
+  }
+  return images;
+}
+
 /** The folds of an estimate (light index mod FOLD_PERIOD left out in turn). */
 export function estimateFolds(input: EstimateInput): number[] {
   return input.folds ?? DEFAULT_FOLDS;
@@ -262,12 +278,8 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
   const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
   const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
-  // the tile mosaic as 16-bit "images" (display ×65535 is exact for 8-bit input)
-  const images = train.map((i) => {
-    const img = new Uint16Array(tilePixels * 3);
-    for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(display[i * cols + k] * 65535);
-    return img;
-  });
+  const all = mosaicImages(input, tilePixels);
+  const images = train.map((i) => all[i]);
   for (const k of family.planes) {
     let pca: PcaFit | undefined;
     const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
@@ -276,13 +288,28 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
     const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
     const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
-    for (const v of variants) {
-      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false);
-      const decoded: Uint8Array[] = [];
-      for (const jpeg of jpegs) {
-        const { data } = await sharp(jpeg).raw().toBuffer({ resolveWithObject: true });
-        decoded.push(new Uint8Array(data.buffer, data.byteOffset, data.length));
-      }
+    // the JPEG round trips run on sharp's threads: the next variant's is under way while
+    // this thread scores the last one
+    const roundTrip = async (v: (typeof variants)[number]): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> => {
+      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false, 3);
+      const decoded = await Promise.all(
+        jpegs.map(async (jpeg) => {
+          const data = await sharp(jpeg).raw().toBuffer();
+          return new Uint8Array(data.buffer, data.byteOffset, data.length);
+        }),
+      );
+      return { jpegs, decoded };
+    };
+    const start = (j: number): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> | null => {
+      if (j >= variants.length) return null;
+      const trip = roundTrip(variants[j]);
+      trip.catch(() => undefined); // awaited below (a failure is thrown there)
+      return trip;
+    };
+    let next = start(0);
+    for (const [j, v] of variants.entries()) {
+      const { jpegs, decoded } = await next!;
+      next = start(j + 1);
       const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
       sums.set(variantKey(k, v.key), {
         psnr: scores.reduce((a, b) => a + b, 0),

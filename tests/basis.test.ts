@@ -4,6 +4,7 @@ import { hshWeights, associatedLegendre } from '../core/basis/hsh.ts';
 import { octahedralNode, octahedralWeights } from '../core/basis/octahedral.ts';
 import { rbfWeights } from '../core/basis/rbf.ts';
 import { normalizeLight } from '../core/lights.ts';
+import { srgbToLinear } from '../core/color.ts';
 
 describe('PTM weights', () => {
   it('are 1, lx, ly, lx², lx·ly, ly² (RELIGHT order)', () => {
@@ -222,5 +223,16 @@ describe('kernel choice (core/fit.ts chooseKernel)', () => {
       expect(quadrant.length - b.length).toBeGreaterThanOrEqual(5);
     });
     expect(blocks.some((b) => b.length > 1)).toBe(true);
+  });
+});
+
+describe('srgbToLinear', () => {
+  it('gives the transfer formula at exact, float32-rounded and arbitrary values (its tables change no number)', () => {
+    const formula = (v: number): number => (v <= 0.04045 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4);
+    const values = [0, 1, 0.5, 0.04045, 0.3, 1e-7];
+    for (let i = 0; i < 256; i++) values.push(i / 255, Math.fround(i / 255));
+    for (let k = 0; k < 65536; k += 97) values.push(k / 65535, Math.fround(k / 65535));
+    for (const v of values) expect(srgbToLinear(v)).toBe(formula(v));
+    expect(srgbToLinear(Math.fround(128 / 255))).not.toBe(srgbToLinear(128 / 255));
   });
 });
