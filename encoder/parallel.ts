@@ -12,8 +12,9 @@
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
 import type { ProjectionMode } from '../core/project.ts';
-import { InputError, type Capture } from './read-stack.ts';
-import type { DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
+import { decodeImage, InputError, type Capture, type ImageData } from './read-stack.ts';
+import { gatherImageSamples } from './pipeline.ts';
+import type { AdoptMessage, DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
 
 const INLINE_PIXELS = 300_000;
 const BAND_ROWS = 64;
@@ -45,43 +46,85 @@ export interface StackProjection {
 export class StackWorkers {
   private readonly workers: Worker[];
   private readonly failures: (Error | null)[];
+  /** Settles when every worker has loaded (or one failed: its next job reports it). */
+  private readonly started: Promise<void>;
   private capture: Capture | null = null;
 
   constructor(threads: number, images: number) {
     this.workers = Array.from({ length: Math.max(1, Math.min(threads, images)) }, () => new Worker(new URL('./worker-entry.mjs', import.meta.url)));
     this.failures = this.workers.map(() => null);
-    this.workers.forEach((w, i) => {
-      // a failure before the first job is kept for it to report
-      w.on('error', (e) => (this.failures[i] ??= e));
-      w.on('exit', (code) => (this.failures[i] ??= new Error(`stack worker exited (code ${code})`)));
-    });
+    this.started = Promise.all(
+      this.workers.map(
+        (w, i) =>
+          new Promise<void>((resolve) => {
+            w.once('message', () => resolve());
+            // a failure before the first job is kept for it to report
+            w.on('error', (e) => resolve(void (this.failures[i] ??= e)));
+            w.on('exit', (code) => resolve(void (this.failures[i] ??= new Error(`stack worker exited (code ${code})`))));
+          }),
+      ),
+    ).then(() => undefined);
   }
 
-  /** Decode every image, gathering samples (N × 3S, column 3s + c) of `samplePixels` in fitting units of `lut`. */
+  /**
+   * Decode every image, gathering samples (N × 3S, column 3s + c) of `samplePixels` in
+   * fitting units of `lut`. Until the workers have loaded, this thread decodes the first
+   * images itself (two at a time, at most a quarter of the stack) and hands them to the
+   * first worker; the workers share the rest equally, each a run of consecutive images.
+   */
   async decode(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float64Array> {
     this.capture = capture;
     const n = capture.images.length;
-    const samples = new Float64Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 8));
+    const s = samplePixels.length;
+    const samples = new Float64Array(new SharedArrayBuffer(n * 3 * s * 8));
     const links = this.workers.length;
     let done = 0;
-    await Promise.all(
-      this.workers.map((w, link) => {
-        const first = Math.round((link * n) / links);
-        const end = Math.round(((link + 1) * n) / links);
-        const message: DecodeMessage = {
-          type: 'decode',
-          capture: { width: capture.width, height: capture.height, depth: capture.depth },
-          images: capture.images.slice(first, end),
-          first,
-          lut,
-          samplePixels,
-          samples,
-        };
-        return this.run(link, message, (reply) => {
-          if (reply.type === 'decoded') onDecode?.(++done, n);
-        });
-      }),
-    );
+    // the head start
+    let loaded = false;
+    const started = this.started.then(() => void (loaded = true));
+    const early: ImageData[] = [];
+    let next = 0;
+    const headStart = async (): Promise<void> => {
+      while (!loaded && next < Math.floor(n / 4)) {
+        const i = next++;
+        const data = await decodeImage(capture.images[i], capture);
+        gatherImageSamples(samples, i, s, data, lut, samplePixels);
+        early[i] = data;
+        onDecode?.(++done, n);
+      }
+    };
+    const mainDecodes = Promise.all([headStart(), headStart()]);
+    await Promise.race([started, mainDecodes]);
+    await started;
+    const adopt = next;
+    const jobs = this.workers.map((w, link) => {
+      const first = link === 0 ? 0 : adopt + Math.round((link * (n - adopt)) / links);
+      const end = adopt + Math.round(((link + 1) * (n - adopt)) / links);
+      const message: DecodeMessage = {
+        type: 'decode',
+        capture: { width: capture.width, height: capture.height, depth: capture.depth },
+        images: capture.images.slice(first, end),
+        first,
+        adopt: link === 0 ? adopt : 0,
+        lut,
+        samplePixels,
+        samples,
+      };
+      return this.run(link, message, (reply) => {
+        if (reply.type === 'decoded') onDecode?.(++done, n);
+      });
+    });
+    const handOver = mainDecodes.then(() => {
+      if (adopt === 0) return;
+      // into shared memory, for the first worker to keep
+      const images = early.map((data) => {
+        const copy = data instanceof Uint16Array ? new Uint16Array(new SharedArrayBuffer(data.byteLength)) : new Uint8Array(new SharedArrayBuffer(data.byteLength));
+        copy.set(data);
+        return copy;
+      });
+      this.workers[0].postMessage({ type: 'adopt', images } satisfies AdoptMessage);
+    });
+    await Promise.all([...jobs, handOver]);
     return samples;
   }
 

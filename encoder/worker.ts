@@ -16,10 +16,18 @@ export interface DecodeMessage {
   /** This worker's images: capture images first … first + images.length − 1. */
   images: CaptureImage[];
   first: number;
+  /** How many of them the main thread decoded (they follow in an AdoptMessage); this worker decodes the rest. */
+  adopt: number;
   lut: Float32Array;
   samplePixels: Int32Array;
   /** N × 3S, shared. */
   samples: Float64Array;
+}
+
+/** Images the main thread decoded while the workers started (shared memory; their samples are gathered). */
+export interface AdoptMessage {
+  type: 'adopt';
+  images: ImageData[];
 }
 
 export interface ProjectMessage {
@@ -46,6 +54,7 @@ export interface ProjectMessage {
 }
 
 export type WorkerReply =
+  | { type: 'ready' }
   | { type: 'decoded' }
   | { type: 'rows'; rows: number }
   | { type: 'done' }
@@ -53,19 +62,22 @@ export type WorkerReply =
 
 let images: ImageData[] = [];
 let first = 0;
+let adopted: ((images: ImageData[]) => void) | null = null;
 
 const post = (m: WorkerReply): void => parentPort!.postMessage(m);
 
 async function decode(m: DecodeMessage): Promise<void> {
-  images = [];
   first = m.first;
   const s = m.samplePixels.length;
-  for (const [j, image] of m.images.entries()) {
+  const handedOver = m.adopt > 0 ? new Promise<ImageData[]>((resolve) => (adopted = resolve)) : Promise.resolve([]);
+  const own: ImageData[] = [];
+  for (const image of m.images.slice(m.adopt)) {
     const data = await decodeImage(image, m.capture);
-    gatherImageSamples(m.samples, first + j, s, data, m.lut, m.samplePixels);
-    images.push(data);
+    gatherImageSamples(m.samples, first + m.adopt + own.length, s, data, m.lut, m.samplePixels);
+    own.push(data);
     post({ type: 'decoded' });
   }
+  images = [...(await handedOver), ...own];
 }
 
 /** Wait until `pos` links have added to band b (done[b] = pos); throws if the projection was aborted (flag after the bands). */
@@ -105,7 +117,12 @@ function project(m: ProjectMessage): void {
   }
 }
 
-parentPort!.on('message', (m: DecodeMessage | ProjectMessage) => {
+parentPort!.on('message', (m: DecodeMessage | AdoptMessage | ProjectMessage) => {
+  if (m.type === 'adopt') {
+    adopted?.(m.images);
+    adopted = null;
+    return;
+  }
   (async () => {
     if (m.type === 'decode') await decode(m);
     else project(m);
@@ -118,3 +135,5 @@ parentPort!.on('message', (m: DecodeMessage | ProjectMessage) => {
     post({ type: 'error', message: e.message, input: e instanceof RtiError });
   });
 });
+
+post({ type: 'ready' });
