@@ -458,8 +458,8 @@ export interface PcaResult {
   totalVariance: number;
 }
 
-/** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix. */
-function sampleCovarianceJs(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
+/** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix: the fallback without WebAssembly SIMD. */
+export function sampleCovarianceJs(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
   const m3 = 3 * n;
   const mean = new Float64Array(m3);
   const x = new Float64Array(m3 * s);

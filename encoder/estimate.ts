@@ -197,18 +197,7 @@ function pcaSubset(display: Float64Array, s: number, rows: readonly number[], ti
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
   for (let k = tiles; k < s; k++) keep.push(k);
-  const k3 = 3 * keep.length;
-  const y = new Float64Array(rows.length * k3);
-  rows.forEach((r, i) => {
-    const src = r * 3 * s;
-    const dst = i * k3;
-    for (let j = 0; j < keep.length; j++)
-      for (let c = 0; c < 3; c++) {
-        const v = display[src + 3 * keep[j] + c];
-        y[dst + 3 * j + c] = curve ? curve(v) : v;
-      }
-  });
-  return { y, s: keep.length };
+  return selectSamplePixels(display, rows.length, s, keep, undefined, rows, curve) as { y: Float64Array; s: number };
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */

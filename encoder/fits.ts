@@ -219,12 +219,33 @@ function strideColumns(y: Float64Array, n: number, columns: number, step: number
   return out;
 }
 
-/** The given sampled pixels (columns of an N × 3S sample matrix, 3 per pixel), as an N × 3K matrix. */
-export function selectSamplePixels(y: Float64Array, n: number, s: number, keep: ArrayLike<number>, out: Float64Array<ArrayBufferLike> = new Float64Array(n * 3 * keep.length)): { y: Float64Array<ArrayBufferLike>; s: number } {
+/**
+ * The given sampled pixels (columns of an N × 3S sample matrix, 3 per pixel), as an
+ * N × 3K matrix; with `rows`, only those rows (lights), and with `curve`, each value
+ * mapped (e.g. sRGB → linear).
+ */
+export function selectSamplePixels(
+  y: Float64Array,
+  n: number,
+  s: number,
+  keep: ArrayLike<number>,
+  out?: Float64Array<ArrayBufferLike>,
+  rows?: ArrayLike<number>,
+  curve?: (v: number) => number,
+): { y: Float64Array<ArrayBufferLike>; s: number } {
   const k = keep.length;
-  for (let i = 0; i < n; i++)
-    for (let j = 0; j < k; j++) for (let c = 0; c < 3; c++) out[i * 3 * k + 3 * j + c] = y[i * 3 * s + 3 * keep[j] + c];
-  return { y: out, s: k };
+  const count = rows ? rows.length : n;
+  const dst = out ?? new Float64Array(count * 3 * k);
+  for (let i = 0; i < count; i++) {
+    const src = (rows ? rows[i] : i) * 3 * s;
+    const o = i * 3 * k;
+    for (let j = 0; j < k; j++)
+      for (let c = 0; c < 3; c++) {
+        const v = y[src + 3 * keep[j] + c];
+        dst[o + 3 * j + c] = curve ? curve(v) : v;
+      }
+  }
+  return { y: dst, s: k };
 }
 
 /** Every `step`-th sampled pixel, about `count` of them. */

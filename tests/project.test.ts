@@ -11,6 +11,7 @@ import { rowGramWasm, sampleCovariance } from '../core/gram-wasm.ts';
 import { PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
+import { sampleCovarianceJs } from '../core/fit.ts';
 
 const TOLERANCE = 1e-5;
 
@@ -174,21 +175,24 @@ describe('projection kernels', () => {
 });
 
 describe('row Gram matrices (the PCA covariance)', () => {
-  it('sampleCovariance equals the mean and covariance computed directly', () => {
+  it('sampleCovariance and its JavaScript fallback equal the mean and covariance computed directly', () => {
     let seed = 5;
     const random = (): number => (seed = (seed * 16807) % 2147483647) / 2147483647;
     for (const [n, s] of [[1, 3], [2, 2049], [5, 4099]]) {
       const y = Float64Array.from({ length: n * 3 * s }, random); // N × 3S, column 3j + c
       const got = sampleCovariance(y, n, s)!;
+      const js = sampleCovarianceJs(y, n, s);
       const m = 3 * n;
       const mean = new Float64Array(m);
       for (let a = 0; a < m; a++) for (let j = 0; j < s; j++) mean[a] += y[Math.floor(a / 3) * 3 * s + 3 * j + (a % 3)] / s;
       for (let a = 0; a < m; a++) {
         expect(Math.abs(got.mean[a] - mean[a])).toBeLessThan(1e-12);
+        expect(Math.abs(js.mean[a] - mean[a])).toBeLessThan(1e-12);
         for (let b = 0; b < m; b++) {
           let v = 0;
           for (let j = 0; j < s; j++) v += (y[Math.floor(a / 3) * 3 * s + 3 * j + (a % 3)] - mean[a]) * (y[Math.floor(b / 3) * 3 * s + 3 * j + (b % 3)] - mean[b]);
           expect(Math.abs(got.cov[a * m + b] - v / s)).toBeLessThan(1e-12);
+          expect(Math.abs(js.cov[a * m + b] - v / s)).toBeLessThan(1e-12);
         }
       }
     }
@@ -211,3 +215,4 @@ describe('row Gram matrices (the PCA covariance)', () => {
     }
   });
 });
+
