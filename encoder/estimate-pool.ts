@@ -32,6 +32,7 @@ export class EstimatorPool {
   private input: EstimateInput | null = null;
   private failed: Error | null = null;
   private closing = false;
+  private dispatchedWaiters: (() => void)[] = [];
 
   /** `threads` workers (none: estimates run inline on the caller's thread); `entry` is the worker script (tests). */
   constructor(threads: number, entry = new URL('./estimate-worker-entry.mjs', import.meta.url)) {
@@ -88,6 +89,15 @@ export class EstimatorPool {
     return mergeFolds(input, family, await Promise.all(folds));
   }
 
+  /**
+   * Resolves once every queued fold is handed to a worker (the workers are then on their
+   * last jobs, and cores fall idle); at once without workers.
+   */
+  whenDispatched(): Promise<void> {
+    if (this.inline || this.queue.length === 0) return Promise.resolve();
+    return new Promise((resolve) => this.dispatchedWaiters.push(resolve));
+  }
+
   /** Run the queued folds on the calling thread (it has nothing else to do); resolves when the queue is empty. */
   async helpInline(): Promise<void> {
     for (let job = this.queue.shift(); job; job = this.queue.shift()) await this.runInline(job);
@@ -105,6 +115,7 @@ export class EstimatorPool {
       slot.job = job;
       slot.worker.postMessage({ id: job.id, family: job.family, fold: job.fold });
     }
+    if (this.queue.length === 0) this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
   }
 
   /** A worker that cannot run (it failed to start, or crashed): every estimate runs inline from now on. */
@@ -114,6 +125,7 @@ export class EstimatorPool {
     const stranded = [...this.slots.map((s) => s.job).filter((j): j is Job => j !== null), ...this.queue.splice(0)];
     for (const s of this.slots) s.job = null;
     for (const job of stranded) this.runInline(job);
+    this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
   }
 
   async close(): Promise<void> {

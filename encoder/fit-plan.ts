@@ -7,7 +7,8 @@
  *
  * The profile estimate runs on worker threads while this thread fits and projects the
  * display-value model, the usual winner (a speculative fit: a linear win re-fits and the
- * pipeline re-projects).
+ * pipeline re-projects). In --basis auto, this thread builds the PCA of the finest grid
+ * while the walk's last estimates run (see chooseAutomatically).
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
@@ -15,7 +16,7 @@ import { candidateFamily, DEFAULT_FOLDS, estimateInput, ESTIMATE_RANDOM_PIXELS, 
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
-import { buildPcaFit, makeLut, termFitWithNote, type PcaFit } from './fits.ts';
+import { buildPcaModel, makeLut, pcaFitFromModel, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
 
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
@@ -77,7 +78,10 @@ export class FitPlan {
     if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS));
     const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
     if (ctx.auto) {
-      await this.chooseAutomatically(ctx.auto, profile);
+      await this.chooseAutomatically(ctx.auto, profile, display);
+      const guessed = await this.speculativeModel?.catch(() => undefined);
+      const { choice } = this;
+      if (guessed && choice.basis === 'pca' && choice.resolution === SPECULATIVE_RESOLUTION && choice.colorProfile === guessed.profile && choice.planes <= guessed.planes) this.model = guessed.model;
       return this.timedFit(display, this.choice.colorProfile);
     }
     if (!ctx.estimateProfile) return this.timedFit(display, this.choice.colorProfile);
@@ -115,18 +119,21 @@ export class FitPlan {
    * estimate runs (queued behind it: the usual winner), and again on linear values if
    * those win; the choice becomes this plan's configuration.
    */
-  private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>): Promise<void> {
+  private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>, display: Float64Array): Promise<void> {
     const { ctx } = this;
     ctx.progress('estimate', 0, 1);
     const walk = (p: Profile): Promise<AutoChoice> =>
       chooseAutomatically((f) => ctx.pool.estimate(f), autoFamilies(ctx.lights.length, p, ctx.pixels), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
+    const guess: Profile = ctx.estimateProfile ? 'sRGB' : this.choice.colorProfile;
     const speculative = ctx.estimateProfile ? walk('sRGB') : null;
     speculative?.catch(() => undefined); // handled below, whichever profile wins
+    const first = speculative ?? walk(guess);
+    this.speculatePca(guess, display);
     const chosen = await profile;
     let choice: AutoChoice;
-    if (speculative && chosen === 'sRGB') choice = await speculative;
+    if (chosen === guess) choice = await first;
     else {
-      await speculative?.catch(() => undefined);
+      await first.catch(() => undefined);
       choice = await walk(chosen);
     }
     this.autoChoice = choice;
@@ -134,6 +141,26 @@ export class FitPlan {
     Object.assign(this.choice, { ...choice.chosen.candidate, fileQualities: choice.chosen.candidate.fileQualities, colorProfile: chosen });
     this.estimate = choice.chosen.psnr;
     if (!choice.met) ctx.warn(`--basis auto: ${choice.message}`);
+  }
+
+  /**
+   * --basis auto on worker threads: once the walk's last estimates are handed out (the
+   * cores are then partly idle), build the PCA of the finest grid, with the most planes
+   * the walk measures, on the guessed profile's values. The first k components of a PCA
+   * are those of any larger one (the same fit, bit for bit), so a pca choice on that grid
+   * and profile takes its fit from this model instead of building one after the walk.
+   */
+  private speculatePca(profile: Profile, display: Float64Array): void {
+    const { ctx } = this;
+    const family = autoFamilies(ctx.lights.length, profile, ctx.pixels).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
+    if (!family || ctx.pool.inline) return;
+    const planes = Math.max(...family.planes);
+    this.speculativeModel = ctx.pool.whenDispatched().then(() => ({
+      profile,
+      planes,
+      model: buildPcaModel(planes, SPECULATIVE_RESOLUTION, ctx.lights, profile === 'RGB' ? display.map(srgbToLinear) : display, ctx.samples),
+    }));
+    this.speculativeModel.catch(() => undefined); // a failure only means no speculative model
   }
 
   private timedFit(display: Float64Array, profile: Profile, note: (m: string) => void = this.ctx.warn): Fit {
@@ -152,7 +179,8 @@ export class FitPlan {
       // the planes asked for (a linear re-fit starts again from them)
       const asked = this.askedPlanes ?? choice.planes;
       this.askedPlanes = asked;
-      fit = this.pcaFit = buildPcaFit(asked, choice.resolution, ctx.lights, y, ctx.samples);
+      // (a model built ahead with at least this many components gives the same fit)
+      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked, choice.resolution, ctx.lights, y, ctx.samples), asked);
       choice.planes = fit.planes;
       if (fit.planes < asked) note(`pca: components ${fit.planes + 1}–${asked} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked}`);
     } else {
@@ -165,4 +193,10 @@ export class FitPlan {
   }
 
   private askedPlanes?: number;
+  /** --basis auto: the PCA built during the walk (speculatePca) and, once it fits the choice, the model to fit from. */
+  private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel }>;
+  private model?: PcaModel;
 }
+
+/** The grid of the PCA built ahead in --basis auto (the finest the walk measures). */
+const SPECULATIVE_RESOLUTION = 16;

@@ -319,10 +319,6 @@ export function pcaFitFromModel(model: PcaModel, planes: number): PcaFit {
   };
 }
 
-export function buildPcaFit(planes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaFit {
-  return pcaFitFromModel(buildPcaModel(planes, resolution, lights, y, s), planes);
-}
-
 export function round(v: number): number {
   return Number(v.toPrecision(4));
 }

@@ -4,12 +4,13 @@
  */
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
+import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
 import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
-import { makeCapture } from './helpers.ts';
+import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
 
 const PIXELS = 1_000_000;
 
@@ -119,6 +120,21 @@ describe('encode --basis auto', () => {
     // the estimates on worker threads equal those on the calling thread
     const inline = await encodeStack({ input: lp, output: path.join(dir, 'auto-inline'), basis: 'auto', targetPsnr: 90, threads: 1 });
     expect(inline.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes])).toEqual(r.auto!.curve.map((p) => [p.candidate, p.psnr, p.bytes]));
+  });
+});
+
+describe('encode --basis auto on a real capture', async () => {
+  const item7 = path.join(SHARED_DATA, 'realrti', 'item7');
+  const have = await hasSharedData();
+  it.skipIf(!have)('writes the same dataset on worker threads (the pca fit built during the walk) as on one thread (built after it)', async () => {
+    // realrti item7 at 33 dB: a pca candidate on the finest grid (docs/bench/auto.md)
+    const dir = await makeTempDir();
+    const two = await encodeStack({ input: item7, output: path.join(dir, 'two'), basis: 'auto', targetPsnr: 33, threads: 2 });
+    expect([two.basis, two.resolution]).toEqual(['pca', 16]);
+    const one = await encodeStack({ input: item7, output: path.join(dir, 'one'), basis: 'auto', targetPsnr: 33, threads: 1 });
+    expect(one.auto!.chosen.candidate).toEqual(two.auto!.chosen.candidate);
+    for (const file of ['info.json', ...Array.from({ length: Math.ceil(two.planes / 3) }, (_, j) => `plane_${j}.jpg`)])
+      expect(await fs.readFile(path.join(dir, 'one', file)), file).toEqual(await fs.readFile(path.join(dir, 'two', file)));
   });
 });
 
