@@ -12,8 +12,7 @@
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
 import type { ProjectionMode } from '../core/project.ts';
-import { decodeImage, InputError, type Capture, type ImageData } from './read-stack.ts';
-import { gatherImageSamples } from './pipeline.ts';
+import { decodeImage, gatherImageSamples, InputError, type Capture, type ImageData } from './read-stack.ts';
 import type { AdoptMessage, DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
 
 const INLINE_PIXELS = 300_000;

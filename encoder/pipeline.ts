@@ -19,7 +19,7 @@
  * decoded and projected on the main thread from sharp's buffers in place.
  */
 import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
-import { decodeImage, type Capture, type ImageData } from './read-stack.ts';
+import { decodeImage, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 
 export interface Fit {
@@ -61,26 +61,6 @@ export interface PipelineResult {
   planes: Float32Array[];
   samples: Float64Array;
   fit: Fit;
-}
-
-/** Samples of the given pixels: N × (3·S) matrix, column 3s + c. */
-export function gatherSamples(images: ArrayLike<number>[], lut: Float32Array, pixelsIdx: Int32Array): Float64Array {
-  const n = images.length;
-  const s = pixelsIdx.length;
-  const y = new Float64Array(n * 3 * s);
-  for (let i = 0; i < n; i++) gatherImageSamples(y, i, s, images[i], lut, pixelsIdx);
-  return y;
-}
-
-/** Gather image i's samples into row i of an N × 3S matrix (see gatherSamples). */
-export function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
-  const row = i * 3 * s;
-  for (let k = 0; k < s; k++) {
-    const o = pixelsIdx[k] * 3;
-    y[row + 3 * k] = lut[img[o]];
-    y[row + 3 * k + 1] = lut[img[o + 1]];
-    y[row + 3 * k + 2] = lut[img[o + 2]];
-  }
 }
 
 /**

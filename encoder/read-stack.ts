@@ -1,5 +1,6 @@
 /**
- * Reading a capture: find the .lp, parse it, check the images, decode them with sharp.
+ * Reading a capture: find the .lp, parse it, check the images, decode them with sharp,
+ * gather the samples of chosen pixels.
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
@@ -134,6 +135,17 @@ export async function decodeImage(image: CaptureImage, capture: Pick<Capture, 'w
   } catch (err) {
     if (err instanceof RtiError) throw err;
     throw new InputError(`${image.absolutePath}: cannot decode the image (${(err as Error).message.split('\n')[0]})`);
+  }
+}
+
+/** Gather image i's samples (the values `lut` gives the bytes of the pixels `pixelsIdx`) into row i of an N × 3S matrix, column 3s + c. */
+export function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
+  const row = i * 3 * s;
+  for (let k = 0; k < s; k++) {
+    const o = pixelsIdx[k] * 3;
+    y[row + 3 * k] = lut[img[o]];
+    y[row + 3 * k + 1] = lut[img[o + 1]];
+    y[row + 3 * k + 2] = lut[img[o + 2]];
   }
 }
 

@@ -7,8 +7,7 @@
 import { parentPort } from 'node:worker_threads';
 import { groupColumns, projectBand, type ProjectionMode } from '../core/project.ts';
 import { RtiError } from '../core/errors.ts';
-import { decodeImage, type Capture, type CaptureImage, type ImageData } from './read-stack.ts';
-import { gatherImageSamples } from './pipeline.ts';
+import { decodeImage, gatherImageSamples, type Capture, type CaptureImage, type ImageData } from './read-stack.ts';
 
 export interface DecodeMessage {
   type: 'decode';
