@@ -119,7 +119,7 @@ export interface NotedTermFit {
 /**
  * buildTermFit with samples, reporting through `warn` what the guard found and did.
  * When leave-one-out says a lower-order basis of the other family (hsh 12 planes for
- * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by SWITCH_MARGIN_DB, that one
+ * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by switchMargin(basis), that one
  * is fitted and written instead unless `exactBasis` (then it is only suggested).
  */
 export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, exactBasis = false): NotedTermFit {
@@ -166,7 +166,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';
   const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${(best.loo - own).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
-  if (exactBasis || best.loo < own + SWITCH_MARGIN_DB) {
+  if (exactBasis || best.loo < own + switchMargin(basis)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
   }
@@ -210,6 +210,21 @@ export const SUGGEST_MARGIN_DB = 0.5;
  * study makes and what it did on held-out lights).
  */
 export const SWITCH_MARGIN_DB = 1;
+
+/**
+ * lptm's margin is the suggestion margin: its leave-one-out misses part of what lptm
+ * loses on unseen lights. It writes colour as albedo × luminance, so JPEG noise on the
+ * albedo planes multiplies into every light, and leave-one-out (on float fits) does not
+ * see that: on item5 with all lights lptm is 1.16 dB under hsh 12 on held-out photos and
+ * leave-one-out sees about 0.6 dB. In the stability study this margin swapped 8 more lptm
+ * encodes, and every one of them gained on held-out lights.
+ */
+export const LPTM_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
+
+/** How much better leave-one-out must find the other basis for it to be written instead. */
+export function switchMargin(basis: BasisName): number {
+  return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : SWITCH_MARGIN_DB;
+}
 
 /** Every `step`-th column of an N × C matrix. */
 function strideColumns(y: Float64Array, n: number, columns: number, step: number): Float64Array {

@@ -19,6 +19,7 @@ import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
+import { LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB } from '../encoder/fits.ts';
 import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
 import { makeTempDir, SHARED_DATA } from './helpers.ts';
 
@@ -227,6 +228,22 @@ describe('encoder guards', () => {
     expect(swapped.result.warnings.join('\n')).toMatch(/leave-one-out \(each light with its neighbours within \d+°, [\d.]+ on average, as the lights leave parts of the hemisphere unsampled\) estimates --basis hsh --planes 12/);
     const exact = await encodeLights(lights, 'ptm', 18, true);
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+  });
+
+  it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
+    const lights = domeLights(16, 15);
+    const heldOut = domeLights(24, 15, 1.234);
+    const swapped = await encodeLights(lights, 'lptm', 9);
+    const said = swapped.result.warnings.join('\n');
+    const gain = Number(/estimates --basis hsh --planes 12 ([\d.]+) dB better/.exec(said)?.[1]);
+    // between the lptm margin and the ptm one: a ptm encode with this gain would keep ptm
+    expect(gain).toBeGreaterThanOrEqual(LPTM_SWITCH_MARGIN_DB);
+    expect(gain).toBeLessThan(SWITCH_MARGIN_DB);
+    expect(said).toMatch(/writing that instead \(--exact-basis keeps lptm\)/);
+    expect(swapped.result.basis).toBe('hsh');
+    const exact = await encodeLights(lights, 'lptm', 9, true);
+    expect(exact.result.basis).toBe('lptm');
+    expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut));
   });
 
   it('keeps ptm on well-spread lights, where it is as good as hsh 12 planes', async () => {
