@@ -273,7 +273,8 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
     projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
-    const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: k, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
+    // fit.planes: pca drops components below the storage noise, as the encoder would write them
+    const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: fit.planes, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
     const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
     const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
     // the JPEG round trips run on sharp's threads: the next variant's is under way while

@@ -133,6 +133,7 @@ export class FitPlan {
     let choice: AutoChoice;
     if (chosen === guess) choice = await first;
     else {
+      this.speculationWanted = false; // the guess lost: leave this thread to hand out the new walk's estimates
       await first.catch(() => undefined);
       choice = await walk(chosen);
     }
@@ -155,11 +156,9 @@ export class FitPlan {
     const family = autoFamilies(ctx.lights.length, profile, ctx.pixels).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
     if (!family || ctx.pool.inline) return;
     const planes = Math.max(...family.planes);
-    this.speculativeModel = ctx.pool.whenDispatched().then(() => ({
-      profile,
-      planes,
-      model: buildPcaModel(planes, SPECULATIVE_RESOLUTION, ctx.lights, profile === 'RGB' ? display.map(srgbToLinear) : display, ctx.samples),
-    }));
+    this.speculativeModel = ctx.pool.whenDispatched().then(() =>
+      this.speculationWanted ? { profile, planes, model: buildPcaModel(planes, SPECULATIVE_RESOLUTION, ctx.lights, profile === 'RGB' ? display.map(srgbToLinear) : display, ctx.samples) } : undefined,
+    );
     this.speculativeModel.catch(() => undefined); // a failure only means no speculative model
   }
 
@@ -194,7 +193,8 @@ export class FitPlan {
 
   private askedPlanes?: number;
   /** --basis auto: the PCA built during the walk (speculatePca) and, once it fits the choice, the model to fit from. */
-  private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel }>;
+  private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel } | undefined>;
+  private speculationWanted = true;
   private model?: PcaModel;
 }
 

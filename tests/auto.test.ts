@@ -10,6 +10,7 @@ import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
+import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
 
 const PIXELS = 1_000_000;
@@ -135,6 +136,35 @@ describe('encode --basis auto on a real capture', async () => {
     expect(one.auto!.chosen.candidate).toEqual(two.auto!.chosen.candidate);
     for (const file of ['info.json', ...Array.from({ length: Math.ceil(two.planes / 3) }, (_, j) => `plane_${j}.jpg`)])
       expect(await fs.readFile(path.join(dir, 'one', file)), file).toEqual(await fs.readFile(path.join(dir, 'two', file)));
+  });
+});
+
+describe('estimator', () => {
+  it('measures a pca candidate whose planes above the storage noise are fewer than asked as the encoder writes it (fewer files)', async () => {
+    // a matte scene without noise: rank 3 in the light, so components past the first few
+    // are below the 8-bit storage noise and pcaFitFromModel drops them (it once crashed,
+    // or scored missing planes as black, by describing the asked-for planes)
+    const lights = domeLights(30, 15);
+    const { layout, sample } = encoderSample(64, 64);
+    const s = sample.length;
+    const display = new Float64Array(lights.length * 3 * s);
+    for (let k = 0; k < s; k++) {
+      const p = sample[k];
+      const nx = 0.4 * Math.sin(p * 0.37);
+      const ny = 0.4 * Math.cos(p * 0.23);
+      const nz = Math.sqrt(1 - nx * nx - ny * ny);
+      lights.forEach((l, i) => {
+        const shade = Math.max(0, nx * l[0] + ny * l[1] + nz * l[2]);
+        for (let c = 0; c < 3; c++) display[i * 3 * s + 3 * k + c] = Math.round(255 * shade * (0.5 + 0.15 * c)) / 255;
+      });
+    }
+    const data = estimateInput(lights, display, s, layout, ESTIMATE_RANDOM_PIXELS);
+    const [three, six, twelve] = await estimateFamily(data, { basis: 'pca', planes: [3, 6, 12], qualities: [80], resolution: 8, colorProfile: 'sRGB' });
+    // 12 asked, 6 above the noise: the same two files as 6 planes, the same estimate
+    expect(Number.isFinite(twelve.psnr)).toBe(true);
+    expect([twelve.psnr, twelve.bpp]).toEqual([six.psnr, six.bpp]);
+    expect(six.bpp).toBeGreaterThan(three.bpp);
+    expect(twelve.psnr).toBeGreaterThan(three.psnr - 0.5);
   });
 });
 
