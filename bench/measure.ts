@@ -91,7 +91,11 @@ export async function measureRun(dataset: BenchDataset, config: BenchConfig, out
     quality: config.quality,
     resolution: config.resolution ?? 16,
     colorProfile: result.colorProfile,
-  }).catch(() => undefined);
+  }).catch((e: Error) => {
+    // reported, not hidden: an empty estimate column once hid an estimator crash
+    console.warn(`${dataset.lp} ${config.basis} ${config.planes}: no estimate (${e.message})`);
+    return undefined;
+  });
   const { statSync } = await import('node:fs');
   const firstPlaneBytes = statSync(path.join(output, 'info.json')).size + statSync(path.join(output, 'plane_0.jpg')).size;
   return { result, score, estimatedPsnr: estimate?.psnr ?? null, decodeSeconds: Math.min(before, after), peakRssMb, memorySource, firstPlaneBytes };
