@@ -12,7 +12,7 @@
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
 import type { ProjectionMode } from '../core/project.ts';
-import { decodeImage, gatherImageSamples, InputError, type Capture, type ImageData } from './read-stack.ts';
+import { decodeImages, gatherImageSamples, InputError, type Capture, type ImageData } from './read-stack.ts';
 import type { AdoptMessage, DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
 
 const INLINE_PIXELS = 300_000;
@@ -80,22 +80,28 @@ export class StackWorkers {
     let done = 0;
     // the head start
     let loaded = false;
-    const started = this.started.then(() => void (loaded = true));
+    const loadedAll = this.started.then(() => void (loaded = true));
     const early: ImageData[] = [];
-    let next = 0;
-    const headStart = async (): Promise<void> => {
-      while (!loaded && next < Math.floor(n / 4)) {
-        const i = next++;
-        const data = await decodeImage(capture.images[i], capture);
+    let started = 0;
+    const cap = Math.floor(n / 4);
+    const headStart = decodeImages(
+      capture,
+      2,
+      (i, data) => {
         gatherImageSamples(samples, i, s, data, lut, samplePixels);
         early[i] = data;
         onDecode?.(++done, n);
-      }
-    };
-    const mainDecodes = Promise.all([headStart(), headStart()]);
-    await Promise.race([started, mainDecodes]);
-    await started;
-    const adopt = next;
+      },
+      () => {
+        if (loaded || started >= cap) return false;
+        started++;
+        return true;
+      },
+    );
+    await Promise.race([loadedAll, headStart]);
+    await loadedAll;
+    // (no decode starts once the workers have loaded)
+    const adopt = started;
     const jobs = this.workers.map((w, link) => {
       const first = link === 0 ? 0 : adopt + Math.round((link * (n - adopt)) / links);
       const end = adopt + Math.round(((link + 1) * (n - adopt)) / links);
@@ -113,7 +119,7 @@ export class StackWorkers {
         if (reply.type === 'decoded') onDecode?.(++done, n);
       });
     });
-    const handOver = mainDecodes.then(() => {
+    const handOver = headStart.then(() => {
       if (adopt === 0) return;
       // into shared memory, for the first worker to keep
       const images = early.map((data) => {

@@ -19,7 +19,7 @@
  * decoded and projected on the main thread from sharp's buffers in place.
  */
 import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
-import { decodeImage, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
+import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 
 export interface Fit {
@@ -154,23 +154,19 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
   return planes;
 }
 
-/** Decode every image, `threads` at a time (at least 1), handing each over as it arrives. */
+/** Decode every image, `threads` at a time (at least 1), handing each over as it arrives and reporting progress. */
 async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
-  const { capture } = options;
-  const n = capture.images.length;
-  let next = 0;
+  const n = options.capture.images.length;
   let done = 0;
-  const work = async (): Promise<void> => {
-    while (next < n) {
-      if (waitForRoom) await waitForRoom();
-      if (next >= n) return;
-      const i = next++;
-      const data = await decodeImage(capture.images[i], capture);
+  await decodeImages(
+    options.capture,
+    options.threads,
+    async (i, data) => {
       await onImage(i, data);
       options.onDecode?.(++done, n);
-    }
-  };
-  await Promise.all(Array.from({ length: Math.min(Math.max(1, options.threads), n) }, work));
+    },
+    waitForRoom ? () => waitForRoom().then(() => true) : undefined,
+  );
 }
 
 /** The streaming path; null where the planes cannot live in WebAssembly memory. */

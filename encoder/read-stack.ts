@@ -157,15 +157,33 @@ function checkDecoded(w: number, h: number, channels: number, capture: Pick<Capt
 /** Decode every image, two at a time (both cores), reporting progress. */
 export async function decodeCapture(capture: Capture, onImage?: (done: number) => void, concurrency = 2): Promise<ImageData[]> {
   const out: ImageData[] = new Array(capture.images.length);
-  let next = 0;
   let done = 0;
+  await decodeImages(capture, concurrency, (i, data) => {
+    out[i] = data;
+    onImage?.(++done);
+  });
+  return out;
+}
+
+/**
+ * Decode the images in order of start, `concurrency` at a time, handing each over as it
+ * arrives. `proceed` is asked before each start (it may wait, e.g. for memory); false
+ * stops. Returns how many were started (all of them, unless `proceed` stopped it).
+ */
+export async function decodeImages(
+  capture: Capture,
+  concurrency: number,
+  onImage: (index: number, data: ImageData) => void | Promise<void>,
+  proceed: () => boolean | Promise<boolean> = () => true,
+): Promise<number> {
+  const n = capture.images.length;
+  let next = 0;
   const work = async (): Promise<void> => {
-    while (next < capture.images.length) {
+    while (next < n && (await proceed()) && next < n) {
       const i = next++;
-      out[i] = await decodeImage(capture.images[i], capture);
-      onImage?.(++done);
+      await onImage(i, await decodeImage(capture.images[i], capture));
     }
   };
-  await Promise.all(Array.from({ length: Math.min(concurrency, capture.images.length) }, work));
-  return out;
+  await Promise.all(Array.from({ length: Math.min(Math.max(1, concurrency), n) }, work));
+  return next;
 }
