@@ -25,8 +25,10 @@ export interface AutoChoice {
   chosen: AutoPoint;
   /** Whether the target (or budget) is met by the estimate. */
   met: boolean;
-  /** Every candidate measured. */
+  /** Every candidate measured on all folds (those of the families kept after screening). */
   curve: AutoPoint[];
+  /** The candidates of the families screened out, on the screening fold alone. */
+  screenedOut: AutoPoint[];
   /** The candidates no other beats on both PSNR and bytes, by increasing bytes. */
   pareto: AutoPoint[];
   message: string;
@@ -107,26 +109,62 @@ function paretoFront(points: AutoPoint[]): AutoPoint[] {
   return front;
 }
 
-/** Measure every family and choose. */
+/**
+ * How the walk measures a family: on the screening fold alone, or on all the folds (the
+ * screening fold's result reused).
+ */
+export type AutoEstimator = (family: Family, folds: 'screen' | 'all') => Promise<Estimate[]>;
+
+/**
+ * Screening: every family is first measured on one fold; a ptm, lptm or hsh family all of
+ * whose candidates another candidate beats there by SCREEN_MARGIN_DB or more, with no
+ * more bytes, is measured no further and cannot be chosen (a dominated candidate is never
+ * on the Pareto front the choice is made on). The pca families, the costliest to measure
+ * and the usual choice, are measured on all folds from the start. Comparing candidates on
+ * the same fold, lights and tiles cancels most of a fold's noise: on the 11 bench
+ * captures, over 3322 targets and budgets, screening changed no choice and left out 53
+ * of 110 families (docs/bench/auto-screening.md).
+ */
+export const SCREEN_MARGIN_DB = 1;
+
+/** Whether a family is screened on one fold before it is measured in full. */
+function screened(family: Family): boolean {
+  return family.basis !== 'pca';
+}
+
+/** Measure the families (screening first) and choose. */
 export async function chooseAutomatically(
-  estimate: (family: Family) => Promise<Estimate[]>,
+  estimate: AutoEstimator,
   families: Family[],
   pixels: number,
   target: AutoTarget,
   onFamily?: (done: number, total: number) => void,
 ): Promise<AutoChoice> {
   checkTarget(target);
-  const curve: AutoPoint[] = [];
-  // all families at once: with an estimator pool they run on every core
+  const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) }));
   let done = 0;
-  const measured = await Promise.all(
-    families.map(async (f) => {
-      const estimates = await estimate(f);
+  const counted = <T>(p: Promise<T>): Promise<T> =>
+    p.then((v) => {
       onFamily?.(++done, families.length);
-      return estimates;
-    }),
-  );
-  for (const estimates of measured) for (const e of estimates) curve.push({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) });
+      return v;
+    });
+  // the screening fold of every family is asked for first (so it is measured first),
+  // then every fold of the families measured in full from the start
+  const screens = families.map((f) => estimate(f, 'screen').then(points));
+  const full = new Map<Family, Promise<AutoPoint[]>>();
+  for (const f of families) if (!screened(f)) full.set(f, counted(estimate(f, 'all').then(points)));
+  const screen = await Promise.all(screens);
+  const front = paretoFront(screen.flat());
+  const beaten = (c: AutoPoint): boolean => front.some((d) => d.psnr >= c.psnr + SCREEN_MARGIN_DB && d.bytes <= c.bytes);
+  const screenedOut: AutoPoint[] = [];
+  families.forEach((f, i) => {
+    if (full.has(f)) return;
+    if (screen[i].length > 0 && screen[i].every(beaten)) {
+      screenedOut.push(...screen[i]);
+      onFamily?.(++done, families.length);
+    } else full.set(f, counted(estimate(f, 'all').then(points)));
+  });
+  const curve = (await Promise.all(families.filter((f) => full.has(f)).map((f) => full.get(f)!))).flat();
   if (curve.length === 0) throw new RtiError('--basis auto: too few lights to cross-validate any candidate');
   const pareto = paretoFront(curve);
   const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);
@@ -150,5 +188,5 @@ export async function chooseAutomatically(
       ? `most accurate candidate estimated to fit ${Math.round(budget!)} bytes`
       : `no candidate is estimated to fit ${Math.round(budget!)} bytes; writing the smallest (${chosen.bytes} bytes)`;
   }
-  return { chosen, met, curve, pareto, message };
+  return { chosen, met, curve, screenedOut, pareto, message };
 }

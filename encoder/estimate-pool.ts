@@ -9,12 +9,14 @@
  * With one thread, or where workers cannot start, the estimates run inline.
  */
 import { Worker } from 'node:worker_threads';
-import { estimateFold, estimateFolds, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
+import { estimateFold, estimateFolds, foldCost, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
 
 interface Job {
   id: number;
   family: Family;
   fold: number;
+  /** Jobs of higher priority are handed out first (ties in the order queued). */
+  priority: number;
   resolve: (f: FoldSums) => void;
   reject: (e: Error) => void;
 }
@@ -33,6 +35,8 @@ export class EstimatorPool {
   private failed: Error | null = null;
   private closing = false;
   private dispatchedWaiters: (() => void)[] = [];
+  /** Every fold asked for since the input was set, by family and fold. */
+  private folds = new Map<string, Promise<FoldSums>>();
 
   /** `threads` workers (none: estimates run inline on the caller's thread); `entry` is the worker script (tests). */
   constructor(threads: number, entry = new URL('./estimate-worker-entry.mjs', import.meta.url)) {
@@ -70,23 +74,44 @@ export class EstimatorPool {
       display.set(input.display);
     }
     this.input = { ...input, display };
+    this.folds.clear();
     for (const s of this.slots) s.worker.postMessage({ id: -1, input: this.input });
   }
 
-  /** Estimates of one family (see estimateFamily) on the input's folds or the ones given: each fold queued for the workers, merged in fold order. */
-  async estimate(family: Family, foldsOf?: readonly number[]): Promise<Estimate[]> {
+  /**
+   * Estimates of one family (see estimateFamily) on the input's folds or the ones given:
+   * each fold queued for the workers, merged in fold order. Queued folds are handed out
+   * by `priority`, by default the family's expected cost (foldCost), so that the longest
+   * jobs start first and the last ones to finish are short: queued in the order asked, a
+   * walk ended with one pca fold running alone for 2 s at 4096² while the other core
+   * waited.
+   */
+  async estimate(family: Family, foldsOf?: readonly number[], priority = foldCost(family)): Promise<Estimate[]> {
     const input = this.input;
     if (!input) throw new Error('EstimatorPool: setInput first');
-    const folds = (foldsOf ?? estimateFolds(input)).map(
-      (fold) =>
-        new Promise<FoldSums>((resolve, reject) => {
-          const job: Job = { id: this.nextId++, family, fold, resolve, reject };
-          if (this.inline) this.runInline(job);
-          else this.queue.push(job);
-        }),
-    );
+    const folds = (foldsOf ?? estimateFolds(input)).map((fold) => this.fold(family, fold, priority));
     this.dispatch();
     return mergeFolds(input, family, await Promise.all(folds));
+  }
+
+  /** How many distinct (family, fold) jobs were asked for since the input was set. */
+  get foldsAsked(): number {
+    return this.folds.size;
+  }
+
+  /** One fold of a family, queued once: asked again (another estimate of the same family), the same result. */
+  private fold(family: Family, fold: number, priority: number): Promise<FoldSums> {
+    const key = `${JSON.stringify(family)}#${fold}`;
+    let result = this.folds.get(key);
+    if (!result) {
+      result = new Promise<FoldSums>((resolve, reject) => {
+        const job: Job = { id: this.nextId++, family, fold, priority, resolve, reject };
+        if (this.inline) this.runInline(job);
+        else this.enqueue(job);
+      });
+      this.folds.set(key, result);
+    }
+    return result;
   }
 
   /**
@@ -105,6 +130,13 @@ export class EstimatorPool {
 
   private runInline(job: Job): Promise<void> {
     return estimateFold(this.input!, job.family, job.fold).then(job.resolve, job.reject);
+  }
+
+  /** Into the queue after every job of at least its priority. */
+  private enqueue(job: Job): void {
+    const at = this.queue.findIndex((j) => j.priority < job.priority);
+    if (at < 0) this.queue.push(job);
+    else this.queue.splice(at, 0, job);
   }
 
   private dispatch(): void {

@@ -312,6 +312,19 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   return { used: true, sums: [...sums] };
 }
 
+/**
+ * Relative cost of one fold of a family, to hand out the longest first: each plane
+ * count's projection, JPEG round trips and scoring grow with its planes, once per
+ * quality variant, and a pca fold builds its PCA first. (At 4096² × 60 lights, one fold
+ * of auto's families took 0.2–0.3 CPU s for ptm and lptm, 0.9 for hsh 12/27/48 and 2–2.6
+ * for pca 3–24: .tmp measurements, in this order.)
+ */
+export function foldCost(family: Family): number {
+  const variants = familyQualities(family).length;
+  const perVariant = family.planes.reduce((sum, k) => sum + k + 6, 0);
+  return variants * perVariant * (family.basis === 'pca' ? 1.5 : 1);
+}
+
 /** The estimates of a family from its folds' sums, in fold order. */
 export function mergeFolds(input: EstimateInput, family: Family, folds: readonly FoldSums[]): Estimate[] {
   const { tilePixels } = mosaicSize(input.layout);

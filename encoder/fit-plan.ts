@@ -12,9 +12,9 @@
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { candidateFamily, DEFAULT_FOLDS, estimateInput, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
+import { candidateFamily, DEFAULT_FOLDS, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type Family, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
-import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoTarget } from './auto.ts';
+import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
 import { buildPcaModel, makeLut, pcaFitFromModel, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
 
@@ -30,6 +30,11 @@ const LINEAR_MARGIN_DB = 0.3;
  * folds).
  */
 const PROFILE_FOLDS = [4];
+/**
+ * The fold --basis auto screens its families on (chooseAutomatically): the profile's,
+ * whose estimate of the configuration asked for the walk's pca family then also gives.
+ */
+export const SCREEN_FOLD = PROFILE_FOLDS[0];
 
 type Profile = 'sRGB' | 'RGB';
 
@@ -105,8 +110,16 @@ export class FitPlan {
 
   /** sRGB or linear fitting, by the held-out estimate of the configuration asked for. */
   private chooseProfile(): Promise<Profile> {
-    const estimate = (colorProfile: Profile) => this.ctx.pool.estimate(candidateFamily({ ...this.choice, colorProfile }), PROFILE_FOLDS);
-    return Promise.all([estimate('sRGB'), estimate('RGB')]).then(([[srgb], [linear]]) => {
+    const { ctx, choice } = this;
+    // first in the queue: in --basis auto the walk's profile waits on it
+    const alone = (colorProfile: Profile) => ctx.pool.estimate(candidateFamily({ ...choice, colorProfile }), PROFILE_FOLDS, Infinity);
+    // --basis auto measures the configuration asked for on display values as part of a
+    // family of its walk, on this fold (its screening fold): the same estimate, taken from there
+    const walkFamily = ctx.auto ? autoFamilies(ctx.lights.length, 'sRGB', ctx.pixels).find((f) => familyHolds(f, { ...choice, colorProfile: 'sRGB' })) : undefined;
+    const srgb = walkFamily
+      ? ctx.pool.estimate(walkFamily, PROFILE_FOLDS, Infinity).then((es) => es.filter((e) => sameCandidate(e.candidate, { ...choice, colorProfile: 'sRGB' })))
+      : alone('sRGB');
+    return Promise.all([srgb, alone('RGB')]).then(([[srgb], [linear]]) => {
       this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
       this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
@@ -122,8 +135,10 @@ export class FitPlan {
   private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>, display: Float64Array): Promise<void> {
     const { ctx } = this;
     ctx.progress('estimate', 0, 1);
+    // the screening folds ahead of every other fold of the walk (behind the profile's)
+    const estimator: AutoEstimator = (f, folds) => (folds === 'screen' ? ctx.pool.estimate(f, [SCREEN_FOLD], SCREEN_PRIORITY + foldCost(f)) : ctx.pool.estimate(f));
     const walk = (p: Profile): Promise<AutoChoice> =>
-      chooseAutomatically((f) => ctx.pool.estimate(f), autoFamilies(ctx.lights.length, p, ctx.pixels), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
+      chooseAutomatically(estimator, autoFamilies(ctx.lights.length, p, ctx.pixels), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
     const guess: Profile = ctx.estimateProfile ? 'sRGB' : this.choice.colorProfile;
     const speculative = ctx.estimateProfile ? walk('sRGB') : null;
     speculative?.catch(() => undefined); // handled below, whichever profile wins
@@ -197,6 +212,24 @@ export class FitPlan {
   private speculationWanted = true;
   private model?: PcaModel;
 }
+
+/** Whether a family measures a candidate (its basis, grid and profile, one of its plane counts, and its uniform quality or per-file schedule). */
+function familyHolds(f: Family, c: Candidate): boolean {
+  return (
+    f.basis === c.basis &&
+    f.resolution === c.resolution &&
+    f.colorProfile === c.colorProfile &&
+    f.planes.includes(c.planes) &&
+    (c.fileQualities ? (f.schedules ?? []).some((s) => s.join() === c.fileQualities!.join()) : f.qualities.includes(c.quality))
+  );
+}
+
+function sameCandidate(a: Candidate, b: Candidate): boolean {
+  return a.basis === b.basis && a.planes === b.planes && a.resolution === b.resolution && a.colorProfile === b.colorProfile && a.quality === b.quality && (a.fileQualities ?? []).join() === (b.fileQualities ?? []).join();
+}
+
+/** Above every fold's cost (estimate.ts foldCost): the walk's screening folds go first. */
+const SCREEN_PRIORITY = 1e9;
 
 /** The grid of the PCA built ahead in --basis auto (the finest the walk measures). */
 const SPECULATIVE_RESOLUTION = 16;

@@ -5,7 +5,7 @@
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
-import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, TARGET_MARGIN_DB } from '../encoder/auto.ts';
+import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
 import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
@@ -69,6 +69,66 @@ describe('chooseAutomatically', () => {
     const tight = await chooseAutomatically(curve, [family], PIXELS, { maxBytes: 100 });
     expect(tight.met).toBe(false);
     expect(tight.chosen.candidate.planes).toBe(3);
+  });
+});
+
+describe('screening', () => {
+  const hsh: Family = { basis: 'hsh', planes: [12, 27], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+  const point = (f: Family, k: number, psnr: number, bpp: number): Estimate => ({
+    candidate: { basis: f.basis, planes: k, quality: 80, resolution: f.resolution, colorProfile: f.colorProfile },
+    psnr,
+    standardError: 0,
+    bpp,
+    infoBytes: 1000,
+  });
+  /** pca as in `curve`; hsh on the screening fold and on all folds as given; counts the full measurements asked for. */
+  function screenedEstimator(hshScreen: [number, number][], hshAll: [number, number][]) {
+    const asked: string[] = [];
+    const estimate = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => {
+      if (folds === 'all') asked.push(f.basis);
+      if (f.basis === 'pca') return curve(f);
+      return (folds === 'screen' ? hshScreen : hshAll).map(([psnr, bpp], j) => point(f, f.planes[j], psnr, bpp));
+    };
+    return { estimate, asked };
+  }
+
+  it('measures no further a term family that a candidate beats on the screening fold by the margin with no more bytes', async () => {
+    // hsh 12 at 30.0 − margin − 0.1 dB for 0.25 bpp: beaten by pca 3 (30.0 dB, 0.2 bpp); hsh 27 by pca 12
+    const { estimate, asked } = screenedEstimator(
+      [
+        [30.0 - SCREEN_MARGIN_DB - 0.1, 0.25],
+        [32.5 - SCREEN_MARGIN_DB - 0.1, 0.7],
+      ],
+      [
+        [40, 0.25],
+        [40, 0.7],
+      ],
+    );
+    const c = await chooseAutomatically(estimate, [family, hsh], PIXELS, { targetPsnr: 31 });
+    expect(asked).toEqual(['pca']);
+    expect(c.screenedOut.map((p) => p.candidate.planes)).toEqual([12, 27]);
+    expect(c.curve.every((p) => p.candidate.basis === 'pca')).toBe(true);
+    expect(c.chosen.candidate).toMatchObject({ basis: 'pca', planes: 9 });
+  });
+
+  it('measures in full a family with one candidate the screening fold does not rule out, and may choose it', async () => {
+    // hsh 27 only 0.5 dB under pca 12 on the screening fold (less than the margin), and better on all folds
+    const { estimate, asked } = screenedEstimator(
+      [
+        [25, 0.25],
+        [32.0, 0.7],
+      ],
+      [
+        [25, 0.25],
+        [32.6, 0.5],
+      ],
+    );
+    expect(SCREEN_MARGIN_DB).toBeGreaterThan(0.5);
+    const c = await chooseAutomatically(estimate, [family, hsh], PIXELS, { targetPsnr: 32.2 });
+    expect(asked.sort()).toEqual(['hsh', 'pca']);
+    expect(c.screenedOut).toEqual([]);
+    expect(c.curve).toHaveLength(6);
+    expect(c.chosen.candidate).toMatchObject({ basis: 'hsh', planes: 27 });
   });
 });
 
@@ -168,6 +228,27 @@ describe('estimator', () => {
   });
 });
 
+describe('estimator, shared fits', () => {
+  it('a candidate measured within a family (a PCA with more components, other plane counts and qualities) gets the estimate it gets alone', async () => {
+    // the colour-profile choice of --basis auto takes its display-value estimate from the walk's family
+    const { lp } = await makeCapture({ width: 40, height: 40, lights: 30 });
+    const capture = await readCapture(lp);
+    const { layout, sample } = encoderSample(40, 40, 24);
+    const n = capture.images.length;
+    const display = new Float64Array(n * 3 * sample.length);
+    for (let i = 0; i < n; i++) {
+      const img = await decodeImage(capture.images[i], capture);
+      for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
+    }
+    const data = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [4]);
+    const family: Family = { basis: 'pca', planes: [3, 9, 12], qualities: [50, 80], schedules: [[90, 80]], resolution: 16, colorProfile: 'sRGB' };
+    const within = (await estimateFamily(data, family)).find((e) => e.candidate.planes === 9 && e.candidate.quality === 80 && !e.candidate.fileQualities)!;
+    const [alone] = await estimateFamily(data, { ...family, planes: [9], qualities: [80], schedules: [] });
+    expect(within.psnr).toBeGreaterThan(20);
+    expect([within.psnr, within.bpp, within.standardError]).toEqual([alone.psnr, alone.bpp, alone.standardError]);
+  });
+});
+
 describe('estimator pool', () => {
   const ptm: Family = { basis: 'ptm', planes: [18], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
   const pca: Family = { basis: 'pca', planes: [3, 6], qualities: [65], resolution: 8, colorProfile: 'RGB' };
@@ -196,6 +277,26 @@ describe('estimator pool', () => {
     expect(a).toEqual(await estimateFamily(data, ptm));
     expect(b).toEqual(await estimateFamily(data, pca));
     expect(b).toHaveLength(2);
+  });
+
+  it('measures a fold asked for twice once, and hands out queued folds by priority', async () => {
+    const data = await input();
+    const pool = new EstimatorPool(1);
+    pool.setInput(data);
+    const order: string[] = [];
+    const track = (name: string, p: Promise<Estimate[]>) => p.then((e) => (order.push(name), e));
+    // the worker takes the first job at once; the other two wait in the queue, the pca one (higher priority) first
+    const first = track('ptm f1', pool.estimate(ptm, [1], 0));
+    const low = track('ptm f4', pool.estimate(ptm, [4], 1));
+    const high = track('pca f4', pool.estimate(pca, [4], 2));
+    await Promise.all([first, low, high]);
+    expect(order).toEqual(['ptm f1', 'pca f4', 'ptm f4']);
+    expect(pool.foldsAsked).toBe(3);
+    // all three folds of ptm: folds 1 and 4 are reused, fold 7 is new
+    const all = await pool.estimate(ptm);
+    expect(pool.foldsAsked).toBe(4);
+    await pool.close();
+    expect(all).toEqual(await estimateFamily(data, ptm));
   });
 
   it('runs the estimates inline when its worker cannot start', async () => {

@@ -1,0 +1,112 @@
+/**
+ * Does the auto walk's screening (encoder/auto.ts SCREEN_MARGIN_DB) ever change its
+ * choice? On each bench capture (realrti with every fifth light held out, synthrti Dome/)
+ * and each colour profile, every auto family is measured on every fold, once; then the
+ * choice is made twice from those numbers, for many targets and budgets: as the encoder
+ * makes it (families screened on the screening fold, the rest on all folds) and with
+ * every family on all folds.
+ *
+ *   npx tsx bench/auto-screening.ts [--out docs/bench]
+ *
+ * Writes auto-screening.md under --out. It measures no time (the walk's time is in
+ * docs/encode-speed.md); it takes about 8 minutes.
+ */
+import { promises as fs } from 'node:fs';
+import { existsSync } from 'node:fs';
+import path from 'node:path';
+import { readCapture, decodeImage, gatherImageSamples } from '../encoder/read-stack.ts';
+import { makeLut } from '../encoder/fits.ts';
+import { estimateInput, encoderSample, estimateFold, mergeFolds, AUTO_TILES, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS, type Estimate, type Family } from '../encoder/estimate.ts';
+import { autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, type AutoPoint, type AutoTarget } from '../encoder/auto.ts';
+import { SCREEN_FOLD } from '../encoder/fit-plan.ts';
+import { holdOutSplit } from '../encoder/evaluate.ts';
+import { argValue, REALRTI, ROOT } from './args.ts';
+
+const SYNTHRTI = path.resolve(REALRTI, '../synthrti');
+const SETS = ['multi_object1_material1', 'multi_object1_material5', 'single_object1_material1', 'single_object1_material4', 'single_object1_material8'];
+
+const describe = (p: AutoPoint): string => `${p.candidate.basis}${p.candidate.planes}-r${p.candidate.resolution}-q${p.candidate.fileQualities?.join('/') ?? p.candidate.quality}`;
+const describeTarget = (t: AutoTarget): string => (t.targetPsnr !== undefined ? `${t.targetPsnr} dB` : `${t.maxBpp!.toFixed(3)} B/px`);
+
+async function main(): Promise<void> {
+  const outDir = path.resolve(ROOT, argValue('out', 'docs/bench'));
+  const captures: { name: string; lp: string; split: boolean }[] = [
+    ...['item1', 'item3', 'item5', 'item7', 'item9', 'item11'].map((i) => ({ name: i, lp: path.join(REALRTI, i, 'dirs.lp'), split: true })),
+    ...SETS.map((s) => ({ name: s, lp: path.join(SYNTHRTI, s, 'Dome', 'dirs.lp'), split: false })),
+  ].filter((c) => existsSync(c.lp));
+  if (captures.length === 0) {
+    console.log(`skipping: no captures under ${path.dirname(REALRTI)}`);
+    return;
+  }
+  const targets: AutoTarget[] = [];
+  for (let t = 20; t <= 48; t += 0.25) targets.push({ targetPsnr: t });
+  for (let b = 0.02; b <= 4; b *= 1.15) targets.push({ maxBpp: b });
+  const screenIndex = DEFAULT_FOLDS.indexOf(SCREEN_FOLD);
+  const lines: string[] = [];
+  let cases = 0;
+  let changed = 0;
+  let families = 0;
+  let screenedOut = 0;
+  const perCapture: string[] = [];
+  for (const c of captures) {
+    const exclude = c.split ? (await holdOutSplit(c.lp)).exclude : [];
+    const capture = await readCapture(c.lp, { skipMissing: true, exclude });
+    const { layout, sample } = encoderSample(capture.width, capture.height, AUTO_TILES);
+    const n = capture.images.length;
+    const display = new Float64Array(n * 3 * sample.length);
+    const lut = makeLut(capture.depth, 'sRGB');
+    for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
+    const input = estimateInput(
+      capture.images.map((im) => im.light),
+      display,
+      sample.length,
+      layout,
+      ESTIMATE_RANDOM_PIXELS,
+    );
+    const pixels = capture.width * capture.height;
+    for (const profile of ['sRGB', 'RGB'] as const) {
+      const fams = autoFamilies(n, profile, pixels);
+      const measured = new Map<Family, { screen: Estimate[]; all: Estimate[] }>();
+      for (const f of fams) {
+        const folds = [];
+        for (const fold of DEFAULT_FOLDS) folds.push(await estimateFold(input, f, fold));
+        measured.set(f, { screen: mergeFolds(input, f, [folds[screenIndex]]), all: mergeFolds(input, f, folds) });
+      }
+      const screening = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => measured.get(f)![folds];
+      const everyFold = async (f: Family): Promise<Estimate[]> => measured.get(f)!.all;
+      let out: string[] = [];
+      for (const t of targets) {
+        const a = await chooseAutomatically(everyFold, fams, pixels, t);
+        const b = await chooseAutomatically(screening, fams, pixels, t);
+        cases++;
+        if (describe(a.chosen) !== describe(b.chosen)) {
+          changed++;
+          lines.push(`| ${c.name} | ${profile} | ${describeTarget(t)} | ${describe(a.chosen)} (${a.chosen.bytes} B) | ${describe(b.chosen)} (${b.chosen.bytes} B) |`);
+        }
+        out = [...new Set(b.screenedOut.map((p) => `${p.candidate.basis} ${p.candidate.planes}`))];
+      }
+      families += fams.length;
+      screenedOut += fams.filter((f) => f.basis !== 'pca' && f.planes.every((k) => out.includes(`${f.basis} ${k}`))).length;
+      perCapture.push(`| ${c.name} | ${profile} | ${out.join(', ') || '—'} |`);
+      console.log(c.name, profile, 'screened out:', out.join(', ') || 'none');
+    }
+  }
+  const md = [
+    '# `--basis auto`: does screening change the choice?',
+    '',
+    `Written by \`npx tsx bench/auto-screening.ts\` on ${new Date().toISOString().slice(0, 10)}. The walk measures every family on fold ${SCREEN_FOLD} first; a ptm, lptm or hsh family all of whose candidates another candidate beats there by at least ${SCREEN_MARGIN_DB} dB with no more bytes is measured no further (encoder/auto.ts). Here every family was measured on all folds (${DEFAULT_FOLDS.join(', ')}), and the choice made both ways for ${targets.length} targets per capture and profile (targets 20–48 dB in steps of 0.25, byte budgets 0.02–4 bytes per pixel).`,
+    '',
+    `**The choice changed in ${changed} of ${cases} cases.** Screening left out ${screenedOut} of ${families} families (the pca families are never screened).`,
+    '',
+    '| capture | profile | families screened out |',
+    '| --- | --- | --- |',
+    ...perCapture,
+    ...(lines.length ? ['', '| capture | profile | target | all folds | screened |', '| --- | --- | --- | --- | --- |', ...lines] : []),
+    '',
+  ].join('\n');
+  await fs.mkdir(outDir, { recursive: true });
+  await fs.writeFile(path.join(outDir, 'auto-screening.md'), md);
+  console.log(`changed ${changed} of ${cases}; screened out ${screenedOut} of ${families} families; wrote ${path.join(outDir, 'auto-screening.md')}`);
+}
+
+await main();
