@@ -89,7 +89,7 @@ export async function writeStabilityReadme(file: string, rows: StudyRow[], sweep
     const gains = swapped.map((r) => r.psnr - r.psnrExact);
     const hurt = swapped.filter((r) => r.psnr < r.psnrExact);
     lines.push(
-      `Basis guard: in ${swapped.length} of ${scored.length} encodes leave-one-out preferred a lower-order basis of the other family by ≥ 1 dB (≥ 0.5 dB for lptm) and the encoder wrote it instead (with a warning; \`--exact-basis\` keeps the one asked for). Against the basis as asked, on held-out lights, the swap gained ${f(gains.reduce((a, b) => a + b, 0) / gains.length)} dB on average (best ${f(Math.max(...gains))}); it lost in ${hurt.length} of them${hurt.length ? ` (worst ${f(Math.min(...gains))} dB: ${hurt.map((r) => `${r.method} → ${r.written} ${r.source}/${r.condition}/${r.level} ${f(r.psnr - r.psnrExact)}`).join('; ')})` : ''}. The gaps above are those of what was written.`,
+      `Basis guard: in ${swapped.length} of ${scored.length} encodes the encoder wrote a lower-order basis of the other family instead of the one asked for (where leave-one-out preferred it by ≥ 1 dB, ≥ 0.5 dB for lptm, and for hsh 27/48 on lights within 10° of elevation, a ring), with a warning (\`--exact-basis\` keeps the one asked for). Against the basis as asked, on held-out lights, the swap gained ${f(gains.reduce((a, b) => a + b, 0) / gains.length)} dB on average (best ${f(Math.max(...gains))}); it lost in ${hurt.length} of them${hurt.length ? ` (worst ${f(Math.min(...gains))} dB: ${hurt.map((r) => `${r.method} → ${r.written} ${r.source}/${r.condition}/${r.level} ${f(r.psnr - r.psnrExact)}`).join('; ')})` : ''}. The gaps above are those of what was written.`,
     );
     lines.push('');
   }

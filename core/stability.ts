@@ -170,6 +170,17 @@ export function coverageGaps(lights: readonly Readonly<Vec3>[], splitDegrees = 4
   return gaps;
 }
 
+/**
+ * Degrees of elevation between a capture's lowest and highest light. A ring of lights
+ * at one elevation (spread near 0) says nothing about how a pixel changes with the
+ * light's elevation.
+ */
+export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
+  if (lights.length === 0) return 0;
+  const e = lights.map(elevationDegrees);
+  return Math.max(...e) - Math.min(...e);
+}
+
 /** Condition number of AᵀA for a design matrix A (N × T). */
 export function designCondition(a: Float64Array, n: number, t: number): number {
   return conditionNumber(gram(a, n, t), t);

@@ -24,6 +24,7 @@ import {
   choiceProjection,
   coverageGaps,
   blockedLeaveOneOutPsnr,
+  elevationSpread,
   lightRange,
   lrgbLeaveOneOutPsnr,
   nestedOrders,
@@ -133,6 +134,17 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(
       `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
+  // hsh 27/48 on a ring at one elevation: ptm, whatever leave-one-out says (see RING_SPREAD_DEGREES)
+  const spread = elevationSpread(lights);
+  if (basis === 'hsh' && terms > 6 && spread < RING_SPREAD_DEGREES) {
+    const why = `--basis hsh with ${planes} planes: the ${lights.length} lights lie within ${spread.toFixed(1)}° of elevation (a ring), which cannot determine HSH's elevation terms; PTM's terms depend on where a light lies around the ring`;
+    if (exactBasis) {
+      warn(`${why}; consider --basis ptm --planes 18`);
+      return { fit, basis, planes };
+    }
+    warn(`${why}; writing --basis ptm --planes 18 instead (--exact-basis keeps hsh)`);
+    return { fit: buildTermFit('ptm', 18, lights, samples), basis: 'ptm', planes: 18 };
+  }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
   const alternatives =
     basis === 'hsh' ? (terms > 6 ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }] : []) : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
@@ -199,6 +211,18 @@ function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; 
 
 /** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */
 const STORAGE_COLUMNS = 3000;
+
+/**
+ * Lights within this many degrees of elevation of each other form a ring: hsh 27/48 is
+ * written as ptm 18 there. HSH's terms beyond the first vary with the light's elevation,
+ * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
+ * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
+ * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
+ * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
+ * and 16 terms were 1–4.8 dB under ptm on held-out lights at 12–85°; its real-capture
+ * rings (±10° of elevation) are not caught by this and did not need it.
+ */
+export const RING_SPREAD_DEGREES = 10;
 
 /** A lower-order basis of the other family must beat the chosen fit by this much in leave-one-out PSNR to be suggested… */
 export const SUGGEST_MARGIN_DB = 0.5;

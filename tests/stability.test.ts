@@ -246,6 +246,25 @@ describe('encoder guards', () => {
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut));
   });
 
+  it('writes ptm for hsh 27/48 on a ring of lights at one elevation, which ptm holds better at other elevations; hsh with --exact-basis', async () => {
+    const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
+    const heldOut = domeLights(24, 15, 1.234);
+    for (const planes of [27, 48]) {
+      const swapped = await encodeLights(ring, 'hsh', planes);
+      expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
+      expect(swapped.dataset.model.info.type).toBe('ptm');
+      expect(swapped.result.warnings.join('\n')).toMatch(new RegExp(`--basis hsh with ${planes} planes: the 16 lights lie within 0\\.0° of elevation \\(a ring\\).*writing --basis ptm --planes 18 instead \\(--exact-basis keeps hsh\\)`));
+      const exact = await encodeLights(ring, 'hsh', planes, true);
+      expect(exact.result.basis).toBe('hsh');
+      expect(exact.result.warnings.join('\n')).toMatch(/a ring.*consider --basis ptm --planes 18/);
+      expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 0.5);
+    }
+    // lights spread over elevations keep hsh
+    const { result } = await encodeLights(domeLights(16, 15), 'hsh', 27);
+    expect(result.basis).toBe('hsh');
+    expect(result.warnings.join('\n')).not.toMatch(/a ring/);
+  });
+
   it('keeps ptm on well-spread lights, where it is as good as hsh 12 planes', async () => {
     const { result } = await encodeLights(domeLights(48, 10), 'ptm', 18);
     expect(result.basis).toBe('ptm');
