@@ -88,15 +88,18 @@ export function toBytes(values: Float32Array): Uint8Array {
 }
 
 /**
- * PSNR (dB, 8-bit display values) of the rendering at one light against known values
- * (0…1): texel j·texelStep of `planes` against truth[truthOffset + 3·j·truthStep + c],
- * for j < count. Used to score sampled pixels (the encoder's fit check, the estimator).
+ * PSNR (dB, 8-bit display values) of the rendering at one light against known values:
+ * texel j·texelStep of `planes` against truth[truthOffset + 3·j·truthStep + c], for
+ * j < count. The truth is display values 0…1, or, as a Uint8Array, those values already
+ * in 8 bits (Math.round(v·255): the estimator makes them once per input instead of once
+ * per candidate and light). Used to score sampled pixels (the encoder's fit check, the
+ * estimator).
  */
 export function shadedPsnr(
   model: RtiModel,
   weights: RenderWeights,
   planes: PlaneImages,
-  truth: ArrayLike<number>,
+  truth: ArrayLike<number> | Uint8Array,
   truthOffset: number,
   count: number,
   texelStep: number,
@@ -104,16 +107,32 @@ export function shadedPsnr(
 ): number {
   if (model.lrgb || model.planeFiles > MAX_FOLDED_FILES) {
     const px = new Float32Array(3);
+    const scale = truth instanceof Uint8Array ? 1 : 255;
     let se = 0;
     for (let j = 0; j < count; j++) {
       shadePixel(px, model, weights, planes, 3 * j * texelStep);
       const o = truthOffset + 3 * j * truthStep;
       for (let c = 0; c < 3; c++) {
-        const d = Math.round(px[c] * 255) - Math.round(truth[o + c] * 255);
+        const d = Math.round(px[c] * 255) - Math.round(truth[o + c] * scale);
         se += d * d;
       }
     }
     return psnrFromMse(se / (3 * count));
+  }
+  let bytes: Uint8Array;
+  let offset = truthOffset;
+  let step = truthStep;
+  if (truth instanceof Uint8Array) bytes = truth;
+  else {
+    // the values scored, in 8 bits, packed (one typed loop below for both kinds of truth)
+    if (truthScratch.length < 3 * count) truthScratch = new Uint8Array(3 * count);
+    bytes = truthScratch;
+    for (let j = 0; j < count; j++) {
+      const o = truthOffset + 3 * j * truthStep;
+      for (let c = 0; c < 3; c++) bytes[3 * j + c] = Math.round(truth[o + c] * 255);
+    }
+    offset = 0;
+    step = 1;
   }
   // the hot loop of the estimator: dequantization folded into the weights once per light
   // (colour_c = base'_c + Σ w'·byte), the same sum as shadePixel up to float rounding
@@ -151,14 +170,17 @@ export function shadedPsnr(
       g += w[o + 1] * t0 + w[o + 4] * t1 + w[o + 7] * t2;
       b += w[o + 2] * t0 + w[o + 5] * t1 + w[o + 8] * t2;
     }
-    const o = truthOffset + 3 * j * truthStep;
-    const dr = Math.round(finishChannel(r, linear) * 255) - Math.round(truth[o] * 255);
-    const dg = Math.round(finishChannel(g, linear) * 255) - Math.round(truth[o + 1] * 255);
-    const db = Math.round(finishChannel(b, linear) * 255) - Math.round(truth[o + 2] * 255);
+    const o = offset + 3 * j * step;
+    // Math.floor(x + 0.5) is Math.round(x) for the x ≥ 0 here
+    const dr = Math.floor(finishChannel(r, linear) * 255 + 0.5) - bytes[o];
+    const dg = Math.floor(finishChannel(g, linear) * 255 + 0.5) - bytes[o + 1];
+    const db = Math.floor(finishChannel(b, linear) * 255 + 0.5) - bytes[o + 2];
     se += dr * dr + dg * dg + db * db;
   }
   return psnrFromMse(se / (3 * count));
 }
+
+let truthScratch = new Uint8Array(0);
 
 /** Plane files the folded scoring loop handles (its weights live in one scratch array). */
 const MAX_FOLDED_FILES = 32;

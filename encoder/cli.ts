@@ -73,7 +73,8 @@ function autoSummary(r: EncodeResult): string {
   const rows = a.pareto.map(
     (p) => `  ${p === a.chosen ? '→' : ' '} ${describeCandidate(p.candidate).padEnd(28)} ${p.psnr.toFixed(2).padStart(6)} dB  ${formatBytes(p.bytes).padStart(9)}`,
   );
-  return [`auto       ${a.message}; ${a.curve.length} candidates measured, the Pareto front:`, ...rows].join('\n');
+  const screened = a.screenedOut.length ? ` (and ${a.screenedOut.length} screened out on one fold)` : '';
+  return [`auto       ${a.message}; ${a.curve.length} candidates measured${screened}, the Pareto front:`, ...rows].join('\n');
 }
 
 class ProgressBar {

@@ -238,6 +238,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
             met: autoChoice.met,
             estimatedBytes: autoChoice.chosen.bytes,
             candidates: autoChoice.curve.length,
+            ...(autoChoice.screenedOut.length ? { screenedOut: autoChoice.screenedOut.length } : {}),
           },
         }
       : {}),

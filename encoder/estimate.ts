@@ -200,11 +200,11 @@ function pcaSubset(display: Float64Array, s: number, rows: readonly number[], ti
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
-function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], display: Float64Array, cols: number, tilePixels: number): number[] {
+function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], truth: Uint8Array[], tilePixels: number): number[] {
   const model = createModel(info);
   // every other pixel: the JPEG saw all of them, half are enough to score
   const count = Math.ceil(tilePixels / 2);
-  return test.map((t) => shadedPsnr(model, computeRenderWeights(model, lights[t]), decoded, display, t * cols, count, 2, 2));
+  return test.map((t) => shadedPsnr(model, computeRenderWeights(model, lights[t]), decoded, truth[t], 0, count, 2, 2));
 }
 
 /** Standard error of a mean from the sum and the sum of squares of `count` values (sample variance). */
@@ -244,6 +244,22 @@ function mosaicImages(input: EstimateInput, tilePixels: number): Uint16Array[] {
   return images;
 }
 
+/** Each light's tile mosaic in 8-bit display values (what the scoring compares with), made once per input. */
+const truths = new WeakMap<Float64Array, Uint8Array[]>();
+function mosaicTruth(input: EstimateInput, tilePixels: number): Uint8Array[] {
+  let bytes = truths.get(input.display);
+  if (!bytes) {
+    const cols = 3 * input.samples;
+    bytes = input.lights.map((_, i) => {
+      const b = new Uint8Array(tilePixels * 3);
+      for (let k = 0; k < tilePixels * 3; k++) b[k] = Math.round(input.display[i * cols + k] * 255);
+      return b;
+    });
+    truths.set(input.display, bytes);
+  }
+  return bytes;
+}
+
 /** The folds of an estimate (light index mod FOLD_PERIOD left out in turn). */
 export function estimateFolds(input: EstimateInput): number[] {
   return input.folds ?? DEFAULT_FOLDS;
@@ -253,7 +269,6 @@ export function estimateFolds(input: EstimateInput): number[] {
 export async function estimateFold(input: EstimateInput, family: Family, fold: number): Promise<FoldSums> {
   const { lights, display, samples: s, layout } = input;
   const n = lights.length;
-  const cols = 3 * s;
   const { mosaicW, mosaicH, tilePixels } = mosaicSize(layout);
   const lut = makeLut(16, family.colorProfile);
   const variants = familyQualities(family);
@@ -267,6 +282,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
   const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
   const all = mosaicImages(input, tilePixels);
+  const truth = mosaicTruth(input, tilePixels);
   const images = train.map((i) => all[i]);
   for (const k of family.planes) {
     let pca: PcaFit | undefined;
@@ -299,7 +315,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     for (const [j, v] of variants.entries()) {
       const { jpegs, decoded } = await next!;
       next = start(j + 1);
-      const scores = scoreFold(info, decoded, test, lights, display, cols, tilePixels);
+      const scores = scoreFold(info, decoded, test, lights, truth, tilePixels);
       sums.set(variantKey(k, v.key), {
         psnr: scores.reduce((a, b) => a + b, 0),
         squares: scores.reduce((a, b) => a + b * b, 0),

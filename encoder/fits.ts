@@ -219,8 +219,9 @@ const STORAGE_COLUMNS = 3000;
  * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
  * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
  * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
- * and 16 terms were 1–4.8 dB under ptm on held-out lights at 12–85°; its real-capture
- * rings (±10° of elevation) are not caught by this and did not need it.
+ * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
+ * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
+ * real-capture rings (±10° of elevation) are not caught by this and did not need it.
  */
 export const RING_SPREAD_DEGREES = 10;
 
