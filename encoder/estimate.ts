@@ -228,36 +228,28 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
   return { mosaicW, mosaicH, tilePixels: mosaicW * mosaicH };
 }
 
-/** Each light's tile mosaic as a 16-bit "image" (display × 65535 is exact for 8-bit input), made once per input (every fold and family projects it). */
-const mosaics = new WeakMap<Float64Array, Uint16Array[]>();
-function mosaicImages(input: EstimateInput, tilePixels: number): Uint16Array[] {
-  let images = mosaics.get(input.display);
+/**
+ * Each light's tile mosaic, display values × `max` rounded, made once per input (every
+ * fold and family uses it): as a 16-bit "image" (× 65535, exact for 8-bit input) every
+ * fold projects, and in 8 bits (× 255) what the scoring compares with.
+ */
+const mosaics = new WeakMap<Float64Array, Map<number, (Uint16Array | Uint8Array)[]>>();
+function mosaicValues(input: EstimateInput, tilePixels: number, max: 255): Uint8Array[];
+function mosaicValues(input: EstimateInput, tilePixels: number, max: 65535): Uint16Array[];
+function mosaicValues(input: EstimateInput, tilePixels: number, max: 255 | 65535): (Uint16Array | Uint8Array)[] {
+  let byMax = mosaics.get(input.display);
+  if (!byMax) mosaics.set(input.display, (byMax = new Map()));
+  let images = byMax.get(max);
   if (!images) {
     const cols = 3 * input.samples;
     images = input.lights.map((_, i) => {
-      const img = new Uint16Array(tilePixels * 3);
-      for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(input.display[i * cols + k] * 65535);
+      const img = max === 255 ? new Uint8Array(tilePixels * 3) : new Uint16Array(tilePixels * 3);
+      for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(input.display[i * cols + k] * max);
       return img;
     });
-    mosaics.set(input.display, images);
+    byMax.set(max, images);
   }
   return images;
-}
-
-/** Each light's tile mosaic in 8-bit display values (what the scoring compares with), made once per input. */
-const truths = new WeakMap<Float64Array, Uint8Array[]>();
-function mosaicTruth(input: EstimateInput, tilePixels: number): Uint8Array[] {
-  let bytes = truths.get(input.display);
-  if (!bytes) {
-    const cols = 3 * input.samples;
-    bytes = input.lights.map((_, i) => {
-      const b = new Uint8Array(tilePixels * 3);
-      for (let k = 0; k < tilePixels * 3; k++) b[k] = Math.round(input.display[i * cols + k] * 255);
-      return b;
-    });
-    truths.set(input.display, bytes);
-  }
-  return bytes;
 }
 
 /** The folds of an estimate (light index mod FOLD_PERIOD left out in turn). */
@@ -281,8 +273,8 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
   const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
   const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
-  const all = mosaicImages(input, tilePixels);
-  const truth = mosaicTruth(input, tilePixels);
+  const all = mosaicValues(input, tilePixels, 65535);
+  const truth = mosaicValues(input, tilePixels, 255);
   const images = train.map((i) => all[i]);
   for (const k of family.planes) {
     let pca: PcaFit | undefined;

@@ -145,6 +145,17 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(`${why}; writing --basis ptm --planes 18 instead (--exact-basis keeps hsh)`);
     return { fit: buildTermFit('ptm', 18, lights, samples), basis: 'ptm', planes: 18 };
   }
+  // ptm/lptm on lights that leave half the azimuths or more unsampled: hsh 12 planes, whatever leave-one-out says (see WIDE_GAP_QUADRANTS)
+  const emptyQuadrants = coverageGaps(lights).filter((g) => g.band === 'all').length;
+  if (basis !== 'hsh' && emptyQuadrants >= WIDE_GAP_QUADRANTS) {
+    const why = `--basis ${basis} with ${planes} planes: the lights leave ${emptyQuadrants} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and PTM's quadratic extrapolates worse than HSH's 4 terms`;
+    if (exactBasis) {
+      warn(`${why}; consider --basis hsh --planes 12`);
+      return { fit, basis, planes };
+    }
+    warn(`${why}; writing --basis hsh --planes 12 instead (--exact-basis keeps ${basis})`);
+    return { fit: buildTermFit('hsh', 12, lights, samples), basis: 'hsh', planes: 12 };
+  }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
   const alternatives =
     basis === 'hsh' ? (terms > 6 ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }] : []) : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
@@ -224,6 +235,17 @@ const STORAGE_COLUMNS = 3000;
  * real-capture rings (±10° of elevation) are not caught by this and did not need it.
  */
 export const RING_SPREAD_DEGREES = 10;
+
+/**
+ * Quadrants of azimuth without a light at any elevation from which ptm/lptm is written as
+ * hsh 12 planes. The viewer then extrapolates over half the light directions or more (it
+ * holds a light at the edge of the captured range), and what it shows there comes from
+ * the model's behaviour beyond the lights, which leave-one-out among them cannot see. In
+ * the stability study's eight one-quadrant and half-hemisphere captures, hsh 12 planes
+ * did better than ptm on held-out lights in seven (by 1.5–13 dB; leave-one-out had caught
+ * five of them) and worse in one (item3, by 1.5 dB).
+ */
+export const WIDE_GAP_QUADRANTS = 2;
 
 /** A lower-order basis of the other family must beat the chosen fit by this much in leave-one-out PSNR to be suggested… */
 export const SUGGEST_MARGIN_DB = 0.5;

@@ -220,14 +220,36 @@ describe('encoder guards', () => {
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
   });
 
-  it('on one quadrant of lights, scores ptm against hsh 12 planes with neighbour blocks and writes hsh, which extrapolates better', async () => {
+  it('on one quadrant of lights, writes hsh 12 planes for ptm and lptm whatever leave-one-out says, which extrapolates better; ptm with --exact-basis', async () => {
     const lights = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const heldOut = domeLights(24, 15, 1.234);
+    for (const basis of ['ptm', 'lptm'] as const) {
+      const planes = basis === 'ptm' ? 18 : 9;
+      const swapped = await encodeLights(lights, basis, planes);
+      expect([swapped.result.basis, swapped.result.planes]).toEqual(['hsh', 12]);
+      expect(swapped.result.warnings.join('\n')).toMatch(
+        new RegExp(`--basis ${basis} with ${planes} planes: the lights leave 3 of the 4 quadrants unsampled at every elevation.*writing --basis hsh --planes 12 instead \\(--exact-basis keeps ${basis}\\)`),
+      );
+      const exact = await encodeLights(lights, basis, planes, true);
+      expect(exact.result.basis).toBe(basis);
+      expect(exact.result.warnings.join('\n')).toMatch(/consider --basis hsh --planes 12/);
+      expect(heldOut.length).toBe(24);
+      expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+    }
+  });
+
+  it('with one quadrant unsampled, scores ptm against hsh 12 planes with neighbour blocks, and what it writes stays within 1.5 dB of ptm on unseen lights', async () => {
+    const lights = [15, 35, 55, 75].flatMap((e) => [100, 150, 200, 250, 300, 340].map((a) => fromAngles(e, a)));
     const heldOut = domeLights(24, 15, 1.234);
     const swapped = await encodeLights(lights, 'ptm', 18);
     expect(swapped.result.basis).toBe('hsh');
     expect(swapped.result.warnings.join('\n')).toMatch(/leave-one-out \(each light with its neighbours within \d+°, [\d.]+ on average, as the lights leave parts of the hemisphere unsampled\) estimates --basis hsh --planes 12/);
+    // here the swap costs about 1.2 dB: blocked leave-one-out, which leaves out ~10 of the
+    // 24 lights with each, overstates what ptm loses beyond the lights when only a quarter
+    // of the azimuths is missing (in the stability study blocking still misses the bar
+    // less often than plain leave-one-out: 12 of 301 encodes against 15)
     const exact = await encodeLights(lights, 'ptm', 18, true);
-    expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+    expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) - 1.5);
   });
 
   it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
