@@ -134,27 +134,16 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(
       `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
-  // hsh 27/48 on a ring at one elevation: ptm, whatever leave-one-out says (see RING_SPREAD_DEGREES)
-  const spread = elevationSpread(lights);
-  if (basis === 'hsh' && terms > 6 && spread < RING_SPREAD_DEGREES) {
-    const why = `--basis hsh with ${planes} planes: the ${lights.length} lights lie within ${spread.toFixed(1)}° of elevation (a ring), which cannot determine HSH's elevation terms; PTM's terms depend on where a light lies around the ring`;
+  // the lights' layout alone may call for the other basis (layoutSwap), whatever leave-one-out says
+  const forced = layoutSwap(basis, planes, lights);
+  if (forced) {
+    const option = `--basis ${forced.basis} --planes ${forced.planes}`;
     if (exactBasis) {
-      warn(`${why}; consider --basis ptm --planes 18`);
+      warn(`${forced.why}; consider ${option}`);
       return { fit, basis, planes };
     }
-    warn(`${why}; writing --basis ptm --planes 18 instead (--exact-basis keeps hsh)`);
-    return { fit: buildTermFit('ptm', 18, lights, samples), basis: 'ptm', planes: 18 };
-  }
-  // ptm/lptm on lights that leave half the azimuths or more unsampled: hsh 12 planes, whatever leave-one-out says (see WIDE_GAP_QUADRANTS)
-  const emptyQuadrants = coverageGaps(lights).filter((g) => g.band === 'all').length;
-  if (basis !== 'hsh' && emptyQuadrants >= WIDE_GAP_QUADRANTS) {
-    const why = `--basis ${basis} with ${planes} planes: the lights leave ${emptyQuadrants} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and PTM's quadratic extrapolates worse than HSH's 4 terms`;
-    if (exactBasis) {
-      warn(`${why}; consider --basis hsh --planes 12`);
-      return { fit, basis, planes };
-    }
-    warn(`${why}; writing --basis hsh --planes 12 instead (--exact-basis keeps ${basis})`);
-    return { fit: buildTermFit('hsh', 12, lights, samples), basis: 'hsh', planes: 12 };
+    warn(`${forced.why}; writing ${option} instead (--exact-basis keeps ${basis})`);
+    return { fit: buildTermFit(forced.basis, forced.planes, lights, samples), basis: forced.basis, planes: forced.planes };
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
   const alternatives =
@@ -195,6 +184,31 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   }
   warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
   return { fit: buildTermFit(best.basis, best.planes, lights, samples), basis: best.basis, planes: best.planes };
+}
+
+/**
+ * The lower-order basis of the other family that the lights' layout alone calls for, and
+ * why: hsh 27/48 on a ring (RING_SPREAD_DEGREES) → ptm 18; ptm/lptm on lights that leave
+ * WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation → hsh 12 planes.
+ */
+export function layoutSwap(basis: BasisName, planes: number, lights: readonly Vec3[]): { basis: BasisName; planes: number; why: string } | null {
+  if (basis === 'hsh') {
+    const spread = elevationSpread(lights);
+    if (planes / 3 <= 6 || spread >= RING_SPREAD_DEGREES) return null;
+    return {
+      basis: 'ptm',
+      planes: 18,
+      why: `--basis hsh with ${planes} planes: the ${lights.length} lights lie within ${spread.toFixed(1)}° of elevation (a ring), which cannot determine HSH's elevation terms; PTM's terms depend on where a light lies around the ring`,
+    };
+  }
+  if (basis !== 'ptm' && basis !== 'lptm') return null;
+  const empty = coverageGaps(lights).filter((g) => g.band === 'all').length;
+  if (empty < WIDE_GAP_QUADRANTS) return null;
+  return {
+    basis: 'hsh',
+    planes: 12,
+    why: `--basis ${basis} with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and PTM's quadratic extrapolates worse than HSH's 4 terms`,
+  };
 }
 
 /** Sample pixels for the lrgb estimate (each a whole RGB triple). */

@@ -238,6 +238,20 @@ describe('encoder guards', () => {
     }
   });
 
+  it('keeps a stack large enough to stream whole where the layout calls for the other basis (one quadrant for ptm, a ring for hsh 27), and swaps it', async () => {
+    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
+    for (const [lights, basis, planes, written] of [
+      [quadrant, 'ptm', 18, 'hsh'],
+      [ring, 'hsh', 27, 'ptm'],
+    ] as const) {
+      const dir = await makeTempDir('rti-stability-');
+      const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights: [...lights], format: 'png' });
+      const r = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis, planes, quality: 95, colorProfile: 'sRGB', threads: 1, streamAboveBytes: 0 });
+      expect(r.basis).toBe(written);
+    }
+  });
+
   it('with one quadrant unsampled, scores ptm against hsh 12 planes with neighbour blocks, and what it writes stays within 1.5 dB of ptm on unseen lights', async () => {
     const lights = [15, 35, 55, 75].flatMap((e) => [100, 150, 200, 250, 300, 340].map((a) => fromAngles(e, a)));
     const heldOut = domeLights(24, 15, 1.234);
