@@ -6,6 +6,7 @@ import { linearToSrgb } from './color.ts';
 import type { Vec3 } from './lights.ts';
 import { computeRenderWeights, type RenderWeights, type RtiModel } from './model.ts';
 import { psnrFromMse } from './metrics.ts';
+import { scoredSquaredError } from './score-wasm.ts';
 
 /** Decoded plane files: one interleaved RGB Uint8Array (width·height·3) per plane_j.jpg. */
 export type PlaneImages = readonly Uint8Array[];
@@ -155,6 +156,10 @@ export function shadedPsnr(
       }
     }
   const linear = model.linear;
+  if (!linear) {
+    const wasm = scoredSquaredError(planes, w, [b0, b1, b2], bytes, offset, count, texelStep, step);
+    if (wasm !== null) return psnrFromMse(wasm / (3 * count));
+  }
   let se = 0;
   for (let j = 0; j < count; j++) {
     const p = 3 * j * texelStep;

@@ -12,6 +12,7 @@ import { PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type 
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { sampleCovarianceJs } from '../core/fit.ts';
+import { scoredSquaredError } from '../core/score-wasm.ts';
 
 const TOLERANCE = 1e-5;
 
@@ -216,3 +217,52 @@ describe('row Gram matrices (the PCA covariance)', () => {
   });
 });
 
+
+describe('scoring kernel (the estimator\'s squared error, core/score-wasm.ts)', () => {
+  /** The folded loop of render.ts shadedPsnr, written out plainly. */
+  function reference(planes: Uint8Array[], w: Float64Array, base: number[], truth: Uint8Array, offset: number, count: number, texelStep: number, truthStep: number): number {
+    let se = 0;
+    for (let j = 0; j < count; j++) {
+      const p = 3 * j * texelStep;
+      const acc = [...base];
+      planes.forEach((px, f) => {
+        for (let c = 0; c < 3; c++) acc[c] += w[9 * f + c] * px[p] + w[9 * f + 3 + c] * px[p + 1] + w[9 * f + 6 + c] * px[p + 2];
+      });
+      for (let c = 0; c < 3; c++) {
+        const v = acc[c] > 0 ? (acc[c] < 1 ? acc[c] : 1) : 0;
+        const d = Math.round(v * 255) - truth[offset + 3 * j * truthStep + c];
+        se += d * d;
+      }
+    }
+    return se;
+  }
+
+  it('gives the plain loop\'s squared error to the last bit: several files, strided texels and truth, values clamped above 1, below 0 and NaN', () => {
+    const random = createRandom(17);
+    for (const [files, count, texelStep, truthStep] of [
+      [1, 1, 1, 1],
+      [3, 257, 2, 2],
+      [8, 1000, 2, 1],
+      [5, 333, 1, 3],
+    ]) {
+      const planes = Array.from({ length: files }, () => Uint8Array.from({ length: 3 * count * texelStep }, () => Math.floor(random() * 256)));
+      const w = Float64Array.from({ length: 9 * files }, () => (random() - 0.45) * 0.004);
+      const base = [random() - 0.2, random(), random() + 0.3];
+      const offset = 7;
+      const truth = Uint8Array.from({ length: offset + 3 * count * truthStep }, () => Math.floor(random() * 256));
+      const got = scoredSquaredError(planes, w, base as [number, number, number], truth, offset, count, texelStep, truthStep);
+      expect(got).not.toBeNull();
+      expect(got).toBe(reference(planes, w, base, truth, offset, count, texelStep, truthStep));
+    }
+    // NaN weights score as black, as in the loop
+    const planes = [new Uint8Array([10, 20, 30])];
+    const nan = new Float64Array(9).fill(Number.NaN);
+    expect(scoredSquaredError(planes, nan, [0, 0, 0], new Uint8Array([1, 2, 3]), 0, 1, 1, 1)).toBe(1 + 4 + 9);
+  });
+
+  it('declines what it cannot read (too short planes or truth), so the caller falls back to JavaScript', () => {
+    const w = new Float64Array(9);
+    expect(scoredSquaredError([new Uint8Array(3)], w, [0, 0, 0], new Uint8Array(6), 0, 2, 1, 1)).toBeNull();
+    expect(scoredSquaredError([new Uint8Array(6)], w, [0, 0, 0], new Uint8Array(3), 0, 2, 1, 1)).toBeNull();
+  });
+});
