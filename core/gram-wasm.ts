@@ -5,7 +5,7 @@
  * sums as linalg.rowGram (in another order), 3–4× faster; null where WebAssembly SIMD
  * is unavailable.
  */
-import { buildModule, Code, I32, V128, type FunctionDef } from './project-wasm.ts';
+import { Code, I32, instantiateKernel, V128, type FunctionDef } from './project-wasm.ts';
 
 const F64X2_ADD = 0xf0;
 const F64X2_MUL = 0xf2;
@@ -47,13 +47,9 @@ type Dot = (a0: number, a1: number, b0: number, b1: number, steps: number, out: 
 let kernel: { memory: WebAssembly.Memory; dot: Dot } | null | undefined;
 
 function gramKernel(): { memory: WebAssembly.Memory; dot: Dot } | null {
-  if (kernel !== undefined) return kernel;
-  try {
-    const memory = new WebAssembly.Memory({ initial: 16 });
-    const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([dot2x2()])), { env: { memory } });
-    kernel = { memory, dot: instance.exports.dot2x2 as Dot };
-  } catch {
-    kernel = null;
+  if (kernel === undefined) {
+    const k = instantiateKernel<Dot>(dot2x2(), 16);
+    kernel = k && { memory: k.memory, dot: k.run };
   }
   return kernel;
 }

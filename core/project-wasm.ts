@@ -16,6 +16,7 @@
  */
 
 export const I32 = 0x7f;
+export const F64 = 0x7c;
 export const F32 = 0x7d;
 export const V128 = 0x7b;
 
@@ -378,6 +379,21 @@ export function buildModule(functions: FunctionDef[]): Uint8Array<ArrayBuffer> {
     ...section(7, vec(exports)),
     ...section(10, vec(bodies)),
   ]);
+}
+
+/**
+ * One kernel function compiled and instantiated over its own memory of `pages` × 64 KiB
+ * (growable), or null where WebAssembly (or the SIMD it uses) is unavailable: the caller
+ * then runs its JavaScript loop.
+ */
+export function instantiateKernel<F>(fn: FunctionDef, pages: number): { memory: WebAssembly.Memory; run: F } | null {
+  try {
+    const memory = new WebAssembly.Memory({ initial: pages });
+    const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([fn])), { env: { memory } });
+    return { memory, run: instance.exports[fn.name] as F };
+  } catch {
+    return null;
+  }
 }
 
 export type MacFunction = (x: number, rowStride: number, rows: number, groups: number, coef: number, init: number, out: number, outStride: number) => void;

@@ -7,9 +7,8 @@
  * dominate, and two-lane float64 SIMD did not pay for its lane shuffles. Null where
  * WebAssembly is unavailable.
  */
-import { buildModule, Code, I32, type FunctionDef } from './project-wasm.ts';
+import { Code, F64, I32, instantiateKernel, type FunctionDef } from './project-wasm.ts';
 
-const F64 = 0x7c;
 const OP = {
   f64load: 0x2b,
   f64store: 0x39,
@@ -102,13 +101,9 @@ type Score = (planes: number, planeStride: number, files: number, w: number, b0:
 let kernel: { memory: WebAssembly.Memory; score: Score } | null | undefined;
 
 function scoreKernel(): { memory: WebAssembly.Memory; score: Score } | null {
-  if (kernel !== undefined) return kernel;
-  try {
-    const memory = new WebAssembly.Memory({ initial: 32 });
-    const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([score()])), { env: { memory } });
-    kernel = { memory, score: instance.exports.score as Score };
-  } catch {
-    kernel = null;
+  if (kernel === undefined) {
+    const k = instantiateKernel<Score>(score(), 32);
+    kernel = k && { memory: k.memory, score: k.run };
   }
   return kernel;
 }

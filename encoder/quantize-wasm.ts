@@ -12,7 +12,7 @@
  * copies stay in cache), so any Float32Array can be used, including views into another
  * module's memory.
  */
-import { buildModule, Code, I32, V128, type FunctionDef } from '../core/project-wasm.ts';
+import { Code, F64, I32, instantiateKernel, V128, type FunctionDef } from '../core/project-wasm.ts';
 
 const CHUNK = 16384;
 /** Byte offsets in the module memory: three input blocks of CHUNK floats, then the RGB output. */
@@ -20,7 +20,6 @@ const IN = [0, CHUNK * 4, CHUNK * 8];
 const OUT = CHUNK * 12;
 const PAGES = Math.ceil((OUT + CHUNK * 3) / 65536);
 
-const F64 = 0x7c;
 
 /** SIMD opcodes used (0xfd prefix) beyond Code's own. */
 const SIMD = {
@@ -88,13 +87,10 @@ type Q3 = (blocks: number, k0: number, c0: number, k1: number, c1: number, k2: n
 let kernel: { q3: Q3; f32: Float32Array; u8: Uint8Array } | null | undefined;
 
 function instance(): typeof kernel {
-  if (kernel !== undefined) return kernel;
-  try {
-    const memory = new WebAssembly.Memory({ initial: PAGES });
-    const e = new WebAssembly.Instance(new WebAssembly.Module(buildModule([q3()])), { env: { memory } }).exports as { q3: Q3 };
-    kernel = { q3: e.q3, f32: new Float32Array(memory.buffer), u8: new Uint8Array(memory.buffer) };
-  } catch {
-    kernel = null; // no WebAssembly SIMD: the caller uses the scalar loop
+  if (kernel === undefined) {
+    // no WebAssembly SIMD: null, and the caller uses the scalar loop
+    const k = instantiateKernel<Q3>(q3(), PAGES);
+    kernel = k && { q3: k.run, f32: new Float32Array(k.memory.buffer), u8: new Uint8Array(k.memory.buffer) };
   }
   return kernel;
 }
