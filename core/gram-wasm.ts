@@ -6,6 +6,7 @@
  * is unavailable.
  */
 import { Code, I32, instantiateKernel, V128, type FunctionDef } from './project-wasm.ts';
+import { addPairBlock, mirrorUpper } from './linalg.ts';
 
 const F64X2_ADD = 0xf0;
 const F64X2_MUL = 0xf2;
@@ -113,16 +114,10 @@ function chunkedGram(m: number, s: number, fill: (mem: Float64Array, stride: num
       for (let j = i; j < m; j += 2) {
         const j1 = Math.min(j + 1, m - 1);
         k.dot(i * stride * 8, i1 * stride * 8, j * stride * 8, j1 * stride * 8, padded / 2, resultAt);
-        // upper triangle only (j ≥ i); a clamped index repeats a row already counted
-        out[i * m + j] += result[0];
-        if (j1 !== j) out[i * m + j1] += result[1];
-        if (i1 !== i) {
-          if (j > i) out[i1 * m + j] += result[2];
-          if (j1 !== j) out[i1 * m + j1] += result[3];
-        }
+        addPairBlock(out, m, i, j, result[0], result[1], result[2], result[3]);
       }
     }
   }
-  for (let i = 0; i < m; i++) for (let j = 0; j < i; j++) out[i * m + j] = out[j * m + i];
+  mirrorUpper(out, m);
   return out;
 }

@@ -59,18 +59,34 @@ export function rowGram(x: Float64Array, m: number, s: number): Float64Array {
           s10 += x1 * y0;
           s11 += x1 * y1;
         }
-        // upper triangle only (j ≥ i); a clamped index repeats a row already counted
-        out[i * m + j] += s00;
-        if (j1 !== j) out[i * m + j1] += s01;
-        if (i1 !== i) {
-          if (j > i) out[i1 * m + j] += s10;
-          if (j1 !== j) out[i1 * m + j1] += s11;
-        }
+        addPairBlock(out, m, i, j, s00, s01, s10, s11);
       }
     }
   }
-  for (let i = 0; i < m; i++) for (let j = 0; j < i; j++) out[i * m + j] = out[j * m + i];
+  mirrorUpper(out, m);
   return out;
+}
+
+/**
+ * Add the dot products of rows i, i+1 against rows j, j+1 (j ≥ i, even; an index past the
+ * last row clamped to it) into the upper triangle of the m × m matrix out: s00 = i·j,
+ * s01 = i·(j+1), s10 = (i+1)·j, s11 = (i+1)·(j+1). A clamped index repeats a row already
+ * counted, so its sums are dropped.
+ */
+export function addPairBlock(out: Float64Array, m: number, i: number, j: number, s00: number, s01: number, s10: number, s11: number): void {
+  const i1 = Math.min(i + 1, m - 1);
+  const j1 = Math.min(j + 1, m - 1);
+  out[i * m + j] += s00;
+  if (j1 !== j) out[i * m + j1] += s01;
+  if (i1 !== i) {
+    if (j > i) out[i1 * m + j] += s10;
+    if (j1 !== j) out[i1 * m + j1] += s11;
+  }
+}
+
+/** Copy the upper triangle of an m × m matrix into its lower one. */
+export function mirrorUpper(out: Float64Array, m: number): void {
+  for (let i = 0; i < m; i++) for (let j = 0; j < i; j++) out[i * m + j] = out[j * m + i];
 }
 
 /** AᵀA (m×m) of an n×m matrix. */
