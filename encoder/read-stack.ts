@@ -7,6 +7,7 @@ import path from 'node:path';
 import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { parseLightFile, type LightEntry, type Vec3 } from '../core/lights.ts';
+import { inOrder } from './in-order.ts';
 
 export class InputError extends RtiError {}
 
@@ -176,14 +177,5 @@ export async function decodeImages(
   onImage: (index: number, data: ImageData) => void | Promise<void>,
   proceed: () => boolean | Promise<boolean> = () => true,
 ): Promise<number> {
-  const n = capture.images.length;
-  let next = 0;
-  const work = async (): Promise<void> => {
-    while (next < n && (await proceed()) && next < n) {
-      const i = next++;
-      await onImage(i, await decodeImage(capture.images[i], capture));
-    }
-  };
-  await Promise.all(Array.from({ length: Math.min(Math.max(1, concurrency), n) }, work));
-  return next;
+  return inOrder(capture.images.length, concurrency, async (i) => onImage(i, await decodeImage(capture.images[i], capture)), proceed);
 }

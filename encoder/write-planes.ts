@@ -18,6 +18,7 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantileRange, rangeToScaleBias } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
+import { inOrder } from './in-order.ts';
 
 /** Per-plane scale and bias (FORMAT.md), as info.materials[0] stores them. */
 export interface PlaneQuantization {
@@ -113,29 +114,6 @@ function fileQuality(quality: FileQualities, j: number): number {
 /** The quality of each of `files` plane files. */
 export function expandFileQualities(quality: FileQualities, files: number): number[] {
   return Array.from({ length: files }, (_, j) => fileQuality(quality, j));
-}
-
-/**
- * Run `task(j)` for j = 0…count−1 in order of start, at most `limit` at a time; the
- * synchronous part of each task (before its first await) runs on the caller's thread.
- */
-async function inOrder(count: number, limit: number, task: (j: number) => Promise<void>): Promise<void> {
-  const running = new Set<Promise<void>>();
-  let failure: { error: unknown } | undefined;
-  for (let j = 0; j < count && !failure; j++) {
-    while (running.size >= limit && !failure) await Promise.race(running);
-    if (failure) break;
-    const p: Promise<void> = task(j).then(
-      () => void running.delete(p),
-      (error) => {
-        running.delete(p);
-        failure ??= { error };
-      },
-    );
-    running.add(p);
-  }
-  await Promise.all(running);
-  if (failure) throw failure.error;
 }
 
 /**

@@ -3,6 +3,7 @@
  * groups as images decode) gives the same planes and samples as the whole-stack path;
  * a speculative fit is re-projected when the choice it depends on goes the other way.
  */
+import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
@@ -98,5 +99,39 @@ describe('computePlanes', () => {
     expect(kept.planes).toEqual(keptDirect.planes);
     // the two fits differ, so the comparison above can fail
     expect(kept.planes[0]).not.toEqual(direct.planes[0]);
+  });
+});
+
+describe('inOrder (the decoders\' and the plane writer\'s runner)', () => {
+  const tick = (ms: number) => new Promise((r) => setTimeout(r, ms));
+
+  it('starts tasks in order, at most `limit` at a time, and stops starting when proceed says no', async () => {
+    const starts: number[] = [];
+    let running = 0;
+    let most = 0;
+    const task = async (j: number) => {
+      starts.push(j);
+      most = Math.max(most, ++running);
+      await tick(j % 2 ? 5 : 1);
+      running--;
+    };
+    expect(await inOrder(7, 3, task)).toBe(7);
+    expect(starts).toEqual([0, 1, 2, 3, 4, 5, 6]);
+    expect(most).toBe(3);
+    let asked = 0;
+    expect(await inOrder(10, 2, async () => tick(1), () => ++asked <= 4)).toBe(4);
+    expect(asked).toBe(5);
+  });
+
+  it('throws the first failure once the running tasks have settled, and starts no more', async () => {
+    const settled: number[] = [];
+    const task = async (j: number) => {
+      await tick(j === 1 ? 1 : 10);
+      if (j === 1) throw new Error('bad image 1');
+      settled.push(j);
+    };
+    await expect(inOrder(6, 2, task)).rejects.toThrow('bad image 1');
+    // 0 was still running when 1 failed: it is awaited before the throw, and nothing else starts
+    expect(settled).toEqual([0]);
   });
 });
