@@ -143,11 +143,14 @@ export async function chooseAutomatically(
   checkTarget(target);
   const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) }));
   let done = 0;
-  const counted = <T>(p: Promise<T>): Promise<T> =>
-    p.then((v) => {
+  const counted = <T>(p: Promise<T>): Promise<T> => {
+    const q = p.then((v) => {
       onFamily?.(++done, families.length);
       return v;
     });
+    q.catch(() => undefined); // awaited below; a failure meanwhile must not go unhandled
+    return q;
+  };
   // the screening fold of every family is asked for first (so it is measured first),
   // then every fold of the families measured in full from the start
   const screens = families.map((f) => estimate(f, 'screen').then(points));

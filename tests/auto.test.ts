@@ -310,3 +310,22 @@ describe('estimator pool', () => {
     expect(got[0].psnr).toBeGreaterThan(15);
   });
 });
+
+describe('screening, failures', () => {
+  it('a failing full measurement while the screening folds run is the walk\'s error, not an unhandled rejection', async () => {
+    const family: Family = { basis: 'pca', planes: [3], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+    const hsh: Family = { basis: 'hsh', planes: [12], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
+    const unhandled: unknown[] = [];
+    const onUnhandled = (e: unknown) => unhandled.push(e);
+    process.on('unhandledRejection', onUnhandled);
+    const estimate = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => {
+      if (f.basis === 'pca' && folds === 'all') throw new Error('pca fold failed');
+      await new Promise((r) => setTimeout(r, 20)); // the screening folds take longer
+      return [{ candidate: { basis: f.basis, planes: f.planes[0], quality: 80, resolution: 16, colorProfile: 'sRGB' }, psnr: 30, standardError: 0, bpp: 0.2, infoBytes: 100 }];
+    };
+    await expect(chooseAutomatically(estimate, [family, hsh], 1000, { targetPsnr: 25 })).rejects.toThrow('pca fold failed');
+    await new Promise((r) => setTimeout(r, 10));
+    process.off('unhandledRejection', onUnhandled);
+    expect(unhandled).toEqual([]);
+  });
+});
