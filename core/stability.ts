@@ -216,7 +216,9 @@ export const TERM_FIT_MARGIN_DB = 0.1;
  * Choose the order (among `orders`, nested prefixes of A's columns) and ridge λ of a
  * least-squares fit by exact leave-one-out over lights on sample pixels (G = Y·Yᵀ).
  * Well-spread lights keep the full order and the tiny ridge unless another candidate
- * wins by TERM_FIT_MARGIN_DB.
+ * wins by TERM_FIT_MARGIN_DB. Orders above `maxTerms` (orderCap) are scored, for the
+ * report, but not chosen: the highest order allowed with the tiny ridge takes the full
+ * order's place.
  */
 export function chooseTermFit(
   a: Float64Array,
@@ -226,22 +228,40 @@ export function chooseTermFit(
   g: Float64Array,
   columns: number,
   storage?: { y: Float64Array; columns: number },
+  maxTerms = t,
 ): TermFitChoice {
   const condition = designCondition(a, n, t);
   const tried: TermFitChoice['tried'] = [];
-  let best = { terms: t, lambda: RIDGE_CANDIDATES[0], looPsnr: -Infinity };
+  const eligible = orders.filter((o) => o <= t);
+  const top = Math.max(...eligible.filter((o) => o <= maxTerms), Math.min(...eligible));
+  let best = { terms: top, lambda: RIDGE_CANDIDATES[0], looPsnr: -Infinity };
+  let fallback = { ...best };
   let defaultLooPsnr = -Infinity;
-  for (const k of orders.filter((o) => o <= t)) {
+  for (const k of eligible) {
     const ak = leadingColumns(a, n, t, k);
     for (const lambda of RIDGE_CANDIDATES) {
       const looPsnr = scoredLeaveOneOut(ak, n, k, lambda, g, columns, storage);
       tried.push({ terms: k, lambda, looPsnr });
       if (k === t && lambda === RIDGE_CANDIDATES[0]) defaultLooPsnr = looPsnr;
-      if (looPsnr > best.looPsnr) best = { terms: k, lambda, looPsnr };
+      if (k === top && lambda === RIDGE_CANDIDATES[0]) fallback = { terms: k, lambda, looPsnr };
+      if (k <= top && looPsnr > best.looPsnr) best = { terms: k, lambda, looPsnr };
     }
   }
-  if (!(best.looPsnr > defaultLooPsnr + TERM_FIT_MARGIN_DB)) best = { terms: t, lambda: RIDGE_CANDIDATES[0], looPsnr: defaultLooPsnr };
+  if (!(best.looPsnr > fallback.looPsnr + TERM_FIT_MARGIN_DB)) best = fallback;
   return { ...best, defaultLooPsnr, condition, tried };
+}
+
+/**
+ * The highest nested order a fit may use with `n` lights: the full order from
+ * FRAGILE_LIGHTS_PER_TERM lights per term, otherwise the highest lower order that has
+ * them (the lowest order at worst). With fewer than 1.5 lights per term leave-one-out
+ * still chose the full order in some of the stability study's encodes and lost up to
+ * 1 dB on held-out lights to the next lower order (hsh 9 on item11 with 11 lights).
+ */
+export function orderCap(orders: readonly number[], terms: number, n: number): number {
+  const eligible = orders.filter((o) => o <= terms);
+  const allowed = eligible.filter((o) => n >= FRAGILE_LIGHTS_PER_TERM * o);
+  return allowed.length ? Math.max(...allowed) : Math.min(...eligible);
 }
 
 /** Bytes of coefficient range per quantization step (planes are stored as 8-bit JPEG). */

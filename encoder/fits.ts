@@ -29,6 +29,8 @@ import {
   lrgbLeaveOneOutPsnr,
   nestedOrders,
   neighbourBlocks,
+  orderCap,
+  FRAGILE_LIGHTS_PER_TERM,
   sampleGram,
   type TermFitChoice,
 } from '../core/stability.ts';
@@ -101,7 +103,8 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
     const { g, columns, storage } = termSampleGram(samples, n);
-    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, columns, storage);
+    const orders = nestedOrders(family, terms);
+    choice = chooseTermFit(a, n, terms, orders, g, columns, storage, termOrderCap(family, orders, terms, n));
     p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
   } else p = ridgeProjection(a, n, terms, RIDGE);
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
@@ -130,7 +133,13 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const terms = basis === 'hsh' ? planes / 3 : 6;
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
-  if (c.terms < terms || c.lambda !== RIDGE)
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  const cap = termOrderCap(family, nestedOrders(family, terms), terms, lights.length);
+  if (cap < terms)
+    warn(
+      `--basis ${basis} with ${planes} planes: ${lights.length} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${cap} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
+    );
+  else if (c.terms < terms || c.lambda !== RIDGE)
     warn(
       `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
@@ -164,11 +173,11 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
     blocks ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, blocks, storage) : choice.looPsnr;
   // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
-  const family = basis === 'hsh' ? 'hsh' : 'ptm';
   const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, blocks) : 0);
   for (const alt of alternatives) {
     const a = designMatrix(lights, alt.family, alt.terms);
-    const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage));
+    const orders = nestedOrders(alt.family, alt.terms);
+    const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, orders, g, columns, storage, termOrderCap(alt.family, orders, alt.terms, n)));
     if (loo > own + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
   if (!best) return { fit, basis, planes };
@@ -209,6 +218,19 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
     planes: 12,
     why: `--basis ${basis} with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and PTM's quadratic extrapolates worse than HSH's 4 terms`,
   };
+}
+
+/**
+ * The highest order a term fit may use (core/stability.ts orderCap): hsh 9/16 keeps 1.5
+ * lights per term, down to 4 terms; ptm keeps its 6 terms down to 6 lights. Its lower orders (3 terms: constant and
+ * linear in lu, lv) held unseen lights worse than the full ptm in the stability study
+ * (item11 with 6 lights: 0.88 dB under hsh 12 planes, against 0.35 dB), and hsh 12 planes,
+ * which the basis guard weighs against it, is the better fallback there.
+ */
+function termOrderCap(family: 'ptm' | 'hsh', orders: readonly number[], terms: number, n: number): number {
+  // never below hsh's 4 terms (constant and linear in the light): 1 term, a constant image, lost
+  // 3–11 dB against 4 terms with 5 lights on the real captures
+  return family === 'hsh' ? Math.max(Math.min(terms, 4), orderCap(orders, terms, n)) : terms;
 }
 
 /** Sample pixels for the lrgb estimate (each a whole RGB triple). */

@@ -119,7 +119,7 @@ describe('inOrder (the decoders\' and the plane writer\'s runner)', () => {
     expect(starts).toEqual([0, 1, 2, 3, 4, 5, 6]);
     expect(most).toBe(3);
     let asked = 0;
-    expect(await inOrder(10, 2, async () => tick(1), () => ++asked <= 4)).toBe(4);
+    expect(await inOrder(10, 2, async () => void (await tick(1)), () => ++asked <= 4)).toBe(4);
     expect(asked).toBe(5);
   });
 

@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, neighbourBlocks, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
 import { leaveOneOutFromGram, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -299,6 +299,26 @@ describe('encoder guards', () => {
     const { result } = await encodeLights(domeLights(16, 15), 'hsh', 27);
     expect(result.basis).toBe('hsh');
     expect(result.warnings.join('\n')).not.toMatch(/a ring/);
+  });
+
+  it('fits hsh 9/16 terms with at least 1.5 lights per term (lower orders below that, never under 4 terms); ptm keeps its 6', () => {
+    expect(orderCap(nestedOrders('hsh', 9), 9, 11)).toBe(4);
+    expect(orderCap(nestedOrders('hsh', 9), 9, 14)).toBe(9);
+    expect(orderCap(nestedOrders('hsh', 16), 16, 20)).toBe(9);
+    expect(orderCap(nestedOrders('hsh', 16), 16, 24)).toBe(16);
+    expect(orderCap(nestedOrders('hsh', 4), 4, 5)).toBe(1); // core's rule; the encoder keeps hsh at 4 terms
+  });
+
+  it('with 11 lights, writes hsh 27 planes as its first 4 terms (as good as hsh 12 planes on unseen lights) and says so; hsh 12 planes with 5 lights keeps its 4 terms', async () => {
+    const lights = domeLights(11, 15);
+    const heldOut = domeLights(24, 15, 1.234);
+    const capped = await encodeLights(lights, 'hsh', 27);
+    expect(capped.result.warnings.join('\n')).toMatch(/--basis hsh with 27 planes: 11 lights are fewer than 1\.5 per term for all 9 terms; fitting at most 4 \(higher planes left zero\)/);
+    const four = await encodeLights(lights, 'hsh', 12);
+    expect(Math.abs(heldOutPsnr(capped.dataset, heldOut) - heldOutPsnr(four.dataset, heldOut))).toBeLessThan(0.3);
+    const few = await encodeLights(domeLights(5, 15), 'hsh', 12);
+    // (on this scene 1 and 4 terms score alike at 5 lights; on the real captures 1 term lost 3–11 dB)
+    expect(few.result.warnings.join('\n')).not.toMatch(/fitting at most/);
   });
 
   it('keeps ptm on well-spread lights, where it is as good as hsh 12 planes', async () => {
