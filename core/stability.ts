@@ -204,6 +204,8 @@ export interface TermFitChoice {
   defaultLooPsnr: number;
   /** Condition number of AᵀA at the requested order. */
   condition: number;
+  /** The highest order the choice was allowed (termOrderCap); below the requested order, the lights were too few for it. */
+  maxTerms: number;
   tried: { terms: number; lambda: number; looPsnr: number }[];
 }
 
@@ -248,7 +250,7 @@ export function chooseTermFit(
     }
   }
   if (!(best.looPsnr > fallback.looPsnr + TERM_FIT_MARGIN_DB)) best = fallback;
-  return { ...best, defaultLooPsnr, condition, tried };
+  return { ...best, defaultLooPsnr, condition, maxTerms: top, tried };
 }
 
 /**
@@ -262,6 +264,19 @@ export function orderCap(orders: readonly number[], terms: number, n: number): n
   const eligible = orders.filter((o) => o <= terms);
   const allowed = eligible.filter((o) => n >= FRAGILE_LIGHTS_PER_TERM * o);
   return allowed.length ? Math.max(...allowed) : Math.min(...eligible);
+}
+
+/**
+ * The highest order a ptm/hsh fit may use with `n` lights: hsh 9/16 terms keep
+ * FRAGILE_LIGHTS_PER_TERM lights per term (orderCap), but never go under 4 terms (1 term,
+ * a constant image, lost 3–11 dB against 4 terms with 5 lights on the real captures);
+ * ptm keeps its 6 terms down to 6 lights. Its lower orders (3 terms: constant and linear
+ * in lu, lv) held unseen lights worse than the full ptm in the stability study (item11
+ * with 6 lights: 0.88 dB under hsh 12 planes, against 0.35 dB), and hsh 12 planes, which
+ * the encoder's basis guard weighs against it, is the better fallback there.
+ */
+export function termOrderCap(family: 'ptm' | 'hsh', terms: number, n: number): number {
+  return family === 'hsh' ? Math.max(Math.min(terms, 4), orderCap(nestedOrders('hsh', terms), terms, n)) : terms;
 }
 
 /** Bytes of coefficient range per quantization step (planes are stored as 8-bit JPEG). */

@@ -29,7 +29,7 @@ import {
   lrgbLeaveOneOutPsnr,
   nestedOrders,
   neighbourBlocks,
-  orderCap,
+  termOrderCap,
   FRAGILE_LIGHTS_PER_TERM,
   sampleGram,
   type TermFitChoice,
@@ -103,8 +103,7 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
     const { g, columns, storage } = termSampleGram(samples, n);
-    const orders = nestedOrders(family, terms);
-    choice = chooseTermFit(a, n, terms, orders, g, columns, storage, termOrderCap(family, orders, terms, n));
+    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, columns, storage, termOrderCap(family, terms, n));
     p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
   } else p = ridgeProjection(a, n, terms, RIDGE);
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
@@ -134,10 +133,9 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
-  const cap = termOrderCap(family, nestedOrders(family, terms), terms, lights.length);
-  if (cap < terms)
+  if (c.maxTerms < terms)
     warn(
-      `--basis ${basis} with ${planes} planes: ${lights.length} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${cap} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
+      `--basis ${basis} with ${planes} planes: ${lights.length} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${c.maxTerms} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
     );
   else if (c.terms < terms || c.lambda !== RIDGE)
     warn(
@@ -176,8 +174,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, blocks) : 0);
   for (const alt of alternatives) {
     const a = designMatrix(lights, alt.family, alt.terms);
-    const orders = nestedOrders(alt.family, alt.terms);
-    const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, orders, g, columns, storage, termOrderCap(alt.family, orders, alt.terms, n)));
+    const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
     if (loo > own + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
   if (!best) return { fit, basis, planes };
@@ -218,19 +215,6 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
     planes: 12,
     why: `--basis ${basis} with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and PTM's quadratic extrapolates worse than HSH's 4 terms`,
   };
-}
-
-/**
- * The highest order a term fit may use (core/stability.ts orderCap): hsh 9/16 keeps 1.5
- * lights per term, down to 4 terms; ptm keeps its 6 terms down to 6 lights. Its lower orders (3 terms: constant and
- * linear in lu, lv) held unseen lights worse than the full ptm in the stability study
- * (item11 with 6 lights: 0.88 dB under hsh 12 planes, against 0.35 dB), and hsh 12 planes,
- * which the basis guard weighs against it, is the better fallback there.
- */
-function termOrderCap(family: 'ptm' | 'hsh', orders: readonly number[], terms: number, n: number): number {
-  // never below hsh's 4 terms (constant and linear in the light): 1 term, a constant image, lost
-  // 3–11 dB against 4 terms with 5 lights on the real captures
-  return family === 'hsh' ? Math.max(Math.min(terms, 4), orderCap(orders, terms, n)) : terms;
 }
 
 /** Sample pixels for the lrgb estimate (each a whole RGB triple). */

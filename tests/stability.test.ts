@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
 import { leaveOneOutFromGram, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -307,6 +307,7 @@ describe('encoder guards', () => {
     expect(orderCap(nestedOrders('hsh', 16), 16, 20)).toBe(9);
     expect(orderCap(nestedOrders('hsh', 16), 16, 24)).toBe(16);
     expect(orderCap(nestedOrders('hsh', 4), 4, 5)).toBe(1); // core's rule; the encoder keeps hsh at 4 terms
+    expect([termOrderCap('hsh', 4, 5), termOrderCap('hsh', 9, 11), termOrderCap('hsh', 16, 20), termOrderCap('ptm', 6, 6)]).toEqual([4, 4, 9, 6]);
   });
 
   it('with 11 lights, writes hsh 27 planes as its first 4 terms (as good as hsh 12 planes on unseen lights) and says so; hsh 12 planes with 5 lights keeps its 4 terms', async () => {
