@@ -14,16 +14,14 @@
 import { promises as fs } from 'node:fs';
 import { existsSync } from 'node:fs';
 import path from 'node:path';
-import { readCapture, decodeImage, gatherImageSamples } from '../encoder/read-stack.ts';
-import { makeLut } from '../encoder/fits.ts';
-import { estimateInput, encoderSample, estimateFold, mergeFolds, AUTO_TILES, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS, type Estimate, type Family } from '../encoder/estimate.ts';
+import { captureEstimateInput, estimateFold, mergeFolds, AUTO_TILES, DEFAULT_FOLDS, type Estimate, type Family } from '../encoder/estimate.ts';
 import { autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, type AutoPoint, type AutoTarget } from '../encoder/auto.ts';
 import { SCREEN_FOLD } from '../encoder/fit-plan.ts';
 import { holdOutSplit } from '../encoder/evaluate.ts';
 import { argValue, REALRTI, ROOT } from './args.ts';
+import { REALRTI_ITEMS, SYNTHRTI_SETS } from './datasets.ts';
 
 const SYNTHRTI = path.resolve(REALRTI, '../synthrti');
-const SETS = ['multi_object1_material1', 'multi_object1_material5', 'single_object1_material1', 'single_object1_material4', 'single_object1_material8'];
 
 const describe = (p: AutoPoint): string => `${p.candidate.basis}${p.candidate.planes}-r${p.candidate.resolution}-q${p.candidate.fileQualities?.join('/') ?? p.candidate.quality}`;
 const describeTarget = (t: AutoTarget): string => (t.targetPsnr !== undefined ? `${t.targetPsnr} dB` : `${t.maxBpp!.toFixed(3)} B/px`);
@@ -31,8 +29,8 @@ const describeTarget = (t: AutoTarget): string => (t.targetPsnr !== undefined ? 
 async function main(): Promise<void> {
   const outDir = path.resolve(ROOT, argValue('out', 'docs/bench'));
   const captures: { name: string; lp: string; split: boolean }[] = [
-    ...['item1', 'item3', 'item5', 'item7', 'item9', 'item11'].map((i) => ({ name: i, lp: path.join(REALRTI, i, 'dirs.lp'), split: true })),
-    ...SETS.map((s) => ({ name: s, lp: path.join(SYNTHRTI, s, 'Dome', 'dirs.lp'), split: false })),
+    ...REALRTI_ITEMS.map((i) => ({ name: i, lp: path.join(REALRTI, i, 'dirs.lp'), split: true })),
+    ...SYNTHRTI_SETS.map((s) => ({ name: s, lp: path.join(SYNTHRTI, s, 'Dome', 'dirs.lp'), split: false })),
   ].filter((c) => existsSync(c.lp));
   if (captures.length === 0) {
     console.log(`skipping: no captures under ${path.dirname(REALRTI)}`);
@@ -50,20 +48,8 @@ async function main(): Promise<void> {
   const perCapture: string[] = [];
   for (const c of captures) {
     const exclude = c.split ? (await holdOutSplit(c.lp)).exclude : [];
-    const capture = await readCapture(c.lp, { skipMissing: true, exclude });
-    const { layout, sample } = encoderSample(capture.width, capture.height, AUTO_TILES);
-    const n = capture.images.length;
-    const display = new Float64Array(n * 3 * sample.length);
-    const lut = makeLut(capture.depth, 'sRGB');
-    for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
-    const input = estimateInput(
-      capture.images.map((im) => im.light),
-      display,
-      sample.length,
-      layout,
-      ESTIMATE_RANDOM_PIXELS,
-    );
-    const pixels = capture.width * capture.height;
+    const { input, pixels } = await captureEstimateInput(c.lp, { skipMissing: true, exclude }, AUTO_TILES);
+    const n = input.lights.length;
     for (const profile of ['sRGB', 'RGB'] as const) {
       const fams = autoFamilies(n, profile, pixels);
       const measured = new Map<Family, { screen: Estimate[]; all: Estimate[] }>();

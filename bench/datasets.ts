@@ -20,6 +20,8 @@ import { writeSampleCapture } from '../encoder/sample.ts';
 export const REPO = path.resolve(import.meta.dirname, '..');
 export const SHARED_DATA = path.resolve(REPO, '../shared/data');
 export const REALRTI_ITEMS = ['item1', 'item3', 'item5', 'item7', 'item9', 'item11'];
+/** The synthrti sets the bench uses (each with Dome/ to fit and Test/ to score). */
+export const SYNTHRTI_SETS = ['multi_object1_material1', 'multi_object1_material5', 'single_object1_material1', 'single_object1_material4', 'single_object1_material8'];
 
 export type DatasetGroup = 'synthetic' | 'realrti' | 'synthrti';
 
@@ -59,8 +61,7 @@ export function listDatasets(selection: Pick<DatasetSelection, 'quick' | 'filter
   } else notice(`skipping realrti: ${realDir} is absent`);
   const synthDir = path.join(SHARED_DATA, 'synthrti');
   if (existsSync(synthDir)) {
-    const sets = ['multi_object1_material1', 'multi_object1_material5', 'single_object1_material1', 'single_object1_material4', 'single_object1_material8'];
-    for (const set of selection.quick ? sets.slice(2, 3) : sets)
+    for (const set of selection.quick ? SYNTHRTI_SETS.slice(2, 3) : SYNTHRTI_SETS)
       if (existsSync(path.join(synthDir, set, 'Dome', 'dirs.lp')) && existsSync(path.join(synthDir, set, 'Test', 'dirs.lp'))) all.push({ name: set, group: 'synthrti' });
   } else notice(`skipping synthrti: ${synthDir} is absent`);
   const wanted = (selection.filter ?? '').split(',').map((s) => s.trim()).filter(Boolean);

@@ -170,21 +170,29 @@ export function encoderSample(width: number, height: number, tiles = PROFILE_TIL
 }
 
 /**
+ * The estimator input of a capture, without encoding: the encoder's sampled pixels (the
+ * tile mosaic of `tiles` tiles, then the random pixels) of every image, decoded one at a
+ * time (the whole stack is never held), and the three default folds.
+ */
+export async function captureEstimateInput(input: string, options: { skipMissing?: boolean; exclude?: readonly number[] } = {}, tiles = PROFILE_TILES): Promise<{ input: EstimateInput; pixels: number }> {
+  const capture = await readCapture(input, options);
+  const { layout, sample } = encoderSample(capture.width, capture.height, tiles);
+  const lut = makeLut(capture.depth, 'sRGB');
+  const n = capture.images.length;
+  const display = new Float64Array(n * 3 * sample.length);
+  for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
+  const lights = capture.images.map((im) => im.light);
+  return { input: estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), pixels: capture.width * capture.height };
+}
+
+/**
  * The held-out estimate of one configuration on a capture from the encoder's sampled
  * pixels (the profile choice's 12 tiles) and the three default folds, without encoding:
  * for reports that compare it with the PSNR measured on held-out photos. (A fixed encode
  * records a one-fold estimate, --basis auto one on 24 tiles.)
  */
 export async function estimateCapture(input: string, candidate: Candidate, options: { skipMissing?: boolean; exclude?: readonly number[] } = {}): Promise<Estimate> {
-  const capture = await readCapture(input, options);
-  const { layout, sample } = encoderSample(capture.width, capture.height);
-  const lut = makeLut(capture.depth, 'sRGB');
-  const n = capture.images.length;
-  const display = new Float64Array(n * 3 * sample.length);
-  // one image at a time (the whole stack is never held)
-  for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
-  const lights = capture.images.map((im) => im.light);
-  return estimateCandidate(estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), candidate);
+  return estimateCandidate((await captureEstimateInput(input, options)).input, candidate);
 }
 
 /**
