@@ -17,7 +17,7 @@ import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
 import { computePlanes } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
-import { designCondition, lightWarnings } from '../core/stability.ts';
+import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
@@ -173,7 +173,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   if ((basis === 'ptm' || basis === 'hsh') && stackBytes > (options.streamAboveBytes ?? STREAM_STACK_BYTES) && profileOption !== 'RGB') {
     const a = designMatrix(lights, basis, terms);
     // (lights whose layout calls for another basis keep the whole stack, so that the guard can swap)
-    if (lights.length >= 1.5 * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutSwap(basis, planes, lights)) {
+    if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutSwap(basis, planes, lights)) {
       progress({ stage: 'fit', done: 0, total: 1 });
       knownFit = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, 'sRGB') };
       progress({ stage: 'fit', done: 1, total: 1 });

@@ -112,6 +112,22 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
 export const ILL_CONDITIONED = 1e4;
 
+/** What the order/ridge guard of a ptm/hsh fit found (ill-conditioning, an order cap, a lower order or ridge), as warnings. */
+function noteTermChoice(basis: BasisName, planes: number, n: number, c: TermFitChoice | undefined, warn: (m: string) => void): void {
+  if (!c) return;
+  const terms = basis === 'hsh' ? planes / 3 : 6;
+  if (c.condition > ILL_CONDITIONED)
+    warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
+  if (c.maxTerms < terms)
+    warn(
+      `--basis ${basis} with ${planes} planes: ${n} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${c.maxTerms} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
+    );
+  else if (c.terms < terms || c.lambda !== RIDGE)
+    warn(
+      `--basis ${basis} with ${planes} planes: leave-one-out over the ${n} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
+    );
+}
+
 /** A ptm/hsh fit with the basis and plane count it was built for (the asked one, or the lower-order one written instead). */
 export interface NotedTermFit {
   fit: TermFit;
@@ -126,31 +142,24 @@ export interface NotedTermFit {
  * is fitted and written instead unless `exactBasis` (then it is only suggested).
  */
 export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, exactBasis = false): NotedTermFit {
+  // the lights' layout alone may call for the other basis (layoutSwap), whatever leave-one-out says:
+  // then only that one is fitted, and only its fit is reported
+  const forced = layoutSwap(basis, planes, lights);
+  if (forced && !exactBasis) {
+    warn(`${forced.why}; writing --basis ${forced.basis} --planes ${forced.planes} instead (--exact-basis keeps ${basis})`);
+    const fit = buildTermFit(forced.basis, forced.planes, lights, samples);
+    noteTermChoice(forced.basis, forced.planes, lights.length, fit.choice, warn);
+    return { fit, basis: forced.basis, planes: forced.planes };
+  }
   const fit = buildTermFit(basis, planes, lights, samples);
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
+  noteTermChoice(basis, planes, lights.length, c, warn);
   const terms = basis === 'hsh' ? planes / 3 : 6;
-  if (c.condition > ILL_CONDITIONED)
-    warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
-  if (c.maxTerms < terms)
-    warn(
-      `--basis ${basis} with ${planes} planes: ${lights.length} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${c.maxTerms} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
-    );
-  else if (c.terms < terms || c.lambda !== RIDGE)
-    warn(
-      `--basis ${basis} with ${planes} planes: leave-one-out over the ${lights.length} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
-    );
-  // the lights' layout alone may call for the other basis (layoutSwap), whatever leave-one-out says
-  const forced = layoutSwap(basis, planes, lights);
   if (forced) {
-    const option = `--basis ${forced.basis} --planes ${forced.planes}`;
-    if (exactBasis) {
-      warn(`${forced.why}; consider ${option}`);
-      return { fit, basis, planes };
-    }
-    warn(`${forced.why}; writing ${option} instead (--exact-basis keeps ${basis})`);
-    return { fit: buildTermFit(forced.basis, forced.planes, lights, samples), basis: forced.basis, planes: forced.planes };
+    warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
+    return { fit, basis, planes };
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
   const alternatives =

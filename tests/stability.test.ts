@@ -290,6 +290,10 @@ describe('encoder guards', () => {
       expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
       expect(swapped.dataset.model.info.type).toBe('ptm');
       expect(swapped.result.warnings.join('\n')).toMatch(new RegExp(`--basis hsh with ${planes} planes: the 16 lights lie within 0\\.0° of elevation \\(a ring\\).*writing --basis ptm --planes 18 instead \\(--exact-basis keeps hsh\\)`));
+      // only the basis written is fitted and reported: no note on the hsh fit that was not made
+      expect(swapped.result.warnings.filter((w) => w.startsWith(`--basis hsh with ${planes} planes`) && !/a ring/.test(w))).toEqual([]);
+      const exactSaid = (await encodeLights(ring, 'hsh', planes, true)).result.warnings;
+      expect(exactSaid.some((w) => w.startsWith(`--basis hsh with ${planes} planes`) && !/a ring/.test(w))).toBe(true);
       const exact = await encodeLights(ring, 'hsh', planes, true);
       expect(exact.result.basis).toBe('hsh');
       expect(exact.result.warnings.join('\n')).toMatch(/a ring.*consider --basis ptm --planes 18/);
