@@ -63,13 +63,17 @@ export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shar
  * NaN gives 0, as before.
  */
 function quantizePlaneInto(out: Uint8Array, channel: number, channels: number, plane: Float32Array, scale: number, bias: number): void {
-  const k = 255 / scale;
-  const c0 = 255 * bias + 0.5;
+  const { k, c0 } = byteMap(scale, bias);
   const n = plane.length;
   for (let i = 0, o = channel; i < n; i++, o += channels) {
     const v = plane[i] * k + c0;
     out[o] = v < 0 ? 0 : v > 255 ? 255 : v;
   }
+}
+
+/** The byte of c before clamping and truncation is c·k + c0 (see quantizePlaneInto). */
+function byteMap(scale: number, bias: number): { k: number; c0: number } {
+  return { k: 255 / scale, c0: 255 * bias + 0.5 };
 }
 
 /** Quantize float coefficient planes to bytes, filling info.materials[0].scale/bias (see planeQuantization). */
@@ -90,9 +94,8 @@ export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared:
 export function quantizeFile(planeData: Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true): Uint8Array {
   const rgb = new Uint8Array(pixels * 3);
   const planes = [0, 1, 2].map((c) => planeData[3 * j + c] as Float32Array | undefined);
-  const k = planes.map((_, c) => 255 / scale[3 * j + c]);
-  const c0 = planes.map((_, c) => 255 * bias[3 * j + c] + 0.5);
-  if (simd && quantizeRgbWasm(rgb, planes, k, c0)) return rgb;
+  const maps = planes.map((_, c) => byteMap(scale[3 * j + c], bias[3 * j + c]));
+  if (simd && quantizeRgbWasm(rgb, planes, maps.map((m) => m.k), maps.map((m) => m.c0))) return rgb;
   planes.forEach((plane, c) => plane && quantizePlaneInto(rgb, c, 3, plane, scale[3 * j + c], bias[3 * j + c]));
   return rgb;
 }

@@ -34,6 +34,14 @@ async function expectFailure(lp: string, out: string, message: RegExp, extra: Pa
 }
 
 const rows = (text: string): string[] => text.trim().split('\n');
+/** A brokenCapture edit that replaces row k of the .lp (row 0 is the count) by line(rows). */
+const editRow =
+  (k: number, line: (r: string[]) => string) =>
+  async (_dir: string, text: string): Promise<string> => {
+    const r = rows(text);
+    r[k] = line(r);
+    return r.join('\n');
+  };
 
 describe('bad input gives one clear error naming the file or line', () => {
   it('missing image', async () => {
@@ -75,47 +83,27 @@ describe('bad input gives one clear error naming the file or line', () => {
   });
 
   it('malformed number', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[3] = r[3].replace(/ [-0-9.]+$/, ' 0.9x');
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(3, (r) => r[3].replace(/ [-0-9.]+$/, ' 0.9x')));
     await expectFailure(c.lp, c.out, /dirs\.lp:4: expected a number for z but found "0\.9x"/);
   });
 
   it('zero vector', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[2] = 'image01.png 0 0 0';
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(2, () => 'image01.png 0 0 0'));
     await expectFailure(c.lp, c.out, /dirs\.lp:3: light vector of image01\.png has zero length/);
   });
 
   it('NaN vector', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[2] = 'image01.png NaN 0 1';
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(2, () => 'image01.png NaN 0 1'));
     await expectFailure(c.lp, c.out, /dirs\.lp:3: expected a number for x but found "NaN"/);
   });
 
   it('light below the horizon', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[6] = 'image05.png 0.6 0 -0.8';
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(6, () => 'image05.png 0.6 0 -0.8'));
     await expectFailure(c.lp, c.out, /dirs\.lp:7: light of image05\.png is below the horizon/);
   });
 
   it('duplicate lights', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[5] = `image04.png ${r[2].split(' ').slice(1).join(' ')}`;
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(5, (r) => `image04.png ${r[2].split(' ').slice(1).join(' ')}`));
     await expectFailure(c.lp, c.out, /dirs\.lp:6: light of image04\.png duplicates line 3/);
   });
 
@@ -125,11 +113,7 @@ describe('bad input gives one clear error naming the file or line', () => {
   });
 
   it('a file name that points outside the folder', async () => {
-    const c = await brokenCapture(async (_dir, text) => {
-      const r = rows(text);
-      r[1] = r[1].replace('image00.png', '../image00.png');
-      return r.join('\n');
-    });
+    const c = await brokenCapture(editRow(1, (r) => r[1].replace('image00.png', '../image00.png')));
     await expectFailure(c.lp, c.out, /dirs\.lp:2: image "\.\.\/image00\.png" points outside the folder/);
   });
 
