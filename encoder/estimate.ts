@@ -394,6 +394,22 @@ export function candidateFamily(candidate: Candidate): Family {
   return { ...rest, planes: [candidate.planes], qualities: fileQualities ? [] : [candidate.quality], schedules: fileQualities ? [fileQualities] : [] };
 }
 
+/** Whether a family measures a candidate (its basis, grid and profile, one of its plane counts, and its uniform quality or per-file schedule). */
+export function familyHolds(f: Family, c: Candidate): boolean {
+  return (
+    f.basis === c.basis &&
+    f.resolution === c.resolution &&
+    f.colorProfile === c.colorProfile &&
+    f.planes.includes(c.planes) &&
+    (c.fileQualities ? (f.schedules ?? []).some((s) => s.join() === c.fileQualities!.join()) : f.qualities.includes(c.quality))
+  );
+}
+
+/** Whether two candidates are the same configuration. */
+export function sameCandidate(a: Candidate, b: Candidate): boolean {
+  return a.basis === b.basis && a.planes === b.planes && a.resolution === b.resolution && a.colorProfile === b.colorProfile && a.quality === b.quality && (a.fileQualities ?? []).join() === (b.fileQualities ?? []).join();
+}
+
 /** Estimate held-out PSNR and size of one candidate. */
 async function estimateCandidate(input: EstimateInput, candidate: Candidate): Promise<Estimate> {
   const [e] = await estimateFamily(input, candidateFamily(candidate));

@@ -12,7 +12,7 @@
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { candidateFamily, DEFAULT_FOLDS, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type Family, type TileLayout } from './estimate.ts';
+import { candidateFamily, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
@@ -211,21 +211,6 @@ export class FitPlan {
   private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel } | undefined>;
   private speculationWanted = true;
   private model?: PcaModel;
-}
-
-/** Whether a family measures a candidate (its basis, grid and profile, one of its plane counts, and its uniform quality or per-file schedule). */
-function familyHolds(f: Family, c: Candidate): boolean {
-  return (
-    f.basis === c.basis &&
-    f.resolution === c.resolution &&
-    f.colorProfile === c.colorProfile &&
-    f.planes.includes(c.planes) &&
-    (c.fileQualities ? (f.schedules ?? []).some((s) => s.join() === c.fileQualities!.join()) : f.qualities.includes(c.quality))
-  );
-}
-
-function sameCandidate(a: Candidate, b: Candidate): boolean {
-  return a.basis === b.basis && a.planes === b.planes && a.resolution === b.resolution && a.colorProfile === b.colorProfile && a.quality === b.quality && (a.fileQualities ?? []).join() === (b.fileQualities ?? []).join();
 }
 
 /** Above every fold's cost (estimate.ts foldCost): the walk's screening folds go first. */
