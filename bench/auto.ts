@@ -20,6 +20,7 @@ import { encodeStack } from '../encoder/encode.ts';
 import { argValue, REALRTI, ROOT } from './args.ts';
 import { holdOutSplit, loadDataset, scoreDataset } from '../encoder/evaluate.ts';
 import { parseCsv, type ResultRow } from './results.ts';
+import { RELIGHT_REFERENCE } from './relight-reference.ts';
 
 const get = argValue;
 const DATA = REALRTI;
@@ -29,7 +30,7 @@ const RELIGHT_DEFAULT = 'pca9-r12-q95';
 
 interface AutoRow {
   item: string;
-  kind: 'target' | 'relight-default' | 'relight-ptm';
+  kind: 'target' | 'relight-default' | 'relight-ptm' | 'relight-measured';
   target: number;
   chosen: string;
   estimated: number;
@@ -65,6 +66,10 @@ async function main(): Promise<void> {
     const relight = grid.find((r) => r.config === RELIGHT_DEFAULT);
     const runs: { kind: AutoRow['kind']; target: number }[] = targets.map((t) => ({ kind: 'target' as const, target: t }));
     if (relight) runs.push({ kind: 'relight-default', target: Number(relight.psnr.toFixed(2)) });
+    // RELIGHT's own default (rbf 9 planes, q95) as RELIGHT measured it: its PSNR is published,
+    // its size is not, so our pca9-r12-q95 (the same three plane files at q95) stands in for it
+    const measured = RELIGHT_REFERENCE[item]?.defaultPsnr;
+    if (relight && measured !== undefined) runs.push({ kind: 'relight-measured', target: measured });
     // RELIGHT's other default, PTM 18 planes at quality 95 (encoded here: not in the bench grid)
     const ptmDir = path.join(SCRATCH, `${item}-ptm18-q95`);
     const ptm = await encodeStack({ ...base, output: ptmDir, basis: 'ptm', planes: 18, quality: 95, exactBasis: true });
@@ -77,7 +82,7 @@ async function main(): Promise<void> {
       const autoSeconds = (performance.now() - t1) / 1000;
       const psnr = await score(dir);
       const meeting = grid.filter((g) => g.psnr >= run.target - TOLERANCE).sort((a, b) => a.bytes - b.bytes);
-      const oracle: ResultRow | undefined = run.kind === 'relight-default' ? relight : run.kind === 'relight-ptm' ? ptmRow : meeting[0];
+      const oracle: ResultRow | undefined = run.kind === 'relight-default' || run.kind === 'relight-measured' ? relight : run.kind === 'relight-ptm' ? ptmRow : meeting[0];
       const row: AutoRow = {
         item,
         kind: run.kind,
@@ -107,20 +112,24 @@ async function main(): Promise<void> {
   const md: string[] = [
     '# `--basis auto` on the real captures',
     '',
-    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; the "pca 9 q95" and "ptm 18 q95" rows (RELIGHT's default settings, encoded with our encoder: ${RELIGHT_DEFAULT} from the bench grid, ptm 18 q95 here) set the target to their held-out PSNR and compare bytes with theirs.`,
+    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; the "pca 9 q95" and "ptm 18 q95" rows (RELIGHT's default settings, encoded with our encoder: ${RELIGHT_DEFAULT} from the bench grid, ptm 18 q95 here) set the target to their held-out PSNR and compare bytes with theirs. The "RELIGHT rbf 9" rows set the target to the held-out PSNR RELIGHT itself measured with its default (rbf, 9 planes, q95: bench/relight-reference.ts); RELIGHT's size for it is not published, so the bytes are compared with our ${RELIGHT_DEFAULT} (three plane files at q95, as RELIGHT writes; RELIGHT quantizes each plane over its own range, which costs more bytes than our one step for all planes, so this stand-in is if anything smaller than RELIGHT's files).`,
     '',
     '| item | target dB | chosen | estimated dB | measured dB | met | bytes | oracle (bytes) | bytes ÷ oracle | auto s ÷ fixed s |',
     '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
-    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (pca 9 q95)` : r.kind === 'relight-ptm' ? `${f(r.target)} (ptm 18 q95)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
+    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (pca 9 q95)` : r.kind === 'relight-ptm' ? `${f(r.target)} (ptm 18 q95)` : r.kind === 'relight-measured' ? `${f(r.target)} (RELIGHT rbf 9)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
     '',
   ];
   for (const t of targets) {
     const at = rows.filter((r) => r.kind === 'target' && r.target === t);
     md.push(`- T = ${t} dB: met on ${at.filter((r) => r.met).length} of ${at.length} items; bytes within 5 % of the oracle on ${at.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 1.05).length}.`);
   }
-  for (const [kind, label] of [['relight-default', 'pca 9 planes at q95'], ['relight-ptm', 'ptm 18 planes at q95']] as const) {
+  for (const [kind, label] of [
+    ['relight-default', 'pca 9 planes at q95 (our encoder)'],
+    ['relight-ptm', 'ptm 18 planes at q95 (our encoder)'],
+    ['relight-measured', 'rbf 9 planes at q95 as RELIGHT measured it (bytes: our pca 9 q95 as the stand-in)'],
+  ] as const) {
     const rel = rows.filter((r) => r.kind === kind);
-    if (rel.length) md.push(`- At the PSNR of RELIGHT's default settings ${label} (our encoder): met on ${rel.filter((r) => r.met).length} of ${rel.length}; at most half their bytes on ${rel.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 0.5).length} (bytes ÷ theirs ${rel.map((r) => f(r.bytes_vs_oracle)).join(', ')}).`);
+    if (rel.length) md.push(`- At the PSNR of RELIGHT's default settings ${label}: met on ${rel.filter((r) => r.met).length} of ${rel.length}; at most half their bytes on ${rel.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 0.5).length} (bytes ÷ theirs ${rel.map((r) => f(r.bytes_vs_oracle)).join(', ')}).`);
   }
   md.push('');
   await fs.writeFile(path.join(outDir, 'auto.md'), md.join('\n'));
