@@ -263,6 +263,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       height: capture.height,
       quality: perFile ?? quality,
       mozjpeg: options.mozjpeg ?? false,
+      colorspace: info.colorspace,
       checkPixels,
       onFile: (done, total) => progress({ stage: 'write', done, total }),
     });

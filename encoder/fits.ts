@@ -288,12 +288,13 @@ export const SUGGEST_MARGIN_DB = 0.5;
 export const SWITCH_MARGIN_DB = 1;
 
 /**
- * lptm's margin is the suggestion margin: its leave-one-out misses part of what lptm
- * loses on unseen lights. It writes colour as albedo × luminance, so JPEG noise on the
- * albedo planes multiplies into every light, and leave-one-out (on float fits) does not
- * see that: on item5 with all lights lptm is 1.16 dB under hsh 12 on held-out photos and
- * leave-one-out sees about 0.6 dB. In the stability study this margin swapped 8 more lptm
- * encodes, and every one of them gained on held-out lights.
+ * lptm's margin is the suggestion margin: its leave-one-out (on float fits) misses part
+ * of what lptm loses on unseen lights, most of it JPEG's: on item5 with all lights lptm
+ * was 1.16 dB under hsh 12 on held-out photos at q90, and 0.7 dB of that came back at
+ * q100. Re-encoding one file at a time put the loss in the luminance files (the
+ * quadratic terms' file 0.7 dB, the albedo file nothing), which led to their
+ * quantization table (write-planes.ts fileTable). In the stability study this margin
+ * swapped 8 more lptm encodes, and every one of them gained on held-out lights.
  */
 export const LPTM_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
 

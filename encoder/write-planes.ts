@@ -100,8 +100,32 @@ export function quantizeFile(planeData: Float32Array[], scale: number[], bias: n
   return rgb;
 }
 
-function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean): Promise<Buffer> {
-  return sharp(rgb, { raw: { width, height, channels: 3 } }).jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg }).toBuffer();
+/**
+ * mozjpeg's quantization table set 3 (sharp's `quantisationTable`; the set mozjpeg mode
+ * uses anyway), which quantizes Cb and Cr with the same table as Y.
+ */
+export const SAME_CHROMA_TABLE = 3;
+
+/**
+ * The quantization table set of plane file j where it is not JPEG's standard one (Annex K):
+ * lrgb's luminance files (plane_1, plane_2) hold three different PTM terms as R, G, B.
+ * JPEG's colour transform mixes them into Y, Cb and Cr, and the standard chroma table
+ * quantizes Cb and Cr about half again as coarsely as Y, as if they were colour detail
+ * the eye does not see; the error comes back amplified in the terms (R = Y + 1.40 Cr,
+ * B = Y + 1.77 Cb). Measured on realrti with every fifth light held out (lptm, q60–95),
+ * the same table for all three channels needs 0.65–0.96 of the bytes for the same
+ * held-out PSNR, and the quadratic-term file alone cost 0.7 dB at q90 with the standard
+ * tables (the albedo file costs nothing; rgb files hold one term in R, G, B, which
+ * the colour transform suits). README "Defaults, and why".
+ */
+export function fileTable(colorspace: string | undefined, j: number): number | undefined {
+  return colorspace === 'lrgb' && j > 0 ? SAME_CHROMA_TABLE : undefined;
+}
+
+function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number): Promise<Buffer> {
+  return sharp(rgb, { raw: { width, height, channels: 3 } })
+    .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg, ...(table === undefined ? {} : { quantisationTable: table }) })
+    .toBuffer();
 }
 
 /**
@@ -121,9 +145,10 @@ export function expandFileQualities(quality: FileQualities, files: number): numb
 
 /**
  * JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files
- * at a time; `quality` per file as in FileQualities.
+ * at a time; `quality` per file as in FileQualities; the dataset's `colorspace` picks the
+ * files' quantization tables (fileTable).
  */
-export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: FileQualities, mozjpeg: boolean, concurrency = 2): Promise<Buffer[]> {
+export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: FileQualities, mozjpeg: boolean, concurrency = 2, colorspace?: string): Promise<Buffer[]> {
   const pixels = width * height;
   const out: Buffer[] = new Array(Math.ceil(bytes.length / 3));
   await inOrder(out.length, concurrency, async (j) => {
@@ -133,7 +158,7 @@ export async function encodePlaneFiles(bytes: Uint8Array[], width: number, heigh
       if (!src) continue;
       for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
     }
-    out[j] = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg);
+    out[j] = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg, fileTable(colorspace, j));
   });
   return out;
 }
@@ -162,6 +187,8 @@ export interface WritePlanesOptions {
   /** JPEG quality of every file, or per file (FileQualities: the last entry applies to the rest). */
   quality: FileQualities;
   mozjpeg: boolean;
+  /** info.json's colorspace: it picks the files' quantization tables (fileTable). */
+  colorspace?: string;
   /** Pixel indices whose decoded texels (from the written JPEGs) are returned for the fit check. */
   checkPixels?: Int32Array;
   /** Files in flight (default 2). */
@@ -195,7 +222,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   o.onFile?.(0, files);
   await inOrder(files, o.concurrency ?? 2, async (j) => {
     const rgb = quantizeFile(planeData, scale, bias, j, pixels);
-    const jpeg = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg);
+    const jpeg = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg, fileTable(o.colorspace, j));
     const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), texelsOf(jpeg, check)]);
     texels[j] = t;
     bytes += jpeg.length;

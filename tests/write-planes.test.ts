@@ -7,7 +7,9 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { encodePlaneFiles, expandFileQualities, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { encodePlaneFiles, expandFileQualities, fileTable, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { encodeStack } from '../encoder/encode.ts';
+import { makeCapture } from './helpers.ts';
 import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
 import { quantileRange, widenRange, type PlaneRange } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
@@ -180,6 +182,38 @@ describe('write-planes', () => {
           checkPixels.forEach((px, m) => {
             for (let c = 0; c < 3; c++) expect(written.texels[j][3 * m + c]).toBe(decoded[3 * px + c]);
           });
+        }
+      }
+    } finally {
+      await rm(dir, { recursive: true, force: true });
+    }
+  });
+
+  it('lrgb luminance files quantize Cb and Cr with the same table as Y; rgb files and the albedo keep the standard tables', async () => {
+    /** The quantization tables (DQT segments) of a baseline JPEG, by table id. */
+    const tables = (jpeg: Buffer): Map<number, number[]> => {
+      const out = new Map<number, number[]>();
+      for (let i = 2; i + 4 < jpeg.length && jpeg[i] === 0xff; i += 2 + jpeg.readUInt16BE(i + 2)) {
+        if (jpeg[i + 1] !== 0xdb) continue;
+        const end = i + 2 + jpeg.readUInt16BE(i + 2);
+        for (let p = i + 4; p < end; p += 65) out.set(jpeg[p] & 15, [...jpeg.subarray(p + 1, p + 65)]);
+      }
+      return out;
+    };
+    const sameForChroma = (file: string, t: Map<number, number[]>): boolean => {
+      expect(t.size, file).toBe(2);
+      return t.get(0)!.join() === t.get(1)!.join();
+    };
+    expect([0, 1, 2].map((j) => fileTable('lrgb', j))).toEqual([undefined, 3, 3]);
+    expect(fileTable('rgb', 1)).toBeUndefined();
+    const { dir, lp } = await makeCapture({ width: 24, height: 24, lights: 16 });
+    try {
+      for (const [basis, planes] of [['lptm', 9], ['ptm', 18]] as const) {
+        const out = path.join(dir, `out-${basis}`);
+        await encodeStack({ input: lp, output: out, basis, planes, quality: 80, colorProfile: 'sRGB', exactBasis: true });
+        for (let j = 0; j < planes / 3; j++) {
+          const file = `${basis} plane_${j}.jpg`;
+          expect(sameForChroma(file, tables(await readFile(path.join(out, `plane_${j}.jpg`)))), file).toBe(basis === 'lptm' && j > 0);
         }
       }
     } finally {
