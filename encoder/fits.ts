@@ -293,8 +293,8 @@ export const SWITCH_MARGIN_DB = 1;
  * was 1.16 dB under hsh 12 on held-out photos at q90, and 0.7 dB of that came back at
  * q100. Re-encoding one file at a time put the loss in the luminance files (the
  * quadratic terms' file 0.7 dB, the albedo file nothing), which led to their
- * quantization table (write-planes.ts fileTable). In the stability study this margin
- * swapped 8 more lptm encodes, and every one of them gained on held-out lights.
+ * quantization table (write-planes.ts fileTable). With those tables, a margin of 1 dB
+ * (ptm's) gave 12 misses in the stability study against 9 with this one.
  */
 export const LPTM_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
 
