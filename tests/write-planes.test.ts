@@ -206,6 +206,11 @@ describe('write-planes', () => {
     };
     expect([0, 1, 2].map((j) => fileTable('lrgb', j))).toEqual([undefined, 3, 3]);
     expect(fileTable('rgb', 1)).toBeUndefined();
+    // the estimator's round trips (encodePlaneFiles) use the dataset's tables too
+    const random = createRandom(3);
+    const bytes = Array.from({ length: 9 }, () => Uint8Array.from({ length: 16 * 16 }, () => Math.floor(random() * 256)));
+    const trips = await encodePlaneFiles(bytes, 16, 16, 80, false, 2, 'lrgb');
+    expect(trips.map((jpeg, j) => sameForChroma(`round trip ${j}`, tables(jpeg)))).toEqual([false, true, true]);
     const { dir, lp } = await makeCapture({ width: 24, height: 24, lights: 16 });
     try {
       for (const [basis, planes] of [['lptm', 9], ['ptm', 18]] as const) {
