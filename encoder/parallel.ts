@@ -121,12 +121,16 @@ export class StackWorkers {
     });
     const handOver = headStart.then(() => {
       if (adopt === 0) return;
-      // into shared memory, for the first worker to keep
-      const images = early.map((data) => {
+      // into shared memory, for the first worker to keep; each of sharp's buffers is let go
+      // as soon as it is copied (held to the end of the decode, these 6 images at 4096²
+      // could still be in memory when the planes are allocated: +300 MB on the peak)
+      const images = early.map((data, i) => {
         const copy = data instanceof Uint16Array ? new Uint16Array(new SharedArrayBuffer(data.byteLength)) : new Uint8Array(new SharedArrayBuffer(data.byteLength));
         copy.set(data);
+        delete early[i];
         return copy;
       });
+      early.length = 0;
       this.workers[0].postMessage({ type: 'adopt', images } satisfies AdoptMessage);
     });
     await Promise.all([...jobs, handOver]);
