@@ -114,7 +114,7 @@ export const SAME_CHROMA_TABLE = 3;
  * the eye does not see; the error comes back amplified in the terms (R = Y + 1.40 Cr,
  * B = Y + 1.77 Cb). Measured on realrti with every fifth light held out (lptm, q60–95),
  * the same table for all three channels needs 0.65–0.96 of the bytes for the same
- * held-out PSNR, and the quadratic-term file alone cost 0.7 dB at q90 with the standard
+ * held-out PSNR (item1 at q60: 1.02), and the quadratic-term file alone cost 0.7 dB at q90 with the standard
  * tables (the albedo file costs nothing; rgb files hold one term in R, G, B, which
  * the colour transform suits). README "Defaults, and why".
  */
