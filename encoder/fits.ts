@@ -138,7 +138,7 @@ export interface NotedTermFit {
 /**
  * buildTermFit with samples, reporting through `warn` what the guard found and did.
  * When leave-one-out says a lower-order basis of the other family (hsh 12 planes for
- * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by switchMargin(basis), that one
+ * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by switchMargin, that one
  * is fitted and written instead unless `exactBasis` (then it is only suggested).
  */
 export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, exactBasis = false): NotedTermFit {
@@ -193,7 +193,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';
   const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${(best.loo - own).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
-  if (exactBasis || best.loo < own + switchMargin(basis)) {
+  if (exactBasis || best.loo < own + switchMargin(basis, blocks !== undefined)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
   }
@@ -298,9 +298,20 @@ export const SWITCH_MARGIN_DB = 1;
  */
 export const LPTM_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
 
-/** How much better leave-one-out must find the other basis for it to be written instead. */
-export function switchMargin(basis: BasisName): number {
-  return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : SWITCH_MARGIN_DB;
+/**
+ * ptm's margin where the lights leave parts of the hemisphere unsampled (where both bases
+ * are scored leaving out each light with its neighbours) is the suggestion margin too:
+ * unseen lights lie beyond the captured ones there, where PTM's quadratic runs away, and
+ * the blocked score sees only part of that. In the stability study this swapped two more
+ * ptm encodes, both gaining on held-out lights (item3 with a quarter of its lights +1.81
+ * dB, which had missed the bar by 1.81; a synthetic extrapolation case +0.02), and changed
+ * nothing else: 8 misses against 9.
+ */
+export const GAP_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
+
+/** How much better leave-one-out must find the other basis for it to be written instead (`gaps`: the lights leave parts of the hemisphere unsampled). */
+export function switchMargin(basis: BasisName, gaps = false): number {
+  return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : basis === 'ptm' && gaps ? GAP_SWITCH_MARGIN_DB : SWITCH_MARGIN_DB;
 }
 
 /** Every `step`-th column of an N × C matrix. */

@@ -19,7 +19,8 @@ import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB } from '../encoder/fits.ts';
+import { GAP_SWITCH_MARGIN_DB, LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB, switchMargin } from '../encoder/fits.ts';
+import { realCases } from '../bench/stability-cases.ts';
 import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
 import { makeTempDir, SHARED_DATA } from './helpers.ts';
 
@@ -265,6 +266,38 @@ describe('encoder guards', () => {
     const exact = await encodeLights(lights, 'ptm', 18, true);
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) - 1.5);
   });
+
+  it('ptm swaps at the smaller margin where the lights leave parts of the hemisphere unsampled', () => {
+    expect(switchMargin('ptm')).toBe(SWITCH_MARGIN_DB);
+    expect(switchMargin('ptm', true)).toBe(GAP_SWITCH_MARGIN_DB);
+    expect(GAP_SWITCH_MARGIN_DB).toBeLessThan(SWITCH_MARGIN_DB);
+    expect(switchMargin('hsh', true)).toBe(SWITCH_MARGIN_DB);
+    expect(switchMargin('lptm')).toBe(LPTM_SWITCH_MARGIN_DB);
+  });
+
+  const realrti = path.join(SHARED_DATA, 'realrti', 'item3', 'dirs.lp');
+  const haveItem3 = existsSync(realrti);
+  if (!haveItem3) console.log(`SKIPPED item3 gap-margin case: ${realrti} not found`);
+  it.skipIf(!haveItem3)('item3 with a quarter of its lights (two quadrants unsampled below 40°): ptm is written as hsh 12 planes, which holds the held-out photos better', async () => {
+    const dir = await makeTempDir('rti-gap-margin-');
+    const c = (await realCases('item3', realrti, dir, false)).find((k) => k.condition === 'light count' && k.level.startsWith('1/4'))!;
+    const score = async (exactBasis: boolean): Promise<{ basis: string; said: string; psnr: number }> => {
+      const output = path.join(dir, `out-${exactBasis}`);
+      const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis });
+      const ds = await loadDataset(output);
+      const mean = c.heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / c.heldOut.length;
+      return { basis: r.basis, said: r.warnings.join('\n'), psnr: mean };
+    };
+    const swapped = await score(false);
+    const gain = Number(/estimates --basis hsh --planes 12 ([\d.]+) dB better/.exec(swapped.said)?.[1]);
+    // a gain the plain margin would not have acted on
+    expect(gain).toBeGreaterThanOrEqual(GAP_SWITCH_MARGIN_DB);
+    expect(gain).toBeLessThan(SWITCH_MARGIN_DB);
+    expect(swapped.basis).toBe('hsh');
+    const exact = await score(true);
+    expect(exact.basis).toBe('ptm');
+    expect(swapped.psnr).toBeGreaterThan(exact.psnr + 1);
+  }, 120_000);
 
   it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
     const lights = domeLights(16, 15);
