@@ -17,6 +17,7 @@ import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
 import { buildPcaModel, makeLut, pcaFitFromModel, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
+import type { BasisName } from './options.ts';
 
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
@@ -201,15 +202,18 @@ export class FitPlan {
       choice.planes = fit.planes;
       if (fit.planes < asked) note(`pca: components ${fit.planes + 1}–${asked} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked}`);
     } else {
-      const asked = choice.basis;
-      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(choice.basis, choice.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
-      this.swapped ||= choice.basis !== asked;
+      // the basis asked for (a linear re-fit starts again from it: the speculative display-value
+      // fit may have swapped it, and its notes are dropped with it)
+      const asked = (this.askedTerms ??= { basis: choice.basis, planes: choice.planes });
+      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
+      this.swapped = choice.basis !== asked.basis;
     }
     fit.lut = makeLut(ctx.depth, profile);
     return fit;
   }
 
   private askedPlanes?: number;
+  private askedTerms?: { basis: BasisName; planes: number };
   /** --basis auto: the PCA built during the walk (speculatePca) and, once it fits the choice, the model to fit from. */
   private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel } | undefined>;
   private speculationWanted = true;

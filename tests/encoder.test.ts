@@ -9,7 +9,7 @@ import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
 import { parseInfo } from '../core/format.ts';
 import { randomLights } from '../encoder/sample-command.ts';
-import { makeCapture, makeTempDir } from './helpers.ts';
+import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
 import { NOISE_VARIANCE_FRACTION, signalPlanes } from '../encoder/fits.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 
@@ -178,4 +178,25 @@ describe('planes that carry no signal', () => {
     expect(r.warnings.some((m) => m.includes(`writing ${r.planes} planes instead of 18`))).toBe(true);
     expect(r.fitPsnr).toBeGreaterThan(38);
   });
+});
+
+describe('colour-profile choice of a ptm/hsh encode on a real capture', async () => {
+  const have = await hasSharedData();
+  it.skipIf(!have)('a linear choice writes what --profile linear writes: the basis guard starts again from the basis asked for, and says so when it swaps', async () => {
+    const lp = path.join(SHARED_DATA, 'realrti', 'item7', 'dirs.lp');
+    const dir = await makeTempDir('rti-profile-');
+    for (const [basis, planes] of [['lptm', 9], ['ptm', 18]] as const) {
+      const chosen = await encodeStack({ input: lp, output: path.join(dir, `${basis}-auto`), basis, planes, threads: 1 });
+      const linear = await encodeStack({ input: lp, output: path.join(dir, `${basis}-linear`), basis, planes, colorProfile: 'RGB', threads: 1 });
+      // item7 fits better on linear values (the estimate says so by about 3 dB)
+      expect(chosen.colorProfile, basis).toBe('RGB');
+      expect([chosen.basis, chosen.planes], basis).toEqual([linear.basis, linear.planes]);
+      // the same plane files (info.json differs: the chosen one records the profile estimate)
+      for (let j = 0; j < Math.ceil(chosen.planes / 3); j++) {
+        const [a, b] = await Promise.all([`${basis}-auto`, `${basis}-linear`].map((d) => fs.readFile(path.join(dir, d, `plane_${j}.jpg`))));
+        expect(a.equals(b), `${basis} plane_${j}.jpg`).toBe(true);
+      }
+      if (chosen.basis !== basis) expect(chosen.warnings.join('\n'), basis).toMatch(/instead/);
+    }
+  }, 120_000);
 });
