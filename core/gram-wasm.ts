@@ -5,7 +5,7 @@
  * sums as linalg.rowGram (in another order), 3–4× faster; null where WebAssembly SIMD
  * is unavailable.
  */
-import { Code, I32, instantiateKernel, V128, type FunctionDef } from './project-wasm.ts';
+import { Code, I32, lazyKernel, V128, type FunctionDef } from './project-wasm.ts';
 import { addPairBlock, mirrorUpper } from './linalg.ts';
 
 const F64X2_ADD = 0xf0;
@@ -45,15 +45,7 @@ function dot2x2(): FunctionDef {
 
 type Dot = (a0: number, a1: number, b0: number, b1: number, steps: number, out: number) => void;
 
-let kernel: { memory: WebAssembly.Memory; dot: Dot } | null | undefined;
-
-function gramKernel(): { memory: WebAssembly.Memory; dot: Dot } | null {
-  if (kernel === undefined) {
-    const k = instantiateKernel<Dot>(dot2x2(), 16);
-    kernel = k && { memory: k.memory, dot: k.run };
-  }
-  return kernel;
-}
+const gramKernel = lazyKernel<Dot>(dot2x2, 16);
 
 /** Columns per chunk: m rows × CHUNK float64 stay in cache while every row pair is summed. */
 const CHUNK = 2048;
@@ -100,7 +92,7 @@ function chunkedGram(m: number, s: number, fill: (mem: Float64Array, stride: num
   const out = new Float64Array(m * m);
   const stride = Math.min(CHUNK, s + (s & 1)); // float64 per row in wasm memory (even)
   const need = m * stride * 8 + 64;
-  if (k.memory.buffer.byteLength < need) k.memory.grow(Math.ceil((need - k.memory.buffer.byteLength) / 65536));
+  k.reserve(need);
   const resultAt = m * stride * 8;
   for (let c0 = 0; c0 < s; c0 += CHUNK) {
     const len = Math.min(CHUNK, s - c0);
@@ -113,7 +105,7 @@ function chunkedGram(m: number, s: number, fill: (mem: Float64Array, stride: num
       const i1 = Math.min(i + 1, m - 1);
       for (let j = i; j < m; j += 2) {
         const j1 = Math.min(j + 1, m - 1);
-        k.dot(i * stride * 8, i1 * stride * 8, j * stride * 8, j1 * stride * 8, padded / 2, resultAt);
+        k.run(i * stride * 8, i1 * stride * 8, j * stride * 8, j1 * stride * 8, padded / 2, resultAt);
         addPairBlock(out, m, i, j, result[0], result[1], result[2], result[3]);
       }
     }

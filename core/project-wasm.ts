@@ -381,19 +381,39 @@ export function buildModule(functions: FunctionDef[]): Uint8Array<ArrayBuffer> {
   ]);
 }
 
+/** A kernel function instantiated over its own (growable) memory. */
+export interface Kernel<F> {
+  memory: WebAssembly.Memory;
+  run: F;
+  /** Grow the memory to at least `bytes` (views of it taken before are then detached). */
+  reserve(bytes: number): void;
+}
+
 /**
- * One kernel function compiled and instantiated over its own memory of `pages` × 64 KiB
- * (growable), or null where WebAssembly (or the SIMD it uses) is unavailable: the caller
- * then runs its JavaScript loop.
+ * A getter for one kernel function, compiled and instantiated over its own memory of
+ * `pages` × 64 KiB on first use and kept; null where WebAssembly (or the SIMD it uses)
+ * is unavailable: the caller then runs its JavaScript loop.
  */
-export function instantiateKernel<F>(fn: FunctionDef, pages: number): { memory: WebAssembly.Memory; run: F } | null {
-  try {
-    const memory = new WebAssembly.Memory({ initial: pages });
-    const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([fn])), { env: { memory } });
-    return { memory, run: instance.exports[fn.name] as F };
-  } catch {
-    return null;
-  }
+export function lazyKernel<F>(fn: () => FunctionDef, pages: number): () => Kernel<F> | null {
+  let kernel: Kernel<F> | null | undefined;
+  return () => {
+    if (kernel !== undefined) return kernel;
+    try {
+      const def = fn();
+      const memory = new WebAssembly.Memory({ initial: pages });
+      const instance = new WebAssembly.Instance(new WebAssembly.Module(buildModule([def])), { env: { memory } });
+      kernel = {
+        memory,
+        run: instance.exports[def.name] as F,
+        reserve: (bytes) => {
+          if (memory.buffer.byteLength < bytes) memory.grow(Math.ceil((bytes - memory.buffer.byteLength) / 65536));
+        },
+      };
+    } catch {
+      kernel = null;
+    }
+    return kernel;
+  };
 }
 
 export type MacFunction = (x: number, rowStride: number, rows: number, groups: number, coef: number, init: number, out: number, outStride: number) => void;

@@ -7,7 +7,7 @@
  * dominate, and two-lane float64 SIMD did not pay for its lane shuffles. Null where
  * WebAssembly is unavailable.
  */
-import { Code, F64, I32, instantiateKernel, type FunctionDef } from './project-wasm.ts';
+import { Code, F64, I32, lazyKernel, type FunctionDef } from './project-wasm.ts';
 
 const OP = {
   f64load: 0x2b,
@@ -98,15 +98,7 @@ function score(): FunctionDef {
 
 type Score = (planes: number, planeStride: number, files: number, w: number, b0: number, b1: number, b2: number, truth: number, count: number, texel3: number, truth3: number, out: number) => void;
 
-let kernel: { memory: WebAssembly.Memory; score: Score } | null | undefined;
-
-function scoreKernel(): { memory: WebAssembly.Memory; score: Score } | null {
-  if (kernel === undefined) {
-    const k = instantiateKernel<Score>(score(), 32);
-    kernel = k && { memory: k.memory, score: k.run };
-  }
-  return kernel;
-}
+const scoreKernel = lazyKernel<Score>(score, 32);
 
 /**
  * Σ over j < count and c < 3 of (round(clamp(base_c + Σ_f,t w[9f + 3t + c]·planes[f][p + t])·255)
@@ -134,11 +126,11 @@ export function scoredSquaredError(
   const stride = texelBytes + ((8 - (texelBytes & 7)) & 7);
   const truthAt = planesAt + files * stride;
   const need = truthAt + truthBytes;
-  if (k.memory.buffer.byteLength < need) k.memory.grow(Math.ceil((need - k.memory.buffer.byteLength) / 65536));
+  k.reserve(need);
   const bytes = new Uint8Array(k.memory.buffer);
   new Float64Array(k.memory.buffer, wAt, 9 * files).set(w.subarray(0, 9 * files));
   planes.forEach((p, f) => bytes.set((p as Uint8Array).subarray(0, texelBytes), planesAt + f * stride));
   bytes.set(truth.subarray(truthOffset, truthOffset + truthBytes), truthAt);
-  k.score(planesAt, stride, files, wAt, base[0], base[1], base[2], truthAt, count, 3 * texelStep, 3 * truthStep, 0);
+  k.run(planesAt, stride, files, wAt, base[0], base[1], base[2], truthAt, count, 3 * texelStep, 3 * truthStep, 0);
   return new Float64Array(k.memory.buffer, 0, 1)[0];
 }

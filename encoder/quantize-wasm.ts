@@ -12,7 +12,7 @@
  * copies stay in cache), so any Float32Array can be used, including views into another
  * module's memory.
  */
-import { Code, F64, I32, instantiateKernel, V128, type FunctionDef } from '../core/project-wasm.ts';
+import { Code, F64, I32, lazyKernel, V128, type FunctionDef } from '../core/project-wasm.ts';
 
 const CHUNK = 16384;
 /** Byte offsets in the module memory: three input blocks of CHUNK floats, then the RGB output. */
@@ -84,16 +84,8 @@ function q3(): FunctionDef {
 }
 
 type Q3 = (blocks: number, k0: number, c0: number, k1: number, c1: number, k2: number, c2: number) => void;
-let kernel: { q3: Q3; f32: Float32Array; u8: Uint8Array } | null | undefined;
-
-function instance(): typeof kernel {
-  if (kernel === undefined) {
-    // no WebAssembly SIMD: null, and the caller uses the scalar loop
-    const k = instantiateKernel<Q3>(q3(), PAGES);
-    kernel = k && { q3: k.run, f32: new Float32Array(k.memory.buffer), u8: new Uint8Array(k.memory.buffer) };
-  }
-  return kernel;
-}
+/** null without WebAssembly SIMD: the caller uses the scalar loop. */
+const instance = lazyKernel<Q3>(q3, PAGES);
 
 /** Whether the SIMD kernel is available. */
 export function hasQuantizeKernel(): boolean {
@@ -107,6 +99,9 @@ export function hasQuantizeKernel(): boolean {
 export function quantizeRgbWasm(out: Uint8Array, planes: (Float32Array | undefined)[], k: number[], c0: number[]): boolean {
   const w = instance();
   if (!w) return false;
+  // (the memory never grows: views of it stay valid)
+  const f32 = new Float32Array(w.memory.buffer);
+  const u8 = new Uint8Array(w.memory.buffer);
   const n = out.length / 3;
   const kk = [0, 1, 2].map((c) => (planes[c] ? k[c] : 0));
   const cc = [0, 1, 2].map((c) => (planes[c] ? c0[c] : 0));
@@ -115,11 +110,11 @@ export function quantizeRgbWasm(out: Uint8Array, planes: (Float32Array | undefin
     const blocks = count >> 4;
     for (let c = 0; c < 3; c++) {
       const p = planes[c];
-      if (p) w.f32.set(p.subarray(start, start + count), IN[c] / 4);
+      if (p) f32.set(p.subarray(start, start + count), IN[c] / 4);
     }
     if (blocks) {
-      w.q3(blocks, kk[0], cc[0], kk[1], cc[1], kk[2], cc[2]);
-      out.set(w.u8.subarray(OUT, OUT + blocks * 48), 3 * start);
+      w.run(blocks, kk[0], cc[0], kk[1], cc[1], kk[2], cc[2]);
+      out.set(u8.subarray(OUT, OUT + blocks * 48), 3 * start);
     }
     // the last < 16 pixels, scalar (the same expression)
     for (let i = start + blocks * 16; i < start + count; i++) {
