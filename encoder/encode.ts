@@ -21,7 +21,7 @@ import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
-import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutSwap, makeLut, round } from './fits.ts';
+import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutSwap, makeLut, round, termsOf } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -151,7 +151,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const capture = await readCapture(options.input, { skipMissing: options.skipMissing, exclude: options.exclude });
   capture.warnings.forEach(warn);
   const lights = capture.images.map((i) => i.light);
-  const terms = basis === 'ptm' || basis === 'lptm' ? 6 : basis === 'hsh' ? planes / 3 : planes;
+  const terms = basis === 'pca' ? planes : termsOf(basis, planes);
   const minLights = auto ? 4 : basis === 'pca' ? Math.max(4, Math.ceil(planes / 3) + 1) : terms;
   if (lights.length < minLights)
     throw new RtiError(`${capture.lpPath}: ${lights.length} lights is too few for --basis ${basis} with ${planes} planes (needs at least ${minLights}); use fewer planes or a lower-order basis`);

@@ -88,6 +88,11 @@ export interface TermFit extends Fit {
 /** Pixel columns used for the leave-one-out choice (G = Y·Yᵀ costs N²·columns). */
 const TERM_CHOICE_COLUMNS = 30000;
 
+/** Terms per channel of a ptm/lptm (6) or hsh (planes / 3) fit. */
+export function termsOf(basis: BasisName, planes: number): number {
+  return basis === 'hsh' ? planes / 3 : 6;
+}
+
 /**
  * ptm/hsh least squares. Without samples: the fixed tiny ridge (RIDGE). With samples:
  * order (a prefix of the terms; the rest get zero planes) and ridge chosen by exact
@@ -96,7 +101,7 @@ const TERM_CHOICE_COLUMNS = 30000;
  */
 export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples): TermFit {
   const n = lights.length;
-  const terms = basis === 'hsh' ? planes / 3 : 6;
+  const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   const a = designMatrix(lights, family, terms);
   let p: Float64Array;
@@ -115,7 +120,7 @@ export const ILL_CONDITIONED = 1e4;
 /** What the order/ridge guard of a ptm/hsh fit found (ill-conditioning, an order cap, a lower order or ridge), as warnings. */
 function noteTermChoice(basis: BasisName, planes: number, n: number, c: TermFitChoice | undefined, warn: (m: string) => void): void {
   if (!c) return;
-  const terms = basis === 'hsh' ? planes / 3 : 6;
+  const terms = termsOf(basis, planes);
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
   if (c.maxTerms < terms)
@@ -155,7 +160,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
   noteTermChoice(basis, planes, lights.length, c, warn);
-  const terms = basis === 'hsh' ? planes / 3 : 6;
+  const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   if (forced) {
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
