@@ -193,18 +193,15 @@ export class FitPlan {
     const { ctx, choice } = this;
     const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
     let fit: Fit;
-    if (choice.basis === 'pca') {
-      // the planes asked for (a linear re-fit starts again from them)
-      const asked = this.askedPlanes ?? choice.planes;
-      this.askedPlanes = asked;
+    // what was asked for: a linear re-fit starts again from it (the speculative display-value
+    // fit may have dropped pca planes or swapped a ptm/hsh basis, and its notes go with it)
+    const asked = (this.asked ??= { basis: choice.basis, planes: choice.planes });
+    if (asked.basis === 'pca') {
       // (a model built ahead with at least this many components gives the same fit)
-      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked, choice.resolution, ctx.lights, y, ctx.samples), asked);
+      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, y, ctx.samples), asked.planes);
       choice.planes = fit.planes;
-      if (fit.planes < asked) note(`pca: components ${fit.planes + 1}–${asked} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked}`);
+      if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
-      // the basis asked for (a linear re-fit starts again from it: the speculative display-value
-      // fit may have swapped it, and its notes are dropped with it)
-      const asked = (this.askedTerms ??= { basis: choice.basis, planes: choice.planes });
       ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
       this.swapped = choice.basis !== asked.basis;
     }
@@ -212,8 +209,8 @@ export class FitPlan {
     return fit;
   }
 
-  private askedPlanes?: number;
-  private askedTerms?: { basis: BasisName; planes: number };
+  /** The basis and planes of the first fit, before it changed them: a re-fit (on linear values) starts again from them. */
+  private asked?: { basis: BasisName; planes: number };
   /** --basis auto: the PCA built during the walk (speculatePca) and, once it fits the choice, the model to fit from. */
   private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel } | undefined>;
   private speculationWanted = true;

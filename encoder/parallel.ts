@@ -130,7 +130,6 @@ export class StackWorkers {
         delete early[i];
         return copy;
       });
-      early.length = 0;
       this.workers[0].postMessage({ type: 'adopt', images } satisfies AdoptMessage);
     });
     await Promise.all([...jobs, handOver]);
