@@ -296,7 +296,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     // the JPEG round trips run on sharp's threads: the next variant's is under way while
     // this thread scores the last one
     const roundTrip = async (v: (typeof variants)[number]): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> => {
-      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, v.fileQualities ?? v.quality, false, 3, info.colorspace);
+      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, { quality: v.fileQualities ?? v.quality, concurrency: 3, colorspace: info.colorspace });
       const decoded = await Promise.all(
         jpegs.map(async (jpeg) => {
           const data = await sharp(jpeg).raw().toBuffer();

@@ -143,12 +143,20 @@ export function expandFileQualities(quality: FileQualities, files: number): numb
   return Array.from({ length: files }, (_, j) => fileQuality(quality, j));
 }
 
-/**
- * JPEG files (4:4:4) of byte planes, three planes per file as R, G, B; `concurrency` files
- * at a time; `quality` per file as in FileQualities; the dataset's `colorspace` picks the
- * files' quantization tables (fileTable).
- */
-export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, quality: FileQualities, mozjpeg: boolean, concurrency = 2, colorspace?: string): Promise<Buffer[]> {
+export interface PlaneFileOptions {
+  /** JPEG quality of every file, or per file (FileQualities: the last entry applies to the rest). */
+  quality: FileQualities;
+  /** sharp's mozjpeg mode (default off: libjpeg-turbo's encoder). */
+  mozjpeg?: boolean;
+  /** info.json's colorspace: it picks the files' quantization tables (fileTable). */
+  colorspace?: string;
+  /** Files in flight (default 2). */
+  concurrency?: number;
+}
+
+/** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B. */
+export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, options: PlaneFileOptions): Promise<Buffer[]> {
+  const { quality, mozjpeg = false, colorspace, concurrency = 2 } = options;
   const pixels = width * height;
   const out: Buffer[] = new Array(Math.ceil(bytes.length / 3));
   await inOrder(out.length, concurrency, async (j) => {
@@ -177,22 +185,15 @@ async function texelsOf(jpeg: Buffer, pixels: Int32Array): Promise<Uint8Array> {
   return t;
 }
 
-export interface WritePlanesOptions {
+export interface WritePlanesOptions extends PlaneFileOptions {
   /** Folder the plane_j.jpg files go into. */
   folder: string;
   planeData: Float32Array[];
   quantization: PlaneQuantization;
   width: number;
   height: number;
-  /** JPEG quality of every file, or per file (FileQualities: the last entry applies to the rest). */
-  quality: FileQualities;
-  mozjpeg: boolean;
-  /** info.json's colorspace: it picks the files' quantization tables (fileTable). */
-  colorspace?: string;
   /** Pixel indices whose decoded texels (from the written JPEGs) are returned for the fit check. */
   checkPixels?: Int32Array;
-  /** Files in flight (default 2). */
-  concurrency?: number;
   /** At the start (0) and after each file is written: files written so far, and of how many. */
   onFile?: (done: number, total: number) => void;
 }
@@ -211,7 +212,7 @@ export interface WrittenPlanes {
  * `checkPixels`. The same files as quantizePlanes + encodePlaneFiles.
  */
 export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPlanes> {
-  const { planeData, width, height, quality, mozjpeg } = o;
+  const { planeData, width, height, quality, mozjpeg = false } = o;
   const { scale, bias } = o.quantization;
   const pixels = width * height;
   const files = Math.ceil(planeData.length / 3);

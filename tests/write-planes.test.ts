@@ -105,7 +105,7 @@ describe('write-planes', () => {
       const ours = quantizePlanes(planes, b, shared);
       expect(b.materials).toEqual(a.materials);
       ours.bytes.forEach((bytes, j) => expect(Buffer.compare(Buffer.from(bytes), Buffer.from(ref.bytes[j]))).toBe(0));
-      const [x, y] = [await encodeReference(ref.bytes, w, h, 85, false), await encodePlaneFiles(ours.bytes, w, h, 85, false)];
+      const [x, y] = [await encodeReference(ref.bytes, w, h, 85, false), await encodePlaneFiles(ours.bytes, w, h, { quality: 85 })];
       y.forEach((jpeg, j) => expect(jpeg.equals(x[j])).toBe(true));
     }
   });
@@ -145,9 +145,9 @@ describe('write-planes', () => {
     const info = datasetInfo({ width: w, height: h, basis: 'hsh', planes: 9, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] });
     const quantization = planeQuantization(planes, info, true);
     const { bytes } = quantizePlanes(planes, structuredClone(info), true);
-    const at = async (q: number): Promise<Buffer[]> => encodePlaneFiles(bytes, w, h, q, false);
+    const at = async (q: number): Promise<Buffer[]> => encodePlaneFiles(bytes, w, h, { quality: q });
     const [q90, q60] = [await at(90), await at(60)];
-    const mixed = await encodePlaneFiles(bytes, w, h, [90, 60], false);
+    const mixed = await encodePlaneFiles(bytes, w, h, { quality: [90, 60] });
     expect(mixed.map((b, j) => b.equals(j === 0 ? q90[j] : q60[j]))).toEqual([true, true, true]);
     const dir = await mkdtemp(path.join(tmpdir(), 'write-planes-q-'));
     try {
@@ -209,7 +209,7 @@ describe('write-planes', () => {
     // the estimator's round trips (encodePlaneFiles) use the dataset's tables too
     const random = createRandom(3);
     const bytes = Array.from({ length: 9 }, () => Uint8Array.from({ length: 16 * 16 }, () => Math.floor(random() * 256)));
-    const trips = await encodePlaneFiles(bytes, 16, 16, 80, false, 2, 'lrgb');
+    const trips = await encodePlaneFiles(bytes, 16, 16, { quality: 80, colorspace: 'lrgb' });
     expect(trips.map((jpeg, j) => sameForChroma(`round trip ${j}`, tables(jpeg)))).toEqual([false, true, true]);
     const { dir, lp } = await makeCapture({ width: 24, height: 24, lights: 16 });
     try {
