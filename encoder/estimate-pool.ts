@@ -154,15 +154,33 @@ export class EstimatorPool {
   private fail(e: Error): void {
     if (this.failed) return;
     this.failed = e;
-    const stranded = [...this.slots.map((s) => s.job).filter((j): j is Job => j !== null), ...this.queue.splice(0)];
-    for (const s of this.slots) s.job = null;
-    for (const job of stranded) this.runInline(job);
-    this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
+    for (const job of this.strand()) void this.runInline(job);
   }
 
+  /** Take every job off the workers and the queue (to run inline). */
+  private strand(): Job[] {
+    const stranded = [...this.slots.map((s) => s.job).filter((j): j is Job => j !== null), ...this.queue.splice(0)];
+    for (const s of this.slots) s.job = null;
+    this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
+    return stranded;
+  }
+
+  /**
+   * The caller will ask for nothing more (a fixed encode, once its colour profile is
+   * chosen): the workers go now, with their memory (about 150 MB at 4096², each with
+   * its copy of the samples), not when the pool's owner closes it after the projection.
+   * A fold still queued or running (none, in that use) and any asked for later run inline.
+   */
+  release(): void {
+    const stranded = this.strand();
+    void this.close();
+    for (const job of stranded) void this.runInline(job);
+  }
+
+  /** End the pool (its owner, when the encode is done). */
   async close(): Promise<void> {
     this.closing = true;
-    await Promise.all(this.slots.map((s) => s.worker.terminate()));
-    this.slots = [];
+    const slots = this.slots.splice(0);
+    await Promise.all(slots.map((s) => s.worker.terminate()));
   }
 }

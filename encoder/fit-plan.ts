@@ -99,9 +99,8 @@ export class FitPlan {
       // projected: this thread takes the estimate's queued folds instead of waiting for them
       whileWaiting: () => ctx.pool.helpInline(),
       confirm: profile.then((chosen) => {
-        // a fixed encode asks nothing more of the estimator: its worker (about 150 MB at
-        // 4096², with its copy of the samples) goes now, not after the projection
-        void ctx.pool.close();
+        // a fixed encode asks nothing more of the estimator
+        ctx.pool.release();
         this.choice.colorProfile = chosen;
         if (chosen === 'sRGB') {
           notes.forEach(ctx.warn);

@@ -6,7 +6,7 @@ import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
-import { encoderSample, estimateCapture, estimateFamily, estimateInput, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
+import { encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -297,6 +297,19 @@ describe('estimator pool', () => {
     expect(pool.foldsAsked).toBe(4);
     await pool.close();
     expect(all).toEqual(await estimateFamily(data, ptm));
+  });
+
+  it('released with a fold still running, gives it and any later estimate inline', async () => {
+    const data = await input();
+    const pool = new EstimatorPool(1);
+    pool.setInput(data);
+    const running = pool.estimate(ptm, [1]);
+    pool.release();
+    expect(pool.inline).toBe(true);
+    const [a, b] = await Promise.all([running, pool.estimate(pca)]);
+    expect(a).toEqual(mergeFolds(data, ptm, [await estimateFold(data, ptm, 1)]));
+    expect(b).toEqual(await estimateFamily(data, pca));
+    await pool.close();
   });
 
   it('runs the estimates inline when its worker cannot start', async () => {
