@@ -7,7 +7,8 @@
  * `encodeStack({ basis: 'auto', targetPsnr: T })`, scores the dataset on the held-out
  * photos, and compares it with
  * - the oracle: the smallest run of the same item in the bench grid (results.csv) whose
- *   held-out PSNR meets T within 0.3 dB, found by encoding them all;
+ *   held-out PSNR meets T within 0.3 dB, found by encoding them all; and, reported beside
+ *   it, the smallest run at or above T itself (the oracle without the tolerance auto gets);
  * - "RELIGHT's default settings", with our encoder: pca 9 planes at quality 95 (bench row
  *   pca9-r12-q95) and ptm 18 planes at quality 95 (encoded here): auto with T set to their
  *   held-out PSNR, bytes against theirs;
@@ -41,6 +42,10 @@ interface AutoRow {
   oracle: string;
   oracle_bytes: number | null;
   bytes_vs_oracle: number | null;
+  /** The smallest grid run with held-out PSNR ≥ T (no tolerance); target rows only. */
+  strict_oracle: string;
+  strict_oracle_bytes: number | null;
+  bytes_vs_strict_oracle: number | null;
   auto_s: number;
   fixed_s: number;
   time_ratio: number;
@@ -83,6 +88,7 @@ async function main(): Promise<void> {
       const psnr = await score(dir);
       const meeting = grid.filter((g) => g.psnr >= run.target - TOLERANCE).sort((a, b) => a.bytes - b.bytes);
       const oracle: ResultRow | undefined = run.kind === 'relight-default' || run.kind === 'relight-measured' ? relight : run.kind === 'relight-ptm' ? ptmRow : meeting[0];
+      const strict = run.kind === 'target' ? meeting.find((g) => g.psnr >= run.target) : undefined;
       const row: AutoRow = {
         item,
         kind: run.kind,
@@ -96,6 +102,9 @@ async function main(): Promise<void> {
         oracle: oracle?.config ?? '',
         oracle_bytes: oracle?.bytes ?? null,
         bytes_vs_oracle: oracle ? r.bytes / oracle.bytes : null,
+        strict_oracle: strict?.config ?? '',
+        strict_oracle_bytes: strict?.bytes ?? null,
+        bytes_vs_strict_oracle: strict ? r.bytes / strict.bytes : null,
         auto_s: autoSeconds,
         fixed_s: fixedSeconds,
         time_ratio: autoSeconds / fixedSeconds,
@@ -107,21 +116,21 @@ async function main(): Promise<void> {
     }
   }
   const columns = Object.keys(rows[0]) as (keyof AutoRow)[];
-  const csv = [columns.join(','), ...rows.map((r) => columns.map((c) => (typeof r[c] === 'number' ? f(r[c] as number, c === 'bytes' || c === 'oracle_bytes' ? 0 : 3) : String(r[c]))).join(','))].join('\n') + '\n';
+  const csv = [columns.join(','), ...rows.map((r) => columns.map((c) => (typeof r[c] === 'number' ? f(r[c] as number, c === 'bytes' || c === 'oracle_bytes' || c === 'strict_oracle_bytes' ? 0 : 3) : String(r[c]))).join(','))].join('\n') + '\n';
   await fs.writeFile(path.join(outDir, 'auto.csv'), csv);
   const md: string[] = [
     '# `--basis auto` on the real captures',
     '',
-    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target; the "pca 9 q95" and "ptm 18 q95" rows (RELIGHT's default settings, encoded with our encoder: ${RELIGHT_DEFAULT} from the bench grid, ptm 18 q95 here) set the target to their held-out PSNR and compare bytes with theirs. The "RELIGHT rbf 9" rows set the target to the held-out PSNR RELIGHT itself measured with its default (rbf, 9 planes, q95: bench/relight-reference.ts); RELIGHT's size for it is not published, so the bytes are compared with our ${RELIGHT_DEFAULT} (three plane files at q95, as RELIGHT writes; RELIGHT quantizes each plane over its own range, which costs more bytes than our one step for all planes, so this stand-in is if anything smaller than RELIGHT's files).`,
+    `Written by \`npx tsx bench/auto.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [auto.csv](auto.csv). Every fifth light held out (as in the bench); "met" = held-out PSNR at least the target − ${TOLERANCE} dB; the oracle is the smallest run of the same item in the bench grid ([results.csv](results.csv)) that meets the target (within the same ${TOLERANCE} dB), and "oracle ≥ T" the smallest whose held-out PSNR is at least the target itself; the "pca 9 q95" and "ptm 18 q95" rows (RELIGHT's default settings, encoded with our encoder: ${RELIGHT_DEFAULT} from the bench grid, ptm 18 q95 here) set the target to their held-out PSNR and compare bytes with theirs. The "RELIGHT rbf 9" rows set the target to the held-out PSNR RELIGHT itself measured with its default (rbf, 9 planes, q95: bench/relight-reference.ts); RELIGHT's size for it is not published, so the bytes are compared with our ${RELIGHT_DEFAULT} (three plane files at q95, as RELIGHT writes; RELIGHT quantizes each plane over its own range, which costs more bytes than our one step for all planes, so this stand-in is if anything smaller than RELIGHT's files).`,
     '',
-    '| item | target dB | chosen | estimated dB | measured dB | met | bytes | oracle (bytes) | bytes ÷ oracle | auto s ÷ fixed s |',
-    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
-    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (pca 9 q95)` : r.kind === 'relight-ptm' ? `${f(r.target)} (ptm 18 q95)` : r.kind === 'relight-measured' ? `${f(r.target)} (RELIGHT rbf 9)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
+    '| item | target dB | chosen | estimated dB | measured dB | met | bytes | oracle (bytes) | bytes ÷ oracle | oracle ≥ T (bytes) | bytes ÷ it | auto s ÷ fixed s |',
+    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+    ...rows.map((r) => `| ${r.item} | ${r.kind === 'relight-default' ? `${f(r.target)} (pca 9 q95)` : r.kind === 'relight-ptm' ? `${f(r.target)} (ptm 18 q95)` : r.kind === 'relight-measured' ? `${f(r.target)} (RELIGHT rbf 9)` : f(r.target, 0)} | ${r.chosen} | ${f(r.estimated)} | ${f(r.psnr)} | ${r.met ? 'yes' : '**no**'} | ${r.bytes} | ${r.oracle} (${r.oracle_bytes ?? '–'}) | ${f(r.bytes_vs_oracle)} | ${r.kind === 'target' ? `${r.strict_oracle} (${r.strict_oracle_bytes ?? '–'})` : ''} | ${f(r.bytes_vs_strict_oracle)} | ${f(r.auto_s, 1)} ÷ ${f(r.fixed_s, 1)} = ${f(r.time_ratio)} |`),
     '',
   ];
   for (const t of targets) {
     const at = rows.filter((r) => r.kind === 'target' && r.target === t);
-    md.push(`- T = ${t} dB: met on ${at.filter((r) => r.met).length} of ${at.length} items; bytes within 5 % of the oracle on ${at.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 1.05).length}.`);
+    md.push(`- T = ${t} dB: met on ${at.filter((r) => r.met).length} of ${at.length} items; bytes within 5 % of the oracle on ${at.filter((r) => r.bytes_vs_oracle !== null && r.bytes_vs_oracle <= 1.05).length} (of the ${at.filter((r) => r.oracle_bytes !== null).length} items that have one); within 5 % of the oracle ≥ T on ${at.filter((r) => r.bytes_vs_strict_oracle !== null && r.bytes_vs_strict_oracle <= 1.05).length} (of ${at.filter((r) => r.strict_oracle_bytes !== null).length}).`);
   }
   for (const [kind, label] of [
     ['relight-default', 'pca 9 planes at q95 (our encoder)'],
