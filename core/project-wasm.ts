@@ -251,8 +251,11 @@ function convertLutInterleaved(bytes: 1 | 2): FunctionDef {
  * deinterleaveAdd(src, srcStride, dst, planeBytes, outputs, groups): for each of
  * `outputs` rows of interleaved RGB floats (srcStride bytes apart), add 4 pixels at a
  * time into planes 3k, 3k+1, 3k+2 (planeBytes apart, starting at dst).
+ * deinterleaveSet (`add` false) stores them instead, never reading the planes: on
+ * memory not yet touched, a read maps the zero page and the store then faults a second
+ * time (at 4096², 590 000 page faults and 1.3 s for ptm's planes against half of that).
  */
-function deinterleaveAdd(): FunctionDef {
+function deinterleaveAdd(add = true): FunctionDef {
   const [src, srcStride, dst, planeBytes, outputs, groups] = [0, 1, 2, 3, 4, 5];
   const [s, d, g, v0, v1, v2, address] = [6, 7, 8, 9, 10, 11, 12];
   const lanes = (l: number[]): number[] => l.flatMap((x) => [4 * x, 4 * x + 1, 4 * x + 2, 4 * x + 3]);
@@ -268,9 +271,11 @@ function deinterleaveAdd(): FunctionDef {
     c.get(d);
     if (channel > 0) c.get(planeBytes).i32(channel).mul().add();
     c.set(address);
-    c.get(address).get(address).vload(0);
+    c.get(address);
+    if (add) c.get(address).vload(0);
     c.get(v0).get(v1).shuffle(first[channel]).get(v2).shuffle(second[channel]);
-    c.simd(OP.f32x4Add).vstore(0);
+    if (add) c.simd(OP.f32x4Add);
+    c.vstore(0);
   }
   c.inc(s, 48).inc(d, 16);
   c.get(g).i32(1).sub().tee(g).brIf(0);
@@ -279,7 +284,7 @@ function deinterleaveAdd(): FunctionDef {
   c.get(dst).get(planeBytes).i32(3).mul().add().set(dst);
   c.get(outputs).i32(1).sub().tee(outputs).brIf(0);
   c.end();
-  return { name: 'deinterleaveAdd', params: [I32, I32, I32, I32, I32, I32], locals: [I32, I32, I32, V128, V128, V128, I32], body: c };
+  return { name: add ? 'deinterleaveAdd' : 'deinterleaveSet', params: [I32, I32, I32, I32, I32, I32], locals: [I32, I32, I32, V128, V128, V128, I32], body: c };
 }
 
 /**
@@ -428,6 +433,7 @@ export interface WasmKernels {
   convertLutInterleaved8: ConvertFunction;
   convertLutInterleaved16: ConvertFunction;
   deinterleaveAdd: DeinterleaveFunction;
+  deinterleaveSet: DeinterleaveFunction;
   /** mac[kc - 1]: float input (set, accumulate) and byte input (set) for KC outputs. */
   mac: { set: MacFunction; acc: MacFunction; u8: MacFunction }[];
 }
@@ -436,7 +442,7 @@ let compiled: WebAssembly.Module | null | undefined;
 
 function kernelModule(): WebAssembly.Module | null {
   if (compiled !== undefined) return compiled;
-  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd()];
+  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false)];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
     functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'));
@@ -472,6 +478,7 @@ export function createWasmKernels(pages = 64): WasmKernels | null {
     convertLutInterleaved8: f('convertLutInterleaved8'),
     convertLutInterleaved16: f('convertLutInterleaved16'),
     deinterleaveAdd: e.deinterleaveAdd as DeinterleaveFunction,
+    deinterleaveSet: e.deinterleaveSet as DeinterleaveFunction,
     mac,
   };
 }

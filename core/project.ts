@@ -387,7 +387,11 @@ export class PlaneAccumulator {
     this.base = base;
     const pixels = width * height;
     this.planes = Array.from({ length: 3 * terms }, (_, j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels));
+    this.written = new Uint8Array(height);
   }
+
+  /** Rows the planes hold sums for (the rest are memory never touched, read as 0). */
+  private readonly written: Uint8Array;
 
   /** Planes of width × height for `terms` terms, groups of at most `maxImages` images of `depth` bits. */
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, depth: 8 | 16 = 8): PlaneAccumulator | null {
@@ -415,16 +419,26 @@ export class PlaneAccumulator {
     const pixels = this.width * this.height;
     const t = this.terms;
     const stop = rowEnd * this.width;
+    // the first sums of a band are stored, not added to the planes' untouched memory (see deinterleaveSet)
+    const band = this.written.subarray(rowStart, rowEnd);
+    const fresh = band.every((r) => r === 0);
+    if (!fresh) for (let r = rowStart; r < rowEnd; r++) if (!this.written[r]) for (const plane of this.planes) plane.fill(0, r * this.width, (r + 1) * this.width);
+    band.fill(1);
+    const deinterleave = fresh ? w.deinterleaveSet : w.deinterleaveAdd;
     for (let p0 = rowStart * this.width; p0 < stop; p0 += b) {
       const len = Math.min(b, stop - p0);
       stage(w, l, images, p0, len);
       separableBlock(w, l, t, useLut, len);
       const groups = len >> 2;
-      if (groups > 0) w.deinterleaveAdd(l.outOff, 3 * b * 4, this.base + p0 * 4, pixels * 4, t, groups);
+      if (groups > 0) deinterleave(l.outOff, 3 * b * 4, this.base + p0 * 4, pixels * 4, t, groups);
       // the last pixels of a block that is not a multiple of 4 (SIMD would spill into the next band)
       for (let p = groups * 4; p < len; p++)
         for (let k = 0; k < t; k++)
-          for (let c = 0; c < 3; c++) f32[this.base / 4 + (3 * k + c) * pixels + p0 + p] += f32[l.outOff / 4 + k * 3 * b + 3 * p + c];
+          for (let c = 0; c < 3; c++) {
+            const o = this.base / 4 + (3 * k + c) * pixels + p0 + p;
+            const v = f32[l.outOff / 4 + k * 3 * b + 3 * p + c];
+            f32[o] = fresh ? v : f32[o] + v;
+          }
     }
   }
 }

@@ -220,13 +220,15 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const t = fit.outputs;
   let projected = 0;
   while (projected < n) {
-    while (!failure && ready.length < group && (decoding || ready.length === 0)) {
-      if (!decoding) break;
-      await new Promise<void>((resolve) => (wakeProjector = resolve));
-    }
+    // groups are fixed runs of images (0…g−1, g…2g−1, …), each summed in index order:
+    // the planes do not depend on the order the decodes finish in
+    const size = Math.min(group, n - projected);
+    const inGroup = (e: { index: number }): boolean => e.index < projected + size;
+    while (!failure && decoding && ready.filter(inGroup).length < size) await new Promise<void>((resolve) => (wakeProjector = resolve));
     if (failure) break;
-    const take = ready.splice(0, group);
-    if (take.length === 0) break;
+    const take = ready.filter(inGroup).sort((a, b) => a.index - b.index);
+    if (take.length < size) break; // decoding ended early: its failure is thrown below
+    for (const e of take) ready.splice(ready.indexOf(e), 1);
     projecting = take.length;
     const g = take.length;
     const columns = new Float32Array(t * g);
@@ -245,5 +247,6 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   }
   await decoder;
   if (failure) throw failure;
+  if (projected < n) throw new Error(`streaming projection: ${n - projected} of ${n} images were never decoded`);
   return { planes: accumulator.planes, samples, fit };
 }

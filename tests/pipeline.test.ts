@@ -6,7 +6,8 @@
 import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
-import { InputError, readCapture } from '../encoder/read-stack.ts';
+import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
+import { groupColumns, PlaneAccumulator } from '../core/project.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
@@ -29,6 +30,23 @@ describe('computePlanes', () => {
     let worst = 0;
     streamed.planes.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - whole.planes[j][i])))));
     expect(worst).toBeLessThan(1e-5);
+  });
+
+  it('streams in fixed groups of images summed in index order: the planes do not depend on which decode finishes first', async () => {
+    const { lp } = await makeCapture({ width: 61, height: 37, lights: 22 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const lut = makeLut(8, 'sRGB');
+    const fit = buildTermFit('ptm', 18, lights);
+    const streamed = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), groupImages: 5 }, fit);
+    const n = capture.images.length;
+    const images = await Promise.all(capture.images.map((im) => decodeImage(im, capture)));
+    const acc = PlaneAccumulator.create(61, 37, fit.outputs, 5, lut)!;
+    for (let a = 0; a < n; a += 5) {
+      const z = Math.min(n, a + 5);
+      acc.add(images.slice(a, z), groupColumns('separable', fit.projection, fit.outputs, n, a, z - a), 0, 37);
+    }
+    streamed.planes.forEach((p, j) => expect(Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(acc.planes[j].buffer, acc.planes[j].byteOffset, acc.planes[j].byteLength))).toBe(true));
   });
 
   it('decodes and projects a large stack on worker threads to the planes of one thread, confirmed or replaced', async () => {

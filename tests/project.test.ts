@@ -173,6 +173,25 @@ describe('projection kernels', () => {
       expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
     });
   }
+
+  it('PlaneAccumulator: a band whose rows are partly summed already (a group added over other bands first) still sums to the whole', () => {
+    const c = CASES.find((k) => k.mode === 'separable' && k.height >= 3)!;
+    const job = makeJob(c, 300);
+    const ref = reference(job);
+    const n = job.images.length;
+    const half = Math.ceil(n / 2);
+    const acc = PlaneAccumulator.create(c.width, c.height, c.outputs, n, job.lut, c.depth)!;
+    const columns = (a: number, z: number): Float32Array => {
+      const out = new Float32Array(c.outputs * (z - a));
+      for (let k = 0; k < c.outputs; k++) for (let i = a; i < z; i++) out[k * (z - a) + i - a] = job.projection[k * n + i];
+      return out;
+    };
+    const mid = Math.floor(c.height / 2);
+    acc.add(job.images.slice(0, half), columns(0, half), 0, mid); // rows 0…mid − 1 first stored
+    acc.add(job.images.slice(half), columns(half, n), 0, c.height); // mixed: added above mid, stored below
+    acc.add(job.images.slice(0, half), columns(0, half), mid, c.height);
+    expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
+  });
 });
 
 describe('row Gram matrices (the PCA covariance)', () => {
