@@ -199,8 +199,8 @@ const REAL_WIDTH = 160;
 
 /**
  * Real cases for one capture: every fifth light (phase 2) is held out throughout;
- * training sets are the rest, subsampled (1/2, 1/4, 1/8), one quadrant of it, or a
- * ring (lights within 10° of the median elevation).
+ * training sets are the rest, subsampled (1/2, 1/4, 1/8), one half (x ≥ 0) or one
+ * quadrant of it, or a ring (lights within 10° of the median elevation).
  */
 export async function realCases(item: string, source: string, work: string, quick: boolean): Promise<StudyCase[]> {
   const capture = await readCapture(source, { skipMissing: true });
@@ -229,13 +229,15 @@ export async function realCases(item: string, source: string, work: string, quic
     const subset = every(k);
     cases.push({ source: item, condition: 'light count', level: k === 1 ? `all (${subset.length})` : `1/${k} (${subset.length})`, order: o, lp: await writeLp(`every${k}`, subset), trainingLights: subset.length, heldOut });
   }
+  const half = train.filter((t) => t.light[0] >= 0);
   const quadrant = train.filter((t) => t.light[0] >= 0 && t.light[1] >= 0);
   const elevations = train.map((t) => Math.asin(t.light[2]) / deg).sort((a, b) => a - b);
   const median = elevations[Math.floor(elevations.length / 2)];
   const ringSet = train.filter((t) => Math.abs(Math.asin(t.light[2]) / deg - median) <= 10);
   cases.push({ source: item, condition: 'clustered lights', level: `all (${train.length})`, order: 0, lp: await writeLp('every1', train), trainingLights: train.length, heldOut });
-  cases.push({ source: item, condition: 'clustered lights', level: `quadrant (${quadrant.length})`, order: 1, lp: await writeLp('quadrant', quadrant), trainingLights: quadrant.length, heldOut });
+  if (!quick) cases.push({ source: item, condition: 'clustered lights', level: `half, x ≥ 0 (${half.length})`, order: 1, lp: await writeLp('half', half), trainingLights: half.length, heldOut });
+  cases.push({ source: item, condition: 'clustered lights', level: `quadrant (${quadrant.length})`, order: 2, lp: await writeLp('quadrant', quadrant), trainingLights: quadrant.length, heldOut });
   if (!quick)
-    cases.push({ source: item, condition: 'clustered lights', level: `ring ${median.toFixed(0)}°±10° (${ringSet.length})`, order: 2, lp: await writeLp('ring', ringSet), trainingLights: ringSet.length, heldOut });
+    cases.push({ source: item, condition: 'clustered lights', level: `ring ${median.toFixed(0)}°±10° (${ringSet.length})`, order: 3, lp: await writeLp('ring', ringSet), trainingLights: ringSet.length, heldOut });
   return cases;
 }

@@ -207,11 +207,18 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
 }
 
 /**
- * The lower-order basis of the other family that the lights' layout alone calls for, and
- * why: hsh 27/48 on a ring (RING_SPREAD_DEGREES) → ptm 18; ptm/lptm on lights that leave
- * WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation → hsh 12 planes.
+ * The lower-order basis that the lights' layout alone calls for, and why: on lights that
+ * leave WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation, ptm/lptm and
+ * hsh 27/48 → hsh 12 planes; hsh 27/48 on a ring (RING_SPREAD_DEGREES) → ptm 18.
  */
 export function layoutSwap(basis: BasisName, planes: number, lights: readonly Vec3[]): { basis: BasisName; planes: number; why: string } | null {
+  const empty = coverageGaps(lights).filter((g) => g.band === 'all').length;
+  if (basis === 'hsh' && planes / 3 > 4 && empty >= WIDE_GAP_QUADRANTS)
+    return {
+      basis: 'hsh',
+      planes: 12,
+      why: `--basis hsh with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and HSH's higher orders extrapolate worse than its first 4 terms`,
+    };
   if (basis === 'hsh') {
     const spread = elevationSpread(lights);
     if (planes / 3 <= 6 || spread >= RING_SPREAD_DEGREES) return null;
@@ -222,7 +229,6 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
     };
   }
   if (basis !== 'ptm' && basis !== 'lptm') return null;
-  const empty = coverageGaps(lights).filter((g) => g.band === 'all').length;
   if (empty < WIDE_GAP_QUADRANTS) return null;
   return {
     basis: 'hsh',
@@ -271,13 +277,20 @@ const STORAGE_COLUMNS = 3000;
 export const RING_SPREAD_DEGREES = 10;
 
 /**
- * Quadrants of azimuth without a light at any elevation from which ptm/lptm is written as
- * hsh 12 planes. The viewer then extrapolates over half the light directions or more (it
- * holds a light at the edge of the captured range), and what it shows there comes from
- * the model's behaviour beyond the lights, which leave-one-out among them cannot see. In
- * the stability study's eight one-quadrant and half-hemisphere captures, hsh 12 planes
- * did better than ptm on held-out lights in seven (by 1.5–13 dB; leave-one-out had caught
- * five of them) and worse in one (item3, by 1.5 dB).
+ * Quadrants of azimuth without a light at any elevation from which ptm/lptm and hsh 27/48
+ * are written as hsh 12 planes. The viewer then extrapolates over half the light
+ * directions or more (it holds a light at the edge of the captured range), and what it
+ * shows there comes from the model's behaviour beyond the lights, which leave-one-out
+ * among them cannot see. In the stability study's eight one-quadrant and half-hemisphere
+ * captures, hsh 12 planes did better than ptm on held-out lights in seven (by 1.5–13 dB;
+ * leave-one-out had caught five of them) and worse in one (item3, by 1.5 dB). For hsh 9
+ * terms it is a trade: over 25 such layouts of the six real captures and the synthetic
+ * scene (each half and the one quadrant; .tmp scripts, and the study's half and quadrant
+ * cases) the first 4 terms did 0.2 dB better on average, up to 4.3 dB better where 9 terms
+ * ran away into the empty half (item1 with y ≥ 0, item5 with x < 0, item7 with y ≥ 0: 4.3,
+ * 3.2, 2.2 dB) and up to 2.3 dB worse where they extrapolated well (item3's quadrant);
+ * leave-one-out ranked the two the wrong way round in both kinds. Writing the lower order
+ * bounds the loss against it, which is the bar of issue 5.
  */
 export const WIDE_GAP_QUADRANTS = 2;
 

@@ -239,17 +239,40 @@ describe('encoder guards', () => {
     }
   });
 
+  it('on one quadrant or one half of the lights, writes hsh 12 planes for hsh 27 and 48 (its first 4 terms); with --exact-basis keeps them and suggests it', async () => {
+    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const half = [15, 35, 55, 75].flatMap((e) => [-80, -50, -20, 10, 40, 70].map((a) => fromAngles(e, a)));
+    const heldOut = domeLights(24, 15, 1.234);
+    for (const [lights, planes, empty] of [
+      [quadrant, 27, 3],
+      [half, 48, 2],
+    ] as const) {
+      const swapped = await encodeLights([...lights], 'hsh', planes);
+      expect([swapped.result.basis, swapped.result.planes]).toEqual(['hsh', 12]);
+      expect(swapped.result.warnings.join('\n')).toMatch(
+        new RegExp(`--basis hsh with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation.*writing --basis hsh --planes 12 instead \\(--exact-basis keeps hsh\\)`),
+      );
+      const exact = await encodeLights([...lights], 'hsh', planes, true);
+      expect([exact.result.basis, exact.result.planes]).toEqual(['hsh', planes]);
+      expect(exact.result.warnings.join('\n')).toMatch(/consider --basis hsh --planes 12/);
+      // the bar of issue 5 compares a basis with its lower orders: what is written is hsh's first order;
+      // on this smooth scene the higher orders extrapolate about as well (within 1 dB either way)
+      expect(Math.abs(heldOutPsnr(swapped.dataset, heldOut) - heldOutPsnr(exact.dataset, heldOut))).toBeLessThan(1);
+    }
+  });
+
   it('keeps a stack large enough to stream whole where the layout calls for the other basis (one quadrant for ptm, a ring for hsh 27), and swaps it', async () => {
     const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
     const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
     for (const [lights, basis, planes, written] of [
       [quadrant, 'ptm', 18, 'hsh'],
+      [quadrant, 'hsh', 27, 'hsh'],
       [ring, 'hsh', 27, 'ptm'],
     ] as const) {
       const dir = await makeTempDir('rti-stability-');
       const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights: [...lights], format: 'png' });
       const r = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis, planes, quality: 95, colorProfile: 'sRGB', threads: 1, streamAboveBytes: 0 });
-      expect(r.basis).toBe(written);
+      expect([r.basis, r.planes]).toEqual([written, written === 'hsh' ? 12 : 18]);
     }
   });
 
