@@ -6,6 +6,9 @@
  */
 import { RtiError } from '../core/errors.ts';
 import type { Estimate, Family } from './estimate.ts';
+import { layoutSwap } from './fits.ts';
+import type { Vec3 } from '../core/lights.ts';
+import type { BasisName } from './options.ts';
 
 export interface AutoTarget {
   /** Held-out PSNR (dB) to reach with the fewest bytes. */
@@ -64,12 +67,18 @@ export const AUTO_PCA_SCHEDULES = [
   [90, 80],
 ];
 
-/** The candidate families for a capture of `lights` lights. */
-export function autoFamilies(lights: number, colorProfile: 'sRGB' | 'RGB', pixels = 0): Family[] {
+/**
+ * The candidate families for a capture of `lights` lights. Given the lights themselves
+ * (`layout`), the ptm/lptm/hsh candidates that the basis guard would not write as asked
+ * (fits.ts layoutSwap: a ring, or quadrants without any light) are left out: their
+ * estimate, cross-validated among the lights, is as blind to that as leave-one-out.
+ */
+export function autoFamilies(lights: number, colorProfile: 'sRGB' | 'RGB', pixels = 0, layout?: readonly Vec3[]): Family[] {
+  const writable = (basis: BasisName, planes: number): boolean => !layout || layoutSwap(basis, planes, layout) === null;
   const families: Family[] = [
-    { basis: 'ptm', planes: [18], qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
-    { basis: 'lptm', planes: [9], qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
-    { basis: 'hsh', planes: [12, 27, 48].filter((p) => p / 3 < lights * 0.6), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    { basis: 'ptm', planes: [18].filter((p) => writable('ptm', p)), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    { basis: 'lptm', planes: [9].filter((p) => writable('lptm', p)), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
+    { basis: 'hsh', planes: [12, 27, 48].filter((p) => p / 3 < lights * 0.6 && writable('hsh', p)), qualities: AUTO_QUALITIES, resolution: 16, colorProfile },
     // a coarser grid only pays where info.json's basis is a large share of the bytes
     ...(pixels < SMALL_IMAGE_PIXELS
       ? [{ basis: 'pca' as const, planes: AUTO_PCA_PLANES.filter((p) => p < lights * 0.6), qualities: AUTO_QUALITIES, schedules: AUTO_PCA_SCHEDULES, resolution: 12, colorProfile }]

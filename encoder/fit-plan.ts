@@ -65,13 +65,18 @@ export class FitPlan {
   autoChoice?: AutoChoice;
   pcaFit?: PcaFit;
   private estimate?: number;
-  /** The basis guard wrote another basis than the one the profile estimate measured. */
+  /** The basis guard wrote another basis (or hsh order) than the one the estimate measured. */
   private swapped = false;
 
   constructor(
     readonly choice: PlanChoice,
     private readonly ctx: PlanContext,
   ) {}
+
+  /** --basis auto's candidates leave out what the basis guard would not write (unless --exact-basis). */
+  private get layout(): readonly Vec3[] | undefined {
+    return this.ctx.exactBasis ? undefined : this.ctx.lights;
+  }
 
   /** The held-out PSNR to record: none where the estimate measured a basis that was not written. */
   get estimatedPsnr(): number | undefined {
@@ -118,7 +123,7 @@ export class FitPlan {
     const alone = (colorProfile: Profile) => ctx.pool.estimate(candidateFamily({ ...choice, colorProfile }), PROFILE_FOLDS, Infinity);
     // --basis auto measures the configuration asked for on display values as part of a
     // family of its walk, on this fold (its screening fold): the same estimate, taken from there
-    const walkFamily = ctx.auto ? autoFamilies(ctx.lights.length, 'sRGB', ctx.pixels).find((f) => familyHolds(f, { ...choice, colorProfile: 'sRGB' })) : undefined;
+    const walkFamily = ctx.auto ? autoFamilies(ctx.lights.length, 'sRGB', ctx.pixels, this.layout).find((f) => familyHolds(f, { ...choice, colorProfile: 'sRGB' })) : undefined;
     const srgb = walkFamily
       ? ctx.pool.estimate(walkFamily, PROFILE_FOLDS, Infinity).then((es) => es.filter((e) => sameCandidate(e.candidate, { ...choice, colorProfile: 'sRGB' })))
       : alone('sRGB');
@@ -141,7 +146,7 @@ export class FitPlan {
     // the screening folds ahead of every other fold of the walk (behind the profile's)
     const estimator: AutoEstimator = (f, folds) => (folds === 'screen' ? ctx.pool.estimate(f, [SCREEN_FOLD], SCREEN_PRIORITY + foldCost(f)) : ctx.pool.estimate(f));
     const walk = (p: Profile): Promise<AutoChoice> =>
-      chooseAutomatically(estimator, autoFamilies(ctx.lights.length, p, ctx.pixels), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
+      chooseAutomatically(estimator, autoFamilies(ctx.lights.length, p, ctx.pixels, this.layout), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
     const guess: Profile = ctx.estimateProfile ? 'sRGB' : this.choice.colorProfile;
     const speculative = ctx.estimateProfile ? walk('sRGB') : null;
     speculative?.catch(() => undefined); // handled below, whichever profile wins
@@ -171,7 +176,7 @@ export class FitPlan {
    */
   private speculatePca(profile: Profile, display: Float64Array): void {
     const { ctx } = this;
-    const family = autoFamilies(ctx.lights.length, profile, ctx.pixels).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
+    const family = autoFamilies(ctx.lights.length, profile, ctx.pixels, this.layout).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
     if (!family || ctx.pool.inline) return;
     const planes = Math.max(...family.planes);
     this.speculativeModel = ctx.pool.whenDispatched().then(() =>
@@ -202,7 +207,7 @@ export class FitPlan {
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
       ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
-      this.swapped = choice.basis !== asked.basis;
+      this.swapped = choice.basis !== asked.basis || choice.planes !== asked.planes;
     }
     fit.lut = makeLut(ctx.depth, profile);
     return fit;

@@ -132,6 +132,21 @@ describe('screening', () => {
   });
 });
 
+describe('candidates and the basis guard', () => {
+  it('leaves out the ptm, lptm and hsh candidates the guard would not write as asked (half the quadrants empty), and writes its choice with its estimate', async () => {
+    const half = domeLights(60, 10, 0.4).filter((l) => l[0] > 0.05);
+    const names = (fams: Family[]): string[] => fams.flatMap((f) => f.planes.map((p) => `${f.basis}${p}`));
+    expect(names(autoFamilies(half.length, 'sRGB', 48 * 48))).toEqual(expect.arrayContaining(['ptm18', 'lptm9', 'hsh12', 'hsh27', 'hsh48']));
+    const kept = names(autoFamilies(half.length, 'sRGB', 48 * 48, half));
+    expect(kept.filter((n) => !n.startsWith('pca'))).toEqual(['hsh12']);
+    expect(names(autoFamilies(60, 'sRGB', 48 * 48, domeLights(60, 10, 0.4)))).toEqual(names(autoFamilies(60, 'sRGB', 48 * 48)));
+    const { dir, lp } = await makeCapture({ lights: half });
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'out'), basis: 'auto', targetPsnr: 60, threads: 1 });
+    expect(kept).toContain(`${r.basis}${r.planes}`);
+    expect(r.estimatedPsnr).toBe(r.auto!.chosen.psnr);
+  });
+});
+
 describe('per-file quality candidates', () => {
   it('pca families carry the schedules; the estimator measures them as candidates with fileQualities', async () => {
     const fams = autoFamilies(30, 'sRGB', 48 * 48);

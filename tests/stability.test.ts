@@ -261,6 +261,20 @@ describe('encoder guards', () => {
     }
   });
 
+  it('records no held-out estimate where the guard wrote another basis or order than the one the estimate measured', async () => {
+    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const dir = await makeTempDir('rti-stability-');
+    const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights: quadrant, format: 'png' });
+    for (const [basis, planes] of [['hsh', 27], ['ptm', 18]] as const) {
+      const swapped = await encodeStack({ input: lp, output: path.join(dir, `out-${basis}`), basis, planes, threads: 1 });
+      expect([swapped.basis, swapped.planes]).toEqual(['hsh', 12]);
+      expect(swapped.estimatedPsnr).toBeUndefined();
+      const kept = await encodeStack({ input: lp, output: path.join(dir, `exact-${basis}`), basis, planes, threads: 1, exactBasis: true });
+      expect([kept.basis, kept.planes]).toEqual([basis, planes]);
+      expect(kept.estimatedPsnr).toBeGreaterThan(10);
+    }
+  });
+
   it('keeps a stack large enough to stream whole where the layout calls for the other basis (one quadrant for ptm, a ring for hsh 27), and swaps it', async () => {
     const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
     const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
