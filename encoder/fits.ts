@@ -166,9 +166,16 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
     return { fit, basis, planes };
   }
-  // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it)
+  // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
+  // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES)
   const alternatives =
-    basis === 'hsh' ? (terms > 6 ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }] : []) : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
+    basis === 'hsh'
+      ? terms > 6
+        ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }]
+        : []
+      : elevationSpread(lights) < RING_SPREAD_DEGREES
+        ? []
+        : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
   if (!alternatives.length) return { fit, basis, planes };
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
   const n = lights.length;
@@ -265,7 +272,10 @@ const STORAGE_COLUMNS = 3000;
 
 /**
  * Lights within this many degrees of elevation of each other form a ring: hsh 27/48 is
- * written as ptm 18 there. HSH's terms beyond the first vary with the light's elevation,
+ * written as ptm 18 there, and ptm/lptm are never swapped for hsh 12 planes (whose third
+ * term varies with elevation only: on the synthetic 20° ring leave-one-out preferred it to
+ * lptm by 0.4 dB, and it was 4.0 dB worse on held-out lights; on the 45° ring the swap lost
+ * 0.68 dB for ptm and 0.18 for lptm). HSH's terms beyond the first vary with the light's elevation,
  * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
  * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
  * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant

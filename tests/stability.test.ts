@@ -375,6 +375,20 @@ describe('encoder guards', () => {
     expect(result.warnings.join('\n')).not.toMatch(/a ring/);
   });
 
+  it('on a ring of lights at one elevation, keeps ptm and lptm and weighs no hsh 12 planes against them (HSH cannot determine its elevation term there)', async () => {
+    // 12 lights at 20°: leave-one-out around the ring prefers hsh 12 planes by about 4 dB,
+    // and at other elevations it is about 4 dB worse than ptm
+    const ring = Array.from({ length: 12 }, (_, i) => fromAngles(20, (360 * i) / 12));
+    const heldOut = domeLights(24, 15, 1.234);
+    const hsh = await encodeLights(ring, 'hsh', 12);
+    for (const [basis, planes] of [['ptm', 18], ['lptm', 9]] as const) {
+      const kept = await encodeLights(ring, basis, planes);
+      expect([kept.result.basis, kept.result.planes]).toEqual([basis, planes]);
+      expect(kept.result.warnings.join('\n')).not.toMatch(/--basis hsh --planes 12/);
+      expect(heldOutPsnr(kept.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 2);
+    }
+  });
+
   it('fits hsh 9/16 terms with at least 1.5 lights per term (lower orders below that, never under 4 terms); ptm keeps its 6', () => {
     expect(orderCap(nestedOrders('hsh', 9), 9, 11)).toBe(4);
     expect(orderCap(nestedOrders('hsh', 9), 9, 14)).toBe(9);
