@@ -173,7 +173,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       ? terms > 6
         ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }]
         : []
-      : elevationSpread(lights) < RING_SPREAD_DEGREES
+      : isRing(lights)
         ? []
         : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
   if (!alternatives.length) return { fit, basis, planes };
@@ -227,8 +227,8 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
       why: `--basis hsh with ${planes} planes: the lights leave ${empty} of the 4 quadrants unsampled at every elevation, where the viewer extrapolates, and HSH's higher orders extrapolate worse than its first 4 terms`,
     };
   if (basis === 'hsh') {
+    if (planes / 3 <= 6 || !isRing(lights)) return null;
     const spread = elevationSpread(lights);
-    if (planes / 3 <= 6 || spread >= RING_SPREAD_DEGREES) return null;
     return {
       basis: 'ptm',
       planes: 18,
@@ -285,6 +285,11 @@ const STORAGE_COLUMNS = 3000;
  * real-capture rings (±10° of elevation) are not caught by this and did not need it.
  */
 export const RING_SPREAD_DEGREES = 10;
+
+/** Whether the lights form a ring (RING_SPREAD_DEGREES). */
+function isRing(lights: readonly Vec3[]): boolean {
+  return elevationSpread(lights) < RING_SPREAD_DEGREES;
+}
 
 /**
  * Quadrants of azimuth without a light at any elevation from which ptm/lptm and hsh 27/48

@@ -34,6 +34,16 @@ function fromAngles(elevationDeg: number, azimuthDeg: number): Vec3 {
   return [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
 }
 
+/** 15 lights in one quadrant of azimuth (10°–70°), at 15°–75° of elevation. */
+function quadrantLights(): Vec3[] {
+  return [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+}
+
+/** `count` lights evenly around a ring at one elevation. */
+function ringLights(count: number, elevation: number): Vec3[] {
+  return Array.from({ length: count }, (_, i) => fromAngles(elevation, (360 * i) / count));
+}
+
 async function encodeLights(lights: Vec3[], basis: 'ptm' | 'hsh' | 'pca' | 'lptm', planes: number, exactBasis = false) {
   const dir = await makeTempDir('rti-stability-');
   const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights, format: 'png' });
@@ -161,7 +171,7 @@ describe('encoder guards', () => {
   });
 
   it('names the unsampled part of the hemisphere for a one-quadrant stack', async () => {
-    const lights = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const lights = quadrantLights();
     expect(coverageGaps(lights).map((g) => g.message)).toEqual([
       'no light in the upper-left quadrant at any elevation',
       'no light in the lower-left quadrant at any elevation',
@@ -222,7 +232,7 @@ describe('encoder guards', () => {
   });
 
   it('on one quadrant of lights, writes hsh 12 planes for ptm and lptm whatever leave-one-out says, which extrapolates better; ptm with --exact-basis', async () => {
-    const lights = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const lights = quadrantLights();
     const heldOut = domeLights(24, 15, 1.234);
     for (const basis of ['ptm', 'lptm'] as const) {
       const planes = basis === 'ptm' ? 18 : 9;
@@ -240,7 +250,7 @@ describe('encoder guards', () => {
   });
 
   it('on one quadrant or one half of the lights, writes hsh 12 planes for hsh 27 and 48 (its first 4 terms); with --exact-basis keeps them and suggests it', async () => {
-    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const quadrant = quadrantLights();
     const half = [15, 35, 55, 75].flatMap((e) => [-80, -50, -20, 10, 40, 70].map((a) => fromAngles(e, a)));
     const heldOut = domeLights(24, 15, 1.234);
     for (const [lights, planes, empty] of [
@@ -262,7 +272,7 @@ describe('encoder guards', () => {
   });
 
   it('records no held-out estimate where the guard wrote another basis or order than the one the estimate measured', async () => {
-    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
+    const quadrant = quadrantLights();
     const dir = await makeTempDir('rti-stability-');
     const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: SIZE, height: SIZE, seed: SEED, lights: quadrant, format: 'png' });
     for (const [basis, planes] of [['hsh', 27], ['ptm', 18]] as const) {
@@ -276,8 +286,8 @@ describe('encoder guards', () => {
   });
 
   it('keeps a stack large enough to stream whole where the layout calls for the other basis (one quadrant for ptm, a ring for hsh 27), and swaps it', async () => {
-    const quadrant = [15, 30, 45, 60, 75].flatMap((e) => [10, 40, 70].map((a) => fromAngles(e, a)));
-    const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
+    const quadrant = quadrantLights();
+    const ring = ringLights(16, 20);
     for (const [lights, basis, planes, written] of [
       [quadrant, 'ptm', 18, 'hsh'],
       [quadrant, 'hsh', 27, 'hsh'],
@@ -353,7 +363,7 @@ describe('encoder guards', () => {
   });
 
   it('writes ptm for hsh 27/48 on a ring of lights at one elevation, which ptm holds better at other elevations; hsh with --exact-basis', async () => {
-    const ring = Array.from({ length: 16 }, (_, i) => fromAngles(20, (360 * i) / 16));
+    const ring = ringLights(16, 20);
     const heldOut = domeLights(24, 15, 1.234);
     for (const planes of [27, 48]) {
       const swapped = await encodeLights(ring, 'hsh', planes);
@@ -378,7 +388,7 @@ describe('encoder guards', () => {
   it('on a ring of lights at one elevation, keeps ptm and lptm and weighs no hsh 12 planes against them (HSH cannot determine its elevation term there)', async () => {
     // 12 lights at 20°: leave-one-out around the ring prefers hsh 12 planes by about 4 dB,
     // and at other elevations it is about 4 dB worse than ptm
-    const ring = Array.from({ length: 12 }, (_, i) => fromAngles(20, (360 * i) / 12));
+    const ring = ringLights(12, 20);
     const heldOut = domeLights(24, 15, 1.234);
     const hsh = await encodeLights(ring, 'hsh', 12);
     for (const [basis, planes] of [['ptm', 18], ['lptm', 9]] as const) {
