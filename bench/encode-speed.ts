@@ -7,6 +7,13 @@
  * A config is basis[:colour profile]; without a profile the encoder's default. --encoder
  * times another module exporting encodeStack (e.g. a patched copy).
  *
+ *   npx tsx bench/encode-speed.ts --auto 33 [--size 4096] [--lights 60] [--repeat 3] [--csv file]
+ *
+ * times `--basis auto --target-psnr 33` on the synthetic stack against a fixed encode of
+ * the configuration auto chose (the same basis, planes, qualities, grid and profile) and
+ * the default encode, in alternating order over the rounds (issue 6: auto at most 1.5× a
+ * single fixed encode); docs/bench/auto-speed.csv by default.
+ *
  * The floor is the time to decode every image of the stack with sharp to raw RGB and
  * nothing else, two decodes in flight (both cores); the single-stream floor (one at a
  * time) is reported beside it. Every measurement runs in a fresh child process, so its
@@ -37,7 +44,36 @@ interface ChildResult {
   maxRssMb: number;
   /** Stage → [first, last] progress event, seconds from the start. */
   stages?: Record<string, [number, number]>;
+  /** What the encode wrote (to repeat an auto choice as a fixed encode). */
+  choice?: Choice;
 }
+
+interface Choice {
+  basis: string;
+  planes: number;
+  quality: number;
+  fileQualities?: number[];
+  resolution?: number;
+  colorProfile: string;
+}
+
+/** Child arguments that encode exactly `c`. */
+function choiceArgs(c: Choice): string[] {
+  return [
+    '--basis',
+    c.basis,
+    '--planes',
+    String(c.planes),
+    '--quality',
+    String(c.quality),
+    '--profile',
+    c.colorProfile,
+    ...(c.fileQualities ? ['--file-qualities', c.fileQualities.join(',')] : []),
+    ...(c.resolution ? ['--resolution', String(c.resolution)] : []),
+  ];
+}
+
+const describeChoice = (c: Choice): string => `${c.basis}${c.planes}${c.resolution ? `-r${c.resolution}` : ''}-q${c.fileQualities ? c.fileQualities.join('/') : c.quality}${c.colorProfile === 'RGB' ? '-lin' : ''}`;
 
 interface Row {
   dataset: string;
@@ -138,6 +174,7 @@ async function childMain(): Promise<void> {
   const lp = argValue('lp', '');
   let seconds: number;
   let stages: Record<string, [number, number]> | undefined;
+  let choice: Choice | undefined;
   if (kind === 'floor') {
     const inFlight = Number(argValue('in-flight', '2'));
     const folder = path.dirname(lp);
@@ -151,19 +188,23 @@ async function childMain(): Promise<void> {
     seconds = (performance.now() - t) / 1000;
   } else {
     const { encodeStack } = (await import(argValue('encoder', '../encoder/encode.ts'))) as typeof import('../encoder/encode.ts');
+    const target = Number(argValue('target-psnr', '0'));
     const basis = argValue('basis', 'ptm') as 'ptm' | 'hsh' | 'pca';
     const planes = Number(argValue('planes', '0')) || undefined;
     const output = argValue('output', path.join(TMP, 'out'));
+    const number = (name: string): number | undefined => Number(argValue(name, '0')) || undefined;
+    const fileQualities = argValue('file-qualities', '') ? argValue('file-qualities', '').split(',').map(Number) : undefined;
     const t = performance.now();
     const firstAt: Record<string, number> = {};
     const lastAt: Record<string, number> = {};
-    await encodeStack({
+    const result = await encodeStack({
       input: lp,
       output,
       force: true,
-      basis,
-      planes,
-      exactBasis: true,
+      ...(target ? { basis: 'auto' as const, targetPsnr: target } : argValue('default', '') ? {} : { basis, planes, exactBasis: true }),
+      ...(number('quality') ? { quality: number('quality') } : {}),
+      ...(number('resolution') ? { resolution: number('resolution') } : {}),
+      ...(fileQualities ? { fileQualities } : {}),
       ...(argValue('profile', '') ? { colorProfile: argValue('profile', '') as 'sRGB' } : {}),
       onProgress: (p) => {
         firstAt[p.stage] ??= (performance.now() - t) / 1000;
@@ -172,10 +213,11 @@ async function childMain(): Promise<void> {
     });
     seconds = (performance.now() - t) / 1000;
     stages = Object.fromEntries(Object.entries(firstAt).map(([k, v]) => [k, [v, lastAt[k]] as [number, number]]));
+    choice = { basis: result.basis, planes: result.planes, quality: result.quality, fileQualities: result.fileQualities, resolution: result.basis === 'pca' ? result.resolution : undefined, colorProfile: result.colorProfile };
     await fs.rm(output, { recursive: true, force: true });
   }
   const u = process.resourceUsage();
-  console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages }));
+  console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages, choice }));
 }
 
 /** "decode 0.10-5.20; fit …": first and last progress event of each stage, seconds from the start of the encode. */
@@ -233,12 +275,92 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
   }
 }
 
+interface AutoRow {
+  dataset: string;
+  round: number;
+  target: number;
+  order: string;
+  choice: string;
+  auto_s: number;
+  fixed_s: number;
+  default_s: number;
+  auto_over_fixed: number;
+  auto_over_default: number;
+  auto_cpu_s: number;
+  fixed_cpu_s: number;
+  auto_peak_mb: number;
+  auto_stages: string;
+}
+
+/**
+ * --basis auto against a fixed encode of its choice and the default encode, in turn, in
+ * fresh processes: round 1 runs auto first (to learn the choice), later rounds alternate
+ * which of auto and the fixed encode goes first.
+ */
+async function measureAuto(name: string, lp: string, target: number, rounds: number): Promise<AutoRow[]> {
+  const rows: AutoRow[] = [];
+  const out = (k: string): string => path.join(TMP, `out-${name}-${k}`);
+  let choice: Choice | undefined;
+  for (let round = 1; round <= rounds; round++) {
+    const autoFirst = round % 2 === 1;
+    const runAuto = (): ChildResult => runChild('encode', ['--lp', lp, '--target-psnr', String(target), '--output', out('auto')]);
+    let auto: ChildResult;
+    let fixed: ChildResult;
+    if (autoFirst || !choice) {
+      auto = runAuto();
+      choice ??= auto.choice!;
+      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')]);
+    } else {
+      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')]);
+      auto = runAuto();
+    }
+    if (describeChoice(auto.choice!) !== describeChoice(choice)) console.log(`round ${round}: auto chose ${describeChoice(auto.choice!)}, round 1 ${describeChoice(choice)}`);
+    const def = runChild('encode', ['--lp', lp, '--default', '1', '--output', out('default')]);
+    const row: AutoRow = {
+      dataset: name,
+      round,
+      target,
+      order: autoFirst ? 'auto, fixed, default' : 'fixed, auto, default',
+      choice: describeChoice(auto.choice!),
+      auto_s: auto.seconds,
+      fixed_s: fixed.seconds,
+      default_s: def.seconds,
+      auto_over_fixed: auto.seconds / fixed.seconds,
+      auto_over_default: auto.seconds / def.seconds,
+      auto_cpu_s: auto.cpuSeconds,
+      fixed_cpu_s: fixed.cpuSeconds,
+      auto_peak_mb: auto.maxRssMb,
+      auto_stages: formatStages(auto.stages),
+    };
+    rows.push(row);
+    console.log(
+      `${name} round ${round} (${row.order}): auto ${row.auto_s.toFixed(1)} s (${row.choice}), fixed ${row.fixed_s.toFixed(1)} s, default ${row.default_s.toFixed(1)} s: auto ÷ fixed ${row.auto_over_fixed.toFixed(2)}, ÷ default ${row.auto_over_default.toFixed(2)}; cpu ${row.auto_cpu_s.toFixed(1)}/${row.fixed_cpu_s.toFixed(1)} s; peak ${row.auto_peak_mb.toFixed(0)} MB  ${row.auto_stages}`,
+    );
+  }
+  return rows;
+}
+
+function toCsv<T extends object>(rows: T[]): string {
+  const header = Object.keys(rows[0]) as (keyof T)[];
+  return [header.join(','), ...rows.map((r) => header.map((h) => (typeof r[h] === 'number' ? Number((r[h] as number).toFixed(3)) : `"${String(r[h])}"`)).join(','))].join('\n') + '\n';
+}
+
 async function main(): Promise<void> {
   const size = Number(argValue('size', '4096'));
   const lights = Number(argValue('lights', '60'));
   const repeats = Number(argValue('repeat', '2'));
   // basis[:colour profile]; without a profile the encoder's default ("auto")
   const bases = argValue('bases', 'ptm:sRGB,hsh:sRGB,pca,ptm,hsh').split(',');
+  const autoTarget = Number(argValue('auto', '0'));
+  if (autoTarget) {
+    const csv = argValue('csv', path.join(ROOT, 'docs/bench/auto-speed.csv'));
+    const rows = await measureAuto(`synthetic-${size}`, await ensureStack(size, lights), autoTarget, Number(argValue('repeat', '3')));
+    await fs.mkdir(path.dirname(csv), { recursive: true });
+    await fs.writeFile(csv, toCsv(rows));
+    const ratios = rows.map((r) => r.auto_over_fixed);
+    console.log(`\nwrote ${path.relative(ROOT, csv)}; auto ÷ fixed encode of its choice: ${ratios.map((v) => v.toFixed(2)).join(', ')} (${ratios.filter((v) => v <= 1.5).length} of ${ratios.length} at most 1.5)`);
+    return;
+  }
   const csv = argValue('csv', path.join(ROOT, 'docs/bench/encode-speed.csv'));
   const rows: Row[] = [];
   if (!process.argv.includes('--no-synthetic')) {
@@ -249,10 +371,8 @@ async function main(): Promise<void> {
     const items = (await fs.readdir(REAL)).filter((d) => /^item\d+$/.test(d)).sort((a, b) => Number(a.slice(4)) - Number(b.slice(4)));
     for (const item of items) await measureDataset(`realrti-${item}`, path.join(REAL, item, 'dirs.lp'), bases, Math.min(repeats, 2), rows);
   }
-  const header = Object.keys(rows[0]) as (keyof Row)[];
-  const text = [header.join(','), ...rows.map((r) => header.map((h) => (typeof r[h] === 'number' ? Number((r[h] as number).toFixed(3)) : `"${r[h]}"`)).join(','))].join('\n') + '\n';
   await fs.mkdir(path.dirname(csv), { recursive: true });
-  await fs.writeFile(csv, text);
+  await fs.writeFile(csv, toCsv(rows));
   console.log(`\nwrote ${path.relative(ROOT, csv)}`);
   console.log('\ndataset         config    floor2 s  floor1 s  encode s  ratio  cpu ratio  peak MB  peak/stack');
   const groups = new Map<string, Row[]>();

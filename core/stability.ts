@@ -325,8 +325,39 @@ export function blockedLeaveOneOutPsnr(
   columns: number,
   blocks: readonly (readonly number[])[],
   storage?: { y: Float64Array; columns: number },
+  scored?: readonly number[],
 ): number {
-  return scoredLeaveOneOut(leadingColumns(a, n, t, choice.terms), n, choice.terms, choice.lambda, g, columns, storage, blocks);
+  return scoredLeaveOneOut(leadingColumns(a, n, t, choice.terms), n, choice.terms, choice.lambda, g, columns, storage, blocks, scored);
+}
+
+/** Lights left out together, and the lights scored, of a cross-validation other than plain leave-one-out. */
+export interface HoldOutBlocks {
+  /** blocks[i]: the lights left out with light i. */
+  blocks: number[][];
+  /** The lights whose errors are averaged (all when absent). */
+  scored?: number[];
+}
+
+/**
+ * Elevation extrapolation as a cross-validation: the lowest third of the lights (by
+ * elevation) is left out and predicted from the rest, then the highest third; only those
+ * two thirds are scored. Unseen lights above and below a band of captured elevations are
+ * extrapolations in elevation, which plain leave-one-out (each light has neighbours in
+ * the band) does not see. Null when a third would leave fewer than `minKept` lights.
+ *
+ * @example
+ * elevationBlocks(lights, 7)?.scored; // indices of the 2·⌊N/3⌋ outermost lights
+ */
+export function elevationBlocks(lights: readonly Readonly<Vec3>[], minKept: number): HoldOutBlocks | null {
+  const n = lights.length;
+  const k = Math.floor(n / 3);
+  if (k < 2 || n - k < minKept) return null;
+  const order = lights.map((l, i) => ({ i, e: elevationDegrees(l) })).sort((x, y) => x.e - y.e || x.i - y.i);
+  const low = order.slice(0, k).map((o) => o.i);
+  const high = order.slice(n - k).map((o) => o.i);
+  const blocks: number[][] = lights.map(() => []);
+  for (const third of [low, high]) for (const i of third) blocks[i] = third.filter((j) => j !== i);
+  return { blocks, scored: [...low, ...high] };
 }
 
 /** Mean leave-one-out PSNR of one candidate fit (design A, N × T), with what 8-bit storage adds when `storage` is given. */
@@ -339,10 +370,16 @@ function scoredLeaveOneOut(
   columns: number,
   storage?: { y: Float64Array; columns: number },
   blocks?: readonly (readonly number[])[],
+  scored?: readonly number[],
 ): number {
   const errors = ridgeLeaveOneOut(a, n, t, lambda, g, columns, blocks);
   if (storage) addStorageNoise(errors, a, n, t, ridgeProjection(a, n, t, lambda), storage);
-  return meanPsnrOfErrors(errors);
+  return meanPsnrOfErrors(scoredErrors(errors, scored));
+}
+
+/** The errors of the scored lights (all when `scored` is absent). */
+function scoredErrors(errors: Float64Array, scored?: readonly number[]): Float64Array {
+  return scored ? Float64Array.from(scored, (i) => errors[i]) : errors;
 }
 
 /**
@@ -362,6 +399,7 @@ export function lrgbLeaveOneOutPsnr(
   y: Float64Array,
   columns: number,
   blocks?: readonly (readonly number[])[],
+  scored?: readonly number[],
 ): { lrgb: number; rgb: number } {
   const pixels = Math.floor(columns / 3);
   const weighted = new Float64Array(n * pixels);
@@ -391,7 +429,7 @@ export function lrgbLeaveOneOutPsnr(
   for (let i = 0; i < n; i++) errors[i] += chroma[i] / (3 * pixels);
   // the same fit per channel on the same pixels, for the difference the colour model makes
   const rgb = ridgeLeaveOneOut(ak, n, choice.terms, choice.lambda, sampleGram(y, n, 3 * pixels), 3 * pixels, blocks);
-  return { lrgb: meanPsnrOfErrors(errors), rgb: meanPsnrOfErrors(rgb) };
+  return { lrgb: meanPsnrOfErrors(scoredErrors(errors, scored)), rgb: meanPsnrOfErrors(scoredErrors(rgb, scored)) };
 }
 
 

@@ -24,6 +24,7 @@ import {
   choiceProjection,
   coverageGaps,
   blockedLeaveOneOutPsnr,
+  elevationBlocks,
   elevationSpread,
   lightRange,
   lrgbLeaveOneOutPsnr,
@@ -33,6 +34,7 @@ import {
   FRAGILE_LIGHTS_PER_TERM,
   sampleGram,
   type TermFitChoice,
+  type HoldOutBlocks,
 } from '../core/stability.ts';
 import type { Fit } from './pipeline.ts';
 import type { BasisName } from './options.ts';
@@ -179,20 +181,26 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   if (!alternatives.length) return { fit, basis, planes };
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
   const n = lights.length;
+  const maxTerms = Math.max(terms, ...alternatives.map((a) => a.terms));
+  // ptm/lptm on a band of elevations (BAND_SPREAD_DEGREES): unseen lights above and below
+  // the band are extrapolations in elevation, where PTM's quadratic and HSH's terms part
+  // ways: score both by leaving out the lowest, then the highest third of the lights
+  const spread = elevationSpread(lights);
+  const band = basis !== 'hsh' && spread < BAND_SPREAD_DEGREES ? elevationBlocks(lights, maxTerms) : null;
   // ptm/lptm: where the lights leave parts of the hemisphere unsampled, unseen lights lie
   // beyond the captured ones and the viewer extrapolates up to its guard radius, where
   // PTM's quadratic runs away: score both bases by leaving out each light with its
   // neighbours within that radius. (Tried for hsh 27/48 against ptm and hsh 12 as well:
   // it swapped 25 more times in the stability study and lost in 16 of them, so hsh keeps
   // plain leave-one-out.)
-  const range = basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
-  const neighbours = range ? neighbourBlocks(lights, range.radius, Math.max(terms, ...alternatives.map((a) => a.terms)) + 1) : [];
-  const blocks = neighbours.some((b) => b.length > 0) ? neighbours : undefined;
+  const range = !band && basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
+  const neighbours = range ? neighbourBlocks(lights, range.radius, maxTerms + 1) : [];
+  const held: HoldOutBlocks | undefined = band ?? (neighbours.some((b) => b.length > 0) ? { blocks: neighbours } : undefined);
   const { g, columns, storage } = termSampleGram(samples, n);
   const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
-    blocks ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, blocks, storage) : choice.looPsnr;
+    held ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, held.blocks, storage, held.scored) : choice.looPsnr;
   // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
-  const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, blocks) : 0);
+  const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, held) : 0);
   for (const alt of alternatives) {
     const a = designMatrix(lights, alt.family, alt.terms);
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
@@ -200,12 +208,13 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   }
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
-  const how =
-    range && blocks
-      ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
+  const how = band
+    ? `cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${spread.toFixed(0)}° of elevation)`
+    : range && held
+      ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(held.blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';
   const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${(best.loo - own).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
-  if (exactBasis || best.loo < own + switchMargin(basis, blocks !== undefined)) {
+  if (exactBasis || best.loo < own + switchMargin(basis, range !== null && held !== undefined)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
   }
@@ -248,13 +257,13 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
 const LRGB_CHOICE_PIXELS = 10000;
 
 /** Leave-one-out dB the lrgb colour model loses against rgb with the same fit (core/stability.ts lrgbLeaveOneOutPsnr). */
-function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitChoice, blocks?: number[][]): number {
+function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitChoice, held?: HoldOutBlocks): number {
   const n = lights.length;
   const pixels = Math.floor(samples.columns / 3);
   const step = Math.max(1, Math.floor(pixels / LRGB_CHOICE_PIXELS));
   const keep = Array.from({ length: Math.ceil(pixels / step) }, (_, k) => k * step);
   const { y, s } = selectSamplePixels(samples.y, n, pixels, keep);
-  const { lrgb, rgb } = lrgbLeaveOneOutPsnr(designMatrix(lights, 'ptm', 6), n, 6, choice, y as Float64Array, 3 * s, blocks);
+  const { lrgb, rgb } = lrgbLeaveOneOutPsnr(designMatrix(lights, 'ptm', 6), n, 6, choice, y as Float64Array, 3 * s, held?.blocks, held?.scored);
   return Math.max(0, rgb - lrgb);
 }
 
@@ -282,9 +291,25 @@ const STORAGE_COLUMNS = 3000;
  * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
  * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
  * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
- * real-capture rings (±10° of elevation) are not caught by this and did not need it.
+ * real-capture rings (±10° of elevation) are bands (BAND_SPREAD_DEGREES).
  */
 export const RING_SPREAD_DEGREES = 10;
+
+/**
+ * Lights whose elevations span less than this (and more than a ring's RING_SPREAD_DEGREES)
+ * form a band: ptm/lptm and hsh 12 planes are then weighed by how they extrapolate in
+ * elevation (core/stability.ts elevationBlocks: the lowest and the highest third of the
+ * lights left out in turn), not by leave-one-out, and ptm is switched at the usual
+ * SWITCH_MARGIN_DB (the score sees the extrapolation that GAP_SWITCH_MARGIN_DB makes up
+ * for). On 24 bands cut from the six real captures (the lights within 10° and 15° of the
+ * median elevation, the lowest and the highest 40 %; spreads of 15°–48°), scored on
+ * their held-out photos at every elevation (bench/elevation-bands.ts,
+ * docs/stability/bands.md), swapping on leave-one-out lost 16.6 dB over the 24 against
+ * the better of the two (8.8 at worst), on the elevation cross-validation at a 1 dB
+ * margin 2.9 (1.5 at worst). On synthetic bands at 10°–35° neither score saw that hsh 12
+ * was 2 dB better above the band. A full dome spans 60° or more.
+ */
+export const BAND_SPREAD_DEGREES = 50;
 
 /** Whether the lights form a ring (RING_SPREAD_DEGREES). */
 function isRing(lights: readonly Vec3[]): boolean {

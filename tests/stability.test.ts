@@ -13,8 +13,8 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { coverageGaps, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
-import { leaveOneOutFromGram, ridgeProjection } from '../core/fit.ts';
+import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
@@ -138,6 +138,27 @@ describe('leave-one-out', () => {
     // extrapolating over a block costs more than leaving one light out
     const plain = ridgeLeaveOneOut(a, 18, 6, 1e-3, sampleGram(y, 18, 4), 4);
     expect(blocked.reduce((x, v) => x + v, 0)).toBeGreaterThan(plain.reduce((x, v) => x + v, 0));
+  });
+
+  it('elevation blocks: the lowest and the highest third of the lights, each left out together and the only lights scored, as a brute-force refit', () => {
+    // 15 lights at 15 distinct elevations (10°…80°), azimuths spread
+    const lights = Array.from({ length: 15 }, (_, i) => fromAngles(10 + 5 * i, 137 * i));
+    const held = elevationBlocks(lights, 6)!;
+    const low = [0, 1, 2, 3, 4];
+    const high = [10, 11, 12, 13, 14];
+    expect([...held.scored!].sort((x, y) => x - y)).toEqual([...low, ...high]);
+    for (const third of [low, high]) for (const i of third) expect([...held.blocks[i]].sort((x, y) => x - y)).toEqual(third.filter((j) => j !== i));
+    for (let i = 5; i < 10; i++) expect(held.blocks[i]).toEqual([]);
+    const a = ptmRows(lights);
+    const y = new Float64Array(15 * 4).map((_, k) => Math.cos(k * 0.7) + 0.5);
+    const g = sampleGram(y, 15, 4);
+    const score = blockedLeaveOneOutPsnr(a, 15, 6, { terms: 6, lambda: 1e-3 }, g, 4, held.blocks, undefined, held.scored);
+    const errors = held.scored!.map((i) => refitError(a, y, 15, 6, 4, 1e-3, i, held.blocks[i]));
+    expect(score).toBeCloseTo(meanPsnrOfErrors(Float64Array.from(errors)), 8);
+    // too few lights left to fit: no elevation blocks
+    expect(elevationBlocks(lights.slice(0, 7), 6)).toBeNull();
+    expect(elevationBlocks(lights.slice(0, 8), 6)).not.toBeNull();
+    expect(elevationBlocks(lights.slice(0, 5), 1)).toBeNull();
   });
 
   it('lrgb leave-one-out: equals the rgb one where colour is albedo × luminance, and is worse where colour changes with the light', () => {
@@ -345,6 +366,29 @@ describe('encoder guards', () => {
     expect(exact.basis).toBe('ptm');
     expect(swapped.psnr).toBeGreaterThan(exact.psnr + 1);
   }, 120_000);
+
+  const haveBands = existsSync(path.join(SHARED_DATA, 'realrti', 'item9', 'dirs.lp')) && existsSync(path.join(SHARED_DATA, 'realrti', 'item1', 'dirs.lp'));
+  if (!haveBands) console.log(`SKIPPED band-of-elevations cases: realrti item1/item9 not found under ${SHARED_DATA}`);
+  it.skipIf(!haveBands)('on a band of elevations (the lights within 10° of the median), weighs ptm against hsh 12 planes by how they extrapolate in elevation: item9 is written as hsh 12 planes (better on its held-out photos), item1 keeps ptm (better there)', async () => {
+    const dir = await makeTempDir('rti-band-');
+    const run = async (item: string, exactBasis: boolean): Promise<{ basis: string; said: string; psnr: number }> => {
+      const c = (await realCases(item, path.join(SHARED_DATA, 'realrti', item, 'dirs.lp'), dir, false)).find((k) => k.level.startsWith('ring'))!;
+      const output = path.join(dir, `out-${item}-${exactBasis}`);
+      const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis });
+      const ds = await loadDataset(output);
+      const mean = c.heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / c.heldOut.length;
+      return { basis: r.basis, said: r.warnings.join('\n'), psnr: mean };
+    };
+    const item9 = await run('item9', false);
+    expect(item9.basis).toBe('hsh');
+    expect(item9.said).toMatch(/cross-validation over elevation \(the lowest and the highest third of the lights left out in turn, as they span only \d+° of elevation\) estimates --basis hsh --planes 12 [\d.]+ dB better.*writing that instead/);
+    const item9Exact = await run('item9', true);
+    expect(item9Exact.basis).toBe('ptm');
+    expect(item9.psnr).toBeGreaterThan(item9Exact.psnr + 1);
+    // leave-one-out around item1's band preferred hsh 12 planes by more than the 1 dB margin, and it is worse on held-out photos
+    const item1 = await run('item1', false);
+    expect(item1.basis).toBe('ptm');
+  }, 180_000);
 
   it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
     const lights = domeLights(16, 15);

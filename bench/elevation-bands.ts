@@ -1,0 +1,215 @@
+/**
+ * Bands of elevation (`npx tsx bench/elevation-bands.ts`, about 3 minutes): which of ptm
+ * and hsh 12 planes holds unseen lights better when the capture covers only a band of
+ * elevations, and which score predicts it. From each realrti capture (downscaled as in
+ * the stability study, every fifth photo held out) four bands of its training lights:
+ * within 10° and 15° of the median elevation, the lowest and the highest 40 %. Each is
+ * encoded as ptm 18, lptm 9 and hsh 12 planes with --exact-basis, and as ptm and lptm
+ * with the basis guard on (encoder/fits.ts BAND_SPREAD_DEGREES), and scored on the
+ * held-out photos at every elevation. Beside that, hsh 12 − ptm as plain leave-one-out
+ * and as the elevation cross-validation (core/stability.ts elevationBlocks) score them on
+ * the band's own photos. Writes docs/stability/bands.{csv,md}.
+ *
+ * Options: --items a,b, --out DIR.
+ */
+import { promises as fs, existsSync } from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import sharp from 'sharp';
+import { realCases } from './stability-cases.ts';
+import { encodeStack } from '../encoder/encode.ts';
+import { loadDataset } from '../encoder/evaluate.ts';
+import { readCapture } from '../encoder/read-stack.ts';
+import { renderImage, toBytes } from '../core/render.ts';
+import { psnr } from '../core/metrics.ts';
+import { designMatrix, sampleGram } from '../core/fit.ts';
+import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
+import type { Vec3 } from '../core/lights.ts';
+import { argValue, REALRTI, ROOT } from './args.ts';
+
+const REPO = ROOT;
+const DATA = REALRTI;
+
+interface BandRow {
+  item: string;
+  band: string;
+  lights: number;
+  elevation_min: number;
+  elevation_max: number;
+  ptm: number;
+  lptm: number;
+  hsh12: number;
+  /** What the guard wrote for --basis ptm / lptm, and its held-out PSNR. */
+  ptm_written: string;
+  ptm_guarded: number;
+  lptm_written: string;
+  lptm_guarded: number;
+  /** hsh 12 − ptm (dB): on held-out photos, by leave-one-out, by the elevation cross-validation. */
+  heldout_gain: number;
+  loo_gain: number;
+  elevation_cv_gain: number;
+}
+
+async function heldOutPsnr(dir: string, heldOut: { light: Vec3; truth: Uint8Array }[]): Promise<number> {
+  const ds = await loadDataset(dir);
+  return heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / heldOut.length;
+}
+
+/** hsh 12 − ptm by plain leave-one-out and by the elevation cross-validation, on every pixel of the band's photos. */
+async function scoreGains(lp: string): Promise<{ loo: number; elevation: number }> {
+  const capture = await readCapture(lp, {});
+  const n = capture.images.length;
+  const lights = capture.images.map((im) => im.light);
+  const photos = await Promise.all(capture.images.map((im) => sharp(im.absolutePath).removeAlpha().raw().toBuffer()));
+  const columns = photos[0].length;
+  const y = new Float64Array(n * columns);
+  photos.forEach((b, i) => {
+    for (let k = 0; k < columns; k++) y[i * columns + k] = b[k] / 255;
+  });
+  const g = sampleGram(y, n, columns);
+  const held = elevationBlocks(lights, 6);
+  const score = (family: 'ptm' | 'hsh', t: number): { loo: number; elevation: number } => {
+    const a = designMatrix(lights, family, t);
+    const c = chooseTermFit(a, n, t, nestedOrders(family, t), g, columns);
+    return { loo: c.looPsnr, elevation: held ? blockedLeaveOneOutPsnr(a, n, t, c, g, columns, held.blocks, undefined, held.scored) : NaN };
+  };
+  const p = score('ptm', 6);
+  const h = score('hsh', 4);
+  return { loo: h.loo - p.loo, elevation: h.elevation - p.elevation };
+}
+
+const written = async (dir: string): Promise<string> => {
+  const info = JSON.parse(await fs.readFile(path.join(dir, 'info.json'), 'utf8'));
+  return `${info.type}${info.type === 'hsh' ? ` ${info.nplanes}` : ''}`;
+};
+
+async function main(): Promise<void> {
+  if (!existsSync(DATA)) {
+    console.log(`bench/elevation-bands: ${DATA} not found; skipped`);
+    return;
+  }
+  const items = argValue('items', 'item1,item3,item5,item7,item9,item11').split(',');
+  const out = path.resolve(REPO, argValue('out', 'docs/stability'));
+  const work = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-bands-'));
+  const rows: BandRow[] = [];
+  try {
+    for (const item of items) {
+      const cases = await realCases(item, path.join(DATA, item, 'dirs.lp'), work, false);
+      const all = cases.find((c) => c.level.startsWith('all'))!;
+      const train = (await fs.readFile(all.lp, 'utf8'))
+        .trim()
+        .split('\n')
+        .slice(1)
+        .map((l) => {
+          const [name, ...v] = l.trim().split(/\s+/);
+          return { name, light: v.slice(0, 3).map(Number) as Vec3 };
+        });
+      const el = train.map((t) => elevationDegrees(t.light));
+      const sorted = [...el].sort((a, b) => a - b);
+      const median = sorted[Math.floor(sorted.length / 2)];
+      const bands: [string, typeof train][] = [
+        ['median ±10°', train.filter((_, i) => Math.abs(el[i] - median) <= 10)],
+        ['median ±15°', train.filter((_, i) => Math.abs(el[i] - median) <= 15)],
+        ['lowest 40 %', train.filter((_, i) => el[i] <= sorted[Math.floor(sorted.length * 0.4)])],
+        ['highest 40 %', train.filter((_, i) => el[i] >= sorted[Math.floor(sorted.length * 0.6)])],
+      ];
+      for (const [band, subset] of bands) {
+        if (subset.length < 8) continue;
+        const lp = path.join(path.dirname(all.lp), `band-${rows.length}.lp`);
+        await fs.writeFile(lp, [String(subset.length), ...subset.map((t) => `${t.name} ${t.light.map((v) => v.toFixed(6)).join(' ')}`)].join('\n') + '\n');
+        const encode = async (basis: 'ptm' | 'lptm' | 'hsh', planes: number, exactBasis: boolean): Promise<string> => {
+          const output = path.join(work, `o-${basis}-${exactBasis}`);
+          await encodeStack({ input: lp, output, basis, planes, quality: 90, colorProfile: 'sRGB', force: true, exactBasis, onWarning: () => undefined });
+          return output;
+        };
+        const ptm = await heldOutPsnr(await encode('ptm', 18, true), all.heldOut);
+        const lptm = await heldOutPsnr(await encode('lptm', 9, true), all.heldOut);
+        const hsh12 = await heldOutPsnr(await encode('hsh', 12, true), all.heldOut);
+        const ptmDir = await encode('ptm', 18, false);
+        const lptmDir = await encode('lptm', 9, false);
+        const gains = await scoreGains(lp);
+        const e = subset.map((t) => elevationDegrees(t.light));
+        rows.push({
+          item,
+          band,
+          lights: subset.length,
+          elevation_min: Math.min(...e),
+          elevation_max: Math.max(...e),
+          ptm,
+          lptm,
+          hsh12,
+          ptm_written: await written(ptmDir),
+          ptm_guarded: await heldOutPsnr(ptmDir, all.heldOut),
+          lptm_written: await written(lptmDir),
+          lptm_guarded: await heldOutPsnr(lptmDir, all.heldOut),
+          heldout_gain: hsh12 - ptm,
+          loo_gain: gains.loo,
+          elevation_cv_gain: gains.elevation,
+        });
+        const r = rows[rows.length - 1];
+        console.log(`${item} ${band} (${r.lights}): hsh12 − ptm ${r.heldout_gain.toFixed(2)} held out, ${r.loo_gain.toFixed(2)} loo, ${r.elevation_cv_gain.toFixed(2)} elevation cv; guard wrote ${r.ptm_written} / ${r.lptm_written}`);
+      }
+    }
+  } finally {
+    await fs.rm(work, { recursive: true, force: true });
+  }
+  await fs.mkdir(out, { recursive: true });
+  const columns = Object.keys(rows[0] ?? {}) as (keyof BandRow)[];
+  const cell = (v: BandRow[keyof BandRow]): string => (typeof v === 'number' ? v.toFixed(2) : `"${v}"`);
+  await fs.writeFile(path.join(out, 'bands.csv'), [columns.join(','), ...rows.map((r) => columns.map((c) => cell(r[c])).join(','))].join('\n') + '\n');
+  await fs.writeFile(path.join(out, 'bands.md'), report(rows));
+  console.log(`wrote ${path.relative(REPO, path.join(out, 'bands.md'))}`);
+}
+
+/** dB lost against the better of ptm and hsh 12 planes, summed and worst, when a score > margin swaps ptm for hsh 12. */
+function regret(rows: BandRow[], gain: (r: BandRow) => number, margin: number): { sum: number; worst: number } {
+  let sum = 0;
+  let worst = 0;
+  for (const r of rows) {
+    const best = Math.max(r.ptm, r.hsh12);
+    const lost = best - (gain(r) > margin ? r.hsh12 : r.ptm);
+    sum += lost;
+    worst = Math.max(worst, lost);
+  }
+  return { sum, worst };
+}
+
+function report(rows: BandRow[]): string {
+  const f = (v: number): string => v.toFixed(2);
+  const lines = [
+    '# Bands of elevation: ptm or hsh 12 planes?',
+    '',
+    `Written by \`npx tsx bench/elevation-bands.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [bands.csv](bands.csv). Bands of each realrti capture's training lights (160 px wide, every fifth photo held out, as in the stability study), scored on the held-out photos at every elevation (dB). "Gain" = hsh 12 − ptm: on held-out photos, and as plain leave-one-out and the elevation cross-validation (the lowest, then the highest third of the band's lights left out; core/stability.ts elevationBlocks) estimate it from the band's own photos. "Guard" = what \`--basis ptm\` / \`--basis lptm\` wrote, and its held-out PSNR.`,
+    '',
+    '| item | band | lights | elevations | ptm | lptm | hsh 12 | gain held out | gain leave-one-out | gain elevation cv | guard ptm | guard lptm |',
+    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+    ...rows.map(
+      (r) =>
+        `| ${r.item} | ${r.band} | ${r.lights} | ${r.elevation_min.toFixed(0)}°–${r.elevation_max.toFixed(0)}° | ${f(r.ptm)} | ${f(r.lptm)} | ${f(r.hsh12)} | ${f(r.heldout_gain)} | ${f(r.loo_gain)} | ${f(r.elevation_cv_gain)} | ${r.ptm_written} ${f(r.ptm_guarded)} | ${r.lptm_written} ${f(r.lptm_guarded)} |`,
+    ),
+    '',
+    'dB lost against the better of ptm and hsh 12 planes (sum over the bands, worst) when each score swaps ptm for hsh 12 above a margin:',
+    '',
+    '| score | margin 0 | margin 0.5 dB | margin 1 dB |',
+    '| --- | --- | --- | --- |',
+  ];
+  for (const [name, gain] of [
+    ['leave-one-out', (r: BandRow) => r.loo_gain],
+    ['elevation cross-validation', (r: BandRow) => r.elevation_cv_gain],
+  ] as const) {
+    const cells = [0, 0.5, 1].map((m) => regret(rows, gain, m)).map((x) => `${f(x.sum)} (worst ${f(x.worst)})`);
+    lines.push(`| ${name} | ${cells.join(' | ')} |`);
+  }
+  const lostBy = (guarded: (r: BandRow) => number, asked: (r: BandRow) => number): string => {
+    const lost = rows.map((r) => Math.max(asked(r), r.hsh12) - guarded(r));
+    return `${f(lost.reduce((a, b) => a + b, 0))} (worst ${f(Math.max(...lost))})`;
+  };
+  lines.push(
+    '',
+    `The guard as built (against the better of the basis asked and hsh 12): ptm loses ${lostBy((r) => r.ptm_guarded, (r) => r.ptm)}, lptm ${lostBy((r) => r.lptm_guarded, (r) => r.lptm)}; never swapping would lose ${f(rows.reduce((a, r) => a + Math.max(0, r.hsh12 - r.ptm), 0))} for ptm.`,
+    '',
+  );
+  return lines.join('\n');
+}
+
+await main();
