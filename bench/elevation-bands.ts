@@ -25,7 +25,7 @@ import { psnr } from '../core/metrics.ts';
 import { designMatrix, sampleGram } from '../core/fit.ts';
 import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { argValue, REALRTI, ROOT } from './args.ts';
+import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 
 const REPO = ROOT;
 const DATA = REALRTI;
@@ -154,9 +154,7 @@ async function main(): Promise<void> {
     await fs.rm(work, { recursive: true, force: true });
   }
   await fs.mkdir(out, { recursive: true });
-  const columns = Object.keys(rows[0] ?? {}) as (keyof BandRow)[];
-  const cell = (v: BandRow[keyof BandRow]): string => (typeof v === 'number' ? v.toFixed(2) : `"${v}"`);
-  await fs.writeFile(path.join(out, 'bands.csv'), [columns.join(','), ...rows.map((r) => columns.map((c) => cell(r[c])).join(','))].join('\n') + '\n');
+  await fs.writeFile(path.join(out, 'bands.csv'), objectsToCsv(rows));
   await fs.writeFile(path.join(out, 'bands.md'), report(rows));
   console.log(`wrote ${path.relative(REPO, path.join(out, 'bands.md'))}`);
 }

@@ -31,6 +31,7 @@ import { existsSync, promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
 import { writeSampleCapture } from '../encoder/sample.ts';
+import { objectsToCsv } from './args.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
 const TMP = path.join(ROOT, '.tmp', 'speed');
@@ -340,11 +341,6 @@ async function measureAuto(name: string, lp: string, target: number, rounds: num
   return rows;
 }
 
-function toCsv<T extends object>(rows: T[]): string {
-  const header = Object.keys(rows[0]) as (keyof T)[];
-  return [header.join(','), ...rows.map((r) => header.map((h) => (typeof r[h] === 'number' ? Number((r[h] as number).toFixed(3)) : `"${String(r[h])}"`)).join(','))].join('\n') + '\n';
-}
-
 async function main(): Promise<void> {
   const size = Number(argValue('size', '4096'));
   const lights = Number(argValue('lights', '60'));
@@ -356,7 +352,7 @@ async function main(): Promise<void> {
     const csv = argValue('csv', path.join(ROOT, 'docs/bench/auto-speed.csv'));
     const rows = await measureAuto(`synthetic-${size}`, await ensureStack(size, lights), autoTarget, Number(argValue('repeat', '3')));
     await fs.mkdir(path.dirname(csv), { recursive: true });
-    await fs.writeFile(csv, toCsv(rows));
+    await fs.writeFile(csv, objectsToCsv(rows));
     const ratios = rows.map((r) => r.auto_over_fixed);
     console.log(`\nwrote ${path.relative(ROOT, csv)}; auto ÷ fixed encode of its choice: ${ratios.map((v) => v.toFixed(2)).join(', ')} (${ratios.filter((v) => v <= 1.5).length} of ${ratios.length} at most 1.5)`);
     return;
@@ -372,7 +368,7 @@ async function main(): Promise<void> {
     for (const item of items) await measureDataset(`realrti-${item}`, path.join(REAL, item, 'dirs.lp'), bases, Math.min(repeats, 2), rows);
   }
   await fs.mkdir(path.dirname(csv), { recursive: true });
-  await fs.writeFile(csv, toCsv(rows));
+  await fs.writeFile(csv, objectsToCsv(rows));
   console.log(`\nwrote ${path.relative(ROOT, csv)}`);
   console.log('\ndataset         config    floor2 s  floor1 s  encode s  ratio  cpu ratio  peak MB  peak/stack');
   const groups = new Map<string, Row[]>();

@@ -19,7 +19,7 @@ import { readCapture } from '../encoder/read-stack.ts';
 import { AUTO_TILES, captureEstimateInput, estimateFamily, FOLD_PERIOD, type Family } from '../encoder/estimate.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { elevationDegrees } from '../core/stability.ts';
-import { argValue, REALRTI, ROOT } from './args.ts';
+import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 
 const FAMILY: Family = { basis: 'pca', planes: [9], qualities: [80], resolution: 12, colorProfile: 'sRGB' };
 
@@ -106,10 +106,8 @@ async function main(): Promise<void> {
   } finally {
     await fs.rm(work, { recursive: true, force: true });
   }
-  const columns = Object.keys(rows[0]) as (keyof FoldRow)[];
-  const cell = (v: FoldRow[keyof FoldRow]): string => (typeof v === 'number' ? v.toFixed(3) : `"${v}"`);
   await fs.mkdir(out, { recursive: true });
-  await fs.writeFile(path.join(out, 'estimate-folds.csv'), [columns.join(','), ...rows.map((r) => columns.map((c) => cell(r[c])).join(','))].join('\n') + '\n');
+  await fs.writeFile(path.join(out, 'estimate-folds.csv'), objectsToCsv(rows));
   await fs.writeFile(path.join(out, 'estimate-folds.md'), report(rows));
   console.log(`wrote ${path.relative(ROOT, path.join(out, 'estimate-folds.md'))}`);
 }
