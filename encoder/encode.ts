@@ -21,7 +21,7 @@ import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core
 import { designMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
-import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutSwap, makeLut, round, termsOf } from './fits.ts';
+import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 
 export interface Progress {
   stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
@@ -172,8 +172,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
   if ((basis === 'ptm' || basis === 'hsh') && stackBytes > (options.streamAboveBytes ?? STREAM_STACK_BYTES) && profileOption !== 'RGB') {
     const a = designMatrix(lights, basis, terms);
-    // (lights whose layout calls for another basis keep the whole stack, so that the guard can swap)
-    if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutSwap(basis, planes, lights)) {
+    // (lights whose layout calls for another basis, or for a band's score, keep the whole stack, so that the guard can swap)
+    if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights)) {
       progress({ stage: 'fit', done: 0, total: 1 });
       knownFit = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, 'sRGB') };
       progress({ stage: 'fit', done: 1, total: 1 });

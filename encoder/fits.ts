@@ -186,7 +186,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   // the band are extrapolations in elevation, where PTM's quadratic and HSH's terms part
   // ways: score both by leaving out the lowest, then the highest third of the lights
   const spread = elevationSpread(lights);
-  const band = basis !== 'hsh' && spread < BAND_SPREAD_DEGREES ? elevationBlocks(lights, maxTerms) : null;
+  const band = basis !== 'hsh' && isBand(lights) ? elevationBlocks(lights, maxTerms) : null;
   // ptm/lptm: where the lights leave parts of the hemisphere unsampled, unseen lights lie
   // beyond the captured ones and the viewer extrapolates up to its guard radius, where
   // PTM's quadratic runs away: score both bases by leaving out each light with its
@@ -310,6 +310,20 @@ export const RING_SPREAD_DEGREES = 10;
  * was 2 dB better above the band. A full dome spans 60° or more.
  */
 export const BAND_SPREAD_DEGREES = 50;
+
+/** Whether the lights form a band of elevations (BAND_SPREAD_DEGREES), where ptm/lptm are weighed against hsh 12 by how they extrapolate in elevation. */
+function isBand(lights: readonly Vec3[]): boolean {
+  return elevationSpread(lights) < BAND_SPREAD_DEGREES;
+}
+
+/**
+ * Whether the basis guard has a layout rule (layoutSwap) or a layout-specific score (a
+ * band, for ptm/lptm) for these lights: such stacks are held whole (not streamed), so
+ * that the guard sees every image's samples.
+ */
+export function layoutGuarded(basis: BasisName, planes: number, lights: readonly Vec3[]): boolean {
+  return layoutSwap(basis, planes, lights) !== null || (basis !== 'hsh' && isBand(lights));
+}
 
 /** Whether the lights form a ring (RING_SPREAD_DEGREES). */
 function isRing(lights: readonly Vec3[]): boolean {
