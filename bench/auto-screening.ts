@@ -14,7 +14,7 @@
 import { promises as fs } from 'node:fs';
 import { existsSync } from 'node:fs';
 import path from 'node:path';
-import { captureEstimateInput, estimateFold, mergeFolds, AUTO_TILES, DEFAULT_FOLDS, type Estimate, type Family } from '../encoder/estimate.ts';
+import { candidateKey, captureEstimateInput, estimateFold, mergeFolds, AUTO_TILES, DEFAULT_FOLDS, type Estimate, type Family } from '../encoder/estimate.ts';
 import { autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, type AutoPoint, type AutoTarget } from '../encoder/auto.ts';
 import { SCREEN_FOLD } from '../encoder/fit-plan.ts';
 import { holdOutSplit } from '../encoder/evaluate.ts';
@@ -45,6 +45,8 @@ async function main(): Promise<void> {
   let changed = 0;
   let families = 0;
   let screenedOut = 0;
+  let candidatesCut = 0;
+  let candidatesAll = 0;
   const perCapture: string[] = [];
   for (const c of captures) {
     const exclude = c.split ? (await holdOutSplit(c.lp)).exclude : [];
@@ -58,41 +60,56 @@ async function main(): Promise<void> {
         for (const fold of DEFAULT_FOLDS) folds.push(await estimateFold(input, f, fold));
         measured.set(f, { screen: mergeFolds(input, f, [folds[screenIndex]]), all: mergeFolds(input, f, folds) });
       }
-      const screening = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => measured.get(f)![folds];
-      const everyFold = async (f: Family): Promise<Estimate[]> => measured.get(f)!.all;
+      // the walk asks for what screening keeps of a family as the family with `only` set
+      const lookup = (f: Family, folds: 'screen' | 'all'): Estimate[] => {
+        const { only, ...whole } = f;
+        const base = fams.find((g) => JSON.stringify(g) === JSON.stringify(whole))!;
+        return measured.get(base)![folds].filter((e) => !only || only.includes(candidateKey(e.candidate)));
+      };
+      const screening = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => lookup(f, folds);
+      // without screening: all folds from the start (what it then leaves out is dominated on all folds, never chosen)
+      const everyFold = async (f: Family): Promise<Estimate[]> => lookup(f, 'all');
       let out: string[] = [];
+      let prunedHere = { cut: 0, of: 0 };
       for (const t of targets) {
         const a = await chooseAutomatically(everyFold, fams, pixels, t);
         const b = await chooseAutomatically(screening, fams, pixels, t);
         cases++;
         if (describe(a.chosen) !== describe(b.chosen)) {
           changed++;
-          lines.push(`| ${c.name} | ${profile} | ${describeTarget(t)} | ${describe(a.chosen)} (${a.chosen.bytes} B) | ${describe(b.chosen)} (${b.chosen.bytes} B) |`);
+          // the screened choice's estimate on all folds (it is on the curve either way)
+          const bAll = a.curve.find((p) => describe(p) === describe(b.chosen));
+          lines.push(`| ${c.name} | ${profile} | ${describeTarget(t)} | ${describe(a.chosen)} (${a.chosen.bytes} B, ${a.chosen.psnr.toFixed(2)} dB) | ${describe(b.chosen)} (${b.chosen.bytes} B, ${bAll ? bAll.psnr.toFixed(2) : '?'} dB) |`);
         }
-        out = [...new Set(b.screenedOut.map((p) => `${p.candidate.basis} ${p.candidate.planes}`))];
+        // families none of whose candidates is left, and candidates screened out
+        const left = new Set(b.curve.map((p) => `${p.candidate.basis} ${p.candidate.resolution}`));
+        out = fams.filter((f) => !left.has(`${f.basis} ${f.resolution}`)).map((f) => `${f.basis} ${f.planes.join('/')}${f.basis === 'pca' ? ` r${f.resolution}` : ''}`);
+        prunedHere = { cut: b.screenedOut.length, of: b.screenedOut.length + b.curve.length };
       }
       families += fams.length;
-      screenedOut += fams.filter((f) => f.basis !== 'pca' && f.planes.every((k) => out.includes(`${f.basis} ${k}`))).length;
-      perCapture.push(`| ${c.name} | ${profile} | ${out.join(', ') || '—'} |`);
+      screenedOut += out.length;
+      candidatesCut += prunedHere.cut;
+      candidatesAll += prunedHere.of;
+      perCapture.push(`| ${c.name} | ${profile} | ${out.join(', ') || '—'} | ${prunedHere.cut} of ${prunedHere.of} |`);
       console.log(c.name, profile, 'screened out:', out.join(', ') || 'none');
     }
   }
   const md = [
     '# `--basis auto`: does screening change the choice?',
     '',
-    `Written by \`npx tsx bench/auto-screening.ts\` on ${new Date().toISOString().slice(0, 10)}. The walk measures every family on fold ${SCREEN_FOLD} first; a ptm, lptm or hsh family all of whose candidates another candidate beats there by at least ${SCREEN_MARGIN_DB} dB with no more bytes is measured no further (encoder/auto.ts). Here every family was measured on all folds (${DEFAULT_FOLDS.join(', ')}), and the choice made both ways for ${targets.length} targets per capture and profile (targets 20–48 dB in steps of 0.25, byte budgets 0.02–4 bytes per pixel).`,
+    `Written by \`npx tsx bench/auto-screening.ts\` on ${new Date().toISOString().slice(0, 10)}. The walk measures every family on fold ${SCREEN_FOLD} first; a candidate that another beats there by at least ${SCREEN_MARGIN_DB} dB with no more bytes is measured no further, and a family with no candidate left is dropped (encoder/auto.ts). Here every family was measured on all folds (${DEFAULT_FOLDS.join(', ')}), and the choice made both ways for ${targets.length} targets per capture and profile (targets 20–48 dB in steps of 0.25, byte budgets 0.02–4 bytes per pixel).`,
     '',
-    `**The choice changed in ${changed} of ${cases} cases.** Screening left out ${screenedOut} of ${families} families (the pca families are never screened).`,
+    `**The choice changed in ${changed} of ${cases} cases.** Screening left out ${screenedOut} of ${families} families, and ${candidatesCut} of ${candidatesAll} candidates (those of the families left out included).`,
     '',
-    '| capture | profile | families screened out |',
-    '| --- | --- | --- |',
+    '| capture | profile | families screened out | candidates screened out |',
+    '| --- | --- | --- | --- |',
     ...perCapture,
-    ...(lines.length ? ['', '| capture | profile | target | all folds | screened |', '| --- | --- | --- | --- | --- |', ...lines] : []),
+    ...(lines.length ? ['', 'Where the choice changed (bytes, and the estimate on all folds):', '', '| capture | profile | target | all folds | screened |', '| --- | --- | --- | --- | --- |', ...lines] : []),
     '',
   ].join('\n');
   await fs.mkdir(outDir, { recursive: true });
   await fs.writeFile(path.join(outDir, 'auto-screening.md'), md);
-  console.log(`changed ${changed} of ${cases}; screened out ${screenedOut} of ${families} families; wrote ${path.join(outDir, 'auto-screening.md')}`);
+  console.log(`changed ${changed} of ${cases}; screened out ${screenedOut} of ${families} families, ${candidatesCut} of ${candidatesAll} candidates; wrote ${path.join(outDir, 'auto-screening.md')}`);
 }
 
 await main();

@@ -5,7 +5,7 @@
  * so the whole walk costs a few fits, not one encode per candidate.
  */
 import { RtiError } from '../core/errors.ts';
-import type { Estimate, Family } from './estimate.ts';
+import { candidateKey, type Estimate, type Family } from './estimate.ts';
 import { layoutSwap } from './fits.ts';
 import type { Vec3 } from '../core/lights.ts';
 import type { BasisName } from './options.ts';
@@ -28,9 +28,9 @@ export interface AutoChoice {
   chosen: AutoPoint;
   /** Whether the target (or budget) is met by the estimate. */
   met: boolean;
-  /** Every candidate measured on all folds (those of the families kept after screening). */
+  /** Every candidate measured on all folds (those kept after screening). */
   curve: AutoPoint[];
-  /** The candidates of the families screened out, on the screening fold alone. */
+  /** The candidates screened out, on the screening fold alone. */
   screenedOut: AutoPoint[];
   /** The candidates no other beats on both PSNR and bytes, by increasing bytes. */
   pareto: AutoPoint[];
@@ -125,21 +125,16 @@ function paretoFront(points: AutoPoint[]): AutoPoint[] {
 export type AutoEstimator = (family: Family, folds: 'screen' | 'all') => Promise<Estimate[]>;
 
 /**
- * Screening: every family is first measured on one fold; a ptm, lptm or hsh family all of
- * whose candidates another candidate beats there by SCREEN_MARGIN_DB or more, with no
- * more bytes, is measured no further and cannot be chosen (a dominated candidate is never
- * on the Pareto front the choice is made on). The pca families, the costliest to measure
- * and the usual choice, are measured on all folds from the start. Comparing candidates on
- * the same fold, lights and tiles cancels most of a fold's noise: on the 11 bench
- * captures, over 3322 targets and budgets, screening changed no choice and left out 53
- * of 110 families (docs/bench/auto-screening.md).
+ * Screening: every family is first measured on one fold; a candidate that another beats
+ * there by SCREEN_MARGIN_DB or more, with no more bytes, is measured no further and cannot
+ * be chosen (a dominated candidate is never on the Pareto front the choice is made on),
+ * and a family none of whose candidates is left is dropped. The rest of each family is
+ * measured on the other folds (the screening fold's estimates reused). Comparing
+ * candidates on the same fold, lights and tiles cancels most of a fold's noise: on the
+ * 11 bench captures, over 3322 targets and budgets, screening changed no choice
+ * (docs/bench/auto-screening.md).
  */
 export const SCREEN_MARGIN_DB = 1;
-
-/** Whether a family is screened on one fold before it is measured in full. */
-function screened(family: Family): boolean {
-  return family.basis !== 'pca';
-}
 
 /** Measure the families (screening first) and choose. */
 export async function chooseAutomatically(
@@ -160,23 +155,20 @@ export async function chooseAutomatically(
     q.catch(() => undefined); // awaited below; a failure meanwhile must not go unhandled
     return q;
   };
-  // the screening fold of every family is asked for first (so it is measured first),
-  // then every fold of the families measured in full from the start
-  const screens = families.map((f) => estimate(f, 'screen').then(points));
-  const full = new Map<Family, Promise<AutoPoint[]>>();
-  for (const f of families) if (!screened(f)) full.set(f, counted(estimate(f, 'all').then(points)));
-  const screen = await Promise.all(screens);
+  // the screening fold of every family first, then the other folds of what screening keeps
+  const screen = await Promise.all(families.map((f) => estimate(f, 'screen').then(points)));
   const front = paretoFront(screen.flat());
   const beaten = (c: AutoPoint): boolean => front.some((d) => d.psnr >= c.psnr + SCREEN_MARGIN_DB && d.bytes <= c.bytes);
   const screenedOut: AutoPoint[] = [];
+  const full: Promise<AutoPoint[]>[] = [];
   families.forEach((f, i) => {
-    if (full.has(f)) return;
-    if (screen[i].length > 0 && screen[i].every(beaten)) {
-      screenedOut.push(...screen[i]);
-      onFamily?.(++done, families.length);
-    } else full.set(f, counted(estimate(f, 'all').then(points)));
+    // (a family the screening fold could not measure, too few lights, is measured on the others)
+    const kept = screen[i].filter((c) => !beaten(c));
+    screenedOut.push(...screen[i].filter(beaten));
+    if (screen[i].length > 0 && kept.length === 0) onFamily?.(++done, families.length);
+    else full.push(counted(estimate(kept.length === screen[i].length ? f : { ...f, only: kept.map((c) => candidateKey(c.candidate)) }, 'all').then(points)));
   });
-  const curve = (await Promise.all(families.filter((f) => full.has(f)).map((f) => full.get(f)!))).flat();
+  const curve = (await Promise.all(full)).flat();
   if (curve.length === 0) throw new RtiError('--basis auto: too few lights to cross-validate any candidate');
   const pareto = paretoFront(curve);
   const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);

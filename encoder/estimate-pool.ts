@@ -99,10 +99,15 @@ export class EstimatorPool {
     return this.folds.size;
   }
 
-  /** One fold of a family, queued once: asked again (another estimate of the same family), the same result. */
+  /**
+   * One fold of a family, queued once: asked again (another estimate of the same family),
+   * the same result. A family cut down to some of its candidates (Family.only) takes the
+   * whole family's fold where that was asked for (it holds the same estimates of them).
+   */
   private fold(family: Family, fold: number, priority: number): Promise<FoldSums> {
     const key = `${JSON.stringify(family)}#${fold}`;
-    let result = this.folds.get(key);
+    const { only, ...whole } = family;
+    let result = this.folds.get(key) ?? (only ? this.folds.get(`${JSON.stringify(whole)}#${fold}`) : undefined);
     if (!result) {
       result = new Promise<FoldSums>((resolve, reject) => {
         const job: Job = { id: this.nextId++, family, fold, priority, resolve, reject };

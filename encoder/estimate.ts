@@ -111,6 +111,24 @@ export interface Family {
   schedules?: number[][];
   resolution: number;
   colorProfile: 'sRGB' | 'RGB';
+  /**
+   * Only these of its candidates (candidateKey) are measured (all when absent): what is
+   * left of a family after --basis auto's screening. Its fits are the family's own, so a
+   * kept candidate's estimate is the same as in the whole family.
+   */
+  only?: string[];
+}
+
+/** A candidate's key within its family: plane count and quality (or per-file schedule). */
+export function candidateKey(c: Pick<Candidate, 'planes' | 'quality' | 'fileQualities'>): string {
+  return variantKey(c.planes, c.fileQualities ? c.fileQualities.join(',') : String(c.quality));
+}
+
+const variantKey = (k: number, q: string): string => `${k}/${q}`;
+
+/** Whether a family measures the candidate of plane count k and quality key q. */
+function measures(family: Family, k: number, q: string): boolean {
+  return !family.only || family.only.includes(variantKey(k, q));
 }
 
 /** The uniform qualities, then the schedules, of a family: what each candidate writes. */
@@ -228,8 +246,6 @@ export interface FoldSums {
   sums: [string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }][];
 }
 
-const variantKey = (k: number, q: string): string => `${k}/${q}`;
-
 function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; tilePixels: number } {
   const mosaicW = layout.columns * layout.size;
   const mosaicH = layout.rows * layout.size;
@@ -285,6 +301,8 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const truth = mosaicValues(input, tilePixels, 255);
   const images = train.map((i) => all[i]);
   for (const k of family.planes) {
+    const measured = variants.filter((v) => measures(family, k, v.key));
+    if (measured.length === 0) continue;
     let pca: PcaFit | undefined;
     const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
@@ -306,13 +324,13 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
       return { jpegs, decoded };
     };
     const start = (j: number): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> | null => {
-      if (j >= variants.length) return null;
-      const trip = roundTrip(variants[j]);
+      if (j >= measured.length) return null;
+      const trip = roundTrip(measured[j]);
       trip.catch(() => undefined); // awaited below (a failure is thrown there)
       return trip;
     };
     let next = start(0);
-    for (const [j, v] of variants.entries()) {
+    for (const [j, v] of measured.entries()) {
       const { jpegs, decoded } = await next!;
       next = start(j + 1);
       const scores = scoreFold(info, decoded, test, lights, truth, tilePixels);
@@ -336,9 +354,9 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
  * for pca 3–24: .tmp measurements, in this order.)
  */
 export function foldCost(family: Family): number {
-  const variants = familyQualities(family).length;
-  const perVariant = family.planes.reduce((sum, k) => sum + k + 6, 0);
-  return variants * perVariant * (family.basis === 'pca' ? 1.5 : 1);
+  const variants = familyQualities(family);
+  const cost = family.planes.reduce((sum, k) => sum + variants.filter((v) => measures(family, k, v.key)).length * (k + 6), 0);
+  return cost * (family.basis === 'pca' ? 1.5 : 1);
 }
 
 /** The estimates of a family from its folds' sums, in fold order. */
@@ -361,7 +379,7 @@ export function mergeFolds(input: EstimateInput, family: Family, folds: readonly
   const out: Estimate[] = [];
   for (const k of family.planes)
     for (const v of variants) {
-      const e = sums.get(variantKey(k, v.key));
+      const e = measures(family, k, v.key) ? sums.get(variantKey(k, v.key)) : undefined;
       if (!e) continue;
       out.push({
         candidate: {

@@ -6,7 +6,7 @@ import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
-import { encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
+import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -85,9 +85,10 @@ describe('screening', () => {
   function screenedEstimator(hshScreen: [number, number][], hshAll: [number, number][]) {
     const asked: string[] = [];
     const estimate = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => {
-      if (folds === 'all') asked.push(f.basis);
+      if (folds === 'all') asked.push(f.only ? `${f.basis} ${f.only.join(' ')}` : f.basis);
       if (f.basis === 'pca') return curve(f);
-      return (folds === 'screen' ? hshScreen : hshAll).map(([psnr, bpp], j) => point(f, f.planes[j], psnr, bpp));
+      // as the estimator does: a family with `only` gives just those candidates
+      return (folds === 'screen' ? hshScreen : hshAll).map(([psnr, bpp], j) => point(f, f.planes[j], psnr, bpp)).filter((e) => !f.only || f.only.includes(candidateKey(e.candidate)));
     };
     return { estimate, asked };
   }
@@ -111,8 +112,9 @@ describe('screening', () => {
     expect(c.chosen.candidate).toMatchObject({ basis: 'pca', planes: 9 });
   });
 
-  it('measures in full a family with one candidate the screening fold does not rule out, and may choose it', async () => {
-    // hsh 27 only 0.5 dB under pca 12 on the screening fold (less than the margin), and better on all folds
+  it('measures on all folds only the candidates of a family the screening fold does not rule out, and may choose one', async () => {
+    // hsh 12 (25 dB at 0.25 bpp) is beaten by pca 3 (30 dB at 0.2 bpp); hsh 27 only 0.5 dB
+    // under pca 12 on the screening fold (less than the margin), and better on all folds
     const { estimate, asked } = screenedEstimator(
       [
         [25, 0.25],
@@ -125,9 +127,9 @@ describe('screening', () => {
     );
     expect(SCREEN_MARGIN_DB).toBeGreaterThan(0.5);
     const c = await chooseAutomatically(estimate, [family, hsh], PIXELS, { targetPsnr: 32.2 });
-    expect(asked.sort()).toEqual(['hsh', 'pca']);
-    expect(c.screenedOut).toEqual([]);
-    expect(c.curve).toHaveLength(6);
+    expect(asked.sort()).toEqual(['hsh 27/80', 'pca']);
+    expect(c.screenedOut.map((p) => `${p.candidate.basis} ${p.candidate.planes}`)).toEqual(['hsh 12']);
+    expect(c.curve).toHaveLength(5);
     expect(c.chosen.candidate).toMatchObject({ basis: 'hsh', planes: 27 });
   });
 });
@@ -261,6 +263,38 @@ describe('estimator, shared fits', () => {
     const [alone] = await estimateFamily(data, { ...family, planes: [9], qualities: [80], schedules: [] });
     expect(within.psnr).toBeGreaterThan(20);
     expect([within.psnr, within.bpp, within.standardError]).toEqual([alone.psnr, alone.bpp, alone.standardError]);
+  });
+});
+
+describe('estimator, part of a family', () => {
+  it('a family cut down to some candidates (Family.only) gives exactly their estimates in the whole family, and the pool reuses the whole family\'s folds', async () => {
+    const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
+    const capture = await readCapture(lp);
+    const { layout, sample } = encoderSample(32, 32);
+    const n = capture.images.length;
+    const display = new Float64Array(n * 3 * sample.length);
+    for (let i = 0; i < n; i++) {
+      const img = await decodeImage(capture.images[i], capture);
+      for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
+    }
+    const data = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+    const family: Family = { basis: 'pca', planes: [3, 6, 9], qualities: [50, 80], schedules: [[90, 80]], resolution: 8, colorProfile: 'sRGB' };
+    const whole = await estimateFamily(data, family);
+    expect(whole).toHaveLength(9);
+    const only = ['3/50', '9/90,80'];
+    const part = await estimateFamily(data, { ...family, only });
+    expect(part.map((e) => candidateKey(e.candidate))).toEqual(only);
+    expect(part).toEqual(whole.filter((e) => only.includes(candidateKey(e.candidate))));
+    expect(foldCost({ ...family, only })).toBeLessThan(foldCost(family));
+    // in the pool: the whole family's screening fold serves the part, only the other folds are new
+    const pool = new EstimatorPool(1);
+    pool.setInput(data);
+    await pool.estimate(family, [4]);
+    expect(pool.foldsAsked).toBe(1);
+    const pooled = await pool.estimate({ ...family, only });
+    expect(pool.foldsAsked).toBe(3);
+    await pool.close();
+    expect(pooled).toEqual(part);
   });
 });
 
