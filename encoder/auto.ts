@@ -131,8 +131,8 @@ export type AutoEstimator = (family: Family, folds: 'screen' | 'all') => Promise
  * and a family none of whose candidates is left is dropped. The rest of each family is
  * measured on the other folds (the screening fold's estimates reused). Comparing
  * candidates on the same fold, lights and tiles cancels most of a fold's noise: on the
- * 11 bench captures, over 3322 targets and budgets, screening changed no choice
- * (docs/bench/auto-screening.md).
+ * 11 bench captures, over 3322 targets and budgets, screening changed the choice twice,
+ * both times for a smaller candidate with the same estimate (docs/bench/auto-screening.md).
  */
 export const SCREEN_MARGIN_DB = 1;
 

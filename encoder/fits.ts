@@ -307,7 +307,7 @@ export const RING_SPREAD_DEGREES = 10;
  * docs/stability/bands.md), swapping on leave-one-out lost 16.6 dB over the 24 against
  * the better of the two (8.8 at worst), on the elevation cross-validation at a 1 dB
  * margin 2.9 (1.5 at worst). On synthetic bands at 10°–35° neither score saw that hsh 12
- * was 2 dB better above the band. A full dome spans 60° or more.
+ * was 2 dB better above the band. The full domes here span 58°–85°.
  */
 export const BAND_SPREAD_DEGREES = 50;
 
