@@ -451,9 +451,16 @@ export function nestedOrders(basis: 'ptm' | 'hsh', terms: number): number[] {
 export const FRAGILE_LIGHTS_PER_TERM = 1.5;
 
 /**
+ * Below this elevation of a capture's highest light, lightWarnings says that lights nearer
+ * the pole are extrapolated (the full domes of the real captures reach 81°–85°; a band of
+ * elevations, such as the stability study's rings of ±10°, stops near 55°).
+ */
+export const HIGHEST_LIGHT_WARNING_DEGREES = 65;
+
+/**
  * Warnings about a capture's lights for a model needing `terms` unknowns per channel:
- * unsampled hemisphere cells, a high lowest elevation (the viewer clamps below it),
- * and a light count between the terms and 1.5× the terms.
+ * unsampled hemisphere cells, a high lowest elevation (the viewer clamps below it), a low
+ * highest elevation, and a light count between the terms and 1.5× the terms.
  */
 export function lightWarnings(lights: readonly Readonly<Vec3>[], label: string, terms: number): string[] {
   const out: string[] = [];
@@ -461,6 +468,9 @@ export function lightWarnings(lights: readonly Readonly<Vec3>[], label: string, 
   if (gaps.length) out.push(`lights leave parts of the hemisphere unsampled: ${gaps.map((g) => g.message).join('; ')}; relighting there is extrapolated (the viewer holds lights at the edge of the captured range)`);
   const lowest = Math.min(...lights.map((l) => elevationDegrees(l)));
   if (lowest > 25) out.push(`the lowest light is at ${lowest.toFixed(0)}° elevation; lower lights are extrapolated, and the viewer clamps them to ${lowest.toFixed(0)}°`);
+  const highest = Math.max(...lights.map((l) => elevationDegrees(l)));
+  if (highest < HIGHEST_LIGHT_WARNING_DEGREES)
+    out.push(`the highest light is at ${highest.toFixed(0)}° elevation; lights nearer the camera's axis are extrapolated (the viewer holds lights within reach of the captured ones)`);
   if (lights.length < FRAGILE_LIGHTS_PER_TERM * terms)
     out.push(`${lights.length} lights for ${label} (${terms} unknowns per channel, fewer than ${FRAGILE_LIGHTS_PER_TERM}× as many lights): the fit is fragile (the encoder chooses its order and ridge, or the PCA kernel, by leave-one-out over lights)`);
   return out;

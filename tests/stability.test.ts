@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, guardLight, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
 import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -203,6 +203,16 @@ describe('encoder guards', () => {
     expect(dataset.model.info.rti?.warnings?.join('\n')).toMatch(/unsampled/);
     expect(coverageGaps(domeLights(48, 10)).length).toBe(0);
     expect(coverageGaps(domeLights(48, 45)).map((g) => g.message)).toContain('no light in the lower-left quadrant below 40° elevation');
+  });
+
+  it('says where a band of elevations leaves lights to extrapolate: below its lowest light and above its highest', () => {
+    // 16 lights at 36°–56°, spread around
+    const band = Array.from({ length: 16 }, (_, i) => fromAngles(36 + (20 * i) / 15, 137 * i));
+    const said = lightWarnings(band, 'ptm', 6).join('\n');
+    expect(said).toMatch(/the lowest light is at 36° elevation; lower lights are extrapolated/);
+    expect(said).toMatch(/the highest light is at 56° elevation; lights nearer the camera's axis are extrapolated/);
+    // a full dome: neither
+    expect(lightWarnings(domeLights(48, 10), 'ptm', 6).join('\n')).not.toMatch(/lowest light|highest light/);
   });
 
   it('regularizes an ill-conditioned system (all lights within 12° of one direction): held-out error near a well-spread reference', async () => {
