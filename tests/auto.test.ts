@@ -266,18 +266,23 @@ describe('estimator, shared fits', () => {
   });
 });
 
+/** The estimator's input for a small synthetic capture (32², 20 lights). */
+async function smallInput(): Promise<EstimateInput> {
+  const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
+  const capture = await readCapture(lp);
+  const { layout, sample } = encoderSample(32, 32);
+  const n = capture.images.length;
+  const display = new Float64Array(n * 3 * sample.length);
+  for (let i = 0; i < n; i++) {
+    const img = await decodeImage(capture.images[i], capture);
+    for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
+  }
+  return estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+}
+
 describe('estimator, part of a family', () => {
   it('a family cut down to some candidates (Family.only) gives exactly their estimates in the whole family, and the pool reuses the whole family\'s folds', async () => {
-    const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
-    const capture = await readCapture(lp);
-    const { layout, sample } = encoderSample(32, 32);
-    const n = capture.images.length;
-    const display = new Float64Array(n * 3 * sample.length);
-    for (let i = 0; i < n; i++) {
-      const img = await decodeImage(capture.images[i], capture);
-      for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
-    }
-    const data = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
+    const data = await smallInput();
     const family: Family = { basis: 'pca', planes: [3, 6, 9], qualities: [50, 80], schedules: [[90, 80]], resolution: 8, colorProfile: 'sRGB' };
     const whole = await estimateFamily(data, family);
     expect(whole).toHaveLength(9);
@@ -301,18 +306,7 @@ describe('estimator, part of a family', () => {
 describe('estimator pool', () => {
   const ptm: Family = { basis: 'ptm', planes: [18], qualities: [80], resolution: 16, colorProfile: 'sRGB' };
   const pca: Family = { basis: 'pca', planes: [3, 6], qualities: [65], resolution: 8, colorProfile: 'RGB' };
-  async function input(): Promise<EstimateInput> {
-    const { lp } = await makeCapture({ width: 32, height: 32, lights: 20 });
-    const capture = await readCapture(lp);
-    const { layout, sample } = encoderSample(32, 32);
-    const n = capture.images.length;
-    const display = new Float64Array(n * 3 * sample.length);
-    for (let i = 0; i < n; i++) {
-      const img = await decodeImage(capture.images[i], capture);
-      for (let k = 0; k < sample.length; k++) for (let c = 0; c < 3; c++) display[i * 3 * sample.length + 3 * k + c] = img[sample[k] * 3 + c] / 255;
-    }
-    return estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
-  }
+  const input = smallInput;
 
   it('gives the same estimates on a worker, split into folds, with the caller taking queued folds', async () => {
     const data = await input();
