@@ -16,15 +16,12 @@ import { promises as fs, existsSync } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import sharp from 'sharp';
-import { realCases } from './stability-cases.ts';
+import { heldOutPsnr, realCases, writeLightFile, type HeldOut } from './stability-cases.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { readCapture } from '../encoder/read-stack.ts';
-import { renderImage, toBytes } from '../core/render.ts';
-import { psnr } from '../core/metrics.ts';
 import { designMatrix, sampleGram } from '../core/fit.ts';
 import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
-import type { Vec3 } from '../core/lights.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 
 const REPO = ROOT;
@@ -50,9 +47,9 @@ interface BandRow {
   elevation_cv_gain: number;
 }
 
-async function heldOutPsnr(dir: string, heldOut: { light: Vec3; truth: Uint8Array }[]): Promise<number> {
+async function heldOutOf(dir: string, heldOut: readonly HeldOut[]): Promise<number> {
   const ds = await loadDataset(dir);
-  return heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / heldOut.length;
+  return heldOutPsnr(ds.model, ds.planes, heldOut);
 }
 
 /** hsh 12 − ptm by plain leave-one-out and by the elevation cross-validation, on every pixel of the band's photos. */
@@ -96,14 +93,7 @@ async function main(): Promise<void> {
     for (const item of items) {
       const cases = await realCases(item, path.join(DATA, item, 'dirs.lp'), work, false);
       const all = cases.find((c) => c.level.startsWith('all'))!;
-      const train = (await fs.readFile(all.lp, 'utf8'))
-        .trim()
-        .split('\n')
-        .slice(1)
-        .map((l) => {
-          const [name, ...v] = l.trim().split(/\s+/);
-          return { name, light: v.slice(0, 3).map(Number) as Vec3 };
-        });
+      const train = (await readCapture(all.lp, {})).images.map((im) => ({ name: im.file, light: im.light }));
       const el = train.map((t) => elevationDegrees(t.light));
       const sorted = [...el].sort((a, b) => a - b);
       const median = sorted[Math.floor(sorted.length / 2)];
@@ -115,16 +105,15 @@ async function main(): Promise<void> {
       ];
       for (const [band, subset] of bands) {
         if (subset.length < 8) continue;
-        const lp = path.join(path.dirname(all.lp), `band-${rows.length}.lp`);
-        await fs.writeFile(lp, [String(subset.length), ...subset.map((t) => `${t.name} ${t.light.map((v) => v.toFixed(6)).join(' ')}`)].join('\n') + '\n');
+        const lp = await writeLightFile(path.join(path.dirname(all.lp), `band-${rows.length}.lp`), subset);
         const encode = async (basis: 'ptm' | 'lptm' | 'hsh', planes: number, exactBasis: boolean): Promise<string> => {
           const output = path.join(work, `o-${basis}-${exactBasis}`);
           await encodeStack({ input: lp, output, basis, planes, quality: 90, colorProfile: 'sRGB', force: true, exactBasis, onWarning: () => undefined });
           return output;
         };
-        const ptm = await heldOutPsnr(await encode('ptm', 18, true), all.heldOut);
-        const lptm = await heldOutPsnr(await encode('lptm', 9, true), all.heldOut);
-        const hsh12 = await heldOutPsnr(await encode('hsh', 12, true), all.heldOut);
+        const ptm = await heldOutOf(await encode('ptm', 18, true), all.heldOut);
+        const lptm = await heldOutOf(await encode('lptm', 9, true), all.heldOut);
+        const hsh12 = await heldOutOf(await encode('hsh', 12, true), all.heldOut);
         const ptmDir = await encode('ptm', 18, false);
         const lptmDir = await encode('lptm', 9, false);
         const gains = await scoreGains(lp);
@@ -139,9 +128,9 @@ async function main(): Promise<void> {
           lptm,
           hsh12,
           ptm_written: await written(ptmDir),
-          ptm_guarded: await heldOutPsnr(ptmDir, all.heldOut),
+          ptm_guarded: await heldOutOf(ptmDir, all.heldOut),
           lptm_written: await written(lptmDir),
-          lptm_guarded: await heldOutPsnr(lptmDir, all.heldOut),
+          lptm_guarded: await heldOutOf(lptmDir, all.heldOut),
           heldout_gain: hsh12 - ptm,
           loo_gain: gains.loo,
           elevation_cv_gain: gains.elevation,

@@ -31,11 +31,9 @@ import { existsSync, promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { objectsToCsv } from './args.ts';
+import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 
-const ROOT = path.resolve(import.meta.dirname, '..');
 const TMP = path.join(ROOT, '.tmp', 'speed');
-const REAL = path.resolve(ROOT, '../shared/data/realrti');
 const TILE = 1024;
 
 interface ChildResult {
@@ -96,11 +94,6 @@ interface Row {
   memoryRatio: number;
   memoryBarMb: number;
   stages: string;
-}
-
-function argValue(name: string, fallback: string): string {
-  const i = process.argv.indexOf(`--${name}`);
-  return i >= 0 && process.argv[i + 1] ? process.argv[i + 1] : fallback;
 }
 
 /** Render (once) the synthetic stack of `size`² under `lights` lights; returns its .lp. */
@@ -363,9 +356,9 @@ async function main(): Promise<void> {
     const lp = await ensureStack(size, lights);
     await measureDataset(`synthetic-${size}`, lp, bases, repeats, rows);
   }
-  if (!process.argv.includes('--no-real') && existsSync(REAL)) {
-    const items = (await fs.readdir(REAL)).filter((d) => /^item\d+$/.test(d)).sort((a, b) => Number(a.slice(4)) - Number(b.slice(4)));
-    for (const item of items) await measureDataset(`realrti-${item}`, path.join(REAL, item, 'dirs.lp'), bases, Math.min(repeats, 2), rows);
+  if (!process.argv.includes('--no-real') && existsSync(REALRTI)) {
+    const items = (await fs.readdir(REALRTI)).filter((d) => /^item\d+$/.test(d)).sort((a, b) => Number(a.slice(4)) - Number(b.slice(4)));
+    for (const item of items) await measureDataset(`realrti-${item}`, path.join(REALRTI, item, 'dirs.lp'), bases, Math.min(repeats, 2), rows);
   }
   await fs.mkdir(path.dirname(csv), { recursive: true });
   await fs.writeFile(csv, objectsToCsv(rows));

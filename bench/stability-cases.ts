@@ -13,6 +13,9 @@ import { linearToSrgb } from '../core/color.ts';
 import { createRandom, createSyntheticScene, shadeSynthetic, type SyntheticScene } from '../core/synthetic.ts';
 import { readCapture } from '../encoder/read-stack.ts';
 import { readPhoto } from '../encoder/evaluate.ts';
+import { renderImage, toBytes } from '../core/render.ts';
+import { psnr } from '../core/metrics.ts';
+import type { RtiModel } from '../core/model.ts';
 
 export interface Method {
   name: string;
@@ -58,6 +61,19 @@ export interface HeldOut {
   light: Vec3;
   /** 8-bit sRGB truth, RGB interleaved. */
   truth: Uint8Array;
+}
+
+/** Mean per-light PSNR (dB) of a dataset's renders (CPU reference) at the held-out lights. */
+export function heldOutPsnr(model: RtiModel, planes: Uint8Array[], heldOut: readonly HeldOut[]): number {
+  let total = 0;
+  for (const h of heldOut) total += psnr(toBytes(renderImage(model, planes, h.light)), h.truth);
+  return total / heldOut.length;
+}
+
+/** Write a light file of named images (the study's subsets of a capture). */
+export async function writeLightFile(lp: string, rows: readonly { name: string; light: Readonly<Vec3> }[]): Promise<string> {
+  await fs.writeFile(lp, [String(rows.length), ...rows.map((t) => `${t.name} ${t.light.map((v) => v.toFixed(6)).join(' ')}`)].join('\n') + '\n');
+  return lp;
 }
 
 export interface StudyCase {
@@ -217,11 +233,7 @@ export async function realCases(item: string, source: string, work: string, quic
     if (i % 5 === 2) heldOut.push({ light: img.light, truth: await readPhoto(file) });
     else train.push({ name, light: img.light });
   }
-  const writeLp = async (label: string, subset: typeof train): Promise<string> => {
-    const lp = path.join(dir, `${label}.lp`);
-    await fs.writeFile(lp, [String(subset.length), ...subset.map((t) => `${t.name} ${t.light.map((v) => v.toFixed(6)).join(' ')}`)].join('\n') + '\n');
-    return lp;
-  };
+  const writeLp = (label: string, subset: typeof train): Promise<string> => writeLightFile(path.join(dir, `${label}.lp`), subset);
   const cases: StudyCase[] = [];
   const every = (k: number): typeof train => train.filter((_, i) => i % k === 0);
   const fractions = quick ? [1, 4] : [1, 2, 4, 8];

@@ -16,9 +16,7 @@ import * as vl from 'vega-lite';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { createModel } from '../core/model.ts';
-import { renderImage, toBytes } from '../core/render.ts';
-import { psnr } from '../core/metrics.ts';
-import { LOWER_ORDER, METHODS, SAME_FAMILY_LOWER, realCases, syntheticCases, type StudyCase } from './stability-cases.ts';
+import { heldOutPsnr, LOWER_ORDER, METHODS, SAME_FAMILY_LOWER, realCases, syntheticCases, type StudyCase } from './stability-cases.ts';
 import { sweepModel, type SweepResult } from './stability-sweep.ts';
 
 const REPO = path.resolve(import.meta.dirname, '..');
@@ -70,11 +68,7 @@ function parseArgs(argv: string[]): Options {
   return o;
 }
 
-function meanPsnr(model: ReturnType<typeof createModel>, planes: Uint8Array[], c: StudyCase): number {
-  let total = 0;
-  for (const h of c.heldOut) total += psnr(toBytes(renderImage(model, planes, h.light)), h.truth);
-  return total / c.heldOut.length;
-}
+const meanPsnr = (model: ReturnType<typeof createModel>, planes: Uint8Array[], c: StudyCase): number => heldOutPsnr(model, planes, c.heldOut);
 
 async function runCase(c: StudyCase, work: string, log: (s: string) => void): Promise<{ rows: StudyRow[]; sweeps: { dataset: string; sweep: SweepResult }[] }> {
   const rows: StudyRow[] = [];

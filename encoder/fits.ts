@@ -185,7 +185,6 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   // ptm/lptm on a band of elevations (BAND_SPREAD_DEGREES): unseen lights above and below
   // the band are extrapolations in elevation, where PTM's quadratic and HSH's terms part
   // ways: score both by leaving out the lowest, then the highest third of the lights
-  const spread = elevationSpread(lights);
   const band = basis !== 'hsh' && isBand(lights) ? elevationBlocks(lights, maxTerms) : null;
   // ptm/lptm: where the lights leave parts of the hemisphere unsampled, unseen lights lie
   // beyond the captured ones and the viewer extrapolates up to its guard radius, where
@@ -209,7 +208,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
   const how = band
-    ? `cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${spread.toFixed(0)}° of elevation)`
+    ? `cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${elevationSpread(lights).toFixed(0)}° of elevation)`
     : range && held
       ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(held.blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';

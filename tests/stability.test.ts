@@ -20,7 +20,7 @@ import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
 import { GAP_SWITCH_MARGIN_DB, LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB, switchMargin } from '../encoder/fits.ts';
-import { realCases } from '../bench/stability-cases.ts';
+import { heldOutPsnr as studyPsnr, realCases } from '../bench/stability-cases.ts';
 import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
 import { makeTempDir, SHARED_DATA } from './helpers.ts';
 
@@ -363,8 +363,7 @@ describe('encoder guards', () => {
       const output = path.join(dir, `out-${exactBasis}`);
       const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis });
       const ds = await loadDataset(output);
-      const mean = c.heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / c.heldOut.length;
-      return { basis: r.basis, said: r.warnings.join('\n'), psnr: mean };
+      return { basis: r.basis, said: r.warnings.join('\n'), psnr: studyPsnr(ds.model, ds.planes, c.heldOut) };
     };
     const swapped = await score(false);
     const gain = Number(/estimates --basis hsh --planes 12 ([\d.]+) dB better/.exec(swapped.said)?.[1]);
@@ -386,8 +385,7 @@ describe('encoder guards', () => {
       const output = path.join(dir, `out-${item}-${exactBasis}-${streamAboveBytes ?? "default"}`);
       const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis, streamAboveBytes });
       const ds = await loadDataset(output);
-      const mean = c.heldOut.reduce((t, h) => t + psnr(toBytes(renderImage(ds.model, ds.planes, h.light)), h.truth), 0) / c.heldOut.length;
-      return { basis: r.basis, said: r.warnings.join('\n'), psnr: mean };
+      return { basis: r.basis, said: r.warnings.join('\n'), psnr: studyPsnr(ds.model, ds.planes, c.heldOut) };
     };
     const item9 = await run('item9', false);
     expect(item9.basis).toBe('hsh');
