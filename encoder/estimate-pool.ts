@@ -4,20 +4,37 @@
  * when the pool is created (early in an encode: their start-up overlaps decoding); the
  * estimate input is shared with them once, in shared memory. Each fold of a family is a
  * job of its own, so a caller with nothing else to do can take queued folds itself
- * (`helpInline`).
+ * (`helpInline`); so is a PCA model built ahead for --basis auto (`buildPca`).
  *
  * With one thread, or where workers cannot start, the estimates run inline.
  */
 import { Worker } from 'node:worker_threads';
 import { estimateFold, estimateFolds, foldCost, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
+import { buildPcaModel, type PcaModel } from './fits.ts';
+import { srgbToLinear } from '../core/color.ts';
+import type { Vec3 } from '../core/lights.ts';
+
+/** A PCA model to build on a worker (buildPcaModel's arguments; linear: on srgbToLinear of the values). */
+export interface PcaRequest {
+  maxPlanes: number;
+  resolution: number;
+  lights: Vec3[];
+  /** N × 3S values, in shared memory (copied there otherwise). */
+  y: Float64Array;
+  samples: number;
+  linear: boolean;
+}
+
+type Work = { kind: 'fold'; family: Family; fold: number } | { kind: 'pca'; request: PcaRequest };
 
 interface Job {
   id: number;
-  family: Family;
-  fold: number;
+  work: Work;
   /** Jobs of higher priority are handed out first (ties in the order queued). */
   priority: number;
-  resolve: (f: FoldSums) => void;
+  /** Checked when the job's turn comes: a job no longer wanted resolves to undefined without running. */
+  wanted?: () => boolean;
+  resolve: (v: unknown) => void;
   reject: (e: Error) => void;
 }
 
@@ -34,7 +51,6 @@ export class EstimatorPool {
   private input: EstimateInput | null = null;
   private failed: Error | null = null;
   private closing = false;
-  private dispatchedWaiters: (() => void)[] = [];
   /** Every fold asked for since the input was set, by family and fold. */
   private folds = new Map<string, Promise<FoldSums>>();
 
@@ -44,11 +60,11 @@ export class EstimatorPool {
       const worker = new Worker(entry);
       worker.unref();
       const slot: Slot = { worker, job: null };
-      worker.on('message', (msg: { id: number; ok: boolean; fold?: FoldSums; message?: string }) => {
+      worker.on('message', (msg: { id: number; ok: boolean; result?: unknown; message?: string }) => {
         const job = slot.job;
         slot.job = null;
         if (job && job.id === msg.id) {
-          if (msg.ok) job.resolve(msg.fold!);
+          if (msg.ok) job.resolve(msg.result);
           else job.reject(new Error(`estimate worker failed: ${msg.message}`));
         }
         this.dispatch();
@@ -109,23 +125,34 @@ export class EstimatorPool {
     const { only, ...whole } = family;
     let result = this.folds.get(key) ?? (only ? this.folds.get(`${JSON.stringify(whole)}#${fold}`) : undefined);
     if (!result) {
-      result = new Promise<FoldSums>((resolve, reject) => {
-        const job: Job = { id: this.nextId++, family, fold, priority, resolve, reject };
-        if (this.inline) this.runInline(job);
-        else this.enqueue(job);
-      });
+      result = this.submit<FoldSums>({ kind: 'fold', family, fold }, priority);
       this.folds.set(key, result);
     }
     return result;
   }
 
   /**
-   * Resolves once every queued fold is handed to a worker (the workers are then on their
-   * last jobs, and cores fall idle); at once without workers.
+   * Build a PCA model on a worker, handed out by `priority` among the folds (undefined if
+   * `wanted` says no when its turn comes). It runs beside the folds rather than on the
+   * caller's thread, whose handing out of folds a long synchronous build would hold up.
    */
-  whenDispatched(): Promise<void> {
-    if (this.inline || this.queue.length === 0) return Promise.resolve();
-    return new Promise((resolve) => this.dispatchedWaiters.push(resolve));
+  buildPca(request: PcaRequest, priority: number, wanted?: () => boolean): Promise<PcaModel | undefined> {
+    let y = request.y;
+    if (!(y.buffer instanceof SharedArrayBuffer) && !this.inline) {
+      y = new Float64Array(new SharedArrayBuffer(request.y.length * 8));
+      y.set(request.y);
+    }
+    const result = this.submit<PcaModel | undefined>({ kind: 'pca', request: { ...request, y } }, priority, wanted);
+    this.dispatch();
+    return result;
+  }
+
+  private submit<T>(work: Work, priority: number, wanted?: () => boolean): Promise<T> {
+    return new Promise<T>((resolve, reject) => {
+      const job: Job = { id: this.nextId++, work, priority, wanted, resolve: resolve as (v: unknown) => void, reject };
+      if (this.inline) void this.runInline(job);
+      else this.enqueue(job);
+    });
   }
 
   /** Run the queued folds on the calling thread (it has nothing else to do); resolves when the queue is empty. */
@@ -134,7 +161,11 @@ export class EstimatorPool {
   }
 
   private runInline(job: Job): Promise<void> {
-    return estimateFold(this.input!, job.family, job.fold).then(job.resolve, job.reject);
+    if (job.wanted && !job.wanted()) {
+      job.resolve(undefined);
+      return Promise.resolve();
+    }
+    return runWork(this.input, job.work).then(job.resolve, job.reject);
   }
 
   /** Into the queue after every job of at least its priority. */
@@ -147,12 +178,15 @@ export class EstimatorPool {
   private dispatch(): void {
     if (this.failed) return;
     for (const slot of this.slots) {
-      if (slot.job || this.queue.length === 0) continue;
-      const job = this.queue.shift()!;
-      slot.job = job;
-      slot.worker.postMessage({ id: job.id, family: job.family, fold: job.fold });
+      let job: Job | undefined;
+      while (!slot.job && (job = this.queue.shift())) {
+        if (job.wanted && !job.wanted()) job.resolve(undefined);
+        else {
+          slot.job = job;
+          slot.worker.postMessage({ id: job.id, work: job.work });
+        }
+      }
     }
-    if (this.queue.length === 0) this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
   }
 
   /** A worker that cannot run (it failed to start, or crashed): every estimate runs inline from now on. */
@@ -166,7 +200,6 @@ export class EstimatorPool {
   private strand(): Job[] {
     const stranded = [...this.slots.map((s) => s.job).filter((j): j is Job => j !== null), ...this.queue.splice(0)];
     for (const s of this.slots) s.job = null;
-    this.dispatchedWaiters.splice(0).forEach((resolve) => resolve());
     return stranded;
   }
 
@@ -188,4 +221,14 @@ export class EstimatorPool {
     const slots = this.slots.splice(0);
     await Promise.all(slots.map((s) => s.worker.terminate()));
   }
+}
+
+/** What a job computes, on whichever thread runs it (a worker, or the caller's when inline). */
+export async function runWork(input: EstimateInput | null, work: Work): Promise<unknown> {
+  if (work.kind === 'pca') {
+    const r = work.request;
+    return buildPcaModel(r.maxPlanes, r.resolution, r.lights, r.linear ? r.y.map(srgbToLinear) : r.y, r.samples);
+  }
+  if (!input) throw new Error('estimate worker: no input');
+  return estimateFold(input, work.family, work.fold);
 }

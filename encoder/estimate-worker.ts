@@ -1,17 +1,18 @@
-/** Worker thread: runs folds of held-out estimates (encoder/estimate.ts) for the estimator pool. */
+/** Worker thread: runs the estimator pool's jobs (folds of held-out estimates, PCA models; estimate-pool.ts runWork). */
 import { parentPort } from 'node:worker_threads';
-import { estimateFold, type EstimateInput, type Family } from './estimate.ts';
+import type { EstimateInput } from './estimate.ts';
+import { runWork } from './estimate-pool.ts';
 
 let input: EstimateInput | null = null;
 
-parentPort!.on('message', async (msg: { id: number; input?: EstimateInput; family?: Family; fold?: number }) => {
+parentPort!.on('message', async (msg: { id: number; input?: EstimateInput; work?: Parameters<typeof runWork>[1] }) => {
   if (msg.input) {
     input = msg.input;
     return;
   }
   try {
-    if (!input || !msg.family || msg.fold === undefined) throw new Error('estimate worker: no input');
-    parentPort!.postMessage({ id: msg.id, ok: true, fold: await estimateFold(input, msg.family, msg.fold) });
+    if (!msg.work) throw new Error('estimate worker: no job');
+    parentPort!.postMessage({ id: msg.id, ok: true, result: await runWork(input, msg.work) });
   } catch (e) {
     parentPort!.postMessage({ id: msg.id, ok: false, message: (e as Error).message });
   }

@@ -14,7 +14,9 @@ import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, encodePlaneFiles, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { encodePlaneFile, expandFileQualities } from './write-planes.ts';
+import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
@@ -300,45 +302,71 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const all = mosaicValues(input, tilePixels, 65535);
   const truth = mosaicValues(input, tilePixels, 255);
   const images = train.map((i) => all[i]);
-  for (const k of family.planes) {
-    const measured = variants.filter((v) => measures(family, k, v.key));
-    if (measured.length === 0) continue;
-    let pca: PcaFit | undefined;
-    const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
+  const counts = family.planes.filter((k) => variants.some((v) => measures(family, k, v.key)));
+  const project = (fit: Fit): Float32Array[] => {
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
     projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
+    return planes;
+  };
+  // pca: the components are nested, so every plane count's planes are the first ones of the
+  // family's largest count's, projected once, and a file whose planes and quantization are
+  // the same in several counts is encoded once. (Each count's own least-squares projection,
+  // what the encoder writes, differs from them by at most 1/10 of a quantization step on
+  // the real captures: estimates within 0.003 dB, against 0.3 dB of target margin.) The
+  // largest count of the whole family, not of the candidates measured, so that a family
+  // cut down by Family.only gives the whole family's estimates.
+  const top = model ? pcaFitFromModel(model, Math.max(...family.planes)) : undefined;
+  const shared = top ? project(top) : undefined;
+  // JPEG round trips by file, quality and quantization (and plane count, where planes are not shared)
+  const trips = new Map<string, Promise<{ jpeg: Buffer; decoded: Uint8Array }>>();
+  const roundTrip = (key: string, bytes: Uint8Array[], j: number, quality: number, colorspace: string): Promise<{ jpeg: Buffer; decoded: Uint8Array }> => {
+    let trip = trips.get(key);
+    if (!trip) {
+      trip = encodePlaneFile(bytes, j, mosaicW, mosaicH, quality, { colorspace }).then(async (jpeg) => {
+        const data = await sharp(jpeg).raw().toBuffer();
+        return { jpeg, decoded: new Uint8Array(data.buffer, data.byteOffset, data.length) };
+      });
+      trip.catch(() => undefined); // awaited below (a failure is thrown there)
+      trips.set(key, trip);
+    }
+    return trip;
+  };
+  for (const k of counts) {
+    const measured = variants.filter((v) => measures(family, k, v.key));
+    let pca: PcaFit | undefined;
+    const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
     // fit.planes: pca drops components below the storage noise, as the encoder would write them
+    const planes = shared ? shared.slice(0, fit.planes) : project(fit);
     const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: fit.planes, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });
     const { bytes: planeBytes } = quantizePlanes(planes, info, true, 8192);
+    const { scale, bias } = info.materials[0];
     const infoBytes = stringifyInfo(info).length + 3 * Math.floor(lights.length - trainLights.length) * 10;
-    // the JPEG round trips run on sharp's threads: the next variant's is under way while
+    const files = Math.ceil(fit.planes / 3);
+    // the JPEG round trips run on sharp's threads: the next variant's are under way while
     // this thread scores the last one
-    const roundTrip = async (v: (typeof variants)[number]): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> => {
-      const jpegs = await encodePlaneFiles(planeBytes, mosaicW, mosaicH, { quality: v.fileQualities ?? v.quality, concurrency: 3, colorspace: info.colorspace });
-      const decoded = await Promise.all(
-        jpegs.map(async (jpeg) => {
-          const data = await sharp(jpeg).raw().toBuffer();
-          return new Uint8Array(data.buffer, data.byteOffset, data.length);
+    const start = (j: number): Promise<{ jpeg: Buffer; decoded: Uint8Array }[]> | null => {
+      if (j >= measured.length) return null;
+      const v = measured[j];
+      return Promise.all(
+        Array.from({ length: files }, (_, f) => {
+          const quality = expandFileQualities(v.fileQualities ?? v.quality, files)[f];
+          const planesOf = [0, 1, 2].map((c) => `${scale[3 * f + c]},${bias[3 * f + c]}`).join(';');
+          return roundTrip(`${shared ? '' : k}/${f}/${quality}/${planesOf}`, planeBytes, f, quality, info.colorspace);
         }),
       );
-      return { jpegs, decoded };
-    };
-    const start = (j: number): Promise<{ jpegs: Buffer[]; decoded: Uint8Array[] }> | null => {
-      if (j >= measured.length) return null;
-      const trip = roundTrip(measured[j]);
-      trip.catch(() => undefined); // awaited below (a failure is thrown there)
-      return trip;
     };
     let next = start(0);
+    next?.catch(() => undefined);
     for (const [j, v] of measured.entries()) {
-      const { jpegs, decoded } = await next!;
+      const trip = await next!;
       next = start(j + 1);
-      const scores = scoreFold(info, decoded, test, lights, truth, tilePixels);
+      next?.catch(() => undefined);
+      const scores = scoreFold(info, trip.map((t) => t.decoded), test, lights, truth, tilePixels);
       sums.set(variantKey(k, v.key), {
         psnr: scores.reduce((a, b) => a + b, 0),
         squares: scores.reduce((a, b) => a + b * b, 0),
         count: scores.length,
-        bytes: jpegs.reduce((a, b) => a + b.length, 0),
+        bytes: trip.reduce((a, b) => a + b.jpeg.length, 0),
         infoBytes,
       });
     }

@@ -7,12 +7,12 @@
  *
  * The profile estimate runs on worker threads while this thread fits and projects the
  * display-value model, the usual winner (a speculative fit: a linear win re-fits and the
- * pipeline re-projects). In --basis auto, this thread builds the PCA of the finest grid
- * while the walk's last estimates run (see chooseAutomatically).
+ * pipeline re-projects). In --basis auto, a worker builds the PCA of the finest grid
+ * among the walk's estimates (speculatePca).
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { candidateFamily, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
+import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
@@ -127,7 +127,10 @@ export class FitPlan {
     const srgb = walkFamily
       ? ctx.pool.estimate(walkFamily, PROFILE_FOLDS, Infinity).then((es) => es.filter((e) => sameCandidate(e.candidate, { ...choice, colorProfile: 'sRGB' })))
       : alone('sRGB');
-    return Promise.all([srgb, alone('RGB')]).then(([[srgb], [linear]]) => {
+    // on linear values as part of the same family, cut down to the candidate: the two
+    // estimates are then made the same way (a pca family projects its largest plane count)
+    const linear = walkFamily ? ctx.pool.estimate({ ...walkFamily, colorProfile: 'RGB', only: [candidateKey(choice)] }, PROFILE_FOLDS, Infinity) : alone('RGB');
+    return Promise.all([srgb, linear]).then(([[srgb], [linear]]) => {
       this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
       this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
@@ -148,9 +151,8 @@ export class FitPlan {
     const walk = (p: Profile): Promise<AutoChoice> =>
       chooseAutomatically(estimator, autoFamilies(ctx.lights.length, p, ctx.pixels, this.layout), ctx.pixels, target, (done, total) => ctx.progress('estimate', done, total));
     const guess: Profile = ctx.estimateProfile ? 'sRGB' : this.choice.colorProfile;
-    const speculative = ctx.estimateProfile ? walk('sRGB') : null;
-    speculative?.catch(() => undefined); // handled below, whichever profile wins
-    const first = speculative ?? walk(guess);
+    const first = walk(guess);
+    first.catch(() => undefined); // handled below, whichever profile wins
     this.speculatePca(guess, display);
     const chosen = await profile;
     let choice: AutoChoice;
@@ -168,20 +170,23 @@ export class FitPlan {
   }
 
   /**
-   * --basis auto on worker threads: once the walk's last estimates are handed out (the
-   * cores are then partly idle), build the PCA of the finest grid, with the most planes
-   * the walk measures, on the guessed profile's values. The first k components of a PCA
-   * are those of any larger one (the same fit, bit for bit), so a pca choice on that grid
-   * and profile takes its fit from this model instead of building one after the walk.
+   * --basis auto on worker threads: build the PCA of the finest grid, with the most planes
+   * the walk measures, on the guessed profile's values, as a job of the estimator pool
+   * (after the screening folds, before the others). The first k components of a PCA are
+   * those of any larger one (the same fit, bit for bit), so a pca choice on that grid and
+   * profile takes its fit from this model instead of building one after the walk. (Built
+   * on this thread, it held up the handing out of folds, and at 4096² it ended the walk
+   * alone for over a second.)
    */
   private speculatePca(profile: Profile, display: Float64Array): void {
     const { ctx } = this;
     const family = autoFamilies(ctx.lights.length, profile, ctx.pixels, this.layout).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
     if (!family || ctx.pool.inline) return;
     const planes = Math.max(...family.planes);
-    this.speculativeModel = ctx.pool.whenDispatched().then(() =>
-      this.speculationWanted ? { profile, planes, model: buildPcaModel(planes, SPECULATIVE_RESOLUTION, ctx.lights, profile === 'RGB' ? display.map(srgbToLinear) : display, ctx.samples) } : undefined,
-    );
+    const request = { maxPlanes: planes, resolution: SPECULATIVE_RESOLUTION, lights: ctx.lights, y: display, samples: ctx.samples, linear: profile === 'RGB' };
+    this.speculativeModel = ctx.pool
+      .buildPca(request, SPECULATIVE_PRIORITY, () => this.speculationWanted)
+      .then((model) => (model ? { profile, planes, model } : undefined));
     this.speculativeModel.catch(() => undefined); // a failure only means no speculative model
   }
 
@@ -223,6 +228,8 @@ export class FitPlan {
 
 /** Above every fold's cost (estimate.ts foldCost): the walk's screening folds go first. */
 const SCREEN_PRIORITY = 1e9;
+/** The speculative PCA (speculatePca): after the screening folds, before the other folds. */
+const SPECULATIVE_PRIORITY = SCREEN_PRIORITY - 1;
 
 /** The grid of the PCA built ahead in --basis auto (the finest the walk measures). */
 const SPECULATIVE_RESOLUTION = 16;

@@ -157,18 +157,23 @@ export interface PlaneFileOptions {
 /** JPEG files (4:4:4) of byte planes, three planes per file as R, G, B. */
 export async function encodePlaneFiles(bytes: Uint8Array[], width: number, height: number, options: PlaneFileOptions): Promise<Buffer[]> {
   const { quality, mozjpeg = false, colorspace, concurrency = 2 } = options;
-  const pixels = width * height;
   const out: Buffer[] = new Array(Math.ceil(bytes.length / 3));
   await inOrder(out.length, concurrency, async (j) => {
-    const rgb = new Uint8Array(pixels * 3);
-    for (let c = 0; c < 3; c++) {
-      const src = bytes[3 * j + c];
-      if (!src) continue;
-      for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
-    }
-    out[j] = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg, fileTable(colorspace, j));
+    out[j] = await encodePlaneFile(bytes, j, width, height, fileQuality(quality, j), { mozjpeg, colorspace });
   });
   return out;
+}
+
+/** Plane file j of byte planes (planes 3j, 3j + 1, 3j + 2 as R, G, B; 0s past the last plane) at one quality. */
+export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}): Promise<Buffer> {
+  const pixels = width * height;
+  const rgb = new Uint8Array(pixels * 3);
+  for (let c = 0; c < 3; c++) {
+    const src = bytes[3 * j + c];
+    if (!src) continue;
+    for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
+  }
+  return jpegOf(rgb, width, height, quality, options.mozjpeg ?? false, fileTable(options.colorspace, j));
 }
 
 /** Decoded RGB of a JPEG at the given pixels (3 bytes each). */

@@ -8,6 +8,8 @@ import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
 import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
+import { buildPcaModel } from '../encoder/fits.ts';
+import { srgbToLinear } from '../core/color.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { domeLights } from '../core/lights.ts';
@@ -246,7 +248,7 @@ describe('estimator', () => {
 });
 
 describe('estimator, shared fits', () => {
-  it('a candidate measured within a family (a PCA with more components, other plane counts and qualities) gets the estimate it gets alone', async () => {
+  it('a pca candidate measured within a family (more components, other plane counts and qualities) gets the estimate it gets alone, to a few hundredths of a dB', async () => {
     // the colour-profile choice of --basis auto takes its display-value estimate from the walk's family
     const { lp } = await makeCapture({ width: 40, height: 40, lights: 30 });
     const capture = await readCapture(lp);
@@ -259,10 +261,21 @@ describe('estimator, shared fits', () => {
     }
     const data = estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [4]);
     const family: Family = { basis: 'pca', planes: [3, 9, 12], qualities: [50, 80], schedules: [[90, 80]], resolution: 16, colorProfile: 'sRGB' };
-    const within = (await estimateFamily(data, family)).find((e) => e.candidate.planes === 9 && e.candidate.quality === 80 && !e.candidate.fileQualities)!;
-    const [alone] = await estimateFamily(data, { ...family, planes: [9], qualities: [80], schedules: [] });
-    expect(within.psnr).toBeGreaterThan(20);
-    expect([within.psnr, within.bpp, within.standardError]).toEqual([alone.psnr, alone.bpp, alone.standardError]);
+    const estimates = await estimateFamily(data, family);
+    const find = (planes: number) => estimates.find((e) => e.candidate.planes === planes && e.candidate.quality === 80 && !e.candidate.fileQualities)!;
+    const alone = async (planes: number) => (await estimateFamily(data, { ...family, planes: [planes], qualities: [80], schedules: [] }))[0];
+    // the largest plane count: its own projection, the same estimate
+    const [top, topAlone] = [find(12), await alone(12)];
+    expect(top.psnr).toBeGreaterThan(20);
+    expect([top.psnr, top.bpp, top.standardError]).toEqual([topAlone.psnr, topAlone.bpp, topAlone.standardError]);
+    // a smaller one: the first planes of the largest count's projection, within a few hundredths of a dB of its own
+    const [within, nine] = [find(9), await alone(9)];
+    expect(Math.abs(within.psnr - nine.psnr)).toBeLessThan(0.05);
+    expect(Math.abs(within.bpp / nine.bpp - 1)).toBeLessThan(0.01);
+    expect(within.psnr).toBeLessThan(top.psnr);
+    // and exactly what the family cut down to it gives (how --basis auto's profile choice measures linear values)
+    const [cut] = await estimateFamily(data, { ...family, only: [candidateKey(within.candidate)] });
+    expect([cut.psnr, cut.bpp, cut.standardError]).toEqual([within.psnr, within.bpp, within.standardError]);
   });
 });
 
@@ -353,6 +366,25 @@ describe('estimator pool', () => {
     expect(a).toEqual(mergeFolds(data, ptm, [await estimateFold(data, ptm, 1)]));
     expect(b).toEqual(await estimateFamily(data, pca));
     await pool.close();
+  });
+
+  it('builds a PCA model on a worker among the folds, the same as on this thread; one no longer wanted when its turn comes is not built', async () => {
+    const data = await input();
+    const n = data.lights.length;
+    const request = { maxPlanes: 6, resolution: 8, lights: data.lights, y: data.display, samples: data.samples, linear: true };
+    const pool = new EstimatorPool(1);
+    pool.setInput(data);
+    const fold = pool.estimate(ptm, [1]); // the worker's first job: the rest wait in the queue
+    const skipped = pool.buildPca(request, 5, () => false);
+    const built = pool.buildPca(request, 5);
+    const [model, none] = await Promise.all([built, skipped, fold]);
+    await pool.close();
+    expect(none).toBeUndefined();
+    const here = buildPcaModel(6, 8, data.lights, data.display.map(srgbToLinear), data.samples);
+    expect(model!.pca.components).toHaveLength(6 * 3 * 64);
+    expect(Array.from(model!.pca.components)).toEqual(Array.from(here.pca.components));
+    expect(Array.from(model!.w)).toEqual(Array.from(here.w));
+    expect(model!.w).toHaveLength(64 * n);
   });
 
   it('runs the estimates inline when its worker cannot start', async () => {
