@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
-import { computePlanes } from './pipeline.ts';
+import { computePlanes, sampleStack } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix } from '../core/fit.ts';
@@ -24,7 +24,8 @@ import { expandFileQualities, planeQuantization, writePlaneFiles } from './write
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 
 export interface Progress {
-  stage: 'read' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
+  /** sample: a first pass over a large stack whose fit needs the samples (each image decoded and dropped). */
+  stage: 'read' | 'sample' | 'decode' | 'estimate' | 'fit' | 'project' | 'write' | 'check';
   done: number;
   total: number;
 }
@@ -114,6 +115,16 @@ export interface EncodeResult {
 
 /** ptm/hsh stacks larger than this (decoded) stream instead of being held whole. */
 const STREAM_STACK_BYTES = 1 << 30;
+/**
+ * What a streamed encode may hold in planes and images: 1.3× the decoded stack. The
+ * memory bar of issue #2 is 1.3× the stack + 300 MB, and the process takes about 300 MB
+ * besides the planes and images (Node, sharp, the samples, at 4096²). At 4096² × 60 this
+ * is above the pipeline's own limit (STREAM_BYTES); a 36-light band at 4096² peaked at
+ * 2.55 GB with it (bar 2.66), 3.31 GB without.
+ */
+function streamBudget(stackBytes: number): number {
+  return 1.3 * stackBytes;
+}
 
 /**
  * Encode a capture.
@@ -168,18 +179,25 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // not the stack). The data-driven order/ridge guard and the profile estimate need
   // every image's samples first, so they run only where streaming is not needed or the
   // lights are ill-conditioned.
+  // Lights that are ill-conditioned, few for the terms, or of a layout the guard has a rule
+  // or a score for (layoutGuarded) need the samples before the fit: such a stack is
+  // sampled in a first pass (each image decoded and dropped), then streams with the fit
+  // the guard settles; held whole, stack and planes together would pass the memory bar
+  // (issue #2: 1.3× the stack + 300 MB; a 36-light band at 4096² peaked at 3.50 GB
+  // held whole, against a bar of 2.66, and at 2.55 sampled first; 9.2 s against 6.6).
   let knownFit: Fit | undefined;
+  let sampleFirst = false;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
   if ((basis === 'ptm' || basis === 'hsh') && stackBytes > (options.streamAboveBytes ?? STREAM_STACK_BYTES) && profileOption !== 'RGB') {
     const a = designMatrix(lights, basis, terms);
-    // (lights whose layout calls for another basis, or for a band's score, keep the whole stack, so that the guard can swap)
     if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights)) {
       progress({ stage: 'fit', done: 0, total: 1 });
       knownFit = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, 'sRGB') };
       progress({ stage: 'fit', done: 1, total: 1 });
-    }
+    } else sampleFirst = true;
   }
-  const estimateProfile = !knownFit && profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
+  // (a streamed stack is fitted on display values, as a known fit is)
+  const estimateProfile = !knownFit && !sampleFirst && profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // the profile estimate needs one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
   // worker holds its folds' copies of the samples, ~100–200 MB)
@@ -200,17 +218,21 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       progress: (stage, done, total) => progress({ stage, done, total }),
     },
   );
-  const { planes: planeData, samples } = await computePlanes(
-    {
-      capture,
-      lut: displayLut,
-      threads,
-      samplePixels: sample,
-      onDecode: (done, total) => progress({ stage: 'decode', done, total }),
-      onProject: (rows, total) => progress({ stage: 'project', done: rows, total }),
-    },
-    knownFit ?? plan.build,
-  ).finally(() => pool.close());
+  const pipeline = {
+    streamBytes: streamBudget(stackBytes),
+    capture,
+    lut: displayLut,
+    threads,
+    samplePixels: sample,
+    onDecode: (done: number, total: number) => progress({ stage: 'decode', done, total }),
+    onProject: (rows: number, total: number) => progress({ stage: 'project', done: rows, total }),
+  };
+  if (sampleFirst) {
+    const built = await plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) }));
+    // (no profile estimate: the plan returns a fit, not a speculative one)
+    if (!('confirm' in built)) knownFit = built;
+  }
+  const { planes: planeData, samples } = await computePlanes(pipeline, knownFit ?? plan.build).finally(() => pool.close());
   ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
   const { colorProfile } = plan.choice;
   const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;

@@ -53,8 +53,10 @@ export interface PipelineOptions {
   samplePixels: Int32Array;
   onDecode?: (done: number, total: number) => void;
   onProject?: (rows: number, total: number) => void;
-  /** Streaming: images per group (default: as many as STREAM_BYTES allows). */
+  /** Streaming: images per group (default: as many as the memory budget allows). */
   groupImages?: number;
+  /** Streaming: bytes the planes and the images held may take together (default and most STREAM_BYTES). */
+  streamBytes?: number;
 }
 
 export interface PipelineResult {
@@ -155,6 +157,19 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
 }
 
 /** Decode every image, `threads` at a time (at least 1), handing each over as it arrives and reporting progress. */
+/**
+ * The samples alone (N × 3S), each image decoded and dropped: a first pass over a stack
+ * too large to hold, for a fit that needs the samples before it can stream (the basis
+ * guard on lights of a guarded layout). It costs one more decode of the stack.
+ */
+export async function sampleStack(options: PipelineOptions): Promise<Float64Array> {
+  const n = options.capture.images.length;
+  const s = options.samplePixels.length;
+  const samples = new Float64Array(n * 3 * s);
+  await decodeAll(options, (i, data) => gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels));
+  return samples;
+}
+
 async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
   const n = options.capture.images.length;
   let done = 0;
@@ -177,7 +192,8 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const { width, height } = capture;
   const imageBytes = width * height * 3 * (capture.depth / 8);
   const planeBytes = 3 * fit.outputs * width * height * 4;
-  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((STREAM_BYTES - planeBytes) / (2 * imageBytes)))));
+  const budget = Math.min(STREAM_BYTES, options.streamBytes ?? STREAM_BYTES);
+  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((budget - planeBytes) / (2 * imageBytes)))));
   const lut = fit.lut ?? options.lut;
   const accumulator = PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;

@@ -47,6 +47,12 @@ describe('computePlanes', () => {
       acc.add(images.slice(a, z), groupColumns('separable', fit.projection, fit.outputs, n, a, z - a), 0, 37);
     }
     streamed.planes.forEach((p, j) => expect(Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(acc.planes[j].buffer, acc.planes[j].byteOffset, acc.planes[j].byteLength))).toBe(true));
+    // a memory budget that leaves no room for images: the smallest groups (4), the planes those give
+    const tight = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), streamBytes: 1 }, fit);
+    const four = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), groupImages: 4 }, fit);
+    const same = (a: Float32Array[], b: Float32Array[]) => a.every((p, j) => Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(b[j].buffer, b[j].byteOffset, b[j].byteLength)));
+    expect(same(tight.planes, four.planes)).toBe(true);
+    expect(same(tight.planes, streamed.planes)).toBe(false);
   });
 
   it('decodes and projects a large stack on worker threads to the planes of one thread, confirmed or replaced', async () => {

@@ -380,17 +380,23 @@ describe('encoder guards', () => {
   if (!haveBands) console.log(`SKIPPED band-of-elevations cases: realrti item1/item9 not found under ${SHARED_DATA}`);
   it.skipIf(!haveBands)('on a band of elevations (the lights within 10° of the median), weighs ptm against hsh 12 planes by how they extrapolate in elevation: item9 is written as hsh 12 planes (better on its held-out photos), item1 keeps ptm (better there)', async () => {
     const dir = await makeTempDir('rti-band-');
-    const run = async (item: string, exactBasis: boolean, streamAboveBytes?: number): Promise<{ basis: string; said: string; psnr: number }> => {
+    const run = async (item: string, exactBasis: boolean, streamAboveBytes?: number): Promise<{ basis: string; said: string; psnr: number; stages: Set<string> }> => {
       const c = (await realCases(item, path.join(SHARED_DATA, 'realrti', item, 'dirs.lp'), dir, false)).find((k) => k.level.startsWith('ring'))!;
       const output = path.join(dir, `out-${item}-${exactBasis}-${streamAboveBytes ?? "default"}`);
-      const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis, streamAboveBytes });
+      const stages = new Set<string>();
+      const r = await encodeStack({ input: c.lp, output, basis: 'ptm', planes: 18, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis, streamAboveBytes, onProgress: (p) => stages.add(p.stage) });
       const ds = await loadDataset(output);
-      return { basis: r.basis, said: r.warnings.join('\n'), psnr: studyPsnr(ds.model, ds.planes, c.heldOut) };
+      return { basis: r.basis, said: r.warnings.join('\n'), psnr: studyPsnr(ds.model, ds.planes, c.heldOut), stages };
     };
     const item9 = await run('item9', false);
     expect(item9.basis).toBe('hsh');
-    // a stack large enough to stream is held whole on a band, so that the guard sees it
-    expect((await run('item9', false, 0)).basis).toBe('hsh');
+    expect(item9.stages.has('sample')).toBe(false);
+    // a stack large enough to stream is sampled first on a band (each image decoded and
+    // dropped), so that the guard sees every image's samples, then streams with its choice
+    const streamed = await run('item9', false, 0);
+    expect(streamed.basis).toBe('hsh');
+    expect(streamed.stages.has('sample')).toBe(true);
+    expect(Math.abs(streamed.psnr - item9.psnr)).toBeLessThan(0.05);
     expect(item9.said).toMatch(/cross-validation over elevation \(the lowest and the highest third of the lights left out in turn, as they span only \d+° of elevation\) estimates --basis hsh --planes 12 [\d.]+ dB better.*writing that instead/);
     const item9Exact = await run('item9', true);
     expect(item9Exact.basis).toBe('ptm');
