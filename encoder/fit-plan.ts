@@ -91,6 +91,8 @@ export class FitPlan {
     if (ctx.auto) {
       await this.chooseAutomatically(ctx.auto, profile, display);
       const guessed = await this.speculativeModel?.catch(() => undefined);
+      // the walk asks nothing more: the workers go now, with their memory, not after the projection
+      ctx.pool.release();
       const { choice } = this;
       if (guessed && choice.basis === 'pca' && choice.resolution === SPECULATIVE_RESOLUTION && choice.colorProfile === guessed.profile && choice.planes <= guessed.planes) this.model = guessed.model;
       return this.timedFit(display, this.choice.colorProfile);
