@@ -168,6 +168,16 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
     return { fit, basis, planes };
   }
+  const capped = basis === 'hsh' ? bandOrderCap(planes, lights, samples, c) : null;
+  if (capped) {
+    const gain = `with these ${lights.length} lights, cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${elevationSpread(lights).toFixed(0)}° of elevation) estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
+    if (exactBasis) {
+      warn(`--basis hsh with ${planes} planes: ${gain}; consider it`);
+      return { fit, basis, planes };
+    }
+    warn(`--basis hsh with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${planes} planes)`);
+    return { fit: buildTermFit('hsh', 12, lights, samples), basis: 'hsh', planes: 12 };
+  }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
   // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES)
   const alternatives =
@@ -219,6 +229,35 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   }
   warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
   return { fit: buildTermFit(best.basis, best.planes, lights, samples), basis: best.basis, planes: best.planes };
+}
+
+/**
+ * hsh 27/48 on a band of elevations (BAND_SPREAD_DEGREES, wider than a ring): HSH's
+ * higher orders are then set by lights at a few elevations, and unseen lights above and
+ * below the band are extrapolations in elevation, which leave-one-out among the band's
+ * lights does not see. They are judged as ptm/lptm are there, by cross-validation over
+ * elevation (elevationBlocks), against HSH's first 4 terms: where those are better by
+ * SWITCH_MARGIN_DB, hsh 12 planes are written. On the 23 bands of 9 lights or more cut
+ * from the six real captures (bench/elevation-bands.ts, scored on held-out photos at every
+ * elevation; docs/stability/bands.md), hsh 27 was more than 0.5 dB under the better of
+ * hsh 12 and ptm on 8 (up to 4.9 dB, on the lowest 40 % of the lights); with this cap, on
+ * 4 (worst 2.4), and 7.0 dB better in all (+1.2 to +4.9 dB on four bands, −0.6 to −0.9 on
+ * three, where the higher orders held). Against ptm the same score is no guide: it put
+ * 9 terms 2–10 dB under ptm on bands where they were up to 3 dB better.
+ * Returns the two estimates where the cap applies, else null.
+ */
+function bandOrderCap(planes: number, lights: Vec3[], samples: TermFitSamples, choice: TermFitChoice): { own: number; low: number } | null {
+  const terms = termsOf('hsh', planes);
+  if (choice.terms <= 4 || !isBand(lights)) return null;
+  const held = elevationBlocks(lights, terms);
+  if (!held) return null;
+  const n = lights.length;
+  const { g, columns, storage } = termSampleGram(samples, n);
+  const own = blockedLeaveOneOutPsnr(designMatrix(lights, 'hsh', terms), n, terms, choice, g, columns, held.blocks, storage, held.scored);
+  const a4 = designMatrix(lights, 'hsh', 4);
+  const c4 = chooseTermFit(a4, n, 4, nestedOrders('hsh', 4), g, columns, storage, termOrderCap('hsh', 4, n));
+  const low = blockedLeaveOneOutPsnr(a4, n, 4, c4, g, columns, held.blocks, storage, held.scored);
+  return low > own + SWITCH_MARGIN_DB ? { own, low } : null;
 }
 
 /**
@@ -317,11 +356,11 @@ function isBand(lights: readonly Vec3[]): boolean {
 
 /**
  * Whether the basis guard has a layout rule (layoutSwap) or a layout-specific score (a
- * band, for ptm/lptm) for these lights: such stacks are held whole (not streamed), so
- * that the guard sees every image's samples.
+ * band, for ptm/lptm and hsh 27/48) for these lights: a large stack is then sampled in a first pass
+ * before it streams (encode.ts), so that the guard sees every image's samples.
  */
 export function layoutGuarded(basis: BasisName, planes: number, lights: readonly Vec3[]): boolean {
-  return layoutSwap(basis, planes, lights) !== null || (basis !== 'hsh' && isBand(lights));
+  return layoutSwap(basis, planes, lights) !== null || ((basis !== 'hsh' || planes > 12) && isBand(lights));
 }
 
 /** Whether the lights form a ring (RING_SPREAD_DEGREES). */

@@ -13,14 +13,15 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, elevationDegrees, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
 import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
 import { GAP_SWITCH_MARGIN_DB, LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB, switchMargin } from '../encoder/fits.ts';
-import { heldOutPsnr as studyPsnr, realCases } from '../bench/stability-cases.ts';
+import { heldOutPsnr as studyPsnr, realCases, writeLightFile } from '../bench/stability-cases.ts';
+import { readCapture } from '../encoder/read-stack.ts';
 import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
 import { makeTempDir, SHARED_DATA } from './helpers.ts';
 
@@ -405,6 +406,34 @@ describe('encoder guards', () => {
     const item1 = await run('item1', false);
     expect(item1.basis).toBe('ptm');
   }, 180_000);
+
+  if (!haveItem3) console.log(`SKIPPED hsh band cases: ${realrti} not found`);
+  it.skipIf(!haveItem3)('writes hsh 27 as hsh 12 planes on a band of low lights, whose higher orders extrapolate badly upwards (by cross-validation over elevation), and keeps hsh 27 on a band around the median, where they hold', async () => {
+    const dir = await makeTempDir('rti-hband-');
+    const cases = await realCases('item3', realrti, dir, false);
+    const all = cases.find((k) => k.level.startsWith('all'))!;
+    const train = (await readCapture(all.lp, {})).images.map((im) => ({ name: im.file, light: im.light }));
+    const el = train.map((t) => elevationDegrees(t.light));
+    const sorted = [...el].sort((a, b) => a - b);
+    const median = sorted[Math.floor(sorted.length / 2)];
+    const run = async (name: string, subset: typeof train, exactBasis: boolean): Promise<{ planes: number; said: string; psnr: number }> => {
+      const lp = await writeLightFile(path.join(path.dirname(all.lp), `${name}.lp`), subset);
+      const output = path.join(dir, `out-${name}-${exactBasis}`);
+      const r = await encodeStack({ input: lp, output, basis: 'hsh', planes: 27, quality: 90, colorProfile: 'sRGB', threads: 1, exactBasis });
+      const ds = await loadDataset(output);
+      return { planes: r.planes, said: r.warnings.join('\n'), psnr: studyPsnr(ds.model, ds.planes, all.heldOut) };
+    };
+    const low = train.filter((_, i) => el[i] <= sorted[Math.floor(sorted.length * 0.4)]);
+    const capped = await run('low', low, false);
+    expect(capped.planes).toBe(12);
+    expect(capped.said).toMatch(/cross-validation over elevation .* estimates its first 4 terms \(--planes 12\) [\d.]+ dB better.*writing that instead/);
+    const asked = await run('low', low, true);
+    expect(asked.planes).toBe(27);
+    expect(capped.psnr).toBeGreaterThan(asked.psnr + 1);
+    // within 15° of the median elevation the higher orders hold (2 dB and more better than hsh 12 on held-out photos): kept
+    const middle = await run('middle', train.filter((_, i) => Math.abs(el[i] - median) <= 15), false);
+    expect(middle.planes).toBe(27);
+  }, 120_000);
 
   it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
     const lights = domeLights(16, 15);
