@@ -4,8 +4,8 @@
  * elevations, and which score predicts it. From each realrti capture (downscaled as in
  * the stability study, every fifth photo held out) four bands of its training lights:
  * within 10° and 15° of the median elevation, the lowest and the highest 40 %. Each is
- * encoded as ptm 18, lptm 9 and hsh 12 planes with --exact-basis, and as ptm and lptm
- * with the basis guard on (encoder/fits.ts BAND_SPREAD_DEGREES), and scored on the
+ * encoded as ptm 18, lptm 9, hsh 12 and hsh 27 planes with --exact-basis, and as ptm,
+ * lptm and hsh 27 with the basis guard on (encoder/fits.ts BAND_SPREAD_DEGREES), and scored on the
  * held-out photos at every elevation. Beside that, hsh 12 − ptm as plain leave-one-out
  * and as the elevation cross-validation (core/stability.ts elevationBlocks) score them on
  * the band's own photos. Writes docs/stability/bands.{csv,md}.
@@ -41,6 +41,10 @@ interface BandRow {
   ptm_guarded: number;
   lptm_written: string;
   lptm_guarded: number;
+  /** hsh 27 planes with --exact-basis, and what --basis hsh --planes 27 wrote with the guard on (bands of 9 lights or more; NaN otherwise). */
+  hsh27: number;
+  hsh27_written: string;
+  hsh27_guarded: number;
   /** hsh 12 − ptm (dB): on held-out photos, by leave-one-out, by the elevation cross-validation. */
   heldout_gain: number;
   loo_gain: number;
@@ -107,13 +111,16 @@ async function main(): Promise<void> {
         if (subset.length < 8) continue;
         const lp = await writeLightFile(path.join(path.dirname(all.lp), `band-${rows.length}.lp`), subset);
         const encode = async (basis: 'ptm' | 'lptm' | 'hsh', planes: number, exactBasis: boolean): Promise<string> => {
-          const output = path.join(work, `o-${basis}-${exactBasis}`);
+          const output = path.join(work, `o-${basis}${planes}-${exactBasis}`);
           await encodeStack({ input: lp, output, basis, planes, quality: 90, colorProfile: 'sRGB', force: true, exactBasis, onWarning: () => undefined });
           return output;
         };
         const ptm = await heldOutOf(await encode('ptm', 18, true), all.heldOut);
         const lptm = await heldOutOf(await encode('lptm', 9, true), all.heldOut);
         const hsh12 = await heldOutOf(await encode('hsh', 12, true), all.heldOut);
+        // hsh 27 needs 9 lights
+        const hsh27 = subset.length >= 9 ? await heldOutOf(await encode('hsh', 27, true), all.heldOut) : NaN;
+        const hshDir = subset.length >= 9 ? await encode('hsh', 27, false) : null;
         const ptmDir = await encode('ptm', 18, false);
         const lptmDir = await encode('lptm', 9, false);
         const gains = await scoreGains(lp);
@@ -131,6 +138,9 @@ async function main(): Promise<void> {
           ptm_guarded: await heldOutOf(ptmDir, all.heldOut),
           lptm_written: await written(lptmDir),
           lptm_guarded: await heldOutOf(lptmDir, all.heldOut),
+          hsh27,
+          hsh27_written: hshDir ? await written(hshDir) : '',
+          hsh27_guarded: hshDir ? await heldOutOf(hshDir, all.heldOut) : NaN,
           heldout_gain: hsh12 - ptm,
           loo_gain: gains.loo,
           elevation_cv_gain: gains.elevation,
@@ -168,11 +178,11 @@ function report(rows: BandRow[]): string {
     '',
     `Written by \`npx tsx bench/elevation-bands.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [bands.csv](bands.csv). Bands of each realrti capture's training lights (160 px wide, every fifth photo held out, as in the stability study), scored on the held-out photos at every elevation (dB). "Gain" = hsh 12 − ptm: on held-out photos, and as plain leave-one-out and the elevation cross-validation (the lowest, then the highest third of the band's lights left out; core/stability.ts elevationBlocks) estimate it from the band's own photos. "Guard" = what \`--basis ptm\` / \`--basis lptm\` wrote, and its held-out PSNR.`,
     '',
-    '| item | band | lights | elevations | ptm | lptm | hsh 12 | gain held out | gain leave-one-out | gain elevation cv | guard ptm | guard lptm |',
-    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+    '| item | band | lights | elevations | ptm | lptm | hsh 12 | hsh 27 | gain held out | gain leave-one-out | gain elevation cv | guard ptm | guard lptm | guard hsh 27 |',
+    '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
     ...rows.map(
       (r) =>
-        `| ${r.item} | ${r.band} | ${r.lights} | ${r.elevation_min.toFixed(0)}°–${r.elevation_max.toFixed(0)}° | ${f(r.ptm)} | ${f(r.lptm)} | ${f(r.hsh12)} | ${f(r.heldout_gain)} | ${f(r.loo_gain)} | ${f(r.elevation_cv_gain)} | ${r.ptm_written} ${f(r.ptm_guarded)} | ${r.lptm_written} ${f(r.lptm_guarded)} |`,
+        `| ${r.item} | ${r.band} | ${r.lights} | ${r.elevation_min.toFixed(0)}°–${r.elevation_max.toFixed(0)}° | ${f(r.ptm)} | ${f(r.lptm)} | ${f(r.hsh12)} | ${Number.isFinite(r.hsh27) ? f(r.hsh27) : '–'} | ${f(r.heldout_gain)} | ${f(r.loo_gain)} | ${f(r.elevation_cv_gain)} | ${r.ptm_written} ${f(r.ptm_guarded)} | ${r.lptm_written} ${f(r.lptm_guarded)} | ${r.hsh27_written ? `${r.hsh27_written} ${f(r.hsh27_guarded)}` : '–'} |`,
     ),
     '',
     'dB lost against the better of ptm and hsh 12 planes (sum over the bands, worst) when each score swaps ptm for hsh 12 above a margin:',
@@ -194,6 +204,17 @@ function report(rows: BandRow[]): string {
   lines.push(
     '',
     `The guard as built (against the better of the basis asked and hsh 12): ptm loses ${lostBy((r) => r.ptm_guarded, (r) => r.ptm)}, lptm ${lostBy((r) => r.lptm_guarded, (r) => r.lptm)}; never swapping would lose ${f(rows.reduce((a, r) => a + Math.max(0, r.hsh12 - r.ptm), 0))} for ptm.`,
+    '',
+  );
+  // hsh 27 against its lower-order alternatives (issue #5's bar): the better of hsh 12 and ptm
+  const hsh = rows.filter((r) => Number.isFinite(r.hsh27));
+  const short = (v: (r: BandRow) => number): string => {
+    const lost = hsh.map((r) => Math.max(r.hsh12, r.ptm) - v(r));
+    return `${f(lost.reduce((a, b) => a + Math.max(0, b), 0))} dB in all, worst ${f(Math.max(...lost))}, more than 0.5 dB on ${lost.filter((x) => x > 0.5).length}`;
+  };
+  const capped = hsh.filter((r) => r.hsh27_written !== 'hsh 27');
+  lines.push(
+    `hsh 27 planes on the ${hsh.length} bands of 9 lights or more, against the better of hsh 12 and ptm: as asked (--exact-basis) it falls short by ${short((r) => r.hsh27)}; with the guard (which writes hsh 12 where cross-validation over elevation finds HSH's first 4 terms 1 dB better: on ${capped.length} bands) by ${short((r) => r.hsh27_guarded)}. The guard's gain over hsh 27 as asked: ${f(hsh.reduce((a, r) => a + r.hsh27_guarded - r.hsh27, 0))} dB in all.`,
     '',
   );
   return lines.join('\n');
