@@ -121,9 +121,9 @@ export class EstimatorPool {
    * whole family's fold where that was asked for (it holds the same estimates of them).
    */
   private fold(family: Family, fold: number, priority: number): Promise<FoldSums> {
-    const key = `${JSON.stringify(family)}#${fold}`;
+    const key = `${familyKey(family)}#${fold}`;
     const { only, ...whole } = family;
-    let result = this.folds.get(key) ?? (only ? this.folds.get(`${JSON.stringify(whole)}#${fold}`) : undefined);
+    let result = this.folds.get(key) ?? (only ? this.folds.get(`${familyKey(whole)}#${fold}`) : undefined);
     if (!result) {
       result = this.submit<FoldSums>({ kind: 'fold', family, fold }, priority);
       this.folds.set(key, result);
@@ -221,6 +221,11 @@ export class EstimatorPool {
     const slots = this.slots.splice(0);
     await Promise.all(slots.map((s) => s.worker.terminate()));
   }
+}
+
+/** A family's identity for the fold cache: its fields in name order (the order they were written in does not matter). */
+function familyKey(f: Family): string {
+  return JSON.stringify(Object.keys(f).sort().map((k) => [k, f[k as keyof Family]]));
 }
 
 /** What a job computes, on whichever thread runs it (a worker, or the caller's when inline). */

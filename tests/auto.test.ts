@@ -309,7 +309,11 @@ describe('estimator, part of a family', () => {
     pool.setInput(data);
     await pool.estimate(family, [4]);
     expect(pool.foldsAsked).toBe(1);
-    const pooled = await pool.estimate({ ...family, only });
+    // the same family with its fields written in another order is the same fold
+    const { basis, planes, qualities, schedules, resolution, colorProfile } = family;
+    await pool.estimate({ colorProfile, resolution, schedules, qualities, planes, basis }, [4]);
+    expect(pool.foldsAsked).toBe(1);
+    const pooled = await pool.estimate({ only, ...family });
     expect(pool.foldsAsked).toBe(3);
     await pool.close();
     expect(pooled).toEqual(part);
