@@ -143,6 +143,9 @@ const OP = {
   f32x4Mul: 0xe6,
   f32x4ConvertS: 0xfa,
   f32x4RelaxedMadd: 0x105,
+  i32x4Splat: 0x11,
+  i32x4Add: 0xae,
+  i32x4DotI16x8S: 0xba,
 };
 
 export interface FunctionDef {
@@ -354,6 +357,96 @@ function mac(kc: number, mc: number, accumulate: boolean, input: 'f32' | 'u8' = 
   };
 }
 
+/**
+ * pairs8(src, srcStride, dst, pairStride, imagePairs, groups, 0, 0): interleaved RGB bytes of
+ * images 2m and 2m + 1 (srcStride apart) → for each channel c, the byte pair row 3m + c
+ * (pairStride apart): a0 b0 a1 b1 … (channel c of image 2m, then of 2m + 1, pixel by pixel),
+ * `groups` runs of 16 pixels.
+ */
+function pairs8(): FunctionDef {
+  const [src, srcStride, dst, pairStride, pairs, groups] = [0, 1, 2, 3, 4, 5];
+  const [sa, sb, d, g, a0, a1, a2, b0, b1, b2, ca, cb] = [8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19];
+  const c = new Code();
+  c.loop(); // image pairs
+  c.get(src).set(sa).get(src).get(srcStride).add().set(sb).get(dst).set(d).get(groups).set(g);
+  c.loop(); // groups of 16 pixels
+  c.get(sa).vload(0).set(a0).get(sa).vload(16).set(a1).get(sa).vload(32).set(a2);
+  c.get(sb).vload(0).set(b0).get(sb).vload(16).set(b1).get(sb).vload(32).set(b2);
+  for (let channel = 0; channel < 3; channel++) {
+    const first: number[] = [];
+    const count = channel === 2 ? 10 : 11;
+    for (let p = 0; p < 16; p++) first.push(p < count ? 3 * p + channel : 0);
+    const second: number[] = [];
+    for (let p = 0; p < 16; p++) second.push(p < count ? p : 16 + (3 * p + channel - 32));
+    c.get(a0).get(a1).shuffle(first).get(a2).shuffle(second).set(ca);
+    c.get(b0).get(b1).shuffle(first).get(b2).shuffle(second).set(cb);
+    for (let half = 0; half < 2; half++) {
+      const lanes: number[] = [];
+      for (let p = 0; p < 8; p++) lanes.push(8 * half + p, 16 + 8 * half + p);
+      c.get(d);
+      if (channel > 0) c.get(pairStride).i32(channel).mul().add();
+      c.get(ca).get(cb).shuffle(lanes).vstore(16 * half);
+    }
+  }
+  c.inc(sa, 48).inc(sb, 48).inc(d, 32);
+  c.get(g).i32(1).sub().tee(g).brIf(0);
+  c.end();
+  c.get(src).get(srcStride).i32(2).mul().add().set(src);
+  c.get(dst).get(pairStride).i32(3).mul().add().set(dst);
+  c.get(pairs).i32(1).sub().tee(pairs).brIf(0);
+  c.end();
+  return { name: 'pairs8', params: [I32, I32, I32, I32, I32, I32, I32, I32], locals: [I32, I32, I32, I32, V128, V128, V128, V128, V128, V128, V128, V128], body: c };
+}
+
+/**
+ * macDot(x, pairStride, pairs, groups, coef, init, out, outStride, scale) for KC outputs and
+ * MC vectors of 4 pixels: x holds byte pair rows (pairs8), coef int16 pairs (16 bytes per
+ * pair row and output: c_a c_b four times); the int32 dot products of each output are
+ * summed exactly, then out = init (or out, `accumulate`) + sum · scale[k] in float32.
+ */
+function macDot(kc: number, mc: number, accumulate: boolean): FunctionDef {
+  const [x, rowStride, rows, groups, coef, init, out, outStride, scale] = [0, 1, 2, 3, 4, 5, 6, 7, 8];
+  const [px, pc, r, po, pk] = [9, 10, 11, 12, 13];
+  const accBase = 14;
+  const acc = (m: number, k: number): number => accBase + m * kc + k;
+  const xv = (m: number): number => accBase + mc * kc + m;
+  const cv = accBase + mc * kc + mc;
+  const c = new Code();
+  c.get(out).set(po);
+  c.loop(); // column groups
+  for (let k = 0; k < kc; k++) for (let m = 0; m < mc; m++) c.i32(0).simd(OP.i32x4Splat).set(acc(m, k));
+  c.get(x).set(px).get(coef).set(pc).get(rows).set(r);
+  c.loop(); // pair rows
+  for (let m = 0; m < mc; m++) c.get(px).simd(OP.load64Zero, 3, ...uleb(8 * m)).simd(OP.i16x8ExtendLowU).set(xv(m));
+  for (let k = 0; k < kc; k++) {
+    c.get(pc).vload(16 * k).set(cv);
+    for (let m = 0; m < mc; m++) c.get(acc(m, k)).get(xv(m)).get(cv).simd(OP.i32x4DotI16x8S).simd(OP.i32x4Add).set(acc(m, k));
+  }
+  c.inc(px, { local: rowStride }).inc(pc, 16 * kc);
+  c.get(r).i32(1).sub().tee(r).brIf(0);
+  c.end();
+  c.get(po).set(pk);
+  for (let k = 0; k < kc; k++) {
+    for (let m = 0; m < mc; m++) {
+      c.get(pk);
+      if (accumulate) c.get(pk).vload(16 * m);
+      else c.get(init).vload(16 * k);
+      c.get(acc(m, k)).simd(OP.f32x4ConvertS).get(scale).vload(16 * k).simd(OP.f32x4Mul).simd(OP.f32x4Add).vstore(16 * m);
+    }
+    if (k < kc - 1) c.inc(pk, { local: outStride });
+  }
+  c.inc(x, 8 * mc);
+  c.inc(po, 16 * mc);
+  c.get(groups).i32(1).sub().tee(groups).brIf(0);
+  c.end();
+  return {
+    name: `macDot${kc}x${mc}${accumulate ? 'acc' : ''}`,
+    params: [I32, I32, I32, I32, I32, I32, I32, I32, I32],
+    locals: [I32, I32, I32, I32, I32, ...Array(mc * kc + mc + 1).fill(V128)],
+    body: c,
+  };
+}
+
 /** Columns (floats) per register group for KC outputs: enough independent sums to hide latency, few enough to stay in 16 registers. */
 export function macColumns(kc: number): number {
   return 4 * Math.max(1, Math.min(4, Math.floor(12 / kc)));
@@ -423,6 +516,7 @@ export function lazyKernel<F>(fn: () => FunctionDef, pages: number): () => Kerne
 
 export type MacFunction = (x: number, rowStride: number, rows: number, groups: number, coef: number, init: number, out: number, outStride: number) => void;
 export type ConvertFunction = (src: number, srcStride: number, dst: number, dstStride: number, images: number, count: number, plane: number, scaleOrLut: number) => void;
+export type DotFunction = (x: number, pairStride: number, pairs: number, groups: number, coef: number, init: number, out: number, outStride: number, scale: number) => void;
 export type DeinterleaveFunction = (src: number, srcStride: number, dst: number, planeBytes: number, outputs: number, groups: number) => void;
 
 export interface WasmKernels {
@@ -434,18 +528,19 @@ export interface WasmKernels {
   convertLutInterleaved16: ConvertFunction;
   deinterleaveAdd: DeinterleaveFunction;
   deinterleaveSet: DeinterleaveFunction;
-  /** mac[kc - 1]: float input (set, accumulate) and byte input (set) for KC outputs. */
-  mac: { set: MacFunction; acc: MacFunction; u8: MacFunction }[];
+  /** mac[kc - 1]: float input (set, accumulate), byte input (set) and byte pairs with int16 coefficients (set, accumulate) for KC outputs. */
+  mac: { set: MacFunction; acc: MacFunction; u8: MacFunction; dot: DotFunction; dotAcc: DotFunction }[];
+  pairs8: ConvertFunction;
 }
 
 let compiled: WebAssembly.Module | null | undefined;
 
 function kernelModule(): WebAssembly.Module | null {
   if (compiled !== undefined) return compiled;
-  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false)];
+  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8()];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
-    functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'));
+    functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'), macDot(kc, mc, false), macDot(kc, mc, true));
   }
   try {
     compiled = new WebAssembly.Module(buildModule(functions));
@@ -467,7 +562,13 @@ export function createWasmKernels(pages = 64): WasmKernels | null {
   const mac: WasmKernels['mac'] = [];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
-    mac.push({ set: e[`mac${kc}x${mc}`] as MacFunction, acc: e[`mac${kc}x${mc}acc`] as MacFunction, u8: e[`macU8${kc}x${mc}`] as MacFunction });
+    mac.push({
+      set: e[`mac${kc}x${mc}`] as MacFunction,
+      acc: e[`mac${kc}x${mc}acc`] as MacFunction,
+      u8: e[`macU8${kc}x${mc}`] as MacFunction,
+      dot: e[`macDot${kc}x${mc}`] as DotFunction,
+      dotAcc: e[`macDot${kc}x${mc}acc`] as DotFunction,
+    });
   }
   const f = (n: string): ConvertFunction => e[n] as ConvertFunction;
   return {
@@ -479,6 +580,7 @@ export function createWasmKernels(pages = 64): WasmKernels | null {
     convertLutInterleaved16: f('convertLutInterleaved16'),
     deinterleaveAdd: e.deinterleaveAdd as DeinterleaveFunction,
     deinterleaveSet: e.deinterleaveSet as DeinterleaveFunction,
+    pairs8: f('pairs8'),
     mac,
   };
 }

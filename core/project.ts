@@ -51,6 +51,13 @@ export interface ProjectionJob {
   partial?: boolean;
   /** lrgb with partial or accumulate: Σ S² per pixel. */
   sumSquares?: Float32Array;
+  /**
+   * Joint mode on 8-bit values by a linear map takes the integer kernel (byte pairs,
+   * int16 coefficients: 1.8× the float one's speed) unless this is false.
+   */
+  integer?: boolean;
+  /** For a group of a larger projection's images: its integerSteps (else the job's own). */
+  integerSteps?: Float64Array;
 }
 
 const BLOCK = 256;
@@ -228,33 +235,96 @@ interface Layout {
   n: number;
   bps: 1 | 2;
   joint: boolean;
+  /** Joint mode on 8-bit values by a linear map: byte pairs and int16 coefficients (macDot). */
+  dot: boolean;
   rows: number;
+  /** dot: pair rows, 3 per pair of images (the last image paired with a zero image when n is odd). */
+  pairs: number;
   lutOff: number;
   stageOff: number;
   stageStride: number;
   xOff: number;
   coefOff: number;
   initOff: number;
+  scaleOff: number;
   outOff: number;
   tmpOff: number;
   end: number;
 }
 
-function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: number, outputs: number): Layout {
+function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: number, outputs: number, dot: boolean): Layout {
   const b = WASM_BLOCK;
   const joint = mode === 'joint';
   const rows = joint ? 3 * n : n;
+  const pairs = dot ? 3 * Math.ceil(n / 2) : 0;
   const lutOff = 0;
   const stageOff = align(lutLength * 4);
   const stageStride = align(3 * b * bps + 48);
-  const xOff = stageOff + n * stageStride;
-  const coefOff = xOff + n * 3 * b * 4;
-  const initOff = coefOff + rows * outputs * 16;
-  const outOff = initOff + outputs * 16;
+  // (dot: one more image slot, all zeros, the partner of the last image when n is odd)
+  const xOff = stageOff + (dot ? n + 1 : n) * stageStride;
+  const coefOff = xOff + (dot ? pairs * 2 * b : n * 3 * b * 4);
+  const initOff = coefOff + (dot ? pairs : rows) * outputs * 16;
+  const scaleOff = initOff + outputs * 16;
+  const outOff = scaleOff + (dot ? outputs * 16 : 0);
   // joint: planar out, K × B; separable: interleaved out, T × 3B, then planar tmp, 3T × B
   const tmpOff = outOff + (joint ? outputs : 3 * outputs) * b * 4;
   const end = tmpOff + (joint ? 0 : 3 * outputs * b * 4);
-  return { n, bps, joint, rows, lutOff, stageOff, stageStride, xOff, coefOff, initOff, outOff, tmpOff, end };
+  return { n, bps, joint, dot, rows, pairs, lutOff, stageOff, stageStride, xOff, coefOff, initOff, scaleOff, outOff, tmpOff, end };
+}
+
+/** Per output, the int16 step of n images' joint projection (see dotCoefficients). */
+function stepsOf(projection: ArrayLike<number>, outputs: number, n: number, scale: number): Float64Array {
+  const rows = 3 * n;
+  const qmax = Math.min(32767, Math.floor((2 ** 31 - 1) / (2 * 255 * 3 * Math.ceil(n / 2))));
+  const steps = new Float64Array(outputs);
+  for (let k = 0; k < outputs; k++) {
+    let big = 0;
+    for (let r = 0; r < rows; r++) big = Math.max(big, Math.abs(projection[k * rows + r] * scale));
+    steps[k] = big > 0 ? big / qmax : 1;
+  }
+  return steps;
+}
+
+/**
+ * The integer joint kernel's steps for a whole projection (K × 3N) of 8-bit images: jobs
+ * that project groups of its images (groupColumns) take them as ProjectionJob.integerSteps,
+ * so that every group rounds each coefficient the same way, as one job of all the images
+ * would. Undefined where the kernel does not apply (a LUT that is not a linear map).
+ */
+export function integerSteps(projection: ArrayLike<number>, outputs: number, n: number, lut: Float32Array): Float64Array | undefined {
+  const scale = linearScale(lut);
+  return Number.isNaN(scale) ? undefined : stepsOf(projection, outputs, n, scale);
+}
+
+/**
+ * macDot's int16 coefficients for pair row (m, c), images 2m and 2m + 1 (R = 3i + c in P):
+ * each output's coefficients × `scale` (the byte → value map) in units of s_k, with
+ * |q| ≤ qmax so that no int32 sum can overflow (pairs · 2 · 255 · qmax < 2³¹). The planes
+ * then differ from float32 arithmetic by the coefficients' rounding, at most 1/(2·qmax)
+ * of the largest (qmax = 32767 up to 84 lights): a few millionths of the sum of the
+ * absolute terms, far below the planes' 8-bit storage step.
+ */
+function dotCoefficients(f32: Float32Array, i16: Int16Array, l: Layout, projection: ArrayLike<number>, outputs: number, scale: number, given?: Float64Array): void {
+  const steps = given ?? stepsOf(projection, outputs, l.n, scale);
+  for (let k = 0; k < outputs; k++) {
+    const v = Math.fround(steps[k]);
+    const o = l.scaleOff / 4 + 4 * k;
+    f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
+  }
+  const q = (k: number, i: number, c: number): number => (i < l.n ? Math.round((projection[k * l.rows + 3 * i + c] * scale) / steps[k]) : 0);
+  for (const [k0, kc] of outputChunks(outputs)) {
+    let o = (l.coefOff + 16 * l.pairs * k0) / 2;
+    for (let m = 0; m < l.pairs / 3; m++)
+      for (let c = 0; c < 3; c++)
+        for (let k = k0; k < k0 + kc; k++) {
+          const a = q(k, 2 * m, c);
+          const b = q(k, 2 * m + 1, c);
+          for (let j = 0; j < 4; j++, o += 2) {
+            i16[o] = a;
+            i16[o + 1] = b;
+          }
+        }
+  }
 }
 
 /** Kernel state of one instance: which LUT its memory holds. */
@@ -269,21 +339,26 @@ function ensureMemory(w: WasmKernels, bytes: number): void {
 }
 
 /** Write the LUT (when needed), splatted coefficients (scaled by `scale` for byte input) and init. */
-function prepare(w: WasmKernels, l: Layout, lut: Float32Array, projection: ArrayLike<number>, offset: ArrayLike<number>, outputs: number, useLut: boolean, scale: number): void {
+function prepare(w: WasmKernels, l: Layout, lut: Float32Array, projection: ArrayLike<number>, offset: ArrayLike<number>, outputs: number, useLut: boolean, scale: number, steps?: Float64Array): void {
   const f32 = new Float32Array(w.memory.buffer);
   if (useLut && lutHeld.get(w) !== lut) {
     f32.set(lut, l.lutOff / 4);
     lutHeld.set(w, lut);
   }
-  for (const [k0, kc] of outputChunks(outputs)) {
-    let o = (l.coefOff + 16 * l.rows * k0) / 4;
-    for (let r = 0; r < l.rows; r++)
-      for (let k = k0; k < k0 + kc; k++) {
-        const v = Math.fround(projection[k * l.rows + r] * scale);
-        f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
-        o += 4;
-      }
-  }
+  if (l.dot) {
+    dotCoefficients(f32, new Int16Array(w.memory.buffer), l, projection, outputs, scale, steps);
+    // the zero image that pairs with the last one
+    new Uint8Array(w.memory.buffer).fill(0, l.stageOff + l.n * l.stageStride, l.stageOff + (l.n + 1) * l.stageStride);
+  } else
+    for (const [k0, kc] of outputChunks(outputs)) {
+      let o = (l.coefOff + 16 * l.rows * k0) / 4;
+      for (let r = 0; r < l.rows; r++)
+        for (let k = k0; k < k0 + kc; k++) {
+          const v = Math.fround(projection[k * l.rows + r] * scale);
+          f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
+          o += 4;
+        }
+    }
   for (let k = 0; k < outputs; k++) {
     const v = l.joint ? offset[k] : 0;
     const o = l.initOff / 4 + 4 * k;
@@ -324,10 +399,12 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
   const scale = bps === 1 ? linearScale(lut) : NaN;
   const useLut = Number.isNaN(scale);
-  const l = layout(job.mode as 'separable' | 'joint', images.length, bps, lut.length, outputs);
+  // joint on 8-bit values with a linear map: byte pairs × int16 coefficients (the map folded into them)
+  const dot = job.mode === 'joint' && !useLut && bps === 1 && job.integer !== false;
+  const l = layout(job.mode as 'separable' | 'joint', images.length, bps, lut.length, outputs, dot);
   ensureMemory(w, l.end);
-  // joint always converts to planar floats (the byte→value map is applied there)
-  prepare(w, l, lut, projection, offset, outputs, useLut, l.joint || useLut ? 1 : scale);
+  // joint otherwise converts to planar floats (the byte→value map is applied there)
+  prepare(w, l, lut, projection, offset, outputs, useLut, dot ? scale : l.joint || useLut ? 1 : scale, job.integerSteps);
   const f32 = new Float32Array(w.memory.buffer);
   const start = job.rowStart * job.width;
   const stop = job.rowEnd * job.width;
@@ -342,7 +419,13 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
         f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
         if (l.joint && job.addOffset) for (let q = dest + j * b, e = q + len; q < e; q++) f32[q] += offset[j];
       }
-    if (l.joint) {
+    if (l.dot) {
+      w.pairs8(l.stageOff, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
+      for (const [k0, kc] of outputChunks(outputs)) {
+        const mac = accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot;
+        mac(l.xOff, 2 * b, l.pairs, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4, l.scaleOff + 16 * k0);
+      }
+    } else if (l.joint) {
       if (!useLut) w.convert8(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
       else (bps === 1 ? w.convertLut8 : w.convertLut16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
       for (const [k0, kc] of outputChunks(outputs)) {
@@ -395,7 +478,7 @@ export class PlaneAccumulator {
 
   /** Planes of width × height for `terms` terms, groups of at most `maxImages` images of `depth` bits. */
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, depth: 8 | 16 = 8): PlaneAccumulator | null {
-    const l = layout('separable', maxImages, depth === 8 ? 1 : 2, lut.length, terms);
+    const l = layout('separable', maxImages, depth === 8 ? 1 : 2, lut.length, terms, false);
     const base = align(l.end);
     const bytes = base + 3 * terms * width * height * 4;
     if (bytes > 65535 * 65536) return null;
@@ -413,7 +496,7 @@ export class PlaneAccumulator {
     const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
     const scale = bps === 1 ? linearScale(this.lut) : NaN;
     const useLut = Number.isNaN(scale);
-    const l = layout('separable', n, bps, this.lut.length, this.terms);
+    const l = layout('separable', n, bps, this.lut.length, this.terms, false);
     prepare(w, l, this.lut, projection, [], this.terms, useLut, useLut ? 1 : scale);
     const f32 = new Float32Array(w.memory.buffer);
     const pixels = this.width * this.height;

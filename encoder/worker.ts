@@ -5,7 +5,7 @@
  * adding to each band in turn.
  */
 import { parentPort } from 'node:worker_threads';
-import { groupColumns, projectBand, type ProjectionMode } from '../core/project.ts';
+import { groupColumns, integerSteps, projectBand, type ProjectionMode } from '../core/project.ts';
 import { RtiError } from '../core/errors.ts';
 import { decodeImage, gatherImageSamples, type Capture, type CaptureImage, type ImageData } from './read-stack.ts';
 
@@ -101,7 +101,9 @@ function project(m: ProjectMessage): void {
   const { link, links, done } = m;
   const bands = done.length - 1;
   const projection = groupColumns(m.mode, m.projection, m.outputs, m.n, first, images.length);
-  const job = { mode: m.mode, images, lut: m.lut, width: m.width, projection, offset: m.offset, outputs: m.outputs, planes: m.planes, sumSquares: m.sumSquares };
+  // (joint: every link rounds the integer kernel's coefficients as one job of all the images would)
+  const steps = m.mode === 'joint' ? integerSteps(m.projection, m.outputs, m.n, m.lut) : undefined;
+  const job = { mode: m.mode, images, lut: m.lut, width: m.width, projection, offset: m.offset, outputs: m.outputs, planes: m.planes, sumSquares: m.sumSquares, integerSteps: steps };
   const start = Math.ceil((link * bands) / links);
   for (let j = 0; j < bands; j++) {
     const b = (start + j) % bands;

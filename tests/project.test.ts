@@ -13,8 +13,18 @@ import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { sampleCovarianceJs } from '../core/fit.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
+import { quantileRange } from '../core/quantize.ts';
+import { buildPcaModel, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
+import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
+import { makeCapture } from './helpers.ts';
 
 const TOLERANCE = 1e-5;
+/**
+ * The WebAssembly kernel of joint mode on 8-bit values with a linear map sums byte pairs
+ * with int16 coefficients: each coefficient is rounded to 1/65534 of its output's largest.
+ */
+const INTEGER_TOLERANCE = 1e-4;
+const integerKernel = (c: Case, run: (job: ProjectionJob) => void): boolean => run === projectBand && c.mode === 'joint' && c.depth === 8 && c.lut === 'linear';
 
 interface Case {
   mode: ProjectionMode;
@@ -127,7 +137,7 @@ describe('projection kernels', () => {
       for (const run of [projectBand, projectBandJs]) {
         const job = makeJob(c, 100 + index);
         run(job);
-        expect(worstError(job, ref)).toBeLessThan(TOLERANCE);
+        expect(worstError(job, ref)).toBeLessThan(integerKernel(c, run) ? INTEGER_TOLERANCE : TOLERANCE);
       }
     });
 
@@ -150,7 +160,7 @@ describe('projection kernels', () => {
           for (const [r0, r1] of [[0, mid], [mid, c.height]])
             run({ ...job, images: job.images.slice(a, z), projection, rowStart: r0, rowEnd: r1, accumulate: true, addOffset: g === 0 });
         }
-        expect(worstError(job, ref)).toBeLessThan(TOLERANCE);
+        expect(worstError(job, ref)).toBeLessThan(integerKernel(c, run) ? INTEGER_TOLERANCE : TOLERANCE);
       }
     });
   }
@@ -191,6 +201,34 @@ describe('projection kernels', () => {
     acc.add(job.images.slice(half), columns(half, n), 0, c.height); // mixed: added above mid, stored below
     acc.add(job.images.slice(0, half), columns(0, half), mid, c.height);
     expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
+  });
+});
+
+describe('integer joint kernel (byte pairs × int16 coefficients)', () => {
+  it('projects a real pca fit of a synthetic capture within a hundredth of the planes\' 8-bit storage step of the float kernel', async () => {
+    const { lp } = await makeCapture({ width: 64, height: 48, lights: 31 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const images = await Promise.all(capture.images.map((im) => decodeImage(im, capture)));
+    const lut = makeLut(8, 'sRGB');
+    const pixels = 64 * 48;
+    const sample = samplePixels(pixels, 2000, 3);
+    const y = new Float64Array(lights.length * 3 * sample.length);
+    images.forEach((img, i) => gatherImageSamples(y, i, sample.length, img, lut, sample));
+    const fit = pcaFitFromModel(buildPcaModel(9, 16, lights, y, sample.length), 9);
+    const run = (integer: boolean): Float32Array[] => {
+      const planes = Array.from({ length: fit.planes }, () => new Float32Array(pixels));
+      projectBand({ mode: 'joint', images, lut, width: 64, rowStart: 0, rowEnd: 48, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes, integer });
+      return planes;
+    };
+    const [a, b] = [run(true), run(false)];
+    expect(a.length).toBe(9);
+    // the storage step all planes share (write-planes.ts planeQuantization: the widest quantile range / 255)
+    const step = Math.max(...b.map((p) => quantileRange(p).max - quantileRange(p).min)) / 255;
+    let worst = 0;
+    a.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - b[j][i])))));
+    expect(worst).toBeGreaterThan(0); // two kernels, not one
+    expect(worst / step).toBeLessThan(0.01);
   });
 });
 
