@@ -399,6 +399,34 @@ function pairs8(): FunctionDef {
 }
 
 /**
+ * pairRows8(src, srcStride, dst, pairStride, pairs, groups, 0, 0): rows 2m and 2m + 1 of
+ * bytes (srcStride apart) → byte pair row m (pairStride apart): a0 b0 a1 b1 …, `groups`
+ * runs of 16 bytes (separable mode: every value of an image's interleaved RGB is a column).
+ */
+function pairRows8(): FunctionDef {
+  const [src, srcStride, dst, pairStride, pairs, groups] = [0, 1, 2, 3, 4, 5];
+  const [sa, sb, d, g, a, b] = [8, 9, 10, 11, 12, 13];
+  const c = new Code();
+  c.loop(); // row pairs
+  c.get(src).set(sa).get(src).get(srcStride).add().set(sb).get(dst).set(d).get(groups).set(g);
+  c.loop(); // groups of 16 bytes
+  c.get(sa).vload(0).set(a).get(sb).vload(0).set(b);
+  for (let half = 0; half < 2; half++) {
+    const lanes: number[] = [];
+    for (let p = 0; p < 8; p++) lanes.push(8 * half + p, 16 + 8 * half + p);
+    c.get(d).get(a).get(b).shuffle(lanes).vstore(16 * half);
+  }
+  c.inc(sa, 16).inc(sb, 16).inc(d, 32);
+  c.get(g).i32(1).sub().tee(g).brIf(0);
+  c.end();
+  c.get(src).get(srcStride).i32(2).mul().add().set(src);
+  c.inc(dst, { local: pairStride });
+  c.get(pairs).i32(1).sub().tee(pairs).brIf(0);
+  c.end();
+  return { name: 'pairRows8', params: [I32, I32, I32, I32, I32, I32, I32, I32], locals: [I32, I32, I32, I32, V128, V128], body: c };
+}
+
+/**
  * macDot(x, pairStride, pairs, groups, coef, init, out, outStride, scale) for KC outputs and
  * MC vectors of 4 pixels: x holds byte pair rows (pairs8), coef int16 pairs (16 bytes per
  * pair row and output: c_a c_b four times); the int32 dot products of each output are
@@ -531,13 +559,14 @@ export interface WasmKernels {
   /** mac[kc - 1]: float input (set, accumulate), byte input (set) and byte pairs with int16 coefficients (set, accumulate) for KC outputs. */
   mac: { set: MacFunction; acc: MacFunction; u8: MacFunction; dot: DotFunction; dotAcc: DotFunction }[];
   pairs8: ConvertFunction;
+  pairRows8: ConvertFunction;
 }
 
 let compiled: WebAssembly.Module | null | undefined;
 
 function kernelModule(): WebAssembly.Module | null {
   if (compiled !== undefined) return compiled;
-  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8()];
+  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8(), pairRows8()];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
     functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'), macDot(kc, mc, false), macDot(kc, mc, true));
@@ -581,6 +610,7 @@ export function createWasmKernels(pages = 64): WasmKernels | null {
     deinterleaveAdd: e.deinterleaveAdd as DeinterleaveFunction,
     deinterleaveSet: e.deinterleaveSet as DeinterleaveFunction,
     pairs8: f('pairs8'),
+    pairRows8: f('pairRows8'),
     mac,
   };
 }

@@ -235,10 +235,10 @@ interface Layout {
   n: number;
   bps: 1 | 2;
   joint: boolean;
-  /** Joint mode on 8-bit values by a linear map: byte pairs and int16 coefficients (macDot). */
+  /** 8-bit values by a linear map: byte pairs and int16 coefficients (macDot). */
   dot: boolean;
   rows: number;
-  /** dot: pair rows, 3 per pair of images (the last image paired with a zero image when n is odd). */
+  /** dot: pair rows, one per pair of images (joint: three), the last image paired with a zero image when n is odd. */
   pairs: number;
   lutOff: number;
   stageOff: number;
@@ -256,13 +256,14 @@ function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: n
   const b = WASM_BLOCK;
   const joint = mode === 'joint';
   const rows = joint ? 3 * n : n;
-  const pairs = dot ? 3 * Math.ceil(n / 2) : 0;
+  const pairs = dot ? (joint ? 3 : 1) * Math.ceil(n / 2) : 0;
   const lutOff = 0;
   const stageOff = align(lutLength * 4);
   const stageStride = align(3 * b * bps + 48);
   // (dot: one more image slot, all zeros, the partner of the last image when n is odd)
   const xOff = stageOff + (dot ? n + 1 : n) * stageStride;
-  const coefOff = xOff + (dot ? pairs * 2 * b : n * 3 * b * 4);
+  // dot: pair rows of 2B bytes (joint, planar) or 6B (separable, interleaved)
+  const coefOff = xOff + (dot ? pairs * (joint ? 2 : 6) * b : n * 3 * b * 4);
   const initOff = coefOff + (dot ? pairs : rows) * outputs * 16;
   const scaleOff = initOff + outputs * 16;
   const outOff = scaleOff + (dot ? outputs * 16 : 0);
@@ -272,10 +273,10 @@ function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: n
   return { n, bps, joint, dot, rows, pairs, lutOff, stageOff, stageStride, xOff, coefOff, initOff, scaleOff, outOff, tmpOff, end };
 }
 
-/** Per output, the int16 step of n images' joint projection (see dotCoefficients). */
-function stepsOf(projection: ArrayLike<number>, outputs: number, n: number, scale: number): Float64Array {
-  const rows = 3 * n;
-  const qmax = Math.min(32767, Math.floor((2 ** 31 - 1) / (2 * 255 * 3 * Math.ceil(n / 2))));
+/** Per output, the int16 step of n images' projection (see dotCoefficients). */
+function stepsOf(projection: ArrayLike<number>, outputs: number, n: number, scale: number, joint: boolean): Float64Array {
+  const rows = joint ? 3 * n : n;
+  const qmax = Math.min(32767, Math.floor((2 ** 31 - 1) / (2 * 255 * (joint ? 3 : 1) * Math.ceil(n / 2))));
   const steps = new Float64Array(outputs);
   for (let k = 0; k < outputs; k++) {
     let big = 0;
@@ -286,14 +287,15 @@ function stepsOf(projection: ArrayLike<number>, outputs: number, n: number, scal
 }
 
 /**
- * The integer joint kernel's steps for a whole projection (K × 3N) of 8-bit images: jobs
- * that project groups of its images (groupColumns) take them as ProjectionJob.integerSteps,
- * so that every group rounds each coefficient the same way, as one job of all the images
- * would. Undefined where the kernel does not apply (a LUT that is not a linear map).
+ * The integer kernel's steps for a whole projection (joint K × 3N, separable T × N) of
+ * 8-bit images: jobs that project groups of its images (groupColumns, PlaneAccumulator)
+ * take them, so that every group rounds each coefficient the same way, as one job of all
+ * the images would. Undefined where the kernel does not apply (lrgb, or a LUT that is
+ * not a linear map).
  */
-export function integerSteps(projection: ArrayLike<number>, outputs: number, n: number, lut: Float32Array): Float64Array | undefined {
+export function integerSteps(mode: ProjectionMode, projection: ArrayLike<number>, outputs: number, n: number, lut: Float32Array): Float64Array | undefined {
   const scale = linearScale(lut);
-  return Number.isNaN(scale) ? undefined : stepsOf(projection, outputs, n, scale);
+  return mode === 'lrgb' || Number.isNaN(scale) ? undefined : stepsOf(projection, outputs, n, scale, mode === 'joint');
 }
 
 /**
@@ -305,17 +307,19 @@ export function integerSteps(projection: ArrayLike<number>, outputs: number, n: 
  * absolute terms, far below the planes' 8-bit storage step.
  */
 function dotCoefficients(f32: Float32Array, i16: Int16Array, l: Layout, projection: ArrayLike<number>, outputs: number, scale: number, given?: Float64Array): void {
-  const steps = given ?? stepsOf(projection, outputs, l.n, scale);
+  const steps = given ?? stepsOf(projection, outputs, l.n, scale, l.joint);
   for (let k = 0; k < outputs; k++) {
     const v = Math.fround(steps[k]);
     const o = l.scaleOff / 4 + 4 * k;
     f32[o] = f32[o + 1] = f32[o + 2] = f32[o + 3] = v;
   }
-  const q = (k: number, i: number, c: number): number => (i < l.n ? Math.round((projection[k * l.rows + 3 * i + c] * scale) / steps[k]) : 0);
+  // joint: pair row 3m + c is channel c of images 2m, 2m + 1; separable: pair row m is images 2m, 2m + 1
+  const per = l.joint ? 3 : 1;
+  const q = (k: number, i: number, c: number): number => (i < l.n ? Math.round((projection[k * l.rows + per * i + c] * scale) / steps[k]) : 0);
   for (const [k0, kc] of outputChunks(outputs)) {
     let o = (l.coefOff + 16 * l.pairs * k0) / 2;
-    for (let m = 0; m < l.pairs / 3; m++)
-      for (let c = 0; c < 3; c++)
+    for (let m = 0; m < l.pairs / per; m++)
+      for (let c = 0; c < per; c++)
         for (let k = k0; k < k0 + kc; k++) {
           const a = q(k, 2 * m, c);
           const b = q(k, 2 * m + 1, c);
@@ -380,6 +384,12 @@ function stage(w: WasmKernels, l: Layout, images: ArrayLike<number>[], p0: numbe
 /** Separable: interleaved sums of one block into l.outOff (T rows of 3B floats). */
 function separableBlock(w: WasmKernels, l: Layout, outputs: number, useLut: boolean, len: number): void {
   const b = WASM_BLOCK;
+  if (l.dot) {
+    w.pairRows8(l.stageOff, l.stageStride, l.xOff, 6 * b, l.pairs, Math.ceil((3 * len) / 16), 0, 0);
+    for (const [k0, kc] of outputChunks(outputs))
+      w.mac[kc - 1].dot(l.xOff, 6 * b, l.pairs, Math.ceil((3 * len) / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, l.outOff + k0 * 3 * b * 4, 3 * b * 4, l.scaleOff + 16 * k0);
+    return;
+  }
   let x = l.stageOff;
   let rowStride = l.stageStride;
   if (useLut) {
@@ -400,11 +410,11 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const scale = bps === 1 ? linearScale(lut) : NaN;
   const useLut = Number.isNaN(scale);
   // joint on 8-bit values with a linear map: byte pairs × int16 coefficients (the map folded into them)
-  const dot = job.mode === 'joint' && !useLut && bps === 1 && job.integer !== false;
+  const dot = !useLut && bps === 1 && job.integer !== false;
   const l = layout(job.mode as 'separable' | 'joint', images.length, bps, lut.length, outputs, dot);
   ensureMemory(w, l.end);
   // joint otherwise converts to planar floats (the byte→value map is applied there)
-  prepare(w, l, lut, projection, offset, outputs, useLut, dot ? scale : l.joint || useLut ? 1 : scale, job.integerSteps);
+  prepare(w, l, lut, projection, offset, outputs, useLut, dot || !(l.joint || useLut) ? scale : 1, job.integerSteps);
   const f32 = new Float32Array(w.memory.buffer);
   const start = job.rowStart * job.width;
   const stop = job.rowEnd * job.width;
@@ -419,7 +429,7 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
         f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
         if (l.joint && job.addOffset) for (let q = dest + j * b, e = q + len; q < e; q++) f32[q] += offset[j];
       }
-    if (l.dot) {
+    if (l.joint && l.dot) {
       w.pairs8(l.stageOff, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
       for (const [k0, kc] of outputChunks(outputs)) {
         const mac = accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot;
@@ -478,16 +488,21 @@ export class PlaneAccumulator {
 
   /** Planes of width × height for `terms` terms, groups of at most `maxImages` images of `depth` bits. */
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, depth: 8 | 16 = 8): PlaneAccumulator | null {
-    const l = layout('separable', maxImages, depth === 8 ? 1 : 2, lut.length, terms, false);
-    const base = align(l.end);
+    // room for either kernel's layout (8-bit input by a linear map takes the integer one)
+    const bps = depth === 8 ? 1 : 2;
+    const base = align(Math.max(layout('separable', maxImages, bps, lut.length, terms, false).end, layout('separable', maxImages, bps, lut.length, terms, true).end));
     const bytes = base + 3 * terms * width * height * 4;
     if (bytes > 65535 * 65536) return null;
     const w = createWasmKernels(Math.ceil(bytes / 65536));
     return w ? new PlaneAccumulator(w, base, width, height, terms, maxImages, lut) : null;
   }
 
-  /** Add the projection of `images` (P's columns for them: T × images.length, row-major) over rows [rowStart, rowEnd). */
-  add(images: ArrayLike<number>[], projection: ArrayLike<number>, rowStart: number, rowEnd: number): void {
+  /**
+   * Add the projection of `images` (P's columns for them: T × images.length, row-major) over
+   * rows [rowStart, rowEnd). `steps`: the whole projection's integerSteps, which every group
+   * must share (8-bit images by a linear map take the integer kernel).
+   */
+  add(images: ArrayLike<number>[], projection: ArrayLike<number>, rowStart: number, rowEnd: number, steps?: Float64Array): void {
     const n = images.length;
     if (n === 0) return;
     if (n > this.maxImages) throw new Error(`PlaneAccumulator: ${n} images in one group, more than the ${this.maxImages} it was made for`);
@@ -496,8 +511,8 @@ export class PlaneAccumulator {
     const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
     const scale = bps === 1 ? linearScale(this.lut) : NaN;
     const useLut = Number.isNaN(scale);
-    const l = layout('separable', n, bps, this.lut.length, this.terms, false);
-    prepare(w, l, this.lut, projection, [], this.terms, useLut, useLut ? 1 : scale);
+    const l = layout('separable', n, bps, this.lut.length, this.terms, !useLut && bps === 1);
+    prepare(w, l, this.lut, projection, [], this.terms, useLut, useLut ? 1 : scale, steps);
     const f32 = new Float32Array(w.memory.buffer);
     const pixels = this.width * this.height;
     const t = this.terms;

@@ -18,7 +18,7 @@
  * consecutive images each (parallel.ts StackWorkers). Small images, or one thread, are
  * decoded and projected on the main thread from sharp's buffers in place.
  */
-import { PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
+import { integerSteps, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 
@@ -197,6 +197,8 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const lut = fit.lut ?? options.lut;
   const accumulator = PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;
+  // every group rounds the integer kernel's coefficients as one job of all the images would
+  const steps = integerSteps('separable', fit.projection, fit.outputs, n, lut);
   const samples = new Float64Array(n * 3 * s);
   const ready: { index: number; data: ImageData }[] = [];
   let decoding = true;
@@ -251,7 +253,7 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
     for (let k = 0; k < t; k++) for (let j = 0; j < g; j++) columns[k * g + j] = fit.projection[k * n + take[j].index];
     const images = take.map((e) => e.data);
     for (let r = 0; r < height; r += band) {
-      accumulator.add(images, columns, r, Math.min(height, r + band));
+      accumulator.add(images, columns, r, Math.min(height, r + band), steps);
       await nextTurn();
     }
     projected += g;

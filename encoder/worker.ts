@@ -101,8 +101,8 @@ function project(m: ProjectMessage): void {
   const { link, links, done } = m;
   const bands = done.length - 1;
   const projection = groupColumns(m.mode, m.projection, m.outputs, m.n, first, images.length);
-  // (joint: every link rounds the integer kernel's coefficients as one job of all the images would)
-  const steps = m.mode === 'joint' ? integerSteps(m.projection, m.outputs, m.n, m.lut) : undefined;
+  // (every link rounds the integer kernel's coefficients as one job of all the images would)
+  const steps = integerSteps(m.mode, m.projection, m.outputs, m.n, m.lut);
   const job = { mode: m.mode, images, lut: m.lut, width: m.width, projection, offset: m.offset, outputs: m.outputs, planes: m.planes, sumSquares: m.sumSquares, integerSteps: steps };
   const start = Math.ceil((link * bands) / links);
   for (let j = 0; j < bands; j++) {

@@ -7,7 +7,7 @@ import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
-import { groupColumns, PlaneAccumulator } from '../core/project.ts';
+import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
@@ -44,7 +44,7 @@ describe('computePlanes', () => {
     const acc = PlaneAccumulator.create(61, 37, fit.outputs, 5, lut)!;
     for (let a = 0; a < n; a += 5) {
       const z = Math.min(n, a + 5);
-      acc.add(images.slice(a, z), groupColumns('separable', fit.projection, fit.outputs, n, a, z - a), 0, 37);
+      acc.add(images.slice(a, z), groupColumns('separable', fit.projection, fit.outputs, n, a, z - a), 0, 37, integerSteps('separable', fit.projection, fit.outputs, n, lut));
     }
     streamed.planes.forEach((p, j) => expect(Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(acc.planes[j].buffer, acc.planes[j].byteOffset, acc.planes[j].byteLength))).toBe(true));
     // a memory budget that leaves no room for images: the smallest groups (4), the planes those give

@@ -8,23 +8,23 @@
 import { describe, expect, it } from 'vitest';
 import { gram, rowGram, transpose } from '../core/linalg.ts';
 import { rowGramWasm, sampleCovariance } from '../core/gram-wasm.ts';
-import { PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
+import { integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { sampleCovarianceJs } from '../core/fit.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
-import { buildPcaModel, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
+import { buildPcaModel, buildTermFit, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture } from './helpers.ts';
 
 const TOLERANCE = 1e-5;
 /**
- * The WebAssembly kernel of joint mode on 8-bit values with a linear map sums byte pairs
- * with int16 coefficients: each coefficient is rounded to 1/65534 of its output's largest.
+ * The WebAssembly kernels of joint and separable mode on 8-bit values with a linear map sum
+ * byte pairs with int16 coefficients: each coefficient is rounded to 1/65534 of its output's largest.
  */
 const INTEGER_TOLERANCE = 1e-4;
-const integerKernel = (c: Case, run: (job: ProjectionJob) => void): boolean => run === projectBand && c.mode === 'joint' && c.depth === 8 && c.lut === 'linear';
+const integerKernel = (c: Case, run: (job: ProjectionJob) => void): boolean => run === projectBand && c.mode !== 'lrgb' && c.depth === 8 && c.lut === 'linear';
 
 interface Case {
   mode: ProjectionMode;
@@ -177,10 +177,11 @@ describe('projection kernels', () => {
         const projection = new Float32Array(c.outputs * (z - a));
         for (let k = 0; k < c.outputs; k++) for (let i = a; i < z; i++) projection[k * (z - a) + i - a] = job.projection[k * n + i];
         const mid = Math.floor(c.height / 3);
-        acc.add(job.images.slice(a, z), projection, 0, mid);
-        acc.add(job.images.slice(a, z), projection, mid, c.height);
+        const steps = integerSteps('separable', job.projection, c.outputs, n, job.lut);
+        acc.add(job.images.slice(a, z), projection, 0, mid, steps);
+        acc.add(job.images.slice(a, z), projection, mid, c.height, steps);
       }
-      expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
+      expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(integerKernel(c, projectBand) ? INTEGER_TOLERANCE : TOLERANCE);
     });
   }
 
@@ -197,15 +198,16 @@ describe('projection kernels', () => {
       return out;
     };
     const mid = Math.floor(c.height / 2);
-    acc.add(job.images.slice(0, half), columns(0, half), 0, mid); // rows 0…mid − 1 first stored
-    acc.add(job.images.slice(half), columns(half, n), 0, c.height); // mixed: added above mid, stored below
-    acc.add(job.images.slice(0, half), columns(0, half), mid, c.height);
-    expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(TOLERANCE);
+    const steps = integerSteps('separable', job.projection, c.outputs, n, job.lut);
+    acc.add(job.images.slice(0, half), columns(0, half), 0, mid, steps); // rows 0…mid − 1 first stored
+    acc.add(job.images.slice(half), columns(half, n), 0, c.height, steps); // mixed: added above mid, stored below
+    acc.add(job.images.slice(0, half), columns(0, half), mid, c.height, steps);
+    expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(integerKernel(c, projectBand) ? INTEGER_TOLERANCE : TOLERANCE);
   });
 });
 
-describe('integer joint kernel (byte pairs × int16 coefficients)', () => {
-  it('projects a real pca fit of a synthetic capture within a hundredth of the planes\' 8-bit storage step of the float kernel', async () => {
+describe('integer kernels (byte pairs × int16 coefficients)', () => {
+  it('projects real pca and ptm fits of a synthetic capture within a hundredth of the planes\' 8-bit storage step of the float kernel', async () => {
     const { lp } = await makeCapture({ width: 64, height: 48, lights: 31 });
     const capture = await readCapture(lp);
     const lights = capture.images.map((im) => im.light);
@@ -215,20 +217,23 @@ describe('integer joint kernel (byte pairs × int16 coefficients)', () => {
     const sample = samplePixels(pixels, 2000, 3);
     const y = new Float64Array(lights.length * 3 * sample.length);
     images.forEach((img, i) => gatherImageSamples(y, i, sample.length, img, lut, sample));
-    const fit = pcaFitFromModel(buildPcaModel(9, 16, lights, y, sample.length), 9);
-    const run = (integer: boolean): Float32Array[] => {
-      const planes = Array.from({ length: fit.planes }, () => new Float32Array(pixels));
-      projectBand({ mode: 'joint', images, lut, width: 64, rowStart: 0, rowEnd: 48, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes, integer });
-      return planes;
-    };
-    const [a, b] = [run(true), run(false)];
-    expect(a.length).toBe(9);
-    // the storage step all planes share (write-planes.ts planeQuantization: the widest quantile range / 255)
-    const step = Math.max(...b.map((p) => quantileRange(p).max - quantileRange(p).min)) / 255;
-    let worst = 0;
-    a.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - b[j][i])))));
-    expect(worst).toBeGreaterThan(0); // two kernels, not one
-    expect(worst / step).toBeLessThan(0.01);
+    // pca (joint) and ptm (separable, its 18 planes: 6 terms × RGB)
+    for (const fit of [pcaFitFromModel(buildPcaModel(9, 16, lights, y, sample.length), 9), buildTermFit('ptm', 18, lights)]) {
+      const count = fit.mode === 'joint' ? fit.outputs : 3 * fit.outputs;
+      const run = (integer: boolean): Float32Array[] => {
+        const planes = Array.from({ length: count }, () => new Float32Array(pixels));
+        projectBand({ mode: fit.mode, images, lut, width: 64, rowStart: 0, rowEnd: 48, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes, integer });
+        return planes;
+      };
+      const [a, b] = [run(true), run(false)];
+      expect(a.length).toBe(fit.mode === 'joint' ? 9 : 18);
+      // the storage step all planes share (write-planes.ts planeQuantization: the widest quantile range / 255)
+      const step = Math.max(...b.map((p) => quantileRange(p).max - quantileRange(p).min)) / 255;
+      let worst = 0;
+      a.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - b[j][i])))));
+      expect(worst).toBeGreaterThan(0); // two kernels, not one
+      expect(worst / step).toBeLessThan(0.01);
+    }
   });
 });
 
