@@ -156,6 +156,19 @@ export interface FunctionDef {
 }
 
 /**
+ * The two shuffles that gather channel `channel` of 16 interleaved RGB pixels (three
+ * vectors v0, v1, v2): `first` picks from v0 and v1, `second` from that and v2.
+ */
+function channelLanes(channel: number): { first: number[]; second: number[] } {
+  const first: number[] = [];
+  const count = channel === 2 ? 10 : 11;
+  for (let p = 0; p < 16; p++) first.push(p < count ? 3 * p + channel : 0);
+  const second: number[] = [];
+  for (let p = 0; p < 16; p++) second.push(p < count ? p : 16 + (3 * p + channel - 32));
+  return { first, second };
+}
+
+/**
  * convert8(src, srcStride, dst, dstStride, images, groups, plane, scale): for each image,
  * `groups` runs of 16 pixels (48 bytes) → 16 floats in each of the R, G, B blocks
  * (`plane` bytes apart), value = byte · scale.
@@ -170,11 +183,7 @@ function convert8(): FunctionDef {
   c.loop(); // groups of 16 pixels
   c.get(s).vload(0).set(v0).get(s).vload(16).set(v1).get(s).vload(32).set(v2);
   for (let channel = 0; channel < 3; channel++) {
-    const first: number[] = [];
-    const count = channel === 2 ? 10 : 11;
-    for (let p = 0; p < 16; p++) first.push(p < count ? 3 * p + channel : 0);
-    const second: number[] = [];
-    for (let p = 0; p < 16; p++) second.push(p < count ? p : 16 + (3 * p + channel - 32));
+    const { first, second } = channelLanes(channel);
     c.get(v0).get(v1).shuffle(first).get(v2).shuffle(second).set(ch);
     for (let half = 0; half < 2; half++) {
       c.get(ch).simd(half === 0 ? OP.i16x8ExtendLowU : OP.i16x8ExtendHighU).set(lo);
@@ -373,11 +382,7 @@ function pairs8(): FunctionDef {
   c.get(sa).vload(0).set(a0).get(sa).vload(16).set(a1).get(sa).vload(32).set(a2);
   c.get(sb).vload(0).set(b0).get(sb).vload(16).set(b1).get(sb).vload(32).set(b2);
   for (let channel = 0; channel < 3; channel++) {
-    const first: number[] = [];
-    const count = channel === 2 ? 10 : 11;
-    for (let p = 0; p < 16; p++) first.push(p < count ? 3 * p + channel : 0);
-    const second: number[] = [];
-    for (let p = 0; p < 16; p++) second.push(p < count ? p : 16 + (3 * p + channel - 32));
+    const { first, second } = channelLanes(channel);
     c.get(a0).get(a1).shuffle(first).get(a2).shuffle(second).set(ca);
     c.get(b0).get(b1).shuffle(first).get(b2).shuffle(second).set(cb);
     for (let half = 0; half < 2; half++) {
