@@ -52,8 +52,8 @@ export interface ProjectionJob {
   /** lrgb with partial or accumulate: Σ S² per pixel. */
   sumSquares?: Float32Array;
   /**
-   * Joint mode on 8-bit values by a linear map takes the integer kernel (byte pairs,
-   * int16 coefficients: 1.8× the float one's speed) unless this is false.
+   * Joint and separable modes on 8-bit values by a linear map take the integer kernel
+   * (byte pairs, int16 coefficients: 1.8× the float one's speed) unless this is false.
    */
   integer?: boolean;
   /** For a group of a larger projection's images: its integerSteps (else the job's own). */
@@ -409,7 +409,7 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
   const scale = bps === 1 ? linearScale(lut) : NaN;
   const useLut = Number.isNaN(scale);
-  // joint on 8-bit values with a linear map: byte pairs × int16 coefficients (the map folded into them)
+  // 8-bit values by a linear map: byte pairs × int16 coefficients (the map folded into them)
   const dot = !useLut && bps === 1 && job.integer !== false;
   const l = layout(job.mode as 'separable' | 'joint', images.length, bps, lut.length, outputs, dot);
   ensureMemory(w, l.end);

@@ -174,17 +174,16 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
-  // A large ptm/hsh stack on well-spread lights streams: the fit depends on the lights
-  // only, so each image is projected as it is decoded and dropped (memory: the planes,
-  // not the stack). The data-driven order/ridge guard and the profile estimate need
-  // every image's samples first, so they run only where streaming is not needed or the
-  // lights are ill-conditioned.
-  // Lights that are ill-conditioned, few for the terms, or of a layout the guard has a rule
-  // or a score for (layoutGuarded) need the samples before the fit: such a stack is
-  // sampled in a first pass (each image decoded and dropped), then streams with the fit
-  // the guard settles; held whole, stack and planes together would pass the memory bar
-  // (issue #2: 1.3× the stack + 300 MB; a 36-light band at 4096² peaked at 3.50 GB
-  // held whole, against a bar of 2.66, and at 2.55 sampled first; 9.2 s against 6.6).
+  // A large ptm/hsh stack streams: each image is projected as it is decoded and dropped
+  // (memory: the planes, not the stack). On well-spread lights the fit depends on the
+  // lights only and is known before any pixel is read. Lights that are ill-conditioned,
+  // few for the terms, or of a layout the guard has a rule or a score for (layoutGuarded)
+  // need the samples before the fit: such a stack is sampled in a first pass (each image
+  // decoded and dropped), then streams with the fit the guard settles. Held whole, stack
+  // and planes together would pass the memory bar (issue #2: 1.3× the stack + 300 MB; a
+  // 36-light band at 4096² peaked at 3.50 GB held whole, against a bar of 2.66, and at
+  // 2.55 sampled first; 9.2 s against 6.6). Streamed stacks are fitted on display values
+  // (no profile estimate).
   let knownFit: Fit | undefined;
   let sampleFirst = false;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);

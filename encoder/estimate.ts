@@ -347,9 +347,10 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     const start = (j: number): Promise<{ jpeg: Buffer; decoded: Uint8Array }[]> | null => {
       if (j >= measured.length) return null;
       const v = measured[j];
+      const qualities = expandFileQualities(v.fileQualities ?? v.quality, files);
       return Promise.all(
         Array.from({ length: files }, (_, f) => {
-          const quality = expandFileQualities(v.fileQualities ?? v.quality, files)[f];
+          const quality = qualities[f];
           const planesOf = [0, 1, 2].map((c) => `${scale[3 * f + c]},${bias[3 * f + c]}`).join(';');
           return roundTrip(`${shared ? '' : k}/${f}/${quality}/${planesOf}`, planeBytes, f, quality, info.colorspace);
         }),

@@ -168,9 +168,13 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
     return { fit, basis, planes };
   }
-  const capped = basis === 'hsh' ? bandOrderCap(planes, lights, samples, c) : null;
+  const n = lights.length;
+  // the samples' Gram matrix, made once for whichever score needs it
+  let gram: ReturnType<typeof termSampleGram> | undefined;
+  const sampleGramOnce = (): ReturnType<typeof termSampleGram> => (gram ??= termSampleGram(samples, n));
+  const capped = basis === 'hsh' ? bandOrderCap(planes, lights, c, sampleGramOnce) : null;
   if (capped) {
-    const gain = `with these ${lights.length} lights, cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${elevationSpread(lights).toFixed(0)}° of elevation) estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
+    const gain = `with these ${lights.length} lights, ${elevationScoreName(lights)} estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
     if (exactBasis) {
       warn(`--basis hsh with ${planes} planes: ${gain}; consider it`);
       return { fit, basis, planes };
@@ -190,7 +194,6 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
         : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
   if (!alternatives.length) return { fit, basis, planes };
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
-  const n = lights.length;
   const maxTerms = Math.max(terms, ...alternatives.map((a) => a.terms));
   // ptm/lptm on a band of elevations (BAND_SPREAD_DEGREES): unseen lights above and below
   // the band are extrapolations in elevation, where PTM's quadratic and HSH's terms part
@@ -205,7 +208,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const range = !band && basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
   const neighbours = range ? neighbourBlocks(lights, range.radius, maxTerms + 1) : [];
   const held: HoldOutBlocks | undefined = band ?? (neighbours.some((b) => b.length > 0) ? { blocks: neighbours } : undefined);
-  const { g, columns, storage } = termSampleGram(samples, n);
+  const { g, columns, storage } = sampleGramOnce();
   const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
     held ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, held.blocks, storage, held.scored) : choice.looPsnr;
   // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
@@ -218,7 +221,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
   const how = band
-    ? `cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${elevationSpread(lights).toFixed(0)}° of elevation)`
+    ? elevationScoreName(lights)
     : range && held
       ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(held.blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';
@@ -246,18 +249,23 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
  * 9 terms 2–10 dB under ptm on bands where they were up to 3 dB better.
  * Returns the two estimates where the cap applies, else null.
  */
-function bandOrderCap(planes: number, lights: Vec3[], samples: TermFitSamples, choice: TermFitChoice): { own: number; low: number } | null {
+function bandOrderCap(planes: number, lights: Vec3[], choice: TermFitChoice, gramOf: () => ReturnType<typeof termSampleGram>): { own: number; low: number } | null {
   const terms = termsOf('hsh', planes);
   if (choice.terms <= 4 || !isBand(lights)) return null;
   const held = elevationBlocks(lights, terms);
   if (!held) return null;
   const n = lights.length;
-  const { g, columns, storage } = termSampleGram(samples, n);
+  const { g, columns, storage } = gramOf();
   const own = blockedLeaveOneOutPsnr(designMatrix(lights, 'hsh', terms), n, terms, choice, g, columns, held.blocks, storage, held.scored);
   const a4 = designMatrix(lights, 'hsh', 4);
   const c4 = chooseTermFit(a4, n, 4, nestedOrders('hsh', 4), g, columns, storage, termOrderCap('hsh', 4, n));
   const low = blockedLeaveOneOutPsnr(a4, n, 4, c4, g, columns, held.blocks, storage, held.scored);
   return low > own + SWITCH_MARGIN_DB ? { own, low } : null;
+}
+
+/** How the guard's warnings name the cross-validation over elevation of a band of lights. */
+function elevationScoreName(lights: readonly Vec3[]): string {
+  return `cross-validation over elevation (the lowest and the highest third of the lights left out in turn, as they span only ${elevationSpread(lights).toFixed(0)}° of elevation)`;
 }
 
 /**
@@ -349,7 +357,7 @@ export const RING_SPREAD_DEGREES = 10;
  */
 export const BAND_SPREAD_DEGREES = 50;
 
-/** Whether the lights form a band of elevations (BAND_SPREAD_DEGREES), where ptm/lptm are weighed against hsh 12 by how they extrapolate in elevation. */
+/** Whether the lights form a band of elevations (BAND_SPREAD_DEGREES), where ptm/lptm are weighed against hsh 12, and hsh 27/48 against its first 4 terms, by how they extrapolate in elevation. */
 function isBand(lights: readonly Vec3[]): boolean {
   return elevationSpread(lights) < BAND_SPREAD_DEGREES;
 }

@@ -156,7 +156,6 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
   return planes;
 }
 
-/** Decode every image, `threads` at a time (at least 1), handing each over as it arrives and reporting progress. */
 /**
  * The samples alone (N × 3S), each image decoded and dropped: a first pass over a stack
  * too large to hold, for a fit that needs the samples before it can stream (the basis
@@ -170,6 +169,7 @@ export async function sampleStack(options: PipelineOptions): Promise<Float64Arra
   return samples;
 }
 
+/** Decode every image, `threads` at a time (at least 1), handing each over as it arrives and reporting progress. */
 async function decodeAll(options: PipelineOptions, onImage: (index: number, data: ImageData) => void | Promise<void>, waitForRoom?: () => Promise<void>): Promise<void> {
   const n = options.capture.images.length;
   let done = 0;
