@@ -23,6 +23,7 @@ import { readCapture } from '../encoder/read-stack.ts';
 import { designMatrix, sampleGram } from '../core/fit.ts';
 import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
+import { REALRTI_ITEMS } from './datasets.ts';
 
 const REPO = ROOT;
 const DATA = REALRTI;
@@ -89,7 +90,7 @@ async function main(): Promise<void> {
     console.log(`bench/elevation-bands: ${DATA} not found; skipped`);
     return;
   }
-  const items = argValue('items', 'item1,item3,item5,item7,item9,item11').split(',');
+  const items = argValue('items', REALRTI_ITEMS.join(',')).split(',');
   const out = path.resolve(REPO, argValue('out', 'docs/stability'));
   const work = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-bands-'));
   const rows: BandRow[] = [];

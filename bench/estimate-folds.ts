@@ -20,6 +20,7 @@ import { AUTO_TILES, captureEstimateInput, estimateFamily, FOLD_PERIOD, type Fam
 import { encodeStack } from '../encoder/encode.ts';
 import { elevationDegrees } from '../core/stability.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
+import { REALRTI_ITEMS } from './datasets.ts';
 
 const FAMILY: Family = { basis: 'pca', planes: [9], qualities: [80], resolution: 12, colorProfile: 'sRGB' };
 
@@ -93,7 +94,7 @@ async function main(): Promise<void> {
     console.log(`bench/estimate-folds: ${REALRTI} not found; skipped`);
     return;
   }
-  const items = argValue('items', 'item1,item3,item5,item7,item9,item11').split(',');
+  const items = argValue('items', REALRTI_ITEMS.join(',')).split(',');
   const out = path.resolve(ROOT, argValue('out', 'docs/bench'));
   const work = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-folds-'));
   const rows: FoldRow[] = [];
