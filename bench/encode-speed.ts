@@ -5,7 +5,8 @@
  *       [--no-real] [--no-synthetic] [--csv file] [--encoder module]
  *
  * A config is basis[:colour profile]; without a profile the encoder's default. --encoder
- * times another module exporting encodeStack (e.g. a patched copy).
+ * times another module exporting encodeStack (e.g. a patched copy); by default each encode
+ * runs in plain Node from the encoder's bundle, as the CLI does (bench/encode-child.mjs).
  *
  *   npx tsx bench/encode-speed.ts --auto 33 [--size 4096] [--lights 60] [--repeat 3] [--csv file]
  *
@@ -154,64 +155,33 @@ function addTexture(rgb: Buffer, size: number, image: number): void {
   }
 }
 
-/** Run one measurement in a fresh Node process. */
+/** Run one measurement in a fresh Node process (an encode in plain Node from the encoder's bundle, as the CLI runs: bench/encode-child.mjs). */
 function runChild(kind: 'floor' | 'encode', args: string[]): ChildResult {
-  const r = spawnSync(process.execPath, ['--import', 'tsx', import.meta.filename, '--child', kind, ...args], { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
+  const command = kind === 'encode' ? [path.join(ROOT, 'bench', 'encode-child.mjs'), ...args] : ['--import', 'tsx', import.meta.filename, '--child', kind, ...args];
+  const r = spawnSync(process.execPath, command, { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
   if (r.status !== 0) throw new Error(`child ${args.join(' ')} failed (${r.status}):\n${r.stderr}`);
   const line = r.stdout.trim().split('\n').pop()!;
   return JSON.parse(line) as ChildResult;
 }
 
+/** The decode floor, in a child process: every image decoded with sharp to raw RGB, `--in-flight` at a time. */
 async function childMain(): Promise<void> {
   const cpuBefore = (process.cpuUsage().user + process.cpuUsage().system) / 1e6;
   const kind = argValue('child', '');
+  if (kind !== 'floor') throw new Error(`unknown child ${kind}`);
   const lp = argValue('lp', '');
-  let seconds: number;
-  let stages: Record<string, [number, number]> | undefined;
-  let choice: Choice | undefined;
-  if (kind === 'floor') {
-    const inFlight = Number(argValue('in-flight', '2'));
-    const folder = path.dirname(lp);
-    const files = (await fs.readFile(lp, 'utf8')).trim().split('\n').slice(1).map((r) => path.join(folder, r.split(/\s+/)[0]));
-    const t = performance.now();
-    let next = 0;
-    const work = async (): Promise<void> => {
-      while (next < files.length) await sharp(files[next++]).raw().toBuffer();
-    };
-    await Promise.all(Array.from({ length: inFlight }, work));
-    seconds = (performance.now() - t) / 1000;
-  } else {
-    const { encodeStack } = (await import(argValue('encoder', '../encoder/encode.ts'))) as typeof import('../encoder/encode.ts');
-    const target = Number(argValue('target-psnr', '0'));
-    const basis = argValue('basis', 'ptm') as 'ptm' | 'hsh' | 'pca';
-    const planes = Number(argValue('planes', '0')) || undefined;
-    const output = argValue('output', path.join(TMP, 'out'));
-    const number = (name: string): number | undefined => Number(argValue(name, '0')) || undefined;
-    const fileQualities = argValue('file-qualities', '') ? argValue('file-qualities', '').split(',').map(Number) : undefined;
-    const t = performance.now();
-    const firstAt: Record<string, number> = {};
-    const lastAt: Record<string, number> = {};
-    const result = await encodeStack({
-      input: lp,
-      output,
-      force: true,
-      ...(target ? { basis: 'auto' as const, targetPsnr: target } : argValue('default', '') ? {} : { basis, planes, exactBasis: true }),
-      ...(number('quality') ? { quality: number('quality') } : {}),
-      ...(number('resolution') ? { resolution: number('resolution') } : {}),
-      ...(fileQualities ? { fileQualities } : {}),
-      ...(argValue('profile', '') ? { colorProfile: argValue('profile', '') as 'sRGB' } : {}),
-      onProgress: (p) => {
-        firstAt[p.stage] ??= (performance.now() - t) / 1000;
-        lastAt[p.stage] = (performance.now() - t) / 1000;
-      },
-    });
-    seconds = (performance.now() - t) / 1000;
-    stages = Object.fromEntries(Object.entries(firstAt).map(([k, v]) => [k, [v, lastAt[k]] as [number, number]]));
-    choice = { basis: result.basis, planes: result.planes, quality: result.quality, fileQualities: result.fileQualities, resolution: result.basis === 'pca' ? result.resolution : undefined, colorProfile: result.colorProfile };
-    await fs.rm(output, { recursive: true, force: true });
-  }
+  const inFlight = Number(argValue('in-flight', '2'));
+  const folder = path.dirname(lp);
+  const files = (await fs.readFile(lp, 'utf8')).trim().split('\n').slice(1).map((r) => path.join(folder, r.split(/\s+/)[0]));
+  const t = performance.now();
+  let next = 0;
+  const work = async (): Promise<void> => {
+    while (next < files.length) await sharp(files[next++]).raw().toBuffer();
+  };
+  await Promise.all(Array.from({ length: inFlight }, work));
+  const seconds = (performance.now() - t) / 1000;
   const u = process.resourceUsage();
-  console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages, choice }));
+  console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6 }));
 }
 
 /** "decode 0.10-5.20; fit …": first and last progress event of each stage, seconds from the start of the encode. */

@@ -12,7 +12,14 @@ import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { RtiError } from '../core/errors.ts';
 
-const REPO_ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
+/** The repository root: the nearest folder above this module that holds vite.config.ts (this module runs from encoder/ or from the bundle in dist/cli/). */
+const REPO_ROOT = ((): string => {
+  const here = path.dirname(fileURLToPath(import.meta.url));
+  for (let dir = here; ; dir = path.dirname(dir)) {
+    if (existsSync(path.join(dir, 'vite.config.ts'))) return dir;
+    if (path.dirname(dir) === dir) return path.resolve(here, '..');
+  }
+})();
 /** Where `npm run build` writes the viewer bundle. */
 export const VIEWER_DIST = path.join(REPO_ROOT, 'dist', 'viewer');
 const BUNDLE = 'rti-viewer.js';

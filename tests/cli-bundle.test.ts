@@ -1,0 +1,54 @@
+/** The encoder's JavaScript bundle (bin/cli-bundle.mjs), which the CLI runs from: current with the sources, and encoding exactly as they do. */
+import { spawnSync } from 'node:child_process';
+import { promises as fs, readFileSync } from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+// @ts-expect-error plain JavaScript module without types
+import { cliModule, sourceHash } from '../bin/cli-bundle.mjs';
+import { encodeStack } from '../encoder/encode.ts';
+import { makeCapture } from './helpers.ts';
+
+const ROOT = path.resolve(import.meta.dirname, '..');
+
+describe('encoder bundle', () => {
+  let dir: string;
+  let lp: string;
+  beforeAll(async () => {
+    // above the size projected on worker threads (encoder/parallel.ts INLINE_PIXELS), so the bundle's worker scripts run too
+    ({ dir, lp } = await makeCapture({ width: 640, height: 480, lights: 16, format: 'jpg' }));
+  }, 60_000);
+  afterAll(async () => {
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('is made from the current sources, and the CLI runs from it', async () => {
+    const url: string | null = await cliModule('rti.mjs');
+    expect(url).not.toBeNull();
+    const file = fileURLToPath(url!);
+    expect(path.relative(ROOT, file).split(path.sep).slice(0, 2)).toEqual(['dist', 'cli']);
+    expect(readFileSync(path.join(path.dirname(file), 'sources.sha256'), 'utf8').trim()).toBe(sourceHash());
+    const r = spawnSync(process.execPath, [path.join(ROOT, 'bin/rti.mjs'), '--help'], { encoding: 'utf8' });
+    expect(r.status).toBe(0);
+    expect(r.stdout).toContain('rti encode');
+  });
+
+  it('writes the same dataset as the TypeScript sources, on worker threads', async () => {
+    const bundled = await import((await cliModule('encode.mjs'))!);
+    const a = await bundled.encodeStack({ input: lp, output: path.join(dir, 'bundle'), basis: 'ptm', threads: 2 });
+    const b = await encodeStack({ input: lp, output: path.join(dir, 'source'), basis: 'ptm', threads: 2 });
+    expect(a.bytes).toBe(b.bytes);
+    const files = (await fs.readdir(path.join(dir, 'source'))).sort();
+    expect((await fs.readdir(path.join(dir, 'bundle'))).sort()).toEqual(files);
+    for (const f of files) expect(await fs.readFile(path.join(dir, 'bundle', f))).toEqual(await fs.readFile(path.join(dir, 'source', f)));
+  }, 120_000);
+
+  it('is not used with RTI_FROM_SOURCE set', async () => {
+    process.env.RTI_FROM_SOURCE = '1';
+    try {
+      expect(await cliModule('rti.mjs')).toBeNull();
+    } finally {
+      delete process.env.RTI_FROM_SOURCE;
+    }
+  });
+});
