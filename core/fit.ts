@@ -22,6 +22,13 @@ import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
 
 export type TermBasis = 'ptm' | 'hsh';
 
+/**
+ * A sample matrix (N × 3S, column 3s + c: light i's value of channel c at sampled pixel s).
+ * The encoder gathers it as float32: its values come from a float32 lookup table, so
+ * float32 holds them exactly, in half the memory; every sum over it is taken in float64.
+ */
+export type SampleMatrix = Float32Array | Float64Array;
+
 /** Design matrix A (N × T): row i holds the basis weights of light i. */
 export function designMatrix(lights: readonly Vec3[], basis: TermBasis, terms: number): Float64Array {
   const a = new Float64Array(lights.length * terms);
@@ -43,7 +50,7 @@ export function ridgeProjection(a: Float64Array, n: number, t: number, lambda: n
 }
 
 /** G = Y·Yᵀ (N × N) of samples Y (N × C). */
-export function sampleGram(y: Float64Array, n: number, columns: number): Float64Array {
+export function sampleGram(y: SampleMatrix, n: number, columns: number): Float64Array {
   const g = new Float64Array(n * n);
   for (let i = 0; i < n; i++)
     for (let j = i; j < n; j++) {
@@ -176,7 +183,7 @@ export function gridResampling(lights: readonly Vec3[], resolution: number, p: K
  * (N × N) on samples Y (N × S): e_i = (y_i − ŷ_i)/(1 − H_ii). Exact for ridge least squares
  * and kernel ridge; a close approximation for the resample-then-bilinear pipeline.
  */
-export function leaveOneOutPerLight(h: Float64Array, y: Float64Array, n: number, s: number): Float64Array {
+export function leaveOneOutPerLight(h: Float64Array, y: SampleMatrix, n: number, s: number): Float64Array {
   const fitted = new Float64Array(n * s);
   multiply(fitted, h, y, n, n, s);
   const out = new Float64Array(n);
@@ -295,7 +302,7 @@ export function leaveOutBlocks(lights: readonly Vec3[], minimum: number): number
  * hat matrix B·W of the candidate gives the leave-one-out error. Kernel matrices are
  * computed once per σ and the grid lookup B only at the 4 nodes around each light.
  */
-export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Float64Array, s: number, trendTerms = 4): KernelChoice {
+export function chooseKernel(lights: readonly Vec3[], resolution: number, y: SampleMatrix, s: number, trendTerms = 4): KernelChoice {
   const n = lights.length;
   const spacing = medianNearestDistance(lights);
   const sigmas = [0.6, 0.85, 1.2, 1.7, 2.4, 3.4].map((f) => f * spacing);
@@ -459,7 +466,7 @@ export interface PcaResult {
 }
 
 /** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix: the fallback without WebAssembly SIMD. */
-export function sampleCovarianceJs(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
+export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
   const m3 = 3 * n;
   const mean = new Float64Array(m3);
   const x = new Float64Array(m3 * s);
@@ -482,7 +489,7 @@ export function sampleCovarianceJs(y: Float64Array, n: number, s: number): { mea
  * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
  * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
  */
-export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: Float64Array, s: number, k: number): PcaResult {
+export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: SampleMatrix, s: number, k: number): PcaResult {
   const m3 = 3 * n;
   // mean and covariance of the samples as 3N-vectors ordered (light, channel)
   const { mean: meanY, cov: covY } = sampleCovariance(y, n, s) ?? sampleCovarianceJs(y, n, s);

@@ -7,6 +7,7 @@
  */
 import { Code, I32, lazyKernel, V128, type FunctionDef } from './project-wasm.ts';
 import { addPairBlock, mirrorUpper } from './linalg.ts';
+import type { SampleMatrix } from './fit.ts';
 
 const F64X2_ADD = 0xf0;
 const F64X2_MUL = 0xf2;
@@ -63,7 +64,7 @@ export function rowGramWasm(x: Float64Array, m: number, s: number): Float64Array
  * centred matrix (each column chunk is centred as it is copied into the kernel's memory).
  * Null without WebAssembly SIMD.
  */
-export function sampleCovariance(y: Float64Array, n: number, s: number): { mean: Float64Array; cov: Float64Array } | null {
+export function sampleCovariance(y: SampleMatrix, n: number, s: number): { mean: Float64Array; cov: Float64Array } | null {
   const m = 3 * n;
   const mean = new Float64Array(m);
   for (let i = 0; i < n; i++) {

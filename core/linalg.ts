@@ -6,7 +6,7 @@
 import { RtiError } from './errors.ts';
 
 /** C (n×m) = A (n×k) · B (k×m). */
-export function multiply(out: Float64Array, a: Float64Array, b: Float64Array, n: number, k: number, m: number): Float64Array {
+export function multiply(out: Float64Array, a: Float64Array, b: Float64Array | Float32Array, n: number, k: number, m: number): Float64Array {
   out.fill(0, 0, n * m);
   for (let i = 0; i < n; i++) {
     for (let p = 0; p < k; p++) {

@@ -18,7 +18,7 @@
  */
 import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram } from './fit.ts';
+import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
@@ -229,7 +229,7 @@ export function chooseTermFit(
   orders: readonly number[],
   g: Float64Array,
   columns: number,
-  storage?: { y: Float64Array; columns: number },
+  storage?: { y: SampleMatrix; columns: number },
   maxTerms = t,
 ): TermFitChoice {
   const condition = designCondition(a, n, t);
@@ -290,7 +290,7 @@ const STORAGE_NOISE_STEPS2 = 0.25;
  * and plane noise reaches light i as Σ_k w_ik²·noise. An ill-conditioned fit has huge
  * coefficient ranges, so this is where it fails, not in the float fit.
  */
-function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, p: Float64Array, storage: { y: Float64Array; columns: number }): void {
+function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, p: Float64Array, storage: { y: SampleMatrix; columns: number }): void {
   const c = storage.columns;
   let widest = 0;
   for (let q = 0; q < t; q++) {
@@ -324,7 +324,7 @@ export function blockedLeaveOneOutPsnr(
   g: Float64Array,
   columns: number,
   blocks: readonly (readonly number[])[],
-  storage?: { y: Float64Array; columns: number },
+  storage?: { y: SampleMatrix; columns: number },
   scored?: readonly number[],
 ): number {
   return scoredLeaveOneOut(leadingColumns(a, n, t, choice.terms), n, choice.terms, choice.lambda, g, columns, storage, blocks, scored);
@@ -368,7 +368,7 @@ function scoredLeaveOneOut(
   lambda: number,
   g: Float64Array,
   columns: number,
-  storage?: { y: Float64Array; columns: number },
+  storage?: { y: SampleMatrix; columns: number },
   blocks?: readonly (readonly number[])[],
   scored?: readonly number[],
 ): number {
@@ -396,7 +396,7 @@ export function lrgbLeaveOneOutPsnr(
   n: number,
   t: number,
   choice: { terms: number; lambda: number },
-  y: Float64Array,
+  y: SampleMatrix,
   columns: number,
   blocks?: readonly (readonly number[])[],
   scored?: readonly number[],

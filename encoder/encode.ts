@@ -18,7 +18,7 @@ import { defaultThreads } from './parallel.ts';
 import { computePlanes, sampleStack } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
-import { designMatrix } from '../core/fit.ts';
+import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
@@ -76,6 +76,8 @@ export interface EncodeOptions {
   sharedScale?: boolean;
   /** ptm/hsh: stream stacks larger than this many decoded bytes (default 1 GiB). */
   streamAboveBytes?: number;
+  /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
+  parallelFromPixels?: number;
   /** Worker threads (default: all cores). */
   threads?: number;
   onProgress?: (p: Progress) => void;
@@ -219,6 +221,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   );
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
+    parallelFromPixels: options.parallelFromPixels,
     capture,
     lut: displayLut,
     threads,
@@ -340,7 +343,7 @@ function checkStride(samples: number): number {
  * PSNR of the written dataset at the training lights: `texels[j]` holds plane_j.jpg's
  * decoded RGB at sampled pixels 0, stride, 2·stride, … (writePlaneFiles' checkPixels).
  */
-export function measureFitPsnr(info: RtiInfo, texels: Uint8Array[], samples: Float64Array, s: number, stride: number, lights: Vec3[]): number {
+export function measureFitPsnr(info: RtiInfo, texels: Uint8Array[], samples: SampleMatrix, s: number, stride: number, lights: Vec3[]): number {
   const model = createModel(info);
   const count = Math.ceil(s / stride);
   let total = 0;

@@ -13,6 +13,14 @@ import { estimateFold, estimateFolds, foldCost, mergeFolds, type Estimate, type 
 import { buildPcaModel, type PcaModel } from './fits.ts';
 import { srgbToLinear } from '../core/color.ts';
 import type { Vec3 } from '../core/lights.ts';
+import type { SampleMatrix } from '../core/fit.ts';
+
+/** A copy of a sample matrix in shared memory, of the same element type. */
+function sharedCopy(y: SampleMatrix): SampleMatrix {
+  const copy = y instanceof Float32Array ? new Float32Array(new SharedArrayBuffer(y.length * 4)) : new Float64Array(new SharedArrayBuffer(y.length * 8));
+  copy.set(y);
+  return copy;
+}
 
 /** A PCA model to build on a worker (buildPcaModel's arguments; linear: on srgbToLinear of the values). */
 export interface PcaRequest {
@@ -20,7 +28,7 @@ export interface PcaRequest {
   resolution: number;
   lights: Vec3[];
   /** N × 3S values, in shared memory (copied there otherwise). */
-  y: Float64Array;
+  y: SampleMatrix;
   samples: number;
   linear: boolean;
 }
@@ -86,8 +94,7 @@ export class EstimatorPool {
   setInput(input: EstimateInput): void {
     let display = input.display;
     if (!(display.buffer instanceof SharedArrayBuffer) && this.slots.length > 0) {
-      display = new Float64Array(new SharedArrayBuffer(input.display.length * 8));
-      display.set(input.display);
+      display = sharedCopy(input.display);
     }
     this.input = { ...input, display };
     this.folds.clear();
@@ -139,8 +146,7 @@ export class EstimatorPool {
   buildPca(request: PcaRequest, priority: number, wanted?: () => boolean): Promise<PcaModel | undefined> {
     let y = request.y;
     if (!(y.buffer instanceof SharedArrayBuffer) && !this.inline) {
-      y = new Float64Array(new SharedArrayBuffer(request.y.length * 8));
-      y.set(request.y);
+      y = sharedCopy(request.y);
     }
     const result = this.submit<PcaModel | undefined>({ kind: 'pca', request: { ...request, y } }, priority, wanted);
     this.dispatch();
@@ -232,7 +238,7 @@ function familyKey(f: Family): string {
 export async function runWork(input: EstimateInput | null, work: Work): Promise<unknown> {
   if (work.kind === 'pca') {
     const r = work.request;
-    return buildPcaModel(r.maxPlanes, r.resolution, r.lights, r.linear ? r.y.map(srgbToLinear) : r.y, r.samples);
+    return buildPcaModel(r.maxPlanes, r.resolution, r.lights, r.linear ? Float64Array.from(r.y, srgbToLinear) : r.y, r.samples);
   }
   if (!input) throw new Error('estimate worker: no input');
   return estimateFold(input, work.family, work.fold);

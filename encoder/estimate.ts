@@ -20,6 +20,7 @@ import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
+import type { SampleMatrix } from '../core/fit.ts';
 
 export interface Candidate {
   basis: BasisName;
@@ -79,7 +80,7 @@ export function tileLayout(width: number, height: number, count = 12, size = 48,
 export interface EstimateInput {
   lights: Vec3[];
   /** Display values (0…1) of the sampled pixels: N × 3S, column 3s + c. */
-  display: Float64Array;
+  display: SampleMatrix;
   /** Number of sampled pixels S. */
   samples: number;
   /** The first layout.pixels.length samples are the tile mosaic, in raster order. */
@@ -149,7 +150,7 @@ export const DEFAULT_FOLDS = [1, 4, 7];
  * Estimator input from the encoder's gathered samples (tiles first, then random pixels),
  * keeping the tiles and the first `randomPixels` random ones.
  */
-export function estimateInput(lights: Vec3[], display: Float64Array, samples: number, layout: TileLayout, randomPixels: number, folds?: number[]): EstimateInput {
+export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: number, layout: TileLayout, randomPixels: number, folds?: number[]): EstimateInput {
   const tiles = layout.pixels.length;
   // the random pixels are stratified in raster order: take every k-th, so they still
   // cover the whole image (the first ones alone would all lie near the top)
@@ -158,8 +159,8 @@ export function estimateInput(lights: Vec3[], display: Float64Array, samples: nu
   const keep: number[] = [];
   for (let k = 0; k < tiles; k++) keep.push(k);
   for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
-  // in shared memory: the estimator's worker threads read it in place
-  const shared = new Float64Array(new SharedArrayBuffer(lights.length * 3 * keep.length * 8));
+  // in shared memory: the estimator's worker threads read it in place (float32: see SampleMatrix)
+  const shared = new Float32Array(new SharedArrayBuffer(lights.length * 3 * keep.length * 4));
   const { y } = selectSamplePixels(display, lights.length, samples, keep, shared);
   return { lights, display: y, samples: keep.length, layout, folds };
 }
@@ -199,7 +200,7 @@ export async function captureEstimateInput(input: string, options: { skipMissing
   const { layout, sample } = encoderSample(capture.width, capture.height, tiles);
   const lut = makeLut(capture.depth, 'sRGB');
   const n = capture.images.length;
-  const display = new Float64Array(n * 3 * sample.length);
+  const display = new Float32Array(n * 3 * sample.length);
   for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), lut, sample);
   const lights = capture.images.map((im) => im.light);
   return { input: estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS), pixels: capture.width * capture.height };
@@ -220,11 +221,13 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
  * fold): the training lights' rows, every 4th tile pixel and all random pixels after the
  * tiles, in fitting units (`curve`, e.g. sRGB → linear; identity when absent).
  */
-function pcaSubset(display: Float64Array, s: number, rows: readonly number[], tiles: number, curve?: (v: number) => number): { y: Float64Array; s: number } {
+function pcaSubset(display: SampleMatrix, s: number, rows: readonly number[], tiles: number, curve?: (v: number) => number): { y: SampleMatrix; s: number } {
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
   for (let k = tiles; k < s; k++) keep.push(k);
-  return selectSamplePixels(display, rows.length, s, keep, undefined, rows, curve) as { y: Float64Array; s: number };
+  // display values stay float32 (exact); mapped ones are float64
+  const out = curve ? undefined : new Float32Array(rows.length * 3 * keep.length);
+  return selectSamplePixels(display, rows.length, s, keep, out, rows, curve);
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
@@ -259,7 +262,7 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
  * fold and family uses it): as a 16-bit "image" (× 65535, exact for 8-bit input) every
  * fold projects, and in 8 bits (× 255) what the scoring compares with.
  */
-const mosaics = new WeakMap<Float64Array, Map<number, (Uint16Array | Uint8Array)[]>>();
+const mosaics = new WeakMap<SampleMatrix, Map<number, (Uint16Array | Uint8Array)[]>>();
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 255): Uint8Array[];
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 65535): Uint16Array[];
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 255 | 65535): (Uint16Array | Uint8Array)[] {

@@ -18,6 +18,7 @@ import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator,
 import type { Fit, SpeculativeFit } from './pipeline.ts';
 import { buildPcaModel, makeLut, pcaFitFromModel, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
 import type { BasisName } from './options.ts';
+import type { SampleMatrix } from '../core/fit.ts';
 
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
@@ -84,7 +85,7 @@ export class FitPlan {
   }
 
   /** computePlanes' fit builder: the samples (N × 3S display values) in, the fit to project out. */
-  build = async (display: Float64Array): Promise<Fit | SpeculativeFit> => {
+  build = async (display: SampleMatrix): Promise<Fit | SpeculativeFit> => {
     const { ctx } = this;
     if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS));
     const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
@@ -145,7 +146,7 @@ export class FitPlan {
    * estimate runs (queued behind it: the usual winner), and again on linear values if
    * those win; the choice becomes this plan's configuration.
    */
-  private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>, display: Float64Array): Promise<void> {
+  private async chooseAutomatically(target: AutoTarget, profile: Promise<Profile>, display: SampleMatrix): Promise<void> {
     const { ctx } = this;
     ctx.progress('estimate', 0, 1);
     // the screening folds ahead of every other fold of the walk (behind the profile's)
@@ -180,7 +181,7 @@ export class FitPlan {
    * on this thread, it held up the handing out of folds, and at 4096² it ended the walk
    * alone for over a second.)
    */
-  private speculatePca(profile: Profile, display: Float64Array): void {
+  private speculatePca(profile: Profile, display: SampleMatrix): void {
     const { ctx } = this;
     const family = autoFamilies(ctx.lights.length, profile, ctx.pixels, this.layout).find((f) => f.basis === 'pca' && f.resolution === SPECULATIVE_RESOLUTION);
     if (!family || ctx.pool.inline) return;
@@ -192,7 +193,7 @@ export class FitPlan {
     this.speculativeModel.catch(() => undefined); // a failure only means no speculative model
   }
 
-  private timedFit(display: Float64Array, profile: Profile, note: (m: string) => void = this.ctx.warn): Fit {
+  private timedFit(display: SampleMatrix, profile: Profile, note: (m: string) => void = this.ctx.warn): Fit {
     this.ctx.progress('fit', 0, 1);
     const fit = this.fit(display, profile, note);
     this.ctx.progress('fit', 1, 1);
@@ -200,9 +201,9 @@ export class FitPlan {
   }
 
   /** The fit of the current choice on display or linear values (pca drops planes below storage noise; ptm/hsh may swap basis). */
-  private fit(display: Float64Array, profile: Profile, note: (m: string) => void): Fit {
+  private fit(display: SampleMatrix, profile: Profile, note: (m: string) => void): Fit {
     const { ctx, choice } = this;
-    const y = profile === 'RGB' ? display.map(srgbToLinear) : display;
+    const y = profile === 'RGB' ? Float64Array.from(display, srgbToLinear) : display;
     let fit: Fit;
     // what was asked for: a linear re-fit starts again from it (the speculative display-value
     // fit may have dropped pca planes or swapped a ptm/hsh basis, and its notes go with it)

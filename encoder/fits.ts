@@ -6,8 +6,7 @@
 import type { RtiInfo } from '../core/format.ts';
 import { flattenLights, type Vec3 } from '../core/lights.ts';
 import { SRGB_TO_LINEAR_8BIT, srgbToLinear } from '../core/color.ts';
-import {
-  alignComponentsToJpeg,
+import { alignComponentsToJpeg,
   chooseKernel,
   designMatrix,
   gridPrincipalComponents,
@@ -17,6 +16,7 @@ import {
   ridgeProjection,
   type KernelChoice,
   type PcaResult,
+  type SampleMatrix,
 } from '../core/fit.ts';
 import { createRandom } from '../core/synthetic.ts';
 import {
@@ -78,7 +78,7 @@ export function samplePixels(pixels: number, count: number, seed = 7): Int32Arra
 /** Sample pixels for the order/ridge choice of a ptm/hsh fit (core/stability.ts chooseTermFit). */
 export interface TermFitSamples {
   /** Fitting values, N × columns (the encoder's gathered samples). */
-  y: Float64Array;
+  y: SampleMatrix;
   columns: number;
 }
 
@@ -314,7 +314,7 @@ function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitCho
 }
 
 /** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns. */
-function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; columns: number; storage: { y: Float64Array; columns: number } } {
+function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } } {
   const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
@@ -433,7 +433,7 @@ export function switchMargin(basis: BasisName, gaps = false): number {
 }
 
 /** Every `step`-th column of an N × C matrix. */
-function strideColumns(y: Float64Array, n: number, columns: number, step: number): Float64Array {
+function strideColumns(y: SampleMatrix, n: number, columns: number, step: number): Float64Array {
   const k = Math.ceil(columns / step);
   const out = new Float64Array(n * k);
   for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = y[i * columns + j * step];
@@ -446,14 +446,14 @@ function strideColumns(y: Float64Array, n: number, columns: number, step: number
  * mapped (e.g. sRGB → linear).
  */
 export function selectSamplePixels(
-  y: Float64Array,
+  y: SampleMatrix,
   n: number,
   s: number,
   keep: ArrayLike<number>,
-  out?: Float64Array<ArrayBufferLike>,
+  out?: SampleMatrix,
   rows?: ArrayLike<number>,
   curve?: (v: number) => number,
-): { y: Float64Array<ArrayBufferLike>; s: number } {
+): { y: SampleMatrix; s: number } {
   const k = keep.length;
   const count = rows ? rows.length : n;
   const dst = out ?? new Float64Array(count * 3 * k);
@@ -470,7 +470,7 @@ export function selectSamplePixels(
 }
 
 /** Every `step`-th sampled pixel, about `count` of them. */
-function subsampleColumns(y: Float64Array, n: number, s: number, count: number): { y: Float64Array; s: number } {
+function subsampleColumns(y: SampleMatrix, n: number, s: number, count: number): { y: SampleMatrix; s: number } {
   const step = Math.max(1, Math.floor(s / count));
   return selectSamplePixels(y, n, s, Array.from({ length: Math.ceil(s / step) }, (_, j) => j * step));
 }
@@ -487,7 +487,7 @@ export interface PcaModel {
 }
 
 /** Kernel choice, grid resampling and PCA with up to `maxPlanes` components. */
-export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: Float64Array, s: number): PcaModel {
+export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: SampleMatrix, s: number): PcaModel {
   const n = lights.length;
   const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
   const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);

@@ -15,7 +15,14 @@ import type { ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, InputError, type Capture, type ImageData } from './read-stack.ts';
 import type { AdoptMessage, DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
 
-const INLINE_PIXELS = 300_000;
+/**
+ * Images up to this size are decoded (sharp's own threads) and projected on the calling
+ * thread. Measured with the default encode (pca 9), workers against none, alternating:
+ * at 567×534 × 54 lights (realrti item11) 1.96–2.11 s against 1.81–1.92 and 60 MB more
+ * peak memory; at 1024² × 60 2.48–2.75 s against 2.38–2.54 (+50 MB); at 2048² × 60
+ * 3.72–3.87 s against 3.41–3.84 (+45 MB). At 4096², projecting on both cores pays.
+ */
+const INLINE_PIXELS = 4_200_000;
 const BAND_ROWS = 64;
 
 export function defaultThreads(): number {
@@ -23,8 +30,8 @@ export function defaultThreads(): number {
 }
 
 /** Whether an image of this many pixels is decoded and projected on worker threads. */
-export function projectsInParallel(pixels: number, threads: number): boolean {
-  return threads > 1 && pixels >= INLINE_PIXELS;
+export function projectsInParallel(pixels: number, threads: number, fromPixels = INLINE_PIXELS): boolean {
+  return threads > 1 && pixels >= fromPixels;
 }
 
 export interface StackProjection {
@@ -71,11 +78,11 @@ export class StackWorkers {
    * images itself (two at a time, at most a quarter of the stack) and hands them to the
    * first worker; the workers share the rest equally, each a run of consecutive images.
    */
-  async decode(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float64Array> {
+  async decode(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float32Array> {
     this.capture = capture;
     const n = capture.images.length;
     const s = samplePixels.length;
-    const samples = new Float64Array(new SharedArrayBuffer(n * 3 * s * 8));
+    const samples = new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
     const links = this.workers.length;
     let done = 0;
     // the head start

@@ -21,6 +21,7 @@
 import { integerSteps, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
+import type { SampleMatrix } from '../core/fit.ts';
 
 export interface Fit {
   mode: ProjectionMode;
@@ -57,11 +58,13 @@ export interface PipelineOptions {
   groupImages?: number;
   /** Streaming: bytes the planes and the images held may take together (default and most STREAM_BYTES). */
   streamBytes?: number;
+  /** Images of at least this many pixels are decoded and projected on worker threads (default: parallel.ts INLINE_PIXELS). */
+  parallelFromPixels?: number;
 }
 
 export interface PipelineResult {
   planes: Float32Array[];
-  samples: Float64Array;
+  samples: SampleMatrix;
   fit: Fit;
 }
 
@@ -86,14 +89,14 @@ const nextTurn = (): Promise<void> => new Promise((resolve) => setImmediate(reso
  * @example
  * const { planes, samples } = await computePlanes({ capture, lut, threads: 2, samplePixels }, buildTermFit('ptm', 18, lights));
  */
-export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: Float64Array) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
+export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
   if (typeof fit !== 'function' && fit.mode === 'separable') {
     const streamed = await streamSeparable(options, fit);
     if (streamed) return streamed;
   }
   // large images: the stack lives on worker threads, which start now (before the
   // capture is decoded)
-  const stack = projectsInParallel(options.capture.width * options.capture.height, options.threads) ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
+  const stack = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels) ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
   try {
     return await decodeFitProject(options, fit, stack);
   } finally {
@@ -106,10 +109,10 @@ async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof
   const n = capture.images.length;
   const s = options.samplePixels.length;
   const images: ImageData[] = new Array(n);
-  let samples: Float64Array;
+  let samples: SampleMatrix;
   if (stack) samples = await stack.decode(capture, lut, options.samplePixels, options.onDecode);
   else {
-    const gathered = new Float64Array(n * 3 * s);
+    const gathered = new Float32Array(n * 3 * s);
     await decodeAll(options, (i, data) => {
       gatherImageSamples(gathered, i, s, data, lut, options.samplePixels);
       images[i] = data;
@@ -161,10 +164,10 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
  * too large to hold, for a fit that needs the samples before it can stream (the basis
  * guard on lights of a guarded layout). It costs one more decode of the stack.
  */
-export async function sampleStack(options: PipelineOptions): Promise<Float64Array> {
+export async function sampleStack(options: PipelineOptions): Promise<Float32Array> {
   const n = options.capture.images.length;
   const s = options.samplePixels.length;
-  const samples = new Float64Array(n * 3 * s);
+  const samples = new Float32Array(n * 3 * s);
   await decodeAll(options, (i, data) => gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels));
   return samples;
 }
@@ -199,7 +202,7 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   if (!accumulator) return null;
   // every group rounds the integer kernel's coefficients as one job of all the images would
   const steps = integerSteps('separable', fit.projection, fit.outputs, n, lut);
-  const samples = new Float64Array(n * 3 * s);
+  const samples = new Float32Array(n * 3 * s);
   const ready: { index: number; data: ImageData }[] = [];
   let decoding = true;
   let failure: unknown = null;

@@ -8,6 +8,7 @@ import sharp from 'sharp';
 import { RtiError } from '../core/errors.ts';
 import { parseLightFile, type LightEntry, type Vec3 } from '../core/lights.ts';
 import { inOrder } from './in-order.ts';
+import type { SampleMatrix } from '../core/fit.ts';
 
 export class InputError extends RtiError {}
 
@@ -140,7 +141,7 @@ export async function decodeImage(image: CaptureImage, capture: Pick<Capture, 'w
 }
 
 /** Gather image i's samples (the values `lut` gives the bytes of the pixels `pixelsIdx`) into row i of an N × 3S matrix, column 3s + c. */
-export function gatherImageSamples(y: Float64Array, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
+export function gatherImageSamples(y: SampleMatrix, i: number, s: number, img: ArrayLike<number>, lut: Float32Array, pixelsIdx: Int32Array): void {
   const row = i * 3 * s;
   for (let k = 0; k < s; k++) {
     const o = pixelsIdx[k] * 3;

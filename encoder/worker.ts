@@ -8,6 +8,7 @@ import { parentPort } from 'node:worker_threads';
 import { groupColumns, integerSteps, projectBand, type ProjectionMode } from '../core/project.ts';
 import { RtiError } from '../core/errors.ts';
 import { decodeImage, gatherImageSamples, type Capture, type CaptureImage, type ImageData } from './read-stack.ts';
+import type { SampleMatrix } from '../core/fit.ts';
 
 export interface DecodeMessage {
   type: 'decode';
@@ -20,7 +21,7 @@ export interface DecodeMessage {
   lut: Float32Array;
   samplePixels: Int32Array;
   /** N × 3S, shared. */
-  samples: Float64Array;
+  samples: SampleMatrix;
 }
 
 /** Images the main thread decoded while the workers started (shared memory; their samples are gathered). */

@@ -384,7 +384,7 @@ describe('estimator pool', () => {
     const [model, none] = await Promise.all([built, skipped, fold]);
     await pool.close();
     expect(none).toBeUndefined();
-    const here = buildPcaModel(6, 8, data.lights, data.display.map(srgbToLinear), data.samples);
+    const here = buildPcaModel(6, 8, data.lights, Float64Array.from(data.display, srgbToLinear), data.samples);
     expect(model!.pca.components).toHaveLength(6 * 3 * 64);
     expect(Array.from(model!.pca.components)).toEqual(Array.from(here.pca.components));
     expect(Array.from(model!.w)).toEqual(Array.from(here.w));

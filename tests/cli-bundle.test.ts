@@ -15,8 +15,7 @@ describe('encoder bundle', () => {
   let dir: string;
   let lp: string;
   beforeAll(async () => {
-    // above the size projected on worker threads (encoder/parallel.ts INLINE_PIXELS), so the bundle's worker scripts run too
-    ({ dir, lp } = await makeCapture({ width: 640, height: 480, lights: 16, format: 'jpg' }));
+    ({ dir, lp } = await makeCapture({ width: 320, height: 240, lights: 16, format: 'jpg' }));
   }, 60_000);
   afterAll(async () => {
     await fs.rm(dir, { recursive: true, force: true });
@@ -35,8 +34,10 @@ describe('encoder bundle', () => {
 
   it('writes the same dataset as the TypeScript sources, on worker threads', async () => {
     const bundled = await import((await cliModule('encode.mjs'))!);
-    const a = await bundled.encodeStack({ input: lp, output: path.join(dir, 'bundle'), basis: 'ptm', threads: 2 });
-    const b = await encodeStack({ input: lp, output: path.join(dir, 'source'), basis: 'ptm', threads: 2 });
+    // projected on worker threads (not by default at this size), so the bundle's worker scripts run too
+    const options = { input: lp, basis: 'ptm' as const, threads: 2, parallelFromPixels: 320 * 240 };
+    const a = await bundled.encodeStack({ ...options, output: path.join(dir, 'bundle') });
+    const b = await encodeStack({ ...options, output: path.join(dir, 'source') });
     expect(a.bytes).toBe(b.bytes);
     const files = (await fs.readdir(path.join(dir, 'source'))).sort();
     expect((await fs.readdir(path.join(dir, 'bundle'))).sort()).toEqual(files);

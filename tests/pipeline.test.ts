@@ -68,7 +68,8 @@ describe('computePlanes', () => {
     await fs.writeFile(path.join(dir, 'dirs.lp'), rows.join('\n') + '\n');
     const capture = await readCapture(path.join(dir, 'dirs.lp'));
     const lights = capture.images.map((i) => i.light);
-    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(640 * 480, 500, 3) };
+    // (images this small are projected on the calling thread unless told otherwise)
+    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(640 * 480, 500, 3), parallelFromPixels: 640 * 480 };
     // (element loops: toEqual on millions of floats takes seconds)
     const differing = (a: Float32Array[], b: Float32Array[]): number => a.reduce((n, p, j) => n + p.reduce((m, v, i) => m + (v === b[j][i] ? 0 : 1), 0), 0);
     const worst = (a: Float32Array[], b: Float32Array[]): number => a.reduce((w, p, j) => p.reduce((m, v, i) => Math.max(m, Math.abs(v - b[j][i]) / (1 + Math.abs(b[j][i]))), w), 0);
