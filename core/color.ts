@@ -28,6 +28,13 @@ export function srgbToLinear(v: number): number {
   return srgbToLinearFormula(v);
 }
 
+/** srgbToLinear of every value, as float64 (a loop: TypedArray.from with a map function boxes every value on the way, 2 s and 400 MB on a 14 MB stack's samples). */
+export function srgbToLinearAll(values: ArrayLike<number>): Float64Array {
+  const out = new Float64Array(values.length);
+  for (let i = 0; i < values.length; i++) out[i] = srgbToLinear(values[i]);
+  return out;
+}
+
 export function linearToSrgb(v: number): number {
   if (!(v > 0)) return 0;
   if (v >= 1) return 1;

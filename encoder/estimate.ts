@@ -79,10 +79,17 @@ export function tileLayout(width: number, height: number, count = 12, size = 48,
 
 export interface EstimateInput {
   lights: Vec3[];
-  /** Display values (0…1) of the sampled pixels: N × 3S, column 3s + c. */
+  /** Display values (0…1) of the sampled pixels: N × 3S, column 3s + c (rows `stride` pixels long when given). */
   display: SampleMatrix;
   /** Number of sampled pixels S. */
   samples: number;
+  /**
+   * Where `display` is the encoder's whole sample matrix rather than a copy of the
+   * estimator's pixels: its row length in pixels, and the columns of the estimator's
+   * random pixels (sample j ≥ layout.pixels.length is column randomColumns[j − tiles]).
+   */
+  stride?: number;
+  randomColumns?: Int32Array;
   /** The first layout.pixels.length samples are the tile mosaic, in raster order. */
   layout: TileLayout;
   /**
@@ -148,9 +155,11 @@ export const DEFAULT_FOLDS = [1, 4, 7];
 
 /**
  * Estimator input from the encoder's gathered samples (tiles first, then random pixels),
- * keeping the tiles and the first `randomPixels` random ones.
+ * keeping the tiles and `randomPixels` of the random ones. With `inPlace` it reads them
+ * from `display` itself (which must then be in shared memory for the estimator's
+ * workers) instead of a copy: the encoder's way, a copy less in memory (on item3 33 MB).
  */
-export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: number, layout: TileLayout, randomPixels: number, folds?: number[]): EstimateInput {
+export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: number, layout: TileLayout, randomPixels: number, folds?: number[], inPlace = false): EstimateInput {
   const tiles = layout.pixels.length;
   // the random pixels are stratified in raster order: take every k-th, so they still
   // cover the whole image (the first ones alone would all lie near the top)
@@ -159,6 +168,7 @@ export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: nu
   const keep: number[] = [];
   for (let k = 0; k < tiles; k++) keep.push(k);
   for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
+  if (inPlace) return { lights, display, samples: keep.length, layout, folds, stride: samples, randomColumns: Int32Array.from(keep.slice(tiles)) };
   // in shared memory: the estimator's worker threads read it in place (float32: see SampleMatrix)
   const shared = new Float32Array(new SharedArrayBuffer(lights.length * 3 * keep.length * 4));
   const { y } = selectSamplePixels(display, lights.length, samples, keep, shared);
@@ -221,13 +231,14 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
  * fold): the training lights' rows, every 4th tile pixel and all random pixels after the
  * tiles, in fitting units (`curve`, e.g. sRGB → linear; identity when absent).
  */
-function pcaSubset(display: SampleMatrix, s: number, rows: readonly number[], tiles: number, curve?: (v: number) => number): { y: SampleMatrix; s: number } {
+function pcaSubset(input: EstimateInput, rows: readonly number[], curve?: (v: number) => number): { y: SampleMatrix; s: number } {
+  const tiles = input.layout.pixels.length;
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
-  for (let k = tiles; k < s; k++) keep.push(k);
+  for (let k = tiles; k < input.samples; k++) keep.push(input.randomColumns ? input.randomColumns[k - tiles] : k);
   // display values stay float32 (exact); mapped ones are float64
   const out = curve ? undefined : new Float32Array(rows.length * 3 * keep.length);
-  return selectSamplePixels(display, rows.length, s, keep, out, rows, curve);
+  return selectSamplePixels(input.display, rows.length, input.stride ?? input.samples, keep, out, rows, curve);
 }
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
@@ -262,21 +273,23 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
  * fold and family uses it): as a 16-bit "image" (× 65535, exact for 8-bit input) every
  * fold projects, and in 8 bits (× 255) what the scoring compares with.
  */
-const mosaics = new WeakMap<SampleMatrix, Map<number, (Uint16Array | Uint8Array)[]>>();
+const mosaics = new WeakMap<SampleMatrix, Map<string, (Uint16Array | Uint8Array)[]>>();
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 255): Uint8Array[];
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 65535): Uint16Array[];
 function mosaicValues(input: EstimateInput, tilePixels: number, max: 255 | 65535): (Uint16Array | Uint8Array)[] {
   let byMax = mosaics.get(input.display);
   if (!byMax) mosaics.set(input.display, (byMax = new Map()));
-  let images = byMax.get(max);
+  // (one display matrix may serve inputs of different layouts)
+  const key = `${max} ${tilePixels}`;
+  let images = byMax.get(key);
   if (!images) {
-    const cols = 3 * input.samples;
+    const cols = 3 * (input.stride ?? input.samples);
     images = input.lights.map((_, i) => {
       const img = max === 255 ? new Uint8Array(tilePixels * 3) : new Uint16Array(tilePixels * 3);
       for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(input.display[i * cols + k] * max);
       return img;
     });
-    byMax.set(max, images);
+    byMax.set(key, images);
   }
   return images;
 }
@@ -288,7 +301,7 @@ export function estimateFolds(input: EstimateInput): number[] {
 
 /** One fold of estimateFamily: fit on the other lights, score the left-out ones, for every (planes, quality) of the family. */
 export async function estimateFold(input: EstimateInput, family: Family, fold: number): Promise<FoldSums> {
-  const { lights, display, samples: s, layout } = input;
+  const { lights, layout } = input;
   const n = lights.length;
   const { mosaicW, mosaicH, tilePixels } = mosaicSize(layout);
   const lut = makeLut(16, family.colorProfile);
@@ -300,7 +313,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   if (test.length === 0 || train.length < 4) return { used: false, sums: [] };
   const trainLights = train.map((i) => lights[i]);
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
-  const pcaColumns = family.basis === 'pca' ? pcaSubset(display, s, train, layout.pixels.length, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
+  const pcaColumns = family.basis === 'pca' ? pcaSubset(input, train, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
   const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
   const all = mosaicValues(input, tilePixels, 65535);
   const truth = mosaicValues(input, tilePixels, 255);

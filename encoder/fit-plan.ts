@@ -11,7 +11,7 @@
  * among the walk's estimates (speculatePca).
  */
 import type { Vec3 } from '../core/lights.ts';
-import { srgbToLinear } from '../core/color.ts';
+import { srgbToLinear, srgbToLinearAll } from '../core/color.ts';
 import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
@@ -87,7 +87,7 @@ export class FitPlan {
   /** computePlanes' fit builder: the samples (N × 3S display values) in, the fit to project out. */
   build = async (display: SampleMatrix): Promise<Fit | SpeculativeFit> => {
     const { ctx } = this;
-    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS));
+    if (ctx.estimateProfile || ctx.auto) ctx.pool.setInput(estimateInput(ctx.lights, display, ctx.samples, ctx.layout, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS, true));
     const profile = ctx.estimateProfile ? this.chooseProfile() : Promise.resolve(this.choice.colorProfile);
     if (ctx.auto) {
       await this.chooseAutomatically(ctx.auto, profile, display);
@@ -203,18 +203,17 @@ export class FitPlan {
   /** The fit of the current choice on display or linear values (pca drops planes below storage noise; ptm/hsh may swap basis). */
   private fit(display: SampleMatrix, profile: Profile, note: (m: string) => void): Fit {
     const { ctx, choice } = this;
-    const y = profile === 'RGB' ? Float64Array.from(display, srgbToLinear) : display;
     let fit: Fit;
     // what was asked for: a linear re-fit starts again from it (the speculative display-value
     // fit may have dropped pca planes or swapped a ptm/hsh basis, and its notes go with it)
     const asked = (this.asked ??= { basis: choice.basis, planes: choice.planes });
     if (asked.basis === 'pca') {
       // (a model built ahead with at least this many components gives the same fit)
-      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, y, ctx.samples), asked.planes);
+      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, profile === 'RGB' ? srgbToLinearAll(display) : display, ctx.samples), asked.planes);
       choice.planes = fit.planes;
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
-      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y, columns: 3 * ctx.samples }, note, ctx.exactBasis));
+      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y: display, columns: 3 * ctx.samples, curve: profile === 'RGB' ? srgbToLinear : undefined }, note, ctx.exactBasis));
       this.swapped = choice.basis !== asked.basis || choice.planes !== asked.planes;
     }
     fit.lut = makeLut(ctx.depth, profile);

@@ -77,9 +77,11 @@ export function samplePixels(pixels: number, count: number, seed = 7): Int32Arra
 
 /** Sample pixels for the order/ridge choice of a ptm/hsh fit (core/stability.ts chooseTermFit). */
 export interface TermFitSamples {
-  /** Fitting values, N × columns (the encoder's gathered samples). */
+  /** N × columns values (the encoder's gathered samples). */
   y: SampleMatrix;
   columns: number;
+  /** Fitting values from them (e.g. sRGB → linear; identity when absent), applied to the columns the choice reads rather than to the whole matrix. */
+  curve?: (v: number) => number;
 }
 
 export interface TermFit extends Fit {
@@ -308,7 +310,7 @@ function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitCho
   const pixels = Math.floor(samples.columns / 3);
   const step = Math.max(1, Math.floor(pixels / LRGB_CHOICE_PIXELS));
   const keep = Array.from({ length: Math.ceil(pixels / step) }, (_, k) => k * step);
-  const { y, s } = selectSamplePixels(samples.y, n, pixels, keep);
+  const { y, s } = selectSamplePixels(samples.y, n, pixels, keep, undefined, undefined, samples.curve);
   const { lrgb, rgb } = lrgbLeaveOneOutPsnr(designMatrix(lights, 'ptm', 6), n, 6, choice, y as Float64Array, 3 * s, held?.blocks, held?.scored);
   return Math.max(0, rgb - lrgb);
 }
@@ -318,8 +320,8 @@ function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; 
   const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
-  const storage = { y: strideColumns(samples.y, n, samples.columns, storageStep), columns: Math.ceil(samples.columns / storageStep) };
-  return { g: sampleGram(step === 1 ? samples.y : strideColumns(samples.y, n, samples.columns, step), n, columns), columns, storage };
+  const storage = { y: strideColumns(samples.y, n, samples.columns, storageStep, samples.curve), columns: Math.ceil(samples.columns / storageStep) };
+  return { g: sampleGram(step === 1 && !samples.curve ? samples.y : strideColumns(samples.y, n, samples.columns, step, samples.curve), n, columns), columns, storage };
 }
 
 /** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */
@@ -432,11 +434,11 @@ export function switchMargin(basis: BasisName, gaps = false): number {
   return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : basis === 'ptm' && gaps ? GAP_SWITCH_MARGIN_DB : SWITCH_MARGIN_DB;
 }
 
-/** Every `step`-th column of an N × C matrix. */
-function strideColumns(y: SampleMatrix, n: number, columns: number, step: number): Float64Array {
+/** Every `step`-th column of an N × C matrix (each value mapped by `curve` when given). */
+function strideColumns(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array {
   const k = Math.ceil(columns / step);
   const out = new Float64Array(n * k);
-  for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = y[i * columns + j * step];
+  for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = curve ? curve(y[i * columns + j * step]) : y[i * columns + j * step];
   return out;
 }
 

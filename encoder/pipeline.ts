@@ -112,7 +112,8 @@ async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof
   let samples: SampleMatrix;
   if (stack) samples = await stack.decode(capture, lut, options.samplePixels, options.onDecode);
   else {
-    const gathered = new Float32Array(n * 3 * s);
+    // (in shared memory: the estimator's workers read it in place)
+    const gathered = new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
     await decodeAll(options, (i, data) => {
       gatherImageSamples(gathered, i, s, data, lut, options.samplePixels);
       images[i] = data;

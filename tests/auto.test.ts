@@ -9,8 +9,9 @@ import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB
 import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { buildPcaModel } from '../encoder/fits.ts';
-import { srgbToLinear } from '../core/color.ts';
-import { decodeImage, readCapture } from '../encoder/read-stack.ts';
+import { srgbToLinearAll } from '../core/color.ts';
+import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
+import { makeLut } from '../encoder/fits.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
@@ -248,6 +249,39 @@ describe('estimator', () => {
 });
 
 describe('estimator, shared fits', () => {
+  it('reads the encoder\'s sample matrix in place (float32, in shared memory) with exactly the estimates of a copy of its pixels, on a worker too', async () => {
+    // more random pixels than the estimator keeps, so that it reads every k-th of them
+    const { lp } = await makeCapture({ width: 160, height: 160, lights: 16 });
+    const capture = await readCapture(lp);
+    const { layout, sample } = encoderSample(160, 160);
+    const n = capture.images.length;
+    expect(sample.length - layout.pixels.length).toBeGreaterThan(2 * ESTIMATE_RANDOM_PIXELS);
+    const display = new Float32Array(new SharedArrayBuffer(n * 3 * sample.length * 4));
+    for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), makeLut(8, 'sRGB'), sample);
+    const lights = capture.images.map((im) => im.light);
+    const copy = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [2]);
+    const inPlace = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [2], true);
+    expect(inPlace.display).toBe(display);
+    expect(copy.display.length).toBeLessThan(display.length);
+    const families: Family[] = [
+      { basis: 'pca', planes: [3, 6], qualities: [80], resolution: 8, colorProfile: 'sRGB' },
+      { basis: 'pca', planes: [6], qualities: [80], resolution: 8, colorProfile: 'RGB' },
+      { basis: 'ptm', planes: [18], qualities: [80], resolution: 8, colorProfile: 'RGB' },
+    ];
+    const pool = new EstimatorPool(1);
+    pool.setInput(inPlace);
+    try {
+      for (const family of families) {
+        const expected = await estimateFamily(copy, family);
+        expect(Number.isFinite(expected[0].psnr)).toBe(true);
+        expect(await estimateFamily(inPlace, family)).toEqual(expected);
+        expect(await pool.estimate(family, [2])).toEqual(expected);
+      }
+    } finally {
+      await pool.close();
+    }
+  }, 60_000);
+
   it('a pca candidate measured within a family (more components, other plane counts and qualities) gets the estimate it gets alone, to a few hundredths of a dB', async () => {
     // the colour-profile choice of --basis auto takes its display-value estimate from the walk's family
     const { lp } = await makeCapture({ width: 40, height: 40, lights: 30 });
@@ -384,7 +418,7 @@ describe('estimator pool', () => {
     const [model, none] = await Promise.all([built, skipped, fold]);
     await pool.close();
     expect(none).toBeUndefined();
-    const here = buildPcaModel(6, 8, data.lights, Float64Array.from(data.display, srgbToLinear), data.samples);
+    const here = buildPcaModel(6, 8, data.lights, srgbToLinearAll(data.display), data.samples);
     expect(model!.pca.components).toHaveLength(6 * 3 * 64);
     expect(Array.from(model!.pca.components)).toEqual(Array.from(here.pca.components));
     expect(Array.from(model!.w)).toEqual(Array.from(here.w));

@@ -19,7 +19,8 @@ import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { GAP_SWITCH_MARGIN_DB, LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB, switchMargin } from '../encoder/fits.ts';
+import { GAP_SWITCH_MARGIN_DB, LPTM_SWITCH_MARGIN_DB, SWITCH_MARGIN_DB, switchMargin, termFitWithNote } from '../encoder/fits.ts';
+import { srgbToLinear, srgbToLinearAll } from '../core/color.ts';
 import { heldOutPsnr as studyPsnr, realCases, writeLightFile } from '../bench/stability-cases.ts';
 import { readCapture } from '../encoder/read-stack.ts';
 import { sweepDirections, sweepModel } from '../bench/stability-sweep.ts';
@@ -183,6 +184,45 @@ describe('leave-one-out', () => {
 });
 
 describe('encoder guards', () => {
+  it('fits linear values mapped column by column as it fits a linear copy of the samples (the same fit, notes and basis)', () => {
+    // display values as the encoder gathers them (float32 of k/255), more columns than the
+    // choice reads (TERM_CHOICE_COLUMNS, STORAGE_COLUMNS, the lrgb penalty's pixels), so each strides
+    const pixels = 12000;
+    const band = Array.from({ length: 24 }, (_, i): Vec3 => {
+      const el = ((20 + (i % 4) * 9) * Math.PI) / 180;
+      const az = (i * 2 * Math.PI) / 24;
+      return [Math.cos(el) * Math.cos(az), Math.cos(el) * Math.sin(az), Math.sin(el)];
+    });
+    let noted = 0;
+    for (const lights of [domeLights(30, 15), band]) {
+      const n = lights.length;
+      const y = new Float32Array(n * 3 * pixels);
+      for (let p = 0; p < pixels; p++) {
+        const nx = 0.5 * Math.sin(p * 0.37);
+        const ny = 0.5 * Math.cos(p * 0.71);
+        const nz = Math.sqrt(1 - nx * nx - ny * ny);
+        lights.forEach((l, i) => {
+          // colour that changes with the light (channel c sharper), which lptm's albedo × luminance cannot hold
+          const shade = Math.max(0, nx * l[0] + ny * l[1] + nz * l[2]);
+          for (let c = 0; c < 3; c++) y[i * 3 * pixels + 3 * p + c] = Math.round(255 * Math.min(1, shade ** (1 + c + (p % 3)) * (0.5 + 0.1 * Math.sin(p)))) / 255;
+        });
+      }
+      const copy = srgbToLinearAll(y);
+      for (const [basis, planes] of [['ptm', 18], ['lptm', 9], ['hsh', 27]] as const) {
+        const notes: string[][] = [[], []];
+        // (exactBasis: a better basis is only suggested, its estimate and this one's in the note)
+        const mapped = termFitWithNote(basis, planes, lights, { y, columns: 3 * pixels, curve: srgbToLinear }, (m) => notes[0].push(m), true);
+        const whole = termFitWithNote(basis, planes, lights, { y: copy, columns: 3 * pixels }, (m) => notes[1].push(m), true);
+        expect(notes[0]).toEqual(notes[1]);
+        noted += notes[0].length;
+        expect([mapped.basis, mapped.planes]).toEqual([whole.basis, whole.planes]);
+        expect(Array.from(mapped.fit.projection)).toEqual(Array.from(whole.fit.projection));
+      }
+    }
+    // (the guard had something to say: ridge, order or basis chosen from the samples)
+    expect(noted).toBeGreaterThan(0);
+  });
+
   it('refuses too few lights with a message naming the count, the need and the way out', async () => {
     await expect(encodeLights(domeLights(7, 20), 'hsh', 27)).rejects.toThrow(/7 lights is too few for --basis hsh with 27 planes \(needs at least 9\); use fewer planes or a lower-order basis/);
   });
