@@ -11,8 +11,8 @@ import path from 'node:path';
 import { fileURLToPath, pathToFileURL } from 'node:url';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
-/** Where the bundles live: one folder per version of the sources (a run in flight keeps its own while the sources change). */
-export const CLI_DIST = path.join(ROOT, 'dist', 'cli');
+/** Where the bundles live (dist/cli/, or RTI_BUNDLE_DIR, for tests: a folder inside the repository, whose node_modules the bundle imports from): one folder per version of the sources (a run in flight keeps its own while the sources change). */
+export const CLI_DIST = process.env.RTI_BUNDLE_DIR ? path.resolve(process.env.RTI_BUNDLE_DIR) : path.join(ROOT, 'dist', 'cli');
 /** Older versions are removed once this old. */
 const KEEP_MS = 24 * 3600 * 1000;
 const STAMP = 'sources.sha256';
@@ -25,9 +25,9 @@ const ENTRIES = {
   'estimate-worker-entry': 'encoder/estimate-worker.ts',
 };
 
-/** Hash of every TypeScript source the bundle is made from (relative path and contents). */
+/** Hash of every TypeScript source the bundle is made from (relative path and contents), and of this script (how it is made). */
 export function sourceHash() {
-  const hash = createHash('sha256');
+  const hash = createHash('sha256').update(readFileSync(fileURLToPath(import.meta.url)));
   const walk = (dir) => {
     for (const entry of readdirSync(path.join(ROOT, dir), { withFileTypes: true }).sort((a, b) => (a.name < b.name ? -1 : 1))) {
       const rel = `${dir}/${entry.name}`;
@@ -73,12 +73,16 @@ export async function buildCliBundle(hash = sourceHash()) {
       logLevel: 'error',
     });
     await fs.writeFile(path.join(tmp, STAMP), `${hash}\n`);
-    await fs.rm(dir, { recursive: true, force: true });
+    // (never remove a current bundle: another process may be loading it)
     try {
       await fs.rename(tmp, dir);
-    } catch (e) {
-      // another process put the same bundle in place meanwhile
-      if (!bundleIsCurrent(hash)) throw e;
+    } catch {
+      // another process put the same bundle in place meanwhile; else a folder without its
+      // stamp (left by hand), replaced
+      if (!bundleIsCurrent(hash)) {
+        await fs.rm(dir, { recursive: true, force: true });
+        await fs.rename(tmp, dir);
+      }
     }
     await removeOldBundles(dir);
     return dir;

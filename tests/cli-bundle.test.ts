@@ -1,5 +1,5 @@
 /** The encoder's JavaScript bundle (bin/cli-bundle.mjs), which the CLI runs from: current with the sources, and encoding exactly as they do. */
-import { spawnSync } from 'node:child_process';
+import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs, readFileSync } from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -43,6 +43,31 @@ describe('encoder bundle', () => {
     expect((await fs.readdir(path.join(dir, 'bundle'))).sort()).toEqual(files);
     for (const f of files) expect(await fs.readFile(path.join(dir, 'bundle', f))).toEqual(await fs.readFile(path.join(dir, 'source', f)));
   }, 120_000);
+
+  it('is made once when several CLIs start together without one, each of them running', async () => {
+    // (inside the repository: the bundle imports sharp and the rest from its node_modules)
+    await fs.mkdir(path.join(ROOT, 'dist'), { recursive: true });
+    const bundles = await fs.mkdtemp(path.join(ROOT, 'dist', 'test-bundles-'));
+    await fs.rm(bundles, { recursive: true });
+    try {
+      const runs = Array.from({ length: 4 }, () =>
+        new Promise<{ code: number | null; out: string }>((resolve) => {
+          const child = spawn(process.execPath, [path.join(ROOT, 'bin/rti.mjs'), '--help'], { env: { ...process.env, RTI_BUNDLE_DIR: bundles } });
+          let out = '';
+          child.stdout.on('data', (d) => (out += d));
+          child.stderr.on('data', (d) => (out += d));
+          child.on('close', (code) => resolve({ code, out }));
+        }),
+      );
+      for (const r of await Promise.all(runs)) {
+        expect(r.code, r.out).toBe(0);
+        expect(r.out).toContain('rti encode');
+      }
+      expect(await fs.readdir(bundles)).toEqual([sourceHash().slice(0, 16)]);
+    } finally {
+      await fs.rm(bundles, { recursive: true, force: true });
+    }
+  }, 60_000);
 
   it('is not used with RTI_FROM_SOURCE set', async () => {
     process.env.RTI_FROM_SOURCE = '1';
