@@ -258,13 +258,17 @@ interface AutoRow {
 
 /**
  * --basis auto against a fixed encode of its choice and the default encode, in turn, in
- * fresh processes: round 1 runs auto first (to learn the choice), later rounds alternate
- * which of auto and the fixed encode goes first.
+ * fresh processes, after one unrecorded default encode (a warm-up): round 1 runs auto first
+ * (to learn the choice), later rounds alternate which of auto and the fixed encode goes first.
  */
 async function measureAuto(name: string, lp: string, target: number, rounds: number): Promise<AutoRow[]> {
   const rows: AutoRow[] = [];
   const out = (k: string): string => path.join(TMP, `out-${name}-${k}`);
   let choice: Choice | undefined;
+  // one default encode first, not recorded: the first process to read the stack after it
+  // was written (or after other work) paid for it in every earlier run (round 1's decode
+  // took 6.2 s against 4.1–4.4 in the later rounds, and 12 CPU s more)
+  runChild('encode', ['--lp', lp, '--default', '1', '--output', out('warm-up')]);
   for (let round = 1; round <= rounds; round++) {
     const autoFirst = round % 2 === 1;
     const runAuto = (): ChildResult => runChild('encode', ['--lp', lp, '--target-psnr', String(target), '--output', out('auto')]);
