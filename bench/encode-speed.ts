@@ -8,6 +8,11 @@
  * times another module exporting encodeStack (e.g. a patched copy); by default each encode
  * runs in plain Node from the encoder's bundle, as the CLI does (bench/encode-child.mjs).
  *
+ *   npx tsx bench/encode-speed.ts --compare-malloc [--size 4096] [--lights 60] [--repeat 3] [--csv file]
+ *
+ * alternates ptm, hsh 27 and the default encode with and without the CLI's malloc tunable, and
+ * the floor both ways (docs/bench/malloc.csv by default).
+ *
  *   npx tsx bench/encode-speed.ts --auto 33 [--size 4096] [--lights 60] [--repeat 3] [--csv file]
  *
  * times `--basis auto --target-psnr 33` on the synthetic stack against a fixed encode of
@@ -22,6 +27,11 @@
  * threads) is its own; within one repeat the floor and the encodes run back to back, so
  * their ratio is measured under the same machine load.
  *
+ * Encodes run in the environment the CLI gives them (bin/malloc-tunables.mjs: glibc's malloc
+ * on transparent huge pages for large inputs; RTI_MALLOC=default turns it off). Where that is
+ * set, the floor is measured twice: as defined (plain sharp, `floor2`, `ratio`) and in the same
+ * environment as the encode (`floorTuned`, `ratioTuned`), which gains from it as well.
+ *
  * The synthetic stack (cached under .tmp/speed/) is the core synthetic scene rendered by
  * writeSampleCapture at 1024² (PNG), tiled to the requested size and written as camera-like
  * JPEGs (quality 90, 4:2:0 like the real captures) with a fixed surface texture and sensor
@@ -33,6 +43,8 @@ import path from 'node:path';
 import sharp from 'sharp';
 import { writeSampleCapture } from '../encoder/sample.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
+// @ts-expect-error plain JavaScript module without types
+import { encodeEnv, tunedEnv } from '../bin/malloc-tunables.mjs';
 
 const TMP = path.join(ROOT, '.tmp', 'speed');
 const TILE = 1024;
@@ -87,6 +99,10 @@ interface Row {
   floor1: number;
   seconds: number;
   ratio: number;
+  /** GLIBC_TUNABLES the encode ran with ('' for none) */
+  tunables: string;
+  floorTuned: number | '';
+  ratioTuned: number | '';
   floorCpu: number;
   cpu: number;
   cpuRatio: number;
@@ -156,9 +172,9 @@ function addTexture(rgb: Buffer, size: number, image: number): void {
 }
 
 /** Run one measurement in a fresh Node process (an encode in plain Node from the encoder's bundle, as the CLI runs: bench/encode-child.mjs). */
-function runChild(kind: 'floor' | 'encode', args: string[]): ChildResult {
+function runChild(kind: 'floor' | 'encode', args: string[], env?: NodeJS.ProcessEnv): ChildResult {
   const command = kind === 'encode' ? [path.join(ROOT, 'bench', 'encode-child.mjs'), ...args] : ['--import', 'tsx', import.meta.filename, '--child', kind, ...args];
-  const r = spawnSync(process.execPath, command, { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24 });
+  const r = spawnSync(process.execPath, command, { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24, env: env ?? process.env });
   if (r.status !== 0) throw new Error(`child ${args.join(' ')} failed (${r.status}):\n${r.stderr}`);
   const line = r.stdout.trim().split('\n').pop()!;
   return JSON.parse(line) as ChildResult;
@@ -198,17 +214,20 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
   const meta = await sharp(path.join(path.dirname(lp), (await fs.readFile(lp, 'utf8')).trim().split('\n')[1].split(/\s+/)[0])).metadata();
   const lights = Number((await fs.readFile(lp, 'utf8')).trim().split('\n')[0]);
   const stackMb = (lights * meta.width! * meta.height! * 3) / 1e6;
+  const tuned: NodeJS.ProcessEnv | undefined = encodeEnv([lp]);
   for (let repeat = 1; repeat <= repeats; repeat++) {
     const floorRun = runChild('floor', ['--lp', lp, '--in-flight', '2']);
     const floor2 = floorRun.seconds;
     const floor1 = runChild('floor', ['--lp', lp, '--in-flight', '1']).seconds;
+    const tunedBefore = tuned ? runChild('floor', ['--lp', lp, '--in-flight', '2'], tuned).seconds : 0;
     for (const config of bases) {
       const [basis, profile] = config.split(':');
       const extra = [...(profile ? ['--profile', profile] : []), ...(argValue('encoder', '') ? ['--encoder', argValue('encoder', '')] : [])];
-      const r = runChild('encode', ['--lp', lp, '--basis', basis, '--planes', String(BASES[basis]), '--output', path.join(TMP, `out-${name}-${basis}`), ...extra]);
+      const r = runChild('encode', ['--lp', lp, '--basis', basis, '--planes', String(BASES[basis]), '--output', path.join(TMP, `out-${name}-${basis}`), ...extra], tuned);
       // the floor again right after, so a change of load shows up in the ratio's spread
       const afterRun = runChild('floor', ['--lp', lp, '--in-flight', '2']);
       const floor = Math.min(floor2, afterRun.seconds);
+      const floorTuned = tuned ? Math.min(tunedBefore, runChild('floor', ['--lp', lp, '--in-flight', '2'], tuned).seconds) : 0;
       const floorCpu = Math.min(floorRun.cpuSeconds, afterRun.cpuSeconds);
       const row: Row = {
         dataset: name,
@@ -222,6 +241,9 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
         floor1,
         seconds: r.seconds,
         ratio: r.seconds / floor,
+        tunables: tuned?.GLIBC_TUNABLES ?? '',
+        floorTuned: tuned ? floorTuned : '',
+        ratioTuned: tuned ? r.seconds / floorTuned : '',
         floorCpu,
         cpu: r.cpuSeconds,
         cpuRatio: r.cpuSeconds / floorCpu,
@@ -233,7 +255,7 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
       };
       rows.push(row);
       console.log(
-        `${name.padEnd(14)} ${config.padEnd(9)} r${repeat}  floor ${floor.toFixed(2)} s (1-stream ${floor1.toFixed(2)})  encode ${r.seconds.toFixed(2)} s  ×${row.ratio.toFixed(2)}  cpu ${r.cpuSeconds.toFixed(1)}/${floorCpu.toFixed(1)} s ×${row.cpuRatio.toFixed(2)}  peak ${row.peakMb.toFixed(0)} MB (${row.memoryRatio.toFixed(2)}× stack, bar ${row.memoryBarMb.toFixed(0)})  ${row.stages}`,
+        `${name.padEnd(14)} ${config.padEnd(9)} r${repeat}  floor ${floor.toFixed(2)} s (1-stream ${floor1.toFixed(2)})  encode ${r.seconds.toFixed(2)} s  ×${row.ratio.toFixed(2)}${tuned ? ` (×${(row.ratioTuned as number).toFixed(2)} against a floor of ${floorTuned.toFixed(2)} s with ${tuned.GLIBC_TUNABLES})` : ''}  cpu ${r.cpuSeconds.toFixed(1)}/${floorCpu.toFixed(1)} s ×${row.cpuRatio.toFixed(2)}  peak ${row.peakMb.toFixed(0)} MB (${row.memoryRatio.toFixed(2)}× stack, bar ${row.memoryBarMb.toFixed(0)})  ${row.stages}`,
       );
     }
   }
@@ -265,25 +287,26 @@ async function measureAuto(name: string, lp: string, target: number, rounds: num
   const rows: AutoRow[] = [];
   const out = (k: string): string => path.join(TMP, `out-${name}-${k}`);
   let choice: Choice | undefined;
+  const tuned: NodeJS.ProcessEnv | undefined = encodeEnv([lp]);
   // one default encode first, not recorded: the first process to read the stack after it
   // was written (or after other work) paid for it in every earlier run (round 1's decode
   // took 6.2 s against 4.1–4.4 in the later rounds, and 12 CPU s more)
-  runChild('encode', ['--lp', lp, '--default', '1', '--output', out('warm-up')]);
+  runChild('encode', ['--lp', lp, '--default', '1', '--output', out('warm-up')], tuned);
   for (let round = 1; round <= rounds; round++) {
     const autoFirst = round % 2 === 1;
-    const runAuto = (): ChildResult => runChild('encode', ['--lp', lp, '--target-psnr', String(target), '--output', out('auto')]);
+    const runAuto = (): ChildResult => runChild('encode', ['--lp', lp, '--target-psnr', String(target), '--output', out('auto')], tuned);
     let auto: ChildResult;
     let fixed: ChildResult;
     if (autoFirst || !choice) {
       auto = runAuto();
       choice ??= auto.choice!;
-      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')]);
+      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')], tuned);
     } else {
-      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')]);
+      fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')], tuned);
       auto = runAuto();
     }
     if (describeChoice(auto.choice!) !== describeChoice(choice)) console.log(`round ${round}: auto chose ${describeChoice(auto.choice!)}, round 1 ${describeChoice(choice)}`);
-    const def = runChild('encode', ['--lp', lp, '--default', '1', '--output', out('default')]);
+    const def = runChild('encode', ['--lp', lp, '--default', '1', '--output', out('default')], tuned);
     const row: AutoRow = {
       dataset: name,
       round,
@@ -308,12 +331,57 @@ async function measureAuto(name: string, lp: string, target: number, rounds: num
   return rows;
 }
 
+/**
+ * The encoder with and without the CLI's malloc tunable (bin/malloc-tunables.mjs), alternating
+ * in fresh processes on one stack, and the floor both ways after each round.
+ */
+async function measureMalloc(name: string, lp: string, rounds: number): Promise<Record<string, string | number>[]> {
+  const tuned = tunedEnv({ ...process.env, RTI_MALLOC: '', GLIBC_TUNABLES: '' }) as NodeJS.ProcessEnv | undefined;
+  if (!tuned) throw new Error('the malloc tunable applies on Linux only');
+  const plain = { ...process.env, GLIBC_TUNABLES: '' };
+  const rows: Record<string, string | number>[] = [];
+  const configs: [string, string[]][] = [
+    ['ptm', ['--basis', 'ptm']],
+    ['hsh', ['--basis', 'hsh', '--planes', '27']],
+    ['default (pca)', ['--default', '1']],
+  ];
+  for (let round = 1; round <= rounds; round++) {
+    // which goes first alternates with the round
+    const order: [string, NodeJS.ProcessEnv][] = round % 2 ? [['default', plain], ['hugetlb', tuned]] : [['hugetlb', tuned], ['default', plain]];
+    for (const [config, args] of configs) {
+      for (const [malloc, env] of order) {
+        const r = runChild('encode', ['--lp', lp, ...args, '--output', path.join(TMP, `out-${name}-malloc`)], env);
+        rows.push({ dataset: name, round, config, malloc, seconds: r.seconds, cpuSeconds: r.cpuSeconds, peakMb: r.maxRssMb });
+        console.log(`${name} round ${round} ${config.padEnd(13)} ${malloc.padEnd(8)} ${r.seconds.toFixed(2)} s  cpu ${r.cpuSeconds.toFixed(1)} s  peak ${r.maxRssMb.toFixed(0)} MB`);
+      }
+    }
+    for (const [malloc, env] of order) {
+      const r = runChild('floor', ['--lp', lp, '--in-flight', '2'], env);
+      rows.push({ dataset: name, round, config: 'floor', malloc, seconds: r.seconds, cpuSeconds: r.cpuSeconds, peakMb: r.maxRssMb });
+      console.log(`${name} round ${round} ${'floor'.padEnd(13)} ${malloc.padEnd(8)} ${r.seconds.toFixed(2)} s  cpu ${r.cpuSeconds.toFixed(1)} s`);
+    }
+  }
+  return rows;
+}
+
 async function main(): Promise<void> {
   const size = Number(argValue('size', '4096'));
   const lights = Number(argValue('lights', '60'));
   const repeats = Number(argValue('repeat', '2'));
   // basis[:colour profile]; without a profile the encoder's default ("auto")
   const bases = argValue('bases', 'ptm:sRGB,hsh:sRGB,pca,ptm,hsh').split(',');
+  if (process.argv.includes('--compare-malloc')) {
+    const csv = argValue('csv', path.join(ROOT, 'docs/bench/malloc.csv'));
+    const rows = await measureMalloc(`synthetic-${size}`, await ensureStack(size, lights), Number(argValue('repeat', '3')));
+    await fs.mkdir(path.dirname(csv), { recursive: true });
+    await fs.writeFile(csv, objectsToCsv(rows));
+    for (const config of [...new Set(rows.map((r) => r.config))]) {
+      const of = (m: string): string => rows.filter((r) => r.config === config && r.malloc === m).map((r) => (r.seconds as number).toFixed(2)).join(', ');
+      console.log(`${String(config).padEnd(13)} default malloc ${of('default')} s; hugetlb ${of('hugetlb')} s`);
+    }
+    console.log(`wrote ${path.relative(ROOT, csv)}`);
+    return;
+  }
   const autoTarget = Number(argValue('auto', '0'));
   if (autoTarget) {
     const csv = argValue('csv', path.join(ROOT, 'docs/bench/auto-speed.csv'));

@@ -1,0 +1,87 @@
+/** A large encode runs in a child process with glibc's malloc on transparent huge pages (bin/malloc-tunables.mjs, bin/rti.mjs). */
+import { spawn, spawnSync } from 'node:child_process';
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+// @ts-expect-error plain JavaScript module without types
+import { encodeEnv, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
+import { makeCapture } from './helpers.ts';
+
+const ROOT = path.resolve(import.meta.dirname, '..');
+const RTI = path.join(ROOT, 'bin/rti.mjs');
+// loaded before the CLI in the parent and (through execArgv) in the child and its worker threads: says which process got the tunable
+const REPORT = `data:text/javascript,import{isMainThread}from"node:worker_threads";if(isMainThread&&process.env.GLIBC_TUNABLES)process.stderr.write("tunables "+process.env.GLIBC_TUNABLES+" pid "+process.pid+"\\n")`;
+
+describe('malloc tunables', () => {
+  let dir: string;
+  let lp: string;
+  beforeAll(async () => {
+    ({ dir, lp } = await makeCapture({ width: 64, height: 48, lights: 12, format: 'png' }));
+  }, 60_000);
+  afterAll(async () => {
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('adds hugetlb to the environment on Linux only, keeps other tunables, and leaves a set one or RTI_MALLOC=default alone', () => {
+    expect(tunedEnv({ PATH: '/bin' }, 'linux')).toEqual({ PATH: '/bin', GLIBC_TUNABLES: TUNABLE });
+    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.arena_max=2' }, 'linux').GLIBC_TUNABLES).toBe(`glibc.malloc.arena_max=2:${TUNABLE}`);
+    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.hugetlb=0' }, 'linux')).toBeUndefined();
+    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1' }, 'linux')).toBeUndefined();
+    expect(tunedEnv({ RTI_MALLOC: 'default' }, 'linux')).toBeUndefined();
+    expect(tunedEnv({}, 'darwin')).toBeUndefined();
+    expect(tunedEnv({}, 'win32')).toBeUndefined();
+  });
+
+  it("sizes the capture a command line names by its .lp folder's files, and tunes only large ones", async () => {
+    const folder = path.dirname(lp);
+    let total = 0;
+    for (const f of await fs.readdir(folder)) total += (await fs.stat(path.join(folder, f))).size;
+    expect(total).toBeGreaterThan(0);
+    expect(inputBytes(['-o', path.join(dir, 'out'), lp, '--basis', 'ptm'])).toBe(total);
+    expect(inputBytes([folder])).toBe(total);
+    expect(inputBytes([path.join(dir, 'missing.lp')])).toBe(0);
+    expect(inputBytes([dir])).toBe(0); // a folder without an .lp
+    expect(total).toBeLessThan(LARGE_INPUT_BYTES);
+    expect(encodeEnv([lp], {}, 'linux')).toBeUndefined();
+    expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'linux')?.GLIBC_TUNABLES).toBe(TUNABLE);
+    expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'darwin')).toBeUndefined();
+  });
+
+  it.runIf(process.platform === 'linux')('runs the encode in a child with the tunable, passing its output and exit code through', async () => {
+    const out = path.join(dir, 'out-child');
+    const env = { ...process.env, RTI_MALLOC: 'hugetlb', GLIBC_TUNABLES: '' };
+    const r = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json'], { encoding: 'utf8', env });
+    expect(r.status).toBe(0);
+    // only the child reports: the parent started without the tunable
+    expect(r.stderr.split('\n').filter((l) => l.startsWith('tunables ')).map((l) => l.replace(/ pid \d+$/, ''))).toEqual([`tunables ${TUNABLE}`]);
+    const json = JSON.parse(r.stdout.trim());
+    expect(json.basis).toBe('ptm');
+    expect(json.planes).toBe(18);
+    await fs.access(path.join(out, 'info.json'));
+    // a small capture without RTI_MALLOC encodes in the one process
+    const plain = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json', '--force'], { encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: '' } });
+    expect(plain.status).toBe(0);
+    expect(plain.stderr).not.toMatch(/tunables/);
+    // a user mistake: the child's one-line error and exit code 1
+    const bad = spawnSync(process.execPath, [RTI, 'encode', lp, '-o', out, '--basis', 'ptm'], { encoding: 'utf8', env });
+    expect(bad.status).toBe(1);
+    expect(bad.stderr.trim().split('\n')).toHaveLength(1);
+    expect(bad.stderr).toMatch(/^error: .*already exists/);
+  }, 60_000);
+
+  it.runIf(process.platform === 'linux')('passes a signal sent to the CLI on to the encode, and ends by it', async () => {
+    const env = { ...process.env, RTI_MALLOC: 'hugetlb', GLIBC_TUNABLES: '' };
+    const proc = spawn(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', path.join(dir, 'out-signal'), '--basis', 'ptm'], { env, stdio: ['ignore', 'ignore', 'pipe'] });
+    let stderr = '';
+    proc.stderr.on('data', (d: Buffer) => {
+      if (!stderr.includes('tunables') && (stderr += d.toString()).includes('tunables')) proc.kill('SIGTERM');
+    });
+    const [code, signal] = await new Promise<[number | null, string | null]>((resolve) => proc.on('exit', (c, s) => resolve([c, s])));
+    expect(code).toBeNull();
+    expect(signal).toBe('SIGTERM');
+    // the encode ended before the CLI did (not left running on its own)
+    const child = Number(/tunables \S+ pid (\d+)/.exec(stderr)![1]);
+    expect(child).not.toBe(proc.pid);
+    expect(() => process.kill(child, 0)).toThrow(/ESRCH/);
+  }, 60_000);
+});
