@@ -8,6 +8,7 @@ import { RtiError } from '../core/errors.ts';
 import type { EncodeResult, Progress } from './encode.ts';
 import { BASES, DEFAULTS } from './options.ts';
 import { parseBytes } from './auto.ts';
+import { removeUnfinished } from './unfinished.ts';
 
 const HELP = `rti — Reflectance Transformation Imaging for the web
 
@@ -207,9 +208,24 @@ async function sampleCommand(argv: string[]): Promise<void> {
   await runSample({ output: values.output ?? 'out/sample', serve: Boolean(values.serve), port: toInteger('port', values.port) });
 }
 
+/** On an interrupt, remove what an encode in flight has half written (encoder/unfinished.ts), then end by the same signal. */
+function cleanUpOnSignals(): void {
+  const signals = ['SIGINT', 'SIGTERM', 'SIGHUP'] as const;
+  // the listeners stay until the clean-up is done, so a second Ctrl-C (a terminal's reaches
+  // this process and the CLI's waiting parent, which passes it on) cannot end it half way
+  const handler = (signal: NodeJS.Signals): void => {
+    removeUnfinished();
+    for (const s of signals) process.removeListener(s, handler);
+    // with no listener left, the signal's default action ends the process
+    process.kill(process.pid, signal);
+  };
+  for (const s of signals) process.on(s, handler);
+}
+
 export async function main(argv: string[]): Promise<number> {
   try {
     const [command, ...rest] = argv;
+    if (command === 'encode' || command === 'sample') cleanUpOnSignals();
     if (!command || command === '--help' || command === '-h' || command === 'help') {
       process.stdout.write(HELP);
       return command ? 0 : 1;
