@@ -6,7 +6,8 @@
 import type { RtiInfo } from '../core/format.ts';
 import { flattenLights, type Vec3 } from '../core/lights.ts';
 import { SRGB_TO_LINEAR_8BIT, srgbToLinear } from '../core/color.ts';
-import { alignComponentsToJpeg,
+import {
+  alignComponentsToJpeg,
   chooseKernel,
   designMatrix,
   gridPrincipalComponents,
