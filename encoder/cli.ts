@@ -43,6 +43,11 @@ Encode options:
   --force               replace an existing dataset
   --threads N           worker threads (default: all cores)
   --json                print one JSON object instead of the summary
+
+Environment:
+  RTI_MALLOC=default    on Linux, encode a capture of 64 MB or more in this process with
+                        glibc's usual malloc, not in a child on transparent huge pages
+  RTI_FROM_SOURCE=1     run the TypeScript sources through tsx instead of the bundle
 `;
 
 function fail(message: string): never {
