@@ -75,7 +75,7 @@ export interface EncodeOptions {
   mozjpeg?: boolean;
   /** One quantization step for all planes (default true) instead of a range per plane. */
   sharedScale?: boolean;
-  /** ptm/hsh: stream stacks larger than this many decoded bytes (default 1 GiB). */
+  /** ptm/hsh: stream stacks larger than this many decoded bytes (default: streamsStack's memory model). */
   streamAboveBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
   parallelFromPixels?: number;
@@ -116,8 +116,41 @@ export interface EncodeResult {
   warnings: string[];
 }
 
-/** ptm/hsh stacks larger than this (decoded) stream instead of being held whole. */
+/** ptm/hsh stacks larger than this (decoded) always stream instead of being held whole. */
 const STREAM_STACK_BYTES = 1 << 30;
+
+/**
+ * Stacks and planes up to this size are always held whole: the small real captures, where
+ * the fixed costs dominate, peaked 40–100 MB under the bar held whole (docs/encode-speed.md),
+ * and holding them keeps their profile estimate and leave-one-out order choice (hsh 48 on
+ * realrti item1 and item11, 95 and 107 MB, would otherwise stream by the margin below).
+ */
+const ALWAYS_HOLD_BYTES = 128e6;
+/** Run to run, held-whole peaks moved by up to 45 MB (1024² × 60 ptm: 474 and 519 MB). */
+const HOLD_MARGIN_BYTES = 60e6;
+
+/**
+ * Whether a ptm/hsh stack streams rather than being held whole. Held whole, an encode's
+ * peak is about the stack and its float planes, plus 200 MB and a fifth of both (sharp's
+ * buffers in flight, the plane files being written and read back, the samples and the
+ * profile estimate): measured 474–519 and 563 MB for ptm and hsh 27 on a 1024² × 60 stack,
+ * 1456 and 1623 MB on 2048² × 60, 290 and 298–302 on realrti item11, where this model says
+ * 517, 562, 1468, 1650, 282 and 298. A stack is held whole only where the model stays
+ * HOLD_MARGIN_BYTES under issue #2's memory bar (1.3 × the stack + 300 MB), or where stack and
+ * planes are small (ALWAYS_HOLD_BYTES): the real captures (12–49 MB stacks) are held;
+ * 1024² × 60 and larger are not. Streamed, those peaked at
+ * 401 MB (1024², hsh 27, bar 545) and 1005–1165 MB (2048², bar 1281), and took less time
+ * (no fit between decode and projection), but are fitted on display values with the
+ * default ridge (no profile estimate, no leave-one-out order choice) unless their lights
+ * need the guard (sampleFirst).
+ */
+export function streamsStack(stackBytes: number, planeBytes: number, aboveBytes?: number): boolean {
+  if (aboveBytes !== undefined) return stackBytes > aboveBytes;
+  if (stackBytes > STREAM_STACK_BYTES) return true;
+  if (stackBytes + planeBytes <= ALWAYS_HOLD_BYTES) return false;
+  const held = 1.2 * (stackBytes + planeBytes) + 200e6;
+  return held > 1.3 * stackBytes + 300e6 - HOLD_MARGIN_BYTES;
+}
 /**
  * What a streamed encode may hold in planes and images: 1.3× the decoded stack. The
  * memory bar of issue #2 is 1.3× the stack + 300 MB, and the process takes about 300 MB
@@ -177,7 +210,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
-  // A large ptm/hsh stack streams: each image is projected as it is decoded and dropped
+  // A ptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the
   // lights only and is known before any pixel is read. Lights that are ill-conditioned,
   // few for the terms, or of a layout the guard has a rule or a score for (layoutGuarded)
@@ -190,7 +223,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let knownFit: Fit | undefined;
   let sampleFirst = false;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
-  if ((basis === 'ptm' || basis === 'hsh') && stackBytes > (options.streamAboveBytes ?? STREAM_STACK_BYTES) && profileOption !== 'RGB') {
+  if ((basis === 'ptm' || basis === 'hsh') && streamsStack(stackBytes, planes * pixels * 4, options.streamAboveBytes) && profileOption !== 'RGB') {
     const a = designMatrix(lights, basis, terms);
     if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights)) {
       progress({ stage: 'fit', done: 0, total: 1 });

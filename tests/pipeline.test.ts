@@ -6,6 +6,7 @@
 import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes } from '../encoder/pipeline.ts';
+import { streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
@@ -158,5 +159,27 @@ describe('inOrder (the decoders\' and the plane writer\'s runner)', () => {
     await expect(inOrder(6, 2, task)).rejects.toThrow('bad image 1');
     // 0 was still running when 1 failed: it is awaited before the throw, and nothing else starts
     expect(settled).toEqual([0]);
+  });
+});
+
+describe('streamsStack (which ptm/hsh stacks are held whole)', () => {
+  const stack = (side: number, lights: number): number => side * side * 3 * lights;
+  const planes = (side: number, n: number): number => side * side * 4 * n;
+
+  it('holds the small captures, streams from 1024² × 60 and always above 1 GiB', () => {
+    // realrti item11's size (567 × 534, 54 lights), even with hsh 48's planes
+    expect(streamsStack(567 * 534 * 3 * 54, 567 * 534 * 4 * 48)).toBe(false);
+    // held whole these peaked over the bar (1.3 × stack + 300 MB): 563 MB against 545, 1456 against 1281
+    expect(streamsStack(stack(1024, 60), planes(1024, 27))).toBe(true);
+    expect(streamsStack(stack(2048, 60), planes(2048, 18))).toBe(true);
+    expect(streamsStack(stack(1024, 60), planes(1024, 18))).toBe(true);
+    expect(streamsStack(1.1 * 2 ** 30, 0)).toBe(true);
+    // a stack that fits with room: many lights, few planes
+    expect(streamsStack(stack(640, 120), planes(640, 12))).toBe(false);
+  });
+
+  it('follows an explicit threshold when given one', () => {
+    expect(streamsStack(stack(2048, 60), planes(2048, 18), 2 ** 31)).toBe(false);
+    expect(streamsStack(1000, 0, 999)).toBe(true);
   });
 });
