@@ -9,10 +9,8 @@ const args = process.argv.slice(2);
 const env = args[0] === 'encode' ? encodeEnv(args.slice(1)) : undefined;
 const child = env ? await runChild(env) : undefined;
 if (child) {
-  if (child.signal) {
-    process.removeAllListeners(child.signal);
-    process.kill(process.pid, child.signal);
-  }
+  // (runChild has removed its listeners: the signal's default action ends this process)
+  if (child.signal) process.kill(process.pid, child.signal);
   process.exitCode = child.code ?? 1;
 } else {
   const { cliModule } = await import('./cli-bundle.mjs');

@@ -22,7 +22,7 @@ import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
 import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
-import { trackSetAside, trackTemporary, untrackSetAside, untrackTemporary } from './unfinished.ts';
+import { trackUnfinished } from './unfinished.ts';
 
 export interface Progress {
   /** sample: a first pass over a large stack whose fit needs the samples (each image decoded and dropped). */
@@ -306,7 +306,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   // write to a temporary folder next to the output, then rename into place
   const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
-  trackTemporary(temporary);
+  const untrack = trackUnfinished(temporary);
   await fs.mkdir(temporary, { recursive: true });
   let totalBytes = 0;
   let fitPsnr = 0;
@@ -338,7 +338,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     await fs.rm(temporary, { recursive: true, force: true });
     throw e;
   } finally {
-    untrackTemporary(temporary);
+    untrack();
   }
   const seconds = (performance.now() - started) / 1000;
   return {
@@ -402,20 +402,20 @@ async function checkOutput(output: string, force: boolean): Promise<void> {
 async function moveIntoPlace(temporary: string, output: string, force: boolean): Promise<void> {
   await fs.mkdir(path.dirname(output), { recursive: true });
   let old: string | null = null;
+  let untrack = (): void => {};
   try {
     await fs.stat(output);
     if (!force) throw new RtiError(`${output}: a dataset already exists there; pass --force to replace it`);
     old = `${output}.old-${process.pid}-${Date.now()}`;
-    trackSetAside(old, output);
+    untrack = trackUnfinished(old, output);
     await fs.rename(output, old);
   } catch (e) {
-    if (old) untrackSetAside(old);
     if (e instanceof RtiError) throw e;
-    old = null;
   }
-  await fs.rename(temporary, output);
-  if (old) {
-    await fs.rm(old, { recursive: true, force: true });
-    untrackSetAside(old);
+  try {
+    await fs.rename(temporary, output);
+    if (old) await fs.rm(old, { recursive: true, force: true });
+  } finally {
+    untrack();
   }
 }

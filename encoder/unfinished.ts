@@ -7,33 +7,20 @@
  */
 import { existsSync, renameSync, rmSync } from 'node:fs';
 
-const temporaries = new Set<string>();
-/** moved-aside folder → the output it was moved from */
-const setAside = new Map<string, string>();
+/** folder → where it goes back to if its replacement is not in place (undefined: removed) */
+const unfinished = new Map<string, string | undefined>();
 
-export function trackTemporary(folder: string): void {
-  temporaries.add(folder);
-}
-
-export function untrackTemporary(folder: string): void {
-  temporaries.delete(folder);
-}
-
-export function trackSetAside(old: string, output: string): void {
-  setAside.set(old, output);
-}
-
-export function untrackSetAside(old: string): void {
-  setAside.delete(old);
+/** Record a folder in flight (`restoreTo`: the output a moved-aside dataset came from); returns the function that forgets it. */
+export function trackUnfinished(folder: string, restoreTo?: string): () => void {
+  unfinished.set(folder, restoreTo);
+  return () => unfinished.delete(folder);
 }
 
 /** Remove every temporary folder in flight and put back any dataset moved aside whose replacement is not in place. Synchronous: it runs in a signal handler just before the process ends. */
 export function removeUnfinished(): void {
-  for (const folder of temporaries) rmSync(folder, { recursive: true, force: true });
-  temporaries.clear();
-  for (const [old, output] of setAside) {
-    if (existsSync(output)) rmSync(old, { recursive: true, force: true });
-    else renameSync(old, output);
+  for (const [folder, restoreTo] of unfinished) {
+    if (restoreTo !== undefined && !existsSync(restoreTo)) renameSync(folder, restoreTo);
+    else rmSync(folder, { recursive: true, force: true });
   }
-  setAside.clear();
+  unfinished.clear();
 }

@@ -3,7 +3,7 @@ import { spawn } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { afterAll, beforeAll, describe, expect, it } from 'vitest';
-import { removeUnfinished, trackSetAside, trackTemporary } from '../encoder/unfinished.ts';
+import { removeUnfinished, trackUnfinished } from '../encoder/unfinished.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
@@ -69,8 +69,8 @@ describe('an interrupted encode', () => {
     await fs.mkdir(output);
     await fs.mkdir(old);
     await fs.mkdir(temporary);
-    trackSetAside(old, output);
-    trackTemporary(temporary);
+    trackUnfinished(old, output);
+    trackUnfinished(temporary);
     removeUnfinished();
     expect(await fs.readdir(base)).toEqual(['coin']);
     // a second call has nothing left to do
