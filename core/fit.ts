@@ -14,7 +14,7 @@
  *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
-import { sampleCovariance } from './gram-wasm.ts';
+import { sampleCovariance, sampleGramWasm } from './gram-wasm.ts';
 import { domeLights, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, neighbourBlocks, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
@@ -49,8 +49,18 @@ export function ridgeProjection(a: Float64Array, n: number, t: number, lambda: n
   return solveRidge(ata, t, transpose(a, n, t), n, (lambda * trace) / t);
 }
 
+/** Above this many multiply–adds sampleGram takes the WebAssembly kernel (3–4× faster; the same sums in another order). */
+const WASM_GRAM_MACS = 1 << 20;
+
 /** G = Y·Yᵀ (N × N) of samples Y (N × C). */
 export function sampleGram(y: SampleMatrix, n: number, columns: number): Float64Array {
+  const fast = (n * (n + 1) * columns) / 2 > WASM_GRAM_MACS ? sampleGramWasm(y, n, columns) : null;
+  if (fast) return fast;
+  return sampleGramJs(y, n, columns);
+}
+
+/** sampleGram in plain JavaScript (the reference the kernel is tested against). */
+export function sampleGramJs(y: SampleMatrix, n: number, columns: number): Float64Array {
   const g = new Float64Array(n * n);
   for (let i = 0; i < n; i++)
     for (let j = i; j < n; j++) {

@@ -59,6 +59,16 @@ export function rowGramWasm(x: Float64Array, m: number, s: number): Float64Array
 }
 
 /**
+ * Y·Yᵀ (N × N) of the N × C sample matrix Y (fit.ts sampleGram: the same sums in another
+ * order), or null without WebAssembly SIMD.
+ */
+export function sampleGramWasm(y: SampleMatrix, n: number, columns: number): Float64Array | null {
+  return chunkedGram(n, columns, (mem, stride, c0, len) => {
+    for (let i = 0; i < n; i++) mem.set(y.subarray(i * columns + c0, i * columns + c0 + len), i * stride);
+  });
+}
+
+/**
  * Mean and second moment about it (X·Xᵀ/S of the centred rows) of the N × 3S sample
  * matrix y (column 3s + c), rows ordered (light, channel), without forming the 3N × S
  * centred matrix (each column chunk is centred as it is copied into the kernel's memory).

@@ -498,6 +498,16 @@ export class PlaneAccumulator {
   }
 
   /**
+   * Planes for `terms` terms (at most this one's) mapped through `lut` (of the same
+   * length), on this one's memory, with no rows written: this one's planes are
+   * overwritten, and it is not to be used again. null where they do not fit.
+   */
+  reuse(terms: number, lut: Float32Array): PlaneAccumulator | null {
+    if (terms > this.terms || lut.length !== this.lut.length) return null;
+    return new PlaneAccumulator(this.w, this.base, this.width, this.height, terms, this.maxImages, lut);
+  }
+
+  /**
    * Add the projection of `images` (P's columns for them: T × images.length, row-major) over
    * rows [rowStart, rowEnd). `steps`: the whole projection's integerSteps, which every group
    * must share (8-bit images by a linear map take the integer kernel).

@@ -292,15 +292,22 @@ const STORAGE_NOISE_STEPS2 = 0.25;
  */
 function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, p: Float64Array, storage: { y: SampleMatrix; columns: number }): void {
   const c = storage.columns;
+  const y = storage.y;
   let widest = 0;
+  // coefficient q at every column, summed over the lights in order (row by row: contiguous reads)
+  const v = new Float64Array(c);
   for (let q = 0; q < t; q++) {
+    v.fill(0);
+    for (let i = 0; i < n; i++) {
+      const w = p[q * n + i];
+      const row = i * c;
+      for (let j = 0; j < c; j++) v[j] += w * y[row + j];
+    }
     let lo = Infinity;
     let hi = -Infinity;
     for (let j = 0; j < c; j++) {
-      let v = 0;
-      for (let i = 0; i < n; i++) v += p[q * n + i] * storage.y[i * c + j];
-      if (v < lo) lo = v;
-      if (v > hi) hi = v;
+      if (v[j] < lo) lo = v[j];
+      if (v[j] > hi) hi = v[j];
     }
     widest = Math.max(widest, hi - lo);
   }

@@ -122,8 +122,9 @@ const STREAM_STACK_BYTES = 1 << 30;
 /**
  * Stacks and planes up to this size are always held whole: the small real captures, where
  * the fixed costs dominate, peaked 40–100 MB under the bar held whole (docs/encode-speed.md),
- * and holding them keeps their profile estimate and leave-one-out order choice (hsh 48 on
- * realrti item1 and item11, 95 and 107 MB, would otherwise stream by the margin below).
+ * and held whole, a linear profile or another basis chosen after the samples is a second
+ * projection, not a second decode (hsh 48 on realrti item1 and item11, 95 and 107 MB, would
+ * otherwise stream by the margin below).
  */
 const ALWAYS_HOLD_BYTES = 128e6;
 /** Run to run, held-whole peaks moved by up to 45 MB (1024² × 60 ptm: 474 and 519 MB). */
@@ -139,10 +140,10 @@ const HOLD_MARGIN_BYTES = 60e6;
  * HOLD_MARGIN_BYTES under issue #2's memory bar (1.3 × the stack + 300 MB), or where stack and
  * planes are small (ALWAYS_HOLD_BYTES): the real captures (12–49 MB stacks) are held;
  * 1024² × 60 and larger are not. Streamed, those peaked at
- * 401 MB (1024², hsh 27, bar 545) and 1005–1165 MB (2048², bar 1281), and took less time
- * (no fit between decode and projection), but are fitted on display values with the
- * default ridge (no profile estimate, no leave-one-out order choice) unless their lights
- * need the guard (sampleFirst).
+ * 401 MB (1024², hsh 27, bar 545) and 1005–1165 MB (2048², bar 1281) with a fit known
+ * up front. They now stream with a guess that the profile estimate and the basis guard
+ * settle on the gathered samples (a second pass where those choose otherwise): 455–488 MB
+ * and 1137–1230 MB (hsh 27).
  */
 export function streamsStack(stackBytes: number, planeBytes: number, aboveBytes?: number): boolean {
   if (aboveBytes !== undefined) return stackBytes > aboveBytes;
@@ -218,21 +219,22 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // decoded and dropped), then streams with the fit the guard settles. Held whole, stack
   // and planes together would pass the memory bar (issue #2: 1.3× the stack + 300 MB; a
   // 36-light band at 4096² peaked at 3.50 GB held whole, against a bar of 2.66, and at
-  // 2.55 sampled first; 9.2 s against 6.6). Streamed stacks are fitted on display values
-  // (no profile estimate).
+  // 2.55 sampled first; 9.2 s against 6.6). On well-spread lights the stack streams with a
+  // guess (the display-value fit of the basis asked for, the usual choice), gathering the
+  // samples as it goes; the profile estimate and the basis guard then settle the fit on
+  // them, and where they choose another (linear values, another order or basis) the stack
+  // streams again with it (pipeline.ts StreamGuess).
   let knownFit: Fit | undefined;
+  let streamGuess: Fit | undefined;
   let sampleFirst = false;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
-  if ((basis === 'ptm' || basis === 'hsh') && streamsStack(stackBytes, planes * pixels * 4, options.streamAboveBytes) && profileOption !== 'RGB') {
+  if ((basis === 'ptm' || basis === 'hsh') && streamsStack(stackBytes, planes * pixels * 4, options.streamAboveBytes)) {
     const a = designMatrix(lights, basis, terms);
-    if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights)) {
-      progress({ stage: 'fit', done: 0, total: 1 });
-      knownFit = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, 'sRGB') };
-      progress({ stage: 'fit', done: 1, total: 1 });
-    } else sampleFirst = true;
+    if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights))
+      streamGuess = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
+    else sampleFirst = true;
   }
-  // (a streamed stack is fitted on display values, as a known fit is)
-  const estimateProfile = !knownFit && !sampleFirst && profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
+  const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // the profile estimate needs one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
   // worker holds its folds' copies of the samples, ~100–200 MB)
@@ -263,12 +265,20 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     onDecode: (done: number, total: number) => progress({ stage: 'decode', done, total }),
     onProject: (rows: number, total: number) => progress({ stage: 'project', done: rows, total }),
   };
-  if (sampleFirst) {
-    const built = await plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) }));
-    // (no profile estimate: the plan returns a fit, not a speculative one)
-    if (!('confirm' in built)) knownFit = built;
-  }
-  const { planes: planeData, samples } = await computePlanes(pipeline, knownFit ?? plan.build).finally(() => pool.close());
+  // the plan's fit once its estimates are in (with the samples in hand, no speculation);
+  // `help`: this thread takes queued estimate jobs too, else (while it projects a stream)
+  // it is left for the pipeline to call once the projection is over
+  let helpLater: (() => Promise<void>) | undefined;
+  const settle = async (samples: SampleMatrix, help: boolean): Promise<Fit> => {
+    const built = await plan.build(samples);
+    if (!('confirm' in built)) return built;
+    if (help) await built.whileWaiting?.();
+    else helpLater = built.whileWaiting;
+    return (await built.confirm) ?? built.fit;
+  };
+  if (sampleFirst) knownFit = await settle(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) }), true);
+  const guess = streamGuess && { guess: streamGuess, settle: (samples: SampleMatrix) => settle(samples, false), whileWaiting: () => helpLater?.() ?? Promise.resolve() };
+  const { planes: planeData, samples } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build).finally(() => pool.close());
   ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
   const { colorProfile } = plan.choice;
   const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;

@@ -11,7 +11,9 @@
  *   depends on the lights only): images are projected in groups as soon as they are
  *   decoded, into planes held in the kernels' WebAssembly memory, and dropped, so at
  *   most two groups of images are ever in memory (less than the whole stack, see
- *   STREAM_BYTES) and projection overlaps decoding;
+ *   STREAM_BYTES) and projection overlaps decoding. A fit that the samples may still
+ *   change (the colour profile, the basis guard) streams as a guess (StreamGuess), settled
+ *   once the last image is decoded; a different settled fit streams the stack again;
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
  * The whole stack is decoded, held and projected on worker threads, a run of
@@ -43,6 +45,19 @@ export interface SpeculativeFit {
   fit: Fit;
   confirm: Promise<Fit | null>;
   /** Called once the planes are projected, before waiting for `confirm` (e.g. to help settle it). */
+  whileWaiting?: () => Promise<void>;
+}
+
+/**
+ * A separable fit to stream with before any pixel is read, and what settles it once the
+ * samples are in (the colour-profile estimate, the basis guard): the fit to keep (equal
+ * to `guess`: the streamed planes stand) or another, which the stack is streamed again
+ * with, on the same plane memory.
+ */
+export interface StreamGuess {
+  guess: Fit;
+  settle: (samples: SampleMatrix) => Promise<Fit>;
+  /** Called once the stream is projected, before waiting for `settle` (e.g. to help settle it). */
   whileWaiting?: () => Promise<void>;
 }
 
@@ -89,22 +104,47 @@ const nextTurn = (): Promise<void> => new Promise((resolve) => setImmediate(reso
  * @example
  * const { planes, samples } = await computePlanes({ capture, lut, threads: 2, samplePixels }, buildTermFit('ptm', 18, lights));
  */
-export async function computePlanes(options: PipelineOptions, fit: Fit | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
-  if (typeof fit !== 'function' && fit.mode === 'separable') {
-    const streamed = await streamSeparable(options, fit);
-    if (streamed) return streamed;
+export async function computePlanes(options: PipelineOptions, fit: Fit | StreamGuess | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
+  const guess = typeof fit !== 'function' && 'guess' in fit ? fit : null;
+  // what the whole-stack path projects, where the stack does not stream
+  let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
+  const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
+  if (known?.mode === 'separable') {
+    // the guess is settled as soon as the samples are in, while the last images are projected
+    let settling: Promise<Fit> | undefined;
+    const streamed = await streamSeparable(options, known, undefined, guess ? (samples) => void (settling = guess.settle(samples)).catch(() => undefined) : undefined);
+    if (streamed && !guess) return streamed;
+    if (streamed && guess) {
+      await guess.whileWaiting?.();
+      const settled = await (settling ?? guess.settle(streamed.samples));
+      if (sameFit(settled, known, options.lut)) return streamed;
+      // (a second decode of the stack: what the guess got wrong costs one more pass)
+      const again = settled.mode === 'separable' ? await streamSeparable(options, settled, streamed) : null;
+      if (again) return again;
+      whole = settled;
+    }
   }
   // large images: the stack lives on worker threads, which start now (before the
   // capture is decoded)
   const stack = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels) ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
   try {
-    return await decodeFitProject(options, fit, stack);
+    return await decodeFitProject(options, whole, stack);
   } finally {
     await stack?.close();
   }
 }
 
-async function decodeFitProject(options: PipelineOptions, fit: Parameters<typeof computePlanes>[1], stack?: StackWorkers): Promise<PipelineResult> {
+/** Whether two fits project the same planes (the same weights, offsets and sample map). */
+function sameFit(a: Fit, b: Fit, lut: Float32Array): boolean {
+  const same = (x: ArrayLike<number>, y: ArrayLike<number>): boolean => {
+    if (x.length !== y.length) return false;
+    for (let i = 0; i < x.length; i++) if (x[i] !== y[i]) return false;
+    return true;
+  };
+  return a.mode === b.mode && a.outputs === b.outputs && a.planes === b.planes && same(a.projection, b.projection) && same(a.offset, b.offset) && same(a.lut ?? lut, b.lut ?? lut);
+}
+
+async function decodeFitProject(options: PipelineOptions, fit: Fit | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>), stack?: StackWorkers): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
@@ -168,7 +208,8 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
 export async function sampleStack(options: PipelineOptions): Promise<Float32Array> {
   const n = options.capture.images.length;
   const s = options.samplePixels.length;
-  const samples = new Float32Array(n * 3 * s);
+  // (in shared memory: the estimator's workers read it in place)
+  const samples = new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
   await decodeAll(options, (i, data) => gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels));
   return samples;
 }
@@ -188,8 +229,17 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
   );
 }
 
-/** The streaming path; null where the planes cannot live in WebAssembly memory. */
-async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<PipelineResult | null> {
+interface StreamedPlanes extends PipelineResult {
+  accumulator: PlaneAccumulator;
+}
+
+/**
+ * The streaming path; null where the planes cannot live in WebAssembly memory. `previous`:
+ * a stream of the same stack whose plane memory and samples this one takes over (its
+ * planes are overwritten). `onSamples`: called with the samples once every image is
+ * decoded (some may still be projecting).
+ */
+async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: StreamedPlanes, onSamples?: (samples: SampleMatrix) => void): Promise<StreamedPlanes | null> {
   const { capture } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
@@ -197,13 +247,15 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const imageBytes = width * height * 3 * (capture.depth / 8);
   const planeBytes = 3 * fit.outputs * width * height * 4;
   const budget = Math.min(STREAM_BYTES, options.streamBytes ?? STREAM_BYTES);
-  const group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((budget - planeBytes) / (2 * imageBytes)))));
+  let group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((budget - planeBytes) / (2 * imageBytes)))));
   const lut = fit.lut ?? options.lut;
-  const accumulator = PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
+  if (previous) group = Math.min(group, previous.accumulator.maxImages);
+  const accumulator = previous ? previous.accumulator.reuse(fit.outputs, lut) : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;
   // every group rounds the integer kernel's coefficients as one job of all the images would
   const steps = integerSteps('separable', fit.projection, fit.outputs, n, lut);
-  const samples = new Float32Array(n * 3 * s);
+  // (in shared memory: the estimator's workers read it in place; a second pass has them already)
+  const samples = previous ? (previous.samples as Float32Array) : new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
   const ready: { index: number; data: ImageData }[] = [];
   let decoding = true;
   let failure: unknown = null;
@@ -224,13 +276,14 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   const decoder = decodeAll(
     options,
     (i, data) => {
-      gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels);
+      if (!previous) gatherImageSamples(samples, i, s, data, options.lut, options.samplePixels);
       inFlight--;
       ready.push({ index: i, data });
       changed();
     },
     waitForRoom,
   )
+    .then(() => onSamples?.(samples))
     .catch((e) => {
       failure = e;
     })
@@ -270,5 +323,5 @@ async function streamSeparable(options: PipelineOptions, fit: Fit): Promise<Pipe
   await decoder;
   if (failure) throw failure;
   if (projected < n) throw new Error(`streaming projection: ${n - projected} of ${n} images were never decoded`);
-  return { planes: accumulator.planes, samples, fit };
+  return { planes: accumulator.planes, samples, fit, accumulator };
 }

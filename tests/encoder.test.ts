@@ -199,4 +199,23 @@ describe('colour-profile choice of a ptm/hsh encode on a real capture', async ()
       if (chosen.basis !== basis) expect(chosen.warnings.join('\n'), basis).toMatch(/instead/);
     }
   }, 120_000);
+
+  it.skipIf(!have)('a stack too large to hold gets the same choice: it streams on display values, and again on linear values where the estimate prefers them', async () => {
+    const lp = path.join(SHARED_DATA, 'realrti', 'item7', 'dirs.lp');
+    const dir = await makeTempDir('rti-profile-stream-');
+    for (const [basis, planes, passes] of [['ptm', 18, 2], ['hsh', 27, 1]] as const) {
+      const held = await encodeStack({ input: lp, output: path.join(dir, `${basis}-held`), basis, planes });
+      let decoded = 0;
+      const streamed = await encodeStack({ input: lp, output: path.join(dir, `${basis}-streamed`), basis, planes, streamAboveBytes: 0, onProgress: (p) => p.stage === 'decode' && p.total > 0 && p.done === p.total && decoded++ });
+      // ptm fits item7 better on linear values (as above), hsh 27 on display values
+      expect(streamed.colorProfile, basis).toBe(held.colorProfile);
+      expect(streamed.colorProfile, basis).toBe(passes === 2 ? 'RGB' : 'sRGB');
+      expect(decoded, basis).toBe(passes);
+      expect([streamed.basis, streamed.planes], basis).toEqual([held.basis, held.planes]);
+      // the estimate rests on the same samples; the planes differ by the float32 rounding of the streamed sums
+      expect(streamed.estimatedPsnr, basis).toBe(held.estimatedPsnr);
+      expect(Math.abs(streamed.fitPsnr - held.fitPsnr), basis).toBeLessThan(0.02);
+      expect(Math.abs(streamed.bytes - held.bytes) / held.bytes, basis).toBeLessThan(0.005);
+    }
+  }, 120_000);
 });

@@ -56,6 +56,69 @@ describe('computePlanes', () => {
     expect(same(tight.planes, streamed.planes)).toBe(false);
   });
 
+  it('streams a guess, settles it on the samples, and streams again only where the settled fit differs', async () => {
+    const { lp } = await makeCapture({ width: 61, height: 37, lights: 25 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const display = makeLut(8, 'sRGB');
+    const options = { capture, lut: display, threads: 2, samplePixels: samplePixels(61 * 37, 500, 3), groupImages: 4 };
+    const guess = { ...buildTermFit('ptm', 18, lights), lut: display };
+    const whole = await computePlanes(options, () => guess);
+    const bits = (p: Float32Array): Buffer => Buffer.from(p.buffer, p.byteOffset, p.byteLength);
+    const run = async (settled: typeof guess) => {
+      const seen: number[] = [];
+      let decodes = 0;
+      const r = await computePlanes({ ...options, onDecode: (done, total) => done === total && decodes++ }, {
+        guess,
+        settle: async (samples) => {
+          // the samples of every image, handed over once the last is decoded
+          expect(samples).toEqual(whole.samples);
+          seen.push(decodes);
+          return settled;
+        },
+        whileWaiting: async () => void seen.push(-decodes),
+      });
+      return { r, seen, decodes };
+    };
+    const kept = await run({ ...guess, projection: guess.projection.slice() });
+    expect(kept.decodes).toBe(1);
+    expect(kept.seen).toEqual([1, -1]);
+    const plain = await computePlanes(options, guess);
+    kept.r.planes.forEach((p, j) => expect(bits(p).equals(bits(plain.planes[j]))).toBe(true));
+    // linear values, then a lower-order basis of the other family: a second pass each, the planes of that fit streamed alone
+    for (const other of [{ ...guess, lut: makeLut(8, 'RGB') }, { ...buildTermFit('hsh', 12, lights), lut: display }]) {
+      const again = await run(other);
+      expect(again.decodes).toBe(2);
+      const alone = await computePlanes(options, other);
+      expect(again.r.planes.length).toBe(other.planes);
+      expect(again.r.fit).toBe(other);
+      again.r.planes.forEach((p, j) => expect(bits(p).equals(bits(alone.planes[j]))).toBe(true));
+      expect(again.r.samples).toEqual(whole.samples);
+    }
+  });
+
+  it('reuses a plane accumulator\'s memory for fewer terms or another map, with every row written afresh', async () => {
+    const { lp } = await makeCapture({ width: 61, height: 37, lights: 12 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const images = await Promise.all(capture.images.map((im) => decodeImage(im, capture)));
+    const n = images.length;
+    const display = makeLut(8, 'sRGB');
+    const linear = makeLut(8, 'RGB');
+    const ptm = buildTermFit('ptm', 18, lights);
+    const hsh = buildTermFit('hsh', 12, lights);
+    const first = PlaneAccumulator.create(61, 37, 6, n, display)!;
+    first.add(images, groupColumns('separable', ptm.projection, 6, n, 0, n), 0, 37, integerSteps('separable', ptm.projection, 6, n, display));
+    expect(first.reuse(9, display)).toBeNull();
+    const reused = first.reuse(4, linear)!;
+    expect(reused.planes).toHaveLength(12);
+    expect(reused.planes[0].buffer).toBe(first.planes[0].buffer);
+    reused.add(images, groupColumns('separable', hsh.projection, 4, n, 0, n), 0, 37);
+    const fresh = PlaneAccumulator.create(61, 37, 4, n, linear)!;
+    fresh.add(images, groupColumns('separable', hsh.projection, 4, n, 0, n), 0, 37);
+    reused.planes.forEach((p, j) => expect(Array.from(p)).toEqual(Array.from(fresh.planes[j])));
+  });
+
   it('decodes and projects a large stack on worker threads to the planes of one thread, confirmed or replaced', async () => {
     // 640 × 480 is over the size at which the stack goes to worker threads; plain
     // generated images (the synthetic scene would take seconds to render at this size)

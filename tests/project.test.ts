@@ -7,11 +7,11 @@
  */
 import { describe, expect, it } from 'vitest';
 import { gram, rowGram, transpose } from '../core/linalg.ts';
-import { rowGramWasm, sampleCovariance } from '../core/gram-wasm.ts';
+import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm.ts';
 import { integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { sampleCovarianceJs } from '../core/fit.ts';
+import { sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
 import { buildPcaModel, buildTermFit, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
@@ -274,6 +274,22 @@ describe('row Gram matrices (the PCA covariance)', () => {
         const tolerance = 1e-12 * Math.max(1, Math.abs(reference[i]));
         expect(Math.abs(js[i] - reference[i])).toBeLessThan(tolerance);
         expect(Math.abs(wasm![i] - reference[i])).toBeLessThan(tolerance);
+      }
+    }
+  });
+
+  it('sampleGram takes the WebAssembly kernel on large float32 samples and gives the plain loop\'s Y·Yᵀ', () => {
+    const random = createRandom(5);
+    for (const [n, c] of [[3, 5], [25, 4099], [60, 30001]]) {
+      const y = new Float32Array(new SharedArrayBuffer(n * c * 4));
+      for (let i = 0; i < y.length; i++) y[i] = random();
+      const js = sampleGramJs(y, n, c);
+      const wasm = sampleGramWasm(y, n, c);
+      expect(wasm).not.toBeNull();
+      const chosen = sampleGram(y, n, c);
+      for (let i = 0; i < n * n; i++) {
+        expect(Math.abs(wasm![i] - js[i])).toBeLessThan(1e-12 * Math.max(1, Math.abs(js[i])));
+        expect(chosen[i]).toBe(n * c > 1000 ? wasm![i] : js[i]);
       }
     }
   });
