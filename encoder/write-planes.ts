@@ -190,6 +190,87 @@ async function texelsOf(jpeg: Buffer, pixels: Int32Array): Promise<Uint8Array> {
   return t;
 }
 
+/** Blocks per row of a check mosaic (checkMosaic). */
+const MOSAIC_BLOCKS_PER_ROW = 128;
+
+/** Where the fit check's pixels lie in a mosaic of the JPEG blocks that hold them. */
+export interface CheckMosaic {
+  width: number;
+  height: number;
+  /** The blocks (row-major index over the image's 8×8 blocks), in mosaic order. */
+  blocks: Int32Array;
+  /** For each check pixel, its index in the mosaic. */
+  at: Int32Array;
+}
+
+/**
+ * The fit check reads the written files at a few thousand pixels. With 4:4:4 chroma,
+ * libjpeg-turbo transforms, quantizes and decodes each 8×8 block on its own (mozjpeg's
+ * trellis quantization looks across blocks, so not there), and it pads a partial edge
+ * block by repeating the image's last column and row: a small image of just the blocks
+ * that hold check pixels, edge blocks padded the same way, encoded with the same settings,
+ * decodes to the same texels as the whole file, for a fraction of the decode (at 4096²
+ * about a thirtieth; tests/write-planes.test.ts checks the texels are equal). null where
+ * the mosaic would not be much smaller than the image (small images: decode the file).
+ */
+export function checkMosaic(width: number, height: number, pixels: Int32Array): CheckMosaic | null {
+  if (!pixels.length) return null;
+  const across = Math.ceil(width / 8);
+  const blockOf = (p: number): number => Math.floor(Math.floor(p / width) / 8) * across + Math.floor((p % width) / 8);
+  const blocks = Int32Array.from(new Set(Array.from(pixels, blockOf))).sort();
+  if (blocks.length * 64 * 4 > width * height) return null;
+  const slot = new Map<number, number>();
+  blocks.forEach((b, k) => slot.set(b, k));
+  const perRow = Math.min(MOSAIC_BLOCKS_PER_ROW, blocks.length);
+  const mosaicWidth = 8 * perRow;
+  const at = Int32Array.from(pixels, (p) => {
+    const k = slot.get(blockOf(p))!;
+    const x = p % width;
+    const y = Math.floor(p / width);
+    return (Math.floor(k / perRow) * 8 + (y % 8)) * mosaicWidth + (k % perRow) * 8 + (x % 8);
+  });
+  return { width: mosaicWidth, height: 8 * Math.ceil(blocks.length / perRow), blocks, at };
+}
+
+/** The mosaic's RGB from a file's RGB (width × height × 3), edge blocks padded by the last column and row. */
+function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosaic): Uint8Array {
+  const out = new Uint8Array(m.width * m.height * 3);
+  const across = Math.ceil(width / 8);
+  const perRow = m.width / 8;
+  m.blocks.forEach((b, k) => {
+    const x0 = (b % across) * 8;
+    const y0 = Math.floor(b / across) * 8;
+    const mx = (k % perRow) * 8;
+    const my = Math.floor(k / perRow) * 8;
+    for (let dy = 0; dy < 8; dy++) {
+      const sy = Math.min(height - 1, y0 + dy);
+      for (let dx = 0; dx < 8; dx++) {
+        const s = (sy * width + Math.min(width - 1, x0 + dx)) * 3;
+        const d = ((my + dy) * m.width + mx + dx) * 3;
+        out[d] = rgb[s];
+        out[d + 1] = rgb[s + 1];
+        out[d + 2] = rgb[s + 2];
+      }
+    }
+  });
+  return out;
+}
+
+/** Decoded RGB at the check pixels of the file whose RGB is `rgb`, by way of its block mosaic (3 bytes each). */
+async function mosaicTexels(rgb: Uint8Array, width: number, height: number, m: CheckMosaic, quality: number, table?: number): Promise<Uint8Array> {
+  const decoded = await sharp(await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table))
+    .raw()
+    .toBuffer();
+  const t = new Uint8Array(m.at.length * 3);
+  for (let k = 0; k < m.at.length; k++) {
+    const s = m.at[k] * 3;
+    t[3 * k] = decoded[s];
+    t[3 * k + 1] = decoded[s + 1];
+    t[3 * k + 2] = decoded[s + 2];
+  }
+  return t;
+}
+
 export interface WritePlanesOptions extends PlaneFileOptions {
   /** Folder the plane_j.jpg files go into. */
   folder: string;
@@ -199,6 +280,8 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   height: number;
   /** Pixel indices whose decoded texels (from the written JPEGs) are returned for the fit check. */
   checkPixels?: Int32Array;
+  /** Read the check pixels' texels by decoding each whole file, not through checkMosaic (tests compare the two). */
+  checkByDecode?: boolean;
   /** At the start (0) and after each file is written: files written so far, and of how many. */
   onFile?: (done: number, total: number) => void;
 }
@@ -222,14 +305,17 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   const pixels = width * height;
   const files = Math.ceil(planeData.length / 3);
   const check = o.checkPixels ?? new Int32Array(0);
+  const mosaic = mozjpeg || o.checkByDecode ? null : checkMosaic(width, height, check);
   const texels: Uint8Array[] = new Array(files);
   let bytes = 0;
   let done = 0;
   o.onFile?.(0, files);
   await inOrder(files, o.concurrency ?? 2, async (j) => {
     const rgb = quantizeFile(planeData, scale, bias, j, pixels);
-    const jpeg = await jpegOf(rgb, width, height, fileQuality(quality, j), mozjpeg, fileTable(o.colorspace, j));
-    const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), texelsOf(jpeg, check)]);
+    const q = fileQuality(quality, j);
+    const table = fileTable(o.colorspace, j);
+    const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);
+    const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), fromMosaic ?? texelsOf(jpeg, check)]);
     texels[j] = t;
     bytes += jpeg.length;
     o.onFile?.(++done, files);

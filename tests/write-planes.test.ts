@@ -7,7 +7,7 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { encodePlaneFiles, expandFileQualities, fileTable, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { checkMosaic, encodePlaneFiles, expandFileQualities, fileTable, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeCapture } from './helpers.ts';
 import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
@@ -183,6 +183,34 @@ describe('write-planes', () => {
             for (let c = 0; c < 3; c++) expect(written.texels[j][3 * m + c]).toBe(decoded[3 * px + c]);
           });
         }
+      }
+    } finally {
+      await rm(dir, { recursive: true, force: true });
+    }
+  });
+
+  it('reads the check pixels from a mosaic of their JPEG blocks: the texels of the whole files, edge blocks, per-file qualities and the lrgb table included', async () => {
+    const random = createRandom(12);
+    const [w, h] = [1003, 517];
+    const dir = await mkdtemp(path.join(tmpdir(), 'write-mosaic-'));
+    try {
+      const planes = Array.from({ length: 9 }, (_, j) => Float32Array.from({ length: w * h }, (_, i) => Math.sin((i % w) / (7 + j)) * Math.cos(Math.floor(i / w) / 9) + 0.3 * (random() - 0.5)));
+      const info = datasetInfo({ width: w, height: h, basis: 'lptm', planes: 9, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] });
+      const checkPixels = Int32Array.from({ length: 1500 }, (_, k) => (k < 4 ? [0, w - 1, (h - 1) * w, w * h - 1][k] : Math.floor(random() * w * h)));
+      expect(checkMosaic(w, h, checkPixels)).not.toBeNull();
+      expect(checkMosaic(37, 29, checkPixels.map((p) => p % (37 * 29)))).toBeNull();
+      const quantization = planeQuantization(planes, info, true);
+      const base = { planeData: planes, quantization, width: w, height: h, quality: [90, 55], mozjpeg: false, colorspace: 'lrgb', checkPixels };
+      const written = await writePlaneFiles({ ...base, folder: dir });
+      const decodedWhole = await writePlaneFiles({ ...base, folder: dir, checkByDecode: true });
+      for (let j = 0; j < 3; j++) {
+        const decoded = await sharp(await readFile(path.join(dir, `plane_${j}.jpg`))).raw().toBuffer();
+        let differing = 0;
+        checkPixels.forEach((px, m) => {
+          for (let c = 0; c < 3; c++) if (written.texels[j][3 * m + c] !== decoded[3 * px + c]) differing++;
+        });
+        expect(differing, `plane_${j}.jpg`).toBe(0);
+        expect(Buffer.from(written.texels[j]).equals(Buffer.from(decodedWhole.texels[j]))).toBe(true);
       }
     } finally {
       await rm(dir, { recursive: true, force: true });
