@@ -92,6 +92,25 @@ export interface PipelineResult {
 const STREAM_BYTES = 3.3e9;
 /** Smallest group (below it the passes over the planes cost more than they save). */
 const MIN_GROUP = 4;
+
+/**
+ * The streaming groups' sizes, in order: groups of `group` images, except that the last
+ * ones halve down to MIN_GROUP (…, group, 16, 8, 4 from the end) and the first takes what
+ * is left. The last group is projected only once its last image is decoded, with the
+ * decoders done and one core idle: at 4096² × 60 ptm, three groups of 20 left 0.9 s of
+ * projection after the decode. A tail of small groups leaves a few images' worth, for
+ * a pass or two more over the planes while the decode still runs.
+ */
+export function groupSizes(n: number, group: number): number[] {
+  const fromEnd: number[] = [];
+  let left = n;
+  for (let g = MIN_GROUP; left > 0; g = Math.min(group, 2 * g)) {
+    const size = Math.min(left, g < group && left > g ? g : group);
+    fromEnd.push(size);
+    left -= size;
+  }
+  return fromEnd.reverse();
+}
 /** Pixels per band of rows: the unit of main-thread work between two looks at the event loop. */
 const BAND_PIXELS = 1 << 18;
 
@@ -294,10 +313,13 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: St
   const band = Math.max(1, Math.floor(BAND_PIXELS / width));
   const t = fit.outputs;
   let projected = 0;
+  // (groups asked for by size stay fixed runs of that size)
+  const sizes = options.groupImages ? Array.from({ length: Math.ceil(n / group) }, (_, k) => Math.min(group, n - k * group)) : groupSizes(n, group);
+  let groupIndex = 0;
   while (projected < n) {
-    // groups are fixed runs of images (0…g−1, g…2g−1, …), each summed in index order:
-    // the planes do not depend on the order the decodes finish in
-    const size = Math.min(group, n - projected);
+    // groups are fixed runs of consecutive images (groupSizes), each summed in index
+    // order: the planes do not depend on the order the decodes finish in
+    const size = sizes[groupIndex++];
     const inGroup = (e: { index: number }): boolean => e.index < projected + size;
     while (!failure && decoding && ready.filter(inGroup).length < size) await new Promise<void>((resolve) => (wakeProjector = resolve));
     if (failure) break;

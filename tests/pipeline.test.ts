@@ -5,7 +5,7 @@
  */
 import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
-import { computePlanes } from '../encoder/pipeline.ts';
+import { computePlanes, groupSizes } from '../encoder/pipeline.ts';
 import { streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
@@ -42,18 +42,28 @@ describe('computePlanes', () => {
     const streamed = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), groupImages: 5 }, fit);
     const n = capture.images.length;
     const images = await Promise.all(capture.images.map((im) => decodeImage(im, capture)));
-    const acc = PlaneAccumulator.create(61, 37, fit.outputs, 5, lut)!;
-    for (let a = 0; a < n; a += 5) {
-      const z = Math.min(n, a + 5);
-      acc.add(images.slice(a, z), groupColumns('separable', fit.projection, fit.outputs, n, a, z - a), 0, 37, integerSteps('separable', fit.projection, fit.outputs, n, lut));
-    }
-    streamed.planes.forEach((p, j) => expect(Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(acc.planes[j].buffer, acc.planes[j].byteOffset, acc.planes[j].byteLength))).toBe(true));
-    // a memory budget that leaves no room for images: the smallest groups (4), the planes those give
-    const tight = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), streamBytes: 1 }, fit);
-    const four = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), groupImages: 4 }, fit);
+    // the planes of summing the images in runs of these sizes, in order
+    const inRuns = (sizes: number[]): Float32Array[] => {
+      const acc = PlaneAccumulator.create(61, 37, fit.outputs, Math.max(...sizes), lut)!;
+      let a = 0;
+      for (const size of sizes) {
+        acc.add(images.slice(a, a + size), groupColumns('separable', fit.projection, fit.outputs, n, a, size), 0, 37, integerSteps('separable', fit.projection, fit.outputs, n, lut));
+        a += size;
+      }
+      expect(a).toBe(n);
+      return acc.planes;
+    };
     const same = (a: Float32Array[], b: Float32Array[]) => a.every((p, j) => Buffer.from(p.buffer, p.byteOffset, p.byteLength).equals(Buffer.from(b[j].buffer, b[j].byteOffset, b[j].byteLength)));
-    expect(same(tight.planes, four.planes)).toBe(true);
+    expect(same(streamed.planes, inRuns([5, 5, 5, 5, 2]))).toBe(true);
+    // a memory budget that leaves no room for images: the smallest groups (4), in groupSizes' runs
+    const tight = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3), streamBytes: 1 }, fit);
+    expect(groupSizes(n, 4)).toEqual([2, 4, 4, 4, 4, 4]);
+    expect(same(tight.planes, inRuns(groupSizes(n, 4)))).toBe(true);
     expect(same(tight.planes, streamed.planes)).toBe(false);
+    // room for every image: one group of all, but the last ones halving (the projection left once the decode ends)
+    const roomy = await computePlanes({ capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 200, 3) }, fit);
+    expect(groupSizes(n, n)).toEqual([10, 8, 4]);
+    expect(same(roomy.planes, inRuns([10, 8, 4]))).toBe(true);
   });
 
   it('streams a guess, settles it on the samples, and streams again only where the settled fit differs', async () => {
