@@ -148,6 +148,47 @@ const OP = {
   i32x4DotI16x8S: 0xba,
 };
 
+/**
+ * lrgbSums(x, imageStride, plane, images, groups, out, outPlane, lum): lrgb's quadratic
+ * sums. For each group of 4 pixels, over the images (planar R, G, B floats `plane` bytes
+ * apart, images `imageStride` apart from x), with S = R + G + B: adds Σ R·S, Σ G·S, Σ B·S
+ * and Σ S² to out's four rows (`outPlane` bytes apart), images in order, and writes each
+ * image's S to its row at lum (`plane` bytes apart), for the luminance projection.
+ */
+function lrgbSums(): FunctionDef {
+  const [x, imageStride, plane, images, groups, out, outPlane, lum] = [0, 1, 2, 3, 4, 5, 6, 7];
+  const [xi, i, vr, vg, vb, vs, ar, ag, ab, as, li] = [8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18];
+  const acc = [ar, ag, ab, as];
+  const c = new Code();
+  c.loop(); // groups of 4 pixels
+  acc.forEach((a, row) => {
+    c.get(out);
+    if (row > 0) c.get(outPlane).i32(row).mul().add();
+    c.vload(0).set(a);
+  });
+  c.get(x).set(xi).get(lum).set(li).get(images).set(i);
+  c.loop(); // images
+  c.get(xi).vload(0).set(vr);
+  c.get(xi).get(plane).add().vload(0).set(vg);
+  c.get(xi).get(plane).i32(2).mul().add().vload(0).set(vb);
+  c.get(li).get(vr).get(vg).simd(OP.f32x4Add).get(vb).simd(OP.f32x4Add).tee(vs).vstore(0);
+  [vr, vg, vb, vs].forEach((v, row) => {
+    c.get(acc[row]).get(v).get(vs).simd(OP.f32x4Mul).simd(OP.f32x4Add).set(acc[row]);
+  });
+  c.inc(xi, { local: imageStride }).inc(li, { local: plane });
+  c.get(i).i32(1).sub().tee(i).brIf(0);
+  c.end();
+  acc.forEach((a, row) => {
+    c.get(out);
+    if (row > 0) c.get(outPlane).i32(row).mul().add();
+    c.get(a).vstore(0);
+  });
+  c.inc(x, 16).inc(out, 16).inc(lum, 16);
+  c.get(groups).i32(1).sub().tee(groups).brIf(0);
+  c.end();
+  return { name: 'lrgbSums', params: [I32, I32, I32, I32, I32, I32, I32, I32], locals: [I32, I32, V128, V128, V128, V128, V128, V128, V128, V128, I32], body: c };
+}
+
 export interface FunctionDef {
   name: string;
   params: number[];
@@ -565,13 +606,14 @@ export interface WasmKernels {
   mac: { set: MacFunction; acc: MacFunction; u8: MacFunction; dot: DotFunction; dotAcc: DotFunction }[];
   pairs8: ConvertFunction;
   pairRows8: ConvertFunction;
+  lrgbSums: (x: number, imageStride: number, plane: number, images: number, groups: number, out: number, outPlane: number, lum: number) => void;
 }
 
 let compiled: WebAssembly.Module | null | undefined;
 
 function kernelModule(): WebAssembly.Module | null {
   if (compiled !== undefined) return compiled;
-  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8(), pairRows8()];
+  const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8(), pairRows8(), lrgbSums()];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
     functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'), macDot(kc, mc, false), macDot(kc, mc, true));
@@ -616,6 +658,7 @@ export function createWasmKernels(pages = 64): WasmKernels | null {
     deinterleaveSet: e.deinterleaveSet as DeinterleaveFunction,
     pairs8: f('pairs8'),
     pairRows8: f('pairRows8'),
+    lrgbSums: e.lrgbSums as WasmKernels['lrgbSums'],
     mac,
   };
 }

@@ -9,9 +9,10 @@
  * - lrgb (ptm lrgb): luminance S = R + G + B is fitted with P (T × N) into planes 3…3+T−1;
  *   planes 0–2 hold the albedo a_c = Σ y_c S / Σ S², so that colour ≈ a · S.
  *
- * separable and joint run as WebAssembly SIMD (core/project-wasm.ts) where the runtime
- * has it, about 10× the plain JavaScript loops, which remain as `projectBandJs` (lrgb,
- * and the fallback). Both round to float32 after every product and sum, in the same order.
+ * All three run as WebAssembly SIMD (core/project-wasm.ts) where the runtime has it,
+ * about 10× the plain JavaScript loops, which remain as `projectBandJs` (the fallback,
+ * and the reference the tests hold the kernels to). separable and joint round to float32
+ * after every product and sum, in the same order as the loops; lrgb's loop sums in float64.
  */
 import { MAX_CHUNK, createWasmKernels, macColumns, wasmKernels, type WasmKernels } from './project-wasm.ts';
 
@@ -76,8 +77,9 @@ export function groupColumns(mode: ProjectionMode, projection: Float32Array, out
 
 /** Run a projection job over its band of rows, writing into job.planes. */
 export function projectBand(job: ProjectionJob): void {
-  const kernels = job.mode === 'lrgb' || job.images.length === 0 ? null : wasmKernels();
-  if (kernels) projectBandWasm(job, kernels);
+  const kernels = job.images.length === 0 ? null : wasmKernels();
+  if (kernels && job.mode === 'lrgb') projectLrgbWasm(job, kernels);
+  else if (kernels) projectBandWasm(job, kernels);
   else projectBandJs(job);
 }
 
@@ -448,6 +450,60 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
       w.deinterleaveAdd(l.outOff, 3 * b * 4, l.tmpOff, b * 4, outputs, Math.ceil(len / 4));
     }
     for (let j = 0; j < outPlanes; j++) planes[j].set(f32.subarray(dest + j * b, dest + j * b + len), p0);
+  }
+}
+
+/**
+ * lrgb in WebAssembly: the images' values as planar floats (as the joint path converts
+ * them); lrgbSums adds the albedo's sums Σ y_c·S and Σ S² and writes each image's
+ * luminance S = R + G + B, which the joint kernel projects with P (T × N). Float32 sums (projectLrgb's are float64: the planes agree to float32
+ * rounding, tests/project.test.ts); about 10× the JavaScript loop.
+ */
+function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
+  const { images, lut, projection, planes, outputs: t, sumSquares } = job;
+  if ((job.accumulate || job.partial) && !sumSquares) throw new Error('lrgb projection over groups of images needs sumSquares');
+  const n = images.length;
+  const b = WASM_BLOCK;
+  const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
+  const scale = bps === 1 ? linearScale(lut) : NaN;
+  const useLut = Number.isNaN(scale);
+  // the joint path's layout for the planar floats; its coefficients are P's, over the N rows of S
+  const l = { ...layout('joint', n, bps, lut.length, t, false), rows: n };
+  // after it: the four rows of lrgbSums, then each image's S
+  const sumsOff = l.end;
+  const lumOff = sumsOff + 4 * b * 4;
+  ensureMemory(w, lumOff + n * b * 4);
+  prepare(w, l, lut, projection, new Float32Array(t), t, useLut, 1);
+  const f32 = new Float32Array(w.memory.buffer);
+  const start = job.rowStart * job.width;
+  const stop = job.rowEnd * job.width;
+  const accumulate = job.accumulate ?? false;
+  const out = l.outOff / 4;
+  const sums = sumsOff / 4;
+  for (let p0 = start; p0 < stop; p0 += b) {
+    const len = Math.min(b, stop - p0);
+    stage(w, l, images, p0, len);
+    if (!useLut) w.convert8(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, n, Math.ceil(len / 16), b * 4, scale);
+    else (bps === 1 ? w.convertLut8 : w.convertLut16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, n, len, b * 4, l.lutOff);
+    if (accumulate) {
+      for (let k = 0; k < t; k++) f32.set(planes[3 + k].subarray(p0, p0 + len), out + k * b);
+      for (let c = 0; c < 3; c++) f32.set(planes[c].subarray(p0, p0 + len), sums + c * b);
+      f32.set(sumSquares!.subarray(p0, p0 + len), sums + 3 * b);
+    } else f32.fill(0, sums, sums + 4 * b);
+    w.lrgbSums(l.xOff, 3 * b * 4, b * 4, n, Math.ceil(len / 4), sumsOff, b * 4, lumOff);
+    for (const [k0, kc] of outputChunks(t)) {
+      const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
+      mac(lumOff, b * 4, n, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * n * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4);
+    }
+    for (let k = 0; k < t; k++) planes[3 + k].set(f32.subarray(out + k * b, out + k * b + len), p0);
+    if (job.partial) {
+      for (let c = 0; c < 3; c++) planes[c].set(f32.subarray(sums + c * b, sums + c * b + len), p0);
+      sumSquares!.set(f32.subarray(sums + 3 * b, sums + 3 * b + len), p0);
+    } else
+      for (let px = 0; px < len; px++) {
+        const ss = f32[sums + 3 * b + px];
+        for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? f32[sums + c * b + px] / ss : 1 / 3;
+      }
   }
 }
 

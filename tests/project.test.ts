@@ -8,7 +8,7 @@
 import { describe, expect, it } from 'vitest';
 import { gram, rowGram, transpose } from '../core/linalg.ts';
 import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm.ts';
-import { integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
+import { groupColumns, integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
@@ -123,6 +123,9 @@ const CASES: Case[] = [
   { mode: 'joint', width: 19, height: 11, lights: 7, outputs: 1, depth: 8, lut: 'curve' },
   { mode: 'joint', width: 40, height: 21, lights: 12, outputs: 13, depth: 16, lut: 'linear' },
   { mode: 'lrgb', width: 37, height: 13, lights: 11, outputs: 6, depth: 8, lut: 'linear' },
+  { mode: 'lrgb', width: 801, height: 3, lights: 23, outputs: 6, depth: 8, lut: 'curve' }, // over one WebAssembly block of pixels
+  { mode: 'lrgb', width: 29, height: 5, lights: 8, outputs: 6, depth: 16, lut: 'linear' },
+  { mode: 'lrgb', width: 33, height: 4, lights: 14, outputs: 6, depth: 16, lut: 'curve' },
 ];
 
 describe('projection kernels', () => {
@@ -141,7 +144,21 @@ describe('projection kernels', () => {
       }
     });
 
-    if (c.mode === 'lrgb') continue;
+    if (c.mode === 'lrgb') {
+      it(`${label}: two groups of images (the first's partial sums, the second accumulating onto them) give the whole`, () => {
+        const ref = reference(makeJob(c, 100 + index));
+        for (const run of [projectBand, projectBandJs]) {
+          const job = makeJob(c, 100 + index);
+          const n = job.images.length;
+          const cut = Math.floor(n / 2);
+          const sumSquares = new Float32Array(c.width * c.height);
+          run({ ...job, images: job.images.slice(0, cut), projection: groupColumns('lrgb', job.projection, c.outputs, n, 0, cut), partial: true, sumSquares });
+          run({ ...job, images: job.images.slice(cut), projection: groupColumns('lrgb', job.projection, c.outputs, n, cut, n - cut), accumulate: true, sumSquares });
+          expect(worstError(job, ref)).toBeLessThan(TOLERANCE);
+        }
+      });
+      continue;
+    }
     it(`${label}: grouped accumulation over bands sums to the whole`, () => {
       const ref = reference(makeJob(c, 100 + index));
       for (const run of [projectBand, projectBandJs]) {
