@@ -508,6 +508,68 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
 }
 
 /**
+ * lrgb's counterpart of PlaneAccumulator, for streaming lptm: each group's luminance terms
+ * and albedo sums (projectBand's partial lrgb sums, in WebAssembly) are added into planes
+ * held in ordinary memory; `finish` divides the albedo sums by Σ S² once the last group
+ * is in, leaving planes 0–2 the albedo and 3… the luminance terms, as projectBand writes.
+ */
+export class LrgbAccumulator {
+  readonly planes: Float32Array[];
+  private sumSquares: Float32Array;
+  /** Rows some group has added to (the next group accumulates there). */
+  private readonly written: Uint8Array;
+
+  private constructor(
+    readonly width: number,
+    readonly height: number,
+    readonly terms: number,
+    readonly maxImages: number,
+    readonly lut: Float32Array,
+    planes: Float32Array[],
+    sumSquares: Float32Array,
+  ) {
+    this.planes = planes;
+    this.sumSquares = sumSquares;
+    this.written = new Uint8Array(height);
+  }
+
+  /** Planes of width × height for `terms` luminance terms, groups of at most `maxImages` images. */
+  static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array): LrgbAccumulator {
+    const pixels = width * height;
+    return new LrgbAccumulator(width, height, terms, maxImages, lut, Array.from({ length: 3 + terms }, () => new Float32Array(pixels)), new Float32Array(pixels));
+  }
+
+  /** A fresh accumulator on this one's memory (its planes are overwritten; it is not to be used again), or null where they do not fit. */
+  reuse(terms: number, lut: Float32Array): LrgbAccumulator | null {
+    if (terms > this.terms) return null;
+    return new LrgbAccumulator(this.width, this.height, terms, this.maxImages, lut, this.planes.slice(0, 3 + terms), this.sumSquares);
+  }
+
+  /** Let go of the planes (their memory goes with the last reference). */
+  release(): void {
+    this.planes.length = 0;
+    this.sumSquares = new Float32Array(0);
+  }
+
+  /** Add the projection of `images` (P's columns for them: T × images.length) over rows [rowStart, rowEnd); (no integer kernel: `_steps` is PlaneAccumulator.add's). */
+  add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, _steps?: Float64Array): void {
+    if (images.length === 0) return;
+    const accumulate = this.written[rowStart] === 1;
+    projectBand({ mode: 'lrgb', images, lut: this.lut, projection, offset: new Float32Array(0), outputs: this.terms, planes: this.planes, width: this.width, rowStart, rowEnd, partial: true, accumulate, sumSquares: this.sumSquares });
+    this.written.fill(1, rowStart, rowEnd);
+  }
+
+  /** The albedo from its sums, once every group is added. */
+  finish(): void {
+    const ss = this.sumSquares;
+    for (let c = 0; c < 3; c++) {
+      const plane = this.planes[c];
+      for (let p = 0; p < plane.length; p++) plane[p] = ss[p] > 1e-9 ? plane[p] / ss[p] : 1 / 3;
+    }
+  }
+}
+
+/**
  * Separable projection accumulated over groups of images into planes that live in the
  * kernels' own memory (no copy in or out per group): for streaming, where each image
  * is added as soon as it is decoded and then dropped. Float32 planes; null from

@@ -211,7 +211,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
-  // A ptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
+  // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the
   // lights only and is known before any pixel is read. Lights that are ill-conditioned,
   // few for the terms, or of a layout the guard has a rule or a score for (layoutGuarded)
@@ -228,8 +228,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let streamGuess: Fit | undefined;
   let sampleFirst = false;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
-  if ((basis === 'ptm' || basis === 'hsh') && streamsStack(stackBytes, planes * pixels * 4, options.streamAboveBytes)) {
-    const a = designMatrix(lights, basis, terms);
+  // (lptm's planes while streaming: its 6 luminance terms, 3 albedo sums and Σ S²)
+  if ((basis === 'ptm' || basis === 'hsh' || basis === 'lptm') && streamsStack(stackBytes, (basis === 'lptm' ? terms + 4 : planes) * pixels * 4, options.streamAboveBytes)) {
+    const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
     if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights))
       streamGuess = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
     else sampleFirst = true;

@@ -20,7 +20,7 @@
  * consecutive images each (parallel.ts StackWorkers). Small images, or one thread, are
  * decoded and projected on the main thread from sharp's buffers in place.
  */
-import { integerSteps, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
+import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 import type { SampleMatrix } from '../core/fit.ts';
@@ -128,7 +128,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // what the whole-stack path projects, where the stack does not stream
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
-  if (known?.mode === 'separable') {
+  if (known?.mode === 'separable' || known?.mode === 'lrgb') {
     // the guess is settled as soon as the samples are in, while the last images are projected
     let settling: Promise<Fit> | undefined;
     const streamed = await streamSeparable(options, known, undefined, guess ? (samples) => void (settling = guess.settle(samples)).catch(() => undefined) : undefined);
@@ -138,7 +138,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
       const settled = await (settling ?? guess.settle(streamed.samples));
       if (sameFit(settled, known, options.lut)) return streamed;
       // (a second decode of the stack: what the guess got wrong costs one more pass)
-      const again = settled.mode === 'separable' ? await streamSeparable(options, settled, streamed) : null;
+      const again = settled.mode === 'separable' || settled.mode === 'lrgb' ? await streamSeparable(options, settled, streamed) : null;
       if (again) return again;
       whole = settled;
     }
@@ -249,7 +249,7 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
 }
 
 interface StreamedPlanes extends PipelineResult {
-  accumulator: PlaneAccumulator;
+  accumulator: PlaneAccumulator | LrgbAccumulator;
 }
 
 /**
@@ -264,15 +264,20 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: St
   const s = options.samplePixels.length;
   const { width, height } = capture;
   const imageBytes = width * height * 3 * (capture.depth / 8);
-  const planeBytes = 3 * fit.outputs * width * height * 4;
+  // lrgb (lptm): its luminance terms, three albedo sums and Σ S²
+  const lrgb = fit.mode === 'lrgb';
+  const planeBytes = (lrgb ? fit.outputs + 4 : 3 * fit.outputs) * width * height * 4;
   const budget = Math.min(STREAM_BYTES, options.streamBytes ?? STREAM_BYTES);
   let group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((budget - planeBytes) / (2 * imageBytes)))));
   const lut = fit.lut ?? options.lut;
-  if (previous) group = Math.min(group, previous.accumulator.maxImages);
-  const accumulator = previous ? previous.accumulator.reuse(fit.outputs, lut) : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
+  // a second pass takes over the first's memory where its planes are of the same kind; else they go first
+  const reusable = previous !== undefined && previous.accumulator instanceof LrgbAccumulator === lrgb;
+  if (previous && reusable) group = Math.min(group, previous.accumulator.maxImages);
+  if (previous && !reusable && previous.accumulator instanceof LrgbAccumulator) previous.accumulator.release();
+  const accumulator = previous && reusable ? previous.accumulator.reuse(fit.outputs, lut) : lrgb ? LrgbAccumulator.create(width, height, fit.outputs, group, lut) : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;
   // every group rounds the integer kernel's coefficients as one job of all the images would
-  const steps = integerSteps('separable', fit.projection, fit.outputs, n, lut);
+  const steps = integerSteps(lrgb ? 'lrgb' : 'separable', fit.projection, fit.outputs, n, lut);
   // (in shared memory: the estimator's workers read it in place; a second pass has them already)
   const samples = previous ? (previous.samples as Float32Array) : new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
   const ready: { index: number; data: ImageData }[] = [];
@@ -345,5 +350,6 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: St
   await decoder;
   if (failure) throw failure;
   if (projected < n) throw new Error(`streaming projection: ${n - projected} of ${n} images were never decoded`);
+  if (accumulator instanceof LrgbAccumulator) accumulator.finish();
   return { planes: accumulator.planes, samples, fit, accumulator };
 }

@@ -203,11 +203,11 @@ describe('colour-profile choice of a ptm/hsh encode on a real capture', async ()
   it.skipIf(!have)('a stack too large to hold gets the same choice: it streams on display values, and again on linear values where the estimate prefers them', async () => {
     const lp = path.join(SHARED_DATA, 'realrti', 'item7', 'dirs.lp');
     const dir = await makeTempDir('rti-profile-stream-');
-    for (const [basis, planes, passes] of [['ptm', 18, 2], ['hsh', 27, 1]] as const) {
+    for (const [basis, planes, passes] of [['ptm', 18, 2], ['lptm', 9, 2], ['hsh', 27, 1]] as const) {
       const held = await encodeStack({ input: lp, output: path.join(dir, `${basis}-held`), basis, planes });
       let decoded = 0;
       const streamed = await encodeStack({ input: lp, output: path.join(dir, `${basis}-streamed`), basis, planes, streamAboveBytes: 0, onProgress: (p) => p.stage === 'decode' && p.total > 0 && p.done === p.total && decoded++ });
-      // ptm fits item7 better on linear values (as above), hsh 27 on display values
+      // ptm and lptm fit item7 better on linear values (as above), hsh 27 on display values
       expect(streamed.colorProfile, basis).toBe(held.colorProfile);
       expect(streamed.colorProfile, basis).toBe(passes === 2 ? 'RGB' : 'sRGB');
       expect(decoded, basis).toBe(passes);

@@ -33,6 +33,28 @@ describe('computePlanes', () => {
     expect(worst).toBeLessThan(1e-5);
   });
 
+  it('streams an lrgb (lptm) fit to the planes of the whole-stack path, and settles a guess onto another fit of either kind', async () => {
+    const { lp } = await makeCapture({ width: 61, height: 37, lights: 25 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const lut = makeLut(8, 'sRGB');
+    const options = { capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 500, 3), groupImages: 4 };
+    const lrgb = { ...buildTermFit('lptm', 9, lights), lut };
+    expect(lrgb.mode).toBe('lrgb');
+    const worst = (a: Float32Array[], b: Float32Array[]): number => Math.max(...a.map((p, j) => p.reduce((m, v, i) => Math.max(m, Math.abs(v - b[j][i])), 0)));
+    const streamed = await computePlanes(options, lrgb);
+    const whole = await computePlanes(options, () => lrgb);
+    expect(streamed.planes).toHaveLength(9);
+    expect(streamed.samples).toEqual(whole.samples);
+    expect(worst(streamed.planes, whole.planes)).toBeLessThan(1e-5);
+    // linear values (the same kind of planes, reused) and hsh 12 planes (separable: new ones)
+    for (const other of [{ ...lrgb, lut: makeLut(8, 'RGB') }, { ...buildTermFit('hsh', 12, lights), lut }]) {
+      const again = await computePlanes(options, { guess: lrgb, settle: async () => other });
+      expect(again.fit).toBe(other);
+      expect(worst(again.planes, (await computePlanes(options, () => other)).planes)).toBeLessThan(1e-5);
+    }
+  });
+
   it('streams in fixed groups of images summed in index order: the planes do not depend on which decode finishes first', async () => {
     const { lp } = await makeCapture({ width: 61, height: 37, lights: 22 });
     const capture = await readCapture(lp);
