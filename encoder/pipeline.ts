@@ -7,9 +7,10 @@
  *
  * Two ways through, both decoding two images at a time (sharp on libuv threads, as
  * the decode floor does):
- * - streaming, when the caller hands over a separable fit up front (ptm, hsh: the fit
- *   depends on the lights only): images are projected in groups as soon as they are
- *   decoded, into planes held in the kernels' WebAssembly memory, and dropped, so at
+ * - streaming, when the caller hands over a separable or lrgb fit up front (ptm, hsh,
+ *   lptm: the fit depends on the lights only): images are projected in groups as soon as
+ *   they are decoded, into planes held in the kernels' WebAssembly memory (lrgb: in
+ *   ordinary memory, LrgbAccumulator), and dropped, so at
  *   most two groups of images are ever in memory (less than the whole stack, see
  *   STREAM_BYTES) and projection overlaps decoding. A fit that the samples may still
  *   change (the colour profile, the basis guard) streams as a guess (StreamGuess), settled
@@ -49,10 +50,10 @@ export interface SpeculativeFit {
 }
 
 /**
- * A separable fit to stream with before any pixel is read, and what settles it once the
- * samples are in (the colour-profile estimate, the basis guard): the fit to keep (equal
- * to `guess`: the streamed planes stand) or another, which the stack is streamed again
- * with, on the same plane memory.
+ * A separable or lrgb fit to stream with before any pixel is read, and what settles it
+ * once the samples are in (the colour-profile estimate, the basis guard): the fit to keep
+ * (equal to `guess`: the streamed planes stand) or another, which the stack is streamed
+ * again with (on the same plane memory where its planes are of the same kind).
  */
 export interface StreamGuess {
   guess: Fit;
