@@ -10,11 +10,15 @@
 // it set (bin/rti.mjs); only for inputs large enough to gain, because the waiting parent
 // costs about 40 MB, a lot beside a small capture's 300 MB peak. Elsewhere than glibc on
 // Linux the variable does nothing, and where the kernel's transparent huge pages are off
-// neither does the tunable.
+// neither does the tunable. glibc.malloc.arena_max=2 keeps glibc to two arenas: with one
+// per thread (libuv's, libvips', the workers'), an image freed in one arena is not reused
+// by a decode in another, and a 2048² × 60 hsh 48 encode (12 MB images) peaked at
+// 1.32–1.35 GiB, against 1.19–1.23 GiB with two (same time, alternating); at 4096² (50 MB
+// images, each its own mapping) it makes no difference.
 import { readdirSync, statSync } from 'node:fs';
 import path from 'node:path';
 
-export const TUNABLE = 'glibc.malloc.hugetlb=1';
+export const TUNABLE = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
 /** Inputs whose files (the .lp's folder) add up to at least this many bytes are encoded with the tunable. */
 export const LARGE_INPUT_BYTES = 64 * 1024 * 1024;
 

@@ -239,7 +239,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // the profile estimate needs one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
   // worker holds its folds' copies of the samples, ~100–200 MB)
-  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0);
+  // (a stack that streams with a guess asks for estimates once its last image is decoded: its worker starts then)
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0, undefined, streamGuess !== undefined);
   const plan = new FitPlan(
     { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
     {

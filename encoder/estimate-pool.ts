@@ -62,8 +62,26 @@ export class EstimatorPool {
   /** Every fold asked for since the input was set, by family and fold. */
   private folds = new Map<string, Promise<FoldSums>>();
 
-  /** `threads` workers (none: estimates run inline on the caller's thread); `entry` is the worker script (tests). */
-  constructor(threads: number, entry = new URL('./estimate-worker-entry.mjs', import.meta.url)) {
+  /**
+   * `threads` workers (none: estimates run inline on the caller's thread); `entry` is the
+   * worker script (tests). `lazy`: the workers start when the input is set, not now (a
+   * streamed encode asks for estimates only once its last image is decoded, and an idle
+   * worker holds about 40 MB meanwhile).
+   */
+  constructor(
+    private readonly threads: number,
+    private readonly entry = new URL('./estimate-worker-entry.mjs', import.meta.url),
+    lazy = false,
+  ) {
+    if (!lazy) this.start();
+  }
+
+  private started = false;
+
+  private start(): void {
+    if (this.started) return;
+    this.started = true;
+    const { threads, entry } = this;
     for (let i = 0; i < threads; i++) {
       const worker = new Worker(entry);
       worker.unref();
@@ -87,11 +105,12 @@ export class EstimatorPool {
 
   /** Whether the estimates run on the calling thread (no workers, or a worker failed). */
   get inline(): boolean {
-    return this.slots.length === 0 || this.failed !== null;
+    return this.threads === 0 || this.failed !== null || this.closing;
   }
 
   /** The samples every later estimate uses (shared with the workers, copied into shared memory unless already there). */
   setInput(input: EstimateInput): void {
+    if (!this.closing) this.start();
     let display = input.display;
     if (!(display.buffer instanceof SharedArrayBuffer) && this.slots.length > 0) {
       display = sharedCopy(input.display);
@@ -157,7 +176,10 @@ export class EstimatorPool {
     return new Promise<T>((resolve, reject) => {
       const job: Job = { id: this.nextId++, work, priority, wanted, resolve: resolve as (v: unknown) => void, reject };
       if (this.inline) void this.runInline(job);
-      else this.enqueue(job);
+      else {
+        this.start();
+        this.enqueue(job);
+      }
     });
   }
 

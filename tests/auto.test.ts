@@ -406,6 +406,25 @@ describe('estimator pool', () => {
     await pool.close();
   });
 
+  it('a lazy pool starts its worker when the input is set, not before, and then estimates as an eager one', async () => {
+    // a worker script that cannot load: a worker started fails, and the pool falls back to inline
+    const missing = new URL('./no-such-estimate-worker.mjs', import.meta.url);
+    const eager = new EstimatorPool(1, missing);
+    const lazy = new EstimatorPool(1, missing, true);
+    await new Promise((resolve) => setTimeout(resolve, 300));
+    expect(eager.inline).toBe(true);
+    expect(lazy.inline).toBe(false);
+    const data = await input();
+    lazy.setInput(data);
+    await new Promise((resolve) => setTimeout(resolve, 300));
+    expect(lazy.inline).toBe(true);
+    await Promise.all([eager.close(), lazy.close()]);
+    const working = new EstimatorPool(1, undefined, true);
+    working.setInput(data);
+    expect(await working.estimate(ptm, [1])).toEqual(mergeFolds(data, ptm, [await estimateFold(data, ptm, 1)]));
+    await working.close();
+  });
+
   it('builds a PCA model on a worker among the folds, the same as on this thread; one no longer wanted when its turn comes is not built', async () => {
     const data = await input();
     const n = data.lights.length;
