@@ -13,8 +13,8 @@
 // neither does the tunable. glibc.malloc.arena_max=2 keeps glibc to two arenas: with one
 // per thread (libuv's, libvips', the workers'), an image freed in one arena is not reused
 // by a decode in another, and a 2048² × 60 hsh 48 encode (12 MB images) peaked at
-// 1.32–1.35 GiB, against 1.19–1.23 GiB with two (same time, alternating); at 4096² (50 MB
-// images, each its own mapping) it makes no difference.
+// 1.38–1.49 GB, against 1.25–1.30 GB with two (same time, alternating); at 4096² (50 MB
+// images, each its own mapping) no clear difference.
 import { readdirSync, statSync } from 'node:fs';
 import path from 'node:path';
 
