@@ -7,15 +7,16 @@
 // kernel time and 22–25 % less wall time; a ptm encode of it about 10 % less, the default pca
 // encode about the same (`npx tsx bench/encode-speed.ts --compare-malloc`, docs/encode-speed.md). A tunable is
 // read when the process starts, so the CLI starts the encode again in a child process with
-// it set (bin/rti.mjs); only for inputs large enough to gain, because the waiting parent
-// costs about 40 MB, a lot beside a small capture's 300 MB peak. Elsewhere than glibc on
+// it set (bin/rti.mjs); only for inputs large enough to gain (files of 64 MB or more, or a
+// stack that decodes to 400 MB or more), because the waiting parent costs about 40 MB, a lot
+// beside a small capture's 300 MB peak. Elsewhere than glibc on
 // Linux the variable does nothing, and where the kernel's transparent huge pages are off
 // neither does the tunable. glibc.malloc.arena_max=2 keeps glibc to two arenas: with one
 // per thread (libuv's, libvips', the workers'), an image freed in one arena is not reused
 // by a decode in another, and a 2048² × 60 hsh 48 encode (12 MB images) peaked at
 // 1.38–1.49 GB, against 1.25–1.30 GB with two (same time, alternating); at 4096² (50 MB
 // images, each its own mapping) no clear difference.
-import { readdirSync, statSync } from 'node:fs';
+import { closeSync, openSync, readdirSync, readFileSync, readSync, statSync } from 'node:fs';
 import path from 'node:path';
 
 export const TUNABLE = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
@@ -31,7 +32,10 @@ export function tunedEnv(env = process.env, platform = process.platform) {
   if (platform !== 'linux' || env.RTI_MALLOC === 'default') return undefined;
   const current = env.GLIBC_TUNABLES ?? '';
   if (/(^|:)glibc\.malloc\.hugetlb=/.test(current)) return undefined;
-  return { ...env, GLIBC_TUNABLES: current ? `${current}:${TUNABLE}` : TUNABLE };
+  // (a tunable the environment sets already keeps its value)
+  const set = new Set(current.split(':').map((t) => t.split('=')[0]));
+  const added = TUNABLE.split(':').filter((t) => !set.has(t.split('=')[0]));
+  return { ...env, GLIBC_TUNABLES: [...(current ? [current] : []), ...added].join(':') };
 }
 
 /**
@@ -40,28 +44,85 @@ export function tunedEnv(env = process.env, platform = process.platform) {
  * encoder itself then reports what is wrong.
  */
 export function inputBytes(args) {
+  const lp = lpOf(args);
+  if (!lp) return 0;
+  const folder = path.dirname(lp);
+  let bytes = 0;
+  for (const entry of readdirSync(folder, { withFileTypes: true })) {
+    if (!entry.isFile()) continue;
+    try {
+      bytes += statSync(path.join(folder, entry.name)).size;
+    } catch {
+      // a file gone meanwhile
+    }
+  }
+  return bytes;
+}
+
+/** The .lp file an `encode` command line names (the argument that is one, or the first in a folder argument), or undefined. */
+function lpOf(args) {
   for (const arg of args) {
     if (arg.startsWith('-')) continue;
-    let folder;
     try {
-      if (arg.toLowerCase().endsWith('.lp') && statSync(arg).isFile()) folder = path.dirname(arg);
-      else if (statSync(arg).isDirectory() && readdirSync(arg).some((f) => f.toLowerCase().endsWith('.lp'))) folder = arg;
+      if (arg.toLowerCase().endsWith('.lp') && statSync(arg).isFile()) return arg;
+      if (statSync(arg).isDirectory()) {
+        const lp = readdirSync(arg).find((f) => f.toLowerCase().endsWith('.lp'));
+        if (lp) return path.join(arg, lp);
+      }
     } catch {
+      // not a path
+    }
+  }
+  return undefined;
+}
+
+/** Stacks that decode to at least this many bytes are encoded with the tunable, whatever their files weigh. */
+export const LARGE_STACK_BYTES = 400e6;
+
+/**
+ * Bytes of the decoded stack an `encode` command line names, from its .lp's rows and the
+ * header of its first image (JPEG or PNG, read here without sharp: the waiting parent stays
+ * light). 0 where they cannot be read (the encoder itself then says what is wrong).
+ */
+export function decodedBytes(args) {
+  const lp = lpOf(args);
+  if (!lp) return 0;
+  try {
+    const rows = readFileSync(lp, 'utf8').split(/\r?\n/).slice(1).map((l) => l.trim()).filter((l) => l && !l.startsWith('#'));
+    if (!rows.length) return 0;
+    const first = path.join(path.dirname(lp), rows[0].split(/\s+/)[0]);
+    const fd = openSync(first, 'r');
+    const head = Buffer.alloc(256 * 1024);
+    const length = readSync(fd, head, 0, head.length, 0);
+    closeSync(fd);
+    const size = imageSize(head.subarray(0, length));
+    return size ? size.width * size.height * 3 * (size.bits > 8 ? 2 : 1) * rows.length : 0;
+  } catch {
+    return 0;
+  }
+}
+
+/** Width, height and bits per sample from the start of a JPEG (its frame header) or PNG (IHDR); undefined otherwise. */
+export function imageSize(b) {
+  if (b.length >= 26 && b.readUInt32BE(0) === 0x89504e47) return { width: b.readUInt32BE(16), height: b.readUInt32BE(20), bits: b[24] };
+  if (b.length < 4 || b[0] !== 0xff || b[1] !== 0xd8) return undefined;
+  for (let i = 2; i + 9 < b.length; ) {
+    if (b[i] !== 0xff) return undefined;
+    const marker = b[i + 1];
+    if (marker === 0xff) {
+      i++; // fill byte
       continue;
     }
-    if (!folder) continue;
-    let bytes = 0;
-    for (const entry of readdirSync(folder, { withFileTypes: true })) {
-      if (!entry.isFile()) continue;
-      try {
-        bytes += statSync(path.join(folder, entry.name)).size;
-      } catch {
-        // a file gone meanwhile
-      }
+    // start of frame (baseline, progressive, …; not DHT, JPG, DAC)
+    if (marker >= 0xc0 && marker <= 0xcf && marker !== 0xc4 && marker !== 0xc8 && marker !== 0xcc) return { width: b.readUInt16BE(i + 7), height: b.readUInt16BE(i + 5), bits: b[i + 4] };
+    if (marker === 0xd8 || marker === 0x01 || (marker >= 0xd0 && marker <= 0xd7)) {
+      i += 2;
+      continue;
     }
-    return bytes;
+    if (marker === 0xda || marker === 0xd9) return undefined; // scan data before any frame header
+    i += 2 + b.readUInt16BE(i + 2);
   }
-  return 0;
+  return undefined;
 }
 
 /** The environment to encode this command line in (see tunedEnv), or undefined to encode in this process. */
@@ -69,5 +130,5 @@ export function encodeEnv(args, env = process.env, platform = process.platform) 
   const tuned = tunedEnv(env, platform);
   if (!tuned) return undefined;
   if (env.RTI_MALLOC === 'hugetlb') return tuned;
-  return inputBytes(args) >= LARGE_INPUT_BYTES ? tuned : undefined;
+  return inputBytes(args) >= LARGE_INPUT_BYTES || decodedBytes(args) >= LARGE_STACK_BYTES ? tuned : undefined;
 }

@@ -2,9 +2,10 @@
 import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
+import sharp from 'sharp';
 import { afterAll, beforeAll, describe, expect, it } from 'vitest';
 // @ts-expect-error plain JavaScript module without types
-import { encodeEnv, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
+import { decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
 import { makeCapture } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
@@ -24,7 +25,8 @@ describe('malloc tunables', () => {
 
   it('adds hugetlb to the environment on Linux only, keeps other tunables, and leaves a set one or RTI_MALLOC=default alone', () => {
     expect(tunedEnv({ PATH: '/bin' }, 'linux')).toEqual({ PATH: '/bin', GLIBC_TUNABLES: TUNABLE });
-    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.arena_max=2' }, 'linux').GLIBC_TUNABLES).toBe(`glibc.malloc.arena_max=2:${TUNABLE}`);
+    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.arena_max=4' }, 'linux').GLIBC_TUNABLES).toBe('glibc.malloc.arena_max=4:glibc.malloc.hugetlb=1');
+    expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.tcache_count=0' }, 'linux').GLIBC_TUNABLES).toBe(`glibc.malloc.tcache_count=0:${TUNABLE}`);
     expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.hugetlb=0' }, 'linux')).toBeUndefined();
     expect(tunedEnv({ GLIBC_TUNABLES: 'glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1' }, 'linux')).toBeUndefined();
     expect(tunedEnv({ RTI_MALLOC: 'default' }, 'linux')).toBeUndefined();
@@ -45,6 +47,28 @@ describe('malloc tunables', () => {
     expect(encodeEnv([lp], {}, 'linux')).toBeUndefined();
     expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'linux')?.GLIBC_TUNABLES).toBe(TUNABLE);
     expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'darwin')).toBeUndefined();
+  });
+
+  it('sizes the decoded stack from the .lp rows and the first image\'s header (JPEG, PNG), and tunes a large one whose files are small', async () => {
+    // the PNG capture: 12 images of 64 × 48, 8 bits
+    expect(decodedBytes([lp])).toBe(12 * 64 * 48 * 3);
+    const big = path.join(dir, 'big');
+    await fs.mkdir(big);
+    // ten black 4096² JPEGs with EXIF (an APP1 segment before the frame header) compress to a few kB each
+    const black = await sharp({ create: { width: 4096, height: 4096, channels: 3, background: '#000' } }).withMetadata({ exif: { IFD0: { Copyright: 'test' } } }).jpeg().toBuffer();
+    expect(imageSize(black)).toEqual({ width: 4096, height: 4096, bits: 8 });
+    const rows = ['10'];
+    for (let i = 0; i < 10; i++) {
+      await fs.writeFile(path.join(big, `b${i}.jpg`), black);
+      rows.push(`b${i}.jpg 0 0 1`);
+    }
+    await fs.writeFile(path.join(big, 'dirs.lp'), rows.join('\n'));
+    expect(inputBytes([big])).toBeLessThan(LARGE_INPUT_BYTES);
+    expect(decodedBytes([big])).toBe(10 * 4096 * 4096 * 3);
+    expect(encodeEnv([path.join(big, 'dirs.lp')], {}, 'linux')?.GLIBC_TUNABLES).toBe(TUNABLE);
+    const png16 = await sharp({ create: { width: 7, height: 5, channels: 3, background: '#808080' } }).toColourspace('rgb16').png().toBuffer();
+    expect(imageSize(png16)).toEqual({ width: 7, height: 5, bits: 16 });
+    expect(imageSize(Buffer.from('not an image'))).toBeUndefined();
   });
 
   it.runIf(process.platform === 'linux')('runs the encode in a child with the tunable, passing its output and exit code through', async () => {
