@@ -45,8 +45,9 @@ Encode options:
   --json                print one JSON object instead of the summary
 
 Environment:
-  RTI_MALLOC=default    on Linux, encode a capture of 64 MB or more in this process with
-                        glibc's usual malloc, not in a child on transparent huge pages
+  RTI_MALLOC=default    on Linux, encode a large capture (files of 64 MB or more, or a stack
+                        that decodes to 400 MB or more) in this process with glibc's usual
+                        malloc, not in a child on transparent huge pages and two arenas
   RTI_FROM_SOURCE=1     run the TypeScript sources through tsx instead of the bundle
 `;
 
