@@ -152,6 +152,11 @@ function projectJoint(job: ProjectionJob, start: number, end: number): void {
   }
 }
 
+/** lrgb's albedo of one channel from its sums Σ y_c·S and Σ S²: grey (a third) where the pixel is black under every light. */
+function albedo(sum: number, sumSquares: number): number {
+  return sumSquares > 1e-9 ? sum / sumSquares : 1 / 3;
+}
+
 function projectLrgb(job: ProjectionJob, start: number, end: number): void {
   const { images, lut, projection, outputs: t, planes, sumSquares } = job;
   const n = images.length;
@@ -191,7 +196,7 @@ function projectLrgb(job: ProjectionJob, start: number, end: number): void {
       if (job.partial) {
         for (let c = 0; c < 3; c++) planes[c][p0 + px] = acc[o + t + c];
         sumSquares![p0 + px] = ss;
-      } else for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? acc[o + t + c] / ss : 1 / 3;
+      } else for (let c = 0; c < 3; c++) planes[c][p0 + px] = albedo(acc[o + t + c], ss);
       for (let k = 0; k < t; k++) planes[3 + k][p0 + px] = acc[o + k];
     }
   }
@@ -502,7 +507,7 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
     } else
       for (let px = 0; px < len; px++) {
         const ss = f32[sums + 3 * b + px];
-        for (let c = 0; c < 3; c++) planes[c][p0 + px] = ss > 1e-9 ? f32[sums + c * b + px] / ss : 1 / 3;
+        for (let c = 0; c < 3; c++) planes[c][p0 + px] = albedo(f32[sums + c * b + px], ss);
       }
   }
 }
@@ -564,7 +569,7 @@ export class LrgbAccumulator {
     const ss = this.sumSquares;
     for (let c = 0; c < 3; c++) {
       const plane = this.planes[c];
-      for (let p = 0; p < plane.length; p++) plane[p] = ss[p] > 1e-9 ? plane[p] / ss[p] : 1 / 3;
+      for (let p = 0; p < plane.length; p++) plane[p] = albedo(plane[p], ss[p]);
     }
   }
 }

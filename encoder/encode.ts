@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads } from './parallel.ts';
-import { computePlanes, sampleStack } from './pipeline.ts';
+import { computePlanes, sampleStack, settledFit } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';
@@ -267,19 +267,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     onDecode: (done: number, total: number) => progress({ stage: 'decode', done, total }),
     onProject: (rows: number, total: number) => progress({ stage: 'project', done: rows, total }),
   };
-  // the plan's fit once its estimates are in (with the samples in hand, no speculation);
-  // `help`: this thread takes queued estimate jobs too, else (while it projects a stream)
-  // it is left for the pipeline to call once the projection is over
-  let helpLater: (() => Promise<void>) | undefined;
-  const settle = async (samples: SampleMatrix, help: boolean): Promise<Fit> => {
-    const built = await plan.build(samples);
-    if (!('confirm' in built)) return built;
-    if (help) await built.whileWaiting?.();
-    else helpLater = built.whileWaiting;
-    return (await built.confirm) ?? built.fit;
-  };
-  if (sampleFirst) knownFit = await settle(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) }), true);
-  const guess = streamGuess && { guess: streamGuess, settle: (samples: SampleMatrix) => settle(samples, false), whileWaiting: () => helpLater?.() ?? Promise.resolve() };
+  // sampled first: the plan's fit once its estimates are in (no speculation: the samples are in hand)
+  if (sampleFirst) knownFit = await settledFit(plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) })));
+  const guess = streamGuess && { guess: streamGuess, settle: plan.build };
   const { planes: planeData, samples } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build).finally(() => pool.close());
   ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
   const { colorProfile } = plan.choice;

@@ -57,9 +57,19 @@ export interface SpeculativeFit {
  */
 export interface StreamGuess {
   guess: Fit;
-  settle: (samples: SampleMatrix) => Promise<Fit>;
-  /** Called once the stream is projected, before waiting for `settle` (e.g. to help settle it). */
-  whileWaiting?: () => Promise<void>;
+  /** A fit builder, as computePlanes takes: called with the samples once the last image is decoded. */
+  settle: FitBuilder;
+}
+
+/** What builds a fit from the gathered samples (N × 3S): the fit, or a speculative one. */
+export type FitBuilder = (samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>;
+
+/** The fit a builder's result comes to: a speculative one's confirmed fit, once `whileWaiting` (called first) is done. */
+export async function settledFit(result: Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>): Promise<Fit> {
+  const built = await result;
+  if (!('confirm' in built)) return built;
+  await built.whileWaiting?.();
+  return (await built.confirm) ?? built.fit;
 }
 
 export interface PipelineOptions {
@@ -124,19 +134,19 @@ const nextTurn = (): Promise<void> => new Promise((resolve) => setImmediate(reso
  * @example
  * const { planes, samples } = await computePlanes({ capture, lut, threads: 2, samplePixels }, buildTermFit('ptm', 18, lights));
  */
-export async function computePlanes(options: PipelineOptions, fit: Fit | StreamGuess | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>)): Promise<PipelineResult> {
+export async function computePlanes(options: PipelineOptions, fit: Fit | StreamGuess | FitBuilder): Promise<PipelineResult> {
   const guess = typeof fit !== 'function' && 'guess' in fit ? fit : null;
   // what the whole-stack path projects, where the stack does not stream
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
   if (known?.mode === 'separable' || known?.mode === 'lrgb') {
     // the guess is settled as soon as the samples are in, while the last images are projected
-    let settling: Promise<Fit> | undefined;
-    const streamed = await streamSeparable(options, known, undefined, guess ? (samples) => void (settling = guess.settle(samples)).catch(() => undefined) : undefined);
+    // (a speculative result's whileWaiting, e.g. this thread helping with its estimates, once they are)
+    let settling: Promise<Fit | SpeculativeFit> | undefined;
+    const streamed = await streamSeparable(options, known, undefined, guess ? (samples) => void (settling = Promise.resolve(guess.settle(samples))).catch(() => undefined) : undefined);
     if (streamed && !guess) return streamed;
     if (streamed && guess) {
-      await guess.whileWaiting?.();
-      const settled = await (settling ?? guess.settle(streamed.samples));
+      const settled = await settledFit(settling ?? guess.settle(streamed.samples));
       if (sameFit(settled, known, options.lut)) return streamed;
       // (a second decode of the stack: what the guess got wrong costs one more pass)
       const again = settled.mode === 'separable' || settled.mode === 'lrgb' ? await streamSeparable(options, settled, streamed) : null;
@@ -164,7 +174,7 @@ function sameFit(a: Fit, b: Fit, lut: Float32Array): boolean {
   return a.mode === b.mode && a.outputs === b.outputs && a.planes === b.planes && same(a.projection, b.projection) && same(a.offset, b.offset) && same(a.lut ?? lut, b.lut ?? lut);
 }
 
-async function decodeFitProject(options: PipelineOptions, fit: Fit | ((samples: SampleMatrix) => Fit | SpeculativeFit | Promise<Fit | SpeculativeFit>), stack?: StackWorkers): Promise<PipelineResult> {
+async function decodeFitProject(options: PipelineOptions, fit: Fit | FitBuilder, stack?: StackWorkers): Promise<PipelineResult> {
   const { capture, lut } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;

@@ -178,9 +178,13 @@ export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, h
 
 /** Decoded RGB of a JPEG at the given pixels (3 bytes each). */
 async function texelsOf(jpeg: Buffer, pixels: Int32Array): Promise<Uint8Array> {
+  if (!pixels.length) return new Uint8Array(0);
+  return pickTexels(await sharp(jpeg).raw().toBuffer(), pixels);
+}
+
+/** The RGB of decoded (interleaved RGB) at the given pixels, 3 bytes each. */
+function pickTexels(decoded: Uint8Array, pixels: Int32Array): Uint8Array {
   const t = new Uint8Array(pixels.length * 3);
-  if (!pixels.length) return t;
-  const decoded = await sharp(jpeg).raw().toBuffer();
   for (let m = 0; m < pixels.length; m++) {
     const s = pixels[m] * 3;
     t[3 * m] = decoded[s];
@@ -258,17 +262,8 @@ function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosai
 
 /** Decoded RGB at the check pixels of the file whose RGB is `rgb`, by way of its block mosaic (3 bytes each). */
 async function mosaicTexels(rgb: Uint8Array, width: number, height: number, m: CheckMosaic, quality: number, table?: number): Promise<Uint8Array> {
-  const decoded = await sharp(await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table))
-    .raw()
-    .toBuffer();
-  const t = new Uint8Array(m.at.length * 3);
-  for (let k = 0; k < m.at.length; k++) {
-    const s = m.at[k] * 3;
-    t[3 * k] = decoded[s];
-    t[3 * k + 1] = decoded[s + 1];
-    t[3 * k + 2] = decoded[s + 2];
-  }
-  return t;
+  const jpeg = await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table);
+  return pickTexels(await sharp(jpeg).raw().toBuffer(), m.at);
 }
 
 export interface WritePlanesOptions extends PlaneFileOptions {

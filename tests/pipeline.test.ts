@@ -106,9 +106,9 @@ describe('computePlanes', () => {
           // the samples of every image, handed over once the last is decoded
           expect(samples).toEqual(whole.samples);
           seen.push(decodes);
-          return settled;
+          // a speculative result: its whileWaiting runs once the stream is projected
+          return { fit: settled, confirm: Promise.resolve(null), whileWaiting: async () => void seen.push(-decodes) };
         },
-        whileWaiting: async () => void seen.push(-decodes),
       });
       return { r, seen, decodes };
     };
