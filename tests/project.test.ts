@@ -119,6 +119,9 @@ const CASES: Case[] = [
   { mode: 'separable', width: 67, height: 23, lights: 20, outputs: 9, depth: 8, lut: 'linear' }, // hsh 27
   { mode: 'separable', width: 30, height: 7, lights: 17, outputs: 16, depth: 8, lut: 'curve' }, // hsh 48, linear profile
   { mode: 'separable', width: 25, height: 9, lights: 9, outputs: 4, depth: 16, lut: 'curve' },
+  // over many WebAssembly blocks of pixels (768), a count not a multiple of 4
+  { mode: 'separable', width: 1003, height: 31, lights: 9, outputs: 6, depth: 8, lut: 'linear' },
+  { mode: 'separable', width: 517, height: 37, lights: 10, outputs: 9, depth: 16, lut: 'curve' },
   { mode: 'joint', width: 53, height: 31, lights: 15, outputs: 9, depth: 8, lut: 'linear' }, // pca 9
   { mode: 'joint', width: 19, height: 11, lights: 7, outputs: 1, depth: 8, lut: 'curve' },
   { mode: 'joint', width: 40, height: 21, lights: 12, outputs: 13, depth: 16, lut: 'linear' },
