@@ -3,23 +3,16 @@ import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs, readFileSync } from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+import { describe, expect, it } from 'vitest';
 // @ts-expect-error plain JavaScript module without types
 import { cliModule, sourceHash } from '../bin/cli-bundle.mjs';
 import { encodeStack } from '../encoder/encode.ts';
-import { makeCapture } from './helpers.ts';
+import { captureFixture } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
 
 describe('encoder bundle', () => {
-  let dir: string;
-  let lp: string;
-  beforeAll(async () => {
-    ({ dir, lp } = await makeCapture({ width: 320, height: 240, lights: 16, format: 'jpg' }));
-  }, 60_000);
-  afterAll(async () => {
-    await fs.rm(dir, { recursive: true, force: true });
-  });
+  const capture = captureFixture({ width: 320, height: 240, lights: 16, format: 'jpg' });
 
   it('is made from the current sources, and the CLI runs from it', async () => {
     const url: string | null = await cliModule('rti.mjs');
@@ -35,13 +28,13 @@ describe('encoder bundle', () => {
   it('writes the same dataset as the TypeScript sources, on worker threads', async () => {
     const bundled = await import((await cliModule('encode.mjs'))!);
     // projected on worker threads (not by default at this size), so the bundle's worker scripts run too
-    const options = { input: lp, basis: 'ptm' as const, threads: 2, parallelFromPixels: 320 * 240 };
-    const a = await bundled.encodeStack({ ...options, output: path.join(dir, 'bundle') });
-    const b = await encodeStack({ ...options, output: path.join(dir, 'source') });
+    const options = { input: capture.lp, basis: 'ptm' as const, threads: 2, parallelFromPixels: 320 * 240 };
+    const a = await bundled.encodeStack({ ...options, output: path.join(capture.dir, 'bundle') });
+    const b = await encodeStack({ ...options, output: path.join(capture.dir, 'source') });
     expect(a.bytes).toBe(b.bytes);
-    const files = (await fs.readdir(path.join(dir, 'source'))).sort();
-    expect((await fs.readdir(path.join(dir, 'bundle'))).sort()).toEqual(files);
-    for (const f of files) expect(await fs.readFile(path.join(dir, 'bundle', f))).toEqual(await fs.readFile(path.join(dir, 'source', f)));
+    const files = (await fs.readdir(path.join(capture.dir, 'source'))).sort();
+    expect((await fs.readdir(path.join(capture.dir, 'bundle'))).sort()).toEqual(files);
+    for (const f of files) expect(await fs.readFile(path.join(capture.dir, 'bundle', f))).toEqual(await fs.readFile(path.join(capture.dir, 'source', f)));
   }, 120_000);
 
   it('is made once when several CLIs start together without one, each of them running', async () => {

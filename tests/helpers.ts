@@ -2,6 +2,7 @@
 import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
+import { afterAll, beforeAll } from 'vitest';
 import { writeSampleCapture, type SampleOptions } from '../encoder/sample.ts';
 
 export async function makeTempDir(prefix = 'rti-test-'): Promise<string> {
@@ -13,6 +14,25 @@ export async function makeCapture(options: SampleOptions = {}): Promise<{ dir: s
   const dir = await makeTempDir();
   const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: 48, height: 48, lights: 30, format: 'png', ...options });
   return { dir, lp };
+}
+
+/**
+ * A capture made once for a describe block (makeCapture in beforeAll) and removed after it:
+ * its dir and lp are set by the time the block's tests run.
+ *
+ * @example
+ * const capture = captureFixture({ width: 64, height: 48, lights: 16 });
+ * it('encodes', async () => { await encodeStack({ input: capture.lp, … }); });
+ */
+export function captureFixture(options: SampleOptions = {}): { dir: string; lp: string } {
+  const fixture = { dir: '', lp: '' };
+  beforeAll(async () => {
+    Object.assign(fixture, await makeCapture(options));
+  }, 60_000);
+  afterAll(async () => {
+    if (fixture.dir) await fs.rm(fixture.dir, { recursive: true, force: true });
+  });
+  return fixture;
 }
 
 export const SHARED_DATA = path.resolve(import.meta.dirname, '../../shared/data');

@@ -2,9 +2,9 @@
 import { spawn } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+import { describe, expect, it } from 'vitest';
 import { removeUnfinished, trackUnfinished } from '../encoder/unfinished.ts';
-import { makeCapture, makeTempDir } from './helpers.ts';
+import { captureFixture, makeTempDir } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
 
@@ -33,18 +33,11 @@ function runCli(preload: string, args: string[]): Promise<{ code: number | null;
 }
 
 describe('an interrupted encode', () => {
-  let dir: string;
-  let lp: string;
-  beforeAll(async () => {
-    ({ dir, lp } = await makeCapture({ width: 64, height: 48, lights: 16, format: 'png' }));
-  }, 60_000);
-  afterAll(async () => {
-    await fs.rm(dir, { recursive: true, force: true });
-  });
+  const capture = captureFixture({ width: 64, height: 48, lights: 16, format: 'png' });
 
   it('removes its temporary folder and ends by the signal', async () => {
-    const out = path.join(dir, 'results', 'coin');
-    const r = await runCli(interruptAfter('mkdir', '.tmp-'), ['encode', lp, '-o', out, '--basis', 'ptm']);
+    const out = path.join(capture.dir, 'results', 'coin');
+    const r = await runCli(interruptAfter('mkdir', '.tmp-'), ['encode', capture.lp, '-o', out, '--basis', 'ptm']);
     expect(r.signal).toBe('SIGINT');
     expect(r.stderr).not.toMatch(/error/);
     // the folder was made (the interrupt came after it), and nothing of it is left
@@ -52,13 +45,13 @@ describe('an interrupted encode', () => {
   }, 60_000);
 
   it('with --force, puts back the dataset it had moved aside', async () => {
-    const out = path.join(dir, 'forced');
+    const out = path.join(capture.dir, 'forced');
     await fs.mkdir(out);
     await fs.writeFile(path.join(out, 'info.json'), '{"before": true}');
-    const r = await runCli(interruptAfter('rename', '.old-'), ['encode', lp, '-o', out, '--basis', 'ptm', '--force']);
+    const r = await runCli(interruptAfter('rename', '.old-'), ['encode', capture.lp, '-o', out, '--basis', 'ptm', '--force']);
     expect(r.signal).toBe('SIGINT');
     expect(await fs.readFile(path.join(out, 'info.json'), 'utf8')).toBe('{"before": true}');
-    expect((await fs.readdir(dir)).filter((f) => f.startsWith('forced'))).toEqual(['forced']);
+    expect((await fs.readdir(capture.dir)).filter((f) => f.startsWith('forced'))).toEqual(['forced']);
   }, 60_000);
 
   it('keeps a replacement already in place and removes the old copy', async () => {

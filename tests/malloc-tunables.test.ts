@@ -3,10 +3,10 @@ import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
-import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+import { describe, expect, it } from 'vitest';
 // @ts-expect-error plain JavaScript module without types
 import { decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
-import { makeCapture } from './helpers.ts';
+import { captureFixture } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
 const RTI = path.join(ROOT, 'bin/rti.mjs');
@@ -14,14 +14,7 @@ const RTI = path.join(ROOT, 'bin/rti.mjs');
 const REPORT = `data:text/javascript,import{isMainThread}from"node:worker_threads";if(isMainThread&&process.env.GLIBC_TUNABLES)process.stderr.write("tunables "+process.env.GLIBC_TUNABLES+" pid "+process.pid+"\\n")`;
 
 describe('malloc tunables', () => {
-  let dir: string;
-  let lp: string;
-  beforeAll(async () => {
-    ({ dir, lp } = await makeCapture({ width: 64, height: 48, lights: 12, format: 'png' }));
-  }, 60_000);
-  afterAll(async () => {
-    await fs.rm(dir, { recursive: true, force: true });
-  });
+  const capture = captureFixture({ width: 64, height: 48, lights: 12, format: 'png' });
 
   it('adds hugetlb to the environment on Linux only, keeps other tunables, and leaves a set one or RTI_MALLOC=default alone', () => {
     expect(tunedEnv({ PATH: '/bin' }, 'linux')).toEqual({ PATH: '/bin', GLIBC_TUNABLES: TUNABLE });
@@ -35,24 +28,24 @@ describe('malloc tunables', () => {
   });
 
   it("sizes the capture a command line names by its .lp folder's files, and tunes only large ones", async () => {
-    const folder = path.dirname(lp);
+    const folder = path.dirname(capture.lp);
     let total = 0;
     for (const f of await fs.readdir(folder)) total += (await fs.stat(path.join(folder, f))).size;
     expect(total).toBeGreaterThan(0);
-    expect(inputBytes(['-o', path.join(dir, 'out'), lp, '--basis', 'ptm'])).toBe(total);
+    expect(inputBytes(['-o', path.join(capture.dir, 'out'), capture.lp, '--basis', 'ptm'])).toBe(total);
     expect(inputBytes([folder])).toBe(total);
-    expect(inputBytes([path.join(dir, 'missing.lp')])).toBe(0);
-    expect(inputBytes([dir])).toBe(0); // a folder without an .lp
+    expect(inputBytes([path.join(capture.dir, 'missing.lp')])).toBe(0);
+    expect(inputBytes([capture.dir])).toBe(0); // a folder without an .lp
     expect(total).toBeLessThan(LARGE_INPUT_BYTES);
-    expect(encodeEnv([lp], {}, 'linux')).toBeUndefined();
-    expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'linux')?.GLIBC_TUNABLES).toBe(TUNABLE);
-    expect(encodeEnv([lp], { RTI_MALLOC: 'hugetlb' }, 'darwin')).toBeUndefined();
+    expect(encodeEnv([capture.lp], {}, 'linux')).toBeUndefined();
+    expect(encodeEnv([capture.lp], { RTI_MALLOC: 'hugetlb' }, 'linux')?.GLIBC_TUNABLES).toBe(TUNABLE);
+    expect(encodeEnv([capture.lp], { RTI_MALLOC: 'hugetlb' }, 'darwin')).toBeUndefined();
   });
 
   it('sizes the decoded stack from the .lp rows and the first image\'s header (JPEG, PNG), and tunes a large one whose files are small', async () => {
     // the PNG capture: 12 images of 64 × 48, 8 bits
-    expect(decodedBytes([lp])).toBe(12 * 64 * 48 * 3);
-    const big = path.join(dir, 'big');
+    expect(decodedBytes([capture.lp])).toBe(12 * 64 * 48 * 3);
+    const big = path.join(capture.dir, 'big');
     await fs.mkdir(big);
     // ten black 4096² JPEGs with EXIF (an APP1 segment before the frame header) compress to a few kB each
     const black = await sharp({ create: { width: 4096, height: 4096, channels: 3, background: '#000' } }).withMetadata({ exif: { IFD0: { Copyright: 'test' } } }).jpeg().toBuffer();
@@ -72,9 +65,9 @@ describe('malloc tunables', () => {
   });
 
   it.runIf(process.platform === 'linux')('runs the encode in a child with the tunable, passing its output and exit code through', async () => {
-    const out = path.join(dir, 'out-child');
+    const out = path.join(capture.dir, 'out-child');
     const env = { ...process.env, RTI_MALLOC: 'hugetlb', GLIBC_TUNABLES: '' };
-    const r = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json'], { encoding: 'utf8', env });
+    const r = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', capture.lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json'], { encoding: 'utf8', env });
     expect(r.status).toBe(0);
     // only the child reports: the parent started without the tunable
     expect(r.stderr.split('\n').filter((l) => l.startsWith('tunables ')).map((l) => l.replace(/ pid \d+$/, ''))).toEqual([`tunables ${TUNABLE}`]);
@@ -83,11 +76,11 @@ describe('malloc tunables', () => {
     expect(json.planes).toBe(18);
     await fs.access(path.join(out, 'info.json'));
     // a small capture without RTI_MALLOC encodes in the one process
-    const plain = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json', '--force'], { encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: '' } });
+    const plain = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', capture.lp, '-o', out, '--basis', 'ptm', '--exact-basis', '--json', '--force'], { encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: '' } });
     expect(plain.status).toBe(0);
     expect(plain.stderr).not.toMatch(/tunables/);
     // a user mistake: the child's one-line error and exit code 1
-    const bad = spawnSync(process.execPath, [RTI, 'encode', lp, '-o', out, '--basis', 'ptm'], { encoding: 'utf8', env });
+    const bad = spawnSync(process.execPath, [RTI, 'encode', capture.lp, '-o', out, '--basis', 'ptm'], { encoding: 'utf8', env });
     expect(bad.status).toBe(1);
     expect(bad.stderr.trim().split('\n')).toHaveLength(1);
     expect(bad.stderr).toMatch(/^error: .*already exists/);
@@ -95,7 +88,7 @@ describe('malloc tunables', () => {
 
   it.runIf(process.platform === 'linux')('passes a signal sent to the CLI on to the encode, and ends by it', async () => {
     const env = { ...process.env, RTI_MALLOC: 'hugetlb', GLIBC_TUNABLES: '' };
-    const proc = spawn(process.execPath, ['--import', REPORT, RTI, 'encode', lp, '-o', path.join(dir, 'out-signal'), '--basis', 'ptm'], { env, stdio: ['ignore', 'ignore', 'pipe'] });
+    const proc = spawn(process.execPath, ['--import', REPORT, RTI, 'encode', capture.lp, '-o', path.join(capture.dir, 'out-signal'), '--basis', 'ptm'], { env, stdio: ['ignore', 'ignore', 'pipe'] });
     let stderr = '';
     proc.stderr.on('data', (d: Buffer) => {
       if (!stderr.includes('tunables') && (stderr += d.toString()).includes('tunables')) proc.kill('SIGTERM');
