@@ -2,7 +2,7 @@
  * Encode speed against the decode floor (issue 2).
  *
  *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh]
- *       [--no-real] [--no-synthetic] [--csv file] [--encoder module]
+ *       [--no-real] [--no-synthetic] [--csv file] [--encoder module] [--warm-gb N]
  *
  * A config is basis[:colour profile]; without a profile the encoder's default. --encoder
  * times another module exporting encodeStack (e.g. a patched copy); by default each encode
@@ -31,6 +31,12 @@
  * on transparent huge pages for large inputs; RTI_MALLOC=default turns it off). Where that is
  * set, the floor is measured twice: as defined (plain sharp, `floor2`, `ratio`) and in the same
  * environment as the encode (`floorTuned`, `ratioTuned`), which gains from it as well.
+ *
+ * --warm-gb N touches N GB of memory in a child process right before every measurement (floor or
+ * encode), for machines that hand freed memory back to their host: there a page's next first touch
+ * is slow (about 2.6 s per GB on the stop 18 machine), which the floor, holding two images, hardly
+ * meets and an encode holding 3–4 GB does (docs/encode-speed.md, stop 18). Off by default: the
+ * issue's bar is measured on the machine as it is.
  *
  * The synthetic stack (cached under .tmp/speed/) is the core synthetic scene rendered by
  * writeSampleCapture at 1024² (PNG), tiled to the requested size and written as camera-like
@@ -173,11 +179,21 @@ function addTexture(rgb: Buffer, size: number, image: number): void {
 
 /** Run one measurement in a fresh Node process (an encode in plain Node from the encoder's bundle, as the CLI runs: bench/encode-child.mjs). */
 function runChild(kind: 'floor' | 'encode', args: string[], env?: NodeJS.ProcessEnv): ChildResult {
+  warmMemory();
   const command = kind === 'encode' ? [path.join(ROOT, 'bench', 'encode-child.mjs'), ...args] : ['--import', 'tsx', import.meta.filename, '--child', kind, ...args];
   const r = spawnSync(process.execPath, command, { cwd: ROOT, encoding: 'utf8', maxBuffer: 1 << 24, env: env ?? process.env });
   if (r.status !== 0) throw new Error(`child ${args.join(' ')} failed (${r.status}):\n${r.stderr}`);
   const line = r.stdout.trim().split('\n').pop()!;
   return JSON.parse(line) as ChildResult;
+}
+
+/** With --warm-gb N: touch N GB (1 GiB arrays, a byte every 4 KiB) in a child process, then free it. */
+function warmMemory(): void {
+  const gb = Number(argValue('warm-gb', '0'));
+  if (!(gb > 0)) return;
+  const script = `const keep=[];for(let i=0;i<${Math.ceil(gb)};i++){const a=new Uint8Array(1<<30);for(let o=0;o<a.length;o+=4096)a[o]=1;keep.push(a)}`;
+  const r = spawnSync(process.execPath, ['-e', script], { encoding: 'utf8' });
+  if (r.status !== 0) throw new Error(`--warm-gb ${gb}: the child failed (${r.status}): ${r.stderr}`);
 }
 
 /** The decode floor, in a child process: every image decoded with sharp to raw RGB, `--in-flight` at a time. */
