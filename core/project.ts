@@ -204,6 +204,13 @@ function projectLrgb(job: ProjectionJob, start: number, end: number): void {
 
 /** Pixels per wasm block: a multiple of 16 (convert8) and of every macColumns (48). */
 const WASM_BLOCK = 768;
+/**
+ * Blocks staged at a time: each image's pixels are copied into the kernels' memory a run of
+ * this many blocks at once (about 18 KB an image for 8-bit RGB, so that 20 images' runs stay
+ * in a core's L2), not block by block: at 4096² × 60 the block-by-block copies (a subarray and
+ * a set per image and block) took 0.55 s of the main thread, and a copy per run about a third.
+ */
+const STAGE_BLOCKS = 8;
 const linearScales = new WeakMap<Float32Array, number>();
 
 /** The scale s with lut[v] = v·s to float32 rounding (8-bit display values), or NaN. */
@@ -266,7 +273,7 @@ function layout(mode: 'separable' | 'joint', n: number, bps: 1 | 2, lutLength: n
   const pairs = dot ? (joint ? 3 : 1) * Math.ceil(n / 2) : 0;
   const lutOff = 0;
   const stageOff = align(lutLength * 4);
-  const stageStride = align(3 * b * bps + 48);
+  const stageStride = align(3 * STAGE_BLOCKS * b * bps + 48);
   // (dot: one more image slot, all zeros, the partner of the last image when n is odd)
   const xOff = stageOff + (dot ? n + 1 : n) * stageStride;
   // dot: pair rows of 2B bytes (joint, planar) or 6B (separable, interleaved)
@@ -377,7 +384,7 @@ function prepare(w: WasmKernels, l: Layout, lut: Float32Array, projection: Array
   }
 }
 
-/** Copy the samples of pixels [p0, p0 + len) of every image into the staging area. */
+/** Copy the samples of pixels [p0, p0 + len) (at most STAGE_BLOCKS blocks) of every image into the staging area. */
 function stage(w: WasmKernels, l: Layout, images: ArrayLike<number>[], p0: number, len: number): void {
   if (l.bps === 1) {
     const u8 = new Uint8Array(w.memory.buffer);
@@ -388,19 +395,34 @@ function stage(w: WasmKernels, l: Layout, images: ArrayLike<number>[], p0: numbe
   }
 }
 
-/** Separable: interleaved sums of one block into l.outOff (T rows of 3B floats). */
-function separableBlock(w: WasmKernels, l: Layout, outputs: number, useLut: boolean, len: number): void {
+/**
+ * The blocks of pixels [start, stop), each image's pixels staged a run of STAGE_BLOCKS blocks
+ * at a time: `block(p0, len, src)` for each, src the byte offset of its first image's
+ * samples in the staging area (the next image's l.stageStride further on).
+ */
+function forEachStagedBlock(w: WasmKernels, l: Layout, images: ArrayLike<number>[], start: number, stop: number, block: (p0: number, len: number, src: number) => void): void {
+  const b = WASM_BLOCK;
+  const run = STAGE_BLOCKS * b;
+  for (let r0 = start; r0 < stop; r0 += run) {
+    const runEnd = Math.min(stop, r0 + run);
+    stage(w, l, images, r0, runEnd - r0);
+    for (let p0 = r0; p0 < runEnd; p0 += b) block(p0, Math.min(b, runEnd - p0), l.stageOff + (p0 - r0) * 3 * l.bps);
+  }
+}
+
+/** Separable: interleaved sums of one block (staged at src) into l.outOff (T rows of 3B floats). */
+function separableBlock(w: WasmKernels, l: Layout, outputs: number, useLut: boolean, len: number, src: number): void {
   const b = WASM_BLOCK;
   if (l.dot) {
-    w.pairRows8(l.stageOff, l.stageStride, l.xOff, 6 * b, l.pairs, Math.ceil((3 * len) / 16), 0, 0);
+    w.pairRows8(src, l.stageStride, l.xOff, 6 * b, l.pairs, Math.ceil((3 * len) / 16), 0, 0);
     for (const [k0, kc] of outputChunks(outputs))
       w.mac[kc - 1].dot(l.xOff, 6 * b, l.pairs, Math.ceil((3 * len) / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, l.outOff + k0 * 3 * b * 4, 3 * b * 4, l.scaleOff + 16 * k0);
     return;
   }
-  let x = l.stageOff;
+  let x = src;
   let rowStride = l.stageStride;
   if (useLut) {
-    (l.bps === 1 ? w.convertLutInterleaved8 : w.convertLutInterleaved16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, 3 * len, 0, l.lutOff);
+    (l.bps === 1 ? w.convertLutInterleaved8 : w.convertLutInterleaved16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, 3 * len, 0, l.lutOff);
     x = l.xOff;
     rowStride = 3 * b * 4;
   }
@@ -428,34 +450,32 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const accumulate = job.accumulate ?? false;
   const outPlanes = l.joint ? outputs : 3 * outputs;
   const dest = l.joint ? l.outOff / 4 : l.tmpOff / 4;
-  for (let p0 = start; p0 < stop; p0 += b) {
-    const len = Math.min(b, stop - p0);
-    stage(w, l, images, p0, len);
+  forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
     if (accumulate)
       for (let j = 0; j < outPlanes; j++) {
         f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
         if (l.joint && job.addOffset) for (let q = dest + j * b, e = q + len; q < e; q++) f32[q] += offset[j];
       }
     if (l.joint && l.dot) {
-      w.pairs8(l.stageOff, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
+      w.pairs8(src, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
       for (const [k0, kc] of outputChunks(outputs)) {
         const mac = accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot;
         mac(l.xOff, 2 * b, l.pairs, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4, l.scaleOff + 16 * k0);
       }
     } else if (l.joint) {
-      if (!useLut) w.convert8(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
-      else (bps === 1 ? w.convertLut8 : w.convertLut16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
+      if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
+      else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
       for (const [k0, kc] of outputChunks(outputs)) {
         const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
         mac(l.xOff, b * 4, l.rows, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4);
       }
     } else {
-      separableBlock(w, l, outputs, useLut, len);
+      separableBlock(w, l, outputs, useLut, len, src);
       if (!accumulate) f32.fill(0, dest, dest + outPlanes * b);
       w.deinterleaveAdd(l.outOff, 3 * b * 4, l.tmpOff, b * 4, outputs, Math.ceil(len / 4));
     }
     for (let j = 0; j < outPlanes; j++) planes[j].set(f32.subarray(dest + j * b, dest + j * b + len), p0);
-  }
+  });
 }
 
 /**
@@ -485,11 +505,9 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
   const accumulate = job.accumulate ?? false;
   const out = l.outOff / 4;
   const sums = sumsOff / 4;
-  for (let p0 = start; p0 < stop; p0 += b) {
-    const len = Math.min(b, stop - p0);
-    stage(w, l, images, p0, len);
-    if (!useLut) w.convert8(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, n, Math.ceil(len / 16), b * 4, scale);
-    else (bps === 1 ? w.convertLut8 : w.convertLut16)(l.stageOff, l.stageStride, l.xOff, 3 * b * 4, n, len, b * 4, l.lutOff);
+  forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
+    if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, n, Math.ceil(len / 16), b * 4, scale);
+    else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, n, len, b * 4, l.lutOff);
     if (accumulate) {
       for (let k = 0; k < t; k++) f32.set(planes[3 + k].subarray(p0, p0 + len), out + k * b);
       for (let c = 0; c < 3; c++) f32.set(planes[c].subarray(p0, p0 + len), sums + c * b);
@@ -509,7 +527,7 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
         const ss = f32[sums + 3 * b + px];
         for (let c = 0; c < 3; c++) planes[c][p0 + px] = albedo(f32[sums + c * b + px], ss);
       }
-  }
+  });
 }
 
 /**
@@ -656,10 +674,8 @@ export class PlaneAccumulator {
     if (!fresh) for (let r = rowStart; r < rowEnd; r++) if (!this.written[r]) for (const plane of this.planes) plane.fill(0, r * this.width, (r + 1) * this.width);
     band.fill(1);
     const deinterleave = fresh ? w.deinterleaveSet : w.deinterleaveAdd;
-    for (let p0 = rowStart * this.width; p0 < stop; p0 += b) {
-      const len = Math.min(b, stop - p0);
-      stage(w, l, images, p0, len);
-      separableBlock(w, l, t, useLut, len);
+    forEachStagedBlock(w, l, images, rowStart * this.width, stop, (p0, len, src) => {
+      separableBlock(w, l, t, useLut, len, src);
       const groups = len >> 2;
       if (groups > 0) deinterleave(l.outOff, 3 * b * 4, this.base + p0 * 4, pixels * 4, t, groups);
       // the last pixels of a block that is not a multiple of 4 (SIMD would spill into the next band)
@@ -670,6 +686,6 @@ export class PlaneAccumulator {
             const v = f32[l.outOff / 4 + k * 3 * b + 3 * p + c];
             f32[o] = fresh ? v : f32[o] + v;
           }
-    }
+    });
   }
 }

@@ -124,9 +124,12 @@ const CASES: Case[] = [
   { mode: 'separable', width: 517, height: 37, lights: 10, outputs: 9, depth: 16, lut: 'curve' },
   { mode: 'joint', width: 53, height: 31, lights: 15, outputs: 9, depth: 8, lut: 'linear' }, // pca 9
   { mode: 'joint', width: 19, height: 11, lights: 7, outputs: 1, depth: 8, lut: 'curve' },
+  { mode: 'joint', width: 700, height: 20, lights: 9, outputs: 9, depth: 8, lut: 'linear' }, // several staging runs of 8 blocks
+  { mode: 'joint', width: 350, height: 19, lights: 6, outputs: 5, depth: 16, lut: 'curve' },
   { mode: 'joint', width: 40, height: 21, lights: 12, outputs: 13, depth: 16, lut: 'linear' },
   { mode: 'lrgb', width: 37, height: 13, lights: 11, outputs: 6, depth: 8, lut: 'linear' },
   { mode: 'lrgb', width: 801, height: 3, lights: 23, outputs: 6, depth: 8, lut: 'curve' }, // over one WebAssembly block of pixels
+  { mode: 'lrgb', width: 1501, height: 5, lights: 7, outputs: 6, depth: 8, lut: 'linear' }, // over one staging run
   { mode: 'lrgb', width: 29, height: 5, lights: 8, outputs: 6, depth: 16, lut: 'linear' },
   { mode: 'lrgb', width: 33, height: 4, lights: 14, outputs: 6, depth: 16, lut: 'curve' },
 ];
