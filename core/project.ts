@@ -230,15 +230,24 @@ function linearScale(lut: Float32Array): number {
   return s;
 }
 
-/** Output chunks of at most MAX_CHUNK, as equal as possible (equal chunks hide latency better than a full one and a remainder). */
-function outputChunks(outputs: number): [number, number][] {
+const chunksOf = new Map<number, readonly (readonly [number, number])[]>();
+
+/**
+ * Output chunks of at most MAX_CHUNK, as equal as possible (equal chunks hide latency better
+ * than a full one and a remainder); made once per output count (the kernels ask per block).
+ */
+function outputChunks(outputs: number): readonly (readonly [number, number])[] {
+  let chunks = chunksOf.get(outputs);
+  if (chunks) return chunks;
   const count = Math.ceil(outputs / MAX_CHUNK);
-  const chunks: [number, number][] = [];
+  const made: [number, number][] = [];
   for (let j = 0, k0 = 0; j < count; j++) {
     const kc = Math.ceil((outputs - k0) / (count - j));
-    chunks.push([k0, kc]);
+    made.push([k0, kc]);
     k0 += kc;
   }
+  chunks = made;
+  chunksOf.set(outputs, chunks);
   return chunks;
 }
 
