@@ -237,16 +237,15 @@ const chunksOf = new Map<number, readonly (readonly [number, number])[]>();
  * than a full one and a remainder); made once per output count (the kernels ask per block).
  */
 function outputChunks(outputs: number): readonly (readonly [number, number])[] {
-  let chunks = chunksOf.get(outputs);
-  if (chunks) return chunks;
+  const known = chunksOf.get(outputs);
+  if (known) return known;
   const count = Math.ceil(outputs / MAX_CHUNK);
-  const made: [number, number][] = [];
+  const chunks: [number, number][] = [];
   for (let j = 0, k0 = 0; j < count; j++) {
     const kc = Math.ceil((outputs - k0) / (count - j));
-    made.push([k0, kc]);
+    chunks.push([k0, kc]);
     k0 += kc;
   }
-  chunks = made;
   chunksOf.set(outputs, chunks);
   return chunks;
 }
