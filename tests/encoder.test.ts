@@ -1,4 +1,4 @@
-import { describe, expect, it, beforeAll } from 'vitest';
+import { describe, expect, it } from 'vitest';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
@@ -9,18 +9,14 @@ import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
 import { parseInfo } from '../core/format.ts';
 import { randomLights } from '../encoder/sample-command.ts';
-import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
+import { captureFixture, hasSharedData, makeTempDir, SHARED_DATA } from './helpers.ts';
 import { NOISE_VARIANCE_FRACTION, signalPlanes } from '../encoder/fits.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 
 const SCENE = { width: 48, height: 48, seed: 1 };
 
 describe('round trip on a synthetic stack', () => {
-  let lp: string;
-  let dir: string;
-  beforeAll(async () => {
-    ({ lp, dir } = await makeCapture({ ...SCENE, lights: 40 }));
-  });
+  const scenePhotos = captureFixture({ ...SCENE, lights: 40 });
   const scene = createSyntheticScene(SCENE);
   const fresh = randomLights(6, 5);
   const truth = fresh.map((l) => renderSyntheticImage(scene, l));
@@ -37,8 +33,8 @@ describe('round trip on a synthetic stack', () => {
   ];
   for (const [name, basis, planes, minPsnr] of cases) {
     it(`${name}: writes a valid dataset that relights fresh lights within ${minPsnr} dB`, async () => {
-      const out = path.join(dir, `out-${name.replace(/ /g, '-')}`);
-      const r = await encodeStack({ input: lp, output: out, basis, planes, quality: 90 });
+      const out = path.join(scenePhotos.dir, `out-${name.replace(/ /g, '-')}`);
+      const r = await encodeStack({ input: scenePhotos.lp, output: out, basis, planes, quality: 90 });
       const info = parseInfo(await fs.readFile(path.join(out, 'info.json'), 'utf8'));
       expect(info.nplanes).toBe(planes);
       const files = (await fs.readdir(out)).filter((f) => f.startsWith('plane_'));
@@ -56,8 +52,8 @@ describe('round trip on a synthetic stack', () => {
   }
 
   it('fileQualities: plane_0.jpg at the first quality, the rest at the last, recorded under rti', async () => {
-    const a = await encodeStack({ input: lp, output: path.join(dir, 'fq-uniform'), basis: 'pca', planes: 9, quality: 60, colorProfile: 'sRGB' });
-    const b = await encodeStack({ input: lp, output: path.join(dir, 'fq-mixed'), basis: 'pca', planes: 9, fileQualities: [95, 60], colorProfile: 'sRGB' });
+    const a = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'fq-uniform'), basis: 'pca', planes: 9, quality: 60, colorProfile: 'sRGB' });
+    const b = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'fq-mixed'), basis: 'pca', planes: 9, fileQualities: [95, 60], colorProfile: 'sRGB' });
     expect(b.quality).toBe(60);
     expect(b.fileQualities).toEqual([95, 60, 60]);
     const info = parseInfo(await fs.readFile(path.join(b.output, 'info.json'), 'utf8'));
@@ -69,16 +65,16 @@ describe('round trip on a synthetic stack', () => {
     expect((await read(b.output, 0)).length).toBeGreaterThan((await read(a.output, 0)).length);
     for (const j of [1, 2]) expect((await read(b.output, j)).equals(await read(a.output, j))).toBe(true);
     // all entries equal is uniform quality; bad entries are option errors
-    const c = await encodeStack({ input: lp, output: path.join(dir, 'fq-same'), basis: 'pca', planes: 9, fileQualities: [70, 70], colorProfile: 'sRGB' });
+    const c = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'fq-same'), basis: 'pca', planes: 9, fileQualities: [70, 70], colorProfile: 'sRGB' });
     expect(c.fileQualities).toBeUndefined();
     expect(c.info.quality).toBe(70);
-    await expect(encodeStack({ input: lp, output: path.join(dir, 'fq-bad'), fileQualities: [90, 0] })).rejects.toThrow(/fileQualities\[1\]/);
-    await expect(encodeStack({ input: lp, output: path.join(dir, 'fq-empty'), fileQualities: [] })).rejects.toThrow(/fileQualities/);
+    await expect(encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'fq-bad'), fileQualities: [90, 0] })).rejects.toThrow(/fileQualities\[1\]/);
+    await expect(encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'fq-empty'), fileQualities: [] })).rejects.toThrow(/fileQualities/);
   });
 
   it('pca beats ptm with as many planes on held-out light (it models highlights)', async () => {
-    const a = await encodeStack({ input: lp, output: path.join(dir, 'cmp-pca'), basis: 'pca', planes: 18, quality: 95 });
-    const b = await encodeStack({ input: lp, output: path.join(dir, 'cmp-ptm'), basis: 'ptm', quality: 95 });
+    const a = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'cmp-pca'), basis: 'pca', planes: 18, quality: 95 });
+    const b = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'cmp-ptm'), basis: 'ptm', quality: 95 });
     const score = async (out: string): Promise<number> => {
       const ds = await loadDataset(out);
       return fresh.reduce((s, l, i) => s + psnr(toBytes(renderImage(ds.model, ds.planes, l)), truth[i]), 0) / fresh.length;
@@ -88,15 +84,15 @@ describe('round trip on a synthetic stack', () => {
 
   it('streams a large ptm/hsh stack (images projected as decoded) with the same result', async () => {
     for (const [basis, planes] of [['ptm', 18], ['hsh', 27]] as const) {
-      const whole = await encodeStack({ input: lp, output: path.join(dir, `whole-${basis}`), basis, planes, colorProfile: 'sRGB' });
-      const streamed = await encodeStack({ input: lp, output: path.join(dir, `stream-${basis}`), basis, planes, colorProfile: 'sRGB', streamAboveBytes: 0 });
+      const whole = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, `whole-${basis}`), basis, planes, colorProfile: 'sRGB' });
+      const streamed = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, `stream-${basis}`), basis, planes, colorProfile: 'sRGB', streamAboveBytes: 0 });
       expect(Math.abs(streamed.fitPsnr - whole.fitPsnr)).toBeLessThan(0.1);
       expect(Math.abs(streamed.bytes - whole.bytes) / whole.bytes).toBeLessThan(0.02);
     }
   });
 
   it('writes colorprofile RGB when fitting linear values', async () => {
-    const r = await encodeStack({ input: lp, output: path.join(dir, 'linear'), basis: 'hsh', planes: 27, colorProfile: 'RGB' });
+    const r = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'linear'), basis: 'hsh', planes: 27, colorProfile: 'RGB' });
     expect(r.info.colorprofile).toBe('RGB');
     const ds = await loadDataset(r.output);
     const scores = fresh.map((l, i) => psnr(toBytes(renderImage(ds.model, ds.planes, l)), truth[i]));
@@ -104,8 +100,8 @@ describe('round trip on a synthetic stack', () => {
   });
 
   it('reads 16-bit PNG stacks exactly', async () => {
-    const src = path.join(dir, 'capture');
-    const dst = path.join(dir, 'capture16');
+    const src = path.join(scenePhotos.dir, 'capture');
+    const dst = path.join(scenePhotos.dir, 'capture16');
     await fs.mkdir(dst);
     const text = await fs.readFile(path.join(src, 'dirs.lp'), 'utf8');
     for (const line of text.trim().split('\n').slice(1)) {
@@ -119,14 +115,14 @@ describe('round trip on a synthetic stack', () => {
         .toFile(path.join(dst, file));
     }
     await fs.writeFile(path.join(dst, 'dirs.lp'), text);
-    const a = await encodeStack({ input: src, output: path.join(dir, 'from8'), basis: 'hsh', planes: 27, quality: 95 });
-    const b = await encodeStack({ input: dst, output: path.join(dir, 'from16'), basis: 'hsh', planes: 27, quality: 95 });
+    const a = await encodeStack({ input: src, output: path.join(scenePhotos.dir, 'from8'), basis: 'hsh', planes: 27, quality: 95 });
+    const b = await encodeStack({ input: dst, output: path.join(scenePhotos.dir, 'from16'), basis: 'hsh', planes: 27, quality: 95 });
     expect(b.info.width).toBe(a.info.width);
     expect(Math.abs(a.fitPsnr - b.fitPsnr)).toBeLessThan(0.05);
   });
 
   it('decodes 16-bit samples without rounding them to 8 bits', async () => {
-    const capture16 = path.join(dir, 'ramp16');
+    const capture16 = path.join(scenePhotos.dir, 'ramp16');
     await fs.mkdir(capture16);
     const ramp = new Uint16Array(64 * 4 * 3);
     for (let i = 0; i < ramp.length; i++) ramp[i] = (i * 97) % 65536;
