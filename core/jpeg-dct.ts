@@ -1,0 +1,618 @@
+/**
+ * Projection on JPEG coefficients: the planes of a linear fit computed from the images'
+ * DCT coefficients, without decoding any image to pixels.
+ *
+ * A projection is linear in the pixels (plane = Σ_i w_i · pixel_i), and so are a baseline
+ * JPEG decoder's dequantization, inverse DCT, chroma upsampling and YCbCr → RGB
+ * conversion, up to its final rounding and clamping to 0…255. So the sum can be formed on
+ * the coefficients: each decoded coefficient of image i adds w_i · q · c to an accumulator
+ * per output, and one inverse DCT per output replaces one per image. The entropy decoding
+ * (WebAssembly, wasm/jpeg-dct/src/lib.rs) is then most of the work: at 4096² × 60 it takes
+ * about a third of the time libjpeg-turbo takes to decode the images.
+ *
+ * The planes differ from the projection of decoded pixels by what the decoder's rounding
+ * and clamping would have changed (rounding: ±0.5 level per image, averaging out; clamping:
+ * only where ringing overshoots 0 or 255 near hard edges), and by float inverse DCT and
+ * colour conversion against libjpeg-turbo's fixed-point ones. Chroma is upsampled as
+ * libjpeg's default ("fancy") upsampling does, edges replicated.
+ *
+ * Handles what cameras and RTI tools write: baseline (sequential Huffman) 8-bit YCbCr,
+ * one interleaved scan, chroma subsampling 4:4:4, 4:2:2 or 4:2:0, restart markers.
+ * Anything else (progressive, arithmetic, 12-bit, greyscale, CMYK, RGB JPEG, several
+ * scans) is reported by `parseJpeg` as unsupported, for the caller to decode with a
+ * full decoder instead.
+ *
+ * The samples of chosen pixels (for the fit and its checks) come from the same
+ * coefficients: the MCUs around them are kept while decoding and reconstructed to 8-bit
+ * values here, as a decoder would (rounded, clamped).
+ */
+import { JPEG_DCT_WASM } from './jpeg-dct-wasm.ts';
+
+export interface JpegComponent {
+  id: number;
+  h: number;
+  v: number;
+  /** Quantization table, DC and AC Huffman tables. */
+  tq: number;
+  td: number;
+  ta: number;
+}
+
+export interface JpegLayout {
+  width: number;
+  height: number;
+  /** In frame (and scan) order: Y, Cb, Cr. */
+  components: JpegComponent[];
+  /** Quantization tables by id, in zigzag order. */
+  quant: (Uint16Array | undefined)[];
+  /** Huffman tables by id as in the DHT segment (16 counts, then the symbols). */
+  dc: (Uint8Array | undefined)[];
+  ac: (Uint8Array | undefined)[];
+  /** Restart interval in MCUs (0: none). */
+  restart: number;
+  /** Offset of the entropy-coded data. */
+  scanStart: number;
+}
+
+/** Natural (row-major) index of the k-th coefficient in zigzag order. */
+export const ZIGZAG = Uint8Array.from([
+  0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27, 20, 13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23,
+  30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
+]);
+
+/**
+ * The layout of a JPEG file's single baseline scan, or why it cannot be projected on its
+ * coefficients (a string: the caller falls back to a full decoder).
+ */
+export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
+  const n = bytes.length;
+  if (n < 4 || bytes[0] !== 0xff || bytes[1] !== 0xd8) return 'not a JPEG file';
+  const quant: (Uint16Array | undefined)[] = [];
+  const dc: (Uint8Array | undefined)[] = [];
+  const ac: (Uint8Array | undefined)[] = [];
+  let restart = 0;
+  let frame: { width: number; height: number; components: JpegComponent[] } | null = null;
+  let adobeTransform = -1;
+  let jfif = false;
+  let p = 2;
+  while (p + 4 <= n) {
+    if (bytes[p] !== 0xff) return `no marker at byte ${p}`;
+    const m = bytes[p + 1];
+    if (m === 0xff) {
+      p++;
+      continue;
+    }
+    p += 2;
+    if (m === 0xd8 || m === 0x01 || (m >= 0xd0 && m <= 0xd7)) continue;
+    if (m === 0xd9) return 'no scan before the end of the image';
+    const len = (bytes[p] << 8) | bytes[p + 1];
+    const end = p + len;
+    if (len < 2 || end > n) return `segment 0xff${m.toString(16)} runs past the end of the file`;
+    let s = p + 2;
+    if (m === 0xdb) {
+      while (s < end) {
+        const pq = bytes[s] >> 4;
+        const tq = bytes[s] & 15;
+        s++;
+        if (tq > 3 || s + 64 * (pq ? 2 : 1) > end) return 'malformed quantization table';
+        const t = new Uint16Array(64);
+        for (let i = 0; i < 64; i++) {
+          t[i] = pq ? (bytes[s] << 8) | bytes[s + 1] : bytes[s];
+          s += pq ? 2 : 1;
+        }
+        quant[tq] = t;
+      }
+    } else if (m === 0xc4) {
+      while (s < end) {
+        const tc = bytes[s] >> 4;
+        const th = bytes[s] & 15;
+        if (tc > 1 || th > 3 || s + 17 > end) return 'malformed Huffman table';
+        let count = 0;
+        for (let i = 0; i < 16; i++) count += bytes[s + 1 + i];
+        if (count > 256 || s + 17 + count > end) return 'malformed Huffman table';
+        (tc ? ac : dc)[th] = bytes.slice(s + 1, s + 17 + count);
+        s += 17 + count;
+      }
+    } else if (m === 0xc0 || m === 0xc1) {
+      if (bytes[s] !== 8) return `${bytes[s]}-bit samples`;
+      const height = (bytes[s + 1] << 8) | bytes[s + 2];
+      const width = (bytes[s + 3] << 8) | bytes[s + 4];
+      const count = bytes[s + 5];
+      if (count !== 3) return `${count} components (only YCbCr is projected on coefficients)`;
+      const components: JpegComponent[] = [];
+      for (let i = 0; i < count; i++) {
+        const o = s + 6 + 3 * i;
+        components.push({ id: bytes[o], h: bytes[o + 1] >> 4, v: bytes[o + 1] & 15, tq: bytes[o + 2], td: 0, ta: 0 });
+      }
+      if (!width || !height) return 'no size in the frame header';
+      frame = { width, height, components };
+    } else if ((m >= 0xc2 && m <= 0xcf && m !== 0xc4 && m !== 0xc8 && m !== 0xcc) || m === 0xde) {
+      return m === 0xc2 || m === 0xc6 || m === 0xca ? 'progressive JPEG' : `JPEG process 0xff${m.toString(16)} (only baseline Huffman is projected on coefficients)`;
+    } else if (m === 0xdd) {
+      restart = (bytes[s] << 8) | bytes[s + 1];
+    } else if (m === 0xe0 && len >= 7 && String.fromCharCode(...bytes.subarray(s, s + 4)) === 'JFIF') {
+      jfif = true;
+    } else if (m === 0xee && len >= 14 && String.fromCharCode(...bytes.subarray(s, s + 5)) === 'Adobe') {
+      adobeTransform = bytes[s + 11];
+    } else if (m === 0xda) {
+      if (!frame) return 'a scan before the frame header';
+      const count = bytes[s];
+      if (count !== frame.components.length) return 'several scans (non-interleaved)';
+      for (let i = 0; i < count; i++) {
+        const c = frame.components[i];
+        if (bytes[s + 1 + 2 * i] !== c.id) return 'scan components out of frame order';
+        c.td = bytes[s + 2 + 2 * i] >> 4;
+        c.ta = bytes[s + 2 + 2 * i] & 15;
+      }
+      const [y, cb, cr] = frame.components;
+      if (cb.h !== 1 || cb.v !== 1 || cr.h !== 1 || cr.v !== 1 || y.h > 2 || y.v > y.h) return `chroma sampling ${frame.components.map((c) => `${c.h}×${c.v}`).join(', ')}`;
+      // what libjpeg reads as RGB rather than YCbCr
+      if (adobeTransform === 0 || (!jfif && adobeTransform < 0 && y.id === 0x52 && cb.id === 0x47 && cr.id === 0x42)) return 'RGB (not YCbCr) JPEG';
+      for (const c of frame.components) {
+        if (!quant[c.tq]) return `quantization table ${c.tq} is missing`;
+        if (!dc[c.td] || !ac[c.ta]) return `Huffman table ${c.td}/${c.ta} is missing`;
+      }
+      return { ...frame, quant: quant.slice(), dc: dc.slice(), ac: ac.slice(), restart, scanStart: end };
+    }
+    p = end;
+  }
+  return 'no scan in the file';
+}
+
+/** MCU geometry of a layout. */
+export function mcuGeometry(l: Pick<JpegLayout, 'width' | 'height' | 'components'>): { hmax: number; vmax: number; mcux: number; mcuy: number; blocksPerMcu: number } {
+  const hmax = l.components[0].h;
+  const vmax = l.components[0].v;
+  return {
+    hmax,
+    vmax,
+    mcux: Math.ceil(l.width / (8 * hmax)),
+    mcuy: Math.ceil(l.height / (8 * vmax)),
+    blocksPerMcu: l.components.reduce((s, c) => s + c.h * c.v, 0),
+  };
+}
+
+/** Whether every layout has the same size and sampling (one projection takes them all). */
+export function sameGeometry(layouts: JpegLayout[]): boolean {
+  const a = layouts[0];
+  return layouts.every((b) => b.width === a.width && b.height === a.height && b.components.every((c, i) => c.h === a.components[i].h && c.v === a.components[i].v));
+}
+
+/** IJG's AAN scale factors, folded into the weights for the module's float inverse DCT. */
+const AAN = [1.0, 1.387039845, 1.306562965, 1.175875602, 1.0, 0.785694958, 0.5411961, 0.275899379];
+
+/** 8×8 inverse DCT basis: M[x][u] = C(u)/2 · cos((2x + 1)uπ/16). */
+const IDCT_MATRIX = (() => {
+  const m = new Float64Array(64);
+  for (let x = 0; x < 8; x++) for (let u = 0; u < 8; u++) m[x * 8 + u] = ((u === 0 ? Math.SQRT1_2 : 1) / 2) * Math.cos(((2 * x + 1) * u * Math.PI) / 16);
+  return m;
+})();
+
+/** Inverse DCT of one block (zigzag coefficients × quantization table), 64 values, no level shift. */
+export function idctBlock(coefficients: ArrayLike<number>, quant: ArrayLike<number>, out = new Float64Array(64)): Float64Array {
+  const f = new Float64Array(64);
+  for (let k = 0; k < 64; k++) f[ZIGZAG[k]] = coefficients[k] * quant[k];
+  const t = new Float64Array(64);
+  // rows of f (v fixed) along u, then columns
+  for (let v = 0; v < 8; v++)
+    for (let x = 0; x < 8; x++) {
+      let s = 0;
+      for (let u = 0; u < 8; u++) s += IDCT_MATRIX[x * 8 + u] * f[v * 8 + u];
+      t[v * 8 + x] = s;
+    }
+  for (let y = 0; y < 8; y++)
+    for (let x = 0; x < 8; x++) {
+      let s = 0;
+      for (let v = 0; v < 8; v++) s += IDCT_MATRIX[y * 8 + v] * t[v * 8 + x];
+      out[y * 8 + x] = s;
+    }
+  return out;
+}
+
+interface Exports {
+  memory: WebAssembly.Memory;
+  __heap_base: WebAssembly.Global;
+  huff_size(): number;
+  state_size(): number;
+  build_huff(dst: number, src: number): number;
+  init_state(st: number, data: number, start: number, end: number, restart: number, ncomp: number): void;
+  set_comp(st: number, c: number, h: number, v: number, dc: number, ac: number, wq: number, firstBlock: number): void;
+  state_pos(st: number): number;
+  state_error(st: number): number;
+  decode_mcus(st: number, count: number, acc: number, opad: number, bpm: number, ring: number, mcux: number): number;
+  idct_mcus(acc: number, count: number, opad: number, bpm: number, ncomp: number, dest: number): void;
+  sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
+  combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
+  combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
+}
+
+let compiled: WebAssembly.Module | null = null;
+
+function decodeBase64(text: string): Uint8Array<ArrayBuffer> {
+  const bin = atob(text);
+  const out = new Uint8Array(bin.length);
+  for (let i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
+  return out;
+}
+
+function instantiate(): Exports {
+  compiled ??= new WebAssembly.Module(decodeBase64(JPEG_DCT_WASM));
+  return new WebAssembly.Instance(compiled, {}).exports as unknown as Exports;
+}
+
+export interface JpegProjectionJob {
+  mode: 'separable' | 'joint';
+  /** The files' bytes and layouts (parseJpeg), all of one geometry (sameGeometry). */
+  jpegs: Uint8Array[];
+  layouts: JpegLayout[];
+  /** Row-major projection: T × N (separable) or K × 3N (joint, column 3i + c). */
+  projection: Float32Array;
+  /** Joint: offset per output. */
+  offset: Float32Array;
+  outputs: number;
+  /** The fitting units of an 8-bit value v: scale · v + shift (a linear LUT). */
+  scale: number;
+  shift: number;
+  /**
+   * Pixels whose 8-bit values are gathered, through `sampleLut`, into `samples` (N × 3S,
+   * column 3s + c); only those in this projection's rows.
+   */
+  samplePixels?: Int32Array;
+  samples?: Float32Array;
+  sampleLut?: Float32Array;
+  /** The rows of MCUs to project, [start, end) (default: all). */
+  mcuRows?: [number, number];
+  /** Where the planes go (full image size each; only the projected rows are written); default: new arrays. */
+  planes?: Float32Array[];
+  /**
+   * Called with each finished row of MCUs (pixel rows [row0, row1), one array per plane,
+   * row-major) instead of copying it to `planes`: e.g. to add it to the planes of another
+   * projection's images.
+   */
+  onRows?: (row0: number, row1: number, rows: Float32Array[]) => void;
+}
+
+/** A file whose compressed data is cut short or invalid (`image`: its index in the job). */
+export class JpegDataError extends Error {
+  constructor(
+    readonly image: number,
+    message: string,
+  ) {
+    super(message);
+  }
+}
+
+/** MCUs decoded per image before the next image's turn: the accumulator stays in a core's L2 cache. */
+const RUN_MCUS = 32;
+
+const align = (x: number, a: number): number => Math.ceil(x / a) * a;
+
+/** For each pixel of a block (row-major), its 64 inverse-DCT weights in zigzag order (IDCT_MATRIX: M[x][u]). */
+const PIXEL_BASIS = (() => {
+  const b = new Float32Array(64 * 64);
+  for (let y = 0; y < 8; y++)
+    for (let x = 0; x < 8; x++)
+      for (let k = 0; k < 64; k++) {
+        const nat = ZIGZAG[k];
+        b[(y * 8 + x) * 64 + k] = IDCT_MATRIX[y * 8 + (nat >> 3)] * IDCT_MATRIX[x * 8 + (nat & 7)];
+      }
+  return b;
+})();
+
+/** For pixels whose chroma taps are all in one block: the taps' weighted bases (see sample_pixels). */
+function chromaBasis(sx: number, sy: number): Float32Array {
+  const wx = sx === 2 ? 0.75 : 1;
+  const wy = sy === 2 ? 0.75 : 1;
+  const out = new Float32Array(9 * 64 * 64);
+  for (let dj = -1; dj <= 1; dj++)
+    for (let dr = -1; dr <= 1; dr++)
+      for (let v = 0; v < 8; v++)
+        for (let u = 0; u < 8; u++) {
+          const at = (((dj + 1) * 3 + dr + 1) * 64 + v * 8 + u) * 64;
+          const taps: [number, number, number][] = [
+            [u, v, wx * wy],
+            [u + dj, v, (1 - wx) * wy],
+            [u, v + dr, wx * (1 - wy)],
+            [u + dj, v + dr, (1 - wx) * (1 - wy)],
+          ];
+          for (const [tu, tv, w] of taps) {
+            if (w === 0 || tu < 0 || tu > 7 || tv < 0 || tv > 7) continue;
+            for (let k = 0; k < 64; k++) out[at + k] += w * PIXEL_BASIS[(tv * 8 + tu) * 64 + k];
+          }
+        }
+  return out;
+}
+
+/**
+ * One projection on coefficients, run step by step (each step one MCU row of every
+ * image, so that a caller can look at its event loop in between).
+ *
+ * @example
+ * const p = new JpegProjection(job);
+ * while (p.step()) await nextTurn();
+ * const { planes } = p.finish();
+ */
+export class JpegProjection {
+  private readonly ex: Exports;
+  private readonly job: JpegProjectionJob;
+  private readonly n: number;
+  private readonly width: number;
+  private readonly geometry: ReturnType<typeof mcuGeometry>;
+  private readonly opad: number;
+  /** MCU rows projected, and those accumulated (one more each side, for the chroma upsampling). */
+  private readonly start: number;
+  private readonly end: number;
+  private readonly a0: number;
+  private readonly a1: number;
+  private readonly states: number[];
+  private readonly rings: number[];
+  private readonly quants: number[];
+  private readonly acc: number;
+  private readonly dest: number;
+  /** Per output: the Y ring (3 MCU rows of pixels), the chroma rings (3 MCU rows of chroma each: separable Cb, Cr; joint one). */
+  private readonly yRings: number[];
+  private readonly chromaRings: number[];
+  /** One MCU row of each plane, combined, before it is copied out. */
+  private readonly outRows: number[];
+  private readonly biases: Float64Array;
+  private readonly planes: Float32Array[];
+  private readonly chroma: { w: number; h: number; stride: number };
+  private readonly tmp: number;
+  private readonly basis: number;
+  private readonly chromaBasis: number;
+  private readonly geom: number;
+  /** Per MCU row: sample indices, their (x, y) pairs' offset in memory, and the output bytes. */
+  private readonly sampleRows: Map<number, { index: Int32Array; pix: number; out: number }>;
+  private row = 0;
+
+  constructor(job: JpegProjectionJob) {
+    this.job = job;
+    const first = job.layouts[0];
+    const n = (this.n = job.jpegs.length);
+    if (job.layouts.length !== n || !sameGeometry(job.layouts)) throw new Error('JpegProjection: the files differ in size or sampling');
+    const width = (this.width = first.width);
+    const height = first.height;
+    const g = (this.geometry = mcuGeometry(first));
+    const [start, end] = job.mcuRows ?? [0, g.mcuy];
+    this.start = start;
+    this.end = end;
+    this.a0 = Math.max(0, start - 1);
+    this.a1 = Math.min(g.mcuy, end + 1);
+    const t = job.outputs;
+    const opad = (this.opad = align(t, 4));
+    const planeCount = job.mode === 'separable' ? 3 * t : t;
+    const chromaPlanes = job.mode === 'separable' ? 2 * t : t;
+    const mcuHeight = 8 * g.vmax;
+    const chromaStride = g.mcux * 8;
+    this.chroma = { w: Math.ceil(width / g.hmax), h: Math.ceil(height / g.vmax), stride: chromaStride };
+    this.planes = job.planes ?? (job.onRows ? [] : Array.from({ length: t > 0 ? planeCount : 0 }, () => new Float32Array(width * height)));
+    // samples by MCU row, those of the rows projected
+    const byRow = new Map<number, number[]>();
+    const pixels = job.samplePixels ?? new Int32Array(0);
+    for (let k = 0; k < pixels.length; k++) {
+      const x = pixels[k] % width;
+      const y = (pixels[k] - x) / width;
+      const r = Math.floor(y / (8 * g.vmax));
+      if (r < start || r >= end) continue;
+      let list = byRow.get(r);
+      if (!list) byRow.set(r, (list = []));
+      list.push(k);
+    }
+    const ex = (this.ex = instantiate());
+    const huff = ex.huff_size();
+    const state = align(ex.state_size(), 16);
+    let at = align(ex.__heap_base.value as number, 16);
+    const take = (bytes: number, a = 16): number => {
+      const p = align(at, a);
+      at = p + bytes;
+      return p;
+    };
+    const tables = take(n * 8 * huff);
+    const states = take(n * state);
+    const weights = take(n * 3 * 64 * opad * 4);
+    // (the rings only where samples are taken)
+    const ringBytes = byRow.size > 0 ? 3 * g.mcux * g.blocksPerMcu * 64 * 2 : 0;
+    this.rings = job.jpegs.map(() => (ringBytes ? take(ringBytes) : 0));
+    this.quants = job.jpegs.map(() => take(3 * 64 * 4));
+    this.basis = take(64 * 64 * 4);
+    this.chromaBasis = take(9 * 64 * 64 * 4);
+    this.geom = take(16);
+    const scratch = take(1024);
+    const rows: [number, number[], number, number][] = [...byRow].map(([r, list]) => [r, list, take(8 * list.length), take(3 * list.length)]);
+    const files = job.jpegs.map((b, i) => take(b.length - job.layouts[i].scanStart, 1));
+    this.acc = take(RUN_MCUS * g.blocksPerMcu * 64 * opad * 4);
+    this.dest = take(3 * 9 * 4 + 3 * opad * 4);
+    this.tmp = take(2 * (width + chromaStride) * 4);
+    this.yRings = Array.from({ length: t }, () => take(3 * mcuHeight * width * 4));
+    this.chromaRings = Array.from({ length: chromaPlanes }, () => take(3 * 8 * chromaStride * 4));
+    this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
+    const have = ex.memory.buffer.byteLength;
+    if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
+    const u8 = new Uint8Array(ex.memory.buffer);
+    const u32 = new Uint32Array(ex.memory.buffer);
+    const f32 = new Float32Array(ex.memory.buffer);
+    f32.set(PIXEL_BASIS, this.basis / 4);
+    f32.set(chromaBasis(g.hmax, g.vmax), this.chromaBasis / 4);
+    u32.set([g.hmax, g.vmax, Math.ceil(width / g.hmax), Math.ceil(height / g.vmax)], this.geom / 4);
+    this.sampleRows = new Map(
+      rows.map(([r, list, pix, out]) => {
+        list.forEach((k, j) => {
+          const x = pixels[k] % width;
+          u32[pix / 4 + 2 * j] = x;
+          u32[pix / 4 + 2 * j + 1] = (pixels[k] - x) / width;
+        });
+        return [r, { index: Int32Array.from(list), pix, out }];
+      }),
+    );
+    this.states = [];
+    const tableAt = new Map<string, number>();
+    for (let i = 0; i < n; i++) {
+      const l = job.layouts[i];
+      const file = job.jpegs[i];
+      u8.set(file.subarray(l.scanStart), files[i]);
+      const st = states + i * state;
+      this.states.push(st);
+      ex.init_state(st, files[i], 0, file.length - l.scanStart, l.restart, 3);
+      // (files of one camera share their tables: one copy of each stays in cache)
+      const slot = (kind: 0 | 1, id: number): number => {
+        const src = (kind ? l.ac : l.dc)[id] as Uint8Array;
+        const key = `${kind}:${src.join(',')}`;
+        const built = tableAt.get(key);
+        if (built !== undefined) return built;
+        const dst = tables + tableAt.size * huff;
+        u8.set(src, scratch);
+        if (ex.build_huff(dst, scratch) !== 0) throw new Error(`JpegProjection: image ${i}: bad Huffman table`);
+        tableAt.set(key, dst);
+        return dst;
+      };
+      let firstBlock = 0;
+      l.components.forEach((c, ci) => {
+        const wq = weights + (i * 3 + ci) * 64 * opad * 4;
+        const w = this.componentWeights(i, ci);
+        const q = l.quant[c.tq] as Uint16Array;
+        f32.set(q, this.quants[i] / 4 + ci * 64);
+        for (let k = 0; k < 64; k++) {
+          const nat = ZIGZAG[k];
+          // (the 1/8 of the 2-D transform and IJG's AAN factors, for the module's inverse DCT)
+          const s = (q[k] * AAN[nat >> 3] * AAN[nat & 7]) / 8;
+          for (let o = 0; o < opad; o++) f32[wq / 4 + k * opad + o] = o < t ? w[o] * s : 0;
+        }
+        ex.set_comp(st, ci, c.h, c.v, slot(0, c.td), slot(1, c.ta), wq, firstBlock);
+        firstBlock += c.h * c.v;
+      });
+    }
+    // destinations: Y → the output's Y ring; chroma → its chroma rings (joint: Cb and Cr summed)
+    const tablesAt = dest0(this.dest);
+    for (let ci = 0; ci < 3; ci++) {
+      const c = first.components[ci];
+      const ptrs = u32.subarray(tablesAt / 4 + ci * opad, tablesAt / 4 + (ci + 1) * opad);
+      for (let o = 0; o < t; o++) ptrs[o] = ci === 0 ? this.yRings[o] : this.chromaRings[job.mode === 'separable' ? 2 * o + ci - 1 : o];
+      const stride = ci === 0 ? width : chromaStride;
+      u32.set([c.h, c.v, stride, stride, 3 * 8 * c.v, 0, 0, tablesAt + ci * opad * 4, job.mode === 'joint' && ci === 2 ? 1 : 0], this.dest / 4 + ci * 9);
+    }
+    // the constant of each output: the level shift's 128 · Σ w (Y) and the LUT's shift · Σ w, in fitting units (joint: plus the offset)
+    this.biases = new Float64Array(t);
+    for (let o = 0; o < t; o++) {
+      if (job.mode === 'separable') {
+        let w = 0;
+        for (let i = 0; i < n; i++) w += job.projection[o * n + i];
+        this.biases[o] = job.scale * 128 * w + job.shift * w;
+      } else {
+        let wy = 0;
+        let all = 0;
+        for (let i = 0; i < 3 * n; i++) all += job.projection[o * 3 * n + i];
+        for (let i = 0; i < n; i++) wy += this.componentWeights(i, 0)[o];
+        this.biases[o] = job.scale * 128 * wy + job.shift * all + job.offset[o];
+      }
+    }
+  }
+
+  /** Image i's weight per output on component ci (Y, Cb, Cr), before the LUT's scale. */
+  private componentWeights(i: number, ci: number): Float64Array {
+    const { projection: p, outputs: t, mode } = this.job;
+    const n = this.n;
+    const w = new Float64Array(t);
+    for (let o = 0; o < t; o++) {
+      if (mode === 'separable') w[o] = p[o * n + i];
+      else {
+        const r = p[o * 3 * n + 3 * i];
+        const g = p[o * 3 * n + 3 * i + 1];
+        const b = p[o * 3 * n + 3 * i + 2];
+        w[o] = ci === 0 ? r + g + b : ci === 1 ? -0.344136286 * g + 1.772 * b : 1.402 * r - 0.714136286 * g;
+      }
+    }
+    return w;
+  }
+
+  /** MCU rows decoded so far, of those to decode. */
+  get progress(): { done: number; rows: number } {
+    return { done: this.row, rows: this.a1 };
+  }
+
+  /** Decode the next MCU row of every image (into the planes, where it is one they hold); false once all are done. */
+  step(): boolean {
+    const { ex, geometry: g, opad } = this;
+    if (this.row >= this.a1) return false;
+    const row = this.row;
+    const accumulate = row >= this.a0 && this.opad > 0;
+    const u32 = new Uint32Array(ex.memory.buffer);
+    const comps = this.job.layouts[0].components;
+    for (let mx = 0; mx < g.mcux; mx += RUN_MCUS) {
+      const count = Math.min(RUN_MCUS, g.mcux - mx);
+      for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux);
+      if (!accumulate) continue;
+      comps.forEach((c, ci) => {
+        const d = this.dest / 4 + ci * 9;
+        u32[d + 5] = mx * c.h * 8;
+        u32[d + 6] = (row % 3) * c.v * 8;
+      });
+      ex.idct_mcus(this.acc, count, opad, g.blocksPerMcu, 3, this.dest);
+    }
+    // the row above has its neighbours in the rings now
+    this.sampleRow(row - 1);
+    this.combineRow(row - 1);
+    this.row++;
+    if (this.row === this.a1) {
+      this.sampleRow(row);
+      this.combineRow(row);
+    }
+    return this.row < this.a1;
+  }
+
+  private sampleRow(row: number): void {
+    const s = this.sampleRows.get(row);
+    const { samples, sampleLut: lut } = this.job;
+    if (!s || !samples || !lut) return;
+    const { ex, geometry: g } = this;
+    const total = (this.job.samplePixels as Int32Array).length;
+    for (let i = 0; i < this.n; i++) {
+      ex.sample_pixels(this.rings[i], g.mcux, g.blocksPerMcu, this.geom, this.quants[i], this.basis, this.chromaBasis, s.pix, s.index.length, s.out);
+      const bytes = new Uint8Array(ex.memory.buffer, s.out, 3 * s.index.length);
+      const base = i * 3 * total;
+      for (let j = 0; j < s.index.length; j++) {
+        const o = base + 3 * s.index[j];
+        samples[o] = lut[bytes[3 * j]];
+        samples[o + 1] = lut[bytes[3 * j + 1]];
+        samples[o + 2] = lut[bytes[3 * j + 2]];
+      }
+    }
+  }
+
+  /** Combine MCU row `row` of every output (its rings hold the rows around it) and copy it to the planes. */
+  private combineRow(row: number): void {
+    const { ex, job, width, geometry: g } = this;
+    if (row < this.start || row >= this.end || job.outputs === 0) return;
+    const height = job.layouts[0].height;
+    const mcuHeight = 8 * g.vmax;
+    const row0 = row * mcuHeight;
+    const row1 = Math.min(height, row0 + mcuHeight);
+    const { stride, w: cw, h: ch } = this.chroma;
+    for (let o = 0; o < job.outputs; o++) {
+      if (job.mode === 'separable')
+        ex.combine_rgb(this.yRings[o], 3 * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 24, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp);
+      else ex.combine_sum(this.yRings[o], 3 * mcuHeight, this.chromaRings[o], 24, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp);
+    }
+    const mem = ex.memory.buffer;
+    const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
+    if (job.onRows) job.onRows(row0, row1, rows);
+    else rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
+  }
+
+  /**
+   * After the last step: the planes (separable plane 3k + c, joint plane q; the rows of
+   * this projection's MCU rows written), the samples of those rows gathered. Throws where a
+   * file's data was cut short or invalid.
+   */
+  finish(): Float32Array[] {
+    const { ex } = this;
+    while (this.step());
+    this.states.forEach((st, i) => {
+      const error = ex.state_error(st);
+      if (error) throw new JpegDataError(i, error & 4 ? 'the compressed data ends early' : 'invalid compressed data');
+    });
+    return this.planes;
+  }
+}
+
+/** Where the plane-pointer tables start in the destination block (after 3 × 9 words). */
+const dest0 = (dest: number): number => dest + 3 * 9 * 4;

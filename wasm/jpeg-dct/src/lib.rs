@@ -1,0 +1,637 @@
+//! Baseline JPEG entropy decoding straight into a projection (see core/jpeg-dct.ts).
+//!
+//! The projection of the encoder is linear in the pixels, and so are the JPEG decoder's
+//! dequantization, inverse DCT, chroma upsampling and colour conversion (up to the final
+//! rounding and clamping to 0…255). So Σ_i w_i · pixel_i can be formed on the coefficients:
+//! each decoded coefficient c of image i adds w_i[o] · q[k] · c to an accumulator per output
+//! o, and one inverse DCT per output replaces one per image. Memory is laid out by the
+//! caller (JavaScript); every pointer below is an offset in this module's memory.
+#![no_std]
+use core::arch::wasm32::*;
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    core::arch::wasm32::unreachable()
+}
+
+/// A Huffman table: 9-bit lookahead plus the canonical decoding arrays of JPEG F.2.2.3.
+#[repr(C)]
+pub struct Huff {
+    fast: [u16; 512],
+    maxcode: [i32; 18],
+    valptr: [i32; 17],
+    mincode: [i32; 17],
+    syms: [u8; 256],
+}
+
+/// Size in bytes of a Huff table (for the caller's layout).
+#[no_mangle]
+pub extern "C" fn huff_size() -> usize {
+    core::mem::size_of::<Huff>()
+}
+
+/// Build a table at `dst` from a DHT entry at `src`: 16 counts, then the symbols. Returns 0, or 1 if the code lengths overflow.
+#[no_mangle]
+pub unsafe extern "C" fn build_huff(dst: *mut Huff, src: *const u8) -> u32 {
+    let t = &mut *dst;
+    let counts = core::slice::from_raw_parts(src, 16);
+    let mut n = 0usize;
+    for c in counts {
+        n += *c as usize;
+    }
+    if n > 256 {
+        return 1;
+    }
+    let syms = core::slice::from_raw_parts(src.add(16), n);
+    t.fast = [0; 512];
+    t.syms = [0; 256];
+    let mut code: i32 = 0;
+    let mut k: i32 = 0;
+    for l in 1..=16usize {
+        t.valptr[l] = k;
+        t.mincode[l] = code;
+        for _ in 0..counts[l - 1] {
+            if code >= (1 << l) {
+                return 1;
+            }
+            if l <= 9 {
+                let sh = 9 - l;
+                for j in 0..(1i32 << sh) {
+                    t.fast[((code << sh) | j) as usize] = ((l as u16) << 8) | syms[k as usize] as u16;
+                }
+            }
+            t.syms[k as usize] = syms[k as usize];
+            code += 1;
+            k += 1;
+        }
+        t.maxcode[l] = if counts[l - 1] > 0 { code - 1 } else { -1 };
+        code <<= 1;
+    }
+    t.maxcode[17] = i32::MAX;
+    0
+}
+
+#[repr(C)]
+pub struct Comp {
+    /// Sampling factors.
+    h: u32,
+    v: u32,
+    dc: *const Huff,
+    ac: *const Huff,
+    pred: i32,
+    /// Weights: 64 (zigzag order, dequantization and IDCT scale folded in) × opad floats.
+    wq: *const f32,
+    /// First block of this component in an MCU.
+    first_block: u32,
+    _pad: u32,
+}
+
+/// One image's decoder, resumable between runs of MCUs.
+#[repr(C)]
+pub struct State {
+    data: *const u8,
+    pos: u32,
+    end: u32,
+    buf: u64,
+    n: u32,
+    /// Restart interval in MCUs (0: none).
+    restart: u32,
+    /// MCUs decoded so far.
+    mcu: u32,
+    ncomp: u32,
+    /// Flags: 1 an invalid Huffman code, 2 a run past the block's end, 4 the data ran out.
+    error: u32,
+    /// Bytes fed as zeros since the last marker was reached.
+    past: u32,
+    comps: [Comp; 3],
+}
+
+#[no_mangle]
+pub extern "C" fn state_size() -> usize {
+    core::mem::size_of::<State>()
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn init_state(st: *mut State, data: *const u8, start: u32, end: u32, restart: u32, ncomp: u32) {
+    let s = &mut *st;
+    s.data = data;
+    s.pos = start;
+    s.end = end;
+    s.buf = 0;
+    s.n = 0;
+    s.restart = restart;
+    s.mcu = 0;
+    s.ncomp = ncomp;
+    s.error = 0;
+    s.past = 0;
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn set_comp(st: *mut State, c: u32, h: u32, v: u32, dc: *const Huff, ac: *const Huff, wq: *const f32, first_block: u32) {
+    let comp = &mut (*st).comps[c as usize];
+    comp.h = h;
+    comp.v = v;
+    comp.dc = dc;
+    comp.ac = ac;
+    comp.pred = 0;
+    comp.wq = wq;
+    comp.first_block = first_block;
+}
+
+/// Where the entropy-coded data stopped (after the last MCU: at the EOI marker for a well-formed file).
+#[no_mangle]
+pub unsafe extern "C" fn state_pos(st: *const State) -> u32 {
+    let s = &*st;
+    // whole bytes still in the bit buffer were read ahead
+    s.pos - (s.n / 8)
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn state_error(st: *const State) -> u32 {
+    (*st).error
+}
+
+impl State {
+    #[inline(always)]
+    unsafe fn fill(&mut self) {
+        // whole bytes at once where the next 8 hold no 0xff (no stuffing, no marker)
+        if self.pos + 8 <= self.end {
+            let x = core::ptr::read_unaligned(self.data.add(self.pos as usize) as *const u64).swap_bytes();
+            let t = !x;
+            if (t.wrapping_sub(0x0101010101010101) & !t & 0x8080808080808080) == 0 {
+                let k = (64 - self.n) / 8;
+                self.buf = if k >= 8 { x } else { (self.buf << (8 * k)) | (x >> (64 - 8 * k)) };
+                self.n += 8 * k;
+                self.pos += k;
+                return;
+            }
+        }
+        while self.n <= 56 {
+            let b: u64 = if self.pos < self.end {
+                let b = *self.data.add(self.pos as usize);
+                if b == 0xff {
+                    let b2 = if self.pos + 1 < self.end { *self.data.add(self.pos as usize + 1) } else { 0xd9 };
+                    if b2 == 0 {
+                        self.pos += 2;
+                        0xff
+                    } else {
+                        // a marker: feed zeros, do not pass it
+                        self.past += 1;
+                        0
+                    }
+                } else {
+                    self.pos += 1;
+                    b as u64
+                }
+            } else {
+                self.past += 1;
+                0
+            };
+            self.buf = (self.buf << 8) | b;
+            self.n += 8;
+        }
+        // (the decoder looks a few bytes ahead of the codes it takes; more means the data ran out)
+        if self.past > 64 {
+            self.error |= 4;
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn sym(&mut self, t: &Huff) -> u32 {
+        if self.n < 16 {
+            self.fill();
+        }
+        let look = ((self.buf >> (self.n - 9)) & 511) as usize;
+        let f = t.fast[look];
+        if f != 0 {
+            self.n -= (f >> 8) as u32;
+            return (f & 255) as u32;
+        }
+        let mut l = 10usize;
+        let mut code = ((self.buf >> (self.n - 10)) & 1023) as i32;
+        while code > t.maxcode[l] {
+            l += 1;
+            if l > 16 {
+                self.error |= 1;
+                return 0;
+            }
+            code = ((self.buf >> (self.n - l as u32)) & ((1u64 << l) - 1)) as i32;
+        }
+        self.n -= l as u32;
+        let idx = t.valptr[l] + code - t.mincode[l];
+        t.syms[(idx & 255) as usize] as u32
+    }
+
+    #[inline(always)]
+    unsafe fn receive(&mut self, s: u32) -> i32 {
+        if self.n < s {
+            self.fill();
+        }
+        let v = ((self.buf >> (self.n - s)) & ((1u64 << s) - 1)) as i32;
+        self.n -= s;
+        if v < (1 << (s - 1)) {
+            v - (1 << s) + 1
+        } else {
+            v
+        }
+    }
+
+    unsafe fn restart_marker(&mut self) {
+        self.n = 0;
+        self.buf = 0;
+        while self.pos + 1 < self.end {
+            let a = *self.data.add(self.pos as usize);
+            let b = *self.data.add(self.pos as usize + 1);
+            if a == 0xff && (0xd0..=0xd7).contains(&b) {
+                self.pos += 2;
+                break;
+            }
+            self.pos += 1;
+        }
+        self.past = 0;
+        for c in 0..self.ncomp as usize {
+            self.comps[c].pred = 0;
+        }
+    }
+}
+
+#[inline(always)]
+unsafe fn mac(acc: *mut f32, w: *const f32, c: f32, opad: usize) {
+    let cv = f32x4_splat(c);
+    let mut g = 0;
+    while g < opad {
+        let a = acc.add(g) as *mut v128;
+        let wv = v128_load(w.add(g) as *const v128);
+        v128_store(a, f32x4_add(v128_load(a), f32x4_mul(wv, cv)));
+        g += 4;
+    }
+}
+
+/// Decode the next `count` MCUs of one image, adding each coefficient's weighted value to
+/// `acc` (per MCU, blocks_per_mcu blocks of 64 (zigzag) × opad floats; null: decode only).
+/// `ring` (null: none) keeps the raw coefficients of the last three MCU rows, row r in
+/// slot r mod 3 (mcux MCUs of blocks_per_mcu × 64 i16), for the samples. Returns the error flags.
+#[no_mangle]
+pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, opad: u32, blocks_per_mcu: u32, ring: *mut i16, mcux: u32) -> u32 {
+    let s = &mut *st;
+    let opad = opad as usize;
+    let bpm = blocks_per_mcu as usize;
+    let mcux = mcux as usize;
+    let accumulate = !acc.is_null();
+    for m in 0..count as usize {
+        if s.restart > 0 && s.mcu > 0 && s.mcu % s.restart == 0 {
+            s.restart_marker();
+        }
+        let kept = if ring.is_null() {
+            ring
+        } else {
+            let mcu = s.mcu as usize;
+            let slot = ((mcu / mcux) % 3) * mcux + mcu % mcux;
+            let k = ring.add(slot * bpm * 64);
+            core::ptr::write_bytes(k, 0, bpm * 64);
+            k
+        };
+        for ci in 0..s.ncomp as usize {
+            let (h, v, dc, ac, wq, first) = {
+                let c = &s.comps[ci];
+                (c.h, c.v, &*c.dc, &*c.ac, c.wq, c.first_block as usize)
+            };
+            for b in 0..(h * v) as usize {
+                let base = if accumulate { acc.add((m * bpm + first + b) * 64 * opad) } else { acc };
+                let raw = if kept.is_null() { kept } else { kept.add((first + b) * 64) };
+                let t = s.sym(dc);
+                let d = if t != 0 { s.receive(t) } else { 0 };
+                let pred = s.comps[ci].pred + d;
+                s.comps[ci].pred = pred;
+                if accumulate {
+                    mac(base, wq, pred as f32, opad);
+                }
+                if !raw.is_null() {
+                    *raw = pred as i16;
+                }
+                let mut k = 1usize;
+                while k < 64 {
+                    let rs = s.sym(ac);
+                    let r = (rs >> 4) as usize;
+                    let sz = rs & 15;
+                    if sz == 0 {
+                        if r == 15 {
+                            k += 16;
+                            continue;
+                        }
+                        break;
+                    }
+                    k += r;
+                    if k > 63 {
+                        s.error |= 2;
+                        break;
+                    }
+                    let val = s.receive(sz);
+                    if accumulate {
+                        mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
+                    }
+                    if !raw.is_null() {
+                        *raw.add(k) = val as i16;
+                    }
+                    k += 1;
+                }
+            }
+        }
+        s.mcu += 1;
+    }
+    s.error
+}
+
+/// Σ_k raw[k] · quant[k] · basis[k] over a block's 64 zigzag coefficients.
+#[inline(always)]
+unsafe fn dot64(raw: *const i16, quant: *const f32, basis: *const f32) -> f32 {
+    let mut sum = f32x4_splat(0.0);
+    let mut k = 0;
+    while k < 64 {
+        let r = v128_load(raw.add(k) as *const v128);
+        let lo = f32x4_convert_i32x4(i32x4_extend_low_i16x8(r));
+        let hi = f32x4_convert_i32x4(i32x4_extend_high_i16x8(r));
+        sum = f32x4_add(sum, f32x4_mul(f32x4_mul(lo, v128_load(quant.add(k) as *const v128)), v128_load(basis.add(k) as *const v128)));
+        sum = f32x4_add(sum, f32x4_mul(f32x4_mul(hi, v128_load(quant.add(k + 4) as *const v128)), v128_load(basis.add(k + 4) as *const v128)));
+        k += 8;
+    }
+    f32x4_extract_lane::<0>(sum) + f32x4_extract_lane::<1>(sum) + f32x4_extract_lane::<2>(sum) + f32x4_extract_lane::<3>(sum)
+}
+
+#[inline(always)]
+fn to_byte(v: f32) -> u8 {
+    if v <= 0.0 {
+        0
+    } else if v >= 255.0 {
+        255
+    } else {
+        (v + 0.5) as u8
+    }
+}
+
+/// The 8-bit RGB values of `count` sample pixels (x, y pairs in `pix`) of one image, all in
+/// MCU rows whose neighbours are in `ring` (see decode_mcus), as a decoder gives them:
+/// Y, Cb, Cr at each pixel (chroma upsampled as combine_rgb does), converted, rounded and
+/// clamped. `geom`: hmax, vmax, cw, ch (valid chroma samples). `quant`: 3 × 64 zigzag
+/// quantization steps (floats). `basis`: for each pixel of a block (64) its 64 zigzag
+/// inverse DCT weights. `chroma_basis`: for taps (j + dj, r + dr), dj and dr in −1…1
+/// (variant (dj + 1) · 3 + dr + 1), and each chroma position (64), the upsampling's
+/// weighted sum of the taps' bases, for pixels whose taps are all in one block. Writes 3
+/// bytes per sample to `out`.
+#[no_mangle]
+pub unsafe extern "C" fn sample_pixels(ring: *const i16, mcux: u32, blocks_per_mcu: u32, geom: *const u32, quant: *const f32, basis: *const f32, chroma_basis: *const f32, pix: *const u32, count: u32, out: *mut u8) {
+    let (mcux, bpm) = (mcux as usize, blocks_per_mcu as usize);
+    let (hmax, vmax, cw, ch) = (*geom as usize, *geom.add(1) as usize, *geom.add(2) as usize, *geom.add(3) as usize);
+    let yblocks = hmax * vmax;
+    for i in 0..count as usize {
+        let x = *pix.add(2 * i) as usize;
+        let y = *pix.add(2 * i + 1) as usize;
+        let slot = ((y / (8 * vmax)) % 3) * mcux + x / (8 * hmax);
+        let b = ((y / 8) % vmax) * hmax + (x / 8) % hmax;
+        let yy = dot64(ring.add((slot * bpm + b) * 64), quant, basis.add(((y % 8) * 8 + (x % 8)) * 64)) + 128.0;
+        let j = (x / hmax).min(cw - 1);
+        let r = (y / vmax).min(ch - 1);
+        let jn = if hmax == 1 { j } else if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
+        let rn = if vmax == 1 { r } else if y % 2 == 1 { (r + 1).min(ch - 1) } else { r.saturating_sub(1) };
+        let wx = if hmax == 1 { 1.0 } else { 0.75 };
+        let wy = if vmax == 1 { 1.0 } else { 0.75 };
+        let mut cb = 0.0f32;
+        let mut cr = 0.0f32;
+        if jn / 8 == j / 8 && rn / 8 == r / 8 {
+            // every tap in one block: one dot with the taps' weighted basis (chroma_basis)
+            let cslot = ((r / 8) % 3) * mcux + j / 8;
+            let variant = ((jn + 1 - j) * 3 + (rn + 1 - r)) * 64 + (r % 8) * 8 + (j % 8);
+            let cbasis = chroma_basis.add(variant * 64);
+            cb = dot64(ring.add((cslot * bpm + yblocks) * 64), quant.add(64), cbasis);
+            cr = dot64(ring.add((cslot * bpm + yblocks + 1) * 64), quant.add(128), cbasis);
+        } else {
+            let taps = [(j, r, wx * wy), (jn, r, (1.0 - wx) * wy), (j, rn, wx * (1.0 - wy)), (jn, rn, (1.0 - wx) * (1.0 - wy))];
+            for &(cx, cy, w) in taps.iter() {
+                if w == 0.0 {
+                    continue;
+                }
+                let cslot = ((cy / 8) % 3) * mcux + cx / 8;
+                let pos = ((cy % 8) * 8 + (cx % 8)) * 64;
+                cb += w * dot64(ring.add((cslot * bpm + yblocks) * 64), quant.add(64), basis.add(pos));
+                cr += w * dot64(ring.add((cslot * bpm + yblocks + 1) * 64), quant.add(128), basis.add(pos));
+            }
+        }
+        *out.add(3 * i) = to_byte(yy + 1.402 * cr);
+        *out.add(3 * i + 1) = to_byte(yy - 0.344136286 * cb - 0.714136286 * cr);
+        *out.add(3 * i + 2) = to_byte(yy + 1.772 * cb);
+    }
+}
+
+const ZIGZAG: [u8; 64] = [
+    0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27, 20, 13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29,
+    22, 15, 23, 30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
+];
+
+/// 8-point inverse DCT (AAN, as IJG's jidctflt.c), on 4 lanes at once.
+#[inline(always)]
+fn idct8(x: [v128; 8]) -> [v128; 8] {
+    let k1414 = f32x4_splat(1.414213562);
+    let k1847 = f32x4_splat(1.847759065);
+    let k1082 = f32x4_splat(1.082392200);
+    let k2613 = f32x4_splat(-2.613125930);
+    // even part
+    let tmp10 = f32x4_add(x[0], x[4]);
+    let tmp11 = f32x4_sub(x[0], x[4]);
+    let tmp13 = f32x4_add(x[2], x[6]);
+    let tmp12 = f32x4_sub(f32x4_mul(f32x4_sub(x[2], x[6]), k1414), tmp13);
+    let e0 = f32x4_add(tmp10, tmp13);
+    let e3 = f32x4_sub(tmp10, tmp13);
+    let e1 = f32x4_add(tmp11, tmp12);
+    let e2 = f32x4_sub(tmp11, tmp12);
+    // odd part
+    let z13 = f32x4_add(x[5], x[3]);
+    let z10 = f32x4_sub(x[5], x[3]);
+    let z11 = f32x4_add(x[1], x[7]);
+    let z12 = f32x4_sub(x[1], x[7]);
+    let t7 = f32x4_add(z11, z13);
+    let t11 = f32x4_mul(f32x4_sub(z11, z13), k1414);
+    let z5 = f32x4_mul(f32x4_add(z10, z12), k1847);
+    let t10 = f32x4_sub(f32x4_mul(z12, k1082), z5);
+    let t12 = f32x4_add(f32x4_mul(z10, k2613), z5);
+    let t6 = f32x4_sub(t12, t7);
+    let t5 = f32x4_sub(t11, t6);
+    let t4 = f32x4_add(t10, t5);
+    [
+        f32x4_add(e0, t7),
+        f32x4_add(e1, t6),
+        f32x4_add(e2, t5),
+        f32x4_sub(e3, t4),
+        f32x4_add(e3, t4),
+        f32x4_sub(e2, t5),
+        f32x4_sub(e1, t6),
+        f32x4_sub(e0, t7),
+    ]
+}
+
+/// Inverse DCT of every block of `count` MCUs in `acc` (as decode_mcus lays them out) for
+/// each group of 4 outputs, writing pixels to per-output planes, then zeroing `acc`.
+/// `dest`: per component, 9 u32: h, v, plane stride (floats), clip width, clip height,
+/// x0 (first pixel column of the run, in the component), y0 (row), pointer to a table
+/// of opad plane pointers (0: output not written), and 1 to add to the planes rather than
+/// store. Values written are the IDCT's (no level shift); the weights carry the 1/8 of the
+/// 2-D transform and IJG's AAN scale factors.
+#[no_mangle]
+pub unsafe extern "C" fn idct_mcus(acc: *mut f32, count: u32, opad: u32, blocks_per_mcu: u32, ncomp: u32, dest: *const u32) {
+    let opad = opad as usize;
+    let bpm = blocks_per_mcu as usize;
+    let mut first = 0usize;
+    for ci in 0..ncomp as usize {
+        let d = dest.add(ci * 9);
+        let (h, v, stride, clipw, cliph, x0, y0, planes) =
+            (*d as usize, *d.add(1) as usize, *d.add(2) as usize, *d.add(3) as usize, *d.add(4) as usize, *d.add(5) as usize, *d.add(6) as usize, *d.add(7) as *const u32);
+        let add = *d.add(8) != 0;
+        for m in 0..count as usize {
+            for by in 0..v {
+                for bx in 0..h {
+                    let block = m * bpm + first + by * h + bx;
+                    let px = x0 + (m * h + bx) * 8;
+                    let py = y0 + by * 8;
+                    if px >= clipw || py >= cliph {
+                        continue;
+                    }
+                    let w = if clipw - px < 8 { clipw - px } else { 8 };
+                    let hh = if cliph - py < 8 { cliph - py } else { 8 };
+                    let base = acc.add(block * 64 * opad);
+                    let mut g = 0;
+                    while g < opad {
+                        // natural-order coefficients of 4 outputs
+                        let mut ws = [f32x4_splat(0.0); 64];
+                        for k in 0..64 {
+                            ws[ZIGZAG[k] as usize] = v128_load(base.add(k * opad + g) as *const v128);
+                        }
+                        // columns
+                        for c in 0..8 {
+                            let col = idct8([ws[c], ws[8 + c], ws[16 + c], ws[24 + c], ws[32 + c], ws[40 + c], ws[48 + c], ws[56 + c]]);
+                            for r in 0..8 {
+                                ws[r * 8 + c] = col[r];
+                            }
+                        }
+                        for r in 0..hh {
+                            let c = idct8([ws[r * 8], ws[r * 8 + 1], ws[r * 8 + 2], ws[r * 8 + 3], ws[r * 8 + 4], ws[r * 8 + 5], ws[r * 8 + 6], ws[r * 8 + 7]]);
+                            let off = (py + r) * stride + px;
+                            // 4 outputs × 8 pixels → per output, pixels 0–3 and 4–7
+                            let mut lanes = [[f32x4_splat(0.0); 2]; 4];
+                            for half in 0..2 {
+                                let (a, b2, c2, d) = (c[4 * half], c[4 * half + 1], c[4 * half + 2], c[4 * half + 3]);
+                                let t0 = i32x4_shuffle::<0, 4, 1, 5>(a, b2);
+                                let t1 = i32x4_shuffle::<0, 4, 1, 5>(c2, d);
+                                let t2 = i32x4_shuffle::<2, 6, 3, 7>(a, b2);
+                                let t3 = i32x4_shuffle::<2, 6, 3, 7>(c2, d);
+                                lanes[0][half] = i32x4_shuffle::<0, 1, 4, 5>(t0, t1);
+                                lanes[1][half] = i32x4_shuffle::<2, 3, 6, 7>(t0, t1);
+                                lanes[2][half] = i32x4_shuffle::<0, 1, 4, 5>(t2, t3);
+                                lanes[3][half] = i32x4_shuffle::<2, 3, 6, 7>(t2, t3);
+                            }
+                            for lane in 0..4usize {
+                                let p = *planes.add(g + lane) as *mut f32;
+                                if p.is_null() {
+                                    continue;
+                                }
+                                let dst = p.add(off);
+                                if w == 8 {
+                                    for half in 0..2 {
+                                        let q = dst.add(4 * half) as *mut v128;
+                                        let v = lanes[lane][half];
+                                        v128_store(q, if add { f32x4_add(v128_load(q), v) } else { v });
+                                    }
+                                } else {
+                                    let mut vals = [0f32; 8];
+                                    v128_store(vals.as_mut_ptr() as *mut v128, lanes[lane][0]);
+                                    v128_store(vals.as_mut_ptr().add(4) as *mut v128, lanes[lane][1]);
+                                    for c in 0..w {
+                                        if add {
+                                            *dst.add(c) += vals[c];
+                                        } else {
+                                            *dst.add(c) = vals[c];
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                        g += 4;
+                    }
+                }
+            }
+        }
+        first += h * v;
+    }
+    // blocks outside the clip were skipped above: zero them too
+    core::ptr::write_bytes(acc, 0, count as usize * bpm * 64 * opad);
+}
+
+/// Rows [row0, row1) of one separable output, from its Y (Y − 128) and chroma (Cb − 128,
+/// Cr − 128) rings: row y of the image at ring row y mod yrows (Y, `width` floats a row)
+/// or y mod crows (chroma, cs floats a row; cw × ch valid samples in all). Chroma is
+/// upsampled by (sx, sy) as libjpeg's "fancy" upsampling does, then colour-converted,
+/// scaled by `a` and shifted by `bias`: R, G, B rows into `r_out`, `g_out`, `b_out`
+/// (row y at (y − row0) · width). `tmp`: 2 · (width + cw) floats.
+#[no_mangle]
+pub unsafe extern "C" fn combine_rgb(y: *const f32, yrows: u32, cb: *const f32, cr: *const f32, crows: u32, r_out: *mut f32, g_out: *mut f32, b_out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32) {
+    let (width, cs, cw, ch) = (width as usize, cs as usize, cw as usize, ch as usize);
+    // (each row buffer: width values, then the vertical pass's cw)
+    let cbrow = tmp;
+    let crrow = tmp.add(width + cw);
+    for row in row0 as usize..row1 as usize {
+        upsample_row(cb, crows as usize, cbrow, row, width, cs, cw, ch, sx as usize, sy as usize);
+        upsample_row(cr, crows as usize, crrow, row, width, cs, cw, ch, sx as usize, sy as usize);
+        let src = y.add((row % yrows as usize) * width);
+        let off = (row - row0 as usize) * width;
+        for x in 0..width {
+            let yy = *src.add(x);
+            let u = *cbrow.add(x);
+            let v = *crrow.add(x);
+            *r_out.add(off + x) = a * (yy + 1.402 * v) + bias;
+            *g_out.add(off + x) = a * (yy - 0.344136286 * u - 0.714136286 * v) + bias;
+            *b_out.add(off + x) = a * (yy + 1.772 * u) + bias;
+        }
+    }
+}
+
+/// Rows [row0, row1) of one joint output: a · (Y + up(C)) + bias (rings as combine_rgb's), into `out`.
+#[no_mangle]
+pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, crows: u32, out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32) {
+    let width = width as usize;
+    for row in row0 as usize..row1 as usize {
+        upsample_row(c, crows as usize, tmp, row, width, cs as usize, cw as usize, ch as usize, sx as usize, sy as usize);
+        let src = y.add((row % yrows as usize) * width);
+        let off = (row - row0 as usize) * width;
+        for x in 0..width {
+            *out.add(off + x) = a * (*src.add(x) + *tmp.add(x)) + bias;
+        }
+    }
+}
+
+/// One output row of a chroma ring (row r at r mod crows), upsampled by (sx, sy) with
+/// libjpeg's triangle filter (weights 3/4 and 1/4 per doubled axis, edges replicated).
+/// `cs`: row stride; cw × ch valid samples. Uses out[width … width + cw) as scratch.
+unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, width: usize, cs: usize, cw: usize, ch: usize, sx: usize, sy: usize) {
+    let cy = (row / sy).min(ch - 1);
+    let near = c.add((cy % crows) * cs);
+    let col: *const f32 = if sy == 1 {
+        near
+    } else {
+        let o = if row % 2 == 1 { (cy + 1).min(ch - 1) } else { cy.saturating_sub(1) };
+        let other = c.add((o % crows) * cs);
+        let tmp = out.add(width);
+        for j in 0..cw {
+            *tmp.add(j) = 0.75 * *near.add(j) + 0.25 * *other.add(j);
+        }
+        tmp
+    };
+    if sx == 1 {
+        for x in 0..width {
+            *out.add(x) = *col.add(x.min(cw - 1));
+        }
+        return;
+    }
+    for x in 0..width {
+        let j = (x / 2).min(cw - 1);
+        let jn = if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
+        *out.add(x) = 0.75 * *col.add(j) + 0.25 * *col.add(jn);
+    }
+}
