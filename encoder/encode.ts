@@ -79,6 +79,8 @@ export interface EncodeOptions {
   streamAboveBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
   parallelFromPixels?: number;
+  /** Large baseline JPEG stacks: project the DCT coefficients without decoding to pixels (default true unless RTI_JPEG=pixels; false: decode with sharp). */
+  jpegCoefficients?: boolean;
   /** Worker threads (default: all cores). */
   threads?: number;
   onProgress?: (p: Progress) => void;
@@ -260,6 +262,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
     parallelFromPixels: options.parallelFromPixels,
+    // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
+    jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && profileOption !== 'RGB' && basis !== 'lptm',
     capture,
     lut: displayLut,
     threads,

@@ -20,10 +20,16 @@
  * The whole stack is decoded, held and projected on worker threads, a run of
  * consecutive images each (parallel.ts StackWorkers). Small images, or one thread, are
  * decoded and projected on the main thread from sharp's buffers in place.
+ * Large stacks of 8-bit baseline JPEG files fitted on display values are not decoded to
+ * pixels at all on the whole-stack path: the samples come from one pass over the files'
+ * DCT coefficients and the planes from a second (jpeg-stack.ts, core/jpeg-dct.ts); nothing
+ * of the stack is held (at 4096² × 60, pca 9: 1.6–1.7 GB peak against 3.9–4.1, as fast).
  */
 import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
+import { JpegWorkers, jpegStackLayouts, linearLut } from './jpeg-stack.ts';
+import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 
 export interface Fit {
@@ -86,6 +92,12 @@ export interface PipelineOptions {
   streamBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default: parallel.ts INLINE_PIXELS). */
   parallelFromPixels?: number;
+  /**
+   * Whole-stack fits (pca) of such images, where every file is an 8-bit baseline JPEG and
+   * the fit is on display values: projected on the files' DCT coefficients (jpeg-stack.ts)
+   * unless this is false.
+   */
+  jpegCoefficients?: boolean;
 }
 
 export interface PipelineResult {
@@ -154,14 +166,58 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
       whole = settled;
     }
   }
-  // large images: the stack lives on worker threads, which start now (before the
-  // capture is decoded)
-  const stack = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels) ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
+  const large = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels);
+  // large stacks of baseline JPEG files: projected on their coefficients, never held (jpeg-stack.ts)
+  if (large && options.jpegCoefficients !== false) {
+    const layouts = await jpegStackLayouts(options.capture);
+    if (layouts) return jpegWhole(options, whole, layouts);
+  }
+  return pixelWhole(options, whole, large);
+}
+
+/** The whole-stack path on decoded pixels: large images on worker threads, which start now (before the capture is decoded). */
+async function pixelWhole(options: PipelineOptions, fit: Fit | FitBuilder, large: boolean): Promise<PipelineResult> {
+  const stack = large ? new StackWorkers(options.threads, options.capture.images.length) : undefined;
   try {
-    return await decodeFitProject(options, whole, stack);
+    return await decodeFitProject(options, fit, stack);
   } finally {
     await stack?.close();
   }
+}
+
+/**
+ * The whole-stack path on JPEG coefficients: the samples (the images shared among the
+ * workers), the fit, then the planes (the images shared again, each file decoded a second
+ * time). A fit on linear values (or lrgb) cannot be projected on coefficients: it is
+ * projected from the decoded pixels instead (a second decode of the stack).
+ */
+async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layouts: JpegLayout[]): Promise<PipelineResult> {
+  const { capture } = options;
+  const workers = new JpegWorkers(options.threads);
+  let built: Fit;
+  try {
+    const samples = await workers.samples(capture, options.lut, options.samplePixels, options.onDecode);
+    const result = typeof fit === 'function' ? await fit(samples) : fit;
+    const speculative = 'confirm' in result ? result : null;
+    built = speculative ? speculative.fit : (result as Fit);
+    const project = (f: Fit): Promise<Float32Array[]> | null => {
+      const line = f.mode === 'lrgb' ? null : linearLut(f.lut ?? options.lut);
+      if (!line || f.mode === 'lrgb') return null;
+      return workers.project(capture, layouts, { mode: f.mode, projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes }, line, undefined, options.onProject);
+    };
+    let planes = await project(built);
+    await speculative?.whileWaiting?.();
+    const replacement = await speculative?.confirm;
+    if (replacement) {
+      built = replacement;
+      planes = null;
+      planes = await project(built);
+    }
+    if (planes) return { planes, samples, fit: built };
+  } finally {
+    await workers.close();
+  }
+  return pixelWhole(options, built, true);
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

@@ -1,0 +1,173 @@
+/**
+ * The JPEG coefficient path of the pipeline: a stack of baseline JPEG files fitted on
+ * display values (a linear LUT) is projected on its DCT coefficients (core/jpeg-dct.ts),
+ * on worker threads, without decoding any image to pixels or holding the stack.
+ *
+ * - The samples alone (for a fit that needs them first: pca): the workers share the
+ *   images, each decoding its run of files (entropy decoding only, and the samples' pixels).
+ * - The planes (with the samples, where asked): again the workers share the images, and
+ *   each projects its own into every row of MCUs; the first copies its rows into the
+ *   shared planes, the next adds its own to a row once the one before has (in that order,
+ *   whatever the timing, so the planes do not depend on it). Entropy decoding cannot start
+ *   mid-file, which rules out sharing the rows instead: a lower band's worker would decode
+ *   the rows above it too.
+ */
+import { promises as fs } from 'node:fs';
+import os from 'node:os';
+import { Worker } from 'node:worker_threads';
+import { mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
+import { InputError, type Capture } from './read-stack.ts';
+import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
+
+/** Bytes read from the start of each file to find its layout (the headers before the scan). */
+const HEADER_BYTES = 1 << 18;
+
+/**
+ * The layouts of a capture's files where its whole stack can be projected on coefficients
+ * (8-bit baseline YCbCr JPEG of one geometry), else null.
+ */
+export async function jpegStackLayouts(capture: Capture): Promise<JpegLayout[] | null> {
+  if (capture.depth !== 8 || capture.images.length === 0) return null;
+  const layouts: JpegLayout[] = [];
+  const head = Buffer.alloc(HEADER_BYTES);
+  for (const image of capture.images) {
+    let file;
+    try {
+      file = await fs.open(image.absolutePath, 'r');
+      const { bytesRead } = await file.read(head, 0, HEADER_BYTES, 0);
+      const layout = parseJpeg(new Uint8Array(head.buffer, head.byteOffset, bytesRead));
+      if (typeof layout === 'string' || layout.width !== capture.width || layout.height !== capture.height) return null;
+      layouts.push(layout);
+    } catch {
+      return null;
+    } finally {
+      await file?.close();
+    }
+  }
+  return sameGeometry(layouts) ? layouts : null;
+}
+
+/** A LUT as a line (value of byte v = scale · v + shift), or null where it is not one. */
+export function linearLut(lut: Float32Array): { scale: number; shift: number } | null {
+  if (lut.length !== 256) return null;
+  const shift = lut[0];
+  const scale = (lut[255] - lut[0]) / 255;
+  for (let v = 0; v < 256; v++) if (Math.abs(lut[v] - (shift + scale * v)) > 1e-6 * Math.max(1, Math.abs(lut[v]))) return null;
+  return { scale, shift };
+}
+
+export interface JpegFit {
+  mode: 'separable' | 'joint';
+  projection: Float32Array;
+  offset: Float32Array;
+  outputs: number;
+  /** Number of planes written (separable 3T, joint K). */
+  planes: number;
+}
+
+/** Worker threads for the coefficient path; close them when done. */
+export class JpegWorkers {
+  private readonly workers: Worker[];
+
+  constructor(threads: number) {
+    const count = Math.max(1, Math.min(threads, os.availableParallelism?.() ?? threads));
+    this.workers = Array.from({ length: count }, () => new Worker(new URL('./jpeg-worker-entry.mjs', import.meta.url)));
+  }
+
+  /** The samples (N × 3S) of `samplePixels` through `lut`, the images shared among the workers. */
+  async samples(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float32Array> {
+    const n = capture.images.length;
+    const samples = new Float32Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 4));
+    const k = Math.min(this.workers.length, n);
+    let done = 0;
+    await Promise.all(
+      Array.from({ length: k }, (_, j) => {
+        const first = Math.round((j * n) / k);
+        const end = Math.round(((j + 1) * n) / k);
+        return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut }).then(() => onDecode?.((done += end - first), n));
+      }),
+    );
+    return samples;
+  }
+
+  /**
+   * The planes of `fit` (shared memory, full size), the images shared among the workers:
+   * each projects its own into every row, the first storing, the next adding (in order);
+   * with `sampling`, the samples too.
+   */
+  async project(capture: Capture, layouts: JpegLayout[], fit: JpegFit, line: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, onRows?: (rows: number, total: number) => void): Promise<Float32Array[]> {
+    const { width, height } = capture;
+    const n = capture.images.length;
+    const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    const g = mcuGeometry(layouts[0]);
+    const k = Math.min(this.workers.length, n);
+    const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
+    const per = fit.mode === 'separable' ? 1 : 3;
+    let finished = 0;
+    try {
+      await Promise.all(
+        Array.from({ length: k }, (_, j) => {
+          const first = Math.round((j * n) / k);
+          const end = Math.round(((j + 1) * n) / k);
+          const m = end - first;
+          const projection = new Float32Array(fit.outputs * per * m);
+          for (let o = 0; o < fit.outputs; o++) projection.set(fit.projection.subarray(o * per * n + per * first, o * per * n + per * end), o * per * m);
+          return this.run(j, {
+            ...this.base(capture, first, end),
+            mode: fit.mode,
+            outputs: fit.outputs,
+            projection,
+            offset: j === 0 ? fit.offset : new Float32Array(fit.offset.length),
+            ...line,
+            planes,
+            link: j,
+            rowsDone,
+            ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
+          }).then(() => onRows?.(Math.round((height * ++finished) / k), height));
+        }),
+      );
+    } catch (e) {
+      // the others stop at their next row
+      Atomics.store(rowsDone, g.mcuy, 1);
+      Atomics.notify(rowsDone, g.mcuy);
+      throw e;
+    }
+    return planes;
+  }
+
+  async close(): Promise<void> {
+    await Promise.all(this.workers.map((w) => w.terminate()));
+  }
+
+  private base(capture: Capture, first: number, end: number): Pick<JpegJobMessage, 'type' | 'files' | 'first'> {
+    return { type: 'jpeg', files: capture.images.slice(first, end).map((im) => im.absolutePath), first };
+  }
+
+  private run(i: number, job: JpegJobMessage): Promise<void> {
+    const worker = this.workers[i];
+    return new Promise<void>((resolve, reject) => {
+      const cleanup = (): void => {
+        worker.off('message', onMessage);
+        worker.off('error', onError);
+        worker.off('exit', onExit);
+      };
+      const onMessage = (reply: JpegWorkerReply): void => {
+        cleanup();
+        if (reply.type === 'done') resolve();
+        else reject(reply.input ? new InputError(reply.message) : new Error(`JPEG worker failed: ${reply.message}`));
+      };
+      const onError = (e: Error): void => {
+        cleanup();
+        reject(e);
+      };
+      const onExit = (code: number): void => {
+        cleanup();
+        reject(new Error(`JPEG worker exited (code ${code})`));
+      };
+      worker.on('message', onMessage);
+      worker.on('error', onError);
+      worker.on('exit', onExit);
+      worker.postMessage(job);
+    });
+  }
+}

@@ -1,0 +1,93 @@
+/**
+ * JPEG coefficient worker (see jpeg-stack.ts): reads its files, runs one projection on
+ * their coefficients (core/jpeg-dct.ts) over its rows of MCUs, and copies its part of the
+ * planes into the shared planes; the samples go straight into the shared matrix.
+ */
+import { promises as fs } from 'node:fs';
+import { parentPort } from 'node:worker_threads';
+import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
+
+export interface JpegJobMessage {
+  type: 'jpeg';
+  /** The images this worker decodes (absolute paths), capture images first … first + files.length − 1. */
+  files: string[];
+  first: number;
+  /** Outputs to project (0: the samples only). */
+  mode: 'separable' | 'joint';
+  outputs: number;
+  /** For these files: T × files (separable) or K × 3·files (joint). */
+  projection: Float32Array;
+  offset: Float32Array;
+  scale: number;
+  shift: number;
+  /** Shared planes (full image size). */
+  planes?: Float32Array[];
+  /**
+   * This worker's place among those projecting shares of the images into `planes`: the
+   * first stores its rows, each next one adds its own once the one before has (`rowsDone`:
+   * per MCU row, how many workers have added; the last entry, set to 1, aborts).
+   */
+  link?: number;
+  rowsDone?: Int32Array;
+  samplePixels?: Int32Array;
+  /** N × 3S, shared: this worker's images' rows. */
+  samples?: Float32Array;
+  sampleLut?: Float32Array;
+}
+
+export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'error'; message: string; input: boolean };
+
+async function run(job: JpegJobMessage): Promise<void> {
+  const t0 = performance.now();
+  const jpegs: Uint8Array[] = [];
+  const layouts: JpegLayout[] = [];
+  for (const file of job.files) {
+    let bytes: Uint8Array;
+    try {
+      bytes = new Uint8Array(await fs.readFile(file));
+    } catch (e) {
+      throw Object.assign(new Error(`${file}: cannot read the image (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`), { input: true });
+    }
+    const layout = parseJpeg(bytes);
+    if (typeof layout === 'string') throw Object.assign(new Error(`${file}: cannot decode the image (${layout})`), { input: true });
+    jpegs.push(bytes);
+    layouts.push(layout);
+  }
+  const samples = job.samples && job.samplePixels ? job.samples.subarray(job.first * 3 * job.samplePixels.length) : undefined;
+  const { planes, rowsDone, link = 0 } = job;
+  const width = layouts[0]?.width ?? 0;
+  const mcuHeight = 8 * (layouts[0]?.components[0].v ?? 1);
+  const onRows =
+    planes && rowsDone
+      ? (row0: number, row1: number, rows: Float32Array[]): void => {
+          const r = row0 / mcuHeight;
+          // wait for the workers before this one (in order: the sums do not depend on timing)
+          while (Atomics.load(rowsDone, r) < link) {
+            if (Atomics.load(rowsDone, rowsDone.length - 1) !== 0) throw new Error('stopped: another JPEG worker failed');
+            Atomics.wait(rowsDone, r, Atomics.load(rowsDone, r), 200);
+          }
+          const at = row0 * width;
+          if (link === 0) rows.forEach((src, k) => planes[k].set(src, at));
+          else
+            rows.forEach((src, k) => {
+              const dst = planes[k];
+              for (let x = 0; x < src.length; x++) dst[at + x] += src[x];
+            });
+          Atomics.add(rowsDone, r, 1);
+          Atomics.notify(rowsDone, r);
+        }
+      : undefined;
+  const projection = new JpegProjection({ ...job, jpegs, layouts, samples, onRows, planes: onRows ? undefined : planes });
+  jpegs.length = 0;
+  try {
+    projection.finish();
+  } catch (e) {
+    if (e instanceof JpegDataError) throw Object.assign(new Error(`${job.files[e.image]}: cannot decode the image (${e.message})`), { input: true });
+    throw e;
+  }
+  parentPort?.postMessage({ type: 'done', seconds: (performance.now() - t0) / 1000 } satisfies JpegWorkerReply);
+}
+
+parentPort?.on('message', (job: JpegJobMessage) => {
+  run(job).catch((e: Error & { input?: boolean }) => parentPort?.postMessage({ type: 'error', message: e.message, input: e.input === true } satisfies JpegWorkerReply));
+});

@@ -1,0 +1,258 @@
+/**
+ * Projection on JPEG coefficients (core/jpeg-dct.ts, encoder/jpeg-stack.ts): which files it
+ * takes, and planes and samples against the same projection of the pixels libjpeg-turbo
+ * (sharp) decodes, for 4:4:4, 4:2:2 and 4:2:0 files of sizes that are not whole MCUs, with
+ * and without restart markers (tests/fixtures/jpeg-restart: written by Pillow, which sharp
+ * cannot do), on one thread and on workers, and in a whole encode.
+ */
+import { promises as fs } from 'node:fs';
+import path from 'node:path';
+import sharp from 'sharp';
+import { describe, expect, it } from 'vitest';
+import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
+import { domeLights } from '../core/lights.ts';
+import { encodeStack } from '../encoder/encode.ts';
+import { makeLut, samplePixels } from '../encoder/fits.ts';
+import { computePlanes } from '../encoder/pipeline.ts';
+import { InputError, readCapture } from '../encoder/read-stack.ts';
+import { makeCapture, makeTempDir } from './helpers.ts';
+
+const FIXTURES = path.join(import.meta.dirname, 'fixtures', 'jpeg-restart');
+
+/** A camera-like image: smooth shading, texture, and hard edges (where the decoder's clamping matters). */
+function testImage(width: number, height: number, seed: number): Uint8Array {
+  const px = new Uint8Array(width * height * 3);
+  for (let y = 0; y < height; y++)
+    for (let x = 0; x < width; x++) {
+      const edge = (x + seed * 7) % 29 < 4 ? 200 : 0;
+      const noise = ((x * 73856093) ^ (y * 19349663) ^ (seed * 83492791)) >>> 27;
+      px[(y * width + x) * 3] = Math.min(255, 30 + ((x * 2 + seed * 9) % 120) + edge + noise);
+      px[(y * width + x) * 3 + 1] = Math.min(255, 20 + ((y * 3 + seed * 5) % 150) + noise);
+      px[(y * width + x) * 3 + 2] = Math.min(255, 10 + (((x + y) * (seed + 1)) % 160) + edge / 2);
+    }
+  return px;
+}
+
+async function jpeg(px: Uint8Array, width: number, height: number, chromaSubsampling: '4:2:0' | '4:4:4', extra: sharp.JpegOptions = {}): Promise<Uint8Array> {
+  return new Uint8Array(await sharp(px, { raw: { width, height, channels: 3 } }).jpeg({ quality: 90, chromaSubsampling, ...extra }).toBuffer());
+}
+
+const decode = async (bytes: Uint8Array): Promise<Uint8Array> => new Uint8Array(await sharp(bytes).raw().toBuffer());
+
+interface Projected {
+  planes: Float32Array[];
+  samples: Float32Array;
+}
+
+/** The planes and samples of a projection on the files' coefficients. */
+function project(files: Uint8Array[], mode: 'separable' | 'joint', projection: Float32Array, offset: Float32Array, outputs: number, pixels: Int32Array): Projected {
+  const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
+  const samples = new Float32Array(files.length * 3 * pixels.length);
+  const sampleLut = Float32Array.from({ length: 256 }, (_, v) => v);
+  const planes = new JpegProjection({ mode, jpegs: files, layouts, projection, offset, outputs, scale: 1 / 255, shift: 0, samplePixels: pixels, samples, sampleLut }).finish();
+  return { planes, samples };
+}
+
+/** The same projection of decoded pixels (separable plane 3o + c; joint plane o). */
+function projectPixels(images: Uint8Array[], mode: 'separable' | 'joint', projection: Float32Array, offset: Float32Array, outputs: number): Float32Array[] {
+  const n = images.length;
+  const size = images[0].length / 3;
+  const planes = Array.from({ length: mode === 'separable' ? 3 * outputs : outputs }, () => new Float32Array(size));
+  for (let o = 0; o < outputs; o++)
+    for (let p = 0; p < size; p++)
+      if (mode === 'separable')
+        for (let c = 0; c < 3; c++) {
+          let s = 0;
+          for (let i = 0; i < n; i++) s += projection[o * n + i] * (images[i][3 * p + c] / 255);
+          planes[3 * o + c][p] = s;
+        }
+      else {
+        let s = offset[o];
+        for (let i = 0; i < n; i++) for (let c = 0; c < 3; c++) s += projection[o * 3 * n + 3 * i + c] * (images[i][3 * p + c] / 255);
+        planes[o][p] = s;
+      }
+  return planes;
+}
+
+/**
+ * Mean and largest difference per plane, in 8-bit levels of an image (the difference over
+ * Σ|w| / 255); the largest also where no image's decoded pixel is near 0 or 255 (`unclamped`:
+ * the decoder's clamping of overshoots at hard edges is the one difference that is not small).
+ */
+function levels(a: Float32Array[], b: Float32Array[], weightSums: number[], images?: Uint8Array[]): { mean: number; max: number; unclamped: number } {
+  let sum = 0;
+  let count = 0;
+  let max = 0;
+  let unclamped = 0;
+  const clear = (p: number): boolean => !images || images.every((im) => [0, 1, 2].every((c) => im[3 * p + c] > 2 && im[3 * p + c] < 253));
+  a.forEach((plane, j) => {
+    const unit = weightSums[j] / 255;
+    for (let p = 0; p < plane.length; p++) {
+      const d = Math.abs(plane[p] - b[j][p]) / unit;
+      sum += d;
+      max = Math.max(max, d);
+      if (clear(p)) unclamped = Math.max(unclamped, d);
+      count++;
+    }
+  });
+  return { mean: sum / count, max, unclamped };
+}
+
+/** Separable (3 outputs: an average, a signed difference, a ramp) or joint (4 outputs mixing the channels) weights for n images. */
+function weights(mode: 'separable' | 'joint', n: number): { projection: Float32Array; offset: Float32Array; outputs: number; sums: number[] } {
+  const outputs = mode === 'separable' ? 3 : 4;
+  const per = mode === 'separable' ? 1 : 3;
+  const projection = Float32Array.from({ length: outputs * per * n }, (_, k) => {
+    const o = Math.floor(k / (per * n));
+    const i = k % (per * n);
+    return o === 0 ? 1 / (per * n) : Math.sin(1.3 * i + 0.7 * o) * (0.5 + (i % 3) * 0.25);
+  });
+  const offset = Float32Array.from({ length: outputs }, (_, o) => (mode === 'joint' ? 0.1 * o - 0.15 : 0));
+  const absSum = (o: number): number => projection.subarray(o * per * n, (o + 1) * per * n).reduce((s, w) => s + Math.abs(w), 0);
+  const sums = Array.from({ length: outputs }, (_, o) => absSum(o));
+  return { projection, offset, outputs, sums: mode === 'separable' ? sums.flatMap((s) => [s, s, s]) : sums };
+}
+
+describe('parseJpeg', () => {
+  it('reads the layout of baseline 4:4:4 and 4:2:0 files and names what it cannot project', async () => {
+    const px = testImage(37, 21, 1);
+    const l420 = parseJpeg(await jpeg(px, 37, 21, '4:2:0'));
+    const l444 = parseJpeg(await jpeg(px, 37, 21, '4:4:4'));
+    if (typeof l420 === 'string' || typeof l444 === 'string') throw new Error(`unexpected: ${String(l420)} ${String(l444)}`);
+    expect([l420.width, l420.height, l420.restart]).toEqual([37, 21, 0]);
+    expect(l420.components.map((c) => [c.h, c.v])).toEqual([[2, 2], [1, 1], [1, 1]]);
+    expect(l444.components.map((c) => [c.h, c.v])).toEqual([[1, 1], [1, 1], [1, 1]]);
+    const restart = parseJpeg(new Uint8Array(await fs.readFile(path.join(FIXTURES, 'i0-420.jpg'))));
+    expect(typeof restart === 'string' ? restart : restart.restart).toBe(5);
+    expect(parseJpeg(await jpeg(px, 37, 21, '4:2:0', { progressive: true }))).toMatch(/progressive/);
+    const grey = new Uint8Array(await sharp(px, { raw: { width: 37, height: 21, channels: 3 } }).toColourspace('b-w').jpeg().toBuffer());
+    expect(parseJpeg(grey)).toMatch(/component/);
+    const png = new Uint8Array(await sharp(px, { raw: { width: 37, height: 21, channels: 3 } }).png().toBuffer());
+    expect(parseJpeg(png)).toBe('not a JPEG file');
+    expect(parseJpeg(new Uint8Array([0xff, 0xd8, 0xff]))).toMatch(/JPEG/);
+  });
+});
+
+describe('JpegProjection', () => {
+  const cases: [string, () => Promise<Uint8Array[]>][] = [
+    ['4:2:0, 61 × 45', () => Promise.all([0, 1, 2, 3, 4].map((s) => jpeg(testImage(61, 45, s), 61, 45, '4:2:0')))],
+    ['4:4:4, 61 × 45', () => Promise.all([0, 1, 2, 3, 4].map((s) => jpeg(testImage(61, 45, s), 61, 45, '4:4:4')))],
+    ['4:2:0 with restart markers every 5 MCUs (Pillow), 77 × 53', () => fixtures('420')],
+    ['4:2:2 with restart markers every MCU row (Pillow), 77 × 53', () => fixtures('422')],
+  ];
+  const fixtures = (kind: string): Promise<Uint8Array[]> => Promise.all([0, 1, 2].map(async (i) => new Uint8Array(await fs.readFile(path.join(FIXTURES, `i${i}-${kind}.jpg`)))));
+
+  for (const [name, make] of cases)
+    it(`projects ${name} to the planes and samples of the decoded pixels`, async () => {
+      const files = await make();
+      const images = await Promise.all(files.map(decode));
+      const layout = parseJpeg(files[0]) as JpegLayout;
+      const size = layout.width * layout.height;
+      // every pixel of a corner, the last row and column, and a spread
+      const pixels = Int32Array.from(new Set([0, 1, layout.width - 1, size - 1, size - layout.width, ...Array.from({ length: 150 }, (_, k) => (k * 7919) % size)]));
+      for (const mode of ['separable', 'joint'] as const) {
+        const w = weights(mode, files.length);
+        const got = project(files, mode, w.projection, w.offset, w.outputs, pixels);
+        const want = projectPixels(images, mode, w.projection, w.offset, w.outputs);
+        expect(got.planes.length).toBe(want.length);
+        const d = levels(got.planes, want, w.sums, images);
+        // rounding to 8 bits averages out; clamping differs only at overshooting edges
+        expect(d.mean).toBeLessThan(0.6);
+        // (elsewhere: libjpeg-turbo's fixed-point inverse DCT and rounding, a level or two of one image at worst)
+        expect(d.unclamped).toBeLessThan(2.5);
+        // the samples: 8-bit values as a decoder writes them (libjpeg-turbo's fixed-point
+        // arithmetic against float here: within a level or two)
+        let worst = 0;
+        files.forEach((_, i) =>
+          pixels.forEach((p, s) => {
+            for (let c = 0; c < 3; c++) worst = Math.max(worst, Math.abs(got.samples[i * 3 * pixels.length + 3 * s + c] - images[i][3 * p + c]));
+          }),
+        );
+        expect(worst).toBeLessThanOrEqual(2);
+      }
+    });
+
+  it('gives planes a decoded-pixel projection would not have for other weights (the comparison above can fail)', async () => {
+    const files = await fixtures('420');
+    const images = await Promise.all(files.map(decode));
+    const w = weights('separable', files.length);
+    const got = project(files, 'separable', w.projection, w.offset, w.outputs, new Int32Array(0));
+    const swapped = projectPixels([images[1], images[0], images[2]], 'separable', w.projection, w.offset, w.outputs);
+    expect(levels(got.planes, swapped, w.sums).mean).toBeGreaterThan(3);
+  });
+
+  it('throws a JpegDataError naming the image whose data is cut short', async () => {
+    const files = await fixtures('420');
+    const cut = files.map((f, i) => (i === 1 ? f.subarray(0, Math.floor(f.length * 0.6)) : f));
+    const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
+    const w = weights('joint', 3);
+    const run = (): Float32Array[] => new JpegProjection({ mode: 'joint', jpegs: cut, layouts, ...w, scale: 1 / 255, shift: 0 }).finish();
+    expect(run).toThrow(JpegDataError);
+    try {
+      run();
+    } catch (e) {
+      expect((e as JpegDataError).image).toBe(1);
+    }
+  });
+});
+
+describe('the coefficient path of the encoder', () => {
+  /** A 4:2:0 JPEG capture of 9 images (a size that is not whole MCUs). */
+  async function jpegCapture(width: number, height: number): Promise<string> {
+    const dir = await makeTempDir();
+    const rows = ['9'];
+    for (const [i, l] of domeLights(9, 20).entries()) {
+      await fs.writeFile(path.join(dir, `i${i}.jpg`), await jpeg(testImage(width, height, i), width, height, '4:2:0'));
+      rows.push(`i${i}.jpg ${l.join(' ')}`);
+    }
+    await fs.writeFile(path.join(dir, 'dirs.lp'), rows.join('\n') + '\n');
+    return path.join(dir, 'dirs.lp');
+  }
+
+  it('projects on workers to the planes and samples of the pixel path, and names a file it cannot decode', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const n = 9;
+    const lut = makeLut(8, 'sRGB');
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 400, 3), parallelFromPixels: 1 };
+    const k = 5;
+    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.sin(i * 1.7) * 0.3);
+    const joint = { mode: 'joint' as const, projection, offset: Float32Array.from({ length: k }, (_, i) => i * 0.1 - 0.2), outputs: k, planes: k };
+    const pixels = await computePlanes({ ...base, threads: 2, jpegCoefficients: false }, () => joint);
+    const sums = Array.from({ length: k }, (_, o) => projection.subarray(o * 3 * n, (o + 1) * 3 * n).reduce((s, w) => s + Math.abs(w), 0));
+    for (const threads of [1, 2, 3]) {
+      const coefficients = await computePlanes({ ...base, threads, jpegCoefficients: true }, () => joint);
+      expect(coefficients.planes.length).toBe(k);
+      expect(levels(coefficients.planes, pixels.planes, sums).mean).toBeLessThan(0.6);
+      // the samples are the fit's input: within 2 levels of libjpeg-turbo's (in display units, of 1)
+      let worst = 0;
+      coefficients.samples.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - pixels.samples[i]))));
+      expect(worst).toBeLessThanOrEqual(2.5 / 255);
+    }
+    // the sums do not depend on timing: each worker adds its images in turn
+    const again = await computePlanes({ ...base, threads: 3 }, () => joint);
+    const thrice = await computePlanes({ ...base, threads: 3 }, () => joint);
+    expect(again.planes.every((p, j) => p.every((v, i) => v === thrice.planes[j][i]))).toBe(true);
+    // a file cut short: the user's error, naming it
+    const bytes = await fs.readFile(path.join(path.dirname(lp), 'i6.jpg'));
+    await fs.writeFile(path.join(path.dirname(lp), 'i6.jpg'), bytes.subarray(0, Math.floor(bytes.length / 2)));
+    const failing = computePlanes({ ...base, threads: 2 }, () => joint);
+    await expect(failing).rejects.toBeInstanceOf(InputError);
+    await expect(computePlanes({ ...base, threads: 2 }, () => joint)).rejects.toThrow(/i6\.jpg: cannot decode the image/);
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
+  });
+
+  it('encodes the synthetic scene (pca) to the fit of the pixel path, within 0.15 dB', async () => {
+    const { dir, lp } = await makeCapture({ width: 100, height: 76, lights: 30, format: 'jpg' });
+    const out = await makeTempDir();
+    const encode = (jpegCoefficients: boolean) =>
+      encodeStack({ input: lp, output: path.join(out, String(jpegCoefficients)), basis: 'pca', planes: 6, colorProfile: 'sRGB', parallelFromPixels: 1, threads: 2, jpegCoefficients });
+    const [on, off] = [await encode(true), await encode(false)];
+    expect(on.planes).toBe(6);
+    // (each checked against its own samples, which differ by libjpeg-turbo's rounding)
+    expect(on.fitPsnr).toBeGreaterThan(20);
+    expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
+    await fs.rm(out, { recursive: true, force: true });
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+});
