@@ -7,7 +7,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
+import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it } from 'vitest';
 import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
@@ -33,7 +33,7 @@ function testImage(width: number, height: number, seed: number): Uint8Array {
   return px;
 }
 
-async function jpeg(px: Uint8Array, width: number, height: number, chromaSubsampling: '4:2:0' | '4:4:4', extra: sharp.JpegOptions = {}): Promise<Uint8Array> {
+async function jpeg(px: Uint8Array, width: number, height: number, chromaSubsampling: '4:2:0' | '4:4:4', extra: JpegOptions = {}): Promise<Uint8Array> {
   return new Uint8Array(await sharp(px, { raw: { width, height, channels: 3 } }).jpeg({ quality: 90, chromaSubsampling, ...extra }).toBuffer());
 }
 
