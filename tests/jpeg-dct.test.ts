@@ -8,11 +8,12 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp, { type JpegOptions } from 'sharp';
-import { describe, expect, it } from 'vitest';
+import { describe, expect, it, vi } from 'vitest';
 import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeLut, samplePixels } from '../encoder/fits.ts';
+import { JpegWorkers } from '../encoder/jpeg-stack.ts';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
@@ -247,7 +248,13 @@ describe('the coefficient path of the encoder', () => {
     const out = await makeTempDir();
     const encode = (jpegCoefficients: boolean) =>
       encodeStack({ input: lp, output: path.join(out, String(jpegCoefficients)), basis: 'pca', planes: 6, colorProfile: 'sRGB', parallelFromPixels: 1, threads: 2, jpegCoefficients });
-    const [on, off] = [await encode(true), await encode(false)];
+    // (the coefficient path taken with it, not without)
+    const project = vi.spyOn(JpegWorkers.prototype, 'project');
+    const on = await encode(true);
+    expect(project).toHaveBeenCalledTimes(1);
+    const off = await encode(false);
+    expect(project).toHaveBeenCalledTimes(1);
+    project.mockRestore();
     expect(on.planes).toBe(6);
     // (each checked against its own samples, which differ by libjpeg-turbo's rounding)
     expect(on.fitPsnr).toBeGreaterThan(20);
