@@ -19,6 +19,9 @@ import { mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/j
 import { InputError, type Capture } from './read-stack.ts';
 import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
+/** How often the workers' progress is read while they decode. */
+const PROGRESS_MS = 100;
+
 /** Bytes read from the start of each file to find its layout (the headers before the scan). */
 const HEADER_BYTES = 1 << 18;
 
@@ -79,13 +82,15 @@ export class JpegWorkers {
     const n = capture.images.length;
     const samples = new Float32Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 4));
     const k = Math.min(this.workers.length, n);
-    let done = 0;
-    await Promise.all(
-      Array.from({ length: k }, (_, j) => {
-        const first = Math.round((j * n) / k);
-        const end = Math.round(((j + 1) * n) / k);
-        return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut }).then(() => onDecode?.((done += end - first), n));
-      }),
+    const progress = new Int32Array(new SharedArrayBuffer(4 * k));
+    await this.reporting(progress, n, onDecode, () =>
+      Promise.all(
+        Array.from({ length: k }, (_, j) => {
+          const first = Math.round((j * n) / k);
+          const end = Math.round(((j + 1) * n) / k);
+          return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress });
+        }),
+      ),
     );
     return samples;
   }
@@ -103,29 +108,29 @@ export class JpegWorkers {
     const k = Math.min(this.workers.length, n);
     const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
     const per = fit.mode === 'separable' ? 1 : 3;
-    let finished = 0;
+    const progress = new Int32Array(new SharedArrayBuffer(4 * k));
+    const share = (j: number): JpegJobMessage => {
+      const first = Math.round((j * n) / k);
+      const end = Math.round(((j + 1) * n) / k);
+      const m = end - first;
+      const projection = new Float32Array(fit.outputs * per * m);
+      for (let o = 0; o < fit.outputs; o++) projection.set(fit.projection.subarray(o * per * n + per * first, o * per * n + per * end), o * per * m);
+      return {
+        ...this.base(capture, first, end),
+        mode: fit.mode,
+        outputs: fit.outputs,
+        projection,
+        offset: j === 0 ? fit.offset : new Float32Array(fit.offset.length),
+        ...line,
+        planes,
+        link: j,
+        rowsDone,
+        progress,
+        ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
+      };
+    };
     try {
-      await Promise.all(
-        Array.from({ length: k }, (_, j) => {
-          const first = Math.round((j * n) / k);
-          const end = Math.round(((j + 1) * n) / k);
-          const m = end - first;
-          const projection = new Float32Array(fit.outputs * per * m);
-          for (let o = 0; o < fit.outputs; o++) projection.set(fit.projection.subarray(o * per * n + per * first, o * per * n + per * end), o * per * m);
-          return this.run(j, {
-            ...this.base(capture, first, end),
-            mode: fit.mode,
-            outputs: fit.outputs,
-            projection,
-            offset: j === 0 ? fit.offset : new Float32Array(fit.offset.length),
-            ...line,
-            planes,
-            link: j,
-            rowsDone,
-            ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
-          }).then(() => onRows?.(Math.round((height * ++finished) / k), height));
-        }),
-      );
+      await this.reporting(progress, height, onRows, () => Promise.all(Array.from({ length: k }, (_, j) => this.run(j, share(j)))));
     } catch (e) {
       // the others stop at their next row
       Atomics.store(rowsDone, g.mcuy, 1);
@@ -133,6 +138,31 @@ export class JpegWorkers {
       throw e;
     }
     return planes;
+  }
+
+  /**
+   * Runs `work`, reporting its progress as `total` times the workers' mean share of rows
+   * decoded (polled from `progress`), short of `total` until the work is done, then `total` once.
+   */
+  private async reporting(progress: Int32Array, total: number, report: ((done: number, total: number) => void) | undefined, work: () => Promise<unknown>): Promise<void> {
+    if (!report) {
+      await work();
+      return;
+    }
+    let last = -1;
+    const poll = (): void => {
+      let sum = 0;
+      for (let j = 0; j < progress.length; j++) sum += Atomics.load(progress, j);
+      const done = Math.min(total - 1, Math.floor((total * sum) / (1000 * progress.length)));
+      if (done > last) report((last = done), total);
+    };
+    const timer = setInterval(poll, PROGRESS_MS);
+    try {
+      await work();
+    } finally {
+      clearInterval(timer);
+    }
+    report(total, total);
   }
 
   async close(): Promise<void> {

@@ -29,6 +29,8 @@ export interface JpegJobMessage {
    */
   link?: number;
   rowsDone?: Int32Array;
+  /** Shared progress, one slot per worker: the thousandths of its MCU rows decoded (jpeg-stack.ts polls it). */
+  progress?: Int32Array;
   samplePixels?: Int32Array;
   /** N × 3S, shared: this worker's images' rows. */
   samples?: Float32Array;
@@ -80,6 +82,12 @@ async function run(job: JpegJobMessage): Promise<void> {
   const projection = new JpegProjection({ ...job, jpegs, layouts, samples, onRows, planes: onRows ? undefined : planes });
   jpegs.length = 0;
   try {
+    const { progress } = job;
+    if (progress)
+      while (projection.step()) {
+        const p = projection.progress;
+        Atomics.store(progress, link, Math.floor((1000 * p.done) / Math.max(1, p.rows)));
+      }
     projection.finish();
   } catch (e) {
     if (e instanceof JpegDataError) throw Object.assign(new Error(`${job.files[e.image]}: cannot decode the image (${e.message})`), { input: true });

@@ -222,7 +222,18 @@ describe('the coefficient path of the encoder', () => {
     const pixels = await computePlanes({ ...base, threads: 2, jpegCoefficients: false }, () => joint);
     const sums = Array.from({ length: k }, (_, o) => projection.subarray(o * 3 * n, (o + 1) * 3 * n).reduce((s, w) => s + Math.abs(w), 0));
     for (const threads of [1, 2, 3]) {
-      const coefficients = await computePlanes({ ...base, threads, jpegCoefficients: true }, () => joint);
+      const reports: Record<string, [number, number][]> = { decode: [], project: [] };
+      const coefficients = await computePlanes({ ...base, threads, jpegCoefficients: true, onDecode: (d, t) => reports.decode.push([d, t]), onProject: (d, t) => reports.project.push([d, t]) }, () => joint);
+      // progress: rising, short of the total until the one last report of it
+      for (const [stage, total] of [['decode', n], ['project', 77]] as const) {
+        const got = reports[stage];
+        expect(got.at(-1)).toEqual([total, total]);
+        got.slice(0, -1).forEach(([d, t], i) => {
+          expect(t).toBe(total);
+          expect(d).toBeLessThan(total);
+          if (i > 0) expect(d).toBeGreaterThan(got[i - 1][0]);
+        });
+      }
       expect(coefficients.planes.length).toBe(k);
       expect(levels(coefficients.planes, pixels.planes, sums).mean).toBeLessThan(0.6);
       // the samples are the fit's input: within 2 levels of libjpeg-turbo's (in display units, of 1)
