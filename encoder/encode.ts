@@ -155,15 +155,23 @@ export function streamsStack(stackBytes: number, planeBytes: number, aboveBytes?
   return held > 1.3 * stackBytes + 300e6 - HOLD_MARGIN_BYTES;
 }
 /**
- * What a streamed encode may hold in planes and images: 1.3× the decoded stack. The
- * memory bar of issue #2 is 1.3× the stack + 300 MB, and the process takes about 300 MB
- * besides the planes and images (Node, sharp, the samples, at 4096²). At 4096² × 60 this
- * is above the pipeline's own limit (STREAM_BYTES); a 36-light band at 4096² peaked at
- * 2.55 GB with it (bar 2.66), 3.31 GB without.
+ * What a streamed encode may hold in planes and images: 1.3× the decoded stack, less
+ * STREAM_MARGIN_BYTES. The memory bar of issue #2 is 1.3× the stack + 300 MB, and the
+ * process takes about 300 MB besides the planes and images (Node, sharp, the samples), and
+ * more once it is done with them: glibc keeps some of the freed images' memory, and the
+ * profile estimate's worker starts at the end. At 4096² × 60 this is above the pipeline's
+ * own limit (STREAM_BYTES); a 36-light band at 4096² peaked at 2.55 GB with 1.3× the stack
+ * (bar 2.66), 3.31 GB without.
  */
 function streamBudget(stackBytes: number): number {
-  return 1.3 * stackBytes;
+  return 1.3 * stackBytes - STREAM_MARGIN_BYTES;
 }
+/**
+ * At 2048² × 60 hsh 27 (bar 1281 MB), with 1.3× the stack the CLI peaked at 1098–1286 MB
+ * (groups of 20 images); with this margin at 993–1050 MB (groups of 13), as fast. Smaller
+ * stacks get groups of MIN_GROUP images (1024² × 60: 436–448 MB against 454–466, bar 545).
+ */
+const STREAM_MARGIN_BYTES = 200e6;
 
 /**
  * Encode a capture.
