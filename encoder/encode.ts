@@ -149,7 +149,19 @@ const HOLD_MARGIN_BYTES = 60e6;
  */
 export function streamsStack(stackBytes: number, planeBytes: number, aboveBytes?: number): boolean {
   if (aboveBytes !== undefined) return stackBytes > aboveBytes;
-  if (stackBytes > STREAM_STACK_BYTES) return true;
+  return stackBytes > STREAM_STACK_BYTES || holdsPastBar(stackBytes, planeBytes);
+}
+
+/**
+ * Whether holding a stack whole, with its planes, would take the encode within
+ * HOLD_MARGIN_BYTES of issue #2's memory bar or over it, by the model above (small stacks
+ * never: ALWAYS_HOLD_BYTES). Such a pca stack of baseline JPEG files is projected on its
+ * coefficients whatever its image size (pipeline.ts coefficientsAnySize). Held, 2048² pca 9
+ * peaked at 602–624, 787–788, 874–943 and 1159–1196 MB with 20, 30, 40 and 60 lights,
+ * against bars of 627, 791, 954 and 1281; on coefficients at 507–583 MB (30 lights, in
+ * 3.1–4.2 s against 2.6–3.2) and 628 MB (60 lights, 5.3 s against 4.7).
+ */
+export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
   if (stackBytes + planeBytes <= ALWAYS_HOLD_BYTES) return false;
   const held = 1.2 * (stackBytes + planeBytes) + 200e6;
   return held > 1.3 * stackBytes + 300e6 - HOLD_MARGIN_BYTES;
@@ -272,6 +284,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     parallelFromPixels: options.parallelFromPixels,
     // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && profileOption !== 'RGB' && basis !== 'lptm',
+    coefficientsAnySize: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
     capture,
     lut: displayLut,
     threads,

@@ -20,7 +20,8 @@
  * The whole stack is decoded, held and projected on worker threads, a run of
  * consecutive images each (parallel.ts StackWorkers). Small images, or one thread, are
  * decoded and projected on the main thread from sharp's buffers in place.
- * Large stacks of 8-bit baseline JPEG files fitted on display values are not decoded to
+ * Large stacks of 8-bit baseline JPEG files fitted on display values (and smaller ones that
+ * holding whole would take to the memory bar: coefficientsAnySize) are not decoded to
  * pixels at all on the whole-stack path: the samples come from one pass over the files'
  * DCT coefficients and the planes from a second (jpeg-stack.ts, core/jpeg-dct.ts); nothing
  * of the stack is held (at 4096² × 60, pca 9: 1.6–1.7 GB peak against 3.9–4.1, as fast).
@@ -98,6 +99,11 @@ export interface PipelineOptions {
    * unless this is false.
    */
   jpegCoefficients?: boolean;
+  /**
+   * With jpegCoefficients: images smaller than parallelFromPixels too (a stack that holding
+   * whole would take over the memory bar, encode.ts holdsPastBar), on worker threads.
+   */
+  coefficientsAnySize?: boolean;
 }
 
 export interface PipelineResult {
@@ -168,9 +174,9 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   }
   const large = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels);
   // large stacks of baseline JPEG files: projected on their coefficients, never held (jpeg-stack.ts)
-  if (large && options.jpegCoefficients !== false) {
+  if ((large || options.coefficientsAnySize) && options.jpegCoefficients !== false) {
     const layouts = await jpegStackLayouts(options.capture);
-    if (layouts) return jpegWhole(options, whole, layouts);
+    if (layouts) return jpegWhole(options, whole, layouts, large);
   }
   return pixelWhole(options, whole, large);
 }
@@ -191,7 +197,7 @@ async function pixelWhole(options: PipelineOptions, fit: Fit | FitBuilder, large
  * time). A fit on linear values (or lrgb) cannot be projected on coefficients: it is
  * projected from the decoded pixels instead (a second decode of the stack).
  */
-async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layouts: JpegLayout[]): Promise<PipelineResult> {
+async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layouts: JpegLayout[], large: boolean): Promise<PipelineResult> {
   const { capture } = options;
   const workers = new JpegWorkers(options.threads);
   let built: Fit;
@@ -217,7 +223,7 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
   } finally {
     await workers.close();
   }
-  return pixelWhole(options, built, true);
+  return pixelWhole(options, built, large);
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

@@ -254,6 +254,28 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 
+  it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const n = 9;
+    const k = 4;
+    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.cos(i * 0.9) * 0.3);
+    const joint = { mode: 'joint' as const, projection, offset: new Float32Array(k), outputs: k, planes: k };
+    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 300, 5), threads: 2 };
+    const project = vi.spyOn(JpegWorkers.prototype, 'project');
+    const held = await computePlanes(base, () => joint);
+    expect(project).not.toHaveBeenCalled();
+    const onCoefficients = await computePlanes({ ...base, coefficientsAnySize: true }, () => joint);
+    expect(project).toHaveBeenCalledTimes(1);
+    // not where the caller turned coefficients off
+    await computePlanes({ ...base, coefficientsAnySize: true, jpegCoefficients: false }, () => joint);
+    expect(project).toHaveBeenCalledTimes(1);
+    project.mockRestore();
+    const sums = Array.from({ length: k }, (_, o) => projection.subarray(o * 3 * n, (o + 1) * 3 * n).reduce((s, w) => s + Math.abs(w), 0));
+    expect(levels(onCoefficients.planes, held.planes, sums).mean).toBeLessThan(0.6);
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
+  });
+
   it('encodes the synthetic scene (pca) to the fit of the pixel path, within 0.15 dB', async () => {
     const { dir, lp } = await makeCapture({ width: 100, height: 76, lights: 30, format: 'jpg' });
     const out = await makeTempDir();

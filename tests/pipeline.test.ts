@@ -6,7 +6,7 @@
 import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes, groupSizes } from '../encoder/pipeline.ts';
-import { streamsStack } from '../encoder/encode.ts';
+import { holdsPastBar, streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
@@ -276,5 +276,15 @@ describe('streamsStack (which ptm/hsh stacks are held whole)', () => {
   it('follows an explicit threshold when given one', () => {
     expect(streamsStack(stack(2048, 60), planes(2048, 18), 2 ** 31)).toBe(false);
     expect(streamsStack(1000, 0, 999)).toBe(true);
+  });
+
+  it('says which pca stacks holding whole would take to the bar (those go on coefficients at any image size)', () => {
+    // held, 2048² pca 9 peaked within 4 MB of the bar with 30 lights (787 against 791), 85 with 60 (1196 against 1281)
+    expect(holdsPastBar(stack(2048, 30), planes(2048, 9))).toBe(true);
+    expect(holdsPastBar(stack(2048, 60), planes(2048, 9))).toBe(true);
+    expect(holdsPastBar(stack(2048, 20), planes(2048, 9))).toBe(true);
+    // the real captures and 1024² × 60 are held
+    expect(holdsPastBar(567 * 534 * 3 * 54, 567 * 534 * 4 * 24)).toBe(false);
+    expect(holdsPastBar(stack(1024, 60), planes(1024, 9))).toBe(false);
   });
 });
