@@ -220,6 +220,9 @@ interface Exports {
   state_pos(st: number): number;
   state_error(st: number): number;
   decode_mcus(st: number, count: number, acc: number, opad: number, bpm: number, ring: number, mcux: number): number;
+  set_store(st: number, at: number, end: number): void;
+  store_pos(st: number): number;
+  replay_mcus(st: number, count: number, acc: number, opad: number, bpm: number): void;
   idct_mcus(acc: number, count: number, opad: number, bpm: number, ncomp: number, dest: number): void;
   sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
@@ -270,6 +273,43 @@ export interface JpegProjectionJob {
    * projection's images.
    */
   onRows?: (row0: number, row1: number, rows: Float32Array[]) => void;
+  /**
+   * Keep every decoded coefficient (compactly: about 3 bytes each) for a later projection
+   * of the same files (`replay`): see JpegProjection.kept. Needs every row (no mcuRows).
+   */
+  keep?: boolean;
+  /**
+   * Project the coefficients an earlier projection of the same files kept, instead of
+   * decoding the files again (their bytes are not read: `jpegs` may be empty arrays). No
+   * samples; every row.
+   */
+  replay?: KeptCoefficients;
+}
+
+/**
+ * The coefficients a projection kept (JpegProjectionJob.keep): one region per image in the
+ * memory of its WebAssembly instance, which a replaying projection then works in, after them.
+ */
+export interface KeptCoefficients {
+  readonly regions: readonly { at: number; bytes: number }[];
+  /** Total bytes kept. */
+  readonly bytes: number;
+  /** (the instance, and where its memory is free after the regions) */
+  readonly instance: unknown;
+  readonly end: number;
+}
+
+/**
+ * Room kept per image: this many bytes per byte of its entropy-coded data, plus one per
+ * block (the bench's q90 files kept 3.16 bytes per byte). Where a
+ * file needs more, nothing of the job is kept (kept() is null) and it is decoded again.
+ */
+const KEEP_PER_BYTE = 5;
+
+/** The room a projection keeping a file's coefficients sets aside for them (JpegProjectionJob.keep). */
+export function keepRoom(layout: JpegLayout, fileBytes: number): number {
+  const g = mcuGeometry(layout);
+  return KEEP_PER_BYTE * (fileBytes - layout.scanStart) + g.mcux * g.mcuy * g.blocksPerMcu + 256;
 }
 
 /** A file whose compressed data is cut short or invalid (`image`: its index in the job). */
@@ -364,6 +404,9 @@ export class JpegProjection {
   /** Per MCU row: sample indices, their (x, y) pairs' offset in memory, and the output bytes. */
   private readonly sampleRows: Map<number, { index: Int32Array; pix: number; out: number }>;
   private row = 0;
+  /** With job.keep: each image's region for its coefficients, and where the regions end. */
+  private readonly keepAt: number[] = [];
+  private readonly keepEnd: number = 0;
 
   constructor(job: JpegProjectionJob) {
     this.job = job;
@@ -398,15 +441,22 @@ export class JpegProjection {
       if (!list) byRow.set(r, (list = []));
       list.push(k);
     }
-    const ex = (this.ex = instantiate());
+    const replay = job.replay;
+    if ((job.keep || replay) && job.mcuRows) throw new Error('JpegProjection: kept coefficients cover every row');
+    if (replay && (byRow.size > 0 || replay.regions.length !== n || job.outputs === 0)) throw new Error('JpegProjection: a replay takes no samples, projects, and has the images kept');
+    const ex = (this.ex = replay ? (replay.instance as Exports) : instantiate());
     const huff = ex.huff_size();
     const state = align(ex.state_size(), 16);
-    let at = align(ex.__heap_base.value as number, 16);
+    let at = replay ? replay.end : align(ex.__heap_base.value as number, 16);
     const take = (bytes: number, a = 16): number => {
       const p = align(at, a);
       at = p + bytes;
       return p;
     };
+    if (job.keep) {
+      this.keepAt = job.jpegs.map((b, i) => take(keepRoom(job.layouts[i], b.length)));
+      this.keepEnd = at;
+    }
     const tables = take(n * 8 * huff);
     const states = take(n * state);
     const weights = take(n * 3 * 64 * opad * 4);
@@ -419,7 +469,7 @@ export class JpegProjection {
     this.geom = take(16);
     const scratch = take(1024);
     const rows: [number, number[], number, number][] = [...byRow].map(([r, list]) => [r, list, take(8 * list.length), take(3 * list.length)]);
-    const files = job.jpegs.map((b, i) => take(b.length - job.layouts[i].scanStart, 1));
+    const files = job.jpegs.map((b, i) => (replay ? 0 : take(b.length - job.layouts[i].scanStart, 1)));
     this.acc = take(RUN_MCUS * g.blocksPerMcu * 64 * opad * 4);
     this.dest = take(3 * 9 * 4 + 3 * opad * 4);
     this.tmp = take(2 * (width + chromaStride) * 4);
@@ -429,6 +479,8 @@ export class JpegProjection {
     const have = ex.memory.buffer.byteLength;
     if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
     const u8 = new Uint8Array(ex.memory.buffer);
+    // (a replay works in memory that the projection which kept the coefficients has used: cleared, as a fresh instance's is)
+    if (replay) u8.fill(0, replay.end, at);
     const u32 = new Uint32Array(ex.memory.buffer);
     const f32 = new Float32Array(ex.memory.buffer);
     f32.set(PIXEL_BASIS, this.basis / 4);
@@ -449,10 +501,12 @@ export class JpegProjection {
     for (let i = 0; i < n; i++) {
       const l = job.layouts[i];
       const file = job.jpegs[i];
-      u8.set(file.subarray(l.scanStart), files[i]);
+      if (!replay) u8.set(file.subarray(l.scanStart), files[i]);
       const st = states + i * state;
       this.states.push(st);
-      ex.init_state(st, files[i], 0, file.length - l.scanStart, l.restart, 3);
+      if (replay) ex.init_state(st, replay.regions[i].at, 0, replay.regions[i].bytes, 0, 3);
+      else ex.init_state(st, files[i], 0, file.length - l.scanStart, l.restart, 3);
+      if (job.keep) ex.set_store(st, this.keepAt[i], this.keepAt[i + 1] ?? this.keepEnd);
       // (files of one camera share their tables: one copy of each stays in cache)
       const slot = (kind: 0 | 1, id: number): number => {
         const src = (kind ? l.ac : l.dc)[id] as Uint8Array;
@@ -477,7 +531,7 @@ export class JpegProjection {
           const s = (q[k] * AAN[nat >> 3] * AAN[nat & 7]) / 8;
           for (let o = 0; o < opad; o++) f32[wq / 4 + k * opad + o] = o < t ? w[o] * s : 0;
         }
-        ex.set_comp(st, ci, c.h, c.v, slot(0, c.td), slot(1, c.ta), wq, firstBlock);
+        ex.set_comp(st, ci, c.h, c.v, replay ? 0 : slot(0, c.td), replay ? 0 : slot(1, c.ta), wq, firstBlock);
         firstBlock += c.h * c.v;
       });
     }
@@ -524,6 +578,22 @@ export class JpegProjection {
     return w;
   }
 
+  /**
+   * After finish(), with job.keep: the coefficients kept, for a replaying projection of the
+   * same files (which then works in this one's memory: this projection is done with); null
+   * where a file needed more room than was set aside.
+   */
+  kept(): KeptCoefficients | null {
+    if (!this.job.keep || this.row < this.a1) return null;
+    const regions: { at: number; bytes: number }[] = [];
+    for (let i = 0; i < this.n; i++) {
+      const end = this.ex.store_pos(this.states[i]);
+      if (end === 0) return null;
+      regions.push({ at: this.keepAt[i], bytes: end - this.keepAt[i] });
+    }
+    return { regions, bytes: regions.reduce((t, r) => t + r.bytes, 0), instance: this.ex, end: this.keepEnd };
+  }
+
   /** MCU rows decoded so far, of those to decode. */
   get progress(): { done: number; rows: number } {
     return { done: this.row, rows: this.a1 };
@@ -539,7 +609,8 @@ export class JpegProjection {
     const comps = this.job.layouts[0].components;
     for (let mx = 0; mx < g.mcux; mx += RUN_MCUS) {
       const count = Math.min(RUN_MCUS, g.mcux - mx);
-      for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux);
+      if (this.job.replay) for (let i = 0; i < this.n; i++) ex.replay_mcus(this.states[i], count, this.acc, opad, g.blocksPerMcu);
+      else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux);
       if (!accumulate) continue;
       comps.forEach((c, ci) => {
         const d = this.dest / 4 + ci * 9;

@@ -5,6 +5,9 @@
  *
  * - The samples alone (for a fit that needs them first: pca): the workers share the
  *   images, each decoding its run of files (entropy decoding only, and the samples' pixels).
+ * - Each worker can keep its files' coefficients from the samples pass (compactly, about
+ *   3 bytes each: keepsCoefficients) and replay them in the planes' pass, which then
+ *   decodes no file again.
  * - The planes (with the samples, where asked): again the workers share the images, and
  *   each projects its own into every row of MCUs; the first copies its rows into the
  *   shared planes, the next adds its own to a row once the one before has (in that order,
@@ -15,7 +18,7 @@
 import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
-import { mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
+import { keepRoom, mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
 import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
@@ -50,6 +53,31 @@ export async function jpegStackLayouts(capture: Capture): Promise<JpegLayout[] |
   return sameGeometry(layouts) ? layouts : null;
 }
 
+/**
+ * Whether the samples pass keeps the files' coefficients for the projection pass (which then
+ * decodes nothing again): where what it keeps (about 3.2 bytes per byte of the bench's
+ * files; KEPT_PER_BYTE here, to be safe) stays under KEEP_STACK_SHARE of the decoded stack,
+ * and each worker's room under KEEP_WORKER_BYTES (a WebAssembly memory holds 4 GB at most).
+ */
+export async function keepsCoefficients(capture: Capture, layouts: JpegLayout[], threads: number): Promise<boolean> {
+  const n = capture.images.length;
+  const k = Math.min(JpegWorkers.count(threads), n);
+  const sizes = await Promise.all(capture.images.map(async (im) => (await fs.stat(im.absolutePath)).size));
+  let kept = 0;
+  for (let j = 0; j < k; j++) {
+    let room = 0;
+    for (let i = Math.round((j * n) / k); i < Math.round(((j + 1) * n) / k); i++) {
+      room += keepRoom(layouts[i], sizes[i]);
+      kept += KEPT_PER_BYTE * (sizes[i] - layouts[i].scanStart);
+    }
+    if (room > KEEP_WORKER_BYTES) return false;
+  }
+  return kept <= KEEP_STACK_SHARE * capture.width * capture.height * 3 * n;
+}
+const KEPT_PER_BYTE = 3.5;
+const KEEP_STACK_SHARE = 0.4;
+const KEEP_WORKER_BYTES = 2 ** 31;
+
 /** A LUT as a line (value of byte v = scale · v + shift), or null where it is not one. */
 export function linearLut(lut: Float32Array): { scale: number; shift: number } | null {
   if (lut.length !== 256) return null;
@@ -73,12 +101,20 @@ export class JpegWorkers {
   private readonly workers: Worker[];
 
   constructor(threads: number) {
-    const count = Math.max(1, Math.min(threads, os.availableParallelism?.() ?? threads));
-    this.workers = Array.from({ length: count }, () => new Worker(new URL('./jpeg-worker-entry.mjs', import.meta.url)));
+    this.workers = Array.from({ length: JpegWorkers.count(threads) }, () => new Worker(new URL('./jpeg-worker-entry.mjs', import.meta.url)));
   }
 
-  /** The samples (N × 3S) of `samplePixels` through `lut`, the images shared among the workers. */
-  async samples(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void): Promise<Float32Array> {
+  /** How many workers `threads` asks for. */
+  static count(threads: number): number {
+    return Math.max(1, Math.min(threads, os.availableParallelism?.() ?? threads));
+  }
+
+  /**
+   * The samples (N × 3S) of `samplePixels` through `lut`, the images shared among the
+   * workers; with `keep`, each worker keeps its files' coefficients for project()'s `replay`
+   * (keepsCoefficients says where that fits).
+   */
+  async samples(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void, keep = false): Promise<Float32Array> {
     const n = capture.images.length;
     const samples = new Float32Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 4));
     const k = Math.min(this.workers.length, n);
@@ -88,7 +124,7 @@ export class JpegWorkers {
         Array.from({ length: k }, (_, j) => {
           const first = Math.round((j * n) / k);
           const end = Math.round(((j + 1) * n) / k);
-          return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress });
+          return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress, keep });
         }),
       ),
     );
@@ -100,7 +136,15 @@ export class JpegWorkers {
    * each projects its own into every row, the first storing, the next adding (in order);
    * with `sampling`, the samples too.
    */
-  async project(capture: Capture, layouts: JpegLayout[], fit: JpegFit, line: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, onRows?: (rows: number, total: number) => void): Promise<Float32Array[]> {
+  async project(
+    capture: Capture,
+    layouts: JpegLayout[],
+    fit: JpegFit,
+    line: { scale: number; shift: number },
+    sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
+    onRows?: (rows: number, total: number) => void,
+    replay = false,
+  ): Promise<Float32Array[]> {
     const { width, height } = capture;
     const n = capture.images.length;
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
@@ -126,6 +170,7 @@ export class JpegWorkers {
         link: j,
         rowsDone,
         progress,
+        replay,
         ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
       };
     };

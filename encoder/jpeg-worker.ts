@@ -5,7 +5,7 @@
  */
 import { promises as fs } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
-import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
+import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
 
 export interface JpegJobMessage {
   type: 'jpeg';
@@ -29,6 +29,10 @@ export interface JpegJobMessage {
    */
   link?: number;
   rowsDone?: Int32Array;
+  /** Keep the decoded coefficients of these files, for the next job's `replay`. */
+  keep?: boolean;
+  /** Project the coefficients kept by this worker's last job where it kept these files' (else decode them again). */
+  replay?: boolean;
   /** Shared progress, one slot per worker: the thousandths of its MCU rows decoded (jpeg-stack.ts polls it). */
   progress?: Int32Array;
   samplePixels?: Int32Array;
@@ -39,11 +43,17 @@ export interface JpegJobMessage {
 
 export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'error'; message: string; input: boolean };
 
+/** What this worker's last job kept (JpegJobMessage.keep), until the next job. */
+let kept: { files: string[]; layouts: JpegLayout[]; coefficients: KeptCoefficients } | null = null;
+
 async function run(job: JpegJobMessage): Promise<void> {
   const t0 = performance.now();
+  const replay = job.replay && kept && kept.files.length === job.files.length && kept.files.every((f, i) => f === job.files[i]) ? kept : null;
+  kept = null;
   const jpegs: Uint8Array[] = [];
-  const layouts: JpegLayout[] = [];
-  for (const file of job.files) {
+  const layouts: JpegLayout[] = replay ? replay.layouts : [];
+  // (a replay reads no file: its coefficients are in memory)
+  for (const file of replay ? [] : job.files) {
     let bytes: Uint8Array;
     try {
       bytes = new Uint8Array(await fs.readFile(file));
@@ -79,7 +89,16 @@ async function run(job: JpegJobMessage): Promise<void> {
           Atomics.notify(rowsDone, r);
         }
       : undefined;
-  const projection = new JpegProjection({ ...job, jpegs, layouts, samples, onRows, planes: onRows ? undefined : planes });
+  const projection = new JpegProjection({
+    ...job,
+    jpegs: replay ? layouts.map(() => new Uint8Array(0)) : jpegs,
+    layouts,
+    samples,
+    onRows,
+    planes: onRows ? undefined : planes,
+    keep: job.keep,
+    replay: replay?.coefficients,
+  });
   jpegs.length = 0;
   try {
     const { progress } = job;
@@ -89,6 +108,8 @@ async function run(job: JpegJobMessage): Promise<void> {
         Atomics.store(progress, link, Math.floor((1000 * p.done) / Math.max(1, p.rows)));
       }
     projection.finish();
+    const coefficients = job.keep ? projection.kept() : null;
+    if (coefficients) kept = { files: job.files, layouts, coefficients };
   } catch (e) {
     if (e instanceof JpegDataError) throw Object.assign(new Error(`${job.files[e.image]}: cannot decode the image (${e.message})`), { input: true });
     throw e;

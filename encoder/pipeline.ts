@@ -23,13 +23,15 @@
  * Large stacks of 8-bit baseline JPEG files fitted on display values (and smaller ones that
  * holding whole would take to the memory bar: coefficientsAnySize) are not decoded to
  * pixels at all on the whole-stack path: the samples come from one pass over the files'
- * DCT coefficients and the planes from a second (jpeg-stack.ts, core/jpeg-dct.ts); nothing
- * of the stack is held (at 4096² × 60, pca 9: 1.6–1.7 GB peak against 3.9–4.1, as fast).
+ * DCT coefficients and the planes from a second (jpeg-stack.ts, core/jpeg-dct.ts), which
+ * replays the coefficients the first kept (about 3 bytes each) where they fit; nothing of
+ * the stack is held (at 4096² × 60, pca 9: 1.9–2.0 GB peak against 3.9–4.1 decoded and
+ * held, and about 10 % faster).
  */
 import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
-import { JpegWorkers, jpegStackLayouts, linearLut } from './jpeg-stack.ts';
+import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 
@@ -104,6 +106,8 @@ export interface PipelineOptions {
    * whole would take over the memory bar, encode.ts holdsPastBar), on worker threads.
    */
   coefficientsAnySize?: boolean;
+  /** The coefficient path: keep the coefficients between its two passes (default: where they fit, jpeg-stack.ts keepsCoefficients). */
+  keepCoefficients?: boolean;
 }
 
 export interface PipelineResult {
@@ -202,14 +206,16 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
   const workers = new JpegWorkers(options.threads);
   let built: Fit;
   try {
-    const samples = await workers.samples(capture, options.lut, options.samplePixels, options.onDecode);
+    // (the coefficients kept where they fit, so that the planes' pass decodes nothing again)
+    const keep = options.keepCoefficients ?? (await keepsCoefficients(capture, layouts, options.threads));
+    const samples = await workers.samples(capture, options.lut, options.samplePixels, options.onDecode, keep);
     const result = typeof fit === 'function' ? await fit(samples) : fit;
     const speculative = 'confirm' in result ? result : null;
     built = speculative ? speculative.fit : (result as Fit);
     const project = (f: Fit): Promise<Float32Array[]> | null => {
       const line = f.mode === 'lrgb' ? null : linearLut(f.lut ?? options.lut);
       if (!line || f.mode === 'lrgb') return null;
-      return workers.project(capture, layouts, { mode: f.mode, projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes }, line, undefined, options.onProject);
+      return workers.project(capture, layouts, { mode: f.mode, projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes }, line, undefined, options.onProject, keep);
     };
     let planes = await project(built);
     await speculative?.whileWaiting?.();

@@ -182,6 +182,34 @@ describe('JpegProjection', () => {
     expect(levels(got.planes, swapped, w.sums).mean).toBeGreaterThan(3);
   });
 
+  it('keeps the coefficients in a samples pass and replays them to the planes of decoding the files again, bit for bit', async () => {
+    for (const kind of ['420', '422'] as const) {
+      const files = await fixtures(kind);
+      const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
+      const size = layouts[0].width * layouts[0].height;
+      const pixels = Int32Array.from({ length: 60 }, (_, k) => (k * 131) % size);
+      const keeper = new JpegProjection({ mode: 'joint', jpegs: files, layouts, projection: new Float32Array(0), offset: new Float32Array(0), outputs: 0, scale: 1 / 255, shift: 0, samplePixels: pixels, samples: new Float32Array(3 * 3 * pixels.length), sampleLut: makeLut(8, 'sRGB'), keep: true });
+      expect(keeper.kept()).toBeNull();
+      keeper.finish();
+      const kept = keeper.kept();
+      expect(kept).not.toBeNull();
+      // about 3 bytes per coefficient: more than the entropy-coded data, less than the pixels
+      expect(kept!.bytes).toBeGreaterThan(files.reduce((t, f, i) => t + f.length - layouts[i].scanStart, 0));
+      expect(kept!.bytes).toBeLessThan(3 * size * files.length);
+      for (const mode of ['separable', 'joint'] as const) {
+        const w = weights(mode, files.length);
+        const job = { mode, layouts, projection: w.projection, offset: w.offset, outputs: w.outputs, scale: 1 / 255, shift: 0.1 };
+        const decoded = new JpegProjection({ ...job, jpegs: files }).finish();
+        // (the files' bytes are not read: their coefficients are in memory)
+        const replayed = new JpegProjection({ ...job, jpegs: files.map(() => new Uint8Array(0)), replay: kept! }).finish();
+        expect(replayed.length).toBe(decoded.length);
+        expect(replayed.every((p, k) => p.every((v, i) => v === decoded[k][i]))).toBe(true);
+      }
+      // a replay takes no samples, and every row
+      expect(() => new JpegProjection({ mode: 'joint', jpegs: files, layouts, ...weights('joint', 3), scale: 1, shift: 0, replay: kept!, samplePixels: pixels, samples: new Float32Array(9 * pixels.length), sampleLut: makeLut(8, 'sRGB') })).toThrow(/no samples/);
+    }
+  });
+
   it('throws a JpegDataError naming the image whose data is cut short', async () => {
     const files = await fixtures('420');
     const cut = files.map((f, i) => (i === 1 ? f.subarray(0, Math.floor(f.length * 0.6)) : f));
@@ -251,6 +279,30 @@ describe('the coefficient path of the encoder', () => {
     const failing = computePlanes({ ...base, threads: 2 }, () => joint);
     await expect(failing).rejects.toBeInstanceOf(InputError);
     await expect(computePlanes({ ...base, threads: 2 }, () => joint)).rejects.toThrow(/i6\.jpg: cannot decode the image/);
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
+  });
+
+  it('keeps the coefficients on the workers between the two passes where asked to: the planes of decoding again, without reading a file', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const n = 9;
+    const k = 3;
+    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.sin(i * 0.7) * 0.2);
+    const joint = { mode: 'joint' as const, projection, offset: new Float32Array(k), outputs: k, planes: k };
+    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 200, 3), parallelFromPixels: 1, threads: 2 };
+    const decoded = await computePlanes({ ...base, keepCoefficients: false }, () => joint);
+    // the files cut short between the two passes: only a projection that reads none of them again gets through
+    const files = capture.images.map((im) => im.absolutePath);
+    const originals = await Promise.all(files.map((f) => fs.readFile(f)));
+    const cutting = async (): Promise<typeof joint> => {
+      await Promise.all(files.map((f, i) => fs.writeFile(f, originals[i].subarray(0, originals[i].length >> 1))));
+      return joint;
+    };
+    const kept = await computePlanes({ ...base, keepCoefficients: true }, cutting);
+    expect(kept.planes.every((p, j) => p.every((v, i) => v === decoded.planes[j][i]))).toBe(true);
+    expect(kept.samples).toEqual(decoded.samples);
+    await Promise.all(files.map((f, i) => fs.writeFile(f, originals[i])));
+    await expect(computePlanes({ ...base, keepCoefficients: false }, cutting)).rejects.toThrow(/cannot decode the image/);
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 

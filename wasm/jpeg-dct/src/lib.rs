@@ -104,6 +104,12 @@ pub struct State {
     /// Bytes fed as zeros since the last marker was reached.
     past: u32,
     comps: [Comp; 3],
+    /// Where decode_mcus keeps each block's coefficients (null: not kept, or the room ran
+    /// out): per block a count byte, then per coefficient its zigzag index (6 bits; bit 6
+    /// set: the value takes two bytes) and its value (i8, or i16 little-endian), the DC first
+    /// with its absolute value. replay_mcus reads them back.
+    store: *mut u8,
+    store_end: *mut u8,
 }
 
 #[no_mangle]
@@ -124,6 +130,77 @@ pub unsafe extern "C" fn init_state(st: *mut State, data: *const u8, start: u32,
     s.ncomp = ncomp;
     s.error = 0;
     s.past = 0;
+    s.store = core::ptr::null_mut();
+    s.store_end = core::ptr::null_mut();
+}
+
+/// Keep the coefficients decode_mcus decodes in [at, end) (see State::store).
+#[no_mangle]
+pub unsafe extern "C" fn set_store(st: *mut State, at: *mut u8, end: *mut u8) {
+    (*st).store = at;
+    (*st).store_end = end;
+}
+
+/// Where the kept coefficients end, or 0 where the room ran out (or none were kept).
+#[no_mangle]
+pub unsafe extern "C" fn store_pos(st: *const State) -> u32 {
+    (*st).store as u32
+}
+
+/// Largest record of one block: its count, then 64 coefficients of 3 bytes.
+const BLOCK_RECORD: usize = 1 + 64 * 3;
+
+/// Write one coefficient's record at p; returns its length.
+#[inline(always)]
+unsafe fn put(p: *mut u8, k: usize, v: i32) -> usize {
+    if (-128..=127).contains(&v) {
+        *p = k as u8;
+        *p.add(1) = v as u8;
+        2
+    } else {
+        *p = k as u8 | 64;
+        *p.add(1) = v as u8;
+        *p.add(2) = (v >> 8) as u8;
+        3
+    }
+}
+
+/// Replay `count` MCUs of kept coefficients (State::store, read from data + pos: set with
+/// init_state) into `acc`, as decode_mcus would add them (the same sums in the same order).
+#[no_mangle]
+pub unsafe extern "C" fn replay_mcus(st: *mut State, count: u32, acc: *mut f32, opad: u32, blocks_per_mcu: u32) {
+    let s = &mut *st;
+    let opad = opad as usize;
+    let bpm = blocks_per_mcu as usize;
+    let mut p = s.data.add(s.pos as usize);
+    for m in 0..count as usize {
+        for ci in 0..s.ncomp as usize {
+            let (h, v, wq, first) = {
+                let c = &s.comps[ci];
+                (c.h, c.v, c.wq, c.first_block as usize)
+            };
+            for b in 0..(h * v) as usize {
+                let base = acc.add((m * bpm + first + b) * 64 * opad);
+                let n = *p as usize;
+                p = p.add(1);
+                for _ in 0..n {
+                    let head = *p;
+                    let k = (head & 63) as usize;
+                    let val = if head & 64 == 0 {
+                        let v = *p.add(1) as i8 as i32;
+                        p = p.add(2);
+                        v
+                    } else {
+                        let v = (*p.add(1) as u16 | ((*p.add(2) as u16) << 8)) as i16 as i32;
+                        p = p.add(3);
+                        v
+                    };
+                    mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
+                }
+            }
+        }
+    }
+    s.pos = p.offset_from(s.data) as u32;
 }
 
 #[no_mangle]
@@ -299,6 +376,12 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
             for b in 0..(h * v) as usize {
                 let base = if accumulate { acc.add((m * bpm + first + b) * 64 * opad) } else { acc };
                 let raw = if kept.is_null() { kept } else { kept.add((first + b) * 64) };
+                // this block's record: its count byte first, filled in at the end
+                let record = if !s.store.is_null() && (s.store_end as usize) - (s.store as usize) >= BLOCK_RECORD { s.store } else { core::ptr::null_mut() };
+                if !s.store.is_null() && record.is_null() {
+                    s.store = core::ptr::null_mut();
+                }
+                let mut w = if record.is_null() { record } else { record.add(1) };
                 let t = s.sym(dc);
                 let d = if t != 0 { s.receive(t) } else { 0 };
                 let pred = s.comps[ci].pred + d;
@@ -308,6 +391,11 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                 }
                 if !raw.is_null() {
                     *raw = pred as i16;
+                }
+                let mut count = 0u8;
+                if !w.is_null() {
+                    w = w.add(put(w, 0, pred));
+                    count = 1;
                 }
                 let mut k = 1usize;
                 while k < 64 {
@@ -333,7 +421,15 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                     if !raw.is_null() {
                         *raw.add(k) = val as i16;
                     }
+                    if !w.is_null() {
+                        w = w.add(put(w, k, val));
+                        count += 1;
+                    }
                     k += 1;
+                }
+                if !record.is_null() {
+                    *record = count;
+                    s.store = w;
                 }
             }
         }
