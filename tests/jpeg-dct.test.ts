@@ -282,14 +282,18 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 
-  it('keeps the coefficients on the workers between the two passes where asked to: the planes of decoding again, without reading a file', async () => {
+  /** A 9-image 203 × 77 capture and a joint fit of k outputs with weights w(i), for computePlanes on two threads. */
+  async function jointCase(k: number, w: (i: number) => number, sampleSeed: number) {
     const lp = await jpegCapture(203, 77);
     const capture = await readCapture(lp);
-    const n = 9;
-    const k = 3;
-    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.sin(i * 0.7) * 0.2);
+    const projection = Float32Array.from({ length: k * 3 * 9 }, (_, i) => w(i));
     const joint = { mode: 'joint' as const, projection, offset: new Float32Array(k), outputs: k, planes: k };
-    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 200, 3), parallelFromPixels: 1, threads: 2 };
+    return { lp, capture, projection, joint, base: { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 250, sampleSeed), threads: 2 } };
+  }
+
+  it('keeps the coefficients on the workers between the two passes where asked to: the planes of decoding again, without reading a file', async () => {
+    const { lp, capture, joint, base: common } = await jointCase(3, (i) => Math.sin(i * 0.7) * 0.2, 3);
+    const base = { ...common, parallelFromPixels: 1 };
     const decoded = await computePlanes({ ...base, keepCoefficients: false }, () => joint);
     // the files cut short between the two passes: only a projection that reads none of them again gets through
     const files = capture.images.map((im) => im.absolutePath);
@@ -307,13 +311,9 @@ describe('the coefficient path of the encoder', () => {
   });
 
   it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
-    const lp = await jpegCapture(203, 77);
-    const capture = await readCapture(lp);
-    const n = 9;
     const k = 4;
-    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.cos(i * 0.9) * 0.3);
-    const joint = { mode: 'joint' as const, projection, offset: new Float32Array(k), outputs: k, planes: k };
-    const base = { capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 300, 5), threads: 2 };
+    const n = 9;
+    const { lp, projection, joint, base } = await jointCase(k, (i) => Math.cos(i * 0.9) * 0.3, 5);
     const project = vi.spyOn(JpegWorkers.prototype, 'project');
     const held = await computePlanes(base, () => joint);
     expect(project).not.toHaveBeenCalled();
