@@ -150,7 +150,7 @@ export interface PlaneFileOptions {
   mozjpeg?: boolean;
   /** info.json's colorspace: it picks the files' quantization tables (fileTable). */
   colorspace?: string;
-  /** Files in flight (default 2). */
+  /** Files in flight (default 2; writePlaneFiles: WRITE_IN_FLIGHT). */
   concurrency?: number;
 }
 
@@ -289,6 +289,14 @@ export interface WrittenPlanes {
 }
 
 /**
+ * Plane files encoded at once (libuv's threads; one core each): three, so that pca's three
+ * files take one round on two cores, not two. At 4096² the write took 0.91 and 1.02 s for
+ * pca 9, against 1.09 and 1.19 s with two; ptm 18's six files 1.99 and 1.76 s, against
+ * 2.12 and 1.80 s (one more file's 50 MB of bytes held).
+ */
+const WRITE_IN_FLIGHT = 3;
+
+/**
  * Quantize, encode and write plane_0.jpg … (three planes per file, 4:4:4), pipelined:
  * each file is quantized straight into its RGB buffer on this thread while the previous
  * files encode, are written, and are decoded again (from memory) for the texels of
@@ -305,7 +313,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   let bytes = 0;
   let done = 0;
   o.onFile?.(0, files);
-  await inOrder(files, o.concurrency ?? 2, async (j) => {
+  await inOrder(files, o.concurrency ?? WRITE_IN_FLIGHT, async (j) => {
     const rgb = quantizeFile(planeData, scale, bias, j, pixels);
     const q = fileQuality(quality, j);
     const table = fileTable(o.colorspace, j);
