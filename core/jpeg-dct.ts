@@ -25,6 +25,10 @@
  * The samples of chosen pixels (for the fit and its checks) come from the same
  * coefficients: the MCUs around them are kept while decoding and reconstructed to 8-bit
  * values here, as a decoder would (rounded, clamped).
+ *
+ * A pass can also keep every coefficient it decodes, compactly (`keep`: about 3 bytes
+ * each, a count byte per block), for a later projection of the same files to add up from
+ * memory (`replay`) instead of entropy decoding them again: the same sums in the same order.
  */
 import { JPEG_DCT_WASM } from './jpeg-dct-wasm.ts';
 
