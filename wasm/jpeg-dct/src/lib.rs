@@ -18,6 +18,9 @@ fn panic(_: &core::panic::PanicInfo) -> ! {
 #[repr(C)]
 pub struct Huff {
     fast: [u16; 512],
+    /// For an AC table: where the 9 bits ahead hold a whole code and its value bits, the
+    /// value (bits 16…), the run (bits 4…7) and the bits taken (bits 0…3); else 0.
+    fast_ac: [i32; 512],
     maxcode: [i32; 18],
     valptr: [i32; 17],
     mincode: [i32; 17],
@@ -68,6 +71,18 @@ pub unsafe extern "C" fn build_huff(dst: *mut Huff, src: *const u8) -> u32 {
         code <<= 1;
     }
     t.maxcode[17] = i32::MAX;
+    for i in 0..512usize {
+        let f = t.fast[i];
+        let (l, rs) = ((f >> 8) as usize, (f & 255) as usize);
+        let (r, sz) = (rs >> 4, rs & 15);
+        t.fast_ac[i] = if f != 0 && sz != 0 && l + sz <= 9 {
+            let bits = ((i >> (9 - l - sz)) & ((1 << sz) - 1)) as i32;
+            let v = if bits < (1 << (sz - 1)) { bits - (1 << sz) + 1 } else { bits };
+            (v << 16) | ((r as i32) << 4) | (l + sz) as i32
+        } else {
+            0
+        };
+    }
     0
 }
 
@@ -399,6 +414,32 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                 }
                 let mut k = 1usize;
                 while k < 64 {
+                    // a short code and its value bits in one look
+                    if s.n < 16 {
+                        s.fill();
+                    }
+                    let fa = ac.fast_ac[((s.buf >> (s.n - 9)) & 511) as usize];
+                    if fa != 0 {
+                        s.n -= (fa & 15) as u32;
+                        k += ((fa >> 4) & 15) as usize;
+                        if k > 63 {
+                            s.error |= 2;
+                            break;
+                        }
+                        let val = fa >> 16;
+                        if accumulate {
+                            mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
+                        }
+                        if !raw.is_null() {
+                            *raw.add(k) = val as i16;
+                        }
+                        if !w.is_null() {
+                            w = w.add(put(w, k, val));
+                            count += 1;
+                        }
+                        k += 1;
+                        continue;
+                    }
                     let rs = s.sym(ac);
                     let r = (rs >> 4) as usize;
                     let sz = rs & 15;
