@@ -4,7 +4,8 @@
  *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh]
  *       [--no-real] [--no-synthetic] [--csv file] [--encoder module] [--warm-gb N]
  *
- * A config is basis[:colour profile]; without a profile the encoder's default. --encoder
+ * A config is basis[planes][:colour profile] (hsh48: 48 planes; without a number ptm 18, hsh 27,
+ * pca 9); without a profile the encoder's default. --encoder
  * times another module exporting encodeStack (e.g. a patched copy); by default each encode
  * runs in plain Node from the encoder's bundle, as the CLI does (bench/encode-child.mjs).
  *
@@ -237,9 +238,12 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
     const floor1 = runChild('floor', ['--lp', lp, '--in-flight', '1']).seconds;
     const tunedBefore = tuned ? runChild('floor', ['--lp', lp, '--in-flight', '2'], tuned).seconds : 0;
     for (const config of bases) {
-      const [basis, profile] = config.split(':');
+      // (basis[planes][:profile]: hsh48 for 48 planes; without a number, BASES' count)
+      const [spec, profile] = config.split(':');
+      const [, basis, count] = /^([a-z]+)(\d*)$/.exec(spec) ?? [spec, spec, ''];
+      const planes = count ? Number(count) : BASES[basis];
       const extra = [...(profile ? ['--profile', profile] : []), ...(argValue('encoder', '') ? ['--encoder', argValue('encoder', '')] : [])];
-      const r = runChild('encode', ['--lp', lp, '--basis', basis, '--planes', String(BASES[basis]), '--output', path.join(TMP, `out-${name}-${basis}`), ...extra], tuned);
+      const r = runChild('encode', ['--lp', lp, '--basis', basis, '--planes', String(planes), '--output', path.join(TMP, `out-${name}-${basis}`), ...extra], tuned);
       // the floor again right after, so a change of load shows up in the ratio's spread
       const afterRun = runChild('floor', ['--lp', lp, '--in-flight', '2']);
       const floor = Math.min(floor2, afterRun.seconds);
@@ -252,7 +256,7 @@ async function measureDataset(name: string, lp: string, bases: string[], repeats
         lights,
         repeat,
         basis: config,
-        planes: BASES[basis],
+        planes,
         floor2: floor,
         floor1,
         seconds: r.seconds,
