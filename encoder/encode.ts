@@ -351,6 +351,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       mozjpeg: options.mozjpeg ?? false,
       colorspace: info.colorspace,
       checkPixels,
+      consumePlanes: true,
       onFile: (done, total) => progress({ stage: 'write', done, total }),
     });
     totalBytes += written.bytes;

@@ -91,8 +91,7 @@ export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared:
  * Plane file j's RGB bytes (planes 3j, 3j + 1, 3j + 2; past the last plane, 0s as
  * encodePlaneFiles leaves them): the WebAssembly SIMD kernel, or the scalar loop (the same bytes).
  */
-export function quantizeFile(planeData: Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true): Uint8Array {
-  const rgb = new Uint8Array(pixels * 3);
+export function quantizeFile(planeData: Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true, rgb: Uint8Array = new Uint8Array(pixels * 3)): Uint8Array {
   const planes = [0, 1, 2].map((c) => planeData[3 * j + c] as Float32Array | undefined);
   const maps = planes.map((_, c) => byteMap(scale[3 * j + c], bias[3 * j + c]));
   if (simd && quantizeRgbWasm(rgb, planes, maps.map((m) => m.k), maps.map((m) => m.c0))) return rgb;
@@ -279,6 +278,11 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   checkByDecode?: boolean;
   /** At the start (0) and after each file is written: files written so far, and of how many. */
   onFile?: (done: number, total: number) => void;
+  /**
+   * The planes are not read after: each file's bytes may take the memory of its first plane
+   * (inPlace), rather than 3 bytes a pixel more per file in flight (150 MB at 4096²).
+   */
+  consumePlanes?: boolean;
 }
 
 export interface WrittenPlanes {
@@ -286,6 +290,22 @@ export interface WrittenPlanes {
   bytes: number;
   /** Per file, the decoded RGB texels of the check pixels (3 bytes each, in checkPixels order). */
   texels: Uint8Array[];
+}
+
+/**
+ * Where file j's bytes can go into the memory of its first plane: a view of it, else
+ * undefined. The quantization reads each pixel's floats before it writes its 3 bytes, which
+ * never reach a float not yet read (3i + 2 < 4i for i > 2; quantizeRgbWasm copies each chunk
+ * in first); the file needs its three planes (missing ones would leave floats as bytes), and
+ * the first plane no other (a plane shared by two files, e.g. one of zeros, is read twice).
+ */
+function inPlace(planeData: Float32Array[], j: number, pixels: number): Uint8Array | undefined {
+  const first = planeData[3 * j];
+  if (3 * j + 2 >= planeData.length || first.length < pixels) return undefined;
+  const start = first.byteOffset;
+  const end = start + 4 * pixels;
+  const shared = planeData.some((p, k) => k !== 3 * j && p.buffer === first.buffer && p.byteOffset < end && p.byteOffset + p.byteLength > start);
+  return shared ? undefined : new Uint8Array(first.buffer, start, 3 * pixels);
 }
 
 /**
@@ -314,7 +334,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   let done = 0;
   o.onFile?.(0, files);
   await inOrder(files, o.concurrency ?? WRITE_IN_FLIGHT, async (j) => {
-    const rgb = quantizeFile(planeData, scale, bias, j, pixels);
+    const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels) : undefined);
     const q = fileQuality(quality, j);
     const table = fileTable(o.colorspace, j);
     const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);

@@ -1,5 +1,5 @@
 /** encoder/write-planes.ts gives the same bytes, scales, biases and JPEG files as a straightforward reference. */
-import { mkdtemp, readFile, rm } from 'node:fs/promises';
+import { mkdir, mkdtemp, readFile, rm } from 'node:fs/promises';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { describe, expect, it } from 'vitest';
@@ -186,6 +186,46 @@ describe('write-planes', () => {
       }
     } finally {
       await rm(dir, { recursive: true, force: true });
+    }
+  });
+
+  it('writePlaneFiles with consumePlanes writes the same files and texels, in the memory of each file\'s first plane where that is its own', async () => {
+    const [w, h] = [61, 33];
+    const n = w * h;
+    const root = await mkdtemp(path.join(tmpdir(), 'write-consume-'));
+    try {
+      for (const layout of ['separate', 'one buffer', 'a plane in two files', 'a short last file'] as const) {
+        const count = layout === 'a short last file' ? 8 : 9;
+        const make = (): Float32Array[] => {
+          const big = new SharedArrayBuffer(count * n * 4);
+          const planes = Array.from({ length: count }, (_, j) => (layout === 'one buffer' ? new Float32Array(big, j * n * 4, n) : new Float32Array(n)));
+          planes.forEach((p, j) => p.set(Float32Array.from({ length: n }, (_, i) => Math.sin(i * (j + 1) * 0.37) * (j + 1))));
+          if (layout === 'a plane in two files') planes[6] = planes[3];
+          return planes;
+        };
+        const info = { ...datasetInfo({ width: w, height: h, basis: 'hsh', planes: 9, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] }), nplanes: count };
+        const quantization = planeQuantization(make(), info, true);
+        const base = { quantization, width: w, height: h, quality: 80, mozjpeg: false, checkPixels: Int32Array.from([0, 7, 100, n - 1]) };
+        const [a, b] = [path.join(root, `${layout}-kept`), path.join(root, `${layout}-consumed`)];
+        await Promise.all([a, b].map((d) => mkdir(d)));
+        const kept = await writePlaneFiles({ ...base, folder: a, planeData: make() });
+        const planes = make();
+        const consumed = await writePlaneFiles({ ...base, folder: b, planeData: planes, consumePlanes: true });
+        expect(consumed.bytes).toBe(kept.bytes);
+        for (let j = 0; j < 3; j++) {
+          expect((await readFile(path.join(b, `plane_${j}.jpg`))).equals(await readFile(path.join(a, `plane_${j}.jpg`))), `${layout}: plane_${j}.jpg`).toBe(true);
+          expect(Buffer.from(consumed.texels[j]).equals(Buffer.from(kept.texels[j]))).toBe(true);
+        }
+        const fresh = make();
+        const used = planes.map((p, k) => p.some((v, i) => v !== fresh[k][i]));
+        // file 0's first plane held its bytes; a plane two files read, and a file short of a plane, kept their floats
+        expect(used[0]).toBe(true);
+        expect(used[3]).toBe(layout !== 'a plane in two files');
+        expect(used[6]).toBe(layout !== 'a plane in two files' && layout !== 'a short last file');
+        expect(used.filter((u, k) => k % 3 !== 0 && u)).toEqual([]);
+      }
+    } finally {
+      await rm(root, { recursive: true, force: true });
     }
   });
 
