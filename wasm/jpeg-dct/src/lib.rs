@@ -347,6 +347,23 @@ impl State {
     }
 }
 
+/// A block's coefficient k, of value `val`: added to each output's sum (where `accumulate`),
+/// kept in the ring (`raw`, where not null), and written to the block's record (`w`, where
+/// not null; `count` its entries).
+#[inline(always)]
+unsafe fn take(k: usize, val: i32, accumulate: bool, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, w: &mut *mut u8, count: &mut u8) {
+    if accumulate {
+        mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
+    }
+    if !raw.is_null() {
+        *raw.add(k) = val as i16;
+    }
+    if !w.is_null() {
+        *w = w.add(put(*w, k, val));
+        *count += 1;
+    }
+}
+
 #[inline(always)]
 unsafe fn mac(acc: *mut f32, w: *const f32, c: f32, opad: usize) {
     let cv = f32x4_splat(c);
@@ -401,17 +418,8 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                 let d = if t != 0 { s.receive(t) } else { 0 };
                 let pred = s.comps[ci].pred + d;
                 s.comps[ci].pred = pred;
-                if accumulate {
-                    mac(base, wq, pred as f32, opad);
-                }
-                if !raw.is_null() {
-                    *raw = pred as i16;
-                }
                 let mut count = 0u8;
-                if !w.is_null() {
-                    w = w.add(put(w, 0, pred));
-                    count = 1;
-                }
+                take(0, pred, accumulate, base, wq, opad, raw, &mut w, &mut count);
                 let mut k = 1usize;
                 while k < 64 {
                     // a short code and its value bits in one look
@@ -426,17 +434,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                             s.error |= 2;
                             break;
                         }
-                        let val = fa >> 16;
-                        if accumulate {
-                            mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
-                        }
-                        if !raw.is_null() {
-                            *raw.add(k) = val as i16;
-                        }
-                        if !w.is_null() {
-                            w = w.add(put(w, k, val));
-                            count += 1;
-                        }
+                        take(k, fa >> 16, accumulate, base, wq, opad, raw, &mut w, &mut count);
                         k += 1;
                         continue;
                     }
@@ -456,16 +454,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                         break;
                     }
                     let val = s.receive(sz);
-                    if accumulate {
-                        mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
-                    }
-                    if !raw.is_null() {
-                        *raw.add(k) = val as i16;
-                    }
-                    if !w.is_null() {
-                        w = w.add(put(w, k, val));
-                        count += 1;
-                    }
+                    take(k, val, accumulate, base, wq, opad, raw, &mut w, &mut count);
                     k += 1;
                 }
                 if !record.is_null() {
