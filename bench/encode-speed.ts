@@ -152,6 +152,13 @@ async function ensureStack(size: number, lights: number): Promise<string> {
     out.push([jpg, ...rest].join(' '));
   }
   await fs.writeFile(lp, out.join('\n') + '\n');
+  // (on disk before anything is timed: the kernel writing them back would slow the first measurements)
+  await Promise.all(
+    (await fs.readdir(dir)).map(async (f) => {
+      const h = await fs.open(path.join(dir, f), 'r+');
+      await h.sync().finally(() => h.close());
+    }),
+  );
   await fs.writeFile(path.join(dir, 'complete'), '');
   return lp;
 }
