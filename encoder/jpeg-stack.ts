@@ -56,7 +56,7 @@ export async function jpegStackLayouts(capture: Capture): Promise<JpegLayout[] |
 /**
  * Whether the samples pass keeps the files' coefficients for the projection pass (which then
  * decodes nothing again): where what it keeps (about 3.2 bytes per byte of the bench's
- * files; KEPT_PER_BYTE here, to be safe) stays under KEEP_STACK_SHARE of the decoded stack,
+ * files; EXPECTED_KEPT_PER_BYTE here, to be safe; the room set aside per file is core's keepRoom) stays under KEEP_STACK_SHARE of the decoded stack,
  * and each worker's room under KEEP_WORKER_BYTES (a WebAssembly memory holds 4 GB at most).
  */
 export async function keepsCoefficients(capture: Capture, layouts: JpegLayout[], threads: number): Promise<boolean> {
@@ -66,17 +66,26 @@ export async function keepsCoefficients(capture: Capture, layouts: JpegLayout[],
   let kept = 0;
   for (let j = 0; j < k; j++) {
     let room = 0;
-    for (let i = Math.round((j * n) / k); i < Math.round(((j + 1) * n) / k); i++) {
+    const [first, end] = share(j, n, k);
+    for (let i = first; i < end; i++) {
       room += keepRoom(layouts[i], sizes[i]);
-      kept += KEPT_PER_BYTE * (sizes[i] - layouts[i].scanStart);
+      kept += EXPECTED_KEPT_PER_BYTE * (sizes[i] - layouts[i].scanStart);
     }
     if (room > KEEP_WORKER_BYTES) return false;
   }
   return kept <= KEEP_STACK_SHARE * capture.width * capture.height * 3 * n;
 }
-const KEPT_PER_BYTE = 3.5;
+const EXPECTED_KEPT_PER_BYTE = 3.5;
 const KEEP_STACK_SHARE = 0.4;
 const KEEP_WORKER_BYTES = 2 ** 31;
+
+/**
+ * The images [first, end) of worker j of k among n: consecutive runs, the same in both
+ * passes (a replay needs the files its worker kept).
+ */
+function share(j: number, n: number, k: number): [number, number] {
+  return [Math.round((j * n) / k), Math.round(((j + 1) * n) / k)];
+}
 
 /** A LUT as a line (value of byte v = scale · v + shift), or null where it is not one. */
 export function linearLut(lut: Float32Array): { scale: number; shift: number } | null {
@@ -122,8 +131,7 @@ export class JpegWorkers {
     await this.reporting(progress, n, onDecode, () =>
       Promise.all(
         Array.from({ length: k }, (_, j) => {
-          const first = Math.round((j * n) / k);
-          const end = Math.round(((j + 1) * n) / k);
+          const [first, end] = share(j, n, k);
           return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress, keep });
         }),
       ),
@@ -153,9 +161,8 @@ export class JpegWorkers {
     const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
     const per = fit.mode === 'separable' ? 1 : 3;
     const progress = new Int32Array(new SharedArrayBuffer(4 * k));
-    const share = (j: number): JpegJobMessage => {
-      const first = Math.round((j * n) / k);
-      const end = Math.round(((j + 1) * n) / k);
+    const job = (j: number): JpegJobMessage => {
+      const [first, end] = share(j, n, k);
       const m = end - first;
       const projection = new Float32Array(fit.outputs * per * m);
       for (let o = 0; o < fit.outputs; o++) projection.set(fit.projection.subarray(o * per * n + per * first, o * per * n + per * end), o * per * m);
@@ -175,7 +182,7 @@ export class JpegWorkers {
       };
     };
     try {
-      await this.reporting(progress, height, onRows, () => Promise.all(Array.from({ length: k }, (_, j) => this.run(j, share(j)))));
+      await this.reporting(progress, height, onRows, () => Promise.all(Array.from({ length: k }, (_, j) => this.run(j, job(j)))));
     } catch (e) {
       // the others stop at their next row
       Atomics.store(rowsDone, g.mcuy, 1);

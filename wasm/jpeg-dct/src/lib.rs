@@ -180,6 +180,18 @@ unsafe fn put(p: *mut u8, k: usize, v: i32) -> usize {
     }
 }
 
+/// Read the coefficient record put wrote at p: its zigzag index, its value and its length.
+#[inline(always)]
+unsafe fn get(p: *const u8) -> (usize, i32, usize) {
+    let head = *p;
+    let k = (head & 63) as usize;
+    if head & 64 == 0 {
+        (k, *p.add(1) as i8 as i32, 2)
+    } else {
+        (k, (*p.add(1) as u16 | ((*p.add(2) as u16) << 8)) as i16 as i32, 3)
+    }
+}
+
 /// Replay `count` MCUs of kept coefficients (State::store, read from data + pos: set with
 /// init_state) into `acc`, as decode_mcus would add them (the same sums in the same order).
 #[no_mangle]
@@ -199,17 +211,8 @@ pub unsafe extern "C" fn replay_mcus(st: *mut State, count: u32, acc: *mut f32, 
                 let n = *p as usize;
                 p = p.add(1);
                 for _ in 0..n {
-                    let head = *p;
-                    let k = (head & 63) as usize;
-                    let val = if head & 64 == 0 {
-                        let v = *p.add(1) as i8 as i32;
-                        p = p.add(2);
-                        v
-                    } else {
-                        let v = (*p.add(1) as u16 | ((*p.add(2) as u16) << 8)) as i16 as i32;
-                        p = p.add(3);
-                        v
-                    };
+                    let (k, val, len) = get(p);
+                    p = p.add(len);
                     mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
                 }
             }
