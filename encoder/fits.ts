@@ -219,7 +219,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   for (const alt of alternatives) {
     const a = designMatrix(lights, alt.family, alt.terms);
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
-    if (loo > own + SUGGEST_MARGIN_DB && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
+    if (loo > own + suggestMargin(basis) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
@@ -228,7 +228,11 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     : range && held
       ? `leave-one-out (each light with its neighbours within ${((2 * Math.asin(Math.min(1, range.radius / 2)) * 180) / Math.PI).toFixed(0)}°, ${(held.blocks.reduce((x, b) => x + b.length, 0) / n).toFixed(1)} on average, as the lights leave parts of the hemisphere unsampled)`
       : 'leave-one-out';
-  const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${(best.loo - own).toFixed(1)} dB better on unseen lights (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
+  const estimate =
+    best.loo >= own
+      ? `${(best.loo - own).toFixed(1)} dB better on unseen lights`
+      : `${(own - best.loo).toFixed(1)} dB worse on unseen lights, within the ${(-LPTM_SWITCH_MARGIN_DB).toFixed(1)} dB that lptm must win by to be written (its colour model rarely pays)`;
+  const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${estimate} (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
   if (exactBasis || best.loo < own + switchMargin(basis, range !== null && held !== undefined)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
@@ -409,15 +413,26 @@ export const SUGGEST_MARGIN_DB = 0.5;
 export const SWITCH_MARGIN_DB = 1;
 
 /**
- * lptm's margin is the suggestion margin: its leave-one-out (on float fits) misses part
- * of what lptm loses on unseen lights, most of it JPEG's: on item5 with all lights lptm
- * was 1.16 dB under hsh 12 on held-out photos at q90, and 0.7 dB of that came back at
- * q100. Re-encoding one file at a time put the loss in the luminance files (the
- * quadratic terms' file 0.7 dB, the albedo file nothing), which led to their
- * quantization table (write-planes.ts fileTable). With those tables, a margin of 1 dB
- * (ptm's) gave 12 misses in the stability study against 9 with this one.
+ * lptm is written only where leave-one-out finds it at least 0.5 dB better than hsh 12
+ * planes (a negative margin: hsh 12 is written where it is estimated better, as good, or
+ * up to 0.5 dB worse). Its 9 planes take about the bytes of hsh 12's (item5 at q90: 38.4
+ * against 35.6 kB), and its estimate runs high against hsh 12's: its leave-one-out (on
+ * float fits) misses part of what lptm loses to JPEG on its luminance files (which led to
+ * their quantization table, write-planes.ts fileTable), and on item5 with all 39 lights
+ * the ptm fit it shares was estimated 0.6 dB above hsh 12, and was 0.15 dB under on the
+ * held-out photos. In the stability study at the old margin (+0.5 dB, hsh 12 written only
+ * where estimated that much better) lptm as asked was 0.48 dB under hsh 12 on held-out
+ * lights in the median case, and of the lptm encodes kept, item5 with all its lights was
+ * estimated 0.04 dB above hsh 12 and was 0.85 dB under (a miss of the 0.5 dB bar). With
+ * this margin the study swaps 21 more lptm encodes: 2 misses of 330 against 4, the swaps
+ * +1.0 dB in all on held-out lights (from -0.77 to +0.86 each).
  */
-export const LPTM_SWITCH_MARGIN_DB = SUGGEST_MARGIN_DB;
+export const LPTM_SWITCH_MARGIN_DB = -0.5;
+
+/** How much better leave-one-out must find the other basis for it to be suggested (lptm: as for writing it, LPTM_SWITCH_MARGIN_DB). */
+function suggestMargin(basis: BasisName): number {
+  return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : SUGGEST_MARGIN_DB;
+}
 
 /**
  * ptm's margin where the lights leave parts of the hemisphere unsampled (where both bases

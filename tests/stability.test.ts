@@ -475,20 +475,39 @@ describe('encoder guards', () => {
     expect(middle.planes).toBe(27);
   }, 120_000);
 
-  it('swaps lptm for hsh 12 planes at a smaller leave-one-out gain than ptm (its albedo × luminance loses more to JPEG than leave-one-out sees), and the swap pays on unseen lights', async () => {
-    const lights = domeLights(16, 15);
+  it('writes lptm as hsh 12 planes unless leave-one-out finds lptm 0.5 dB better: where hsh 12 is estimated better, and where it is estimated a little worse', async () => {
     const heldOut = domeLights(24, 15, 1.234);
-    const swapped = await encodeLights(lights, 'lptm', 9);
+    // 16 lights: hsh 12 estimated better (as ptm would only be suggested it: under SWITCH_MARGIN_DB), and it pays
+    const swapped = await encodeLights(domeLights(16, 15), 'lptm', 9);
     const said = swapped.result.warnings.join('\n');
     const gain = Number(/estimates --basis hsh --planes 12 ([\d.]+) dB better/.exec(said)?.[1]);
-    // between the lptm margin and the ptm one: a ptm encode with this gain would keep ptm
-    expect(gain).toBeGreaterThanOrEqual(LPTM_SWITCH_MARGIN_DB);
+    expect(gain).toBeGreaterThan(0);
     expect(gain).toBeLessThan(SWITCH_MARGIN_DB);
     expect(said).toMatch(/writing that instead \(--exact-basis keeps lptm\)/);
     expect(swapped.result.basis).toBe('hsh');
-    const exact = await encodeLights(lights, 'lptm', 9, true);
+    const exact = await encodeLights(domeLights(16, 15), 'lptm', 9, true);
     expect(exact.result.basis).toBe('lptm');
     expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut));
+    // 32 lights: hsh 12 estimated a little worse, within LPTM_SWITCH_MARGIN_DB: still written
+    const near = await encodeLights(domeLights(32, 15), 'lptm', 9);
+    const nearSaid = near.result.warnings.join('\n');
+    const worse = Number(/estimates --basis hsh --planes 12 ([\d.]+) dB worse on unseen lights, within the 0\.5 dB that lptm must win by/.exec(nearSaid)?.[1]);
+    expect(worse).toBeGreaterThan(0);
+    expect(worse).toBeLessThan(-LPTM_SWITCH_MARGIN_DB);
+    expect(near.result.basis).toBe('hsh');
+    const nearExact = await encodeLights(domeLights(32, 15), 'lptm', 9, true);
+    // (on these unseen lights hsh 12 is in fact 0.07 dB better: the swap costs less than the estimate said)
+    expect(heldOutPsnr(near.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(nearExact.dataset, heldOut) - 0.25);
+  });
+
+  it('keeps lptm where leave-one-out finds it 0.5 dB better than hsh 12 planes, and there it stays within 0.5 dB of hsh 12 on unseen lights', async () => {
+    const heldOut = domeLights(24, 15, 1.234);
+    const kept = await encodeLights(domeLights(32, 30), 'lptm', 9);
+    expect(kept.result.basis).toBe('lptm');
+    expect(kept.result.warnings.join('\n')).not.toMatch(/--basis hsh --planes 12/);
+    const hsh = await encodeLights(domeLights(32, 30), 'hsh', 12);
+    // (0.22 dB under it here: within the stability bar's 0.5 dB)
+    expect(heldOutPsnr(kept.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) - 0.5);
   });
 
   it('writes ptm for hsh 27/48 on a ring of lights at one elevation, which ptm holds better at other elevations; hsh with --exact-basis', async () => {
