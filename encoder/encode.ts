@@ -20,9 +20,10 @@ import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type Ba
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
-import { expandFileQualities, planeQuantization, writePlaneFiles } from './write-planes.ts';
+import { expandFileQualities, planeQuantization, writePlaneFiles, type WritePlanesOptions, type WrittenPlanes } from './write-planes.ts';
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 import { trackUnfinished } from './unfinished.ts';
+import type { SpilledPlanes } from './spill.ts';
 
 export interface Progress {
   /** sample: a first pass over a large stack whose fit needs the samples (each image decoded and dropped). */
@@ -77,6 +78,8 @@ export interface EncodeOptions {
   sharedScale?: boolean;
   /** ptm/hsh: stream stacks larger than this many decoded bytes (default: streamsStack's memory model). */
   streamAboveBytes?: number;
+  /** Streaming: the most float-plane bytes one pass over the stack holds, more streaming in passes (default: what the memory bar leaves, passPlaneBudget; for tests). */
+  passPlaneBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
   parallelFromPixels?: number;
   /** Large baseline JPEG stacks: project the DCT coefficients without decoding to pixels (default true unless RTI_JPEG=pixels; false: decode with sharp). */
@@ -279,8 +282,13 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       progress: (stage, done, total) => progress({ stage, done, total }),
     },
   );
+  // planes that do not fit with the images under the memory bar stream in passes of whole files, spilled next to the output
+  const spillFolder = `${output}.spill-${process.pid}-${Date.now()}`;
+  const untrackSpill = trackUnfinished(spillFolder);
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
+    passPlaneBytes: options.passPlaneBytes ?? passPlaneBudget(stackBytes, stackBytes / lights.length),
+    spillFolder,
     parallelFromPixels: options.parallelFromPixels,
     // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && profileOption !== 'RGB' && basis !== 'lptm',
@@ -295,13 +303,20 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // sampled first: the plan's fit once its estimates are in (no speculation: the samples are in hand)
   if (sampleFirst) knownFit = await settledFit(plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) })));
   const guess = streamGuess && { guess: streamGuess, settle: plan.build };
-  const { planes: planeData, samples } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build).finally(() => pool.close());
+  const { planes: planeData, samples, spilled } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
+    .catch(async (e: unknown) => {
+      await fs.rm(spillFolder, { recursive: true, force: true });
+      untrackSpill();
+      throw e;
+    })
+    .finally(() => pool.close());
+  if (!spilled) untrackSpill();
   ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
   const { colorProfile } = plan.choice;
   const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
-  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true);
+  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, spilled?.ranges);
   const files = Math.ceil(planeData.length / 3);
   const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
   const perFile = writtenQualities && writtenQualities.some((q) => q !== writtenQualities[0]) ? writtenQualities : undefined;
@@ -341,7 +356,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     // the fit check reads the JPEGs back as they are encoded, at every stride-th sampled pixel
     const stride = checkStride(sample.length);
     const checkPixels = Int32Array.from({ length: Math.ceil(sample.length / stride) }, (_, m) => sample[m * stride]);
-    const written = await writePlaneFiles({
+    const write = {
       folder: temporary,
       planeData,
       quantization,
@@ -352,8 +367,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       colorspace: info.colorspace,
       checkPixels,
       consumePlanes: true,
-      onFile: (done, total) => progress({ stage: 'write', done, total }),
-    });
+      onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
+    };
+    const written = spilled ? await writeWithSpilled(write, spilled) : await writePlaneFiles(write);
     totalBytes += written.bytes;
     const json = stringifyInfo(info);
     await fs.writeFile(path.join(temporary, 'info.json'), json);
@@ -367,6 +383,10 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     throw e;
   } finally {
     untrack();
+    if (spilled) {
+      await spilled.remove();
+      untrackSpill();
+    }
   }
   const seconds = (performance.now() - started) / 1000;
   return {
@@ -392,6 +412,62 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     warnings,
   };
 }
+
+/**
+ * The files of planes streamed in passes (pipeline.ts streamInPasses): those of the last
+ * pass from memory, then the spilled ones, read back into the last pass's planes (their
+ * memory is free once its files are written), as many files at a time as those hold.
+ */
+async function writeWithSpilled(o: WritePlanesOptions, spilled: SpilledPlanes): Promise<WrittenPlanes> {
+  const files = Math.ceil(o.planeData.length / 3);
+  const firstInMemory = spilled.count / 3;
+  let done = 0;
+  const report = (): void => o.onFile?.(done, files);
+  const written: WrittenPlanes = { bytes: 0, texels: new Array(files) };
+  const add = (w: WrittenPlanes, which: number[]): void => {
+    written.bytes += w.bytes;
+    for (const j of which) written.texels[j] = w.texels[j];
+  };
+  const range = (a: number, b: number): number[] => Array.from({ length: b - a }, (_, k) => a + k);
+  const last = range(firstInMemory, files);
+  report();
+  add(await writePlaneFiles({ ...o, files: last, onFile: (d) => d > 0 && (done++, report()) }), last);
+  const buffers = o.planeData.slice(spilled.count);
+  const perChunk = Math.floor(buffers.length / 3);
+  for (let f = 0; f < firstInMemory; f += perChunk) {
+    const chunk = range(f, Math.min(firstInMemory, f + perChunk));
+    // (a fresh plane list: each buffer appears once in it, so that every file is quantized in place)
+    const planeData: Float32Array[] = Array.from({ length: o.planeData.length }, () => new Float32Array(0));
+    for (const [c, j] of chunk.entries())
+      for (let ch = 0; ch < 3; ch++) {
+        planeData[3 * j + ch] = buffers[3 * c + ch];
+        await spilled.read(3 * j + ch, buffers[3 * c + ch]);
+      }
+    add(await writePlaneFiles({ ...o, planeData, files: chunk, onFile: (d) => d > 0 && (done++, report()) }), chunk);
+  }
+  return written;
+}
+
+/**
+ * The float-plane bytes one streaming pass may hold (pipeline.ts termShares): issue #2's
+ * memory bar (1.3× the stack + 300 MB), less two groups of MIN_GROUP images, 8 images'
+ * worth more and 350 MB (Node, sharp's decodes and buffers, the samples, the files being
+ * written: hsh 48 in one pass peaked 380–700 MB over its planes and 8 images at 4096² × 60,
+ * 300–415 MB at 2048² × 60), and never under PASS_MIN_PLANE_BYTES. Planes past it stream in
+ * passes: hsh 48 at 4096² × 60 (3.22 GB of planes against 3.07), 2048² × 60 (805 MB against
+ * 729) and 1024² × 60 (201 MB against 145); hsh 27 and ptm at none of them.
+ */
+function passPlaneBudget(stackBytes: number, imageBytes: number): number {
+  return Math.max(PASS_MIN_PLANE_BYTES, 1.3 * stackBytes + 300e6 - (2 * 4 + 8) * imageBytes - 350e6);
+}
+/**
+ * Planes up to this size stream in one pass whatever the model above says (it goes below
+ * zero for stacks of under about 100 MB, which are held whole unless a caller asks them to
+ * stream: there it would split the planes a term a pass). At 1024² × 60 (bar 545 MB, model
+ * 145 MB) hsh 48's 201 MB of planes in one pass peaked at 553–559 MB, over the bar; hsh 27's
+ * 113 MB at 419–436 MB.
+ */
+const PASS_MIN_PLANE_BYTES = 64e6;
 
 function checkFileQualities(value: unknown): number[] | undefined {
   if (value === undefined) return undefined;

@@ -34,6 +34,7 @@ import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
+import { SpilledPlanes } from './spill.ts';
 
 export interface Fit {
   mode: ProjectionMode;
@@ -108,12 +109,23 @@ export interface PipelineOptions {
   coefficientsAnySize?: boolean;
   /** The coefficient path: keep the coefficients between its two passes (default: where they fit, jpeg-stack.ts keepsCoefficients). */
   keepCoefficients?: boolean;
+  /**
+   * Streaming: the most bytes of float planes one pass over the stack may hold. A separable
+   * fit with more is streamed in passes, each projecting a share of its terms (whole plane
+   * files: a term's three planes), the planes of every pass but the last spilled to
+   * `spillFolder` (streamInPasses). Without a spill folder: one pass, whatever its planes.
+   */
+  passPlaneBytes?: number;
+  spillFolder?: string;
 }
 
 export interface PipelineResult {
+  /** Every plane; where planes were spilled (`spilled`), the first `spilled.count` are empty placeholders. */
   planes: Float32Array[];
   samples: SampleMatrix;
   fit: Fit;
+  /** The planes of the passes before the last, on disk (streamInPasses); the caller removes them. */
+  spilled?: SpilledPlanes;
 }
 
 /**
@@ -161,7 +173,11 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // what the whole-stack path projects, where the stack does not stream
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
-  if (known?.mode === 'separable' || known?.mode === 'lrgb') {
+  if (known?.mode === 'separable' && termShares(options, known).length > 1) {
+    const passed = await streamInPasses(options, known, guess);
+    if (!('whole' in passed)) return passed;
+    whole = passed.whole;
+  } else if (known?.mode === 'separable' || known?.mode === 'lrgb') {
     // the guess is settled as soon as the samples are in, while the last images are projected
     // (a speculative result's whileWaiting, e.g. this thread helping with its estimates, once they are)
     let settling: Promise<Fit | SpeculativeFit> | undefined;
@@ -230,6 +246,100 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
     await workers.close();
   }
   return pixelWhole(options, built, large);
+}
+
+/**
+ * The most float-plane bytes one PlaneAccumulator holds: its WebAssembly memory is at most
+ * 65535 pages of 64 KiB, and the kernels' own layout (a band of a group's images) comes first.
+ */
+const ACCUMULATOR_PLANE_BYTES = 3.9e9;
+
+/**
+ * The terms of each streaming pass of a separable fit, as [first, end) ranges: one pass
+ * where its planes fit `passPlaneBytes` (and a PlaneAccumulator), else the fewest passes
+ * that do, of nearly equal shares (the first the largest, so that the later ones fit in
+ * its memory). One pass where no spill folder is given.
+ */
+export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>): [number, number][] {
+  const t = fit.outputs;
+  const perTerm = 3 * options.capture.width * options.capture.height * 4;
+  const limit = Math.min(options.passPlaneBytes ?? Infinity, ACCUMULATOR_PLANE_BYTES);
+  if (fit.mode !== 'separable' || fit.planes !== 3 * t || !options.spillFolder || t * perTerm <= limit) return [[0, t]];
+  let passes = 2;
+  while (passes < t && Math.ceil(t / passes) * perTerm > limit) passes++;
+  const shares: [number, number][] = [];
+  for (let k = 0, first = 0; k < passes; k++) {
+    const size = Math.ceil((t - first) / (passes - k));
+    shares.push([first, first + size]);
+    first += size;
+  }
+  return shares;
+}
+
+/** Terms [first, end) of a separable fit: its rows of P, and their planes. */
+export function termSlice(fit: Fit, [first, end]: [number, number]): Fit {
+  const n = fit.projection.length / fit.outputs;
+  return { ...fit, projection: fit.projection.slice(first * n, end * n), outputs: end - first, planes: 3 * (end - first) };
+}
+
+/**
+ * Stream a separable fit whose planes do not fit in memory with the images (termShares) in
+ * passes over the stack, each projecting its share of the terms on the memory of the
+ * first; the planes of each pass but the last are spilled to disk (SpilledPlanes, with
+ * their quantization ranges) before the next. A guess is settled on the first pass's
+ * samples: a settled fit of other first terms streams that pass again, one that fits in
+ * one pass streams once on its memory. `{ whole }`: a fit to take the whole-stack path
+ * (the planes could not be streamed). Each pass decodes the stack again: the progress
+ * reported runs over all of them.
+ */
+async function streamInPasses(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | { whole: Fit }> {
+  const { capture } = options;
+  const n = capture.images.length;
+  let shares = termShares(options, known);
+  const passOptions = (k: number): PipelineOptions => ({
+    ...options,
+    onDecode: options.onDecode && ((done, total) => options.onDecode?.(k * n + done, shares.length * total)),
+    onProject: options.onProject && ((rows, total) => options.onProject?.(k * capture.height + rows, shares.length * total)),
+  });
+  let fit = known;
+  let settling: Promise<Fit | SpeculativeFit> | undefined;
+  let pass = await streamSeparable(passOptions(0), termSlice(fit, shares[0]), undefined, guess ? (samples) => void (settling = Promise.resolve(guess.settle(samples))).catch(() => undefined) : undefined);
+  if (!pass) return { whole: fit };
+  if (guess) {
+    const settled = await settledFit(settling ?? guess.settle(pass.samples));
+    if (!sameFit(settled, fit, options.lut)) {
+      fit = settled;
+      const settledShares = settled.mode === 'separable' ? termShares(options, settled) : [[0, settled.outputs] as [number, number]];
+      if (settledShares.length === 1) {
+        // (another basis or order, in one pass: on the first pass's memory where it fits there)
+        const capacity = pass.fit.outputs;
+        const once = (settled.mode === 'lrgb' || settled.outputs <= capacity ? await streamSeparable(options, settled, pass) : null) ?? (await streamSeparable(options, settled));
+        return once ?? { whole: settled };
+      }
+      const first = termSlice(settled, settledShares[0]);
+      if (!sameFit(first, pass.fit, options.lut)) {
+        shares = settledShares;
+        pass = (settledShares[0][1] <= pass.fit.outputs ? await streamSeparable(passOptions(0), first, pass) : null) ?? (await streamSeparable(passOptions(0), first));
+        if (!pass) return { whole: settled };
+      }
+      shares = settledShares;
+    }
+  }
+  const spilled = new SpilledPlanes(options.spillFolder as string);
+  try {
+    for (let k = 1; k < shares.length; k++) {
+      // (the next pass overwrites these planes' memory)
+      await spilled.add(pass.planes);
+      const next = await streamSeparable(passOptions(k), termSlice(fit, shares[k]), pass);
+      if (!next) throw new Error(`streaming pass ${k + 1} of ${shares.length}: no memory for its planes`);
+      pass = next;
+    }
+  } catch (e) {
+    await spilled.remove();
+    throw e;
+  }
+  const planes = [...Array.from({ length: spilled.count }, () => new Float32Array(0)), ...pass.planes];
+  return { planes, samples: pass.samples, fit, spilled };
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

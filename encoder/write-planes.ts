@@ -16,7 +16,7 @@ import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
-import { quantileRange, rangeToScaleBias } from '../core/quantize.ts';
+import { quantileRange, rangeToScaleBias, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
 
@@ -33,9 +33,10 @@ export interface PlaneQuantization {
  * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
  * scale 1, bias 0 (FORMAT.md).
  */
-export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20): PlaneQuantization {
+export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20, known: readonly PlaneRange[] = []): PlaneQuantization {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : quantileRange(plane, undefined, quantileSamples)));
+  // (known: the ranges of planes taken before they were spilled, planeData's first entries being placeholders)
+  const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : p < known.length ? known[p] : quantileRange(plane, undefined, quantileSamples)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   const scale: number[] = [];
   const bias: number[] = [];
@@ -278,6 +279,8 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   checkByDecode?: boolean;
   /** At the start (0) and after each file is written: files written so far, and of how many. */
   onFile?: (done: number, total: number) => void;
+  /** Write only these files (indices of plane_j.jpg; default all): the planes of the others are not read. */
+  files?: readonly number[];
   /**
    * The planes are not read after: each file's bytes may take the memory of its first plane
    * (inPlace), rather than 3 bytes a pixel more per file in flight (150 MB at 4096²).
@@ -326,14 +329,15 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   const { planeData, width, height, quality, mozjpeg = false } = o;
   const { scale, bias } = o.quantization;
   const pixels = width * height;
-  const files = Math.ceil(planeData.length / 3);
+  const which = o.files ?? Array.from({ length: Math.ceil(planeData.length / 3) }, (_, j) => j);
   const check = o.checkPixels ?? new Int32Array(0);
   const mosaic = mozjpeg || o.checkByDecode ? null : checkMosaic(width, height, check);
-  const texels: Uint8Array[] = new Array(files);
+  const texels: Uint8Array[] = new Array(Math.ceil(planeData.length / 3));
   let bytes = 0;
   let done = 0;
-  o.onFile?.(0, files);
-  await inOrder(files, o.concurrency ?? WRITE_IN_FLIGHT, async (j) => {
+  o.onFile?.(0, which.length);
+  await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
+    const j = which[k];
     const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels) : undefined);
     const q = fileQuality(quality, j);
     const table = fileTable(o.colorspace, j);
@@ -341,7 +345,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
     const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), fromMosaic ?? texelsOf(jpeg, check)]);
     texels[j] = t;
     bytes += jpeg.length;
-    o.onFile?.(++done, files);
+    o.onFile?.(++done, which.length);
   });
   return { bytes, texels };
 }

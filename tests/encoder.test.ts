@@ -91,6 +91,31 @@ describe('round trip on a synthetic stack', () => {
     }
   });
 
+  it('streams hsh 48 planes past its pass budget in passes, spilled beside the output: the files of one pass, and no spill left', async () => {
+    const common = { input: scenePhotos.lp, basis: 'hsh', planes: 48, colorProfile: 'sRGB', streamAboveBytes: 0 } as const;
+    const once = await encodeStack({ ...common, output: path.join(scenePhotos.dir, 'pass-once') });
+    const writes: number[] = [];
+    const term = 3 * SCENE.width * SCENE.height * 4;
+    const decodeTotals = new Set<number>();
+    const passed = await encodeStack({
+      ...common,
+      output: path.join(scenePhotos.dir, 'pass-three'),
+      passPlaneBytes: 6 * term,
+      onProgress: (p) => (p.stage === 'write' ? writes.push(p.done) : p.stage === 'decode' && p.total > 0 && decodeTotals.add(p.total)),
+    });
+    expect([passed.basis, passed.planes]).toEqual(['hsh', 48]);
+    // three passes over the 40 images (6, 5 and 5 terms), reported as one run
+    expect([...decodeTotals]).toEqual([3 * 40]);
+    for (let j = 0; j < 16; j++) {
+      const [a, b] = await Promise.all([once.output, passed.output].map((d) => fs.readFile(path.join(d, `plane_${j}.jpg`))));
+      expect(a.equals(b), `plane_${j}.jpg`).toBe(true);
+    }
+    expect(passed.info.materials[0]).toEqual(once.info.materials[0]);
+    expect(passed.fitPsnr).toBe(once.fitPsnr);
+    expect(Math.max(...writes)).toBe(16);
+    expect((await fs.readdir(scenePhotos.dir)).filter((f) => f.includes('.spill-'))).toEqual([]);
+  });
+
   it('writes colorprofile RGB when fitting linear values', async () => {
     const r = await encodeStack({ input: scenePhotos.lp, output: path.join(scenePhotos.dir, 'linear'), basis: 'hsh', planes: 27, colorProfile: 'RGB' });
     expect(r.info.colorprofile).toBe('RGB');

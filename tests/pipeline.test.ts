@@ -5,7 +5,8 @@
  */
 import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
-import { computePlanes, groupSizes } from '../encoder/pipeline.ts';
+import { computePlanes, groupSizes, termShares } from '../encoder/pipeline.ts';
+import { quantileRange } from '../core/quantize.ts';
 import { holdsPastBar, streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
@@ -126,6 +127,54 @@ describe('computePlanes', () => {
       expect(again.r.fit).toBe(other);
       again.r.planes.forEach((p, j) => expect(bits(p).equals(bits(alone.planes[j]))).toBe(true));
       expect(again.r.samples).toEqual(whole.samples);
+    }
+  });
+
+  it('streams a separable fit past its pass budget in passes of whole files: the planes of one pass, those of the first passes spilled with their ranges', async () => {
+    const { lp } = await makeCapture({ width: 61, height: 37, lights: 25 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const lut = makeLut(8, 'sRGB');
+    const spillFolder = path.join(await makeTempDir('rti-spill-'), 'spill');
+    const options = { capture, lut, threads: 2, samplePixels: samplePixels(61 * 37, 500, 3), groupImages: 4 };
+    const fit = { ...buildTermFit('hsh', 48, lights), lut };
+    const term = 3 * 61 * 37 * 4;
+    const bits = (p: Float32Array): Buffer => Buffer.from(p.buffer, p.byteOffset, p.byteLength);
+    const once = await computePlanes(options, fit);
+    expect(once.spilled).toBeUndefined();
+    // 6 terms a pass: 16 terms in passes of 6, 5 and 5; without a spill folder, one pass
+    const passing = { ...options, passPlaneBytes: 6 * term, spillFolder };
+    expect(termShares(passing, fit)).toEqual([[0, 6], [6, 11], [11, 16]]);
+    expect(termShares({ ...passing, spillFolder: undefined }, fit)).toEqual([[0, 16]]);
+    expect(termShares({ ...passing, passPlaneBytes: 16 * term }, fit)).toEqual([[0, 16]]);
+    const decoded: number[] = [];
+    const passed = await computePlanes({ ...passing, onDecode: (done, total) => decoded.push(done / total) }, fit);
+    const spilled = passed.spilled!;
+    expect(spilled.count).toBe(33);
+    expect(passed.planes).toHaveLength(48);
+    passed.planes.slice(0, 33).forEach((p) => expect(p.length).toBe(0));
+    passed.planes.slice(33).forEach((p, j) => expect(bits(p).equals(bits(once.planes[33 + j]))).toBe(true));
+    const back = new Float32Array(61 * 37);
+    for (let j = 0; j < 33; j++) {
+      await spilled.read(j, back);
+      expect(bits(back).equals(bits(once.planes[j]))).toBe(true);
+      expect(spilled.ranges[j]).toEqual(quantileRange(once.planes[j]));
+    }
+    expect(passed.samples).toEqual(once.samples);
+    // progress runs once over the three passes
+    expect(decoded.every((v, k) => k === 0 || v >= decoded[k - 1])).toBe(true);
+    expect(decoded.at(-1)).toBe(1);
+    expect(decoded.filter((v) => v === 1)).toHaveLength(1);
+    await spilled.remove();
+    await expect(fs.stat(spillFolder)).rejects.toThrow();
+    // a guess settled on another fit: one that fits in one pass streams once; one of other first terms streams every pass again
+    for (const other of [{ ...buildTermFit('hsh', 12, lights), lut }, { ...fit, lut: makeLut(8, 'RGB') }]) {
+      const again = await computePlanes(passing, { guess: fit, settle: async () => other });
+      expect(again.fit).toBe(other);
+      const alone = await computePlanes(options, other);
+      expect(again.spilled?.count ?? 0).toBe(other.planes === 48 ? 33 : 0);
+      again.planes.slice(again.spilled?.count ?? 0).forEach((p, j) => expect(bits(p).equals(bits(alone.planes[(again.spilled?.count ?? 0) + j]))).toBe(true));
+      await again.spilled?.remove();
     }
   });
 
