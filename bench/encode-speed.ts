@@ -1,7 +1,7 @@
 /**
  * Encode speed against the decode floor (issue 2).
  *
- *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh]
+ *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh,hsh48]
  *       [--no-real] [--no-synthetic] [--csv file] [--encoder module] [--warm-gb N]
  *
  * A config is basis[planes][:colour profile] (hsh48: 48 planes; without a number ptm 18, hsh 27,
@@ -396,7 +396,7 @@ async function main(): Promise<void> {
   const lights = Number(argValue('lights', '60'));
   const repeats = Number(argValue('repeat', '2'));
   // basis[:colour profile]; without a profile the encoder's default ("auto")
-  const bases = argValue('bases', 'ptm:sRGB,hsh:sRGB,pca,ptm,hsh').split(',');
+  const bases = argValue('bases', 'ptm:sRGB,hsh:sRGB,pca,ptm,hsh,hsh48').split(',');
   if (process.argv.includes('--compare-malloc')) {
     const csv = argValue('csv', path.join(ROOT, 'docs/bench/malloc.csv'));
     const rows = await measureMalloc(`synthetic-${size}`, await ensureStack(size, lights), Number(argValue('repeat', '3')));
