@@ -425,7 +425,7 @@ export const SWITCH_MARGIN_DB = 1;
  * lights in the median case, and of the lptm encodes kept, item5 with all its lights was
  * estimated 0.04 dB above hsh 12 and was 0.85 dB under (a miss of the 0.5 dB bar). With
  * this margin the study swaps 21 more lptm encodes: 2 misses of 330 against 4, the swaps
- * +1.0 dB in all on held-out lights (from -0.77 to +0.86 each).
+ * +1.4 dB in all on held-out lights (from -0.77 to +0.86 each).
  */
 export const LPTM_SWITCH_MARGIN_DB = -0.5;
 
