@@ -78,7 +78,7 @@ export interface EncodeOptions {
   sharedScale?: boolean;
   /** ptm/hsh: stream stacks larger than this many decoded bytes (default: streamsStack's memory model). */
   streamAboveBytes?: number;
-  /** Streaming: the most float-plane bytes one pass over the stack holds, more streaming in passes (default: what the memory bar leaves, passPlaneBudget; for tests). */
+  /** Streaming: the most float-plane bytes one pass over the stack holds, more streaming in passes (default: what the memory bar leaves, passBudget; for tests). */
   passPlaneBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
   parallelFromPixels?: number;
@@ -287,7 +287,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const untrackSpill = trackUnfinished(spillFolder);
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
-    passPlaneBytes: options.passPlaneBytes ?? passPlaneBudget(stackBytes, stackBytes / lights.length),
+    passPlaneBytes: options.passPlaneBytes ?? Math.max(PASS_MIN_PLANE_BYTES, passBudget(stackBytes, stackBytes / lights.length) - 2 * 4 * (stackBytes / lights.length)),
+    passStreamBytes: passBudget(stackBytes, stackBytes / lights.length),
     spillFolder,
     parallelFromPixels: options.parallelFromPixels,
     // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
@@ -449,16 +450,18 @@ async function writeWithSpilled(o: WritePlanesOptions, spilled: SpilledPlanes): 
 }
 
 /**
- * The float-plane bytes one streaming pass may hold (pipeline.ts termShares): issue #2's
- * memory bar (1.3× the stack + 300 MB), less two groups of MIN_GROUP images, 8 images'
- * worth more and 350 MB (Node, sharp's decodes and buffers, the samples, the files being
- * written: hsh 48 in one pass peaked 380–700 MB over its planes and 8 images at 4096² × 60,
- * 300–415 MB at 2048² × 60), and never under PASS_MIN_PLANE_BYTES. Planes past it stream in
- * passes: hsh 48 at 4096² × 60 (3.22 GB of planes against 3.07), 2048² × 60 (805 MB against
- * 729) and 1024² × 60 (201 MB against 145); hsh 27 and ptm at none of them.
+ * What one streaming pass may hold in planes and images together (pipeline.ts termShares,
+ * streamInPasses): issue #2's memory bar (1.3× the stack + 300 MB) less 350 MB and 10
+ * images' worth for the rest of the process (Node, sharp's decodes and buffers, the samples,
+ * the files being written). Planes that do not fit in it beside two groups of 4 images
+ * stream in passes: hsh 48 at 4096² × 60 (3.22 GB of planes against 2.97), 2048² × 60 (805
+ * MB against 704), 1024² × 60 (201 MB against 139) and 6000 × 4000 × 40 (4.6 GB against
+ * 2.4); hsh 27 and ptm at none of the first three. In one pass, hsh 48 peaked 380–700 MB
+ * over its planes and 8 images at 4096² × 60 and 300–415 MB at 2048² × 60; in two passes at
+ * 6000 × 4000 × 40 with 12 images held, 860 MB over them (4.03 GB against a bar of 4.04).
  */
-function passPlaneBudget(stackBytes: number, imageBytes: number): number {
-  return Math.max(PASS_MIN_PLANE_BYTES, 1.3 * stackBytes + 300e6 - (2 * 4 + 8) * imageBytes - 350e6);
+function passBudget(stackBytes: number, imageBytes: number): number {
+  return 1.3 * stackBytes + 300e6 - 350e6 - 10 * imageBytes;
 }
 /**
  * Planes up to this size stream in one pass whatever the model above says (it goes below

@@ -117,6 +117,8 @@ export interface PipelineOptions {
    */
   passPlaneBytes?: number;
   spillFolder?: string;
+  /** In passes: the most bytes a pass may hold in planes and images together (in place of streamBytes where smaller). */
+  passStreamBytes?: number;
 }
 
 export interface PipelineResult {
@@ -298,6 +300,7 @@ async function streamInPasses(options: PipelineOptions, known: Fit, guess: Strea
   let shares = termShares(options, known);
   const passOptions = (k: number): PipelineOptions => ({
     ...options,
+    streamBytes: Math.min(options.streamBytes ?? Infinity, options.passStreamBytes ?? Infinity),
     onDecode: options.onDecode && ((done, total) => options.onDecode?.(k * n + done, shares.length * total)),
     onProject: options.onProject && ((rows, total) => options.onProject?.(k * capture.height + rows, shares.length * total)),
   });
