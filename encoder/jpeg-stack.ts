@@ -142,7 +142,9 @@ export class JpegWorkers {
   /**
    * The planes of `fit` (shared memory, full size), the images shared among the workers:
    * each projects its own into every row, the first storing, the next adding (in order);
-   * with `sampling`, the samples too.
+   * with `sampling`, the samples too. `replay`: from the coefficients the workers kept;
+   * `keepAfter`: they keep them for another replay; `into`: the planes of an earlier job to
+   * project into (overwritten).
    */
   async project(
     capture: Capture,
@@ -152,10 +154,13 @@ export class JpegWorkers {
     sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
     onRows?: (rows: number, total: number) => void,
     replay = false,
+    more: { keepAfter?: boolean; into?: Float32Array[] } = {},
   ): Promise<Float32Array[]> {
     const { width, height } = capture;
     const n = capture.images.length;
-    const planes = Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    // (into: the shared planes of an earlier job, overwritten: the first worker stores every row)
+    const planes = more.into ? more.into.slice(0, fit.planes) : Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    if (planes.length < fit.planes || planes.some((p) => p.length !== width * height || !(p.buffer instanceof SharedArrayBuffer))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size, or not shared');
     const g = mcuGeometry(layouts[0]);
     const k = Math.min(this.workers.length, n);
     const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
@@ -178,6 +183,7 @@ export class JpegWorkers {
         rowsDone,
         progress,
         replay,
+        ...(replay && more.keepAfter ? { keep: true } : {}),
         ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
       };
     };

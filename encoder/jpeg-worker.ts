@@ -29,7 +29,7 @@ export interface JpegJobMessage {
    */
   link?: number;
   rowsDone?: Int32Array;
-  /** Keep the decoded coefficients of these files, for the next job's `replay`. */
+  /** Keep the decoded coefficients of these files, for the next job's `replay` (with `replay`: keep those replayed, for another). */
   keep?: boolean;
   /** Project the coefficients kept by this worker's last job where it kept these files' (else decode them again). */
   replay?: boolean;
@@ -96,7 +96,7 @@ async function run(job: JpegJobMessage): Promise<void> {
     samples,
     onRows,
     planes: onRows ? undefined : planes,
-    keep: job.keep,
+    keep: job.keep && !replay,
     replay: replay?.coefficients,
   });
   jpegs.length = 0;
@@ -108,7 +108,8 @@ async function run(job: JpegJobMessage): Promise<void> {
         Atomics.store(progress, link, Math.floor((1000 * p.done) / Math.max(1, p.rows)));
       }
     projection.finish();
-    const coefficients = job.keep ? projection.kept() : null;
+    // (a replay leaves the kept coefficients as they were: they serve the next one too)
+    const coefficients = job.keep ? (replay ? replay.coefficients : projection.kept()) : null;
     if (coefficients) kept = { files: job.files, layouts, coefficients };
   } catch (e) {
     if (e instanceof JpegDataError) throw Object.assign(new Error(`${job.files[e.image]}: cannot decode the image (${e.message})`), { input: true });

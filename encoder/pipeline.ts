@@ -31,7 +31,7 @@
 import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
-import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut } from './jpeg-stack.ts';
+import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 import { SpilledPlanes } from './spill.ts';
@@ -176,9 +176,13 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
   if (known?.mode === 'separable' && termShares(options, known).length > 1) {
-    const passed = await streamInPasses(options, known, guess);
-    if (!('whole' in passed)) return passed;
-    whole = passed.whole;
+    // planes past the pass budget: on a large stack of baseline JPEG files, in passes over
+    // their kept coefficients (jpegWhole); else streamed in passes over the decoded images
+    if (!(await takesCoefficients(options, known))) {
+      const passed = await streamInPasses(options, known, guess);
+      if (!('whole' in passed)) return passed;
+      whole = passed.whole;
+    }
   } else if (known?.mode === 'separable' || known?.mode === 'lrgb') {
     // the guess is settled as soon as the samples are in, while the last images are projected
     // (a speculative result's whileWaiting, e.g. this thread helping with its estimates, once they are)
@@ -201,6 +205,13 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
     if (layouts) return jpegWhole(options, whole, layouts, large);
   }
   return pixelWhole(options, whole, large);
+}
+
+/** Whether the whole-stack path would project `fit` on the files' coefficients (a large stack of baseline JPEG files, display values). */
+async function takesCoefficients(options: PipelineOptions, fit: Fit): Promise<boolean> {
+  const large = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels);
+  if (!(large || options.coefficientsAnySize) || options.jpegCoefficients === false || !linearLut(fit.lut ?? options.lut)) return false;
+  return (await jpegStackLayouts(options.capture)) !== null;
 }
 
 /** The whole-stack path on decoded pixels: large images on worker threads, which start now (before the capture is decoded). */
@@ -230,22 +241,45 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
     const result = typeof fit === 'function' ? await fit(samples) : fit;
     const speculative = 'confirm' in result ? result : null;
     built = speculative ? speculative.fit : (result as Fit);
-    const project = (f: Fit): Promise<Float32Array[]> | null => {
+    const job = (f: Fit): JpegFit => ({ mode: f.mode as JpegFit['mode'], projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
+    const project = async (f: Fit): Promise<{ planes: Float32Array[]; spilled?: SpilledPlanes } | null> => {
       const line = f.mode === 'lrgb' ? null : linearLut(f.lut ?? options.lut);
       if (!line || f.mode === 'lrgb') return null;
-      return workers.project(capture, layouts, { mode: f.mode, projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes }, line, undefined, options.onProject, keep);
+      const shares = termShares(options, f);
+      if (shares.length === 1) return { planes: await workers.project(capture, layouts, job(f), line, undefined, options.onProject, keep) };
+      // planes past the pass budget: a share of the terms a pass (replays of the kept coefficients where they were kept), all but the last spilled
+      const spilled = new SpilledPlanes(options.spillFolder as string);
+      let planes: Float32Array[] | undefined;
+      try {
+        for (let k = 0; k < shares.length; k++) {
+          const last = k === shares.length - 1;
+          const onRows = options.onProject && ((rows: number, total: number) => options.onProject?.(k * total + rows, shares.length * total));
+          planes = await workers.project(capture, layouts, job(termSlice(f, shares[k])), line, undefined, onRows, keep, { keepAfter: keep && !last, into: planes });
+          if (!last) await spilled.add(planes);
+        }
+      } catch (e) {
+        await spilled.remove();
+        throw e;
+      }
+      return { planes: [...Array.from({ length: spilled.count }, () => new Float32Array(0)), ...(planes as Float32Array[])], spilled };
     };
-    let planes = await project(built);
+    let projected = await project(built);
     await speculative?.whileWaiting?.();
     const replacement = await speculative?.confirm;
     if (replacement) {
       built = replacement;
-      planes = null;
-      planes = await project(built);
+      await projected?.spilled?.remove();
+      projected = null;
+      projected = await project(built);
     }
-    if (planes) return { planes, samples, fit: built };
+    if (projected) return { planes: projected.planes, samples, fit: built, ...(projected.spilled ? { spilled: projected.spilled } : {}) };
   } finally {
     await workers.close();
+  }
+  // (linear values: a separable fit streams, in passes where its planes need them; pca and lrgb are held)
+  if (built.mode === 'separable') {
+    const streamed = termShares(options, built).length > 1 ? await streamInPasses(options, built, null) : await streamSeparable(options, built);
+    if (streamed && !('whole' in streamed)) return streamed;
   }
   return pixelWhole(options, built, large);
 }

@@ -310,6 +310,46 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 
+  it('projects a separable fit past its pass budget on the kept coefficients in passes of whole files: the planes of one pass, and no file read after the samples', async () => {
+    const { lp, capture, base: common } = await jointCase(1, () => 0, 3);
+    const base = { ...common, parallelFromPixels: 1 };
+    const t = 5;
+    const fit = { mode: 'separable' as const, projection: Float32Array.from({ length: t * 9 }, (_, i) => Math.sin(i * 0.37) * 0.3), offset: new Float32Array(0), outputs: t, planes: 3 * t };
+    const bits = (p: Float32Array): Buffer => Buffer.from(p.buffer, p.byteOffset, p.byteLength);
+    const one = await computePlanes({ ...base, keepCoefficients: true }, () => fit);
+    expect(one.spilled).toBeUndefined();
+    // the files cut short once the samples are in: every pass replays the kept coefficients
+    const files = capture.images.map((im) => im.absolutePath);
+    const originals = await Promise.all(files.map((f) => fs.readFile(f)));
+    const cutting = async (): Promise<typeof fit> => {
+      await Promise.all(files.map((f, i) => fs.writeFile(f, originals[i].subarray(0, originals[i].length >> 1))));
+      return fit;
+    };
+    const spillFolder = path.join(path.dirname(lp), 'spill');
+    const project = vi.spyOn(JpegWorkers.prototype, 'project');
+    const passing = { ...base, keepCoefficients: true, passPlaneBytes: 2 * 3 * 203 * 77 * 4, spillFolder };
+    const passed = await computePlanes(passing, cutting);
+    expect(project).toHaveBeenCalledTimes(3);
+    const spilled = passed.spilled!;
+    expect(spilled.count).toBe(12);
+    passed.planes.slice(12).forEach((p, j) => expect(bits(p).equals(bits(one.planes[12 + j]))).toBe(true));
+    const back = new Float32Array(203 * 77);
+    for (let j = 0; j < 12; j++) {
+      await spilled.read(j, back);
+      expect(bits(back).equals(bits(one.planes[j]))).toBe(true);
+    }
+    await spilled.remove();
+    await Promise.all(files.map((f, i) => fs.writeFile(f, originals[i])));
+    // a fit known up front whose planes pass the budget takes this path too, rather than streaming the decoded images in passes
+    project.mockClear();
+    const known = await computePlanes(passing, fit);
+    expect(project).toHaveBeenCalledTimes(3);
+    known.planes.slice(12).forEach((p, j) => expect(bits(p).equals(bits(one.planes[12 + j]))).toBe(true));
+    await known.spilled?.remove();
+    project.mockRestore();
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
+  });
+
   it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
     const k = 4;
     const n = 9;
