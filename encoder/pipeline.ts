@@ -110,10 +110,11 @@ export interface PipelineOptions {
   /** The coefficient path: keep the coefficients between its two passes (default: where they fit, jpeg-stack.ts keepsCoefficients). */
   keepCoefficients?: boolean;
   /**
-   * Streaming: the most bytes of float planes one pass over the stack may hold. A separable
-   * fit with more is streamed in passes, each projecting a share of its terms (whole plane
-   * files: a term's three planes), the planes of every pass but the last spilled to
-   * `spillFolder` (streamInPasses). Without a spill folder: one pass, whatever its planes.
+   * The most bytes of float planes one pass over the stack may hold. A separable fit with
+   * more is made in passes, each projecting a share of its terms (whole plane files: a
+   * term's three planes), the planes of every pass but the last spilled to `spillFolder`:
+   * on the kept coefficients of a large stack of baseline JPEG files (jpegWhole), else
+   * streaming the decoded images (streamInPasses). Without a spill folder: one pass.
    */
   passPlaneBytes?: number;
   spillFolder?: string;
@@ -291,7 +292,7 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
 const ACCUMULATOR_PLANE_BYTES = 3.9e9;
 
 /**
- * The terms of each streaming pass of a separable fit, as [first, end) ranges: one pass
+ * The terms of each pass of a separable fit, as [first, end) ranges: one pass
  * where its planes fit `passPlaneBytes` (and a PlaneAccumulator), else the fewest passes
  * that do, of nearly equal shares (the first the largest, so that the later ones fit in
  * its memory). One pass where no spill folder is given.
