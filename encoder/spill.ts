@@ -6,6 +6,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
+import { RtiError } from '../core/errors.ts';
 import { quantileRange, type PlaneRange } from '../core/quantize.ts';
 
 export class SpilledPlanes {
@@ -22,12 +23,18 @@ export class SpilledPlanes {
 
   /** Write `planes` after those spilled so far. */
   async add(planes: readonly Float32Array[]): Promise<void> {
-    if (!this.made) await fs.mkdir(this.folder, { recursive: true });
-    this.made = true;
-    for (const plane of planes) {
-      const j = this.ranges.length;
-      this.ranges.push(quantileRange(plane));
-      await fs.writeFile(this.file(j), new Uint8Array(plane.buffer, plane.byteOffset, plane.byteLength));
+    try {
+      if (!this.made) await fs.mkdir(this.folder, { recursive: true });
+      this.made = true;
+      for (const plane of planes) {
+        const j = this.ranges.length;
+        await fs.writeFile(this.file(j), new Uint8Array(plane.buffer, plane.byteOffset, plane.byteLength));
+        this.ranges.push(quantileRange(plane));
+      }
+    } catch (e) {
+      // (a full disk, a folder that cannot be written: the user's to fix, so no stack trace)
+      const bytes = planes.reduce((t, p) => t + p.byteLength, 0);
+      throw new RtiError(`${this.folder}: cannot write the planes of an earlier pass there (${(e as NodeJS.ErrnoException).code ?? (e as Error).message}); planes too large for memory wait on disk beside the output, ${(bytes / 1e9).toFixed(1)} GB a pass`);
     }
   }
 

@@ -7,6 +7,8 @@ import { inOrder } from '../encoder/in-order.ts';
 import { describe, expect, it } from 'vitest';
 import { computePlanes, groupSizes, termShares } from '../encoder/pipeline.ts';
 import { quantileRange } from '../core/quantize.ts';
+import { SpilledPlanes } from '../encoder/spill.ts';
+import { RtiError } from '../core/errors.ts';
 import { holdsPastBar, streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
@@ -176,6 +178,29 @@ describe('computePlanes', () => {
       again.planes.slice(again.spilled?.count ?? 0).forEach((p, j) => expect(bits(p).equals(bits(alone.planes[(again.spilled?.count ?? 0) + j]))).toBe(true));
       await again.spilled?.remove();
     }
+  });
+
+  it('spills planes to disk and reads them back; a folder it cannot write is a clear error, a cut-short plane too', async () => {
+    const dir = await makeTempDir('rti-spill-unit-');
+    const spilled = new SpilledPlanes(path.join(dir, 'spill'));
+    const planes = [Float32Array.from({ length: 1000 }, (_, i) => Math.sin(i)), Float32Array.from({ length: 1000 }, (_, i) => i / 7)];
+    await spilled.add(planes);
+    expect(spilled.count).toBe(2);
+    expect(spilled.ranges[1]).toEqual(quantileRange(planes[1]));
+    const back = new Float32Array(1000);
+    await spilled.read(1, back);
+    expect(back).toEqual(planes[1]);
+    await fs.truncate(path.join(dir, 'spill', 'plane_0.f32'), 100);
+    await expect(spilled.read(0, back)).rejects.toThrow(/plane_0\.f32: 100 of 4000 bytes/);
+    await spilled.remove();
+    await expect(fs.stat(path.join(dir, 'spill'))).rejects.toThrow();
+    // under a file: not a folder it can make
+    await fs.writeFile(path.join(dir, 'file'), '');
+    const blocked = new SpilledPlanes(path.join(dir, 'file', 'spill'));
+    const error = await blocked.add(planes).catch((e: unknown) => e);
+    expect(error).toBeInstanceOf(RtiError);
+    expect((error as Error).message).toMatch(/file\/spill: cannot write the planes of an earlier pass there \(ENOTDIR\)/);
+    expect(blocked.count).toBe(0);
   });
 
   it('reuses a plane accumulator\'s memory for fewer terms or another map, with every row written afresh', async () => {
