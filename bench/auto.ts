@@ -117,6 +117,7 @@ async function main(): Promise<void> {
   }
   const columns = Object.keys(rows[0]) as (keyof AutoRow)[];
   const csv = [columns.join(','), ...rows.map((r) => columns.map((c) => (typeof r[c] === 'number' ? f(r[c] as number, c === 'bytes' || c === 'oracle_bytes' || c === 'strict_oracle_bytes' ? 0 : 3) : String(r[c]))).join(','))].join('\n') + '\n';
+  await fs.mkdir(outDir, { recursive: true });
   await fs.writeFile(path.join(outDir, 'auto.csv'), csv);
   const md: string[] = [
     '# `--basis auto` on the real captures',

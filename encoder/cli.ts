@@ -36,8 +36,8 @@ Encode options:
   --linear, --srgb      shorthands for --profile linear / --profile srgb
   --exact-basis         ptm/lptm/hsh: keep the basis asked for where the guard would write
                         a lower-order one (hsh 12 planes, or ptm 18): leave-one-out finds it
-                        1 dB better (0.5 for lptm), or the lights form a ring or leave two
-                        quadrants empty
+                        1 dB better (lptm: unless it finds lptm 0.5 dB better), or the
+                        lights form a ring or leave two quadrants empty
   --skip-missing        drop .lp rows whose image is missing instead of failing
   --publish             also write the viewer and index.html into the dataset
   --force               replace an existing dataset
