@@ -9,6 +9,7 @@
  * With one thread, or where workers cannot start, the estimates run inline.
  */
 import { Worker } from 'node:worker_threads';
+import { endWorker } from './end-worker.ts';
 import { estimateFold, estimateFolds, foldCost, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
 import { buildPcaModel, type PcaModel } from './fits.ts';
 import { srgbToLinearAll } from '../core/color.ts';
@@ -247,7 +248,8 @@ export class EstimatorPool {
   async close(): Promise<void> {
     this.closing = true;
     const slots = this.slots.splice(0);
-    await Promise.all(slots.map((s) => s.worker.terminate()));
+    // (a slot still running a job is stopped where it is: its result is no longer wanted)
+    await Promise.all(slots.map((s) => (s.job ? s.worker.terminate() : endWorker(s.worker))));
   }
 }
 

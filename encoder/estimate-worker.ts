@@ -1,11 +1,13 @@
 /** Worker thread: runs the estimator pool's jobs (folds of held-out estimates, PCA models; estimate-pool.ts runWork). */
 import { parentPort } from 'node:worker_threads';
+import { endsWorker } from './end-worker.ts';
 import type { EstimateInput } from './estimate.ts';
 import { runWork } from './estimate-pool.ts';
 
 let input: EstimateInput | null = null;
 
 parentPort!.on('message', async (msg: { id: number; input?: EstimateInput; work?: Parameters<typeof runWork>[1] }) => {
+  if (endsWorker(msg)) return;
   if (msg.input) {
     input = msg.input;
     return;

@@ -18,6 +18,7 @@
 import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
+import { endWorker } from './end-worker.ts';
 import { keepRoom, mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
 import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
@@ -224,7 +225,7 @@ export class JpegWorkers {
   }
 
   async close(): Promise<void> {
-    await Promise.all(this.workers.map((w) => w.terminate()));
+    await Promise.all(this.workers.map((w) => endWorker(w)));
   }
 
   private base(capture: Capture, first: number, end: number): Pick<JpegJobMessage, 'type' | 'files' | 'first'> {

@@ -5,6 +5,7 @@
  */
 import { promises as fs } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
+import { endsWorker } from './end-worker.ts';
 import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
 
 export interface JpegJobMessage {
@@ -119,5 +120,6 @@ async function run(job: JpegJobMessage): Promise<void> {
 }
 
 parentPort?.on('message', (job: JpegJobMessage) => {
+  if (endsWorker(job)) return;
   run(job).catch((e: Error & { input?: boolean }) => parentPort?.postMessage({ type: 'error', message: e.message, input: e.input === true } satisfies JpegWorkerReply));
 });

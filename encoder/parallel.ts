@@ -11,6 +11,7 @@
  */
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
+import { endWorker } from './end-worker.ts';
 import type { ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, InputError, type Capture, type ImageData } from './read-stack.ts';
 import type { AdoptMessage, DecodeMessage, ProjectMessage, WorkerReply } from './worker.ts';
@@ -206,6 +207,6 @@ export class StackWorkers {
   }
 
   async close(): Promise<void> {
-    await Promise.all(this.workers.map((w) => w.terminate()));
+    await Promise.all(this.workers.map((w) => endWorker(w)));
   }
 }

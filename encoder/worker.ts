@@ -5,6 +5,7 @@
  * adding to each band in turn.
  */
 import { parentPort } from 'node:worker_threads';
+import { endsWorker } from './end-worker.ts';
 import { groupColumns, integerSteps, projectBand, type ProjectionMode } from '../core/project.ts';
 import { RtiError } from '../core/errors.ts';
 import { decodeImage, gatherImageSamples, type Capture, type CaptureImage, type ImageData } from './read-stack.ts';
@@ -120,6 +121,7 @@ function project(m: ProjectMessage): void {
 }
 
 parentPort!.on('message', (m: DecodeMessage | AdoptMessage | ProjectMessage) => {
+  if (endsWorker(m)) return;
   if (m.type === 'adopt') {
     adopted?.(m.images);
     adopted = null;

@@ -8,6 +8,8 @@ import { describe, expect, it } from 'vitest';
 import { computePlanes, groupSizes, termShares } from '../encoder/pipeline.ts';
 import { quantileRange } from '../core/quantize.ts';
 import { SpilledPlanes } from '../encoder/spill.ts';
+import { END, endWorker } from '../encoder/end-worker.ts';
+import { Worker } from 'node:worker_threads';
 import { RtiError } from '../core/errors.ts';
 import { holdsPastBar, streamsStack } from '../encoder/encode.ts';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
@@ -360,5 +362,23 @@ describe('streamsStack (which ptm/hsh stacks are held whole)', () => {
     // the real captures and 1024² × 60 are held
     expect(holdsPastBar(567 * 534 * 3 * 54, 567 * 534 * 4 * 24)).toBe(false);
     expect(holdsPastBar(stack(1024, 60), planes(1024, 9))).toBe(false);
+  });
+});
+
+describe('endWorker (how the encoder ends its worker threads)', () => {
+  const worker = (onMessage: string): Worker => new Worker(`const { parentPort } = require('node:worker_threads'); parentPort.on('message', ${onMessage});`, { eval: true });
+  const exitCode = (w: Worker): Promise<number> => new Promise((resolve) => w.once('exit', resolve));
+
+  it('asks a worker to end, and it exits on its own (code 0); one that does not is terminated after the timeout; an ended one is left be', async () => {
+    const polite = worker(`(m) => { if (m === ${JSON.stringify(END)}) parentPort.close(); }`);
+    const politeCode = exitCode(polite);
+    await endWorker(polite, 10_000);
+    expect(await politeCode).toBe(0);
+    const deaf = worker('() => {}');
+    const deafCode = exitCode(deaf);
+    await endWorker(deaf, 200);
+    // (terminated: exit code 1)
+    expect(await deafCode).toBe(1);
+    await endWorker(deaf, 10_000);
   });
 });
