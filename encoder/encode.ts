@@ -350,10 +350,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // write to a temporary folder next to the output, then rename into place
   const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
   const untrack = trackUnfinished(temporary);
-  await fs.mkdir(temporary, { recursive: true });
   let totalBytes = 0;
   let fitPsnr = 0;
   try {
+    // (inside the try: a folder that cannot be made still removes the spilled planes)
+    await fs.mkdir(temporary, { recursive: true });
     // the fit check reads the JPEGs back as they are encoded, at every stride-th sampled pixel
     const stride = checkStride(sample.length);
     const checkPixels = Int32Array.from({ length: Math.ceil(sample.length / stride) }, (_, m) => sample[m * stride]);
