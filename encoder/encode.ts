@@ -20,10 +20,9 @@ import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type Ba
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
-import { expandFileQualities, planeQuantization, writePlaneFiles, type WritePlanesOptions, type WrittenPlanes } from './write-planes.ts';
+import { expandFileQualities, planeQuantization, writePlaneFiles, writeSpilledPlaneFiles } from './write-planes.ts';
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 import { trackUnfinished } from './unfinished.ts';
-import type { SpilledPlanes } from './spill.ts';
 
 export interface Progress {
   /** sample: a first pass over a large stack whose fit needs the samples (each image decoded and dropped). */
@@ -78,7 +77,7 @@ export interface EncodeOptions {
   sharedScale?: boolean;
   /** ptm/hsh: stream stacks larger than this many decoded bytes (default: streamsStack's memory model). */
   streamAboveBytes?: number;
-  /** Streaming: the most float-plane bytes one pass over the stack holds, more streaming in passes (default: what the memory bar leaves, passBudget; for tests). */
+  /** Streaming: the most float-plane bytes one pass over the stack holds, more streaming in passes (default: what the memory bar leaves, passBudget, beside two groups of images; for tests). */
   passPlaneBytes?: number;
   /** Images of at least this many pixels are decoded and projected on worker threads (default about 4 megapixels: encoder/parallel.ts INLINE_PIXELS; for tests). */
   parallelFromPixels?: number;
@@ -287,7 +286,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const untrackSpill = trackUnfinished(spillFolder);
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
-    passPlaneBytes: options.passPlaneBytes ?? Math.max(PASS_MIN_PLANE_BYTES, passBudget(stackBytes, stackBytes / lights.length) - 2 * 4 * (stackBytes / lights.length)),
+    passPlaneBytes: options.passPlaneBytes,
     passStreamBytes: passBudget(stackBytes, stackBytes / lights.length),
     spillFolder,
     parallelFromPixels: options.parallelFromPixels,
@@ -371,7 +370,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       consumePlanes: true,
       onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
     };
-    const written = spilled ? await writeWithSpilled(write, spilled) : await writePlaneFiles(write);
+    const written = spilled ? await writeSpilledPlaneFiles(write, spilled) : await writePlaneFiles(write);
     totalBytes += written.bytes;
     const json = stringifyInfo(info);
     await fs.writeFile(path.join(temporary, 'info.json'), json);
@@ -416,62 +415,20 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 }
 
 /**
- * The files of planes streamed in passes (pipeline.ts streamInPasses): those of the last
- * pass from memory, then the spilled ones, read back into the last pass's planes (their
- * memory is free once its files are written), as many files at a time as those hold.
- */
-async function writeWithSpilled(o: WritePlanesOptions, spilled: SpilledPlanes): Promise<WrittenPlanes> {
-  const files = Math.ceil(o.planeData.length / 3);
-  const firstInMemory = spilled.count / 3;
-  let done = 0;
-  const report = (): void => o.onFile?.(done, files);
-  const written: WrittenPlanes = { bytes: 0, texels: new Array(files) };
-  const add = (w: WrittenPlanes, which: number[]): void => {
-    written.bytes += w.bytes;
-    for (const j of which) written.texels[j] = w.texels[j];
-  };
-  const range = (a: number, b: number): number[] => Array.from({ length: b - a }, (_, k) => a + k);
-  const last = range(firstInMemory, files);
-  report();
-  add(await writePlaneFiles({ ...o, files: last, onFile: (d) => d > 0 && (done++, report()) }), last);
-  const buffers = o.planeData.slice(spilled.count);
-  const perChunk = Math.floor(buffers.length / 3);
-  for (let f = 0; f < firstInMemory; f += perChunk) {
-    const chunk = range(f, Math.min(firstInMemory, f + perChunk));
-    // (a fresh plane list: each buffer appears once in it, so that every file is quantized in place)
-    const planeData: Float32Array[] = Array.from({ length: o.planeData.length }, () => new Float32Array(0));
-    for (const [c, j] of chunk.entries())
-      for (let ch = 0; ch < 3; ch++) {
-        planeData[3 * j + ch] = buffers[3 * c + ch];
-        await spilled.read(3 * j + ch, buffers[3 * c + ch]);
-      }
-    add(await writePlaneFiles({ ...o, planeData, files: chunk, onFile: (d) => d > 0 && (done++, report()) }), chunk);
-  }
-  return written;
-}
-
-/**
  * What one streaming pass may hold in planes and images together (pipeline.ts termShares,
  * streamInPasses): issue #2's memory bar (1.3× the stack + 300 MB) less 350 MB and 10
  * images' worth for the rest of the process (Node, sharp's decodes and buffers, the samples,
  * the files being written). Planes that do not fit in it beside two groups of 4 images
- * stream in passes: hsh 48 at 4096² × 60 (3.22 GB of planes against 2.97), 2048² × 60 (805
- * MB against 704), 1024² × 60 (201 MB against 139) and 6000 × 4000 × 40 (4.6 GB against
- * 2.4); hsh 27 and ptm at none of the first three. In one pass, hsh 48 peaked 380–700 MB
+ * (pipeline.ts termShares, never under its PASS_MIN_PLANE_BYTES) are made in passes: hsh 48
+ * at 4096² × 60 (3.22 GB of planes against 2.97), 2048² × 60 (805 MB against 704), 1024² ×
+ * 60 (201 MB against 139) and 6000 × 4000 × 40 (4.6 GB against 2.4); hsh 27 and ptm at none
+ * of the first three. In one pass, hsh 48 peaked 380–700 MB
  * over its planes and 8 images at 4096² × 60 and 300–415 MB at 2048² × 60; in two passes at
  * 6000 × 4000 × 40 with 12 images held, 860 MB over them (4.03 GB against a bar of 4.04).
  */
 function passBudget(stackBytes: number, imageBytes: number): number {
   return 1.3 * stackBytes + 300e6 - 350e6 - 10 * imageBytes;
 }
-/**
- * Planes up to this size stream in one pass whatever the model above says (it goes below
- * zero for stacks of under about 100 MB, which are held whole unless a caller asks them to
- * stream: there it would split the planes a term a pass). At 1024² × 60 (bar 545 MB, model
- * 145 MB) hsh 48's 201 MB of planes in one pass peaked at 553–559 MB, over the bar; hsh 27's
- * 113 MB at 419–436 MB.
- */
-const PASS_MIN_PLANE_BYTES = 64e6;
 
 function checkFileQualities(value: unknown): number[] | undefined {
   if (value === undefined) return undefined;

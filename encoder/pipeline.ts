@@ -110,8 +110,8 @@ export interface PipelineOptions {
   /** The coefficient path: keep the coefficients between its two passes (default: where they fit, jpeg-stack.ts keepsCoefficients). */
   keepCoefficients?: boolean;
   /**
-   * The most bytes of float planes one pass over the stack may hold. A separable fit with
-   * more is made in passes, each projecting a share of its terms (whole plane files: a
+   * The most bytes of float planes one pass over the stack may hold (default: what
+   * passStreamBytes leaves beside two groups of images). A separable fit with more is made in passes, each projecting a share of its terms (whole plane files: a
    * term's three planes), the planes of every pass but the last spilled to `spillFolder`:
    * on the kept coefficients of a large stack of baseline JPEG files (jpegWhole), else
    * streaming the decoded images (streamInPasses). Without a spill folder: one pass.
@@ -248,21 +248,11 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
       if (!line || f.mode === 'lrgb') return null;
       const shares = termShares(options, f);
       if (shares.length === 1) return { planes: await workers.project(capture, layouts, job(f), line, undefined, options.onProject, keep) };
-      // planes past the pass budget: a share of the terms a pass (replays of the kept coefficients where they were kept), all but the last spilled
-      const spilled = new SpilledPlanes(options.spillFolder as string);
-      let planes: Float32Array[] | undefined;
-      try {
-        for (let k = 0; k < shares.length; k++) {
-          const last = k === shares.length - 1;
-          const onRows = options.onProject && ((rows: number, total: number) => options.onProject?.(k * total + rows, shares.length * total));
-          planes = await workers.project(capture, layouts, job(termSlice(f, shares[k])), line, undefined, onRows, keep, { keepAfter: keep && !last, into: planes });
-          if (!last) await spilled.add(planes);
-        }
-      } catch (e) {
-        await spilled.remove();
-        throw e;
-      }
-      return { planes: [...Array.from({ length: spilled.count }, () => new Float32Array(0)), ...(planes as Float32Array[])], spilled };
+      // planes past the pass budget: a share of the terms a pass (replays of the kept coefficients where they were kept)
+      const { planes, spilled } = await spillingPasses(shares.length, options.spillFolder as string, async (k, previous?: { planes: Float32Array[] }) => ({
+        planes: await workers.project(capture, layouts, job(termSlice(f, shares[k])), line, undefined, acrossPasses(options.onProject, k, shares.length), keep, { keepAfter: keep && k < shares.length - 1, into: previous?.planes }),
+      }));
+      return { planes, spilled };
     };
     let projected = await project(built);
     await speculative?.whileWaiting?.();
@@ -286,6 +276,15 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
 }
 
 /**
+ * Planes up to this size stream in one pass whatever passStreamBytes leaves (encode.ts'
+ * model of it goes below zero for stacks of under about 100 MB, which are held whole unless
+ * a caller asks them to stream: there it would split the planes a term a pass). At 1024² ×
+ * 60 (bar 545 MB, model 145 MB) hsh 48's 201 MB of planes in one pass peaked at 553–559 MB,
+ * over the bar; hsh 27's 113 MB at 419–436 MB.
+ */
+const PASS_MIN_PLANE_BYTES = 64e6;
+
+/**
  * The most float-plane bytes one PlaneAccumulator holds: its WebAssembly memory is at most
  * 65535 pages of 64 KiB, and the kernels' own layout (a band of a group's images) comes first.
  */
@@ -297,10 +296,13 @@ const ACCUMULATOR_PLANE_BYTES = 3.9e9;
  * that do, of nearly equal shares (the first the largest, so that the later ones fit in
  * its memory). One pass where no spill folder is given.
  */
-export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>): [number, number][] {
+export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'passStreamBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>): [number, number][] {
   const t = fit.outputs;
-  const perTerm = 3 * options.capture.width * options.capture.height * 4;
-  const limit = Math.min(options.passPlaneBytes ?? Infinity, ACCUMULATOR_PLANE_BYTES);
+  const { width, height, depth } = options.capture;
+  const perTerm = 3 * width * height * 4;
+  // (what a pass may hold, less two groups of the smallest size: the images it must hold beside its planes)
+  const fromStream = options.passStreamBytes === undefined ? Infinity : Math.max(PASS_MIN_PLANE_BYTES, options.passStreamBytes - 2 * MIN_GROUP * width * height * 3 * (depth / 8));
+  const limit = Math.min(options.passPlaneBytes ?? fromStream, ACCUMULATOR_PLANE_BYTES);
   if (fit.mode !== 'separable' || fit.planes !== 3 * t || !options.spillFolder || t * perTerm <= limit) return [[0, t]];
   let passes = 2;
   while (passes < t && Math.ceil(t / passes) * perTerm > limit) passes++;
@@ -330,14 +332,12 @@ export function termSlice(fit: Fit, [first, end]: [number, number]): Fit {
  * reported runs over all of them.
  */
 async function streamInPasses(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | { whole: Fit }> {
-  const { capture } = options;
-  const n = capture.images.length;
   let shares = termShares(options, known);
   const passOptions = (k: number): PipelineOptions => ({
     ...options,
     streamBytes: Math.min(options.streamBytes ?? Infinity, options.passStreamBytes ?? Infinity),
-    onDecode: options.onDecode && ((done, total) => options.onDecode?.(k * n + done, shares.length * total)),
-    onProject: options.onProject && ((rows, total) => options.onProject?.(k * capture.height + rows, shares.length * total)),
+    onDecode: acrossPasses(options.onDecode, k, shares.length),
+    onProject: acrossPasses(options.onProject, k, shares.length),
   });
   let fit = known;
   let settling: Promise<Fit | SpeculativeFit> | undefined;
@@ -354,30 +354,51 @@ async function streamInPasses(options: PipelineOptions, known: Fit, guess: Strea
         const once = (settled.mode === 'lrgb' || settled.outputs <= capacity ? await streamSeparable(options, settled, pass) : null) ?? (await streamSeparable(options, settled));
         return once ?? { whole: settled };
       }
+      shares = settledShares;
       const first = termSlice(settled, settledShares[0]);
       if (!sameFit(first, pass.fit, options.lut)) {
-        shares = settledShares;
         pass = (settledShares[0][1] <= pass.fit.outputs ? await streamSeparable(passOptions(0), first, pass) : null) ?? (await streamSeparable(passOptions(0), first));
         if (!pass) return { whole: settled };
       }
-      shares = settledShares;
     }
   }
-  const spilled = new SpilledPlanes(options.spillFolder as string);
-  try {
-    for (let k = 1; k < shares.length; k++) {
-      // (the next pass overwrites these planes' memory)
-      await spilled.add(pass.planes);
-      const next = await streamSeparable(passOptions(k), termSlice(fit, shares[k]), pass);
+  const { planes, spilled, last } = await spillingPasses(
+    shares.length,
+    options.spillFolder as string,
+    async (k, previous) => {
+      const next = await streamSeparable(passOptions(k), termSlice(fit, shares[k]), previous);
       if (!next) throw new Error(`streaming pass ${k + 1} of ${shares.length}: no memory for its planes`);
-      pass = next;
+      return next;
+    },
+    pass,
+  );
+  return { planes, samples: last.samples, fit, spilled };
+}
+
+/**
+ * Run `count` passes (`first`: the first one's result, already in hand), the planes of
+ * each but the last spilled before the next, which may overwrite their memory; the planes
+ * of all, those spilled as empty placeholders. The spill is removed where a pass fails.
+ */
+async function spillingPasses<T extends { planes: Float32Array[] }>(count: number, folder: string, pass: (k: number, previous: T | undefined) => Promise<T>, first?: T): Promise<{ planes: Float32Array[]; spilled: SpilledPlanes; last: T }> {
+  const spilled = new SpilledPlanes(folder);
+  let last = first;
+  try {
+    for (let k = first ? 1 : 0; k < count; k++) {
+      if (last) await spilled.add(last.planes);
+      last = await pass(k, last);
     }
   } catch (e) {
     await spilled.remove();
     throw e;
   }
-  const planes = [...Array.from({ length: spilled.count }, () => new Float32Array(0)), ...pass.planes];
-  return { planes, samples: pass.samples, fit, spilled };
+  const done = last as T;
+  return { planes: [...Array.from({ length: spilled.count }, () => new Float32Array(0)), ...done.planes], spilled, last: done };
+}
+
+/** Pass k of `count`'s progress, reported as one run over all of them. */
+function acrossPasses(report: ((done: number, total: number) => void) | undefined, k: number, count: number): ((done: number, total: number) => void) | undefined {
+  return report && ((done, total) => report(k * total + done, count * total));
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

@@ -19,6 +19,7 @@ import type { RtiInfo } from '../core/format.ts';
 import { quantileRange, rangeToScaleBias, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
+import type { SpilledPlanes } from './spill.ts';
 
 /** Per-plane scale and bias (FORMAT.md), as info.materials[0] stores them. */
 export interface PlaneQuantization {
@@ -348,4 +349,40 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
     o.onFile?.(++done, which.length);
   });
   return { bytes, texels };
+}
+
+/**
+ * writePlaneFiles for planes made in passes (pipeline.ts termShares; `spilled`: those of
+ * every pass but the last, o.planeData's first entries being placeholders): those of the last
+ * pass from memory, then the spilled ones, read back into the last pass's planes (their
+ * memory is free once its files are written), as many files at a time as those hold.
+ */
+export async function writeSpilledPlaneFiles(o: WritePlanesOptions, spilled: Pick<SpilledPlanes, 'count' | 'read'>): Promise<WrittenPlanes> {
+  const files = Math.ceil(o.planeData.length / 3);
+  const firstInMemory = spilled.count / 3;
+  let done = 0;
+  const report = (): void => o.onFile?.(done, files);
+  const written: WrittenPlanes = { bytes: 0, texels: new Array(files) };
+  const add = (w: WrittenPlanes, which: number[]): void => {
+    written.bytes += w.bytes;
+    for (const j of which) written.texels[j] = w.texels[j];
+  };
+  const range = (a: number, b: number): number[] => Array.from({ length: b - a }, (_, k) => a + k);
+  const last = range(firstInMemory, files);
+  report();
+  add(await writePlaneFiles({ ...o, files: last, onFile: (d) => d > 0 && (done++, report()) }), last);
+  const buffers = o.planeData.slice(spilled.count);
+  const perChunk = Math.floor(buffers.length / 3);
+  for (let f = 0; f < firstInMemory; f += perChunk) {
+    const chunk = range(f, Math.min(firstInMemory, f + perChunk));
+    // (a fresh plane list: each buffer appears once in it, so that every file is quantized in place)
+    const planeData: Float32Array[] = Array.from({ length: o.planeData.length }, () => new Float32Array(0));
+    for (const [c, j] of chunk.entries())
+      for (let ch = 0; ch < 3; ch++) {
+        planeData[3 * j + ch] = buffers[3 * c + ch];
+        await spilled.read(3 * j + ch, buffers[3 * c + ch]);
+      }
+    add(await writePlaneFiles({ ...o, planeData, files: chunk, onFile: (d) => d > 0 && (done++, report()) }), chunk);
+  }
+  return written;
 }
