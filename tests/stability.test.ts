@@ -547,6 +547,26 @@ describe('encoder guards', () => {
     }
   });
 
+  it('on a ring near the pole, writes ptm 18 for lptm where leave-one-out says its colour model costs 0.5 dB; lptm with --exact-basis, which only suggests it', async () => {
+    // 16 lights at 70°: lptm's albedo × luminance is estimated about 1 dB worse than a PTM per channel
+    const ring = ringLights(16, 70);
+    const heldOut = domeLights(24, 15, 1.234);
+    const swapped = await encodeLights(ring, 'lptm', 9);
+    expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
+    expect(swapped.dataset.model.info.colorspace).toBe('rgb');
+    const said = swapped.result.warnings.join('\n');
+    expect(said).toMatch(/--basis lptm with 9 planes: the 16 lights lie within 0\.0° of elevation \(a ring, where hsh 12 cannot stand in for it\), and leave-one-out estimates that its colour model \(albedo × one luminance PTM\) costs ([\d.]+) dB.*writing that instead \(--exact-basis keeps lptm\)/);
+    expect(Number(/costs ([\d.]+) dB/.exec(said)?.[1])).toBeGreaterThanOrEqual(0.5);
+    const exact = await encodeLights(ring, 'lptm', 9, true);
+    expect(exact.result.basis).toBe('lptm');
+    expect(exact.result.warnings.join('\n')).toMatch(/a ring, where hsh 12 cannot stand in for it.*consider it/);
+    const hsh = await encodeLights(ring, 'hsh', 12);
+    const [written, asked, lower] = [swapped, exact, hsh].map((e) => heldOutPsnr(e.dataset, heldOut));
+    // on unseen lights over the hemisphere ptm does better than lptm, and stays within the stability bar of hsh 12 planes
+    expect(written).toBeGreaterThan(asked);
+    expect(written).toBeGreaterThan(lower - 0.5);
+  });
+
   it('fits hsh 9/16 terms with at least 1.5 lights per term (lower orders below that, never under 4 terms); ptm keeps its 6', () => {
     expect(orderCap(nestedOrders('hsh', 9), 9, 11)).toBe(4);
     expect(orderCap(nestedOrders('hsh', 9), 9, 14)).toBe(9);
