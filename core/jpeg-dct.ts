@@ -231,6 +231,7 @@ interface Exports {
   sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
+  optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
 
 let compiled: WebAssembly.Module | null = null;
@@ -245,6 +246,37 @@ function decodeBase64(text: string): Uint8Array<ArrayBuffer> {
 function instantiate(): Exports {
   compiled ??= new WebAssembly.Module(decodeBase64(JPEG_DCT_WASM));
   return new WebAssembly.Instance(compiled, {}).exports as unknown as Exports;
+}
+
+/** The instance optimizeHuffman works in (one per thread, its memory kept between calls). */
+let huffmanInstance: Exports | null = null;
+
+/**
+ * A baseline JPEG file with optimal Huffman tables, losslessly (as `jpegtran -optimize`):
+ * the same coefficients, the scan entropy coded again with the tables libjpeg builds for
+ * them (jchuff.c's algorithm), so the file libjpeg itself writes with optimize_coding,
+ * byte for byte, where the input came from libjpeg. Null where the file is not a baseline
+ * sequential JPEG of one scan without restart markers (or is corrupt): keep the input then.
+ * Much faster than libjpeg's own optimize_coding at 4096² (sharp: about 0.1 s to encode
+ * without it plus this, against 0.4–0.6 s with it; write-planes.ts).
+ */
+export function optimizeHuffman(jpeg: Uint8Array): Uint8Array | null {
+  const ex = (huffmanInstance ??= instantiate());
+  const base = (ex.__heap_base.value as number + 15) & ~15;
+  // room for the output: optimal tables code the scan in fewer bits than any others, the
+  // tables themselves may take a few hundred bytes more
+  const cap = jpeg.length + 4096;
+  // and for the scan's symbols, 4 bytes each, so that it is decoded once: room for two a
+  // byte (the bench's plane files have 1.2–1.6); a file with more is decoded twice
+  const out = base + jpeg.length;
+  const records = (out + cap + 3) & ~3;
+  const recordCap = 2 * jpeg.length;
+  const need = records + 4 * recordCap;
+  const have = ex.memory.buffer.byteLength;
+  if (need > have) ex.memory.grow(Math.ceil((need - have) / 65536));
+  new Uint8Array(ex.memory.buffer, base, jpeg.length).set(jpeg);
+  const written = ex.optimize_huffman(base, jpeg.length, out, cap, records, recordCap);
+  return written > 0 ? new Uint8Array(ex.memory.buffer, out, written).slice() : null;
 }
 
 export interface JpegProjectionJob {

@@ -14,11 +14,14 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
+import { Worker } from 'node:worker_threads';
 import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantileRange, rangeToScaleBias, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
+import { optimizeHuffman } from '../core/jpeg-dct.ts';
+import { endWorker } from './end-worker.ts';
 import type { SpilledPlanes } from './spill.ts';
 
 /** Per-plane scale and bias (FORMAT.md), as info.materials[0] stores them. */
@@ -123,10 +126,76 @@ export function fileTable(colorspace: string | undefined, j: number): number | u
   return colorspace === 'lrgb' && j > 0 ? SAME_CHROMA_TABLE : undefined;
 }
 
-function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number): Promise<Buffer> {
-  return sharp(rgb, { raw: { width, height, channels: 3 } })
-    .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg, ...(table === undefined ? {} : { quantisationTable: table }) })
-    .toBuffer();
+/** Re-codes a JPEG with optimal Huffman tables (optimizeHuffman), or null to keep libjpeg's own. */
+type HuffmanOptimizer = (jpeg: Uint8Array) => Promise<Uint8Array | null>;
+
+const inThisThread: HuffmanOptimizer = async (jpeg) => optimizeHuffman(jpeg);
+
+/**
+ * A plane file's JPEG. Its Huffman tables are optimized (11–14 % fewer bytes than JPEG's
+ * standard tables on the bench's planes), but not by libjpeg: sharp encodes with the
+ * standard tables and core's optimizeHuffman codes the scan again with the tables libjpeg's
+ * optimize_coding would have built — the same file, byte for byte (tests/jpeg-dct.test.ts),
+ * in less than half the CPU time at 4096² (0.09 + 0.06–0.15 s against 0.31–0.39 s a file
+ * here), as libjpeg's optimizing mode buffers the whole image's coefficients and takes a
+ * slower path through them. (mozjpeg's own mode keeps sharp's encoder as it is.)
+ */
+async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number, optimize: HuffmanOptimizer = inThisThread): Promise<Buffer> {
+  const encode = (optimiseCoding: boolean): Promise<Buffer> =>
+    sharp(rgb, { raw: { width, height, channels: 3 } })
+      .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg, optimiseCoding, ...(table === undefined ? {} : { quantisationTable: table }) })
+      .toBuffer();
+  if (mozjpeg) return encode(true);
+  const plain = await encode(false);
+  const optimized = await optimize(plain);
+  // (a file it does not take is left to libjpeg)
+  return optimized ? Buffer.from(optimized.buffer, optimized.byteOffset, optimized.length) : encode(true);
+}
+
+/**
+ * Files from this many pixels have their Huffman tables optimized on a worker thread: this
+ * thread quantizes each file (0.1–0.2 s at 4096²) and would otherwise code it again too,
+ * while libuv's threads encode the others.
+ */
+const HUFFMAN_WORKER_PIXELS = 4_000_000;
+
+/** optimizeHuffman on a worker thread of its own (end() when done); where the worker fails, on this thread. */
+class HuffmanWorker {
+  private readonly worker = new Worker(new URL('./huffman-worker-entry.mjs', import.meta.url));
+  private readonly waiting = new Map<number, (out: Uint8Array | null) => void>();
+  private next = 0;
+  private failed = false;
+
+  constructor() {
+    this.worker.on('message', (m: { id: number; out: Uint8Array | null }) => {
+      this.waiting.get(m.id)?.(m.out);
+      this.waiting.delete(m.id);
+    });
+    this.worker.on('error', () => this.fail());
+    this.worker.on('exit', () => this.fail());
+  }
+
+  private fail(): void {
+    this.failed = true;
+    // (what was in flight is done here instead)
+    for (const resolve of this.waiting.values()) resolve(undefined as unknown as null);
+    this.waiting.clear();
+  }
+
+  readonly optimize: HuffmanOptimizer = async (jpeg) => {
+    if (this.failed) return optimizeHuffman(jpeg);
+    const id = this.next++;
+    const out = await new Promise<Uint8Array | null | undefined>((resolve) => {
+      this.waiting.set(id, resolve);
+      this.worker.postMessage({ id, jpeg });
+    });
+    return out === undefined ? optimizeHuffman(jpeg) : out;
+  };
+
+  end(): Promise<void> {
+    this.worker.removeAllListeners('exit');
+    return endWorker(this.worker);
+  }
 }
 
 /**
@@ -337,17 +406,22 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   let bytes = 0;
   let done = 0;
   o.onFile?.(0, which.length);
-  await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
-    const j = which[k];
-    const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels) : undefined);
-    const q = fileQuality(quality, j);
-    const table = fileTable(o.colorspace, j);
-    const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);
-    const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), fromMosaic ?? texelsOf(jpeg, check)]);
-    texels[j] = t;
-    bytes += jpeg.length;
-    o.onFile?.(++done, which.length);
-  });
+  const huffman = !mozjpeg && pixels >= HUFFMAN_WORKER_PIXELS && which.length > 1 ? new HuffmanWorker() : null;
+  try {
+    await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
+      const j = which[k];
+      const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels) : undefined);
+      const q = fileQuality(quality, j);
+      const table = fileTable(o.colorspace, j);
+      const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table, huffman?.optimize), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);
+      const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), fromMosaic ?? texelsOf(jpeg, check)]);
+      texels[j] = t;
+      bytes += jpeg.length;
+      o.onFile?.(++done, which.length);
+    });
+  } finally {
+    await huffman?.end();
+  }
   return { bytes, texels };
 }
 

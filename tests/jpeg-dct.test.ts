@@ -9,7 +9,7 @@ import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
-import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
+import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeLut, samplePixels } from '../encoder/fits.ts';
@@ -386,5 +386,48 @@ describe('the coefficient path of the encoder', () => {
     expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
+  });
+});
+
+describe('optimizeHuffman', () => {
+  const encode = async (px: Uint8Array, width: number, height: number, channels: 1 | 3, options: JpegOptions): Promise<Buffer> =>
+    sharp(px, { raw: { width, height, channels } }).jpeg(options).toBuffer();
+
+  it("gives the file libjpeg writes with optimized tables, byte for byte, from the one it writes with the standard tables", async () => {
+    const cases: [number, number, '4:4:4' | '4:2:0', number][] = [
+      [64, 48, '4:4:4', 80],
+      [37, 29, '4:4:4', 95], // not whole blocks
+      [101, 67, '4:2:0', 60], // two-by-two luma blocks per MCU, partial MCUs
+      [256, 128, '4:4:4', 30],
+      [9, 9, '4:4:4', 100], // long codes: every coefficient kept
+    ];
+    for (const [w, h, chromaSubsampling, quality] of cases) {
+      const px = testImage(w, h, w + quality);
+      const plain = await encode(px, w, h, 3, { quality, chromaSubsampling, optimiseCoding: false });
+      const optimized = await encode(px, w, h, 3, { quality, chromaSubsampling, optimiseCoding: true });
+      expect(Buffer.compare(plain, optimized)).not.toBe(0);
+      const ours = optimizeHuffman(plain);
+      expect(ours, `${w}×${h} ${chromaSubsampling} q${quality}`).not.toBeNull();
+      expect(Buffer.from(ours!).equals(optimized), `${w}×${h} ${chromaSubsampling} q${quality}`).toBe(true);
+    }
+    // one component (grey)
+    const grey = testImage(40, 24, 3).filter((_, i) => i % 3 === 0);
+    const plainGrey = await encode(grey, 40, 24, 1, { quality: 85, optimiseCoding: false });
+    expect(Buffer.from(optimizeHuffman(plainGrey)!).equals(await encode(grey, 40, 24, 1, { quality: 85 }))).toBe(true);
+    // an already optimized file stays as it is
+    const optimized = await encode(testImage(64, 64, 1), 64, 64, 3, { quality: 75, chromaSubsampling: '4:4:4' });
+    expect(Buffer.from(optimizeHuffman(optimized)!).equals(optimized)).toBe(true);
+  });
+
+  it('declines what it does not handle (progressive, restart markers) and corrupt data, so the caller keeps another encoding', async () => {
+    const px = testImage(64, 48, 2);
+    expect(optimizeHuffman(await encode(px, 64, 48, 3, { quality: 80, progressive: true }))).toBeNull();
+    const restart = new Uint8Array(await fs.readFile(path.join(FIXTURES, (await fs.readdir(FIXTURES)).find((f) => f.endsWith('.jpg'))!)));
+    expect(optimizeHuffman(restart)).toBeNull();
+    const plain = await encode(px, 64, 48, 3, { quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false });
+    expect(optimizeHuffman(plain.subarray(0, plain.length >> 1))).toBeNull();
+    expect(optimizeHuffman(new Uint8Array([1, 2, 3, 4, 5]))).toBeNull();
+    // and it still takes the whole file afterwards (the instance is reused)
+    expect(optimizeHuffman(plain)).not.toBeNull();
   });
 });

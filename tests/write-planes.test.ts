@@ -189,6 +189,23 @@ describe('write-planes', () => {
     }
   });
 
+  it('writePlaneFiles on a large image (its Huffman tables optimized on a worker thread) writes the files libjpeg writes with optimized tables', async () => {
+    const random = createRandom(5);
+    const [w, h] = [2048, 2048]; // from 4 MP: the worker
+    const dir = await mkdtemp(path.join(tmpdir(), 'write-planes-'));
+    try {
+      const planes = Array.from({ length: 6 }, (_, j) => Float32Array.from({ length: w * h }, (_, i) => Math.sin((i % w) / (20 + j)) + Math.cos(i / w / 30) + (random() - 0.5) * 0.2));
+      const info = { ...datasetInfo({ width: w, height: h, basis: 'hsh', planes: 6, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] }), nplanes: 6 };
+      const ref = quantizeReference(planes, { ...info, materials: [{ scale: [], bias: [] }] }, true);
+      const jpegs = await encodeReference(ref.bytes, w, h, 80, false);
+      const written = await writePlaneFiles({ folder: dir, planeData: planes, quantization: planeQuantization(planes, info, true), width: w, height: h, quality: 80, checkPixels: Int32Array.from([0, w * h - 1]) });
+      expect(written.bytes).toBe(jpegs.reduce((t, j) => t + j.length, 0));
+      for (let j = 0; j < jpegs.length; j++) expect((await readFile(path.join(dir, `plane_${j}.jpg`))).equals(jpegs[j]), `plane_${j}.jpg`).toBe(true);
+    } finally {
+      await rm(dir, { recursive: true, force: true });
+    }
+  });
+
   it('writePlaneFiles with consumePlanes writes the same files and texels, in the memory of each file\'s first plane where that is its own', async () => {
     const [w, h] = [61, 33];
     const n = w * h;

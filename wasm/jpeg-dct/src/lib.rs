@@ -764,3 +764,519 @@ unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, w
         *out.add(x) = 0.75 * *col.add(j) + 0.25 * *col.add(jn);
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Huffman optimization of a baseline JPEG, losslessly (as jpegtran -optimize): the scan is
+// entropy decoded twice, once to count its symbols and once to write them again with
+// optimal tables built as libjpeg builds them (jchuff.c jpeg_gen_optimal_table), so the
+// result is the file libjpeg writes with optimize_coding for the same coefficients. The
+// coefficients themselves are never formed: each symbol's value bits are copied as they are.
+
+/// Symbol counts of one table (257: libjpeg's reserved pseudo-symbol 256 included).
+type Freq = [i64; 257];
+
+/// libjpeg's jpeg_gen_optimal_table: code lengths (bits[1..=16]) and symbols by length.
+fn optimal_table(freq_in: &Freq, bits_out: &mut [u8; 17], vals: &mut [u8; 256]) -> usize {
+    const MAX_CLEN: usize = 32;
+    let mut freq = *freq_in;
+    let mut bits = [0i32; MAX_CLEN + 1];
+    let mut codesize = [0i32; 257];
+    let mut others = [-1i32; 257];
+    freq[256] = 1;
+    loop {
+        // the smallest nonzero frequency, ties to the larger symbol; then the next smallest
+        let mut c1: i32 = -1;
+        let mut v: i64 = 1_000_000_000_000;
+        for i in 0..257 {
+            if freq[i] != 0 && freq[i] <= v {
+                v = freq[i];
+                c1 = i as i32;
+            }
+        }
+        let mut c2: i32 = -1;
+        v = 1_000_000_000_000;
+        for i in 0..257 {
+            if freq[i] != 0 && freq[i] <= v && i as i32 != c1 {
+                v = freq[i];
+                c2 = i as i32;
+            }
+        }
+        if c2 < 0 {
+            break;
+        }
+        let (mut a, mut b) = (c1 as usize, c2 as usize);
+        freq[a] += freq[b];
+        freq[b] = 0;
+        codesize[a] += 1;
+        while others[a] >= 0 {
+            a = others[a] as usize;
+            codesize[a] += 1;
+        }
+        others[a] = c2;
+        codesize[b] += 1;
+        while others[b] >= 0 {
+            b = others[b] as usize;
+            codesize[b] += 1;
+        }
+    }
+    for i in 0..257 {
+        if codesize[i] != 0 {
+            if codesize[i] as usize > MAX_CLEN {
+                return 0;
+            }
+            bits[codesize[i] as usize] += 1;
+        }
+    }
+    // no code longer than 16 bits (JPEG's limit)
+    let mut i = MAX_CLEN;
+    while i > 16 {
+        while bits[i] > 0 {
+            let mut j = i - 2;
+            while bits[j] == 0 {
+                j -= 1;
+            }
+            bits[i] -= 2;
+            bits[i - 1] += 1;
+            bits[j + 1] += 2;
+            bits[j] -= 1;
+        }
+        i -= 1;
+    }
+    // the pseudo-symbol's code goes
+    while bits[i] == 0 {
+        i -= 1;
+    }
+    bits[i] -= 1;
+    for l in 0..17 {
+        bits_out[l] = bits[l] as u8;
+    }
+    let mut p = 0usize;
+    for l in 1..=MAX_CLEN as i32 {
+        for j in 0..256 {
+            if codesize[j] == l {
+                vals[p] = j as u8;
+                p += 1;
+            }
+        }
+    }
+    p
+}
+
+/// Canonical codes (JPEG C.2) of a table: code and length per symbol (length 0: no code).
+fn encode_table(bits: &[u8; 17], vals: &[u8; 256], code: &mut [u32; 256], size: &mut [u8; 256]) {
+    *code = [0; 256];
+    *size = [0; 256];
+    let mut c: u32 = 0;
+    let mut k = 0usize;
+    for l in 1..=16usize {
+        for _ in 0..bits[l] {
+            code[vals[k] as usize] = c;
+            size[vals[k] as usize] = l as u8;
+            c += 1;
+            k += 1;
+        }
+        c <<= 1;
+    }
+}
+
+struct BitWriter {
+    out: *mut u8,
+    pos: usize,
+    cap: usize,
+    acc: u64,
+    n: u32,
+    overflow: bool,
+}
+
+impl BitWriter {
+    /// Append `size` ≤ 32 bits (a code and its value bits: at most 27); whole 32-bit words go out at once (byte by byte, stuffed, where one holds 0xff).
+    #[inline(always)]
+    unsafe fn put(&mut self, value: u32, size: u32) {
+        self.acc = (self.acc << size) | (value as u64 & ((1u64 << size) - 1));
+        self.n += size;
+        if self.n >= 32 {
+            self.n -= 32;
+            let x = (self.acc >> self.n) as u32;
+            let t = !x;
+            if (t.wrapping_sub(0x01010101) & !t & 0x80808080) == 0 && self.pos + 4 <= self.cap {
+                core::ptr::write_unaligned(self.out.add(self.pos) as *mut u32, x.swap_bytes());
+                self.pos += 4;
+            } else {
+                for sh in [24, 16, 8, 0] {
+                    let b = (x >> sh) as u8;
+                    self.byte(b);
+                    if b == 0xff {
+                        self.byte(0);
+                    }
+                }
+            }
+        }
+    }
+    #[inline(always)]
+    unsafe fn byte(&mut self, b: u8) {
+        if self.pos < self.cap {
+            *self.out.add(self.pos) = b;
+            self.pos += 1;
+        } else {
+            self.overflow = true;
+        }
+    }
+    /// The bits left, then libjpeg's flush: the partial byte filled with ones.
+    unsafe fn flush(&mut self) {
+        let pad = (8 - self.n % 8) % 8;
+        self.acc = (self.acc << pad) | ((1u64 << pad) - 1);
+        self.n += pad;
+        while self.n >= 8 {
+            self.n -= 8;
+            let b = (self.acc >> self.n) as u8;
+            self.byte(b);
+            if b == 0xff {
+                self.byte(0);
+            }
+        }
+    }
+}
+
+impl State {
+    /// `s` raw value bits (not sign-extended).
+    #[inline(always)]
+    unsafe fn raw_bits(&mut self, s: u32) -> u32 {
+        if s == 0 {
+            return 0;
+        }
+        if self.n < s {
+            self.fill();
+        }
+        let v = ((self.buf >> (self.n - s)) & ((1u64 << s) - 1)) as u32;
+        self.n -= s;
+        v
+    }
+}
+
+/// One scan component for the transcoder: blocks per MCU and its tables (0 or 1).
+#[derive(Clone, Copy)]
+struct ScanComp {
+    h: u32,
+    v: u32,
+    dc: usize,
+    ac: usize,
+}
+
+/// Codes of the new tables, per table index (2·table for DC, + 1 for AC): code and length per symbol.
+struct Codes {
+    code: [[u32; 256]; 4],
+    size: [[u8; 256]; 4],
+}
+
+/// Decode every block of the scan: counting each table's symbols (`ENCODE` false), or
+/// writing each symbol with its new code and its value bits as they were (`ENCODE`). False
+/// where the data is corrupt, or (encoding) a symbol has no new code.
+/// Counting, each symbol is also recorded (`rec`: table index, symbol, value size and bits in
+/// a u32) while the room lasts (`rec_len` set to the count, or past `rec_cap` where it ran out).
+unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n: usize, mcus: u32, tables: &[Huff; 4], freq: &mut [Freq; 4], codes: &Codes, w: &mut BitWriter, rec: *mut u32, rec_cap: usize, rec_len: &mut usize) -> bool {
+    let mut r = 0usize;
+    macro_rules! record {
+        ($t:expr, $sym:expr, $sz:expr, $bits:expr) => {
+            if r < rec_cap {
+                *rec.add(r) = (($t as u32) << 28) | (($sym as u32) << 20) | (($sz as u32) << 16) | $bits as u32;
+            }
+            r += 1;
+        };
+    }
+    for _ in 0..mcus {
+        for c in comps.iter().take(n) {
+            let (td, ta) = (2 * c.dc, 2 * c.ac + 1);
+            let dct = tables.get_unchecked(td);
+            let act = tables.get_unchecked(ta);
+            for _ in 0..c.h * c.v {
+                let s = st.sym(dct);
+                if s > 15 {
+                    return false;
+                }
+                let b = st.raw_bits(s);
+                if ENCODE {
+                    let size = *codes.size.get_unchecked(td).get_unchecked(s as usize) as u32;
+                    if size == 0 {
+                        return false;
+                    }
+                    w.put((*codes.code.get_unchecked(td).get_unchecked(s as usize) << s) | b, size + s);
+                } else {
+                    *freq.get_unchecked_mut(td).get_unchecked_mut(s as usize) += 1;
+                    record!(td, s, s, b);
+                }
+                let mut k = 1u32;
+                while k < 64 {
+                    if st.n < 16 {
+                        st.fill();
+                    }
+                    // a short code and its value bits in one look (the value's size from the value)
+                    let fa = *act.fast_ac.get_unchecked(((st.buf >> (st.n - 9)) & 511) as usize);
+                    let (rs, bits, sz) = if fa != 0 {
+                        st.n -= (fa & 15) as u32;
+                        let v = fa >> 16;
+                        let sz = 32 - v.unsigned_abs().leading_zeros();
+                        let bits = if v < 0 { (v + (1 << sz) - 1) as u32 } else { v as u32 };
+                        ((((fa >> 4) & 15) as u32) << 4 | sz, bits, sz)
+                    } else {
+                        let rs = st.sym(act);
+                        let sz = rs & 15;
+                        (rs, st.raw_bits(sz), sz)
+                    };
+                    if ENCODE {
+                        let size = *codes.size.get_unchecked(ta).get_unchecked(rs as usize) as u32;
+                        if size == 0 {
+                            return false;
+                        }
+                        w.put((*codes.code.get_unchecked(ta).get_unchecked(rs as usize) << sz) | bits, size + sz);
+                    } else {
+                        *freq.get_unchecked_mut(ta).get_unchecked_mut(rs as usize) += 1;
+                        record!(ta, rs, sz, bits);
+                    }
+                    if sz == 0 {
+                        if rs >> 4 == 15 {
+                            k += 16;
+                            continue;
+                        }
+                        break;
+                    }
+                    k += (rs >> 4) + 1;
+                }
+                if k > 64 || st.error != 0 {
+                    return false;
+                }
+            }
+        }
+    }
+    *rec_len = r;
+    st.error == 0
+}
+
+/// The recorded symbols written with their new codes; false where one has none.
+unsafe fn write_records(rec: *const u32, count: usize, codes: &Codes, w: &mut BitWriter) -> bool {
+    for i in 0..count {
+        let x = *rec.add(i);
+        let (t, sym, sz, bits) = ((x >> 28) as usize, ((x >> 20) & 255) as usize, (x >> 16) & 15, x & 0xffff);
+        let size = *codes.size.get_unchecked(t).get_unchecked(sym) as u32;
+        if size == 0 {
+            return false;
+        }
+        w.put((*codes.code.get_unchecked(t).get_unchecked(sym) << sz) | bits, size + sz);
+    }
+    true
+}
+
+#[inline(always)]
+unsafe fn be16(p: *const u8) -> usize {
+    ((*p as usize) << 8) | *p.add(1) as usize
+}
+
+/// The bytes of `src` (a baseline, sequential, Huffman-coded JPEG without restart markers,
+/// of one interleaved scan or one component) with optimal Huffman tables, written to `dst`
+/// (room for `cap` bytes). Returns the length written, or 0 where the file is not of that
+/// kind, is corrupt, or the room ran out: the caller then keeps another encoder's output.
+#[no_mangle]
+pub unsafe extern "C" fn optimize_huffman(src: *const u8, len: u32, dst: *mut u8, cap: u32, rec: *mut u32, rec_cap: u32) -> u32 {
+    let len = len as usize;
+    if len < 4 || *src != 0xff || *src.add(1) != 0xd8 {
+        return 0;
+    }
+    let mut tables: [Huff; 4] = core::mem::zeroed();
+    let mut have = [false; 4];
+    // SOF: component ids and sampling; SOS: the scan's components and tables
+    let mut ids = [0u8; 4];
+    let mut samp = [(0u32, 0u32); 4];
+    let mut nframe = 0usize;
+    let (mut width, mut height) = (0usize, 0usize);
+    let mut w = BitWriter { out: dst, pos: 0, cap: cap as usize, acc: 0, n: 0, overflow: false };
+    let mut p = 2usize;
+    w.byte(0xff);
+    w.byte(0xd8);
+    loop {
+        if p + 4 > len || *src.add(p) != 0xff {
+            return 0;
+        }
+        let marker = *src.add(p + 1);
+        if marker == 0xff {
+            p += 1;
+            continue;
+        }
+        let seg = be16(src.add(p + 2));
+        if seg < 2 || p + 2 + seg > len {
+            return 0;
+        }
+        let body = src.add(p + 4);
+        let body_len = seg - 2;
+        match marker {
+            0xc0 | 0xc1 => {
+                if body_len < 6 || *body != 8 {
+                    return 0;
+                }
+                height = be16(body.add(1));
+                width = be16(body.add(3));
+                nframe = *body.add(5) as usize;
+                if nframe == 0 || nframe > 3 || body_len < 6 + 3 * nframe || width == 0 || height == 0 {
+                    return 0;
+                }
+                for c in 0..nframe {
+                    ids[c] = *body.add(6 + 3 * c);
+                    let hv = *body.add(7 + 3 * c);
+                    samp[c] = ((hv >> 4) as u32, (hv & 15) as u32);
+                    if samp[c].0 == 0 || samp[c].1 == 0 || samp[c].0 > 2 || samp[c].1 > 2 {
+                        return 0;
+                    }
+                }
+            }
+            0xc2 | 0xc3 | 0xc5..=0xc7 | 0xc9..=0xcb | 0xcd..=0xcf => return 0,
+            0xc4 => {
+                // read the tables; the segment is not copied (new ones go before the scan)
+                let mut q = 0usize;
+                while q < body_len {
+                    if q + 17 > body_len {
+                        return 0;
+                    }
+                    let tc = (*body.add(q) >> 4) as usize;
+                    let th = (*body.add(q) & 15) as usize;
+                    if tc > 1 || th > 1 {
+                        return 0;
+                    }
+                    let mut count = 0usize;
+                    for i in 0..16 {
+                        count += *body.add(q + 1 + i) as usize;
+                    }
+                    if q + 17 + count > body_len || build_huff(&mut tables[2 * th + tc], body.add(q + 1)) != 0 {
+                        return 0;
+                    }
+                    have[2 * th + tc] = true;
+                    q += 17 + count;
+                }
+                p += 2 + seg;
+                continue;
+            }
+            0xdd => {
+                if body_len >= 2 && be16(body) != 0 {
+                    return 0;
+                }
+            }
+            0xda => {
+                let n = *body as usize;
+                if nframe == 0 || n == 0 || n > nframe || body_len < 4 + 2 * n {
+                    return 0;
+                }
+                let mut comps = [ScanComp { h: 1, v: 1, dc: 0, ac: 0 }; 3];
+                for s in 0..n {
+                    let id = *body.add(1 + 2 * s);
+                    let t = *body.add(2 + 2 * s);
+                    let Some(c) = (0..nframe).find(|&c| ids[c] == id) else { return 0 };
+                    comps[s] = ScanComp { h: samp[c].0, v: samp[c].1, dc: (t >> 4) as usize, ac: (t & 15) as usize };
+                    if comps[s].dc > 1 || comps[s].ac > 1 || !have[2 * comps[s].dc] || !have[2 * comps[s].ac + 1] {
+                        return 0;
+                    }
+                }
+                let (ss, se, ahl) = (*body.add(1 + 2 * n), *body.add(2 + 2 * n), *body.add(3 + 2 * n));
+                if ss != 0 || se != 63 || ahl != 0 || (n != nframe && n != 1) {
+                    return 0;
+                }
+                let hmax = (0..nframe).map(|c| samp[c].0).max().unwrap_or(1) as usize;
+                let vmax = (0..nframe).map(|c| samp[c].1).max().unwrap_or(1) as usize;
+                let mcus = if n == 1 {
+                    // one component: its own blocks, not MCUs of the frame
+                    let c = (0..nframe).find(|&c| ids[c] == *body.add(1)).unwrap_or(0);
+                    let cw = (width * samp[c].0 as usize).div_ceil(hmax);
+                    let ch = (height * samp[c].1 as usize).div_ceil(vmax);
+                    comps[0].h = 1;
+                    comps[0].v = 1;
+                    if n != nframe {
+                        return 0; // (a frame of several scans is not handled)
+                    }
+                    cw.div_ceil(8) * ch.div_ceil(8)
+                } else {
+                    width.div_ceil(8 * hmax) * height.div_ceil(8 * vmax)
+                } as u32;
+                // the scan's data: up to the first marker that is not a restart
+                let start = p + 2 + seg;
+                let mut end = start;
+                while end + 1 < len {
+                    if *src.add(end) == 0xff {
+                        let b = *src.add(end + 1);
+                        if b != 0 && !(0xd0..=0xd7).contains(&b) {
+                            break;
+                        }
+                    }
+                    end += 1;
+                }
+                if end + 1 >= len {
+                    return 0;
+                }
+                // count the symbols
+                let mut freq: [Freq; 4] = [[0; 257]; 4];
+                let mut codes: Codes = core::mem::zeroed();
+                let scan = |st: &mut State| {
+                    *st = core::mem::zeroed();
+                    st.data = src;
+                    st.pos = start as u32;
+                    st.end = end as u32;
+                    st.ncomp = n as u32;
+                };
+                let mut st: State = core::mem::zeroed();
+                scan(&mut st);
+                let mut recorded = 0usize;
+                if !walk_scan::<false>(&mut st, &comps, n, mcus, &tables, &mut freq, &codes, &mut w, rec, rec_cap as usize, &mut recorded) {
+                    return 0;
+                }
+                // the new tables, as libjpeg emits them: per scan component its DC then its AC table, each once
+                let mut bits = [[0u8; 17]; 4];
+                let mut vals = [[0u8; 256]; 4];
+                let mut sent = [false; 4];
+                for c in comps.iter().take(n) {
+                    for t in [2 * c.dc, 2 * c.ac + 1] {
+                        if sent[t] {
+                            continue;
+                        }
+                        sent[t] = true;
+                        let count = optimal_table(&freq[t], &mut bits[t], &mut vals[t]);
+                        if count == 0 {
+                            return 0;
+                        }
+                        encode_table(&bits[t], &vals[t], &mut codes.code[t], &mut codes.size[t]);
+                        let l = 2 + 1 + 16 + count;
+                        for b in [0xff, 0xc4, (l >> 8) as u8, l as u8, (((t & 1) << 4) | (t >> 1)) as u8] {
+                            w.byte(b);
+                        }
+                        for i in 1..17 {
+                            w.byte(bits[t][i]);
+                        }
+                        for i in 0..count {
+                            w.byte(vals[t][i]);
+                        }
+                    }
+                }
+                // the scan header as it was, then the symbols again under the new codes
+                for i in 0..2 + seg {
+                    w.byte(*src.add(p + i));
+                }
+                // (from the records, or where their room ran out by decoding the scan again)
+                let ok = if recorded <= rec_cap as usize {
+                    write_records(rec, recorded, &codes, &mut w)
+                } else {
+                    scan(&mut st);
+                    walk_scan::<true>(&mut st, &comps, n, mcus, &tables, &mut freq, &codes, &mut w, rec, 0, &mut recorded)
+                };
+                if !ok {
+                    return 0;
+                }
+                w.flush();
+                // whatever follows the scan (EOI) as it was
+                for i in end..len {
+                    w.byte(*src.add(i));
+                }
+                return if w.overflow { 0 } else { w.pos as u32 };
+            }
+            _ => {}
+        }
+        // any other segment is copied
+        for i in 0..2 + seg {
+            w.byte(*src.add(p + i));
+        }
+        p += 2 + seg;
+    }
+}
