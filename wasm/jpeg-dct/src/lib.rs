@@ -968,6 +968,19 @@ struct Codes {
     size: [[u8; 256]; 4],
 }
 
+impl Codes {
+    /// Write symbol `sym` of table `t` and its `sz` value bits; false where it has no code.
+    #[inline(always)]
+    unsafe fn write(&self, w: &mut BitWriter, t: usize, sym: usize, sz: u32, bits: u32) -> bool {
+        let size = *self.size.get_unchecked(t).get_unchecked(sym) as u32;
+        if size == 0 {
+            return false;
+        }
+        w.put((*self.code.get_unchecked(t).get_unchecked(sym) << sz) | bits, size + sz);
+        true
+    }
+}
+
 /// Decode every block of the scan: counting each table's symbols (`ENCODE` false), or
 /// writing each symbol with its new code and its value bits as they were (`ENCODE`). False
 /// where the data is corrupt, or (encoding) a symbol has no new code.
@@ -975,12 +988,20 @@ struct Codes {
 /// a u32) while the room lasts (`rec_len` set to the count, or past `rec_cap` where it ran out).
 unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n: usize, mcus: u32, tables: &[Huff; 4], freq: &mut [Freq; 4], codes: &Codes, w: &mut BitWriter, rec: *mut u32, rec_cap: usize, rec_len: &mut usize) -> bool {
     let mut r = 0usize;
-    macro_rules! record {
+    // one symbol: written, or counted and recorded
+    macro_rules! take {
         ($t:expr, $sym:expr, $sz:expr, $bits:expr) => {
-            if r < rec_cap {
-                *rec.add(r) = (($t as u32) << 28) | (($sym as u32) << 20) | (($sz as u32) << 16) | $bits as u32;
+            if ENCODE {
+                if !codes.write(w, $t, $sym as usize, $sz, $bits) {
+                    return false;
+                }
+            } else {
+                *freq.get_unchecked_mut($t).get_unchecked_mut($sym as usize) += 1;
+                if r < rec_cap {
+                    *rec.add(r) = (($t as u32) << 28) | (($sym as u32) << 20) | (($sz as u32) << 16) | $bits as u32;
+                }
+                r += 1;
             }
-            r += 1;
         };
     }
     for _ in 0..mcus {
@@ -994,16 +1015,7 @@ unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n
                     return false;
                 }
                 let b = st.raw_bits(s);
-                if ENCODE {
-                    let size = *codes.size.get_unchecked(td).get_unchecked(s as usize) as u32;
-                    if size == 0 {
-                        return false;
-                    }
-                    w.put((*codes.code.get_unchecked(td).get_unchecked(s as usize) << s) | b, size + s);
-                } else {
-                    *freq.get_unchecked_mut(td).get_unchecked_mut(s as usize) += 1;
-                    record!(td, s, s, b);
-                }
+                take!(td, s, s, b);
                 let mut k = 1u32;
                 while k < 64 {
                     if st.n < 16 {
@@ -1022,16 +1034,7 @@ unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n
                         let sz = rs & 15;
                         (rs, st.raw_bits(sz), sz)
                     };
-                    if ENCODE {
-                        let size = *codes.size.get_unchecked(ta).get_unchecked(rs as usize) as u32;
-                        if size == 0 {
-                            return false;
-                        }
-                        w.put((*codes.code.get_unchecked(ta).get_unchecked(rs as usize) << sz) | bits, size + sz);
-                    } else {
-                        *freq.get_unchecked_mut(ta).get_unchecked_mut(rs as usize) += 1;
-                        record!(ta, rs, sz, bits);
-                    }
+                    take!(ta, rs, sz, bits);
                     if sz == 0 {
                         if rs >> 4 == 15 {
                             k += 16;
@@ -1055,12 +1058,9 @@ unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n
 unsafe fn write_records(rec: *const u32, count: usize, codes: &Codes, w: &mut BitWriter) -> bool {
     for i in 0..count {
         let x = *rec.add(i);
-        let (t, sym, sz, bits) = ((x >> 28) as usize, ((x >> 20) & 255) as usize, (x >> 16) & 15, x & 0xffff);
-        let size = *codes.size.get_unchecked(t).get_unchecked(sym) as u32;
-        if size == 0 {
+        if !codes.write(w, (x >> 28) as usize, ((x >> 20) & 255) as usize, (x >> 16) & 15, x & 0xffff) {
             return false;
         }
-        w.put((*codes.code.get_unchecked(t).get_unchecked(sym) << sz) | bits, size + sz);
     }
     true
 }
