@@ -96,7 +96,7 @@ function fromAngles(elevationDeg: number, azimuthDeg: number): Vec3 {
   return [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
 }
 
-function ring(count: number, elevationDeg: number, offsetDeg = 0): Vec3[] {
+export function ring(count: number, elevationDeg: number, offsetDeg = 0): Vec3[] {
   return Array.from({ length: count }, (_, i) => fromAngles(elevationDeg, offsetDeg + (360 * i) / count));
 }
 
@@ -112,7 +112,7 @@ function quadrantLights(count: number): Vec3[] {
   return out;
 }
 
-function renderScene(scene: SyntheticScene, light: Readonly<Vec3>, exposure: number): Uint8Array {
+export function renderScene(scene: SyntheticScene, light: Readonly<Vec3>, exposure: number): Uint8Array {
   const n = scene.width * scene.height;
   const out = new Uint8Array(n * 3);
   const px = new Float64Array(3);
@@ -136,7 +136,7 @@ function perturb(lights: readonly Vec3[], sigmaDeg: number, seed: number): Vec3[
   });
 }
 
-async function writeSyntheticCapture(dir: string, scene: SyntheticScene, lights: readonly Vec3[], written: readonly Vec3[], exposure: number): Promise<string> {
+export async function writeSyntheticCapture(dir: string, scene: SyntheticScene, lights: readonly Vec3[], written: readonly Vec3[], exposure: number): Promise<string> {
   await fs.mkdir(dir, { recursive: true });
   const rows = [String(lights.length)];
   for (let i = 0; i < lights.length; i++) {
@@ -161,7 +161,7 @@ interface SyntheticSpec {
 }
 
 /** Held-out lights over the whole hemisphere (12°–85°), none of them a training light. */
-const HEMISPHERE_HELD_OUT = domeLights(30, 12, 1.234);
+export const HEMISPHERE_HELD_OUT = domeLights(30, 12, 1.234);
 
 function syntheticSpecs(quick: boolean): SyntheticSpec[] {
   const h = HEMISPHERE_HELD_OUT;

@@ -186,18 +186,14 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     return { fit: buildTermFit('hsh', 12, lights, samples), basis: 'hsh', planes: 12 };
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
-  // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES): there lptm is
-  // weighed against ptm's per-channel colour instead (RING_LPTM_MARGIN_DB)
-  const ring = basis !== 'hsh' && isRing(lights);
+  // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES)
   const alternatives =
     basis === 'hsh'
       ? terms > 6
         ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }]
         : []
-      : ring
-        ? basis === 'lptm'
-          ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }]
-          : []
+      : isRing(lights)
+        ? []
         : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
   if (!alternatives.length) return { fit, basis, planes };
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
@@ -205,14 +201,14 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   // ptm/lptm on a band of elevations (BAND_SPREAD_DEGREES): unseen lights above and below
   // the band are extrapolations in elevation, where PTM's quadratic and HSH's terms part
   // ways: score both by leaving out the lowest, then the highest third of the lights
-  const band = basis !== 'hsh' && !ring && isBand(lights) ? elevationBlocks(lights, maxTerms) : null;
+  const band = basis !== 'hsh' && isBand(lights) ? elevationBlocks(lights, maxTerms) : null;
   // ptm/lptm: where the lights leave parts of the hemisphere unsampled, unseen lights lie
   // beyond the captured ones and the viewer extrapolates up to its guard radius, where
   // PTM's quadratic runs away: score both bases by leaving out each light with its
   // neighbours within that radius. (Tried for hsh 27/48 against ptm and hsh 12 as well:
   // it swapped 25 more times in the stability study and lost in 16 of them, so hsh keeps
   // plain leave-one-out.)
-  const range = !band && !ring && basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
+  const range = !band && basis !== 'hsh' && coverageGaps(lights).length ? lightRange(lights) : null;
   const neighbours = range ? neighbourBlocks(lights, range.radius, maxTerms + 1) : [];
   const held: HoldOutBlocks | undefined = band ?? (neighbours.some((b) => b.length > 0) ? { blocks: neighbours } : undefined);
   const { g, columns, storage } = sampleGramOnce();
@@ -223,7 +219,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   for (const alt of alternatives) {
     const a = designMatrix(lights, alt.family, alt.terms);
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
-    if (loo > own + (ring ? RING_LPTM_MARGIN_DB / 2 : suggestMargin(basis)) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
+    if (loo > own + suggestMargin(basis) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
   if (!best) return { fit, basis, planes };
   const option = `--basis ${best.basis} --planes ${best.planes}`;
@@ -236,10 +232,8 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     best.loo >= own
       ? `${(best.loo - own).toFixed(1)} dB better on unseen lights`
       : `${(own - best.loo).toFixed(1)} dB worse on unseen lights, within the ${(-LPTM_SWITCH_MARGIN_DB).toFixed(1)} dB that lptm must win by to be written (its colour model rarely pays)`;
-  const gain = ring
-    ? `the ${lights.length} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring, where hsh 12 cannot stand in for it), and leave-one-out estimates that its colour model (albedo × one luminance PTM) costs ${(best.loo - own).toFixed(1)} dB on unseen lights against ${option}'s PTM per channel (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`
-    : `with these ${lights.length} lights, ${how} estimates ${option} ${estimate} (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
-  if (exactBasis || best.loo < own + (ring ? RING_LPTM_MARGIN_DB : switchMargin(basis, range !== null && held !== undefined))) {
+  const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${estimate} (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
+  if (exactBasis || best.loo < own + switchMargin(basis, range !== null && held !== undefined)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
     return { fit, basis, planes };
   }
@@ -282,9 +276,10 @@ function elevationScoreName(lights: readonly Vec3[]): string {
 }
 
 /**
- * The lower-order basis that the lights' layout alone calls for, and why: on lights that
- * leave WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation, ptm/lptm and
- * hsh 27/48 → hsh 12 planes; hsh 27/48 on a ring (RING_SPREAD_DEGREES) → ptm 18.
+ * The other basis that the lights' layout alone calls for, and why: on lights that leave
+ * WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation, ptm/lptm and hsh 27/48
+ * → hsh 12 planes; on a ring (RING_SPREAD_DEGREES), hsh 27/48 → ptm 18, and lptm → ptm 18
+ * (more planes, the same six terms with colour per channel).
  */
 export function layoutSwap(basis: BasisName, planes: number, lights: readonly Vec3[]): { basis: BasisName; planes: number; why: string } | null {
   const empty = coverageGaps(lights).filter((g) => g.band === 'all').length;
@@ -304,7 +299,14 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
     };
   }
   if (basis !== 'ptm' && basis !== 'lptm') return null;
-  if (empty < WIDE_GAP_QUADRANTS) return null;
+  if (empty < WIDE_GAP_QUADRANTS) {
+    if (basis !== 'lptm' || !isRing(lights)) return null;
+    return {
+      basis: 'ptm',
+      planes: 18,
+      why: `--basis lptm with ${planes} planes: the ${lights.length} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), where hsh 12 planes cannot stand in for it (HSH's elevation terms are undetermined), and lptm's colour model (albedo × one luminance PTM) did worse on unseen lights than a PTM per channel on every synthetic ring measured (RING_SPREAD_DEGREES)`,
+    };
+  }
   return {
     basis: 'hsh',
     planes: 12,
@@ -351,6 +353,15 @@ const STORAGE_COLUMNS = 3000;
  * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
  * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
  * real-capture rings (±10° of elevation) are bands (BAND_SPREAD_DEGREES).
+ *
+ * lptm on a ring is written as ptm 18: hsh 12 cannot stand in for it there, and on 99
+ * synthetic rings (bench/rings.ts, docs/stability/rings.md: three scenes, 8, 16 and 32
+ * lights at 20°–80°) ptm did 0.18–0.58 dB better than lptm on held-out lights over the
+ * hemisphere in every one, while lptm was more than 0.5 dB under hsh 12 in 24 of them (at
+ * 30°–40° and 70°–75°), and ptm in one (0.51). Leave-one-out around the ring, which compares
+ * the two fairly (the same six functions of (lu, lv)), saw lptm's colour cost only near the
+ * pole with 16 lights or more (0.9–3.8 dB from 70°; 0–0.3 dB below 60° and with 8 lights),
+ * so it is not asked. ptm takes about 1.5–2× lptm's bytes.
  */
 export const RING_SPREAD_DEGREES = 10;
 
@@ -434,21 +445,6 @@ export const SWITCH_MARGIN_DB = 1;
  * +1.4 dB in all on held-out lights (from -0.77 to +0.86 each).
  */
 export const LPTM_SWITCH_MARGIN_DB = -0.5;
-
-/**
- * lptm on a ring (RING_SPREAD_DEGREES), where hsh 12 cannot stand in for it, is written as
- * ptm 18 where leave-one-out says its colour model (albedo × one luminance PTM) costs this
- * much against ptm's three per-channel PTMs (core/stability.ts lrgbLeaveOneOutPsnr; the
- * six terms are the same functions of (lu, lv) in both, so leave-one-out on the ring
- * compares them fairly; suggested from half of it). On synthetic rings of 8, 16 and 32
- * lights at 20°–80° (three scenes, .tmp/ring scripts), ptm did 0.2–0.5 dB better than
- * lptm on held-out lights over the hemisphere at every elevation, and hsh 12 (which the
- * study holds lptm to) 0.3–0.6 dB better than lptm at 30°–40° and 65°–80°; the estimated
- * cost was 0.05–0.3 dB up to 60° and 0.9–2.7 dB from 70° (there, near the pole, the ring's
- * lights differ little and leave-one-out is close to exact, so its colour error stands out).
- * Where the estimate is under the margin lptm is kept: half the planes of ptm.
- */
-export const RING_LPTM_MARGIN_DB = SUGGEST_MARGIN_DB;
 
 /** How much better leave-one-out must find the other basis for it to be suggested (lptm: as for writing it, LPTM_SWITCH_MARGIN_DB). */
 function suggestMargin(basis: BasisName): number {

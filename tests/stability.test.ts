@@ -533,38 +533,37 @@ describe('encoder guards', () => {
     expect(result.warnings.join('\n')).not.toMatch(/a ring/);
   });
 
-  it('on a ring of lights at one elevation, keeps ptm and lptm and weighs no hsh 12 planes against them (HSH cannot determine its elevation term there)', async () => {
+  it('on a ring of lights at one elevation, keeps ptm and weighs no hsh 12 planes against ptm or lptm (HSH cannot determine its elevation term there)', async () => {
     // 12 lights at 20°: leave-one-out around the ring prefers hsh 12 planes by about 4 dB,
     // and at other elevations it is about 4 dB worse than ptm
     const ring = ringLights(12, 20);
     const heldOut = domeLights(24, 15, 1.234);
     const hsh = await encodeLights(ring, 'hsh', 12);
     for (const [basis, planes] of [['ptm', 18], ['lptm', 9]] as const) {
-      const kept = await encodeLights(ring, basis, planes);
-      expect([kept.result.basis, kept.result.planes]).toEqual([basis, planes]);
-      expect(kept.result.warnings.join('\n')).not.toMatch(/--basis hsh --planes 12/);
-      expect(heldOutPsnr(kept.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 2);
+      const written = await encodeLights(ring, basis, planes, basis === 'lptm');
+      expect([written.result.basis, written.result.planes]).toEqual([basis, planes]);
+      expect(written.result.warnings.join('\n')).not.toMatch(/--basis hsh --planes 12/);
+      expect(heldOutPsnr(written.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 2);
     }
   });
 
-  it('on a ring near the pole, writes ptm 18 for lptm where leave-one-out says its colour model costs 0.5 dB; lptm with --exact-basis, which only suggests it', async () => {
-    // 16 lights at 70°: lptm's albedo × luminance is estimated about 1 dB worse than a PTM per channel
-    const ring = ringLights(16, 70);
+  it('writes ptm 18 for lptm on a ring of lights (hsh 12 cannot stand in there), which does better at unseen lights; lptm with --exact-basis, which suggests it', async () => {
     const heldOut = domeLights(24, 15, 1.234);
-    const swapped = await encodeLights(ring, 'lptm', 9);
-    expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
-    expect(swapped.dataset.model.info.colorspace).toBe('rgb');
-    const said = swapped.result.warnings.join('\n');
-    expect(said).toMatch(/--basis lptm with 9 planes: the 16 lights lie within 0\.0° of elevation \(a ring, where hsh 12 cannot stand in for it\), and leave-one-out estimates that its colour model \(albedo × one luminance PTM\) costs ([\d.]+) dB.*writing that instead \(--exact-basis keeps lptm\)/);
-    expect(Number(/costs ([\d.]+) dB/.exec(said)?.[1])).toBeGreaterThanOrEqual(0.5);
-    const exact = await encodeLights(ring, 'lptm', 9, true);
-    expect(exact.result.basis).toBe('lptm');
-    expect(exact.result.warnings.join('\n')).toMatch(/a ring, where hsh 12 cannot stand in for it.*consider it/);
-    const hsh = await encodeLights(ring, 'hsh', 12);
-    const [written, asked, lower] = [swapped, exact, hsh].map((e) => heldOutPsnr(e.dataset, heldOut));
-    // on unseen lights over the hemisphere ptm does better than lptm, and stays within the stability bar of hsh 12 planes
-    expect(written).toBeGreaterThan(asked);
-    expect(written).toBeGreaterThan(lower - 0.5);
+    for (const elevation of [20, 70]) {
+      const ring = ringLights(16, elevation);
+      const swapped = await encodeLights(ring, 'lptm', 9);
+      expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
+      expect(swapped.dataset.model.info.colorspace).toBe('rgb');
+      expect(swapped.result.warnings.join('\n')).toMatch(/--basis lptm with 9 planes: the 16 lights lie within 0\.0° of elevation \(a ring\), where hsh 12 planes cannot stand in for it.*writing --basis ptm --planes 18 instead \(--exact-basis keeps lptm\)/);
+      const exact = await encodeLights(ring, 'lptm', 9, true);
+      expect(exact.result.basis).toBe('lptm');
+      expect(exact.result.warnings.join('\n')).toMatch(/a ring\), where hsh 12 planes cannot stand in.*consider --basis ptm --planes 18/);
+      const hsh = await encodeLights(ring, 'hsh', 12);
+      const [written, asked, lower] = [swapped, exact, hsh].map((e) => heldOutPsnr(e.dataset, heldOut));
+      // on unseen lights over the hemisphere ptm does better than lptm, and stays within the stability bar of hsh 12 planes
+      expect(written, `${elevation}°`).toBeGreaterThan(asked);
+      expect(written, `${elevation}°`).toBeGreaterThan(lower - 0.5);
+    }
   });
 
   it('fits hsh 9/16 terms with at least 1.5 lights per term (lower orders below that, never under 4 terms); ptm keeps its 6', () => {
