@@ -275,7 +275,15 @@ export function optimizeHuffman(jpeg: Uint8Array): Uint8Array | null {
   const have = ex.memory.buffer.byteLength;
   if (need > have) ex.memory.grow(Math.ceil((need - have) / 65536));
   new Uint8Array(ex.memory.buffer, base, jpeg.length).set(jpeg);
-  const written = ex.optimize_huffman(base, jpeg.length, out, cap, records, recordCap);
+  let written = 0;
+  try {
+    written = ex.optimize_huffman(base, jpeg.length, out, cap, records, recordCap);
+  } catch {
+    // (a trap in the module, on data it was not written for: the instance's stack may be
+    // left unwound, so the next call makes a fresh one)
+    huffmanInstance = null;
+    return null;
+  }
   return written > 0 ? new Uint8Array(ex.memory.buffer, out, written).slice() : null;
 }
 

@@ -11,6 +11,7 @@ import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
 import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
+import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeLut, samplePixels } from '../encoder/fits.ts';
 import { JpegWorkers } from '../encoder/jpeg-stack.ts';
@@ -427,7 +428,16 @@ describe('optimizeHuffman', () => {
     const plain = await encode(px, 64, 48, 3, { quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false });
     expect(optimizeHuffman(plain.subarray(0, plain.length >> 1))).toBeNull();
     expect(optimizeHuffman(new Uint8Array([1, 2, 3, 4, 5]))).toBeNull();
+    // damaged scans: declined, or re-coded to a file that decodes; never an exception
+    const random = createRandom(9);
+    const scanStart = plain.length >> 2;
+    for (let trial = 0; trial < 60; trial++) {
+      const damaged = Uint8Array.from(plain);
+      for (let k = 0; k < 1 + trial % 4; k++) damaged[scanStart + Math.floor(random() * (plain.length - scanStart - 2))] = Math.floor(random() * 256);
+      const out = optimizeHuffman(damaged);
+      if (out) expect((await sharp(Buffer.from(out), { failOn: 'none' }).raw().toBuffer()).length).toBe(64 * 48 * 3);
+    }
     // and it still takes the whole file afterwards (the instance is reused)
-    expect(optimizeHuffman(plain)).not.toBeNull();
+    expect(Buffer.from(optimizeHuffman(plain)!).equals(await encode(px, 64, 48, 3, { quality: 80, chromaSubsampling: '4:4:4' }))).toBe(true);
   });
 });
