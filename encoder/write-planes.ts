@@ -162,7 +162,8 @@ const HUFFMAN_WORKER_PIXELS = 4_000_000;
 /** optimizeHuffman on a worker thread of its own (end() when done); where the worker fails, on this thread. */
 class HuffmanWorker {
   private readonly worker = new Worker(new URL('./huffman-worker-entry.mjs', import.meta.url));
-  private readonly waiting = new Map<number, (out: Uint8Array | null) => void>();
+  /** Per file in flight, what to call with its re-coding (null: declined; undefined: the worker failed, so re-code it here). */
+  private readonly waiting = new Map<number, (out: Uint8Array | null | undefined) => void>();
   private next = 0;
   private failed = false;
 
@@ -178,7 +179,7 @@ class HuffmanWorker {
   private fail(): void {
     this.failed = true;
     // (what was in flight is done here instead)
-    for (const resolve of this.waiting.values()) resolve(undefined as unknown as null);
+    for (const resolve of this.waiting.values()) resolve(undefined);
     this.waiting.clear();
   }
 
