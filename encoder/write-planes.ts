@@ -160,14 +160,16 @@ async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: n
 const HUFFMAN_WORKER_PIXELS = 4_000_000;
 
 /** optimizeHuffman on a worker thread of its own (end() when done); where the worker fails, on this thread. */
-class HuffmanWorker {
-  private readonly worker = new Worker(new URL('./huffman-worker-entry.mjs', import.meta.url));
+export class HuffmanWorker {
+  private readonly worker: Worker;
   /** Per file in flight, what to call with its re-coding (null: declined; undefined: the worker failed, so re-code it here). */
   private readonly waiting = new Map<number, (out: Uint8Array | null | undefined) => void>();
   private next = 0;
   private failed = false;
 
-  constructor() {
+  /** `entry`: the worker's script (tests give one that fails). */
+  constructor(entry: URL = new URL('./huffman-worker-entry.mjs', import.meta.url)) {
+    this.worker = new Worker(entry);
     this.worker.on('message', (m: { id: number; out: Uint8Array | null }) => {
       this.waiting.get(m.id)?.(m.out);
       this.waiting.delete(m.id);

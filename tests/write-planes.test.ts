@@ -1,5 +1,6 @@
 /** encoder/write-planes.ts gives the same bytes, scales, biases and JPEG files as a straightforward reference. */
-import { mkdir, mkdtemp, readFile, rm } from 'node:fs/promises';
+import { mkdir, mkdtemp, readFile, rm, writeFile } from 'node:fs/promises';
+import { pathToFileURL } from 'node:url';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { describe, expect, it } from 'vitest';
@@ -7,7 +8,8 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { checkMosaic, encodePlaneFiles, expandFileQualities, fileTable, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { checkMosaic, encodePlaneFiles, expandFileQualities, fileTable, HuffmanWorker, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { optimizeHuffman } from '../core/jpeg-dct.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeCapture } from './helpers.ts';
 import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
@@ -201,6 +203,32 @@ describe('write-planes', () => {
       const written = await writePlaneFiles({ folder: dir, planeData: planes, quantization: planeQuantization(planes, info, true), width: w, height: h, quality: 80, checkPixels: Int32Array.from([0, w * h - 1]) });
       expect(written.bytes).toBe(jpegs.reduce((t, j) => t + j.length, 0));
       for (let j = 0; j < jpegs.length; j++) expect((await readFile(path.join(dir, `plane_${j}.jpg`))).equals(jpegs[j]), `plane_${j}.jpg`).toBe(true);
+    } finally {
+      await rm(dir, { recursive: true, force: true });
+    }
+  });
+
+  it('the Huffman worker re-codes as this thread does, and where it fails (a script that throws, or exits) this thread re-codes instead', async () => {
+    const px = Uint8Array.from({ length: 96 * 64 * 3 }, (_, i) => (i * 31) % 253);
+    const plain = await sharp(px, { raw: { width: 96, height: 64, channels: 3 } }).jpeg({ quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false }).toBuffer();
+    const expected = Buffer.from(optimizeHuffman(plain)!);
+    const dir = await mkdtemp(path.join(tmpdir(), 'huffman-worker-'));
+    try {
+      const failing = path.join(dir, 'fails.mjs');
+      const exiting = path.join(dir, 'exits.mjs');
+      await writeFile(failing, "throw new Error('no worker here');\n");
+      await writeFile(exiting, "import { parentPort } from 'node:worker_threads';\nparentPort.on('message', () => process.exit(3));\n");
+      for (const entry of [undefined, pathToFileURL(failing), pathToFileURL(exiting)]) {
+        const worker = new HuffmanWorker(entry);
+        try {
+          const outs = await Promise.all([worker.optimize(plain), worker.optimize(plain)]);
+          for (const out of outs) expect(Buffer.from(out!).equals(expected), String(entry)).toBe(true);
+          // and after a failure, later files too
+          expect(Buffer.from((await worker.optimize(plain))!).equals(expected), String(entry)).toBe(true);
+        } finally {
+          await worker.end();
+        }
+      }
     } finally {
       await rm(dir, { recursive: true, force: true });
     }
