@@ -272,15 +272,15 @@ export function optimizeHuffman(jpeg: Uint8Array): Uint8Array | null {
   const records = (out + cap + 3) & ~3;
   const recordCap = 2 * jpeg.length;
   const need = records + 4 * recordCap;
-  const have = ex.memory.buffer.byteLength;
-  if (need > have) ex.memory.grow(Math.ceil((need - have) / 65536));
-  new Uint8Array(ex.memory.buffer, base, jpeg.length).set(jpeg);
   let written = 0;
   try {
+    const have = ex.memory.buffer.byteLength;
+    if (need > have) ex.memory.grow(Math.ceil((need - have) / 65536));
+    new Uint8Array(ex.memory.buffer, base, jpeg.length).set(jpeg);
     written = ex.optimize_huffman(base, jpeg.length, out, cap, records, recordCap);
   } catch {
-    // (a trap in the module, on data it was not written for: the instance's stack may be
-    // left unwound, so the next call makes a fresh one)
+    // (no memory for it, or a trap in the module on data it was not written for: the
+    // instance's stack may be left unwound, so the next call makes a fresh one)
     huffmanInstance = null;
     return null;
   }

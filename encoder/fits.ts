@@ -300,12 +300,13 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
   }
   if (basis !== 'ptm' && basis !== 'lptm') return null;
   if (empty < WIDE_GAP_QUADRANTS) {
-    if (basis !== 'lptm' || !isRing(lights)) return null;
-    return {
-      basis: 'ptm',
-      planes: 18,
-      why: `--basis lptm with ${planes} planes: the ${lights.length} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), where hsh 12 planes cannot stand in for it (HSH's elevation terms are undetermined), and lptm's colour model (albedo × one luminance PTM) did worse on unseen lights than a PTM per channel on every synthetic ring measured (RING_SPREAD_DEGREES)`,
-    };
+    if (basis === 'lptm' && isRing(lights))
+      return {
+        basis: 'ptm',
+        planes: 18,
+        why: `--basis lptm with ${planes} planes: the ${lights.length} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), where hsh 12 planes cannot stand in for it (HSH's elevation terms are undetermined), and lptm's colour model (albedo × one luminance PTM) did worse on unseen lights than a PTM per channel on every synthetic ring measured (RING_SPREAD_DEGREES)`,
+      };
+    return null;
   }
   return {
     basis: 'hsh',

@@ -5,11 +5,7 @@ import { endsWorker } from './end-worker.ts';
 
 parentPort!.on('message', (msg: { id: number; jpeg: Uint8Array }) => {
   if (endsWorker(msg)) return;
-  let out: Uint8Array | null = null;
-  try {
-    out = optimizeHuffman(msg.jpeg);
-  } catch {
-    // (the caller keeps libjpeg's encoding: out stays null)
-  }
+  // (null where it declines the file: the caller keeps libjpeg's encoding)
+  const out = optimizeHuffman(msg.jpeg);
   parentPort!.postMessage({ id: msg.id, out }, out ? [out.buffer as ArrayBuffer] : []);
 });

@@ -126,7 +126,10 @@ export function fileTable(colorspace: string | undefined, j: number): number | u
   return colorspace === 'lrgb' && j > 0 ? SAME_CHROMA_TABLE : undefined;
 }
 
-/** Re-codes a JPEG with optimal Huffman tables (optimizeHuffman), or null to keep libjpeg's own. */
+/**
+ * Re-codes a JPEG with optimal Huffman tables (optimizeHuffman), or null to keep libjpeg's
+ * own. (jpegOf given none keeps JPEG's standard tables: for a file only decoded again.)
+ */
 type HuffmanOptimizer = (jpeg: Uint8Array) => Promise<Uint8Array | null>;
 
 const inThisThread: HuffmanOptimizer = async (jpeg) => optimizeHuffman(jpeg);
@@ -140,13 +143,14 @@ const inThisThread: HuffmanOptimizer = async (jpeg) => optimizeHuffman(jpeg);
  * here), as libjpeg's optimizing mode buffers the whole image's coefficients and takes a
  * slower path through them. (mozjpeg's own mode keeps sharp's encoder as it is.)
  */
-async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number, optimize: HuffmanOptimizer = inThisThread): Promise<Buffer> {
+async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number, optimize: HuffmanOptimizer | null = inThisThread): Promise<Buffer> {
   const encode = (optimiseCoding: boolean): Promise<Buffer> =>
     sharp(rgb, { raw: { width, height, channels: 3 } })
       .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg, optimiseCoding, ...(table === undefined ? {} : { quantisationTable: table }) })
       .toBuffer();
   if (mozjpeg) return encode(true);
   const plain = await encode(false);
+  if (!optimize) return plain;
   const optimized = await optimize(plain);
   // (a file it does not take is left to libjpeg)
   return optimized ? Buffer.from(optimized.buffer, optimized.byteOffset, optimized.length) : encode(true);
@@ -335,7 +339,8 @@ function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosai
 
 /** Decoded RGB at the check pixels of the file whose RGB is `rgb`, by way of its block mosaic (3 bytes each). */
 async function mosaicTexels(rgb: Uint8Array, width: number, height: number, m: CheckMosaic, quality: number, table?: number): Promise<Uint8Array> {
-  const jpeg = await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table);
+  // (its Huffman tables do not change what it decodes to: the standard ones)
+  const jpeg = await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table, null);
   return pickTexels(await sharp(jpeg).raw().toBuffer(), m.at);
 }
 

@@ -767,10 +767,11 @@ unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, w
 
 // ---------------------------------------------------------------------------------------
 // Huffman optimization of a baseline JPEG, losslessly (as jpegtran -optimize): the scan is
-// entropy decoded twice, once to count its symbols and once to write them again with
-// optimal tables built as libjpeg builds them (jchuff.c jpeg_gen_optimal_table), so the
-// result is the file libjpeg writes with optimize_coding for the same coefficients. The
-// coefficients themselves are never formed: each symbol's value bits are copied as they are.
+// entropy decoded once, counting and recording its symbols (decoded a second time where the
+// record's room runs out), and the symbols are written again with optimal tables built as
+// libjpeg builds them (jchuff.c jpeg_gen_optimal_table), so the result is the file libjpeg
+// writes with optimize_coding for the same coefficients. The coefficients themselves are
+// never formed: each symbol's value bits are copied as they are.
 
 /// Symbol counts of one table (257: libjpeg's reserved pseudo-symbol 256 included).
 type Freq = [i64; 257];
@@ -903,11 +904,7 @@ impl BitWriter {
                 self.pos += 4;
             } else {
                 for sh in [24, 16, 8, 0] {
-                    let b = (x >> sh) as u8;
-                    self.byte(b);
-                    if b == 0xff {
-                        self.byte(0);
-                    }
+                    self.stuffed((x >> sh) as u8);
                 }
             }
         }
@@ -928,11 +925,15 @@ impl BitWriter {
         self.n += pad;
         while self.n >= 8 {
             self.n -= 8;
-            let b = (self.acc >> self.n) as u8;
-            self.byte(b);
-            if b == 0xff {
-                self.byte(0);
-            }
+            self.stuffed((self.acc >> self.n) as u8);
+        }
+    }
+    /// A byte of the scan: 0xff is followed by a 0 (JPEG's byte stuffing).
+    #[inline(always)]
+    unsafe fn stuffed(&mut self, b: u8) {
+        self.byte(b);
+        if b == 0xff {
+            self.byte(0);
         }
     }
 }
@@ -1173,23 +1174,18 @@ pub unsafe extern "C" fn optimize_huffman(src: *const u8, len: u32, dst: *mut u8
                     }
                 }
                 let (ss, se, ahl) = (*body.add(1 + 2 * n), *body.add(2 + 2 * n), *body.add(3 + 2 * n));
-                if ss != 0 || se != 63 || ahl != 0 || (n != nframe && n != 1) {
+                // (one scan of every component: a frame of several scans is not handled)
+                if ss != 0 || se != 63 || ahl != 0 || n != nframe {
                     return 0;
                 }
-                let hmax = (0..nframe).map(|c| samp[c].0).max().unwrap_or(1) as usize;
-                let vmax = (0..nframe).map(|c| samp[c].1).max().unwrap_or(1) as usize;
                 let mcus = if n == 1 {
-                    // one component: its own blocks, not MCUs of the frame
-                    let c = (0..nframe).find(|&c| ids[c] == *body.add(1)).unwrap_or(0);
-                    let cw = (width * samp[c].0 as usize).div_ceil(hmax);
-                    let ch = (height * samp[c].1 as usize).div_ceil(vmax);
+                    // one component: its blocks, whatever its sampling factors say
                     comps[0].h = 1;
                     comps[0].v = 1;
-                    if n != nframe {
-                        return 0; // (a frame of several scans is not handled)
-                    }
-                    cw.div_ceil(8) * ch.div_ceil(8)
+                    width.div_ceil(8) * height.div_ceil(8)
                 } else {
+                    let hmax = (0..n).map(|c| samp[c].0).max().unwrap_or(1) as usize;
+                    let vmax = (0..n).map(|c| samp[c].1).max().unwrap_or(1) as usize;
                     width.div_ceil(8 * hmax) * height.div_ceil(8 * vmax)
                 } as u32;
                 // the scan's data: up to the first marker that is not a restart
