@@ -231,6 +231,7 @@ interface Exports {
   sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
+  add_f32(dst: number, src: number, len: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
 
@@ -438,6 +439,8 @@ export class JpegProjection {
   private readonly chromaRings: number[];
   /** One MCU row of each plane, combined, before it is copied out. */
   private readonly outRows: number[];
+  /** With job.onRows: one MCU row of one plane, for addInto. */
+  private readonly scratch: number;
   private readonly biases: Float64Array;
   private readonly planes: Float32Array[];
   private readonly chroma: { w: number; h: number; stride: number };
@@ -520,6 +523,7 @@ export class JpegProjection {
     this.yRings = Array.from({ length: t }, () => take(3 * mcuHeight * width * 4));
     this.chromaRings = Array.from({ length: chromaPlanes }, () => take(3 * 8 * chromaStride * 4));
     this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
+    this.scratch = job.onRows ? take(mcuHeight * width * 4) : 0;
     const have = ex.memory.buffer.byteLength;
     if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
     const u8 = new Uint8Array(ex.memory.buffer);
@@ -711,6 +715,22 @@ export class JpegProjection {
     const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
     if (job.onRows) job.onRows(row0, row1, rows);
     else rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
+  }
+
+  /**
+   * Add the rows this projection handed to job.onRows (views of its memory, overwritten)
+   * to `planes` from element `at`: planes[k][at + x] += rows[k][x], in float32 (the same
+   * sums as a JavaScript loop, four at a time).
+   */
+  addInto(planes: Float32Array[], at: number, rows: Float32Array[]): void {
+    const { ex, scratch } = this;
+    if (!scratch) throw new Error('JpegProjection.addInto: only for a job with onRows');
+    rows.forEach((src, k) => {
+      const dst = planes[k].subarray(at, at + src.length);
+      new Float32Array(ex.memory.buffer, scratch, src.length).set(dst);
+      ex.add_f32(src.byteOffset, scratch, src.length);
+      dst.set(src);
+    });
   }
 
   /**

@@ -63,11 +63,11 @@ export async function jpegStackLayouts(capture: Capture): Promise<JpegLayout[] |
 export async function keepsCoefficients(capture: Capture, layouts: JpegLayout[], threads: number): Promise<boolean> {
   const n = capture.images.length;
   const k = Math.min(JpegWorkers.count(threads), n);
-  const sizes = await Promise.all(capture.images.map(async (im) => (await fs.stat(im.absolutePath)).size));
+  const sizes = await fileSizes(capture);
   let kept = 0;
   for (let j = 0; j < k; j++) {
     let room = 0;
-    const [first, end] = share(j, n, k);
+    const [first, end] = share(j, sizes, capture.width * capture.height, k);
     for (let i = first; i < end; i++) {
       room += keepRoom(layouts[i], sizes[i]);
       kept += EXPECTED_KEPT_PER_BYTE * (sizes[i] - layouts[i].scanStart);
@@ -81,11 +81,32 @@ const KEEP_STACK_SHARE = 0.4;
 const KEEP_WORKER_BYTES = 2 ** 31;
 
 /**
- * The images [first, end) of worker j of k among n: consecutive runs, the same in both
- * passes (a replay needs the files its worker kept).
+ * The images [first, end) of worker j of k: consecutive runs of about equal work, the same
+ * in every pass (a replay needs the files its worker kept), each at least one image. A
+ * file's work is taken as its bytes plus a tenth of a byte a pixel: entropy decoding goes
+ * with the compressed bytes, the samples and the blocks with the pixels (on the bench's
+ * 4096² stack the first 30 files are 25 % larger than the last 30, and with 30 images
+ * each their worker took 20 % longer).
  */
-function share(j: number, n: number, k: number): [number, number] {
-  return [Math.round((j * n) / k), Math.round(((j + 1) * n) / k)];
+export function share(j: number, sizes: readonly number[], pixels: number, k: number): [number, number] {
+  const n = sizes.length;
+  const cum = [0];
+  for (const b of sizes) cum.push(cum[cum.length - 1] + b + pixels / 10);
+  const cut = (q: number): number => {
+    if (q === 0) return 0;
+    if (q === k) return n;
+    const target = (cum[n] * q) / k;
+    let m = 1;
+    while (m < n && cum[m] < target) m++;
+    if (target - cum[m - 1] < cum[m] - target) m--;
+    return Math.min(n - (k - q), Math.max(q, m));
+  };
+  return [cut(j), cut(j + 1)];
+}
+
+/** The sizes of the capture's files, in bytes. */
+async function fileSizes(capture: Capture): Promise<number[]> {
+  return Promise.all(capture.images.map(async (im) => (await fs.stat(im.absolutePath)).size));
 }
 
 /** A LUT as a line (value of byte v = scale · v + shift), or null where it is not one. */
@@ -104,6 +125,28 @@ export interface JpegFit {
   outputs: number;
   /** Number of planes written (separable 3T, joint K). */
   planes: number;
+}
+
+/**
+ * Touch every memory page of fresh planes, from the last MCU row up, one row at a time,
+ * until the first worker (which stores every row, from the top) has taken the next one
+ * (`rowState` per MCU row: 0 untouched, 1 being touched here, 2 touched, 3 the first
+ * worker's; it waits for a row in state 1). The kernel zeroes each page on its first
+ * touch: at 4096² × 18 planes about a second of CPU on the bench machine, which the first
+ * worker would otherwise pay alone while the others wait for its rows; this thread is
+ * otherwise idle while they decode. The values written are the zeros already there.
+ */
+export async function touchRows(planes: Float32Array[], rowState: Int32Array, rowFloats: number, planeFloats: number, stop: () => boolean): Promise<void> {
+  // (a float every 4 KiB page)
+  const page = 1024;
+  for (let r = rowState.length - 1; r >= 0 && !stop(); r--) {
+    if (Atomics.compareExchange(rowState, r, 0, 1) !== 0) return;
+    const end = Math.min(planeFloats, (r + 1) * rowFloats);
+    for (const p of planes) for (let i = r * rowFloats; i < end; i += page) p[i] = 0;
+    Atomics.store(rowState, r, 2);
+    Atomics.notify(rowState, r);
+    await new Promise<void>((resolve) => setImmediate(resolve));
+  }
 }
 
 /** Worker threads for the coefficient path; close them when done. */
@@ -129,10 +172,11 @@ export class JpegWorkers {
     const samples = new Float32Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 4));
     const k = Math.min(this.workers.length, n);
     const progress = new Int32Array(new SharedArrayBuffer(4 * k));
+    const sizes = await fileSizes(capture);
     await this.reporting(progress, n, onDecode, () =>
       Promise.all(
         Array.from({ length: k }, (_, j) => {
-          const [first, end] = share(j, n, k);
+          const [first, end] = share(j, sizes, capture.width * capture.height, k);
           return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress, keep });
         }),
       ),
@@ -165,10 +209,13 @@ export class JpegWorkers {
     const g = mcuGeometry(layouts[0]);
     const k = Math.min(this.workers.length, n);
     const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
+    // fresh planes: their pages touched here from the last MCU row up while the workers decode (see touchRows)
+    const rowState = more.into ? undefined : new Int32Array(new SharedArrayBuffer(4 * g.mcuy));
     const per = fit.mode === 'separable' ? 1 : 3;
     const progress = new Int32Array(new SharedArrayBuffer(4 * k));
+    const sizes = await fileSizes(capture);
     const job = (j: number): JpegJobMessage => {
-      const [first, end] = share(j, n, k);
+      const [first, end] = share(j, sizes, width * height, k);
       const m = end - first;
       const projection = new Float32Array(fit.outputs * per * m);
       for (let o = 0; o < fit.outputs; o++) projection.set(fit.projection.subarray(o * per * n + per * first, o * per * n + per * end), o * per * m);
@@ -182,15 +229,29 @@ export class JpegWorkers {
         planes,
         link: j,
         rowsDone,
+        ...(rowState ? { rowState } : {}),
         progress,
         replay,
         ...(replay && more.keepAfter ? { keep: true } : {}),
         ...(sampling ? { samplePixels: sampling.samplePixels, samples: sampling.samples, sampleLut: sampling.lut } : {}),
       };
     };
+    let failed = false;
     try {
-      await this.reporting(progress, height, onRows, () => Promise.all(Array.from({ length: k }, (_, j) => this.run(j, job(j)))));
+      const touching = rowState ? touchRows(planes, rowState, 8 * g.vmax * width, width * height, () => failed) : undefined;
+      await this.reporting(progress, height, onRows, () =>
+        Promise.all([
+          ...Array.from({ length: k }, (_, j) =>
+            this.run(j, job(j)).catch((e: unknown) => {
+              failed = true;
+              throw e;
+            }),
+          ),
+          touching,
+        ]),
+      );
     } catch (e) {
+      failed = true;
       // the others stop at their next row
       Atomics.store(rowsDone, g.mcuy, 1);
       Atomics.notify(rowsDone, g.mcuy);

@@ -30,6 +30,8 @@ export interface JpegJobMessage {
    */
   link?: number;
   rowsDone?: Int32Array;
+  /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): the first worker takes each row (3) before it stores it, or waits while it is being touched (1). */
+  rowState?: Int32Array;
   /** Keep the decoded coefficients of these files, for the next job's `replay` (with `replay`: keep those replayed, for another). */
   keep?: boolean;
   /** Project the coefficients kept by this worker's last job where it kept these files' (else decode them again). */
@@ -67,7 +69,7 @@ async function run(job: JpegJobMessage): Promise<void> {
     layouts.push(layout);
   }
   const samples = job.samples && job.samplePixels ? job.samples.subarray(job.first * 3 * job.samplePixels.length) : undefined;
-  const { planes, rowsDone, link = 0 } = job;
+  const { planes, rowsDone, rowState, link = 0 } = job;
   const width = layouts[0]?.width ?? 0;
   const mcuHeight = 8 * (layouts[0]?.components[0].v ?? 1);
   const onRows =
@@ -80,12 +82,9 @@ async function run(job: JpegJobMessage): Promise<void> {
             Atomics.wait(rowsDone, r, Atomics.load(rowsDone, r), 200);
           }
           const at = row0 * width;
+          if (link === 0 && rowState && Atomics.compareExchange(rowState, r, 0, 3) === 1) while (Atomics.load(rowState, r) === 1) Atomics.wait(rowState, r, 1, 200);
           if (link === 0) rows.forEach((src, k) => planes[k].set(src, at));
-          else
-            rows.forEach((src, k) => {
-              const dst = planes[k];
-              for (let x = 0; x < src.length; x++) dst[at + x] += src[x];
-            });
+          else projection.addInto(planes, at, rows);
           Atomics.add(rowsDone, r, 1);
           Atomics.notify(rowsDone, r);
         }

@@ -14,7 +14,11 @@
  *   most two groups of images are ever in memory (less than the whole stack, see
  *   STREAM_BYTES) and projection overlaps decoding. A fit that the samples may still
  *   change (the colour profile, the basis guard) streams as a guess (StreamGuess), settled
- *   once the last image is decoded; a different settled fit streams the stack again;
+ *   once the last image is decoded; a different settled fit streams the stack again.
+ *   Large images (worker threads) of 8-bit baseline JPEG files fitted on display values
+ *   take the coefficient path instead (jpegSeparable): the planes and the samples in one
+ *   pass over the files' DCT coefficients, on worker threads, nothing decoded to pixels
+ *   (at 4096² × 60, ptm 18: 5.1–5.9 s against 6.0–6.6 streamed, 1.9 GB peak against 2.9);
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
  * The whole stack is decoded, held and projected on worker threads, a run of
@@ -97,9 +101,9 @@ export interface PipelineOptions {
   /** Images of at least this many pixels are decoded and projected on worker threads (default: parallel.ts INLINE_PIXELS). */
   parallelFromPixels?: number;
   /**
-   * Whole-stack fits (pca) of such images, where every file is an 8-bit baseline JPEG and
-   * the fit is on display values: projected on the files' DCT coefficients (jpeg-stack.ts)
-   * unless this is false.
+   * Fits of such images (pca; ptm and hsh in one pass), where every file is an 8-bit
+   * baseline JPEG and the fit is on display values: projected on the files' DCT
+   * coefficients (jpeg-stack.ts) unless this is false (RTI_JPEG=pixels in encode.ts).
    */
   jpegCoefficients?: boolean;
   /**
@@ -176,6 +180,11 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // what the whole-stack path projects, where the stack does not stream
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
+  // large stacks of baseline JPEG files on display values, a separable fit known up front, in one pass: on their coefficients
+  if (known?.mode === 'separable' && options.jpegCoefficients !== false && termShares(options, known).length === 1 && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
+    const direct = await jpegSeparable(options, known, guess);
+    if (direct) return direct;
+  }
   if (known?.mode === 'separable' && termShares(options, known).length > 1) {
     // planes past the pass budget: on a large stack of baseline JPEG files, in passes over
     // their kept coefficients (jpegWhole); else streamed in passes over the decoded images
@@ -399,6 +408,39 @@ async function spillingPasses<T extends { planes: Float32Array[] }>(count: numbe
 /** Pass k of `count`'s progress, reported as one run over all of them. */
 function acrossPasses(report: ((done: number, total: number) => void) | undefined, k: number, count: number): ((done: number, total: number) => void) | undefined {
   return report && ((done, total) => report(k * total + done, count * total));
+}
+
+/**
+ * A separable fit known before any pixel is read (ptm, hsh), of a large stack of baseline
+ * JPEG files on display values: the planes and the samples in one pass over the files'
+ * coefficients, the images shared among the workers. A guess the samples settle otherwise
+ * is projected again on coefficients where it can be (display values), else streamed on
+ * pixels. Null where the stack is not such files (then it streams on pixels).
+ */
+async function jpegSeparable(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | null> {
+  const { capture } = options;
+  const line = linearLut(known.lut ?? options.lut);
+  const layouts = line ? await jpegStackLayouts(capture) : null;
+  if (!line || !layouts) return null;
+  const n = capture.images.length;
+  const samples = new Float32Array(new SharedArrayBuffer(n * 3 * options.samplePixels.length * 4));
+  const workers = new JpegWorkers(options.threads);
+  let settled: Fit;
+  try {
+    const job = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
+    let planes: Float32Array[] | null = await workers.project(capture, layouts, job(known), line, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject);
+    options.onDecode?.(n, n);
+    if (!guess) return { planes, samples, fit: known };
+    settled = await settledFit(guess.settle(samples));
+    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known };
+    planes = null;
+    const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
+    if (again) return { planes: await workers.project(capture, layouts, job(settled), again, undefined, options.onProject), samples, fit: settled };
+  } finally {
+    await workers.close();
+  }
+  // (linear values or lrgb: on decoded pixels, a second pass over the stack)
+  return (await streamSeparable(options, settled)) ?? pixelWhole(options, settled, true);
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

@@ -14,7 +14,7 @@ import { domeLights } from '../core/lights.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeLut, samplePixels } from '../encoder/fits.ts';
-import { JpegWorkers } from '../encoder/jpeg-stack.ts';
+import { JpegWorkers, jpegStackLayouts, share, touchRows } from '../encoder/jpeg-stack.ts';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
@@ -387,6 +387,84 @@ describe('the coefficient path of the encoder', () => {
     expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('streams ptm and hsh on coefficients in one pass (planes and samples), to the fit of the pixel path, within 0.15 dB; a fixed sRGB fit and a settled guess alike', async () => {
+    const { dir, lp } = await makeCapture({ width: 100, height: 76, lights: 30, format: 'jpg' });
+    const out = await makeTempDir();
+    for (const [basis, planes, colorProfile] of [['ptm', 18, 'sRGB'], ['hsh', 27, 'auto'], ['ptm', 18, 'auto']] as const) {
+      const encode = (jpegCoefficients: boolean) =>
+        encodeStack({ input: lp, output: path.join(out, `${basis}-${colorProfile}-${jpegCoefficients}`), basis, planes, colorProfile, streamAboveBytes: 0, parallelFromPixels: 1, threads: 2, jpegCoefficients });
+      const project = vi.spyOn(JpegWorkers.prototype, 'project');
+      const samples = vi.spyOn(JpegWorkers.prototype, 'samples');
+      const on = await encode(true);
+      // display values kept: one pass, no separate sampling
+      expect(on.colorProfile).toBe('sRGB');
+      expect(project).toHaveBeenCalledTimes(1);
+      expect(samples).not.toHaveBeenCalled();
+      const off = await encode(false);
+      expect(project).toHaveBeenCalledTimes(1);
+      project.mockRestore();
+      samples.mockRestore();
+      expect([on.basis, on.planes]).toEqual([basis, planes]);
+      expect(off.colorProfile).toBe(on.colorProfile);
+      expect(on.fitPsnr).toBeGreaterThan(20);
+      expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
+    }
+    await fs.rm(out, { recursive: true, force: true });
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('gives the same planes into fresh memory (its pages touched on this thread while the workers store) as into planes already touched, on one to three workers', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const layouts = (await jpegStackLayouts(capture))!;
+    const t = 4;
+    const fit = { mode: 'separable' as const, projection: Float32Array.from({ length: t * 9 }, (_, i) => Math.cos(i * 0.9) * 0.4), offset: new Float32Array(t), outputs: t, planes: 3 * t };
+    for (const threads of [1, 2, 3]) {
+      const workers = new JpegWorkers(threads);
+      try {
+        const fresh = await workers.project(capture, layouts, fit, { scale: 1 / 255, shift: 0 });
+        const reused = fresh.map((p) => new Float32Array(new SharedArrayBuffer(p.byteLength)).fill(7));
+        await workers.project(capture, layouts, fit, { scale: 1 / 255, shift: 0 }, undefined, undefined, false, { into: reused });
+        expect(fresh.every((p, j) => p.every((v, i) => v === reused[j][i]))).toBe(true);
+        expect(fresh[0].some((v) => v !== 0)).toBe(true);
+      } finally {
+        await workers.close();
+      }
+    }
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
+  });
+});
+
+describe('sharing the files among the coefficient workers', () => {
+  it('splits consecutive runs of about equal bytes (plus a tenth of a byte a pixel), at least one image each', () => {
+    const even = Array.from({ length: 60 }, () => 1000);
+    expect([0, 1].map((j) => share(j, even, 100, 2))).toEqual([[0, 30], [30, 60]]);
+    // the first half of the files twice as large: fewer of them to the first worker
+    const skewed = Array.from({ length: 60 }, (_, i) => (i < 30 ? 2000 : 1000));
+    const [a, b] = [share(0, skewed, 0, 2), share(1, skewed, 0, 2)];
+    expect(a[1]).toBe(b[0]);
+    expect(a).toEqual([0, 23]);
+    expect(b[1]).toBe(60);
+    // the pixels' part evens it out again
+    expect(share(0, skewed, 1e9, 2)).toEqual([0, 30]);
+    // one huge file: still an image for every worker
+    const huge = [1e9, 1, 1];
+    expect([0, 1, 2].map((j) => share(j, huge, 0, 3))).toEqual([[0, 1], [1, 2], [2, 3]]);
+    expect(share(0, [5], 0, 1)).toEqual([0, 1]);
+  });
+
+  it('touches fresh planes from the last row up until a row the first worker took, and stops when told to', async () => {
+    const planes = [new Float32Array(new SharedArrayBuffer(4 * 10 * 4096))];
+    const rowState = new Int32Array(new SharedArrayBuffer(4 * 10));
+    rowState[3] = 3; // the first worker's
+    await touchRows(planes, rowState, 4096, 10 * 4096, () => false);
+    expect(Array.from(rowState)).toEqual([0, 0, 0, 3, 2, 2, 2, 2, 2, 2]);
+    expect(planes[0].every((v) => v === 0)).toBe(true);
+    const stopped = new Int32Array(new SharedArrayBuffer(4 * 10));
+    await touchRows(planes, stopped, 4096, 10 * 4096, () => true);
+    expect(stopped.every((v) => v === 0)).toBe(true);
   });
 });
 

@@ -721,6 +721,23 @@ pub unsafe extern "C" fn combine_rgb(y: *const f32, yrows: u32, cb: *const f32, 
     }
 }
 
+/// dst[i] += src[i] for i < len, in float32 (four at a time): a second worker's rows added
+/// to those the first stored (the same sums as JavaScript's `dst[i] += src[i]`).
+#[no_mangle]
+pub unsafe extern "C" fn add_f32(dst: *mut f32, src: *const f32, len: u32) {
+    let len = len as usize;
+    let mut i = 0;
+    while i + 4 <= len {
+        let d = dst.add(i) as *mut v128;
+        v128_store(d, f32x4_add(v128_load(d), v128_load(src.add(i) as *const v128)));
+        i += 4;
+    }
+    while i < len {
+        *dst.add(i) += *src.add(i);
+        i += 1;
+    }
+}
+
 /// Rows [row0, row1) of one joint output: a · (Y + up(C)) + bias (rings as combine_rgb's), into `out`.
 #[no_mangle]
 pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, crows: u32, out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32) {
