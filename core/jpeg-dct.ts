@@ -508,7 +508,8 @@ export class JpegProjection {
     const states = take(n * state);
     const weights = take(n * 3 * 64 * opad * 4);
     // (the rings only where samples are taken)
-    const ringBytes = byRow.size > 0 ? 3 * g.mcux * g.blocksPerMcu * 64 * 2 : 0;
+    // (per block 64 coefficients of 2 bytes, then its mask of 8)
+    const ringBytes = byRow.size > 0 ? 3 * g.mcux * g.blocksPerMcu * (64 * 2 + 8) : 0;
     this.rings = job.jpegs.map(() => (ringBytes ? take(ringBytes) : 0));
     this.quants = job.jpegs.map(() => take(3 * 64 * 4));
     this.basis = take(64 * 64 * 4);

@@ -351,15 +351,16 @@ impl State {
 }
 
 /// A block's coefficient k, of value `val`: added to each output's sum (where `accumulate`),
-/// kept in the ring (`raw`, where not null), and written to the block's record (`w`, where
+/// kept in the ring (`raw`, where not null, its bit set in the block's `mask`), and written to the block's record (`w`, where
 /// not null; `count` its entries).
 #[inline(always)]
-unsafe fn take(k: usize, val: i32, accumulate: bool, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, w: &mut *mut u8, count: &mut u8) {
+unsafe fn take(k: usize, val: i32, accumulate: bool, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, mask: *mut u64, w: &mut *mut u8, count: &mut u8) {
     if accumulate {
         mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
     }
     if !raw.is_null() {
         *raw.add(k) = val as i16;
+        *mask |= 1u64 << k;
     }
     if !w.is_null() {
         *w = w.add(put(*w, k, val));
@@ -382,7 +383,8 @@ unsafe fn mac(acc: *mut f32, w: *const f32, c: f32, opad: usize) {
 /// Decode the next `count` MCUs of one image, adding each coefficient's weighted value to
 /// `acc` (per MCU, blocks_per_mcu blocks of 64 (zigzag) × opad floats; null: decode only).
 /// `ring` (null: none) keeps the raw coefficients of the last three MCU rows, row r in
-/// slot r mod 3 (mcux MCUs of blocks_per_mcu × 64 i16), for the samples. Returns the error flags.
+/// slot r mod 3 (mcux MCUs of blocks_per_mcu × 64 i16), for the samples, then a mask per
+/// block of the coefficients it holds (ring_masks). Returns the error flags.
 #[no_mangle]
 pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, opad: u32, blocks_per_mcu: u32, ring: *mut i16, mcux: u32) -> u32 {
     let s = &mut *st;
@@ -394,14 +396,16 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
         if s.restart > 0 && s.mcu > 0 && s.mcu % s.restart == 0 {
             s.restart_marker();
         }
-        let kept = if ring.is_null() {
-            ring
+        let (kept, masks) = if ring.is_null() {
+            (ring, core::ptr::null_mut())
         } else {
             let mcu = s.mcu as usize;
             let slot = ((mcu / mcux) % 3) * mcux + mcu % mcux;
             let k = ring.add(slot * bpm * 64);
             core::ptr::write_bytes(k, 0, bpm * 64);
-            k
+            let m = ring_masks(ring, mcux, bpm).add(slot * bpm);
+            core::ptr::write_bytes(m, 0, bpm);
+            (k, m)
         };
         for ci in 0..s.ncomp as usize {
             let (h, v, dc, ac, wq, first) = {
@@ -411,6 +415,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
             for b in 0..(h * v) as usize {
                 let base = if accumulate { acc.add((m * bpm + first + b) * 64 * opad) } else { acc };
                 let raw = if kept.is_null() { kept } else { kept.add((first + b) * 64) };
+                let mask = if masks.is_null() { masks } else { masks.add(first + b) };
                 // this block's record: its count byte first, filled in at the end
                 let record = if !s.store.is_null() && (s.store_end as usize) - (s.store as usize) >= BLOCK_RECORD { s.store } else { core::ptr::null_mut() };
                 if !s.store.is_null() && record.is_null() {
@@ -422,7 +427,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                 let pred = s.comps[ci].pred + d;
                 s.comps[ci].pred = pred;
                 let mut count = 0u8;
-                take(0, pred, accumulate, base, wq, opad, raw, &mut w, &mut count);
+                take(0, pred, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
                 let mut k = 1usize;
                 while k < 64 {
                     // a short code and its value bits in one look
@@ -437,7 +442,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                             s.error |= 2;
                             break;
                         }
-                        take(k, fa >> 16, accumulate, base, wq, opad, raw, &mut w, &mut count);
+                        take(k, fa >> 16, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
                         k += 1;
                         continue;
                     }
@@ -457,7 +462,7 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                         break;
                     }
                     let val = s.receive(sz);
-                    take(k, val, accumulate, base, wq, opad, raw, &mut w, &mut count);
+                    take(k, val, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
                     k += 1;
                 }
                 if !record.is_null() {
@@ -469,6 +474,32 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
         s.mcu += 1;
     }
     s.error
+}
+
+/// The masks after a ring's coefficients: per block a u64, bit k set where coefficient k
+/// (zigzag) is not zero (the rest of the block's 64 are).
+#[inline(always)]
+unsafe fn ring_masks(ring: *mut i16, mcux: usize, bpm: usize) -> *mut u64 {
+    ring.add(3 * mcux * bpm * 64) as *mut u64
+}
+
+/// Σ_k raw[k] · quant[k] · basis[k] over the coefficients of a block that its mask says are
+/// not zero (a sample's dot: a block holds a few of its 64, dot64 takes them all).
+#[inline(always)]
+unsafe fn dot_sparse(raw: *const i16, mask: u64, quant: *const f32, basis: *const f32) -> f32 {
+    let (mut m, mut a, mut b) = (mask, 0.0f32, 0.0f32);
+    while m != 0 {
+        let k = m.trailing_zeros() as usize;
+        a += *raw.add(k) as f32 * *quant.add(k) * *basis.add(k);
+        m &= m - 1;
+        if m == 0 {
+            break;
+        }
+        let k = m.trailing_zeros() as usize;
+        b += *raw.add(k) as f32 * *quant.add(k) * *basis.add(k);
+        m &= m - 1;
+    }
+    a + b
 }
 
 /// Σ_k raw[k] · quant[k] · basis[k] over a block's 64 zigzag coefficients.
@@ -499,7 +530,7 @@ fn to_byte(v: f32) -> u8 {
 }
 
 /// The 8-bit RGB values of `count` sample pixels (x, y pairs in `pix`) of one image, all in
-/// MCU rows whose neighbours are in `ring` (see decode_mcus), as a decoder gives them:
+/// MCU rows whose neighbours are in `ring` (and its masks: see decode_mcus), as a decoder gives them:
 /// Y, Cb, Cr at each pixel (chroma upsampled as combine_rgb does), converted, rounded and
 /// clamped. `geom`: hmax, vmax, cw, ch (valid chroma samples). `quant`: 3 × 64 zigzag
 /// quantization steps (floats). `basis`: for each pixel of a block (64) its 64 zigzag
@@ -512,12 +543,22 @@ pub unsafe extern "C" fn sample_pixels(ring: *const i16, mcux: u32, blocks_per_m
     let (mcux, bpm) = (mcux as usize, blocks_per_mcu as usize);
     let (hmax, vmax, cw, ch) = (*geom as usize, *geom.add(1) as usize, *geom.add(2) as usize, *geom.add(3) as usize);
     let yblocks = hmax * vmax;
+    let masks = ring_masks(ring as *mut i16, mcux, bpm);
+    // a block's dot: over its coefficients that are not zero, or all 64 where most are not
+    let dot = |blk: usize, quant: *const f32, basis: *const f32| -> f32 {
+        let m = *masks.add(blk);
+        if m.count_ones() > 24 {
+            dot64(ring.add(blk * 64), quant, basis)
+        } else {
+            dot_sparse(ring.add(blk * 64), m, quant, basis)
+        }
+    };
     for i in 0..count as usize {
         let x = *pix.add(2 * i) as usize;
         let y = *pix.add(2 * i + 1) as usize;
         let slot = ((y / (8 * vmax)) % 3) * mcux + x / (8 * hmax);
         let b = ((y / 8) % vmax) * hmax + (x / 8) % hmax;
-        let yy = dot64(ring.add((slot * bpm + b) * 64), quant, basis.add(((y % 8) * 8 + (x % 8)) * 64)) + 128.0;
+        let yy = dot(slot * bpm + b, quant, basis.add(((y % 8) * 8 + (x % 8)) * 64)) + 128.0;
         let j = (x / hmax).min(cw - 1);
         let r = (y / vmax).min(ch - 1);
         let jn = if hmax == 1 { j } else if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
@@ -531,8 +572,8 @@ pub unsafe extern "C" fn sample_pixels(ring: *const i16, mcux: u32, blocks_per_m
             let cslot = ((r / 8) % 3) * mcux + j / 8;
             let variant = ((jn + 1 - j) * 3 + (rn + 1 - r)) * 64 + (r % 8) * 8 + (j % 8);
             let cbasis = chroma_basis.add(variant * 64);
-            cb = dot64(ring.add((cslot * bpm + yblocks) * 64), quant.add(64), cbasis);
-            cr = dot64(ring.add((cslot * bpm + yblocks + 1) * 64), quant.add(128), cbasis);
+            cb = dot(cslot * bpm + yblocks, quant.add(64), cbasis);
+            cr = dot(cslot * bpm + yblocks + 1, quant.add(128), cbasis);
         } else {
             let taps = [(j, r, wx * wy), (jn, r, (1.0 - wx) * wy), (j, rn, wx * (1.0 - wy)), (jn, rn, (1.0 - wx) * (1.0 - wy))];
             for &(cx, cy, w) in taps.iter() {
@@ -541,8 +582,8 @@ pub unsafe extern "C" fn sample_pixels(ring: *const i16, mcux: u32, blocks_per_m
                 }
                 let cslot = ((cy / 8) % 3) * mcux + cx / 8;
                 let pos = ((cy % 8) * 8 + (cx % 8)) * 64;
-                cb += w * dot64(ring.add((cslot * bpm + yblocks) * 64), quant.add(64), basis.add(pos));
-                cr += w * dot64(ring.add((cslot * bpm + yblocks + 1) * 64), quant.add(128), basis.add(pos));
+                cb += w * dot(cslot * bpm + yblocks, quant.add(64), basis.add(pos));
+                cr += w * dot(cslot * bpm + yblocks + 1, quant.add(128), basis.add(pos));
             }
         }
         *out.add(3 * i) = to_byte(yy + 1.402 * cr);
