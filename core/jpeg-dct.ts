@@ -229,8 +229,8 @@ interface Exports {
   replay_mcus(st: number, count: number, acc: number, opad: number, bpm: number): void;
   idct_mcus(acc: number, count: number, opad: number, bpm: number, ncomp: number, dest: number): void;
   sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
-  combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
-  combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number): void;
+  combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
+  combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   add_f32(dst: number, src: number, len: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
@@ -318,6 +318,21 @@ export interface JpegProjectionJob {
    * projection's images.
    */
   onRows?: (row0: number, row1: number, rows: Float32Array[]) => void;
+  /** Where projections share a stack's images (`columns`): the weights of all of them (as `projection`, for every image), for the outputs' constants. */
+  stackProjection?: Float32Array;
+  /**
+   * The pixel columns [x0, x1) whose values this projection forms (default: all): where
+   * several projections share a stack's images, each forms its own columns from the sums
+   * of all, their partial sums added in its rings by `onRingRow` (addRingRow).
+   */
+  columns?: [number, number];
+  /**
+   * Called once row of MCUs `row` is in the rings (ringRow: this projection's partial sums),
+   * before any output row that needs it is formed: to hand them on and add the others'.
+   */
+  onRingRow?: (row: number) => void;
+  /** Called before this projection writes MCU row `row` to its planes (or hands it to onRows). */
+  beforeStore?: (row: number) => void;
   /**
    * Keep every decoded coefficient (compactly: about 3 bytes each) for a later projection
    * of the same files (`replay`): see JpegProjection.kept. Needs every row (no mcuRows).
@@ -439,8 +454,9 @@ export class JpegProjection {
   private readonly chromaRings: number[];
   /** One MCU row of each plane, combined, before it is copied out. */
   private readonly outRows: number[];
-  /** With job.onRows: one MCU row of one plane, for addInto. */
+  /** With job.onRingRow: one MCU row of one plane (Y or chroma), for addRingRow. */
   private readonly scratch: number;
+  private readonly columns: [number, number];
   private readonly biases: Float64Array;
   private readonly planes: Float32Array[];
   private readonly chroma: { w: number; h: number; stride: number };
@@ -524,7 +540,8 @@ export class JpegProjection {
     this.yRings = Array.from({ length: t }, () => take(3 * mcuHeight * width * 4));
     this.chromaRings = Array.from({ length: chromaPlanes }, () => take(3 * 8 * chromaStride * 4));
     this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
-    this.scratch = job.onRows ? take(mcuHeight * width * 4) : 0;
+    this.scratch = job.onRingRow ? take(Math.max(mcuHeight * width, 8 * chromaStride) * 4) : 0;
+    this.columns = job.columns ?? [0, width];
     const have = ex.memory.buffer.byteLength;
     if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
     const u8 = new Uint8Array(ex.memory.buffer);
@@ -593,20 +610,16 @@ export class JpegProjection {
       const stride = ci === 0 ? width : chromaStride;
       u32.set([c.h, c.v, stride, stride, 3 * 8 * c.v, 0, 0, tablesAt + ci * opad * 4, job.mode === 'joint' && ci === 2 ? 1 : 0], this.dest / 4 + ci * 9);
     }
-    // the constant of each output: the level shift's 128 · Σ w (Y) and the LUT's shift · Σ w, in fitting units (joint: plus the offset)
+    // the constant of each output: the level shift's 128 · Σ w (Y: the sum of an image's three
+    // weights, joint) and the LUT's shift · Σ w, in fitting units (joint: plus the offset), of
+    // every image of the stack where projections share its images (job.stackProjection)
+    const stackWeights = job.stackProjection ?? job.projection;
     this.biases = new Float64Array(t);
     for (let o = 0; o < t; o++) {
-      if (job.mode === 'separable') {
-        let w = 0;
-        for (let i = 0; i < n; i++) w += job.projection[o * n + i];
-        this.biases[o] = job.scale * 128 * w + job.shift * w;
-      } else {
-        let wy = 0;
-        let all = 0;
-        for (let i = 0; i < 3 * n; i++) all += job.projection[o * 3 * n + i];
-        for (let i = 0; i < n; i++) wy += this.componentWeights(i, 0)[o];
-        this.biases[o] = job.scale * 128 * wy + job.shift * all + job.offset[o];
-      }
+      const row = stackWeights.length / t;
+      let w = 0;
+      for (let i = 0; i < row; i++) w += stackWeights[o * row + i];
+      this.biases[o] = job.scale * 128 * w + job.shift * w + (job.mode === 'joint' ? job.offset[o] : 0);
     }
   }
 
@@ -668,6 +681,7 @@ export class JpegProjection {
       });
       ex.idct_mcus(this.acc, count, opad, g.blocksPerMcu, 3, this.dest);
     }
+    if (accumulate) this.job.onRingRow?.(row);
     // the row above has its neighbours in the rings now
     this.sampleRow(row - 1);
     this.combineRow(row - 1);
@@ -709,29 +723,43 @@ export class JpegProjection {
     const { stride, w: cw, h: ch } = this.chroma;
     for (let o = 0; o < job.outputs; o++) {
       if (job.mode === 'separable')
-        ex.combine_rgb(this.yRings[o], 3 * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 24, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp);
-      else ex.combine_sum(this.yRings[o], 3 * mcuHeight, this.chromaRings[o], 24, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp);
+        ex.combine_rgb(this.yRings[o], 3 * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 24, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
+      else ex.combine_sum(this.yRings[o], 3 * mcuHeight, this.chromaRings[o], 24, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
     }
     const mem = ex.memory.buffer;
     const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
+    const [x0, x1] = this.columns;
+    job.beforeStore?.(row);
     if (job.onRows) job.onRows(row0, row1, rows);
-    else rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
+    else if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
+    else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
   }
 
-  /**
-   * Add the rows this projection handed to job.onRows (views of its memory, overwritten)
-   * to `planes` from element `at`: planes[k][at + x] += rows[k][x], in float32 (the same
-   * sums as a JavaScript loop, four at a time).
-   */
-  addInto(planes: Float32Array[], at: number, rows: Float32Array[]): void {
+  /** Floats of ringRow's parts together: per output its Y rows of an MCU row, then per chroma plane its 8 rows. */
+  get ringRowFloats(): number {
+    const { geometry: g, width, chroma } = this;
+    return this.yRings.length * 8 * g.vmax * width + this.chromaRings.length * 8 * chroma.stride;
+  }
+
+  /** The partial sums of MCU row `row` in the rings (its slot): views of this projection's memory, ringRowFloats in all. */
+  ringRow(row: number): Float32Array[] {
+    const { ex, geometry: g, width, chroma } = this;
+    const mem = ex.memory.buffer;
+    const y = 8 * g.vmax * width;
+    const c = 8 * chroma.stride;
+    return [...this.yRings.map((p) => new Float32Array(mem, p + (row % 3) * y * 4, y)), ...this.chromaRings.map((p) => new Float32Array(mem, p + (row % 3) * c * 4, c))];
+  }
+
+  /** Add another projection's ringRow(row), laid end to end in `partial` (ringRowFloats), to this one's, in float32. */
+  addRingRow(row: number, partial: Float32Array): void {
     const { ex, scratch } = this;
-    if (!scratch) throw new Error('JpegProjection.addInto: only for a job with onRows');
-    rows.forEach((src, k) => {
-      const dst = planes[k].subarray(at, at + src.length);
-      new Float32Array(ex.memory.buffer, scratch, src.length).set(dst);
-      ex.add_f32(src.byteOffset, scratch, src.length);
-      dst.set(src);
-    });
+    if (!scratch) throw new Error('JpegProjection.addRingRow: only for a job with onRingRow');
+    let at = 0;
+    for (const part of this.ringRow(row)) {
+      new Float32Array(ex.memory.buffer, scratch, part.length).set(partial.subarray(at, at + part.length));
+      ex.add_f32(part.byteOffset, scratch, part.length);
+      at += part.length;
+    }
   }
 
   /**

@@ -129,12 +129,12 @@ export interface JpegFit {
 
 /**
  * Touch every memory page of fresh planes, from the last MCU row up, one row at a time,
- * until the first worker (which stores every row, from the top) has taken the next one
- * (`rowState` per MCU row: 0 untouched, 1 being touched here, 2 touched, 3 the first
- * worker's; it waits for a row in state 1). The kernel zeroes each page on its first
- * touch: at 4096² × 18 planes about a second of CPU on the bench machine, which the first
- * worker would otherwise pay alone while the others wait for its rows; this thread is
- * otherwise idle while they decode. The values written are the zeros already there.
+ * until a worker (they store every row, from the top) has taken the next one (`rowState`
+ * per MCU row: 0 untouched, 1 being touched here, 2 touched, 3 a worker's; a worker waits
+ * for a row in state 1). The kernel zeroes each page on its first touch: at 4096² × 18
+ * planes about a second of CPU on the bench machine. This thread has nothing else to do
+ * while the workers decode, and takes the time they leave when one waits for another's
+ * rows. The values written are the zeros already there.
  */
 export async function touchRows(planes: Float32Array[], rowState: Int32Array, rowFloats: number, planeFloats: number, stop: () => boolean): Promise<void> {
   // (a float every 4 KiB page)
@@ -177,7 +177,7 @@ export class JpegWorkers {
       Promise.all(
         Array.from({ length: k }, (_, j) => {
           const [first, end] = share(j, sizes, capture.width * capture.height, k);
-          return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, link: j, progress, keep });
+          return this.run(j, { ...this.base(capture, first, end), mode: 'separable', outputs: 0, projection: new Float32Array(0), offset: new Float32Array(0), scale: 1, shift: 0, samplePixels, samples, sampleLut: lut, worker: j, progress, keep });
         }),
       ),
     );
@@ -203,14 +203,20 @@ export class JpegWorkers {
   ): Promise<Float32Array[]> {
     const { width, height } = capture;
     const n = capture.images.length;
-    // (into: the shared planes of an earlier job, overwritten: the first worker stores every row)
+    // (into: the shared planes of an earlier job, overwritten: each worker stores its columns of every row)
     const planes = more.into ? more.into.slice(0, fit.planes) : Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
     if (planes.length < fit.planes || planes.some((p) => p.length !== width * height || !(p.buffer instanceof SharedArrayBuffer))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size, or not shared');
     const g = mcuGeometry(layouts[0]);
     const k = Math.min(this.workers.length, n);
-    const rowsDone = new Int32Array(new SharedArrayBuffer(4 * (g.mcuy + 1)));
+    // each worker forms a run of whole MCU columns from the sums of all (JpegJobMessage.share)
+    const mcuWidth = 8 * g.hmax;
+    const columns = (j: number): [number, number] => [Math.min(width, Math.round((j * g.mcux) / k) * mcuWidth), Math.min(width, Math.round(((j + 1) * g.mcux) / k) * mcuWidth)];
+    const t = fit.outputs;
+    const rowFloats = (t * 8 * g.vmax * width + (fit.mode === 'separable' ? 2 * t : t) * 8 * g.mcux * 8) | 0;
+    const published = new Int32Array(new SharedArrayBuffer(4 * (k + 1)));
+    const slots = k > 1 && t > 0 ? new Float32Array(new SharedArrayBuffer(4 * 2 * k * rowFloats)) : null;
     // fresh planes: their pages touched here from the last MCU row up while the workers decode (see touchRows)
-    const rowState = more.into ? undefined : new Int32Array(new SharedArrayBuffer(4 * g.mcuy));
+    const rowState = more.into || t === 0 ? undefined : new Int32Array(new SharedArrayBuffer(4 * g.mcuy));
     const per = fit.mode === 'separable' ? 1 : 3;
     const progress = new Int32Array(new SharedArrayBuffer(4 * k));
     const sizes = await fileSizes(capture);
@@ -224,11 +230,12 @@ export class JpegWorkers {
         mode: fit.mode,
         outputs: fit.outputs,
         projection,
-        offset: j === 0 ? fit.offset : new Float32Array(fit.offset.length),
+        // (sharing: each worker forms whole sums, the offset and the constants of all images in them)
+        offset: j === 0 || slots ? fit.offset : new Float32Array(fit.offset.length),
         ...line,
         planes,
-        link: j,
-        rowsDone,
+        worker: j,
+        ...(slots ? { share: { columns: columns(j), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
         ...(rowState ? { rowState } : {}),
         progress,
         replay,
@@ -253,8 +260,9 @@ export class JpegWorkers {
     } catch (e) {
       failed = true;
       // the others stop at their next row
-      Atomics.store(rowsDone, g.mcuy, 1);
-      Atomics.notify(rowsDone, g.mcuy);
+      Atomics.store(published, k, 1);
+      Atomics.notify(published, k);
+      for (let j = 0; j < k; j++) Atomics.notify(published, j);
       throw e;
     }
     return planes;

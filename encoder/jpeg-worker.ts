@@ -1,7 +1,8 @@
 /**
- * JPEG coefficient worker (see jpeg-stack.ts): reads its files, runs one projection on
- * their coefficients (core/jpeg-dct.ts) over its rows of MCUs, and copies its part of the
- * planes into the shared planes; the samples go straight into the shared matrix.
+ * JPEG coefficient worker (see jpeg-stack.ts): reads its files and runs one projection on
+ * their coefficients (core/jpeg-dct.ts) over its rows of MCUs. Where workers share the
+ * images, each hands its partial sums of every MCU row to the others and forms its own
+ * columns of the planes from the sums of all; the samples go straight into the shared matrix.
  */
 import { promises as fs } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
@@ -24,20 +25,24 @@ export interface JpegJobMessage {
   /** Shared planes (full image size). */
   planes?: Float32Array[];
   /**
-   * This worker's place among those projecting shares of the images into `planes`: the
-   * first stores its rows, each next one adds its own once the one before has (`rowsDone`:
-   * per MCU row, how many workers have added; the last entry, set to 1, aborts).
+   * Where several workers share the images (each its run of them): the pixel columns this
+   * one forms in `planes` from the sums of all, and the exchange of partial sums: per
+   * worker two slots of `rowFloats` (JpegProjection.ringRowFloats) for its MCU rows in
+   * turn, and per worker how many it has published (the last entry, set to 1, aborts).
    */
-  link?: number;
-  rowsDone?: Int32Array;
-  /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): the first worker takes each row (3) before it stores it, or waits while it is being touched (1). */
+  share?: { columns: [number, number]; slots: Float32Array; rowFloats: number; published: Int32Array };
+  /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): a worker takes each MCU row (3) before it stores it, or waits while it is being touched (1). */
   rowState?: Int32Array;
+  /** With `share`: the weights of every image of the stack (as `projection`), for the outputs' constants. */
+  stackProjection?: Float32Array;
+  /** This worker's place among the job's (its progress slot and its place in `share`). */
+  worker?: number;
+  /** Shared progress, one slot per worker: the thousandths of its MCU rows decoded (jpeg-stack.ts polls it). */
+  progress?: Int32Array;
   /** Keep the decoded coefficients of these files, for the next job's `replay` (with `replay`: keep those replayed, for another). */
   keep?: boolean;
   /** Project the coefficients kept by this worker's last job where it kept these files' (else decode them again). */
   replay?: boolean;
-  /** Shared progress, one slot per worker: the thousandths of its MCU rows decoded (jpeg-stack.ts polls it). */
-  progress?: Int32Array;
   samplePixels?: Int32Array;
   /** N × 3S, shared: this worker's images' rows. */
   samples?: Float32Array;
@@ -59,7 +64,8 @@ async function run(job: JpegJobMessage): Promise<void> {
   for (const file of replay ? [] : job.files) {
     let bytes: Uint8Array;
     try {
-      bytes = new Uint8Array(await fs.readFile(file));
+      const read = await fs.readFile(file);
+      bytes = new Uint8Array(read.buffer, read.byteOffset, read.length);
     } catch (e) {
       throw Object.assign(new Error(`${file}: cannot read the image (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`), { input: true });
     }
@@ -69,33 +75,44 @@ async function run(job: JpegJobMessage): Promise<void> {
     layouts.push(layout);
   }
   const samples = job.samples && job.samplePixels ? job.samples.subarray(job.first * 3 * job.samplePixels.length) : undefined;
-  const { planes, rowsDone, rowState, link = 0 } = job;
-  const width = layouts[0]?.width ?? 0;
-  const mcuHeight = 8 * (layouts[0]?.components[0].v ?? 1);
-  const onRows =
-    planes && rowsDone
-      ? (row0: number, row1: number, rows: Float32Array[]): void => {
-          const r = row0 / mcuHeight;
-          // wait for the workers before this one (in order: the sums do not depend on timing)
-          while (Atomics.load(rowsDone, r) < link) {
-            if (Atomics.load(rowsDone, rowsDone.length - 1) !== 0) throw new Error('stopped: another JPEG worker failed');
-            Atomics.wait(rowsDone, r, Atomics.load(rowsDone, r), 200);
-          }
-          const at = row0 * width;
-          if (link === 0 && rowState && Atomics.compareExchange(rowState, r, 0, 3) === 1) while (Atomics.load(rowState, r) === 1) Atomics.wait(rowState, r, 1, 200);
-          if (link === 0) rows.forEach((src, k) => planes[k].set(src, at));
-          else projection.addInto(planes, at, rows);
-          Atomics.add(rowsDone, r, 1);
-          Atomics.notify(rowsDone, r);
+  const { planes, share, worker: index = 0, rowState } = job;
+  const beforeStore = rowState
+    ? (row: number): void => {
+        if (Atomics.compareExchange(rowState, row, 0, 3) === 1) while (Atomics.load(rowState, row) === 1) Atomics.wait(rowState, row, 1, 200);
+      }
+    : undefined;
+  const onRingRow = share
+    ? (row: number): void => {
+        const { slots, rowFloats, published } = share;
+        const k = published.length - 1;
+        // (two slots a worker: the others read row r from one while it publishes r + 1 into the other; r + 2 waits for all of them to publish r + 1)
+        const slot = (w: number): number => (2 * w + (row % 2)) * rowFloats;
+        let at = slot(index);
+        for (const part of projection.ringRow(row)) {
+          slots.set(part, at);
+          at += part.length;
         }
-      : undefined;
+        Atomics.store(published, index, row + 1);
+        Atomics.notify(published, index);
+        // the others' partial sums, in worker order: the sums do not depend on timing
+        for (let w = 0; w < k; w++) {
+          if (w === index) continue;
+          while (Atomics.load(published, w) < row + 1) {
+            if (Atomics.load(published, k) !== 0) throw new Error('stopped: another JPEG worker failed');
+            Atomics.wait(published, w, Atomics.load(published, w), 200);
+          }
+          projection.addRingRow(row, slots.subarray(slot(w), slot(w) + rowFloats));
+        }
+      }
+    : undefined;
   const projection = new JpegProjection({
     ...job,
     jpegs: replay ? layouts.map(() => new Uint8Array(0)) : jpegs,
     layouts,
     samples,
-    onRows,
-    planes: onRows ? undefined : planes,
+    planes,
+    ...(share ? { columns: share.columns, onRingRow } : {}),
+    ...(beforeStore ? { beforeStore } : {}),
     keep: job.keep && !replay,
     replay: replay?.coefficients,
   });
@@ -105,7 +122,7 @@ async function run(job: JpegJobMessage): Promise<void> {
     if (progress)
       while (projection.step()) {
         const p = projection.progress;
-        Atomics.store(progress, link, Math.floor((1000 * p.done) / Math.max(1, p.rows)));
+        Atomics.store(progress, index, Math.floor((1000 * p.done) / Math.max(1, p.rows)));
       }
     projection.finish();
     // (a replay leaves the kept coefficients as they were: they serve the next one too)

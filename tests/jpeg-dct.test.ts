@@ -415,7 +415,7 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(dir, { recursive: true, force: true });
   });
 
-  it('gives the same planes into fresh memory (its pages touched on this thread while the workers store) as into planes already touched, on one to three workers', async () => {
+  it('gives the same planes on one to three workers (each forming its columns from the sums of all), into fresh planes or planes to overwrite', async () => {
     const lp = await jpegCapture(203, 77);
     const capture = await readCapture(lp);
     const layouts = (await jpegStackLayouts(capture))!;
@@ -455,10 +455,10 @@ describe('sharing the files among the coefficient workers', () => {
     expect(share(0, [5], 0, 1)).toEqual([0, 1]);
   });
 
-  it('touches fresh planes from the last row up until a row the first worker took, and stops when told to', async () => {
+  it('touches fresh planes from the last row up until a row a worker took, and stops when told to', async () => {
     const planes = [new Float32Array(new SharedArrayBuffer(4 * 10 * 4096))];
     const rowState = new Int32Array(new SharedArrayBuffer(4 * 10));
-    rowState[3] = 3; // the first worker's
+    rowState[3] = 3; // a worker's
     await touchRows(planes, rowState, 4096, 10 * 4096, () => false);
     expect(Array.from(rowState)).toEqual([0, 0, 0, 3, 2, 2, 2, 2, 2, 2]);
     expect(planes[0].every((v) => v === 0)).toBe(true);

@@ -739,19 +739,21 @@ pub unsafe extern "C" fn idct_mcus(acc: *mut f32, count: u32, opad: u32, blocks_
 /// or y mod crows (chroma, cs floats a row; cw × ch valid samples in all). Chroma is
 /// upsampled by (sx, sy) as libjpeg's "fancy" upsampling does, then colour-converted,
 /// scaled by `a` and shifted by `bias`: R, G, B rows into `r_out`, `g_out`, `b_out`
-/// (row y at (y − row0) · width). `tmp`: 2 · (width + cw) floats.
+/// (row y at (y − row0) · width), pixel columns [x0, x1) only (the chroma they take: those
+/// columns' samples and one more each side). `tmp`: 2 · (width + cw) floats.
 #[no_mangle]
-pub unsafe extern "C" fn combine_rgb(y: *const f32, yrows: u32, cb: *const f32, cr: *const f32, crows: u32, r_out: *mut f32, g_out: *mut f32, b_out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32) {
+pub unsafe extern "C" fn combine_rgb(y: *const f32, yrows: u32, cb: *const f32, cr: *const f32, crows: u32, r_out: *mut f32, g_out: *mut f32, b_out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32, x0: u32, x1: u32) {
     let (width, cs, cw, ch) = (width as usize, cs as usize, cw as usize, ch as usize);
+    let (x0, x1) = (x0 as usize, x1 as usize);
     // (each row buffer: width values, then the vertical pass's cw)
     let cbrow = tmp;
     let crrow = tmp.add(width + cw);
     for row in row0 as usize..row1 as usize {
-        upsample_row(cb, crows as usize, cbrow, row, width, cs, cw, ch, sx as usize, sy as usize);
-        upsample_row(cr, crows as usize, crrow, row, width, cs, cw, ch, sx as usize, sy as usize);
+        upsample_row(cb, crows as usize, cbrow, row, width, cs, cw, ch, sx as usize, sy as usize, x0, x1);
+        upsample_row(cr, crows as usize, crrow, row, width, cs, cw, ch, sx as usize, sy as usize, x0, x1);
         let src = y.add((row % yrows as usize) * width);
         let off = (row - row0 as usize) * width;
-        for x in 0..width {
+        for x in x0..x1 {
             let yy = *src.add(x);
             let u = *cbrow.add(x);
             let v = *crrow.add(x);
@@ -779,15 +781,16 @@ pub unsafe extern "C" fn add_f32(dst: *mut f32, src: *const f32, len: u32) {
     }
 }
 
-/// Rows [row0, row1) of one joint output: a · (Y + up(C)) + bias (rings as combine_rgb's), into `out`.
+/// Rows [row0, row1) of one joint output: a · (Y + up(C)) + bias (rings as combine_rgb's), into `out`, columns [x0, x1).
 #[no_mangle]
-pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, crows: u32, out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32) {
+pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, crows: u32, out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32, x0: u32, x1: u32) {
     let width = width as usize;
+    let (x0, x1) = (x0 as usize, x1 as usize);
     for row in row0 as usize..row1 as usize {
-        upsample_row(c, crows as usize, tmp, row, width, cs as usize, cw as usize, ch as usize, sx as usize, sy as usize);
+        upsample_row(c, crows as usize, tmp, row, width, cs as usize, cw as usize, ch as usize, sx as usize, sy as usize, x0, x1);
         let src = y.add((row % yrows as usize) * width);
         let off = (row - row0 as usize) * width;
-        for x in 0..width {
+        for x in x0..x1 {
             *out.add(off + x) = a * (*src.add(x) + *tmp.add(x)) + bias;
         }
     }
@@ -795,8 +798,9 @@ pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, c
 
 /// One output row of a chroma ring (row r at r mod crows), upsampled by (sx, sy) with
 /// libjpeg's triangle filter (weights 3/4 and 1/4 per doubled axis, edges replicated).
-/// `cs`: row stride; cw × ch valid samples. Uses out[width … width + cw) as scratch.
-unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, width: usize, cs: usize, cw: usize, ch: usize, sx: usize, sy: usize) {
+/// `cs`: row stride; cw × ch valid samples. Pixel columns [x0, x1) of the row only (from the
+/// chroma columns they take). Uses out[width … width + cw) as scratch.
+unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, width: usize, cs: usize, cw: usize, ch: usize, sx: usize, sy: usize, x0: usize, x1: usize) {
     let cy = (row / sy).min(ch - 1);
     let near = c.add((cy % crows) * cs);
     let col: *const f32 = if sy == 1 {
@@ -805,18 +809,18 @@ unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, w
         let o = if row % 2 == 1 { (cy + 1).min(ch - 1) } else { cy.saturating_sub(1) };
         let other = c.add((o % crows) * cs);
         let tmp = out.add(width);
-        for j in 0..cw {
+        for j in (x0 / sx).saturating_sub(1)..((x1 + sx - 1) / sx + 1).min(cw) {
             *tmp.add(j) = 0.75 * *near.add(j) + 0.25 * *other.add(j);
         }
         tmp
     };
     if sx == 1 {
-        for x in 0..width {
+        for x in x0..x1 {
             *out.add(x) = *col.add(x.min(cw - 1));
         }
         return;
     }
-    for x in 0..width {
+    for x in x0..x1 {
         let j = (x / 2).min(cw - 1);
         let jn = if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
         *out.add(x) = 0.75 * *col.add(j) + 0.25 * *col.add(jn);
