@@ -764,8 +764,8 @@ pub unsafe extern "C" fn combine_rgb(y: *const f32, yrows: u32, cb: *const f32, 
     }
 }
 
-/// dst[i] += src[i] for i < len, in float32 (four at a time): a second worker's rows added
-/// to those the first stored (the same sums as JavaScript's `dst[i] += src[i]`).
+/// dst[i] += src[i] for i < len, in float32 (four at a time): another worker's partial sums
+/// added to this one's rings (the same sums as JavaScript's `dst[i] += src[i]`).
 #[no_mangle]
 pub unsafe extern "C" fn add_f32(dst: *mut f32, src: *const f32, len: u32) {
     let len = len as usize;
