@@ -64,6 +64,9 @@ export const ZIGZAG = Uint8Array.from([
   30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
 ]);
 
+/** Bytes read from the start of a file to find its layout (the headers before the scan: parseJpeg takes a file cut there). */
+export const JPEG_HEADER_BYTES = 1 << 18;
+
 /**
  * The layout of a JPEG file's single baseline scan, or why it cannot be projected on its
  * coefficients (a string: the caller falls back to a full decoder).
@@ -293,6 +296,11 @@ export interface JpegProjectionJob {
   /** The files' bytes and layouts (parseJpeg), all of one geometry (sameGeometry). */
   jpegs: Uint8Array[];
   layouts: JpegLayout[];
+  /**
+   * The files' lengths, where their bytes are not in `jpegs` (empty arrays): the caller
+   * reads each file's entropy-coded data straight into fileRegion(i) before the first step.
+   */
+  fileBytes?: number[];
   /** Row-major projection: T × N (separable) or K × 3N (joint, column 3i + c). */
   projection: Float32Array;
   /** Joint: offset per output. */
@@ -457,6 +465,8 @@ export class JpegProjection {
   /** With job.onRingRow: one MCU row of one plane (Y or chroma), for addRingRow. */
   private readonly scratch: number;
   private readonly columns: [number, number];
+  /** Per file, where its entropy-coded data is in memory (0: a replay's). */
+  private readonly fileAt: number[];
   private readonly biases: Float64Array;
   private readonly planes: Float32Array[];
   private readonly chroma: { w: number; h: number; stride: number };
@@ -517,7 +527,7 @@ export class JpegProjection {
       return p;
     };
     if (job.keep) {
-      this.keepAt = job.jpegs.map((b, i) => take(keepRoom(job.layouts[i], b.length)));
+      this.keepAt = job.jpegs.map((_, i) => take(keepRoom(job.layouts[i], this.fileLength(i))));
       this.keepEnd = at;
     }
     const tables = take(n * 8 * huff);
@@ -533,7 +543,7 @@ export class JpegProjection {
     this.geom = take(16);
     const scratch = take(1024);
     const rows: [number, number[], number, number][] = [...byRow].map(([r, list]) => [r, list, take(8 * list.length), take(3 * list.length)]);
-    const files = job.jpegs.map((b, i) => (replay ? 0 : take(b.length - job.layouts[i].scanStart, 1)));
+    const files = (this.fileAt = job.jpegs.map((_, i) => (replay ? 0 : take(this.fileLength(i) - job.layouts[i].scanStart, 1))));
     this.acc = take(RUN_MCUS * g.blocksPerMcu * 64 * opad * 4);
     this.dest = take(3 * 9 * 4 + 3 * opad * 4);
     this.tmp = take(2 * (width + chromaStride) * 4);
@@ -567,11 +577,11 @@ export class JpegProjection {
     for (let i = 0; i < n; i++) {
       const l = job.layouts[i];
       const file = job.jpegs[i];
-      if (!replay) u8.set(file.subarray(l.scanStart), files[i]);
+      if (!replay && !job.fileBytes) u8.set(file.subarray(l.scanStart), files[i]);
       const st = states + i * state;
       this.states.push(st);
       if (replay) ex.init_state(st, replay.regions[i].at, 0, replay.regions[i].bytes, 0, 3);
-      else ex.init_state(st, files[i], 0, file.length - l.scanStart, l.restart, 3);
+      else ex.init_state(st, files[i], 0, this.fileLength(i) - l.scanStart, l.restart, 3);
       if (job.keep) ex.set_store(st, this.keepAt[i], this.keepAt[i + 1] ?? this.keepEnd);
       // (files of one camera share their tables: one copy of each stays in cache)
       const slot = (kind: 0 | 1, id: number): number => {
@@ -621,6 +631,16 @@ export class JpegProjection {
       for (let i = 0; i < row; i++) w += stackWeights[o * row + i];
       this.biases[o] = job.scale * 128 * w + job.shift * w + (job.mode === 'joint' ? job.offset[o] : 0);
     }
+  }
+
+  /** File i's length in bytes. */
+  private fileLength(i: number): number {
+    return this.job.fileBytes?.[i] ?? this.job.jpegs[i].length;
+  }
+
+  /** Where file i's entropy-coded data goes in this projection's memory (job.fileBytes: the caller fills it). */
+  fileRegion(i: number): Uint8Array {
+    return new Uint8Array(this.ex.memory.buffer, this.fileAt[i], this.fileLength(i) - this.job.layouts[i].scanStart);
   }
 
   /** Image i's weight per output on component ci (Y, Cb, Cr), before the LUT's scale. */

@@ -19,15 +19,12 @@ import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
-import { keepRoom, mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
+import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
 import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
 /** How often the workers' progress is read while they decode. */
 const PROGRESS_MS = 100;
-
-/** Bytes read from the start of each file to find its layout (the headers before the scan). */
-const HEADER_BYTES = 1 << 18;
 
 /**
  * The layouts of a capture's files where its whole stack can be projected on coefficients
@@ -36,12 +33,12 @@ const HEADER_BYTES = 1 << 18;
 export async function jpegStackLayouts(capture: Capture): Promise<JpegLayout[] | null> {
   if (capture.depth !== 8 || capture.images.length === 0) return null;
   const layouts: JpegLayout[] = [];
-  const head = Buffer.alloc(HEADER_BYTES);
+  const head = Buffer.alloc(JPEG_HEADER_BYTES);
   for (const image of capture.images) {
     let file;
     try {
       file = await fs.open(image.absolutePath, 'r');
-      const { bytesRead } = await file.read(head, 0, HEADER_BYTES, 0);
+      const { bytesRead } = await file.read(head, 0, JPEG_HEADER_BYTES, 0);
       const layout = parseJpeg(new Uint8Array(head.buffer, head.byteOffset, bytesRead));
       if (typeof layout === 'string' || layout.width !== capture.width || layout.height !== capture.height) return null;
       layouts.push(layout);
@@ -245,7 +242,14 @@ export class JpegWorkers {
     };
     let failed = false;
     try {
-      const touching = rowState ? touchRows(planes, rowState, 8 * g.vmax * width, width * height, () => failed) : undefined;
+      // (once every worker decodes: before that their start, reading the files, is what the others wait for)
+      const decoding = (): boolean => progress.every((p) => p > 0);
+      const touching = rowState
+        ? (async () => {
+            while (!failed && !decoding()) await new Promise((resolve) => setTimeout(resolve, 5));
+            await touchRows(planes, rowState, 8 * g.vmax * width, width * height, () => failed);
+          })()
+        : undefined;
       await this.reporting(progress, height, onRows, () =>
         Promise.all([
           ...Array.from({ length: k }, (_, j) =>

@@ -4,10 +4,10 @@
  * images, each hands its partial sums of every MCU row to the others and forms its own
  * columns of the planes from the sums of all; the samples go straight into the shared matrix.
  */
-import { promises as fs } from 'node:fs';
+import { closeSync, fstatSync, openSync, readSync } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
 import { endsWorker } from './end-worker.ts';
-import { JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
+import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
 
 export interface JpegJobMessage {
   type: 'jpeg';
@@ -54,26 +54,44 @@ export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'error
 /** What this worker's last job kept (JpegJobMessage.keep), until the next job. */
 let kept: { files: string[]; layouts: JpegLayout[]; coefficients: KeptCoefficients } | null = null;
 
+/** A file this worker cannot read: the user's error, naming it. */
+function cannotRead(file: string, e: unknown): Error {
+  return Object.assign(new Error(`${file}: cannot read the image (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`), { input: true });
+}
+
 async function run(job: JpegJobMessage): Promise<void> {
-  const t0 = performance.now();
   const replay = job.replay && kept && kept.files.length === job.files.length && kept.files.every((f, i) => f === job.files[i]) ? kept : null;
   kept = null;
-  const jpegs: Uint8Array[] = [];
   const layouts: JpegLayout[] = replay ? replay.layouts : [];
-  // (a replay reads no file: its coefficients are in memory)
-  for (const file of replay ? [] : job.files) {
-    let bytes: Uint8Array;
-    try {
-      const read = await fs.readFile(file);
-      bytes = new Uint8Array(read.buffer, read.byteOffset, read.length);
-    } catch (e) {
-      throw Object.assign(new Error(`${file}: cannot read the image (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`), { input: true });
+  // (each file's headers read first; its entropy-coded data then straight into the projection's memory, below)
+  const opened: { fd: number; bytes: number }[] = [];
+  try {
+    for (const file of replay ? [] : job.files) {
+      let fd: number;
+      let head: Buffer;
+      let bytes: number;
+      try {
+        fd = openSync(file, 'r');
+        opened.push({ fd, bytes: 0 });
+        bytes = fstatSync(fd).size;
+        head = Buffer.alloc(Math.min(bytes, JPEG_HEADER_BYTES));
+        readSync(fd, head, 0, head.length, 0);
+      } catch (e) {
+        throw cannotRead(file, e);
+      }
+      opened[opened.length - 1].bytes = bytes;
+      const layout = parseJpeg(new Uint8Array(head.buffer, head.byteOffset, head.length));
+      if (typeof layout === 'string') throw Object.assign(new Error(`${file}: cannot decode the image (${layout})`), { input: true });
+      layouts.push(layout);
     }
-    const layout = parseJpeg(bytes);
-    if (typeof layout === 'string') throw Object.assign(new Error(`${file}: cannot decode the image (${layout})`), { input: true });
-    jpegs.push(bytes);
-    layouts.push(layout);
+    await project(job, replay, layouts, opened);
+  } finally {
+    for (const { fd } of opened) closeSync(fd);
   }
+}
+
+async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLayout[], opened: { fd: number; bytes: number }[]): Promise<void> {
+  const t0 = performance.now();
   const samples = job.samples && job.samplePixels ? job.samples.subarray(job.first * 3 * job.samplePixels.length) : undefined;
   const { planes, share, worker: index = 0, rowState } = job;
   const beforeStore = rowState
@@ -107,7 +125,8 @@ async function run(job: JpegJobMessage): Promise<void> {
     : undefined;
   const projection = new JpegProjection({
     ...job,
-    jpegs: replay ? layouts.map(() => new Uint8Array(0)) : jpegs,
+    jpegs: layouts.map(() => new Uint8Array(0)),
+    ...(replay ? {} : { fileBytes: opened.map((o) => o.bytes) }),
     layouts,
     samples,
     planes,
@@ -116,7 +135,20 @@ async function run(job: JpegJobMessage): Promise<void> {
     keep: job.keep && !replay,
     replay: replay?.coefficients,
   });
-  jpegs.length = 0;
+  layouts.forEach((l, i) => {
+    if (replay) return;
+    const region = projection.fileRegion(i);
+    for (let at = 0; at < region.length; ) {
+      let got: number;
+      try {
+        got = readSync(opened[i].fd, region, at, region.length - at, l.scanStart + at);
+      } catch (e) {
+        throw cannotRead(job.files[i], e);
+      }
+      if (got === 0) throw Object.assign(new Error(`${job.files[i]}: cannot decode the image (the file changed while it was read)`), { input: true });
+      at += got;
+    }
+  });
   try {
     const { progress } = job;
     if (progress)
