@@ -339,6 +339,12 @@ export interface JpegProjectionJob {
    * before any output row that needs it is formed: to hand them on and add the others'.
    */
   onRingRow?: (row: number) => void;
+  /**
+   * Plane k's values at every `step`-th pixel (row-major index i = 0, step, 2·step, …) into
+   * values[k][i / step], for the pixels this projection forms: quantileRange's sample of
+   * the planes, gathered as they are formed.
+   */
+  strided?: { step: number; values: Float32Array[] };
   /** Called before this projection writes MCU row `row` to its planes (or hands it to onRows). */
   beforeStore?: (row: number) => void;
   /**
@@ -749,6 +755,17 @@ export class JpegProjection {
     const mem = ex.memory.buffer;
     const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
     const [x0, x1] = this.columns;
+    if (job.strided) {
+      const { step, values } = job.strided;
+      for (let y = row0; y < row1; y++) {
+        const start = y * width + x0;
+        const first = Math.ceil(start / step) * step;
+        rows.forEach((r, k) => {
+          const out = values[k];
+          for (let i = first; i < y * width + x1; i += step) out[i / step] = r[i - row0 * width];
+        });
+      }
+    }
     job.beforeStore?.(row);
     if (job.onRows) job.onRows(row0, row1, rows);
     else if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));

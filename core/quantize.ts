@@ -37,13 +37,24 @@ function select(a: Float64Array, k: number, lo = 0, hi = a.length - 1): number {
   return a[k];
 }
 
+/** Most values a plane's quantile range is taken from (quantileRange). */
+export const QUANTILE_SAMPLES = 1 << 20;
+
+/**
+ * The stride of quantileRange's sample of n values: values[0], values[step], … (so the
+ * same range comes from that sample gathered elsewhere, with maxSamples = its length).
+ */
+export function quantileStep(n: number, maxSamples = QUANTILE_SAMPLES): number {
+  return Math.max(1, Math.floor(n / maxSamples));
+}
+
 /**
  * Quantile range of a strided sample of at most `maxSamples` values, by selection
  * (quickselect) rather than a full sort: the same order statistics, in linear time.
  */
-export function quantileRange(values: ArrayLike<number>, quantile = DEFAULT_QUANTILE, maxSamples = 1 << 20): PlaneRange {
+export function quantileRange(values: ArrayLike<number>, quantile = DEFAULT_QUANTILE, maxSamples = QUANTILE_SAMPLES): PlaneRange {
   const n = values.length;
-  const step = Math.max(1, Math.floor(n / maxSamples));
+  const step = quantileStep(n, maxSamples);
   const count = Math.ceil(n / step);
   if (count >= TAIL_MIN_SAMPLES) {
     const tails = tailQuantiles(values, step, count, Math.min(count - 1, Math.floor(quantile * (count - 1))), Math.max(0, Math.ceil((1 - quantile) * (count - 1))));

@@ -303,7 +303,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // sampled first: the plan's fit once its estimates are in (no speculation: the samples are in hand)
   if (sampleFirst) knownFit = await settledFit(plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) })));
   const guess = streamGuess && { guess: streamGuess, settle: plan.build };
-  const { planes: planeData, samples, spilled } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
+  const { planes: planeData, samples, spilled, ranges } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
     .catch(async (e: unknown) => {
       await fs.rm(spillFolder, { recursive: true, force: true });
       untrackSpill();
@@ -316,7 +316,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
-  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, spilled?.ranges);
+  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, ranges ?? spilled?.ranges);
   const files = Math.ceil(planeData.length / 3);
   const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
   const perFile = writtenQualities && writtenQualities.some((q) => q !== writtenQualities[0]) ? writtenQualities : undefined;

@@ -186,7 +186,8 @@ export class JpegWorkers {
    * each projects its own into every row, the first storing, the next adding (in order);
    * with `sampling`, the samples too. `replay`: from the coefficients the workers kept;
    * `keepAfter`: they keep them for another replay; `into`: the planes of an earlier job to
-   * project into (overwritten).
+   * project into (overwritten); `strided`: each plane's values at every step-th pixel
+   * gathered into `values` as they are formed (JpegProjectionJob.strided).
    */
   async project(
     capture: Capture,
@@ -196,7 +197,7 @@ export class JpegWorkers {
     sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
     onRows?: (rows: number, total: number) => void,
     replay = false,
-    more: { keepAfter?: boolean; into?: Float32Array[] } = {},
+    more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] } } = {},
   ): Promise<Float32Array[]> {
     const { width, height } = capture;
     const n = capture.images.length;
@@ -234,6 +235,7 @@ export class JpegWorkers {
         worker: j,
         ...(slots ? { share: { columns: columns(j), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
         ...(rowState ? { rowState } : {}),
+        ...(more.strided ? { strided: more.strided } : {}),
         progress,
         replay,
         ...(replay && more.keepAfter ? { keep: true } : {}),

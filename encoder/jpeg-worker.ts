@@ -33,6 +33,8 @@ export interface JpegJobMessage {
   share?: { columns: [number, number]; slots: Float32Array; rowFloats: number; published: Int32Array };
   /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): a worker takes each MCU row (3) before it stores it, or waits while it is being touched (1). */
   rowState?: Int32Array;
+  /** Each plane's values at every step-th pixel, gathered as this worker forms its columns (JpegProjectionJob.strided). */
+  strided?: { step: number; values: Float32Array[] };
   /** With `share`: the weights of every image of the stack (as `projection`), for the outputs' constants. */
   stackProjection?: Float32Array;
   /** This worker's place among the job's (its progress slot and its place in `share`). */

@@ -38,6 +38,7 @@ import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
+import { quantileRange, quantileStep, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
 
 export interface Fit {
@@ -133,6 +134,8 @@ export interface PipelineResult {
   fit: Fit;
   /** The planes of the passes before the last, on disk (streamInPasses); the caller removes them. */
   spilled?: SpilledPlanes;
+  /** Each plane's quantization range, where it was taken as the planes were made (the range quantileRange takes of the plane). */
+  ranges?: PlaneRange[];
 }
 
 /**
@@ -428,14 +431,23 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
   let settled: Fit;
   try {
     const job = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
-    let planes: Float32Array[] | null = await workers.project(capture, layouts, job(known), line, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject);
+    // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
+    const pixels = capture.width * capture.height;
+    const step = quantileStep(pixels);
+    const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => new Float32Array(new SharedArrayBuffer(4 * Math.ceil(pixels / step)))) });
+    const ranges = (s: { values: Float32Array[] }): PlaneRange[] => s.values.map((v) => quantileRange(v, undefined, v.length));
+    const first = strided(known);
+    let planes: Float32Array[] | null = await workers.project(capture, layouts, job(known), line, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, false, { strided: first });
     options.onDecode?.(n, n);
-    if (!guess) return { planes, samples, fit: known };
+    if (!guess) return { planes, samples, fit: known, ranges: ranges(first) };
     settled = await settledFit(guess.settle(samples));
-    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known };
+    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known, ranges: ranges(first) };
     planes = null;
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) return { planes: await workers.project(capture, layouts, job(settled), again, undefined, options.onProject), samples, fit: settled };
+    if (again) {
+      const second = strided(settled);
+      return { planes: await workers.project(capture, layouts, job(settled), again, undefined, options.onProject, false, { strided: second }), samples, fit: settled, ranges: ranges(second) };
+    }
   } finally {
     await workers.close();
   }

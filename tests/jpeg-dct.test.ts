@@ -11,9 +11,10 @@ import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
 import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
+import { quantileRange, quantileStep } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
-import { makeLut, samplePixels } from '../encoder/fits.ts';
+import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import { JpegWorkers, jpegStackLayouts, share, touchRows } from '../encoder/jpeg-stack.ts';
 import { computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
@@ -413,6 +414,31 @@ describe('the coefficient path of the encoder', () => {
     }
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('takes each plane\'s quantization range as its rows are made (one pass): the range quantileRange takes of the finished plane', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const fit = { ...buildTermFit('ptm', 18, lights), lut: makeLut(8, 'sRGB') };
+    // (two workers, each forming its columns; one thread takes the pixel path, which takes the ranges after)
+    for (const threads of [2, 1]) {
+      const result = await computePlanes({ capture, lut: makeLut(8, 'sRGB'), samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads }, fit);
+      if (threads === 1) {
+        expect(result.ranges).toBeUndefined();
+        continue;
+      }
+      expect(result.ranges).toBeDefined();
+      // (the sample of every plane is its whole 15631 pixels here: quantileRange's step is 1)
+      expect(result.ranges).toEqual(result.planes.map((p) => quantileRange(p)));
+    }
+    // a 4096-wide stack's step is not 1: the same sample as quantileRange's, gathered
+    const wide = new Float32Array(4096 * 800).map((_, i) => Math.sin(i * 0.37) * (i % 7));
+    const step = quantileStep(wide.length);
+    expect(step).toBeGreaterThan(1);
+    const gathered = Float32Array.from({ length: Math.ceil(wide.length / step) }, (_, j) => wide[j * step]);
+    expect(quantileRange(gathered, undefined, gathered.length)).toEqual(quantileRange(wide));
+    await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 
   it('gives the same planes on one to three workers (each forming its columns from the sums of all), into fresh planes or planes to overwrite', async () => {
