@@ -18,7 +18,7 @@
  *   Large images (worker threads) of 8-bit baseline JPEG files fitted on display values
  *   take the coefficient path instead (jpegSeparable): the planes and the samples in one
  *   pass over the files' DCT coefficients, on worker threads, nothing decoded to pixels
- *   (at 4096² × 60, ptm 18: 5.1–5.9 s against 6.0–6.6 streamed, 1.9 GB peak against 2.9);
+ *   (at 4096² × 60, ptm 18: 1.46–1.57× the decode floor against 1.74–1.88× streamed, 1.8 GB peak against 2.9);
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
  * The whole stack is decoded, held and projected on worker threads, a run of
