@@ -235,6 +235,7 @@ interface Exports {
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   add_f32(dst: number, src: number, len: number): void;
+  add_cols(dst: number, dstStride: number, src: number, srcStride: number, rows: number, cols: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
 
@@ -787,16 +788,66 @@ export class JpegProjection {
     return [...this.yRings.map((p) => new Float32Array(mem, p + (row % 3) * y * 4, y)), ...this.chromaRings.map((p) => new Float32Array(mem, p + (row % 3) * c * 4, c))];
   }
 
-  /** Add another projection's ringRow(row), laid end to end in `partial` (ringRowFloats), to this one's, in float32. */
-  addRingRow(row: number, partial: Float32Array): void {
+  /**
+   * The ring columns that pixel columns [x0, x1) are formed from: those pixels' Y and the
+   * chroma samples their upsampling reads (one more each side), as [start, end) each.
+   */
+  ringColumns(x0: number, x1: number): { y: [number, number]; chroma: [number, number] } {
+    const { geometry: g, chroma } = this;
+    if (x1 <= x0) return { y: [x0, x0], chroma: [0, 0] };
+    return { y: [x0, x1], chroma: [Math.max(0, Math.floor(x0 / g.hmax) - 1), Math.min(chroma.w, Math.floor((x1 + g.hmax - 1) / g.hmax) + 1)] };
+  }
+
+  /** Each part's rows, row stride and columns (Y, then chroma) for `cols` (ringColumns). */
+  private ringBlocks(cols: { y: [number, number]; chroma: [number, number] }): { rows: number; stride: number; c0: number; c1: number }[] {
+    const { geometry: g, width, chroma } = this;
+    return [
+      ...this.yRings.map(() => ({ rows: 8 * g.vmax, stride: width, c0: cols.y[0], c1: cols.y[1] })),
+      ...this.chromaRings.map(() => ({ rows: 8, stride: chroma.stride, c0: cols.chroma[0], c1: cols.chroma[1] })),
+    ];
+  }
+
+  /** Copy the columns `cols` of ringRow(row)'s parts, packed (each part rows × its columns), into `out` from `at`; the floats written. */
+  publishRingRow(row: number, out: Float32Array, at: number, cols: { y: [number, number]; chroma: [number, number] }): number {
+    const parts = this.ringRow(row);
+    const start = at;
+    this.ringBlocks(cols).forEach(({ rows, stride, c0, c1 }, k) => {
+      if (c1 <= c0) return;
+      if (c0 === 0 && c1 === stride) {
+        out.set(parts[k], at);
+        at += parts[k].length;
+        return;
+      }
+      for (let r = 0; r < rows; r++) {
+        out.set(parts[k].subarray(r * stride + c0, r * stride + c1), at);
+        at += c1 - c0;
+      }
+    });
+    return at - start;
+  }
+
+  /**
+   * Add another projection's partial sums of MCU row `row`, published by publishRingRow
+   * for the columns `sent` (packed, from the start of `partial`), to this one's rings over
+   * the columns `mine` (within `sent`), in float32.
+   */
+  addRingRow(row: number, partial: Float32Array, sent: { y: [number, number]; chroma: [number, number] }, mine: { y: [number, number]; chroma: [number, number] }): void {
     const { ex, scratch } = this;
     if (!scratch) throw new Error('JpegProjection.addRingRow: only for a job with onRingRow');
+    const parts = this.ringRow(row);
+    const want = this.ringBlocks(mine);
     let at = 0;
-    for (const part of this.ringRow(row)) {
-      new Float32Array(ex.memory.buffer, scratch, part.length).set(partial.subarray(at, at + part.length));
-      ex.add_f32(part.byteOffset, scratch, part.length);
-      at += part.length;
-    }
+    this.ringBlocks(sent).forEach(({ rows, stride, c0, c1 }, k) => {
+      const width = c1 - c0;
+      if (width <= 0) return;
+      const { c0: m0, c1: m1 } = want[k];
+      if (m1 > m0) {
+        if (m0 < c0 || m1 > c1) throw new Error('JpegProjection.addRingRow: the columns asked for were not sent');
+        new Float32Array(ex.memory.buffer, scratch, rows * width).set(partial.subarray(at, at + rows * width));
+        ex.add_cols(parts[k].byteOffset + 4 * m0, stride, scratch + 4 * (m0 - c0), width, rows, m1 - m0);
+      }
+      at += rows * width;
+    });
   }
 
   /**

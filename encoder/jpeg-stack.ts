@@ -150,8 +150,9 @@ export async function touchRows(planes: Float32Array[], rowState: Int32Array, ro
 export class JpegWorkers {
   private readonly workers: Worker[];
 
-  constructor(threads: number) {
-    this.workers = Array.from({ length: JpegWorkers.count(threads) }, () => new Worker(new URL('./jpeg-worker-entry.mjs', import.meta.url)));
+  /** `workers`: how many (default: as many as `threads` asks for on this machine; tests ask for more than its cores). */
+  constructor(threads: number, workers = JpegWorkers.count(threads)) {
+    this.workers = Array.from({ length: workers }, () => new Worker(new URL('./jpeg-worker-entry.mjs', import.meta.url)));
   }
 
   /** How many workers `threads` asks for. */
@@ -233,7 +234,7 @@ export class JpegWorkers {
         ...line,
         planes,
         worker: j,
-        ...(slots ? { share: { columns: columns(j), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
+        ...(slots ? { share: { columns: Array.from({ length: k }, (_, w) => columns(w)), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
         ...(rowState ? { rowState } : {}),
         ...(more.strided ? { strided: more.strided } : {}),
         progress,

@@ -25,12 +25,12 @@ export interface JpegJobMessage {
   /** Shared planes (full image size). */
   planes?: Float32Array[];
   /**
-   * Where several workers share the images (each its run of them): the pixel columns this
-   * one forms in `planes` from the sums of all, and the exchange of partial sums: per
+   * Where several workers share the images (each its run of them): the pixel columns each
+   * forms in `planes` from the sums of all (this one's: columns[worker]), and the exchange of partial sums: per
    * worker two slots of `rowFloats` (JpegProjection.ringRowFloats) for its MCU rows in
    * turn, and per worker how many it has published (the last entry, set to 1, aborts).
    */
-  share?: { columns: [number, number]; slots: Float32Array; rowFloats: number; published: Int32Array };
+  share?: { columns: [number, number][]; slots: Float32Array; rowFloats: number; published: Int32Array };
   /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): a worker takes each MCU row (3) before it stores it, or waits while it is being touched (1). */
   rowState?: Int32Array;
   /** Each plane's values at every step-th pixel, gathered as this worker forms its columns (JpegProjectionJob.strided). */
@@ -103,15 +103,15 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
     : undefined;
   const onRingRow = share
     ? (row: number): void => {
-        const { slots, rowFloats, published } = share;
+        const { slots, rowFloats, published, columns } = share;
         const k = published.length - 1;
+        // the ring columns each worker forms its pixels from; with two, each sends the other just its columns (with more, all)
+        const need = columns.map(([x0, x1]) => projection.ringColumns(x0, x1));
+        const whole = projection.ringColumns(0, columns[k - 1][1]);
+        const sent = (w: number) => (k === 2 ? need[1 - w] : whole);
         // (two slots a worker: the others read row r from one while it publishes r + 1 into the other; r + 2 waits for all of them to publish r + 1)
         const slot = (w: number): number => (2 * w + (row % 2)) * rowFloats;
-        let at = slot(index);
-        for (const part of projection.ringRow(row)) {
-          slots.set(part, at);
-          at += part.length;
-        }
+        projection.publishRingRow(row, slots, slot(index), sent(index));
         Atomics.store(published, index, row + 1);
         Atomics.notify(published, index);
         // the others' partial sums, in worker order: the sums do not depend on timing
@@ -121,7 +121,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
             if (Atomics.load(published, k) !== 0) throw new Error('stopped: another JPEG worker failed');
             Atomics.wait(published, w, Atomics.load(published, w), 200);
           }
-          projection.addRingRow(row, slots.subarray(slot(w), slot(w) + rowFloats));
+          projection.addRingRow(row, slots.subarray(slot(w), slot(w) + rowFloats), sent(w), need[index]);
         }
       }
     : undefined;
@@ -132,7 +132,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
     layouts,
     samples,
     planes,
-    ...(share ? { columns: share.columns, onRingRow } : {}),
+    ...(share ? { columns: share.columns[index], onRingRow } : {}),
     ...(beforeStore ? { beforeStore } : {}),
     keep: job.keep && !replay,
     replay: replay?.coefficients,

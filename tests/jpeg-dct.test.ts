@@ -447,17 +447,26 @@ describe('the coefficient path of the encoder', () => {
     const layouts = (await jpegStackLayouts(capture))!;
     const t = 4;
     const fit = { mode: 'separable' as const, projection: Float32Array.from({ length: t * 9 }, (_, i) => Math.cos(i * 0.9) * 0.4), offset: new Float32Array(t), outputs: t, planes: 3 * t };
+    const byCount: Float32Array[][] = [];
     for (const threads of [1, 2, 3]) {
-      const workers = new JpegWorkers(threads);
+      // (three workers even on two cores: with more than two, each sends the others all its columns)
+      const workers = new JpegWorkers(threads, threads);
       try {
         const fresh = await workers.project(capture, layouts, fit, { scale: 1 / 255, shift: 0 });
         const reused = fresh.map((p) => new Float32Array(new SharedArrayBuffer(p.byteLength)).fill(7));
         await workers.project(capture, layouts, fit, { scale: 1 / 255, shift: 0 }, undefined, undefined, false, { into: reused });
         expect(fresh.every((p, j) => p.every((v, i) => v === reused[j][i]))).toBe(true);
         expect(fresh[0].some((v) => v !== 0)).toBe(true);
+        byCount.push(fresh);
       } finally {
         await workers.close();
       }
+    }
+    // the same sums whatever the split (up to float32 rounding in another order)
+    for (const planes of byCount.slice(1)) {
+      let worst = 0;
+      planes.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - byCount[0][j][i])))));
+      expect(worst).toBeLessThan(1e-4);
     }
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });

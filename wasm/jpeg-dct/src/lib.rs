@@ -781,6 +781,15 @@ pub unsafe extern "C" fn add_f32(dst: *mut f32, src: *const f32, len: u32) {
     }
 }
 
+/// dst[r · dst_stride + x] += src[r · src_stride + x] for r < rows, x < cols, in float32:
+/// another worker's partial sums of some columns added to this one's rings.
+#[no_mangle]
+pub unsafe extern "C" fn add_cols(dst: *mut f32, dst_stride: u32, src: *const f32, src_stride: u32, rows: u32, cols: u32) {
+    for r in 0..rows as usize {
+        add_f32(dst.add(r * dst_stride as usize), src.add(r * src_stride as usize), cols);
+    }
+}
+
 /// Rows [row0, row1) of one joint output: a · (Y + up(C)) + bias (rings as combine_rgb's), into `out`, columns [x0, x1).
 #[no_mangle]
 pub unsafe extern "C" fn combine_sum(y: *const f32, yrows: u32, c: *const f32, crows: u32, out: *mut f32, width: u32, cs: u32, cw: u32, ch: u32, sx: u32, sy: u32, row0: u32, row1: u32, a: f32, bias: f32, tmp: *mut f32, x0: u32, x1: u32) {
