@@ -179,6 +179,15 @@ export function mcuGeometry(l: Pick<JpegLayout, 'width' | 'height' | 'components
   };
 }
 
+/**
+ * Floats of one row of MCUs of a projection's rings (JpegProjection.ringRow): per output its
+ * Y rows, then per chroma plane (separable: two an output; joint: one) its 8 rows of whole MCUs.
+ */
+export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'components'>, outputs: number, mode: 'separable' | 'joint'): number {
+  const g = mcuGeometry(l);
+  return outputs * 8 * g.vmax * l.width + (mode === 'separable' ? 2 * outputs : outputs) * 8 * g.mcux * 8;
+}
+
 /** Whether every layout has the same size and sampling (one projection takes them all). */
 export function sameGeometry(layouts: JpegLayout[]): boolean {
   const a = layouts[0];
@@ -234,7 +243,6 @@ interface Exports {
   sample_pixels(ring: number, mcux: number, bpm: number, geom: number, quant: number, basis: number, chromaBasis: number, pix: number, count: number, out: number): void;
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
-  add_f32(dst: number, src: number, len: number): void;
   add_cols(dst: number, dstStride: number, src: number, srcStride: number, rows: number, cols: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
@@ -321,12 +329,6 @@ export interface JpegProjectionJob {
   mcuRows?: [number, number];
   /** Where the planes go (full image size each; only the projected rows are written); default: new arrays. */
   planes?: Float32Array[];
-  /**
-   * Called with each finished row of MCUs (pixel rows [row0, row1), one array per plane,
-   * row-major) instead of copying it to `planes`: e.g. to add it to the planes of another
-   * projection's images.
-   */
-  onRows?: (row0: number, row1: number, rows: Float32Array[]) => void;
   /** Where projections share a stack's images (`columns`): the weights of all of them (as `projection`, for every image), for the outputs' constants. */
   stackProjection?: Float32Array;
   /**
@@ -346,7 +348,7 @@ export interface JpegProjectionJob {
    * the planes, gathered as they are formed.
    */
   strided?: { step: number; values: Float32Array[] };
-  /** Called before this projection writes MCU row `row` to its planes (or hands it to onRows). */
+  /** Called before this projection writes MCU row `row` to its planes. */
   beforeStore?: (row: number) => void;
   /**
    * Keep every decoded coefficient (compactly: about 3 bytes each) for a later projection
@@ -508,7 +510,7 @@ export class JpegProjection {
     const mcuHeight = 8 * g.vmax;
     const chromaStride = g.mcux * 8;
     this.chroma = { w: Math.ceil(width / g.hmax), h: Math.ceil(height / g.vmax), stride: chromaStride };
-    this.planes = job.planes ?? (job.onRows ? [] : Array.from({ length: t > 0 ? planeCount : 0 }, () => new Float32Array(width * height)));
+    this.planes = job.planes ?? Array.from({ length: t > 0 ? planeCount : 0 }, () => new Float32Array(width * height));
     // samples by MCU row, those of the rows projected
     const byRow = new Map<number, number[]>();
     const pixels = job.samplePixels ?? new Int32Array(0);
@@ -768,15 +770,8 @@ export class JpegProjection {
       }
     }
     job.beforeStore?.(row);
-    if (job.onRows) job.onRows(row0, row1, rows);
-    else if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
+    if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
     else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
-  }
-
-  /** Floats of ringRow's parts together: per output its Y rows of an MCU row, then per chroma plane its 8 rows. */
-  get ringRowFloats(): number {
-    const { geometry: g, width, chroma } = this;
-    return this.yRings.length * 8 * g.vmax * width + this.chromaRings.length * 8 * chroma.stride;
   }
 
   /** The partial sums of MCU row `row` in the rings (its slot): views of this projection's memory, ringRowFloats in all. */

@@ -19,7 +19,7 @@ import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
-import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
+import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, ringRowFloats, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
 import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
@@ -184,8 +184,9 @@ export class JpegWorkers {
 
   /**
    * The planes of `fit` (shared memory, full size), the images shared among the workers:
-   * each projects its own into every row, the first storing, the next adding (in order);
-   * with `sampling`, the samples too. `replay`: from the coefficients the workers kept;
+   * each hands its partial sums of every row of MCUs to the others and forms its own run of
+   * MCU columns from the sums of all (JpegJobMessage.share), while this thread touches the
+   * fresh planes' pages (touchRows); with `sampling`, the samples too. `replay`: from the coefficients the workers kept;
    * `keepAfter`: they keep them for another replay; `into`: the planes of an earlier job to
    * project into (overwritten); `strided`: each plane's values at every step-th pixel
    * gathered into `values` as they are formed (JpegProjectionJob.strided).
@@ -211,7 +212,7 @@ export class JpegWorkers {
     const mcuWidth = 8 * g.hmax;
     const columns = (j: number): [number, number] => [Math.min(width, Math.round((j * g.mcux) / k) * mcuWidth), Math.min(width, Math.round(((j + 1) * g.mcux) / k) * mcuWidth)];
     const t = fit.outputs;
-    const rowFloats = (t * 8 * g.vmax * width + (fit.mode === 'separable' ? 2 * t : t) * 8 * g.mcux * 8) | 0;
+    const rowFloats = ringRowFloats(layouts[0], t, fit.mode);
     const published = new Int32Array(new SharedArrayBuffer(4 * (k + 1)));
     const slots = k > 1 && t > 0 ? new Float32Array(new SharedArrayBuffer(4 * 2 * k * rowFloats)) : null;
     // fresh planes: their pages touched here from the last MCU row up while the workers decode (see touchRows)

@@ -27,7 +27,7 @@ export interface JpegJobMessage {
   /**
    * Where several workers share the images (each its run of them): the pixel columns each
    * forms in `planes` from the sums of all (this one's: columns[worker]), and the exchange of partial sums: per
-   * worker two slots of `rowFloats` (JpegProjection.ringRowFloats) for its MCU rows in
+   * worker two slots of `rowFloats` (core's ringRowFloats) for its MCU rows in
    * turn, and per worker how many it has published (the last entry, set to 1, aborts).
    */
   share?: { columns: [number, number][]; slots: Float32Array; rowFloats: number; published: Int32Array };
