@@ -21,7 +21,8 @@ import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
 import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, ringRowFloats, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
-import type { JpegJobMessage, JpegWorkerReply } from './jpeg-worker.ts';
+import type { PlaneRange } from '../core/quantize.ts';
+import type { JpegJobMessage, JpegRangesMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
 /** How often the workers' progress is read while they decode. */
 const PROGRESS_MS = 100;
@@ -301,6 +302,25 @@ export class JpegWorkers {
     report(total, total);
   }
 
+  /**
+   * quantileRange of each of `values` (over all of it: a projection's `strided` sample), the
+   * arrays shared among the workers (at 4096² with 27 planes 0.2 s on one thread, which the
+   * main thread would spend after the projection instead of settling the fit).
+   */
+  async ranges(values: Float32Array[]): Promise<PlaneRange[]> {
+    const k = Math.min(this.workers.length, values.length);
+    const out: PlaneRange[] = new Array(values.length);
+    await Promise.all(
+      Array.from({ length: k }, async (_, j) => {
+        const mine = values.map((_, p) => p).filter((p) => p % k === j);
+        const got = await this.run(j, { type: 'ranges', values: mine.map((p) => values[p]) });
+        if (!got || got.length !== mine.length) throw new Error('JPEG worker failed: no quantization ranges');
+        mine.forEach((p, m) => (out[p] = got[m]));
+      }),
+    );
+    return out;
+  }
+
   async close(): Promise<void> {
     await Promise.all(this.workers.map((w) => endWorker(w)));
   }
@@ -309,9 +329,10 @@ export class JpegWorkers {
     return { type: 'jpeg', files: capture.images.slice(first, end).map((im) => im.absolutePath), first };
   }
 
-  private run(i: number, job: JpegJobMessage): Promise<void> {
+  /** Runs one job on worker i: a projection resolves with nothing, a ranges job with its ranges. */
+  private run(i: number, job: JpegJobMessage | JpegRangesMessage): Promise<PlaneRange[] | undefined> {
     const worker = this.workers[i];
-    return new Promise<void>((resolve, reject) => {
+    return new Promise<PlaneRange[] | undefined>((resolve, reject) => {
       const cleanup = (): void => {
         worker.off('message', onMessage);
         worker.off('error', onError);
@@ -319,7 +340,8 @@ export class JpegWorkers {
       };
       const onMessage = (reply: JpegWorkerReply): void => {
         cleanup();
-        if (reply.type === 'done') resolve();
+        if (reply.type === 'done') resolve(undefined);
+        else if (reply.type === 'ranges') resolve(reply.ranges);
         else reject(reply.input ? new InputError(reply.message) : new Error(`JPEG worker failed: ${reply.message}`));
       };
       const onError = (e: Error): void => {

@@ -8,6 +8,7 @@ import { closeSync, fstatSync, openSync, readSync } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
 import { endsWorker } from './end-worker.ts';
 import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
+import { quantileRange, type PlaneRange } from '../core/quantize.ts';
 
 export interface JpegJobMessage {
   type: 'jpeg';
@@ -51,7 +52,13 @@ export interface JpegJobMessage {
   sampleLut?: Float32Array;
 }
 
-export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'error'; message: string; input: boolean };
+/** Quantization ranges (quantileRange over all of each array: a strided sample gathered by a projection's `strided`). */
+export interface JpegRangesMessage {
+  type: 'ranges';
+  values: Float32Array[];
+}
+
+export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'ranges'; ranges: PlaneRange[] } | { type: 'error'; message: string; input: boolean };
 
 /** What this worker's last job kept (JpegJobMessage.keep), until the next job. */
 let kept: { files: string[]; layouts: JpegLayout[]; coefficients: KeptCoefficients } | null = null;
@@ -169,7 +176,11 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
   parentPort?.postMessage({ type: 'done', seconds: (performance.now() - t0) / 1000 } satisfies JpegWorkerReply);
 }
 
-parentPort?.on('message', (job: JpegJobMessage) => {
+parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage) => {
   if (endsWorker(job)) return;
+  if (job.type === 'ranges') {
+    parentPort?.postMessage({ type: 'ranges', ranges: job.values.map((v) => quantileRange(v, undefined, v.length)) } satisfies JpegWorkerReply);
+    return;
+  }
   run(job).catch((e: Error & { input?: boolean }) => parentPort?.postMessage({ type: 'error', message: e.message, input: e.input === true } satisfies JpegWorkerReply));
 });

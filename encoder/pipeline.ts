@@ -38,7 +38,7 @@ import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
-import { quantileRange, quantileStep, type PlaneRange } from '../core/quantize.ts';
+import { quantileStep, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
 
 export interface Fit {
@@ -435,18 +435,24 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     const pixels = capture.width * capture.height;
     const step = quantileStep(pixels);
     const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => new Float32Array(new SharedArrayBuffer(4 * Math.ceil(pixels / step)))) });
-    const ranges = (s: { values: Float32Array[] }): PlaneRange[] => s.values.map((v) => quantileRange(v, undefined, v.length));
+    // (on the workers, idle once the planes are made, while this thread settles the fit)
+    const ranges = (s: { values: Float32Array[] }): Promise<PlaneRange[]> => workers.ranges(s.values);
     const first = strided(known);
     let planes: Float32Array[] | null = await workers.project(capture, layouts, job(known), line, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, false, { strided: first });
     options.onDecode?.(n, n);
-    if (!guess) return { planes, samples, fit: known, ranges: ranges(first) };
+    const firstRanges = ranges(first);
+    // (a failure is the settle's to report first, or is awaited below)
+    firstRanges.catch(() => undefined);
+    if (!guess) return { planes, samples, fit: known, ranges: await firstRanges };
     settled = await settledFit(guess.settle(samples));
-    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known, ranges: ranges(first) };
+    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known, ranges: await firstRanges };
     planes = null;
+    await firstRanges.catch(() => undefined);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
     if (again) {
       const second = strided(settled);
-      return { planes: await workers.project(capture, layouts, job(settled), again, undefined, options.onProject, false, { strided: second }), samples, fit: settled, ranges: ranges(second) };
+      const projected = await workers.project(capture, layouts, job(settled), again, undefined, options.onProject, false, { strided: second });
+      return { planes: projected, samples, fit: settled, ranges: await ranges(second) };
     }
   } finally {
     await workers.close();
