@@ -31,6 +31,7 @@
  * memory (`replay`) instead of entropy decoding them again: the same sums in the same order.
  */
 import { JPEG_DCT_WASM } from './jpeg-dct-wasm.ts';
+import type { PlaneCodes } from './quantize.ts';
 
 export interface JpegComponent {
   id: number;
@@ -244,6 +245,8 @@ interface Exports {
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   add_cols(dst: number, dstStride: number, src: number, srcStride: number, rows: number, cols: number): void;
+  to_u16_rgb(r: number, g: number, b: number, n: number, lo: number, inv: number, dst: number): number;
+  quantize_u16_rgb(src: number, n: number, k: number, c0: number, out: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
 }
 
@@ -327,8 +330,16 @@ export interface JpegProjectionJob {
   sampleLut?: Float32Array;
   /** The rows of MCUs to project, [start, end) (default: all). */
   mcuRows?: [number, number];
-  /** Where the planes go (full image size each; only the projected rows are written); default: new arrays. */
-  planes?: Float32Array[];
+  /**
+   * Where the planes go (full image size each; only the projected rows are written); default:
+   * new arrays. With `codes`, one Uint16Array per output instead: its three planes' codes
+   * interleaved, 3 a pixel (a plane file's RGB).
+   */
+  planes?: (Float32Array | Uint16Array)[];
+  /** Separable only: plane k held as codes round((v − lo[k]) / step[k]), clamped to 0…65535 (PlaneCodes), in `planes` as above. */
+  codes?: PlaneCodes;
+  /** With `codes`: set to 1 for a plane where a value fell outside its codes' range (clamped). */
+  clamped?: Int32Array;
   /** Where projections share a stack's images (`columns`): the weights of all of them (as `projection`, for every image), for the outputs' constants. */
   stackProjection?: Float32Array;
   /**
@@ -477,7 +488,9 @@ export class JpegProjection {
   /** Per file, where its entropy-coded data is in memory (0: a replay's). */
   private readonly fileAt: number[];
   private readonly biases: Float64Array;
-  private readonly planes: Float32Array[];
+  private readonly planes: (Float32Array | Uint16Array)[];
+  private readonly codeParams: number;
+  private readonly codeRow: number;
   private readonly chroma: { w: number; h: number; stride: number };
   private readonly tmp: number;
   private readonly basis: number;
@@ -510,7 +523,8 @@ export class JpegProjection {
     const mcuHeight = 8 * g.vmax;
     const chromaStride = g.mcux * 8;
     this.chroma = { w: Math.ceil(width / g.hmax), h: Math.ceil(height / g.vmax), stride: chromaStride };
-    this.planes = job.planes ?? Array.from({ length: t > 0 ? planeCount : 0 }, () => new Float32Array(width * height));
+    if (job.codes && job.mode !== 'separable') throw new Error('JpegProjection: codes are for separable fits');
+    this.planes = job.planes ?? (job.codes ? Array.from({ length: t }, () => new Uint16Array(3 * width * height)) : Array.from({ length: t > 0 ? planeCount : 0 }, () => new Float32Array(width * height)));
     // samples by MCU row, those of the rows projected
     const byRow = new Map<number, number[]>();
     const pixels = job.samplePixels ?? new Int32Array(0);
@@ -560,6 +574,9 @@ export class JpegProjection {
     this.chromaRings = Array.from({ length: chromaPlanes }, () => take(3 * 8 * chromaStride * 4));
     this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
     this.scratch = job.onRingRow ? take(Math.max(mcuHeight * width, 8 * chromaStride) * 4) : 0;
+    // (codes: each plane's lo and 1 / step, and a row of a file's interleaved codes)
+    this.codeParams = job.codes ? take(2 * planeCount * 4) : 0;
+    this.codeRow = job.codes ? take(3 * width * 2) : 0;
     this.columns = job.columns ?? [0, width];
     const have = ex.memory.buffer.byteLength;
     if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
@@ -568,6 +585,11 @@ export class JpegProjection {
     if (replay) u8.fill(0, replay.end, at);
     const u32 = new Uint32Array(ex.memory.buffer);
     const f32 = new Float32Array(ex.memory.buffer);
+    if (job.codes)
+      for (let k = 0; k < planeCount; k++) {
+        f32[this.codeParams / 4 + k] = job.codes.lo[k];
+        f32[this.codeParams / 4 + planeCount + k] = 1 / job.codes.step[k];
+      }
     f32.set(PIXEL_BASIS, this.basis / 4);
     f32.set(chromaBasis(g.hmax, g.vmax), this.chromaBasis / 4);
     u32.set([g.hmax, g.vmax, Math.ceil(width / g.hmax), Math.ceil(height / g.vmax)], this.geom / 4);
@@ -769,6 +791,24 @@ export class JpegProjection {
         });
       }
     }
+    if (job.codes) {
+      // each output's three rows of the formed columns as interleaved codes, a pixel row at a time, into its file
+      const cols = x1 - x0;
+      const lo = this.codeParams;
+      const inv = lo + 4 * this.planes.length * 3;
+      job.beforeStore?.(row);
+      for (let o = 0; o < this.planes.length; o++) {
+        const [r, gr, b] = [this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2]];
+        let clamped = 0;
+        for (let dy = 0; dy < row1 - row0; dy++) {
+          const at = 4 * (dy * width + x0);
+          clamped |= ex.to_u16_rgb(r + at, gr + at, b + at, cols, lo + 12 * o, inv + 12 * o, this.codeRow);
+          this.planes[o].set(new Uint16Array(mem, this.codeRow, 3 * cols), 3 * ((row0 + dy) * width + x0));
+        }
+        if (clamped && job.clamped) for (let c = 0; c < 3; c++) job.clamped[3 * o + c] = 1;
+      }
+      return;
+    }
     job.beforeStore?.(row);
     if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
     else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
@@ -850,7 +890,7 @@ export class JpegProjection {
    * this projection's MCU rows written), the samples of those rows gathered. Throws where a
    * file's data was cut short or invalid.
    */
-  finish(): Float32Array[] {
+  finish(): (Float32Array | Uint16Array)[] {
     const { ex } = this;
     while (this.step());
     this.states.forEach((st, i) => {
@@ -858,6 +898,36 @@ export class JpegProjection {
       if (error) throw new JpegDataError(i, error & 4 ? 'the compressed data ends early' : 'invalid compressed data');
     });
     return this.planes;
+  }
+}
+
+/** Pixels quantizeCodesRgb hands the module at a time. */
+const CODES_CHUNK = 32768;
+let codesInstance: Exports | null = null;
+
+/**
+ * The interleaved RGB bytes of a plane file held as interleaved 16-bit codes (3 a pixel:
+ * JpegProjectionJob.codes), byte = clamp(trunc(code · k[c] + c0[c]), 0, 255) with k, c0,
+ * the product and the sum rounded to float32 (as `Math.fround(Math.fround(code * fround(k))
+ * + fround(c0))`), in WebAssembly SIMD. `out` may be a view of the codes' own memory from
+ * its start: each chunk is read before its bytes, which never pass the codes still to read, are written.
+ */
+export function quantizeCodesRgb(file: Uint16Array, pixels: number, k: readonly number[], c0: readonly number[], out: Uint8Array): void {
+  const ex = (codesInstance ??= instantiate());
+  const base = ((ex.__heap_base.value as number) + 15) & ~15;
+  const params = base + 3 * CODES_CHUNK * 2;
+  const dst = params + 6 * 4;
+  const need = dst + 3 * CODES_CHUNK;
+  if (need > ex.memory.buffer.byteLength) ex.memory.grow(Math.ceil((need - ex.memory.buffer.byteLength) / 65536));
+  const mem = ex.memory.buffer;
+  new Float32Array(mem, params, 6).set([...k.slice(0, 3), ...c0.slice(0, 3)]);
+  const src = new Uint16Array(mem, base, 3 * CODES_CHUNK);
+  const bytes = new Uint8Array(mem, dst, 3 * CODES_CHUNK);
+  for (let at = 0; at < pixels; at += CODES_CHUNK) {
+    const count = Math.min(CODES_CHUNK, pixels - at);
+    src.set(file.subarray(3 * at, 3 * (at + count)));
+    ex.quantize_u16_rgb(base, count, params, params + 12, dst);
+    out.set(bytes.subarray(0, 3 * count), 3 * at);
   }
 }
 

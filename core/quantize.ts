@@ -13,6 +13,21 @@ export interface PlaneRange {
   max: number;
 }
 
+/**
+ * Planes held as 16-bit codes (half the memory of float32): plane k's value v as
+ * round((v − lo[k]) / step[k]), clamped to 0…65535, so v ≈ lo[k] + code · step[k].
+ */
+export interface PlaneCodes {
+  lo: ArrayLike<number>;
+  step: ArrayLike<number>;
+}
+
+/** Plane files held as 16-bit codes: file j's array holds planes 3j … 3j + 2, interleaved (3 codes a pixel, a file's RGB). */
+export interface CodedFiles {
+  files: Uint16Array[];
+  codes: PlaneCodes;
+}
+
 /** k-th smallest of a (reordered in place), Floyd–Rivest-free Hoare quickselect. */
 function select(a: Float64Array, k: number, lo = 0, hi = a.length - 1): number {
   while (hi > lo) {

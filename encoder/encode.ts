@@ -83,6 +83,8 @@ export interface EncodeOptions {
   parallelFromPixels?: number;
   /** Large baseline JPEG stacks: project the DCT coefficients without decoding to pixels (default true unless RTI_JPEG=pixels; false: decode with sharp). */
   jpegCoefficients?: boolean;
+  /** ptm and hsh projected on coefficients: hold the planes as 16-bit codes where they serve (pipeline.ts separableCodes; default true unless RTI_PLANES=float). */
+  planeCodes?: boolean;
   /** Worker threads (default: all cores). */
   threads?: number;
   onProgress?: (p: Progress) => void;
@@ -293,6 +295,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && profileOption !== 'RGB' && basis !== 'lptm',
     coefficientsAnySize: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
+    // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
+    planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
+    sharedScale: options.sharedScale ?? true,
     capture,
     lut: displayLut,
     threads,
@@ -303,7 +308,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // sampled first: the plan's fit once its estimates are in (no speculation: the samples are in hand)
   if (sampleFirst) knownFit = await settledFit(plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) })));
   const guess = streamGuess && { guess: streamGuess, settle: plan.build };
-  const { planes: planeData, samples, spilled, ranges } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
+  const { planes: floatPlanes, coded, samples, spilled, ranges } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
     .catch(async (e: unknown) => {
       await fs.rm(spillFolder, { recursive: true, force: true });
       untrackSpill();
@@ -316,6 +321,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
 
   const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
+  // (planes held as codes: one placeholder a plane, their ranges known)
+  const planeData = coded ? Array.from({ length: 3 * coded.files.length }, () => new Float32Array(0)) : floatPlanes;
   const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, ranges ?? spilled?.ranges);
   const files = Math.ceil(planeData.length / 3);
   const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
@@ -360,6 +367,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     const write = {
       folder: temporary,
       planeData,
+      ...(coded ? { coded } : {}),
       quantization,
       width: capture.width,
       height: capture.height,

@@ -21,7 +21,7 @@ import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
 import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, ringRowFloats, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
-import type { PlaneRange } from '../core/quantize.ts';
+import type { PlaneCodes, PlaneRange } from '../core/quantize.ts';
 import type { JpegJobMessage, JpegRangesMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
 /** How often the workers' progress is read while they decode. */
@@ -134,13 +134,15 @@ export interface JpegFit {
  * while the workers decode, and takes the time they leave when one waits for another's
  * rows. The values written are the zeros already there.
  */
-export async function touchRows(planes: Float32Array[], rowState: Int32Array, rowFloats: number, planeFloats: number, stop: () => boolean): Promise<void> {
-  // (a float every 4 KiB page)
-  const page = 1024;
+export async function touchRows(planes: (Float32Array | Uint16Array)[], rowState: Int32Array, rowFloats: number, planeFloats: number, stop: () => boolean): Promise<void> {
   for (let r = rowState.length - 1; r >= 0 && !stop(); r--) {
     if (Atomics.compareExchange(rowState, r, 0, 1) !== 0) return;
     const end = Math.min(planeFloats, (r + 1) * rowFloats);
-    for (const p of planes) for (let i = r * rowFloats; i < end; i += page) p[i] = 0;
+    for (const p of planes) {
+      // (a value every 4 KiB page)
+      const page = 4096 / p.BYTES_PER_ELEMENT;
+      for (let i = r * rowFloats; i < end; i += page) p[i] = 0;
+    }
     Atomics.store(rowState, r, 2);
     Atomics.notify(rowState, r);
     await new Promise<void>((resolve) => setImmediate(resolve));
@@ -202,11 +204,49 @@ export class JpegWorkers {
     replay = false,
     more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] } } = {},
   ): Promise<Float32Array[]> {
+    return (await this.projectPlanes(capture, layouts, fit, line, sampling, onRows, replay, more)) as Float32Array[];
+  }
+
+  /**
+   * project() of a separable fit, the planes held as 16-bit codes (`codes`; half the memory:
+   * at 4096² with 18 planes 0.6 GB less to allocate and fill), one array a plane file (its
+   * three planes interleaved, 3 codes a pixel); `clamped` (one per plane) is set to 1 for a
+   * plane where a value fell outside its codes' range.
+   */
+  async projectCodes(
+    capture: Capture,
+    layouts: JpegLayout[],
+    fit: JpegFit,
+    line: { scale: number; shift: number },
+    codes: { codes: PlaneCodes; clamped: Int32Array },
+    sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
+    onRows?: (rows: number, total: number) => void,
+    strided?: { step: number; values: Float32Array[] },
+  ): Promise<Uint16Array[]> {
+    return (await this.projectPlanes(capture, layouts, fit, line, sampling, onRows, false, { strided, ...codes })) as Uint16Array[];
+  }
+
+  private async projectPlanes(
+    capture: Capture,
+    layouts: JpegLayout[],
+    fit: JpegFit,
+    line: { scale: number; shift: number },
+    sampling: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array } | undefined,
+    onRows: ((rows: number, total: number) => void) | undefined,
+    replay: boolean,
+    more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] }; codes?: PlaneCodes; clamped?: Int32Array },
+  ): Promise<(Float32Array | Uint16Array)[]> {
     const { width, height } = capture;
     const n = capture.images.length;
     // (into: the shared planes of an earlier job, overwritten: each worker stores its columns of every row)
-    const planes = more.into ? more.into.slice(0, fit.planes) : Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
-    if (planes.length < fit.planes || planes.some((p) => p.length !== width * height || !(p.buffer instanceof SharedArrayBuffer))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size, or not shared');
+    // (codes: one array a plane file, its three planes' codes interleaved)
+    const planes: (Float32Array | Uint16Array)[] = more.codes
+      ? Array.from({ length: fit.outputs }, () => new Uint16Array(new SharedArrayBuffer(3 * width * height * 2)))
+      : more.into
+        ? more.into.slice(0, fit.planes)
+        : Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    if (!more.codes && (planes.length < fit.planes || planes.some((p) => p.length !== width * height || !(p.buffer instanceof SharedArrayBuffer)))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size, or not shared');
+    const perPixel = more.codes ? 3 : 1;
     const g = mcuGeometry(layouts[0]);
     const k = Math.min(this.workers.length, n);
     // each worker forms a run of whole MCU columns from the sums of all (JpegJobMessage.share)
@@ -239,6 +279,7 @@ export class JpegWorkers {
         ...(slots ? { share: { columns: Array.from({ length: k }, (_, w) => columns(w)), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
         ...(rowState ? { rowState } : {}),
         ...(more.strided ? { strided: more.strided } : {}),
+        ...(more.codes ? { codes: more.codes, clamped: more.clamped } : {}),
         progress,
         replay,
         ...(replay && more.keepAfter ? { keep: true } : {}),
@@ -252,7 +293,7 @@ export class JpegWorkers {
       const touching = rowState
         ? (async () => {
             while (!failed && !decoding()) await new Promise((resolve) => setTimeout(resolve, 5));
-            await touchRows(planes, rowState, 8 * g.vmax * width, width * height, () => failed);
+            await touchRows(planes, rowState, perPixel * 8 * g.vmax * width, perPixel * width * height, () => failed);
           })()
         : undefined;
       await this.reporting(progress, height, onRows, () =>

@@ -8,7 +8,7 @@ import { closeSync, fstatSync, openSync, readSync } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
 import { endsWorker } from './end-worker.ts';
 import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
-import { quantileRange, type PlaneRange } from '../core/quantize.ts';
+import { quantileRange, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 
 export interface JpegJobMessage {
   type: 'jpeg';
@@ -23,8 +23,11 @@ export interface JpegJobMessage {
   offset: Float32Array;
   scale: number;
   shift: number;
-  /** Shared planes (full image size). */
-  planes?: Float32Array[];
+  /** Shared planes (full image size): Uint16Array with `codes`. */
+  planes?: (Float32Array | Uint16Array)[];
+  /** The planes hold 16-bit codes (JpegProjectionJob.codes); `clamped`: per plane, 1 where a value was clamped. */
+  codes?: PlaneCodes;
+  clamped?: Int32Array;
   /**
    * Where several workers share the images (each its run of them): the pixel columns each
    * forms in `planes` from the sums of all (this one's: columns[worker]), and the exchange of partial sums: per

@@ -38,7 +38,7 @@ import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
-import { quantileStep, type PlaneRange } from '../core/quantize.ts';
+import { quantileStep, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
 
 export interface Fit {
@@ -112,6 +112,14 @@ export interface PipelineOptions {
    * whole would take over the memory bar, encode.ts holdsPastBar), on worker threads.
    */
   coefficientsAnySize?: boolean;
+  /**
+   * ptm and hsh in one pass on coefficients (jpegSeparable): hold the planes as 16-bit codes
+   * (PipelineResult.coded, half the memory) where their precision serves the written bytes
+   * (separableCodes); encode.ts asks for it. `sharedScale`: the planes will be quantized with
+   * one step (planeQuantization's `shared`, its default), which the precision is judged against.
+   */
+  planeCodes?: boolean;
+  sharedScale?: boolean;
   /** The coefficient path: keep the coefficients between its two passes (default: where they fit, jpeg-stack.ts keepsCoefficients). */
   keepCoefficients?: boolean;
   /**
@@ -128,8 +136,16 @@ export interface PipelineOptions {
 }
 
 export interface PipelineResult {
-  /** Every plane; where planes were spilled (`spilled`), the first `spilled.count` are empty placeholders. */
+  /**
+   * Every plane; where planes were spilled (`spilled`), the first `spilled.count` are empty
+   * placeholders; none where they are held as codes (`coded`).
+   */
   planes: Float32Array[];
+  /**
+   * The planes as 16-bit codes, value ≈ lo + code · step (PipelineOptions.planeCodes), in
+   * place of `planes`: per plane file (planes 3j … 3j + 2) one array, its codes interleaved.
+   */
+  coded?: CodedFiles;
   samples: SampleMatrix;
   fit: Fit;
   /** The planes of the passes before the last, on disk (streamInPasses); the caller removes them. */
@@ -435,30 +451,96 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     const pixels = capture.width * capture.height;
     const step = quantileStep(pixels);
     const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => new Float32Array(new SharedArrayBuffer(4 * Math.ceil(pixels / step)))) });
-    // (on the workers, idle once the planes are made, while this thread settles the fit)
-    const ranges = (s: { values: Float32Array[] }): Promise<PlaneRange[]> => workers.ranges(s.values);
-    const first = strided(known);
-    let planes: Float32Array[] | null = await workers.project(capture, layouts, job(known), line, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, false, { strided: first });
+    // The planes of fit f (with the samples, where asked), as codes where asked for; their
+    // ranges computed on the workers (idle once the planes are made) while this thread
+    // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
+    // step) are projected again as floats.
+    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }) => {
+      const values = strided(f);
+      const codes = options.planeCodes ? separableCodes(f, l, n) : null;
+      const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
+      const coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, values) : null;
+      const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values });
+      const ranges = workers.ranges(values.values);
+      // (a failure is the settle's to report first, or is awaited by result())
+      ranges.catch(() => undefined);
+      const result = async (): Promise<Pick<PipelineResult, 'planes' | 'coded' | 'ranges'>> => {
+        const r = await ranges;
+        if (coded && codes && codesServe(codes, clamped, r, options.sharedScale ?? true)) return { planes: [], coded: { files: coded, codes }, ranges: r };
+        if (planes) return { planes, ranges: r };
+        const again = strided(f);
+        const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });
+        return { planes: floats, ranges: await workers.ranges(again.values) };
+      };
+      return { result, ranges };
+    };
+    const first = await projectFit(known, line, { samplePixels: options.samplePixels, samples, lut: options.lut });
     options.onDecode?.(n, n);
-    const firstRanges = ranges(first);
-    // (a failure is the settle's to report first, or is awaited below)
-    firstRanges.catch(() => undefined);
-    if (!guess) return { planes, samples, fit: known, ranges: await firstRanges };
+    if (!guess) return { samples, fit: known, ...(await first.result()) };
     settled = await settledFit(guess.settle(samples));
-    if (sameFit(settled, known, options.lut)) return { planes, samples, fit: known, ranges: await firstRanges };
-    planes = null;
-    await firstRanges.catch(() => undefined);
+    if (sameFit(settled, known, options.lut)) return { samples, fit: known, ...(await first.result()) };
+    await first.ranges.catch(() => undefined);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) {
-      const second = strided(settled);
-      const projected = await workers.project(capture, layouts, job(settled), again, undefined, options.onProject, false, { strided: second });
-      return { planes: projected, samples, fit: settled, ranges: await ranges(second) };
-    }
+    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again)).result()) };
   } finally {
     await workers.close();
   }
   // (linear values or lrgb: on decoded pixels, a second pass over the stack)
   return (await streamSeparable(options, settled)) ?? pixelWhole(options, settled, true);
+}
+
+/** Per image, how far past 0…255 a decoded value (before the decoder clamps it) may ring, in the codes' range (separableCodes). */
+const CODE_OVERSHOOT = 32;
+
+/**
+ * The coarsest code step kept, in levels of the bytes written: a tenth of a level. A value
+ * is then off by at most a twentieth of a level before quantization, which moves a byte (by
+ * one) only where the value lay within that of a half level, adding at most a few per cent
+ * to 8-bit rounding's own error. (On the bench's 4096² stack the steps are 0.011–0.022 of a
+ * level for ptm 18 and hsh 27.)
+ */
+const MAX_CODE_STEP_LEVELS = 0.1;
+
+/**
+ * The 16-bit codes of a separable fit's planes (plane 3o + c of output o): each plane's
+ * range is the most its values can take, Σ_i w_oi · (scale · v + shift) over the images'
+ * values v in −CODE_OVERSHOOT … 255 + CODE_OVERSHOOT, in 65535 steps.
+ */
+export function separableCodes(f: Fit, line: { scale: number; shift: number }, n: number): PlaneCodes {
+  const lo = new Float32Array(f.planes);
+  const step = new Float32Array(f.planes);
+  const a = line.scale * -CODE_OVERSHOOT + line.shift;
+  const b = line.scale * (255 + CODE_OVERSHOOT) + line.shift;
+  for (let o = 0; o < f.outputs; o++) {
+    let min = 0;
+    let max = 0;
+    for (let i = 0; i < n; i++) {
+      const w = f.projection[o * n + i];
+      min += Math.min(w * a, w * b);
+      max += Math.max(w * a, w * b);
+    }
+    for (let c = 0; c < 3 && 3 * o + c < f.planes; c++) {
+      lo[3 * o + c] = min;
+      step[3 * o + c] = max > min ? (max - min) / 65535 : 1;
+    }
+  }
+  return { lo, step };
+}
+
+/**
+ * Whether planes held as `codes` give the bytes their float values would: no value fell
+ * outside its plane's codes (`clamped`), and every plane's code step is at most
+ * MAX_CODE_STEP_LEVELS of the quantization step its range gives (the widest plane's where
+ * the scale is shared).
+ */
+export function codesServe(codes: PlaneCodes, clamped: Int32Array, ranges: readonly PlaneRange[], shared: boolean): boolean {
+  if (clamped.some((c) => c !== 0)) return false;
+  const widths = ranges.map((r) => r.max - r.min);
+  const widest = Math.max(...widths);
+  return ranges.every((_, p) => {
+    const quantum = (shared ? widest : widths[p]) / 255;
+    return quantum > 0 && codes.step[p] <= MAX_CODE_STEP_LEVELS * quantum;
+  });
 }
 
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */

@@ -17,10 +17,10 @@ import path from 'node:path';
 import { Worker } from 'node:worker_threads';
 import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
-import { quantileRange, rangeToScaleBias, type PlaneRange } from '../core/quantize.ts';
+import { quantileRange, rangeToScaleBias, type CodedFiles, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
-import { optimizeHuffman } from '../core/jpeg-dct.ts';
+import { optimizeHuffman, quantizeCodesRgb } from '../core/jpeg-dct.ts';
 import { endWorker } from './end-worker.ts';
 import type { SpilledPlanes } from './spill.ts';
 
@@ -37,9 +37,9 @@ export interface PlaneQuantization {
  * low-contrast images that JPEG stores almost for free. lrgb albedo planes keep
  * scale 1, bias 0 (FORMAT.md).
  */
-export function planeQuantization(planeData: Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20, known: readonly PlaneRange[] = []): PlaneQuantization {
+export function planeQuantization(planeData: readonly Float32Array[], info: RtiInfo, shared: boolean, quantileSamples = 1 << 20, known: readonly PlaneRange[] = []): PlaneQuantization {
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
-  // (known: the ranges of planes taken before they were spilled, planeData's first entries being placeholders)
+  // (known: the ranges of planes taken before they were spilled, planeData's first entries being placeholders, or of planes held as codes)
   const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : p < known.length ? known[p] : quantileRange(plane, undefined, quantileSamples)));
   const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   const scale: number[] = [];
@@ -96,11 +96,41 @@ export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared:
  * Plane file j's RGB bytes (planes 3j, 3j + 1, 3j + 2; past the last plane, 0s as
  * encodePlaneFiles leaves them): the WebAssembly SIMD kernel, or the scalar loop (the same bytes).
  */
-export function quantizeFile(planeData: Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true, rgb: Uint8Array = new Uint8Array(pixels * 3)): Uint8Array {
+export function quantizeFile(planeData: readonly Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true, rgb: Uint8Array = new Uint8Array(pixels * 3), coded?: CodedFiles): Uint8Array {
+  if (coded) return quantizeCodedFile(coded, scale, bias, j, pixels, simd, rgb);
   const planes = [0, 1, 2].map((c) => planeData[3 * j + c] as Float32Array | undefined);
   const maps = planes.map((_, c) => byteMap(scale[3 * j + c], bias[3 * j + c]));
   if (simd && quantizeRgbWasm(rgb, planes, maps.map((m) => m.k), maps.map((m) => m.c0))) return rgb;
   planes.forEach((plane, c) => plane && quantizePlaneInto(rgb, c, 3, plane, scale[3 * j + c], bias[3 * j + c]));
+  return rgb;
+}
+
+/**
+ * quantizeFile for a file held as codes: a code's value is lo + code · step, so its byte is
+ * clamp(trunc(code · k·step + (k·lo + c0))) (byteMap's k, c0), in float32 (codes are whole
+ * numbers under 2^16; float32 moves a byte by a few thousandths of a level at most); in
+ * WebAssembly SIMD (core's quantizeCodesRgb) or, with `simd` false, the scalar loop (the
+ * same bytes). `rgb` may be a view of the file's own memory from its start.
+ */
+function quantizeCodedFile(coded: CodedFiles, scale: number[], bias: number[], j: number, pixels: number, simd: boolean, rgb: Uint8Array): Uint8Array {
+  const file = coded.files[j];
+  const k: number[] = [];
+  const c0: number[] = [];
+  for (let c = 0; c < 3; c++) {
+    const p = 3 * j + c;
+    const m = byteMap(scale[p], bias[p]);
+    k.push(Math.fround(m.k * coded.codes.step[p]));
+    c0.push(Math.fround(m.k * coded.codes.lo[p] + m.c0));
+  }
+  if (simd) {
+    quantizeCodesRgb(file, pixels, k, c0, rgb);
+    return rgb;
+  }
+  for (let i = 0; i < 3 * pixels; i++) {
+    const c = i % 3;
+    const v = Math.fround(Math.fround(file[i] * k[c]) + c0[c]);
+    rgb[i] = v < 0 ? 0 : v > 255 ? 255 : v;
+  }
   return rgb;
 }
 
@@ -347,7 +377,10 @@ async function mosaicTexels(rgb: Uint8Array, width: number, height: number, m: C
 export interface WritePlanesOptions extends PlaneFileOptions {
   /** Folder the plane_j.jpg files go into. */
   folder: string;
+  /** The planes (with `coded`, placeholders: one a plane). */
   planeData: Float32Array[];
+  /** The plane files as interleaved 16-bit codes, in place of planeData's floats. */
+  coded?: CodedFiles;
   quantization: PlaneQuantization;
   width: number;
   height: number;
@@ -380,7 +413,9 @@ export interface WrittenPlanes {
  * in first); the file needs its three planes (missing ones would leave floats as bytes), and
  * the first plane no other (a plane shared by two files, e.g. one of zeros, is read twice).
  */
-function inPlace(planeData: Float32Array[], j: number, pixels: number): Uint8Array | undefined {
+function inPlace(planeData: readonly Float32Array[], j: number, pixels: number, coded?: CodedFiles): Uint8Array | undefined {
+  // (a coded file's 6 bytes a pixel: its bytes go over its codes, never past those still to read)
+  if (coded) return new Uint8Array(coded.files[j].buffer, coded.files[j].byteOffset, 3 * pixels);
   const first = planeData[3 * j];
   if (3 * j + 2 >= planeData.length || first.length < pixels) return undefined;
   const start = first.byteOffset;
@@ -418,7 +453,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   try {
     await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
       const j = which[k];
-      const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels) : undefined);
+      const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels, o.coded) : undefined, o.coded);
       const q = fileQuality(quality, j);
       const table = fileTable(o.colorspace, j);
       const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table, huffman?.optimize), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);
@@ -453,6 +488,8 @@ export async function writeSpilledPlaneFiles(o: WritePlanesOptions, spilled: Pic
   const last = range(firstInMemory, files);
   report();
   add(await writePlaneFiles({ ...o, files: last, onFile: (d) => d > 0 && (done++, report()) }), last);
+  // (planes made in passes are floats: codes are never spilled)
+  if (o.coded) throw new Error('writeSpilledPlaneFiles: spilled planes are floats');
   const buffers = o.planeData.slice(spilled.count);
   const perChunk = Math.floor(buffers.length / 3);
   for (let f = 0; f < firstInMemory; f += perChunk) {

@@ -16,7 +16,7 @@ import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import { JpegWorkers, jpegStackLayouts, share, touchRows } from '../encoder/jpeg-stack.ts';
-import { computePlanes } from '../encoder/pipeline.ts';
+import { codesServe, computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
 
@@ -52,7 +52,7 @@ function project(files: Uint8Array[], mode: 'separable' | 'joint', projection: F
   const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
   const samples = new Float32Array(files.length * 3 * pixels.length);
   const sampleLut = Float32Array.from({ length: 256 }, (_, v) => v);
-  const planes = new JpegProjection({ mode, jpegs: files, layouts, projection, offset, outputs, scale: 1 / 255, shift: 0, samplePixels: pixels, samples, sampleLut }).finish();
+  const planes = new JpegProjection({ mode, jpegs: files, layouts, projection, offset, outputs, scale: 1 / 255, shift: 0, samplePixels: pixels, samples, sampleLut }).finish() as Float32Array[];
   return { planes, samples };
 }
 
@@ -217,7 +217,7 @@ describe('JpegProjection', () => {
     const cut = files.map((f, i) => (i === 1 ? f.subarray(0, Math.floor(f.length * 0.6)) : f));
     const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
     const w = weights('joint', 3);
-    const run = (): Float32Array[] => new JpegProjection({ mode: 'joint', jpegs: cut, layouts, ...w, scale: 1 / 255, shift: 0 }).finish();
+    const run = (): Float32Array[] => new JpegProjection({ mode: 'joint', jpegs: cut, layouts, ...w, scale: 1 / 255, shift: 0 }).finish() as Float32Array[];
     expect(run).toThrow(JpegDataError);
     try {
       run();
@@ -397,15 +397,19 @@ describe('the coefficient path of the encoder', () => {
       const encode = (jpegCoefficients: boolean) =>
         encodeStack({ input: lp, output: path.join(out, `${basis}-${colorProfile}-${jpegCoefficients}`), basis, planes, colorProfile, streamAboveBytes: 0, parallelFromPixels: 1, threads: 2, jpegCoefficients });
       const project = vi.spyOn(JpegWorkers.prototype, 'project');
+      const coded = vi.spyOn(JpegWorkers.prototype, 'projectCodes');
       const samples = vi.spyOn(JpegWorkers.prototype, 'samples');
       const on = await encode(true);
-      // display values kept: one pass, no separate sampling
+      // display values kept: one pass (the planes as codes), no separate sampling
       expect(on.colorProfile).toBe('sRGB');
-      expect(project).toHaveBeenCalledTimes(1);
+      expect(coded).toHaveBeenCalledTimes(1);
+      expect(project).not.toHaveBeenCalled();
       expect(samples).not.toHaveBeenCalled();
       const off = await encode(false);
-      expect(project).toHaveBeenCalledTimes(1);
+      expect(coded).toHaveBeenCalledTimes(1);
+      expect(project).not.toHaveBeenCalled();
       project.mockRestore();
+      coded.mockRestore();
       samples.mockRestore();
       expect([on.basis, on.planes]).toEqual([basis, planes]);
       expect(off.colorProfile).toBe(on.colorProfile);
@@ -414,6 +418,90 @@ describe('the coefficient path of the encoder', () => {
     }
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('holds ptm and hsh planes as 16-bit codes within half a code step of the float planes, the same ranges; floats again where the codes would not serve', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const lut = makeLut(8, 'sRGB');
+    for (const [basis, planes] of [['ptm', 18], ['hsh', 27]] as const) {
+      const fit = { ...buildTermFit(basis, planes, lights), lut };
+      const base = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2 };
+      const floats = await computePlanes(base, fit);
+      const codes = await computePlanes({ ...base, planeCodes: true }, fit);
+      expect(floats.coded).toBeUndefined();
+      expect(codes.coded).toBeDefined();
+      expect(codes.planes).toEqual([]);
+      expect(codes.ranges).toEqual(floats.ranges);
+      expect(codes.samples).toEqual(floats.samples);
+      // (a file's three planes interleaved)
+      const { files, codes: map } = codes.coded!;
+      expect(files).toHaveLength(planes / 3);
+      for (let p = 0; p < planes; p++) {
+        const file = files[Math.floor(p / 3)];
+        expect(file).toBeInstanceOf(Uint16Array);
+        expect(file).toHaveLength(3 * 203 * 77);
+        let worst = 0;
+        for (let i = 0; i < 203 * 77; i++) worst = Math.max(worst, Math.abs(map.lo[p] + file[3 * i + (p % 3)] * map.step[p] - floats.planes[p][i]));
+        // (half a step, and float32 rounding of values of a few units)
+        expect(worst).toBeLessThanOrEqual(map.step[p] / 2 + 1e-5);
+      }
+    }
+    // a flat stack: every plane one value, no quantization step for the codes to serve (zero width): floats
+    const flat = await makeTempDir();
+    const rows = ['9'];
+    for (const [i, l] of domeLights(9, 20).entries()) {
+      await fs.writeFile(path.join(flat, `i${i}.jpg`), await jpeg(new Uint8Array(64 * 48 * 3).fill(120), 64, 48, '4:2:0'));
+      rows.push(`i${i}.jpg ${l.join(' ')}`);
+    }
+    await fs.writeFile(path.join(flat, 'dirs.lp'), rows.join('\n') + '\n');
+    const flatCapture = await readCapture(path.join(flat, 'dirs.lp'));
+    const flatFit = { ...buildTermFit('ptm', 18, flatCapture.images.map((im) => im.light)), lut };
+    const fallback = await computePlanes({ capture: flatCapture, lut, samplePixels: samplePixels(64 * 48, 100, 5), parallelFromPixels: 1, threads: 2, planeCodes: true }, flatFit);
+    expect(fallback.coded).toBeUndefined();
+    expect(fallback.planes).toHaveLength(18);
+    expect(fallback.planes[0]).toBeInstanceOf(Float32Array);
+    await fs.rm(flat, { recursive: true, force: true });
+  });
+
+  it('judges codes by clamping and by their step against the bytes\' quantum (codesServe), and flags a clamped value (to_u16)', async () => {
+    const codes = { lo: [0, 0], step: [0.0001, 0.0001] };
+    const ranges = [
+      { min: 0, max: 1 },
+      { min: 0.2, max: 0.3 },
+    ];
+    // a step of at most a tenth of the bytes' quantum: shared, the widest range's (1/255: 0.0001 is finer than
+    // 0.00039); the 0.1 range's own quantum (0.1/255: a tenth of it is 0.000039) is too fine for it
+    expect(codesServe(codes, new Int32Array(2), ranges, true)).toBe(true);
+    expect(codesServe(codes, new Int32Array(2), ranges, false)).toBe(false);
+    expect(codesServe(codes, Int32Array.from([0, 1]), ranges, true)).toBe(false);
+    expect(codesServe(codes, new Int32Array(2), [ranges[1], ranges[1]], true)).toBe(false);
+    expect(codesServe({ lo: [0, 0], step: [0.00003, 0.00003] }, new Int32Array(2), [ranges[1], ranges[1]], true)).toBe(true);
+    expect(codesServe(codes, new Int32Array(2), [{ min: 0.5, max: 0.5 }, { min: 0.5, max: 0.5 }], true)).toBe(false);
+    // a projection given too narrow codes for its values: clamped flagged, codes at the ends
+    const files = await Promise.all([0, 1, 2].map(async (i) => new Uint8Array(await fs.readFile(path.join(FIXTURES, `i${i}-420.jpg`)))));
+    const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
+    const n = files.length;
+    const projection = Float32Array.from({ length: n }, () => 1 / n);
+    const job = { mode: 'separable' as const, jpegs: files, layouts, projection, offset: new Float32Array(0), outputs: 1, scale: 1 / 255, shift: 0 };
+    const floats = new JpegProjection(job).finish() as Float32Array[];
+    const narrow = { lo: Float32Array.from([0.2, 0.2, 0.2]), step: Float32Array.from([0.3 / 65535, 0.3 / 65535, 0.3 / 65535]) };
+    const clamped = new Int32Array(3);
+    const coded = new JpegProjection({ ...job, codes: narrow, clamped }).finish() as Uint16Array[];
+    expect(Array.from(clamped)).toEqual([1, 1, 1]);
+    // (one output: its file's three planes interleaved)
+    expect(coded).toHaveLength(1);
+    for (let c = 0; c < 3; c++)
+      for (let i = 0; i < floats[c].length; i++) {
+        const v = floats[c][i];
+        const expected = v < 0.2 ? 0 : v > 0.5 ? 65535 : Math.round((v - 0.2) / narrow.step[0]);
+        expect(Math.abs(coded[0][3 * i + c] - expected)).toBeLessThanOrEqual(v > 0.2 && v < 0.5 ? 2 : 0);
+      }
+    const wide = { lo: Float32Array.from([-1, -1, -1]), step: Float32Array.from([3 / 65535, 3 / 65535, 3 / 65535]) };
+    const none = new Int32Array(3);
+    new JpegProjection({ ...job, codes: wide, clamped: none }).finish();
+    expect(Array.from(none)).toEqual([0, 0, 0]);
   });
 
   it('takes each plane\'s quantization range as its rows are made (one pass): the range quantileRange takes of the finished plane', async () => {

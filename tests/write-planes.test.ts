@@ -137,6 +137,33 @@ describe('write-planes', () => {
     }
   });
 
+  it('quantizes planes held as 16-bit codes: WebAssembly and scalar loop alike, the bytes of their values as floats give or take the rounding of a code', () => {
+    const random = createRandom(6);
+    for (const n of [1, 17, 32768 + 5, 70000]) {
+      const lo = Array.from({ length: 9 }, (_, p) => -1.5 + 0.1 * p);
+      const step = Array.from({ length: 9 }, (_, p) => (3 + p * 0.2) / 65535);
+      const planes = Array.from({ length: 9 }, (_, p) => Uint16Array.from({ length: n }, (_, i) => (p === 0 && i < 2 ? [0, 65535][i] : Math.floor(random() * 65536))));
+      // (a file's three planes interleaved)
+      const files = [0, 1, 2].map((j) => Uint16Array.from({ length: 3 * n }, (_, i) => planes[3 * j + (i % 3)][Math.floor(i / 3)]));
+      const floats = planes.map((c, p) => Float32Array.from(c, (v) => lo[p] + v * step[p]));
+      const { scale, bias } = { scale: planes.map((_, p) => 1.1 + 0.1 * p), bias: planes.map((_, p) => 0.45 + 0.01 * p) };
+      const coded = { files, codes: { lo, step } };
+      for (let j = 0; j < 3; j++) {
+        const simd = quantizeFile([], scale, bias, j, n, true, undefined, coded);
+        const scalar = quantizeFile([], scale, bias, j, n, false, undefined, coded);
+        // in place: the file's own memory (its bytes over its codes)
+        const copy = files[j].slice();
+        const inPlace = quantizeFile([], scale, bias, j, n, true, new Uint8Array(copy.buffer, 0, 3 * n), { files: files.map((f, i) => (i === j ? copy : f)), codes: { lo, step } });
+        expect(Buffer.compare(Buffer.from(inPlace), Buffer.from(simd))).toBe(0);
+        expect(Buffer.compare(Buffer.from(simd), Buffer.from(scalar))).toBe(0);
+        const reference = quantizeFile(floats, scale, bias, j, n, false);
+        let worst = 0;
+        for (let i = 0; i < 3 * n; i++) worst = Math.max(worst, Math.abs(simd[i] - reference[i]));
+        expect(worst).toBeLessThanOrEqual(1);
+      }
+    }
+  });
+
   it('per-file qualities: each file is the uniform-quality file of its own quality, the last entry for the rest', async () => {
     expect(expandFileQualities(80, 3)).toEqual([80, 80, 80]);
     expect(expandFileQualities([90, 70], 4)).toEqual([90, 70, 70, 70]);

@@ -1347,3 +1347,104 @@ pub unsafe extern "C" fn optimize_huffman(src: *const u8, len: u32, dst: *mut u8
         p += 2 + seg;
     }
 }
+
+/// Codes of one channel's 8 floats: round((v − lo) · inv) clamped to 0…65535, and the lanes clamped (or NaN).
+#[inline(always)]
+unsafe fn codes8(p: *const f32, lo: v128, inv: v128, bad: &mut v128) -> v128 {
+    let (half, zero, top) = (f32x4_splat(0.5), f32x4_splat(0.0), f32x4_splat(65535.5));
+    let a = f32x4_add(f32x4_mul(f32x4_sub(v128_load(p as *const v128), lo), inv), half);
+    let b = f32x4_add(f32x4_mul(f32x4_sub(v128_load(p.add(4) as *const v128), lo), inv), half);
+    // out of 0 … 65535.5 (or NaN: not >= 0): clamped
+    *bad = v128_or(*bad, v128_or(v128_not(f32x4_ge(a, zero)), f32x4_ge(a, top)));
+    *bad = v128_or(*bad, v128_or(v128_not(f32x4_ge(b, zero)), f32x4_ge(b, top)));
+    u16x8_narrow_i32x4(i32x4_trunc_sat_f32x4(a), i32x4_trunc_sat_f32x4(b))
+}
+
+#[inline(always)]
+fn code1(v: f32, lo: f32, inv: f32, flag: &mut u32) -> u16 {
+    let t = (v - lo) * inv + 0.5;
+    if !(t >= 0.0) || t >= 65535.5 {
+        *flag = 1;
+    }
+    if !(t >= 0.0) {
+        0
+    } else if t >= 65535.0 {
+        65535
+    } else {
+        t as u16
+    }
+}
+
+/// `n` pixels of three float32 rows (R, G, B: `r`, `g`, `b`) as interleaved 16-bit codes
+/// (RGB RGB …) into `dst`: round((v − lo[c]) · inv[c]), clamped to 0…65535 (an output's
+/// planes held in half the memory, a plane file's three together). Returns 1 where a value
+/// was clamped (or NaN), else 0.
+#[no_mangle]
+pub unsafe extern "C" fn to_u16_rgb(r: *const f32, g: *const f32, b: *const f32, n: u32, lo: *const f32, inv: *const f32, dst: *mut u16) -> u32 {
+    let n = n as usize;
+    let rows = [r, g, b];
+    let los = [f32x4_splat(*lo), f32x4_splat(*lo.add(1)), f32x4_splat(*lo.add(2))];
+    let invs = [f32x4_splat(*inv), f32x4_splat(*inv.add(1)), f32x4_splat(*inv.add(2))];
+    let mut bad = i32x4_splat(0);
+    let mut i = 0usize;
+    while i + 8 <= n {
+        let cr = codes8(r.add(i), los[0], invs[0], &mut bad);
+        let cg = codes8(g.add(i), los[1], invs[1], &mut bad);
+        let cb = codes8(b.add(i), los[2], invs[2], &mut bad);
+        let lo_rg = i16x8_shuffle::<0, 8, 1, 9, 2, 10, 3, 11>(cr, cg);
+        let hi_rg = i16x8_shuffle::<4, 12, 5, 13, 6, 14, 7, 15>(cr, cg);
+        let out0 = i16x8_shuffle::<0, 1, 8, 2, 3, 9, 4, 5>(lo_rg, cb);
+        let t = i16x8_shuffle::<10, 6, 7, 11, 0, 0, 12, 0>(lo_rg, cb);
+        let out1 = i16x8_shuffle::<0, 1, 2, 3, 8, 9, 6, 10>(t, hi_rg);
+        let out2 = i16x8_shuffle::<3, 13, 4, 5, 14, 6, 7, 15>(hi_rg, cb);
+        let d = dst.add(3 * i);
+        v128_store(d as *mut v128, out0);
+        v128_store(d.add(8) as *mut v128, out1);
+        v128_store(d.add(16) as *mut v128, out2);
+        i += 8;
+    }
+    let mut flag = if v128_any_true(bad) { 1 } else { 0 };
+    while i < n {
+        for c in 0..3 {
+            *dst.add(3 * i + c) = code1(*rows[c].add(i), *lo.add(c), *inv.add(c), &mut flag);
+        }
+        i += 1;
+    }
+    flag
+}
+
+/// Bytes of `n` pixels of interleaved 16-bit codes (RGB RGB …: to_u16_rgb's), in the same
+/// order: byte = clamp(trunc(code · k[c] + c0[c]), 0, 255), the multiply and the add each
+/// rounded to float32 (as JavaScript's `Math.fround(Math.fround(code * k) + c0)` with k and
+/// c0 float32: write-planes.ts gives the same bytes without this), 8 pixels at a time.
+#[no_mangle]
+pub unsafe extern "C" fn quantize_u16_rgb(src: *const u16, n: u32, k: *const f32, c0: *const f32, out: *mut u8) {
+    let n = n as usize;
+    // the channel of each lane: 24 codes (8 pixels) in three vectors of 8, two float vectors of 4 each
+    let lane = |v: usize, half: usize, j: usize| (8 * v + 4 * half + j) % 3;
+    let pat = |t: *const f32, v: usize, half: usize| f32x4(*t.add(lane(v, half, 0)), *t.add(lane(v, half, 1)), *t.add(lane(v, half, 2)), *t.add(lane(v, half, 3)));
+    let ks = [[pat(k, 0, 0), pat(k, 0, 1)], [pat(k, 1, 0), pat(k, 1, 1)], [pat(k, 2, 0), pat(k, 2, 1)]];
+    let cs = [[pat(c0, 0, 0), pat(c0, 0, 1)], [pat(c0, 1, 0), pat(c0, 1, 1)], [pat(c0, 2, 0), pat(c0, 2, 1)]];
+    let words = |x: v128, v: usize| -> v128 {
+        let lo = f32x4_add(f32x4_mul(f32x4_convert_u32x4(u32x4_extend_low_u16x8(x)), ks[v][0]), cs[v][0]);
+        let hi = f32x4_add(f32x4_mul(f32x4_convert_u32x4(u32x4_extend_high_u16x8(x)), ks[v][1]), cs[v][1]);
+        // truncated, then saturated (below 0: 0; past 255: 255 at the byte narrowing)
+        i16x8_narrow_i32x4(i32x4_trunc_sat_f32x4(lo), i32x4_trunc_sat_f32x4(hi))
+    };
+    let mut i = 0usize;
+    while i + 8 <= n {
+        let s = src.add(3 * i);
+        let w0 = words(v128_load(s as *const v128), 0);
+        let w1 = words(v128_load(s.add(8) as *const v128), 1);
+        let w2 = words(v128_load(s.add(16) as *const v128), 2);
+        let o = out.add(3 * i);
+        v128_store(o as *mut v128, u8x16_narrow_i16x8(w0, w1));
+        v128_store64_lane::<0>(u8x16_narrow_i16x8(w2, w2), o.add(16) as *mut u64);
+        i += 8;
+    }
+    for j in 3 * i..3 * n {
+        let c = j % 3;
+        let v = *src.add(j) as f32 * *k.add(c) + *c0.add(c);
+        *out.add(j) = if !(v >= 0.0) { 0 } else if v >= 255.0 { 255 } else { v as u8 };
+    }
+}
