@@ -200,9 +200,16 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
   // large stacks of baseline JPEG files on display values, a separable fit known up front, in one pass: on their coefficients
-  if (known?.mode === 'separable' && options.jpegCoefficients !== false && termShares(options, known).length === 1 && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
-    const direct = await jpegSeparable(options, known, guess);
-    if (direct) return direct;
+  // (planes as codes take half the bytes of floats: hsh 48 at 4096² × 60 fits one pass that way)
+  if (known?.mode === 'separable' && options.jpegCoefficients !== false && termShares(options, known, options.planeCodes ? 2 : 4).length === 1 && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
+    try {
+      const direct = await jpegSeparable(options, known, guess);
+      if (direct) return direct;
+    } catch (e) {
+      // codes that did not serve a fit whose float planes need passes: that fit, without codes (the other paths, in passes)
+      if (!(e instanceof FloatsInPasses)) throw e;
+      return computePlanes({ ...options, planeCodes: false }, e.fit);
+    }
   }
   if (known?.mode === 'separable' && termShares(options, known).length > 1) {
     // planes past the pass budget: on a large stack of baseline JPEG files, in passes over
@@ -324,10 +331,10 @@ const ACCUMULATOR_PLANE_BYTES = 3.9e9;
  * that do, of nearly equal shares (the first the largest, so that the later ones fit in
  * its memory). One pass where no spill folder is given.
  */
-export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'passStreamBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>): [number, number][] {
+export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'passStreamBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>, bytesPerValue = 4): [number, number][] {
   const t = fit.outputs;
   const { width, height, depth } = options.capture;
-  const perTerm = 3 * width * height * 4;
+  const perTerm = 3 * width * height * bytesPerValue;
   // (what a pass may hold, less two groups of the smallest size: the images it must hold beside its planes)
   const fromStream = options.passStreamBytes === undefined ? Infinity : Math.max(PASS_MIN_PLANE_BYTES, options.passStreamBytes - 2 * MIN_GROUP * width * height * 3 * (depth / 8));
   const limit = Math.min(options.passPlaneBytes ?? fromStream, ACCUMULATOR_PLANE_BYTES);
@@ -468,6 +475,8 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
         const r = await ranges;
         if (coded && codes && codesServe(codes, clamped, r, options.sharedScale ?? true)) return { planes: [], coded: { files: coded, codes }, ranges: r };
         if (planes) return { planes, ranges: r };
+        // (float planes past one pass's budget: in passes, by the other paths)
+        if (termShares(options, f).length > 1) throw new FloatsInPasses(f);
         const again = strided(f);
         const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });
         return { planes: floats, ranges: await workers.ranges(again.values) };
@@ -487,6 +496,13 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
   }
   // (linear values or lrgb: on decoded pixels, a second pass over the stack)
   return (await streamSeparable(options, settled)) ?? pixelWhole(options, settled, true);
+}
+
+/** jpegSeparable's codes did not serve `fit`, whose float planes take more than one pass (computePlanes projects it again without codes). */
+class FloatsInPasses extends Error {
+  constructor(readonly fit: Fit) {
+    super('the planes as floats take passes');
+  }
 }
 
 /** Per image, how far past 0…255 a decoded value (before the decoder clamps it) may ring, in the codes' range (separableCodes). */

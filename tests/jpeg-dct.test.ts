@@ -462,6 +462,26 @@ describe('the coefficient path of the encoder', () => {
     expect(fallback.coded).toBeUndefined();
     expect(fallback.planes).toHaveLength(18);
     expect(fallback.planes[0]).toBeInstanceOf(Float32Array);
+    // where the float planes would take passes and the codes one (hsh 48 at 4096² × 60): one pass on codes; where
+    // those do not serve, the floats in passes (spilled)
+    const spillFolder = path.join(flat, 'spill');
+    const budget = (pixels: number): number => 6 * 3 * pixels * 3;
+    const project = vi.spyOn(JpegWorkers.prototype, 'project');
+    const coded = vi.spyOn(JpegWorkers.prototype, 'projectCodes');
+    const fit = { ...buildTermFit('ptm', 18, lights), lut };
+    const one = await computePlanes({ capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(203 * 77), spillFolder }, fit);
+    expect(coded).toHaveBeenCalledTimes(1);
+    expect(project).not.toHaveBeenCalled();
+    expect(one.coded).toBeDefined();
+    expect(one.spilled).toBeUndefined();
+    const passes = await computePlanes({ capture: flatCapture, lut, samplePixels: samplePixels(64 * 48, 100, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(64 * 48), spillFolder }, flatFit);
+    expect(coded).toHaveBeenCalledTimes(2);
+    expect(passes.coded).toBeUndefined();
+    expect(passes.spilled).toBeDefined();
+    expect(passes.planes).toHaveLength(18);
+    await passes.spilled!.remove();
+    project.mockRestore();
+    coded.mockRestore();
     await fs.rm(flat, { recursive: true, force: true });
   });
 
