@@ -886,9 +886,9 @@ export class JpegProjection {
   }
 
   /**
-   * After the last step: the planes (separable plane 3k + c, joint plane q; the rows of
-   * this projection's MCU rows written), the samples of those rows gathered. Throws where a
-   * file's data was cut short or invalid.
+   * After the last step: the planes (separable plane 3k + c, joint plane q; with `codes`
+   * output k's file of interleaved codes; the rows of this projection's MCU rows written),
+   * the samples of those rows gathered. Throws where a file's data was cut short or invalid.
    */
   finish(): (Float32Array | Uint16Array)[] {
     const { ex } = this;

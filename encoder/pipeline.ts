@@ -466,7 +466,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
       const values = strided(f);
       const codes = options.planeCodes ? separableCodes(f, l, n) : null;
       const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
-      const coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, values) : null;
+      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, values) : null;
       const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values });
       const ranges = workers.ranges(values.values);
       // (a failure is the settle's to report first, or is awaited by result())
@@ -475,7 +475,8 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
         const r = await ranges;
         if (coded && codes && codesServe(codes, clamped, r, options.sharedScale ?? true)) return { planes: [], coded: { files: coded, codes }, ranges: r };
         if (planes) return { planes, ranges: r };
-        // (float planes past one pass's budget: in passes, by the other paths)
+        // (float planes past one pass's budget: in passes, by the other paths; the codes' memory let go first)
+        coded = null;
         if (termShares(options, f).length > 1) throw new FloatsInPasses(f);
         const again = strided(f);
         const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });

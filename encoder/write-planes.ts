@@ -94,7 +94,8 @@ export function quantizePlanes(planeData: Float32Array[], info: RtiInfo, shared:
 
 /**
  * Plane file j's RGB bytes (planes 3j, 3j + 1, 3j + 2; past the last plane, 0s as
- * encodePlaneFiles leaves them): the WebAssembly SIMD kernel, or the scalar loop (the same bytes).
+ * encodePlaneFiles leaves them): the WebAssembly SIMD kernel, or the scalar loop (the same
+ * bytes). With `coded`, from the file's codes (planeData unread: quantizeCodedFile).
  */
 export function quantizeFile(planeData: readonly Float32Array[], scale: number[], bias: number[], j: number, pixels: number, simd = true, rgb: Uint8Array = new Uint8Array(pixels * 3), coded?: CodedFiles): Uint8Array {
   if (coded) return quantizeCodedFile(coded, scale, bias, j, pixels, simd, rgb);
