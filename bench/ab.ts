@@ -1,0 +1,107 @@
+/**
+ * Alternating A/B runs of encoders against the decode floor (issue 2): for changes too small
+ * for a full bench to show on a machine whose speed moves by a third from hour to hour.
+ *
+ *   npx tsx bench/ab.ts --variant new=. --variant old=/tmp/old [--variant float=.:RTI_PLANES=float]
+ *       [--args "--basis ptm --profile srgb"] [--rounds 6] [--lp stack.lp] [--csv file]
+ *
+ * A variant is NAME=TREE[:VAR=VALUE,…]: a checkout of this repository (this one, or a `git
+ * worktree add /tmp/old <commit>` with node_modules linked into it) whose CLI (bin/rti.mjs, as a
+ * user runs it) encodes the stack, with those environment variables set. Every round measures
+ * the floor (bench/encode-speed.ts's: sharp decoding every image, two in flight) and then each
+ * variant once, the variants' order rotated from round to round; the ratio is each encode's
+ * wall time over that round's floor. Prints each round, then each variant's median ratio, and
+ * writes a CSV (round, variant, floor, seconds, ratio). The stack defaults to the one
+ * bench/encode-speed.ts renders (.tmp/speed, 4096² × 60): run that once first.
+ */
+import { spawnSync } from 'node:child_process';
+import { existsSync, promises as fs } from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { objectsToCsv, ROOT } from './args.ts';
+
+interface Variant {
+  name: string;
+  tree: string;
+  env: Record<string, string>;
+}
+
+interface Row {
+  round: number;
+  variant: string;
+  floor: number;
+  seconds: number;
+  ratio: number;
+}
+
+/** Every value of a repeated `--name value` option. */
+function argValues(name: string): string[] {
+  const args = process.argv.slice(2);
+  return args.flatMap((a, i) => (a === `--${name}` && args[i + 1] !== undefined ? [args[i + 1]] : []));
+}
+
+function fail(message: string): never {
+  console.error(`bench/ab.ts: ${message}`);
+  process.exit(2);
+}
+
+/** NAME=TREE[:VAR=VALUE,…] (see the header). */
+export function parseVariant(spec: string): Variant {
+  const m = /^([A-Za-z0-9_-]+)=([^:]+)(?::(.*))?$/.exec(spec);
+  if (!m) fail(`--variant ${spec}: expected NAME=TREE[:VAR=VALUE,…]`);
+  const env: Record<string, string> = {};
+  for (const pair of (m[3] ?? '').split(',').filter(Boolean)) {
+    const eq = pair.indexOf('=');
+    if (eq <= 0) fail(`--variant ${spec}: expected VAR=VALUE, got "${pair}"`);
+    env[pair.slice(0, eq)] = pair.slice(eq + 1);
+  }
+  return { name: m[1], tree: path.resolve(m[2]), env };
+}
+
+const median = (v: number[]): number => {
+  const s = [...v].sort((a, b) => a - b);
+  return s.length % 2 ? s[(s.length - 1) / 2] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2;
+};
+
+async function main(): Promise<void> {
+  const variants = argValues('variant').map(parseVariant);
+  if (variants.length === 0) fail('give at least one --variant NAME=TREE');
+  for (const v of variants) if (!existsSync(path.join(v.tree, 'bin', 'rti.mjs'))) fail(`--variant ${v.name}: ${v.tree} has no bin/rti.mjs (a checkout of this repository?)`);
+  const rounds = Number(argValues('rounds')[0] ?? '6');
+  if (!Number.isInteger(rounds) || rounds < 1) fail('--rounds: expected a whole number from 1');
+  const lp = path.resolve(argValues('lp')[0] ?? path.join(ROOT, '.tmp', 'speed', 'stack-4096-60-v2', 'dirs.lp'));
+  if (!existsSync(lp)) fail(`${lp}: no such stack (npx tsx bench/encode-speed.ts --no-real --bases ptm:sRGB --repeat 1 renders the default one)`);
+  const extra = (argValues('args')[0] ?? '--basis ptm --profile srgb').split(/\s+/).filter(Boolean);
+  const csv = argValues('csv')[0] ?? path.join(ROOT, 'docs', 'bench', 'ab.csv');
+  const out = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-ab-'));
+  const rows: Row[] = [];
+  try {
+    for (let r = 1; r <= rounds; r++) {
+      const floorRun = spawnSync(process.execPath, ['--import', 'tsx', path.join(ROOT, 'bench', 'encode-speed.ts'), '--child', 'floor', '--lp', lp, '--in-flight', '2'], { cwd: ROOT, encoding: 'utf8' });
+      if (floorRun.status !== 0) fail(`the floor failed: ${floorRun.stderr}`);
+      const floor = (JSON.parse(floorRun.stdout.trim().split('\n').pop()!) as { seconds: number }).seconds;
+      const order = variants.map((_, k) => variants[(k + r - 1) % variants.length]);
+      const line: string[] = [`round ${r}: floor ${floor.toFixed(2)} s`];
+      for (const v of order) {
+        const t = performance.now();
+        const run = spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...v.env } });
+        const seconds = (performance.now() - t) / 1000;
+        if (run.status !== 0) fail(`${v.name} failed (exit ${run.status}):\n${run.stderr}`);
+        rows.push({ round: r, variant: v.name, floor, seconds, ratio: seconds / floor });
+        line.push(`${v.name} ${seconds.toFixed(2)} s ×${(seconds / floor).toFixed(2)}`);
+      }
+      console.log(line.join('  '));
+    }
+  } finally {
+    await fs.rm(out, { recursive: true, force: true });
+  }
+  for (const v of variants) {
+    const mine = rows.filter((row) => row.variant === v.name);
+    console.log(`${v.name}: median ×${median(mine.map((row) => row.ratio)).toFixed(2)} (×${Math.min(...mine.map((row) => row.ratio)).toFixed(2)}–${Math.max(...mine.map((row) => row.ratio)).toFixed(2)}), ${median(mine.map((row) => row.seconds)).toFixed(2)} s`);
+  }
+  await fs.mkdir(path.dirname(csv), { recursive: true });
+  await fs.writeFile(csv, objectsToCsv(rows));
+  console.log(`wrote ${path.relative(process.cwd(), csv)}`);
+}
+
+if (process.argv[1] === import.meta.filename) await main();
