@@ -499,29 +499,31 @@ describe('the coefficient path of the encoder', () => {
     expect(codesServe(codes, new Int32Array(2), [ranges[1], ranges[1]], true)).toBe(false);
     expect(codesServe({ lo: [0, 0], step: [0.00003, 0.00003] }, new Int32Array(2), [ranges[1], ranges[1]], true)).toBe(true);
     expect(codesServe(codes, new Int32Array(2), [{ min: 0.5, max: 0.5 }, { min: 0.5, max: 0.5 }], true)).toBe(false);
-    // a projection given too narrow codes for its values: clamped flagged, codes at the ends
-    const files = await Promise.all([0, 1, 2].map(async (i) => new Uint8Array(await fs.readFile(path.join(FIXTURES, `i${i}-420.jpg`)))));
-    const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
-    const n = files.length;
-    const projection = Float32Array.from({ length: n }, () => 1 / n);
-    const job = { mode: 'separable' as const, jpegs: files, layouts, projection, offset: new Float32Array(0), outputs: 1, scale: 1 / 255, shift: 0 };
-    const floats = new JpegProjection(job).finish() as Float32Array[];
-    const narrow = { lo: Float32Array.from([0.2, 0.2, 0.2]), step: Float32Array.from([0.3 / 65535, 0.3 / 65535, 0.3 / 65535]) };
-    const clamped = new Int32Array(3);
-    const coded = new JpegProjection({ ...job, codes: narrow, clamped }).finish() as Uint16Array[];
-    expect(Array.from(clamped)).toEqual([1, 1, 1]);
-    // (one output: its file's three planes interleaved)
-    expect(coded).toHaveLength(1);
-    for (let c = 0; c < 3; c++)
-      for (let i = 0; i < floats[c].length; i++) {
-        const v = floats[c][i];
-        const expected = v < 0.2 ? 0 : v > 0.5 ? 65535 : Math.round((v - 0.2) / narrow.step[0]);
-        expect(Math.abs(coded[0][3 * i + c] - expected)).toBeLessThanOrEqual(v > 0.2 && v < 0.5 ? 2 : 0);
-      }
-    const wide = { lo: Float32Array.from([-1, -1, -1]), step: Float32Array.from([3 / 65535, 3 / 65535, 3 / 65535]) };
-    const none = new Int32Array(3);
-    new JpegProjection({ ...job, codes: wide, clamped: none }).finish();
-    expect(Array.from(none)).toEqual([0, 0, 0]);
+    // a projection given too narrow codes for its values: clamped flagged, codes at the ends (4:2:0 and 4:2:2 files)
+    for (const kind of ['420', '422']) {
+      const files = await Promise.all([0, 1, 2].map(async (i) => new Uint8Array(await fs.readFile(path.join(FIXTURES, `i${i}-${kind}.jpg`)))));
+      const layouts = files.map((f) => parseJpeg(f) as JpegLayout);
+      const n = files.length;
+      const projection = Float32Array.from({ length: n }, () => 1 / n);
+      const job = { mode: 'separable' as const, jpegs: files, layouts, projection, offset: new Float32Array(0), outputs: 1, scale: 1 / 255, shift: 0 };
+      const floats = new JpegProjection(job).finish() as Float32Array[];
+      const narrow = { lo: Float32Array.from([0.2, 0.2, 0.2]), step: Float32Array.from([0.3 / 65535, 0.3 / 65535, 0.3 / 65535]) };
+      const clamped = new Int32Array(3);
+      const coded = new JpegProjection({ ...job, codes: narrow, clamped }).finish() as Uint16Array[];
+      expect(Array.from(clamped)).toEqual([1, 1, 1]);
+      // (one output: its file's three planes interleaved)
+      expect(coded).toHaveLength(1);
+      for (let c = 0; c < 3; c++)
+        for (let i = 0; i < floats[c].length; i++) {
+          const v = floats[c][i];
+          const expected = v < 0.2 ? 0 : v > 0.5 ? 65535 : Math.round((v - 0.2) / narrow.step[0]);
+          expect(Math.abs(coded[0][3 * i + c] - expected)).toBeLessThanOrEqual(v > 0.2 && v < 0.5 ? 2 : 0);
+        }
+      const wide = { lo: Float32Array.from([-1, -1, -1]), step: Float32Array.from([3 / 65535, 3 / 65535, 3 / 65535]) };
+      const none = new Int32Array(3);
+      new JpegProjection({ ...job, codes: wide, clamped: none }).finish();
+      expect(Array.from(none)).toEqual([0, 0, 0]);
+    }
   });
 
   it('takes each plane\'s quantization range as its rows are made (one pass): the range quantileRange takes of the finished plane', async () => {
