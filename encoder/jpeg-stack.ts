@@ -211,7 +211,8 @@ export class JpegWorkers {
    * project() of a separable fit, the planes held as 16-bit codes (`codes`; half the memory:
    * at 4096² with 18 planes 0.6 GB less to allocate and fill), one array a plane file (its
    * three planes interleaved, 3 codes a pixel); `clamped` (one per plane) is set to 1 for a
-   * plane where a value fell outside its codes' range.
+   * plane where a value fell outside its codes' range. `into`: an earlier job's code files to
+   * overwrite (a second projection takes no more memory than the first).
    */
   async projectCodes(
     capture: Capture,
@@ -221,9 +222,9 @@ export class JpegWorkers {
     codes: { codes: PlaneCodes; clamped: Int32Array },
     sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
     onRows?: (rows: number, total: number) => void,
-    strided?: { step: number; values: Float32Array[] },
+    more: { strided?: { step: number; values: Float32Array[] }; into?: Uint16Array[] } = {},
   ): Promise<Uint16Array[]> {
-    return (await this.projectPlanes(capture, layouts, fit, line, sampling, onRows, false, { strided, ...codes })) as Uint16Array[];
+    return (await this.projectPlanes(capture, layouts, fit, line, sampling, onRows, false, { ...more, ...codes })) as Uint16Array[];
   }
 
   private async projectPlanes(
@@ -234,19 +235,18 @@ export class JpegWorkers {
     sampling: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array } | undefined,
     onRows: ((rows: number, total: number) => void) | undefined,
     replay: boolean,
-    more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] }; codes?: PlaneCodes; clamped?: Int32Array },
+    more: { keepAfter?: boolean; into?: (Float32Array | Uint16Array)[]; strided?: { step: number; values: Float32Array[] }; codes?: PlaneCodes; clamped?: Int32Array },
   ): Promise<(Float32Array | Uint16Array)[]> {
     const { width, height } = capture;
     const n = capture.images.length;
     // (into: the shared planes of an earlier job, overwritten: each worker stores its columns of every row)
     // (codes: one array a plane file, its three planes' codes interleaved)
-    const planes: (Float32Array | Uint16Array)[] = more.codes
-      ? Array.from({ length: fit.outputs }, () => new Uint16Array(new SharedArrayBuffer(3 * width * height * 2)))
-      : more.into
-        ? more.into.slice(0, fit.planes)
-        : Array.from({ length: fit.planes }, () => new Float32Array(new SharedArrayBuffer(width * height * 4)));
-    if (!more.codes && (planes.length < fit.planes || planes.some((p) => p.length !== width * height || !(p.buffer instanceof SharedArrayBuffer)))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size, or not shared');
     const perPixel = more.codes ? 3 : 1;
+    const count = more.codes ? fit.outputs : fit.planes;
+    const fresh = (): Float32Array | Uint16Array => (more.codes ? new Uint16Array(new SharedArrayBuffer(3 * width * height * 2)) : new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    const planes: (Float32Array | Uint16Array)[] = more.into ? more.into.slice(0, count) : Array.from({ length: count }, fresh);
+    const kind = more.codes ? Uint16Array : Float32Array;
+    if (planes.length < count || planes.some((p) => !(p instanceof kind) || p.length !== perPixel * width * height || !(p.buffer instanceof SharedArrayBuffer))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size or kind, or not shared');
     const g = mcuGeometry(layouts[0]);
     const k = Math.min(this.workers.length, n);
     // each worker forms a run of whole MCU columns from the sums of all (JpegJobMessage.share)

@@ -199,9 +199,13 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // what the whole-stack path projects, where the stack does not stream
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
-  // large stacks of baseline JPEG files on display values, a separable fit known up front, in one pass: on their coefficients
-  // (planes as codes take half the bytes of floats: hsh 48 at 4096² × 60 fits one pass that way)
-  if (known?.mode === 'separable' && options.jpegCoefficients !== false && termShares(options, known, options.planeCodes ? 2 : 4).length === 1 && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
+  // large stacks of baseline JPEG files on display values, a separable fit known up front, in one pass: on their
+  // coefficients. Planes as codes take half the bytes of floats, so that a fit known for certain (no guess) whose
+  // float planes would take passes (hsh 48 at 4096² × 60) takes one. A guess whose floats take passes does not: a
+  // guess the samples settle otherwise costs a second whole projection (for hsh 48 on 6000 × 4000 × 40 lights,
+  // 15.8–18.6 s against 12.2 with the samples first and the planes from kept coefficients, jpegWhole).
+  const oneCodePass = !guess && !!options.planeCodes && !!known && termShares(options, known, 2).length === 1;
+  if (known?.mode === 'separable' && options.jpegCoefficients !== false && (termShares(options, known).length === 1 || oneCodePass) && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
     try {
       const direct = await jpegSeparable(options, known, guess);
       if (direct) return direct;
@@ -462,11 +466,13 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
     // step) are projected again as floats.
-    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }) => {
+    // (`into`: an earlier projection's code files, overwritten: a second pass takes no more memory than the first)
+    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, into?: Uint16Array[]) => {
       const values = strided(f);
       const codes = options.planeCodes ? separableCodes(f, l, n) : null;
       const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
-      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, values) : null;
+      const reuse = into && into.length >= f.outputs ? { into } : {};
+      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, { strided: values, ...reuse }) : null;
       const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values });
       const ranges = workers.ranges(values.values);
       // (a failure is the settle's to report first, or is awaited by result())
@@ -482,7 +488,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
         const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });
         return { planes: floats, ranges: await workers.ranges(again.values) };
       };
-      return { result, ranges };
+      return { result, ranges, coded };
     };
     const first = await projectFit(known, line, { samplePixels: options.samplePixels, samples, lut: options.lut });
     options.onDecode?.(n, n);
@@ -491,7 +497,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     if (sameFit(settled, known, options.lut)) return { samples, fit: known, ...(await first.result()) };
     await first.ranges.catch(() => undefined);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again)).result()) };
+    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again, undefined, first.coded ?? undefined)).result()) };
   } finally {
     await workers.close();
   }

@@ -474,6 +474,12 @@ describe('the coefficient path of the encoder', () => {
     expect(project).not.toHaveBeenCalled();
     expect(one.coded).toBeDefined();
     expect(one.spilled).toBeUndefined();
+    // a guess does not take that pass (were it settled otherwise, a second whole projection): the floats in passes
+    const guessed = await computePlanes({ capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(203 * 77), spillFolder }, { guess: fit, settle: () => fit });
+    expect(coded).toHaveBeenCalledTimes(1);
+    expect(guessed.coded).toBeUndefined();
+    expect(guessed.spilled).toBeDefined();
+    await guessed.spilled!.remove();
     const passes = await computePlanes({ capture: flatCapture, lut, samplePixels: samplePixels(64 * 48, 100, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(64 * 48), spillFolder }, flatFit);
     expect(coded).toHaveBeenCalledTimes(2);
     expect(passes.coded).toBeUndefined();
