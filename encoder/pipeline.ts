@@ -466,14 +466,15 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
     // step) are projected again as floats.
-    // (`into`: an earlier projection's code files, overwritten: a second pass takes no more memory than the first)
-    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, into?: Uint16Array[]) => {
+    // (`into`: an earlier projection's code files or float planes, overwritten: a second pass takes no more memory than the first)
+    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, into?: { coded: Uint16Array[] | null; planes: Float32Array[] | null }) => {
       const values = strided(f);
       const codes = options.planeCodes ? separableCodes(f, l, n) : null;
       const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
-      const reuse = into && into.length >= f.outputs ? { into } : {};
-      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, { strided: values, ...reuse }) : null;
-      const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values });
+      const codesInto = into?.coded && into.coded.length >= f.outputs ? { into: into.coded } : {};
+      const planesInto = into?.planes && into.planes.length >= f.planes ? { into: into.planes } : {};
+      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, { strided: values, ...codesInto }) : null;
+      const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values, ...planesInto });
       const ranges = workers.ranges(values.values);
       // (a failure is the settle's to report first, or is awaited by result())
       ranges.catch(() => undefined);
@@ -488,7 +489,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
         const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });
         return { planes: floats, ranges: await workers.ranges(again.values) };
       };
-      return { result, ranges, coded };
+      return { result, ranges, coded, planes };
     };
     const first = await projectFit(known, line, { samplePixels: options.samplePixels, samples, lut: options.lut });
     options.onDecode?.(n, n);
@@ -497,7 +498,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     if (sameFit(settled, known, options.lut)) return { samples, fit: known, ...(await first.result()) };
     await first.ranges.catch(() => undefined);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again, undefined, first.coded ?? undefined)).result()) };
+    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes })).result()) };
   } finally {
     await workers.close();
   }

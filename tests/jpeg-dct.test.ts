@@ -488,6 +488,22 @@ describe('the coefficient path of the encoder', () => {
     await passes.spilled!.remove();
     project.mockRestore();
     coded.mockRestore();
+    // a guess settled otherwise: projected again into the first projection's memory, to the planes of the settled fit
+    const other = { ...fit, projection: fit.projection.map((w) => w * 0.9) };
+    const settledBase = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2 };
+    for (const planeCodes of [true, false]) {
+      const spy = vi.spyOn(JpegWorkers.prototype, planeCodes ? 'projectCodes' : 'project');
+      const twice = await computePlanes({ ...settledBase, planeCodes }, { guess: fit, settle: () => other });
+      expect(spy).toHaveBeenCalledTimes(2);
+      const [a, b] = (await Promise.all(spy.mock.results.map((r) => r.value))) as (Float32Array | Uint16Array)[][];
+      // (the second projection's arrays are the first's)
+      expect(b[0]).toBe(a[0]);
+      spy.mockRestore();
+      const direct = await computePlanes({ ...settledBase, planeCodes }, other);
+      const bytes = (x: Float32Array | Uint16Array): Buffer => Buffer.from(x.buffer, x.byteOffset, x.byteLength);
+      if (planeCodes) twice.coded!.files.forEach((f, j) => expect(bytes(f).equals(bytes(direct.coded!.files[j]))).toBe(true));
+      else twice.planes.forEach((p, k) => expect(bytes(p).equals(bytes(direct.planes[k]))).toBe(true));
+    }
     await fs.rm(flat, { recursive: true, force: true });
   });
 
