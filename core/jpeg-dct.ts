@@ -794,8 +794,10 @@ export class JpegProjection {
     if (job.codes) {
       // each output's three rows of the formed columns as interleaved codes, a pixel row at a time, into its file
       const cols = x1 - x0;
+      // (each plane's lo, then each plane's 1 / step: see the constructor)
       const lo = this.codeParams;
-      const inv = lo + 4 * this.planes.length * 3;
+      const inv = lo + 4 * this.outRows.length;
+      const codeRow = new Uint16Array(mem, this.codeRow, 3 * cols);
       job.beforeStore?.(row);
       for (let o = 0; o < this.planes.length; o++) {
         const [r, gr, b] = [this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2]];
@@ -803,7 +805,7 @@ export class JpegProjection {
         for (let dy = 0; dy < row1 - row0; dy++) {
           const at = 4 * (dy * width + x0);
           clamped |= ex.to_u16_rgb(r + at, gr + at, b + at, cols, lo + 12 * o, inv + 12 * o, this.codeRow);
-          this.planes[o].set(new Uint16Array(mem, this.codeRow, 3 * cols), 3 * ((row0 + dy) * width + x0));
+          this.planes[o].set(codeRow, 3 * ((row0 + dy) * width + x0));
         }
         if (clamped && job.clamped) for (let c = 0; c < 3; c++) job.clamped[3 * o + c] = 1;
       }

@@ -134,14 +134,14 @@ export interface JpegFit {
  * while the workers decode, and takes the time they leave when one waits for another's
  * rows. The values written are the zeros already there.
  */
-export async function touchRows(planes: (Float32Array | Uint16Array)[], rowState: Int32Array, rowFloats: number, planeFloats: number, stop: () => boolean): Promise<void> {
+export async function touchRows(planes: (Float32Array | Uint16Array)[], rowState: Int32Array, rowValues: number, planeValues: number, stop: () => boolean): Promise<void> {
   for (let r = rowState.length - 1; r >= 0 && !stop(); r--) {
     if (Atomics.compareExchange(rowState, r, 0, 1) !== 0) return;
-    const end = Math.min(planeFloats, (r + 1) * rowFloats);
+    const end = Math.min(planeValues, (r + 1) * rowValues);
     for (const p of planes) {
       // (a value every 4 KiB page)
       const page = 4096 / p.BYTES_PER_ELEMENT;
-      for (let i = r * rowFloats; i < end; i += page) p[i] = 0;
+      for (let i = r * rowValues; i < end; i += page) p[i] = 0;
     }
     Atomics.store(rowState, r, 2);
     Atomics.notify(rowState, r);

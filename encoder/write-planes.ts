@@ -486,11 +486,11 @@ export async function writeSpilledPlaneFiles(o: WritePlanesOptions, spilled: Pic
     for (const j of which) written.texels[j] = w.texels[j];
   };
   const range = (a: number, b: number): number[] => Array.from({ length: b - a }, (_, k) => a + k);
+  // (planes made in passes are floats: codes are never spilled)
+  if (o.coded) throw new Error('writeSpilledPlaneFiles: spilled planes are floats');
   const last = range(firstInMemory, files);
   report();
   add(await writePlaneFiles({ ...o, files: last, onFile: (d) => d > 0 && (done++, report()) }), last);
-  // (planes made in passes are floats: codes are never spilled)
-  if (o.coded) throw new Error('writeSpilledPlaneFiles: spilled planes are floats');
   const buffers = o.planeData.slice(spilled.count);
   const perChunk = Math.floor(buffers.length / 3);
   for (let f = 0; f < firstInMemory; f += perChunk) {
