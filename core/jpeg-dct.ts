@@ -282,11 +282,14 @@ export function optimizeHuffman(jpeg: Uint8Array): Uint8Array | null {
   // room for the output: optimal tables code the scan in fewer bits than any others, the
   // tables themselves may take a few hundred bytes more
   const cap = jpeg.length + 4096;
-  // and for the scan's symbols, 4 bytes each, so that it is decoded once: room for two a
-  // byte (the bench's plane files have 1.2–1.6); a file with more is decoded twice
+  // and for the scan's symbols, 4 bytes each, so that it is decoded once: room for four a
+  // byte, the most a scan can hold (its shortest codes take 2 bits: standard tables give
+  // chroma's DC of size 0 and its end of block two each). With room for two, six of the
+  // nine plane files of hsh 27 at 4096² (the flatter ones) were decoded twice: their
+  // re-coding took a quarter to a half longer, 575 ms for the nine against 483 (one run each)
   const out = base + jpeg.length;
   const records = (out + cap + 3) & ~3;
-  const recordCap = 2 * jpeg.length;
+  const recordCap = 4 * jpeg.length;
   const need = records + 4 * recordCap;
   let written = 0;
   try {

@@ -294,22 +294,47 @@ function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: nu
   const c = storage.columns;
   const y = storage.y;
   let widest = 0;
-  // coefficient q at every column, summed over the lights in order (row by row: contiguous reads)
-  const v = new Float64Array(c);
-  for (let q = 0; q < t; q++) {
-    v.fill(0);
+  // coefficient q at every column, summed over the lights in order (row by row: contiguous
+  // reads), up to three coefficients at a time from one read of each row (the same sums)
+  const v0 = new Float64Array(c);
+  const v1 = new Float64Array(c);
+  const v2 = new Float64Array(c);
+  for (let q = 0; q < t; q += 3) {
+    const k = Math.min(3, t - q);
+    v0.fill(0);
+    v1.fill(0);
+    v2.fill(0);
     for (let i = 0; i < n; i++) {
-      const w = p[q * n + i];
       const row = i * c;
-      for (let j = 0; j < c; j++) v[j] += w * y[row + j];
+      const w0 = p[q * n + i];
+      if (k === 1) for (let j = 0; j < c; j++) v0[j] += w0 * y[row + j];
+      else if (k === 2) {
+        const w1 = p[(q + 1) * n + i];
+        for (let j = 0; j < c; j++) {
+          const x = y[row + j];
+          v0[j] += w0 * x;
+          v1[j] += w1 * x;
+        }
+      } else {
+        const w1 = p[(q + 1) * n + i];
+        const w2 = p[(q + 2) * n + i];
+        for (let j = 0; j < c; j++) {
+          const x = y[row + j];
+          v0[j] += w0 * x;
+          v1[j] += w1 * x;
+          v2[j] += w2 * x;
+        }
+      }
     }
-    let lo = Infinity;
-    let hi = -Infinity;
-    for (let j = 0; j < c; j++) {
-      if (v[j] < lo) lo = v[j];
-      if (v[j] > hi) hi = v[j];
+    for (const v of [v0, v1, v2].slice(0, k)) {
+      let lo = Infinity;
+      let hi = -Infinity;
+      for (let j = 0; j < c; j++) {
+        if (v[j] < lo) lo = v[j];
+        if (v[j] > hi) hi = v[j];
+      }
+      widest = Math.max(widest, hi - lo);
     }
-    widest = Math.max(widest, hi - lo);
   }
   const noise = (widest / STORAGE_LEVELS) ** 2 * STORAGE_NOISE_STEPS2;
   for (let i = 0; i < n; i++) {

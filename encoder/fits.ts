@@ -172,9 +172,8 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     return { fit, basis, planes };
   }
   const n = lights.length;
-  // the samples' Gram matrix, made once for whichever score needs it
-  let gram: ReturnType<typeof termSampleGram> | undefined;
-  const sampleGramOnce = (): ReturnType<typeof termSampleGram> => (gram ??= termSampleGram(samples, n));
+  // the samples' Gram matrix (buildTermFit's, kept by termSampleGram) for whichever score needs it
+  const sampleGramOnce = (): TermSampleGram => termSampleGram(samples, n);
   const capped = basis === 'hsh' ? bandOrderCap(planes, lights, c, sampleGramOnce) : null;
   if (capped) {
     const gain = `with these ${lights.length} lights, ${elevationScoreName(lights)} estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
@@ -256,7 +255,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
  * 9 terms 2–10 dB under ptm on bands where they were up to 3 dB better.
  * Returns the two estimates where the cap applies, else null.
  */
-function bandOrderCap(planes: number, lights: Vec3[], choice: TermFitChoice, gramOf: () => ReturnType<typeof termSampleGram>): { own: number; low: number } | null {
+function bandOrderCap(planes: number, lights: Vec3[], choice: TermFitChoice, gramOf: () => TermSampleGram): { own: number; low: number } | null {
   const terms = termsOf('hsh', planes);
   if (choice.terms <= 4 || !isBand(lights)) return null;
   const held = elevationBlocks(lights, terms);
@@ -329,8 +328,20 @@ function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitCho
   return Math.max(0, rgb - lrgb);
 }
 
-/** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns. */
-function termSampleGram(samples: TermFitSamples, n: number): { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } } {
+type TermSampleGram = { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } };
+/** termSampleGram's results by the samples they were made from (a fit's guard and the fit it writes use the same samples). */
+const termGrams = new WeakMap<TermFitSamples, { n: number; gram: TermSampleGram }>();
+
+/** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns (made once per samples object). */
+function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
+  const made = termGrams.get(samples);
+  if (made?.n === n) return made.gram;
+  const gram = computeTermSampleGram(samples, n);
+  termGrams.set(samples, { n, gram });
+  return gram;
+}
+
+function computeTermSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
   const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
@@ -472,7 +483,12 @@ export function switchMargin(basis: BasisName, gaps = false): number {
 function strideColumns(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array {
   const k = Math.ceil(columns / step);
   const out = new Float64Array(n * k);
-  for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) out[i * k + j] = curve ? curve(y[i * columns + j * step]) : y[i * columns + j * step];
+  // (two loops, not a test per value: a quarter of the time at 4096²)
+  for (let i = 0, o = 0; i < n; i++) {
+    const row = i * columns;
+    if (curve) for (let j = 0; j < k; j++) out[o++] = curve(y[row + j * step]);
+    else for (let j = 0; j < k; j++) out[o++] = y[row + j * step];
+  }
   return out;
 }
 
