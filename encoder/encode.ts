@@ -7,14 +7,14 @@ import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { AUTO_TILES, encoderSample, PROFILE_TILES } from './estimate.ts';
+import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { checkTarget, type AutoChoice } from './auto.ts';
 import { FitPlan } from './fit-plan.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
-import { defaultThreads } from './parallel.ts';
+import { defaultThreads, projectsInParallel } from './parallel.ts';
 import { computePlanes, sampleStack, settledFit } from './pipeline.ts';
 import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
@@ -236,7 +236,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
-  const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES);
+  // (ptm/lptm/hsh on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
+  const randomPixels = !auto && basis !== 'pca' && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
+  const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES, randomPixels);
   // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the
   // lights only and is known before any pixel is read. Lights that are ill-conditioned,
@@ -361,9 +363,12 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   try {
     // (inside the try: a folder that cannot be made still removes the spilled planes)
     await fs.mkdir(temporary, { recursive: true });
-    // the fit check reads the JPEGs back as they are encoded, at every stride-th sampled pixel
-    const stride = checkStride(sample.length);
-    const checkPixels = Int32Array.from({ length: Math.ceil(sample.length / stride) }, (_, m) => sample[m * stride]);
+    // the fit check reads the JPEGs back as they are encoded, at every stride-th of the
+    // random sampled pixels (not the tiles: a dozen patches, which weighed their parts of
+    // the image more, by a share that moved with the random pixels' count)
+    const tiles = layout.pixels.length;
+    const stride = checkStride(sample.length - tiles);
+    const checkPixels = Int32Array.from({ length: Math.ceil((sample.length - tiles) / stride) }, (_, m) => sample[tiles + m * stride]);
     const write = {
       folder: temporary,
       planeData,
@@ -384,7 +389,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     await fs.writeFile(path.join(temporary, 'info.json'), json);
     totalBytes += Buffer.byteLength(json);
     progress({ stage: 'check', done: 0, total: 1 });
-    fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, stride, lights);
+    fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, tiles, stride, lights);
     progress({ stage: 'check', done: 1, total: 1 });
     await moveIntoPlace(temporary, output, options.force ?? false);
   } catch (e) {
@@ -444,20 +449,21 @@ function checkFileQualities(value: unknown): number[] | undefined {
   return value.map((q, j) => checkInteger(`fileQualities[${j}]`, q, 1, 100));
 }
 
-/** Every stride-th sampled pixel is checked: plenty for a PSNR (≥ 15 000 of them). */
+/** Every stride-th random sampled pixel is checked: plenty for a PSNR (≥ 15 000 of them, or all). */
 function checkStride(samples: number): number {
   return Math.max(1, Math.floor(samples / 15000));
 }
 
 /**
  * PSNR of the written dataset at the training lights: `texels[j]` holds plane_j.jpg's
- * decoded RGB at sampled pixels 0, stride, 2·stride, … (writePlaneFiles' checkPixels).
+ * decoded RGB at sampled pixels first, first + stride, first + 2·stride, … of the `s`
+ * (writePlaneFiles' checkPixels).
  */
-export function measureFitPsnr(info: RtiInfo, texels: Uint8Array[], samples: SampleMatrix, s: number, stride: number, lights: Vec3[]): number {
+export function measureFitPsnr(info: RtiInfo, texels: Uint8Array[], samples: SampleMatrix, s: number, first: number, stride: number, lights: Vec3[]): number {
   const model = createModel(info);
-  const count = Math.ceil(s / stride);
+  const count = Math.ceil((s - first) / stride);
   let total = 0;
-  lights.forEach((l, i) => (total += shadedPsnr(model, computeRenderWeights(model, l), texels, samples, i * 3 * s, count, 1, stride)));
+  lights.forEach((l, i) => (total += shadedPsnr(model, computeRenderWeights(model, l), texels, samples, (i * s + first) * 3, count, 1, stride)));
   return total / lights.length;
 }
 

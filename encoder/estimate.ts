@@ -176,7 +176,18 @@ export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: nu
 }
 
 /** Pixels the encoder samples besides the tiles (seed and count shared with encodeStack). */
-const SAMPLE_PIXELS = 60000;
+export const SAMPLE_PIXELS = 60000;
+/**
+ * … and for ptm, lptm and hsh on images projected on worker threads (4.2 MP and more:
+ * parallel.ts projectsInParallel). Their fits use at most 10 000 random pixels (the basis
+ * guard's leave-one-out takes every k-th of the samples' 30 000 values, the profile
+ * estimate ESTIMATE_RANDOM_PIXELS, lptm's colour estimate 10 000), and on the JPEG
+ * coefficient path each sample is a dot of its blocks' coefficients, image by image: at
+ * 4096² × 60 the samples' dots took 8 % of an hsh 27 encode's CPU (perf), two thirds of
+ * it for the 60 000 random pixels. pca keeps them all (its basis is the samples' principal
+ * components), as does --basis auto.
+ */
+export const TERM_SAMPLE_PIXELS = 20000;
 const SAMPLE_SEED = 13;
 /** Random pixels (besides the tiles) the estimator keeps. */
 export const ESTIMATE_RANDOM_PIXELS = 10000;
@@ -191,9 +202,9 @@ export const PROFILE_TILES = 12;
 export const AUTO_TILES = 24;
 
 /** The encoder's sampled pixels of a capture: the tile mosaic, then stratified random pixels. */
-export function encoderSample(width: number, height: number, tiles = PROFILE_TILES): { layout: TileLayout; sample: Int32Array } {
+export function encoderSample(width: number, height: number, tiles = PROFILE_TILES, randomPixels = SAMPLE_PIXELS): { layout: TileLayout; sample: Int32Array } {
   const layout = tileLayout(width, height, tiles);
-  const random = samplePixels(width * height, SAMPLE_PIXELS, SAMPLE_SEED);
+  const random = samplePixels(width * height, randomPixels, SAMPLE_SEED);
   const sample = new Int32Array(layout.pixels.length + random.length);
   sample.set(layout.pixels);
   sample.set(random, layout.pixels.length);
@@ -284,9 +295,12 @@ function mosaicValues(input: EstimateInput, tilePixels: number, max: 255 | 65535
   let images = byMax.get(key);
   if (!images) {
     const cols = 3 * (input.stride ?? input.samples);
+    const { display } = input;
+    const length = tilePixels * 3;
     images = input.lights.map((_, i) => {
-      const img = max === 255 ? new Uint8Array(tilePixels * 3) : new Uint16Array(tilePixels * 3);
-      for (let k = 0; k < tilePixels * 3; k++) img[k] = Math.round(input.display[i * cols + k] * max);
+      const img = max === 255 ? new Uint8Array(length) : new Uint16Array(length);
+      // Math.round of the display values (from 0 to 1) scaled to 0…max, as ⌊x + ½⌋: a third of the time
+      for (let k = 0, o = i * cols; k < length; k++) img[k] = (display[o + k] * max + 0.5) | 0;
       return img;
     });
     byMax.set(key, images);

@@ -160,6 +160,22 @@ describe('round trip on a synthetic stack', () => {
   });
 });
 
+describe('the sampled pixels of a large ptm/hsh encode', () => {
+  // 256² (65 536 pixels): held on one thread, the encoder samples 60 000 random pixels
+  // besides the tiles; projected on worker threads (as from 4.2 MP), 20 000
+  const large = captureFixture({ width: 256, height: 256, seed: 3, lights: 30 });
+  it('fewer on worker threads: the same fit, and a fit check on the random pixels that agrees', async () => {
+    const inline = await encodeStack({ input: large.lp, output: path.join(large.dir, 'inline'), basis: 'ptm', colorProfile: 'sRGB', threads: 1 });
+    const workers = await encodeStack({ input: large.lp, output: path.join(large.dir, 'workers'), basis: 'ptm', colorProfile: 'sRGB', threads: 2, parallelFromPixels: 1 });
+    expect([workers.basis, workers.planes]).toEqual([inline.basis, inline.planes]);
+    // (the ranges come from the planes, not the samples: the same but for the float32 rounding of the workers' sums)
+    workers.info.materials[0].scale.forEach((v, k) => expect(v).toBeCloseTo(inline.info.materials[0].scale[k], 5));
+    expect(Math.abs(workers.bytes - inline.bytes) / inline.bytes).toBeLessThan(0.002);
+    // both scores are of random pixels (a third of them against most of the image)
+    expect(Math.abs(workers.fitPsnr - inline.fitPsnr)).toBeLessThan(0.1);
+  }, 60_000);
+});
+
 describe('planes that carry no signal', () => {
   it('signalPlanes keeps whole files up to the last component above the storage noise', () => {
     const l1 = 0.5;
