@@ -7,7 +7,7 @@
  *
  * Used to choose the colour profile by default, and by `--basis auto`.
  */
-import sharp from 'sharp';
+import { sharp } from './sharp.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
 import { projectBand } from '../core/project.ts';

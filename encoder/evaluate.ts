@@ -4,7 +4,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
+import { sharp } from './sharp.ts';
 import { parseInfo } from '../core/format.ts';
 import { createModel, type RtiModel } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';

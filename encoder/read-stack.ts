@@ -4,7 +4,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
+import { sharp } from './sharp.ts';
 import { RtiError } from '../core/errors.ts';
 import { parseLightFile, type LightEntry, type Vec3 } from '../core/lights.ts';
 import { inOrder } from './in-order.ts';

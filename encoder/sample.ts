@@ -4,7 +4,7 @@
  */
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
+import { sharp } from './sharp.ts';
 import { domeLights, type Vec3 } from '../core/lights.ts';
 import { createSyntheticScene, renderSyntheticImage, type SyntheticOptions } from '../core/synthetic.ts';
 

@@ -15,7 +15,7 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { Worker } from 'node:worker_threads';
-import sharp from 'sharp';
+import { sharp } from './sharp.ts';
 import type { RtiInfo } from '../core/format.ts';
 import { quantileRange, rangeToScaleBias, type CodedFiles, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
