@@ -236,8 +236,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
-  // (ptm/lptm/hsh on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
-  const randomPixels = !auto && basis !== 'pca' && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
+  // (ptm/hsh on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
+  const randomPixels = (basis === 'ptm' || basis === 'hsh') && profileOption !== 'RGB' && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES, randomPixels);
   // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the

@@ -178,14 +178,18 @@ export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: nu
 /** Pixels the encoder samples besides the tiles (seed and count shared with encodeStack). */
 export const SAMPLE_PIXELS = 60000;
 /**
- * … and for ptm, lptm and hsh on images projected on worker threads (4.2 MP and more:
- * parallel.ts projectsInParallel). Their fits use at most 10 000 random pixels (the basis
- * guard's leave-one-out takes every k-th of the samples' 30 000 values, the profile
- * estimate ESTIMATE_RANDOM_PIXELS, lptm's colour estimate 10 000), and on the JPEG
- * coefficient path each sample is a dot of its blocks' coefficients, image by image: at
- * 4096² × 60 the samples' dots took 8 % of an hsh 27 encode's CPU (perf), two thirds of
- * it for the 60 000 random pixels. pca keeps them all (its basis is the samples' principal
- * components), as does --basis auto.
+ * … and for ptm and hsh on display values (or the profile estimate) on images projected
+ * on worker threads (4.2 MP and more: parallel.ts projectsInParallel), which take the JPEG
+ * coefficient path where they can. There each sample is a dot of its blocks' coefficients,
+ * image by image: at 4096² × 60 the samples' dots took 8 % of an hsh 27 encode's CPU
+ * (perf), two thirds of it for the 60 000 random pixels. Their fits use at most 10 000
+ * (the basis guard's leave-one-out takes every k-th of the samples' values, 30 000 at
+ * most; the profile estimate ESTIMATE_RANDOM_PIXELS). The guard's columns then come from
+ * the tiles by about 58 % instead of 32 %: on the bench stack its choices for ptm 18 and
+ * hsh 12/27/48 stayed the same, but one near its margin can go the other way. lptm's did
+ * (its colour estimate, 0.4 dB from its margin, wrote hsh 12 instead), and lptm, which is
+ * projected from pixels, where samples are cheap, keeps 60 000; so do pca (its basis is
+ * the samples' principal components), linear values (pixels too) and --basis auto.
  */
 export const TERM_SAMPLE_PIXELS = 20000;
 const SAMPLE_SEED = 13;
