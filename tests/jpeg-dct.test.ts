@@ -660,6 +660,11 @@ describe('optimizeHuffman', () => {
     const grey = testImage(40, 24, 3).filter((_, i) => i % 3 === 0);
     const plainGrey = await encode(grey, 40, 24, 1, { quality: 85, optimiseCoding: false });
     expect(Buffer.from(optimizeHuffman(plainGrey)!).equals(await encode(grey, 40, 24, 1, { quality: 85 }))).toBe(true);
+    // a flat image: 6 symbols in 14 bits an MCU (each of its three blocks a DC of size 0 and
+    // an end of block), past the two records a byte the re-coder once made room for
+    const flat = new Uint8Array(256 * 192 * 3).fill(128);
+    const plainFlat = await encode(flat, 256, 192, 3, { quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false });
+    expect(Buffer.from(optimizeHuffman(plainFlat)!).equals(await encode(flat, 256, 192, 3, { quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: true }))).toBe(true);
     // an already optimized file stays as it is
     const optimized = await encode(testImage(64, 64, 1), 64, 64, 3, { quality: 75, chromaSubsampling: '4:4:4' });
     expect(Buffer.from(optimizeHuffman(optimized)!).equals(optimized)).toBe(true);
