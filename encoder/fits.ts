@@ -104,7 +104,7 @@ export function termsOf(basis: BasisName, planes: number): number {
  * leave-one-out over lights (stability guard, docs/stability), unchanged unless that
  * wins by TERM_FIT_MARGIN_DB.
  */
-export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples): TermFit {
+export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples, gramOf: () => TermSampleGram = () => termSampleGram(samples!, lights.length)): TermFit {
   const n = lights.length;
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
@@ -112,7 +112,7 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   let p: Float64Array;
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
-    const { g, columns, storage } = termSampleGram(samples, n);
+    const { g, columns, storage } = gramOf();
     choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, columns, storage, termOrderCap(family, terms, n));
     p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
   } else p = ridgeProjection(a, n, terms, RIDGE);
@@ -155,13 +155,17 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   // the lights' layout alone may call for the other basis (layoutSwap), whatever leave-one-out says:
   // then only that one is fitted, and only its fit is reported
   const forced = layoutSwap(basis, planes, lights);
+  const n = lights.length;
+  // the samples' Gram matrix, made once for every fit and score below that needs it
+  let gram: TermSampleGram | undefined;
+  const sampleGramOnce = (): TermSampleGram => (gram ??= termSampleGram(samples, n));
   if (forced && !exactBasis) {
     warn(`${forced.why}; writing --basis ${forced.basis} --planes ${forced.planes} instead (--exact-basis keeps ${basis})`);
-    const fit = buildTermFit(forced.basis, forced.planes, lights, samples);
+    const fit = buildTermFit(forced.basis, forced.planes, lights, samples, sampleGramOnce);
     noteTermChoice(forced.basis, forced.planes, lights.length, fit.choice, warn);
     return { fit, basis: forced.basis, planes: forced.planes };
   }
-  const fit = buildTermFit(basis, planes, lights, samples);
+  const fit = buildTermFit(basis, planes, lights, samples, sampleGramOnce);
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
   noteTermChoice(basis, planes, lights.length, c, warn);
@@ -171,9 +175,6 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
     return { fit, basis, planes };
   }
-  const n = lights.length;
-  // the samples' Gram matrix (buildTermFit's, kept by termSampleGram) for whichever score needs it
-  const sampleGramOnce = (): TermSampleGram => termSampleGram(samples, n);
   const capped = basis === 'hsh' ? bandOrderCap(planes, lights, c, sampleGramOnce) : null;
   if (capped) {
     const gain = `with these ${lights.length} lights, ${elevationScoreName(lights)} estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
@@ -182,7 +183,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       return { fit, basis, planes };
     }
     warn(`--basis hsh with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${planes} planes)`);
-    return { fit: buildTermFit('hsh', 12, lights, samples), basis: 'hsh', planes: 12 };
+    return { fit: buildTermFit('hsh', 12, lights, samples, sampleGramOnce), basis: 'hsh', planes: 12 };
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
   // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES)
@@ -237,7 +238,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     return { fit, basis, planes };
   }
   warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
-  return { fit: buildTermFit(best.basis, best.planes, lights, samples), basis: best.basis, planes: best.planes };
+  return { fit: buildTermFit(best.basis, best.planes, lights, samples, sampleGramOnce), basis: best.basis, planes: best.planes };
 }
 
 /**
@@ -329,19 +330,9 @@ function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitCho
 }
 
 type TermSampleGram = { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } };
-/** termSampleGram's results by the samples they were made from (a fit's guard and the fit it writes use the same samples). */
-const termGrams = new WeakMap<TermFitSamples, { n: number; gram: TermSampleGram }>();
 
-/** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns (made once per samples object). */
+/** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns (termFitWithNote makes it once for its fits and scores). */
 function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
-  const made = termGrams.get(samples);
-  if (made?.n === n) return made.gram;
-  const gram = computeTermSampleGram(samples, n);
-  termGrams.set(samples, { n, gram });
-  return gram;
-}
-
-function computeTermSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
   const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
