@@ -43,13 +43,18 @@ function parseNumber(token: string): number {
  * Parse an .lp file. Accepts CRLF, trailing spaces, decimal commas, blank lines,
  * file names with spaces, and non-unit vectors (normalized, with the written length kept).
  * A count that disagrees with the rows is a warning: the rows are used.
+ * Backslashes in file names are folder separators (light files written on Windows).
  * Throws LightFileError naming the line for malformed numbers, zero/NaN vectors,
  * lights below the horizon, duplicates, and file names that leave the folder.
+ * With `namesOnly`, each row's file is reduced to its name (its last path part,
+ * whatever folders precede it): the caller looks the names up in a folder of its own,
+ * as for RTIBuilder's light files, which list absolute paths.
  *
  * @example
  * const { entries, warnings } = parseLightFile(text, 'capture/dirs.lp');
+ * const rtiBuilder = parseLightFile(text, 'project/assembly-files/project.lp', { namesOnly: true });
  */
-export function parseLightFile(text: string, fileName: string): LightFile {
+export function parseLightFile(text: string, fileName: string, options: { namesOnly?: boolean } = {}): LightFile {
   const lines = text.replace(/^\uFEFF/, '').split(/\r\n|\r|\n/);
   let first = 0;
   while (first < lines.length && lines[first].trim() === '') first++;
@@ -66,12 +71,16 @@ export function parseLightFile(text: string, fileName: string): LightFile {
     const tokens = raw.split(/[\s;]+/);
     if (tokens.length < 4) throw new LightFileError(fileName, lineNo, `expected "filename x y z" but found "${raw.slice(0, 60)}"`);
     const nums = tokens.slice(-3).map(parseNumber);
-    const file = tokens.slice(0, -3).join(' ');
+    const asWritten = tokens.slice(0, -3).join(' ');
+    const written = asWritten.replace(/\\/g, '/');
     for (let k = 0; k < 3; k++) {
       if (!Number.isFinite(nums[k]))
         throw new LightFileError(fileName, lineNo, `expected a number for ${'xyz'[k]} but found "${tokens[tokens.length - 3 + k]}"`);
     }
-    checkRelativePath(file, fileName, lineNo);
+    const file = options.namesOnly ? (written.split('/').pop() ?? '') : written;
+    if (options.namesOnly && (file === '' || file === '.' || file === '..'))
+      throw new LightFileError(fileName, lineNo, `expected an image file name but "${asWritten}" ends in a folder`);
+    if (!options.namesOnly) checkRelativePath(file, asWritten, fileName, lineNo);
     const len = Math.hypot(nums[0], nums[1], nums[2]);
     if (!(len > 1e-6)) throw new LightFileError(fileName, lineNo, `light vector of ${file} has zero length`);
     const light: Vec3 = [nums[0] / len, nums[1] / len, nums[2] / len];
@@ -92,10 +101,14 @@ export function parseLightFile(text: string, fileName: string): LightFile {
   return { entries, declaredCount, warnings };
 }
 
-function checkRelativePath(file: string, fileName: string, line: number): void {
-  const normalized = file.replace(/\\/g, '/');
-  if (normalized.startsWith('/') || /^[a-zA-Z]:/.test(normalized) || normalized.split('/').includes('..'))
-    throw new LightFileError(fileName, line, `image "${file}" points outside the folder of the light file; expected a name relative to it`);
+/** Rejects a file name (backslashes already made slashes) that leaves the light file's folder. */
+function checkRelativePath(file: string, asWritten: string, fileName: string, line: number): void {
+  if (file.startsWith('/') || /^[a-zA-Z]:/.test(file) || file.split('/').includes('..'))
+    throw new LightFileError(
+      fileName,
+      line,
+      `image "${asWritten}" points outside the folder of the light file; expected a name relative to it (or name the folder that holds the images, with the encoder's --images, to look each row up by its file name alone)`,
+    );
 }
 
 function checkDuplicates(entries: LightEntry[], fileName: string): void {

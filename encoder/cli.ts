@@ -39,6 +39,9 @@ Encode options:
                         1 dB better (lptm: unless it finds lptm 0.5 dB better), or the
                         lights form a ring or leave two quadrants empty
   --skip-missing        drop .lp rows whose image is missing instead of failing
+  --images DIR          look each .lp row's image up in DIR by its file name alone, whatever
+                        path the .lp gives (RTIBuilder: assembly-files/*.lp lists absolute
+                        paths; pass --images <project>/jpeg-exports)
   --publish             also write the viewer and index.html into the dataset
   --force               replace an existing dataset
   --threads N           worker threads (default: all cores)
@@ -152,6 +155,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
       srgb: { type: 'boolean' },
       profile: { type: 'string' },
       'skip-missing': { type: 'boolean' },
+      images: { type: 'string' },
       'exact-basis': { type: 'boolean' },
       publish: { type: 'boolean' },
       force: { type: 'boolean' },
@@ -180,6 +184,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
     colorProfile: profileFrom(values),
     force: values.force,
     skipMissing: values['skip-missing'],
+    images: values.images,
     exactBasis: values['exact-basis'],
     threads: toInteger('threads', values.threads),
     onProgress: (p) => bar.update(p),

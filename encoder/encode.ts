@@ -69,6 +69,12 @@ export interface EncodeOptions {
    */
   exactBasis?: boolean;
   skipMissing?: boolean;
+  /**
+   * The folder that holds the images: each .lp row's image is looked up there by its file
+   * name alone, whatever path the .lp gives (RTIBuilder's list absolute Windows paths).
+   * Default: names relative to the .lp's folder.
+   */
+  images?: string;
   /** 0-based rows of the .lp to leave out (held-out lights for evaluation). */
   exclude?: readonly number[];
   /** Smaller JPEGs with mozjpeg's trellis quantization (about 10× slower to write). */
@@ -222,7 +228,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   await checkOutput(output, options.force ?? false);
 
   progress({ stage: 'read', done: 0, total: 1 });
-  const capture = await readCapture(options.input, { skipMissing: options.skipMissing, exclude: options.exclude });
+  const capture = await readCapture(options.input, { skipMissing: options.skipMissing, exclude: options.exclude, images: options.images });
   capture.warnings.forEach(warn);
   const lights = capture.images.map((i) => i.light);
   const terms = basis === 'pca' ? planes : termsOf(basis, planes);

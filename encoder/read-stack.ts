@@ -34,6 +34,12 @@ export interface ReadCaptureOptions {
   skipMissing?: boolean;
   /** 0-based row indices (after missing rows are dropped) to leave out, e.g. held-out lights. */
   exclude?: readonly number[];
+  /**
+   * The folder that holds the images, each row's looked up there by its file name alone
+   * (whatever path the light file gives it: RTIBuilder's list absolute Windows paths).
+   * Default: the light file's folder, with names relative to it.
+   */
+  images?: string;
 }
 
 /** Resolve `input` (an .lp file or a folder holding exactly one) to the .lp path. */
@@ -63,9 +69,11 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
   } catch (e) {
     throw new InputError(`${lpPath}: cannot read the light file (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`);
   }
-  const parsed = parseLightFile(text, lpPath);
+  const parsed = parseLightFile(text, lpPath, { namesOnly: options.images !== undefined });
   const warnings = [...parsed.warnings];
-  const folder = path.dirname(lpPath);
+  const folder = options.images ?? path.dirname(lpPath);
+  if (options.images !== undefined && !(await fs.stat(folder).then((s) => s.isDirectory(), () => false)))
+    throw new InputError(`${folder}: no such folder; expected the folder that holds the images (--images)`);
   let entries: LightEntry[] = [];
   const missing: LightEntry[] = [];
   for (const e of parsed.entries) {

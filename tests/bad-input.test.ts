@@ -147,6 +147,54 @@ describe('bad input gives one clear error naming the file or line', () => {
   });
 });
 
+/**
+ * The 12-light test capture laid out as RTIBuilder leaves a project: the light file in
+ * assembly-files/, listing absolute Windows paths, the images in jpeg-exports/.
+ */
+async function rtiBuilderProject(): Promise<{ dir: string; lp: string; images: string; out: string; original: string }> {
+  const c = await brokenCapture(async () => {});
+  const project = path.join(c.dir, 'project');
+  const images = path.join(project, 'jpeg-exports');
+  await fs.mkdir(path.join(project, 'assembly-files'), { recursive: true });
+  await fs.cp(path.dirname(c.lp), images, { recursive: true });
+  await fs.rm(path.join(images, path.basename(c.lp)));
+  const text = await fs.readFile(c.lp, 'utf8');
+  const lp = path.join(project, 'assembly-files', 'project.lp');
+  await fs.writeFile(lp, rows(text).map((r, k) => (k === 0 ? r : `C:\\Users\\me\\project\\jpeg-exports\\${r}`)).join('\r\n') + '\r\n');
+  return { dir: c.dir, lp, images, out: c.out, original: c.lp };
+}
+
+describe('light files written by other tools', () => {
+  it('backslashes in file names are folder separators (a light file written on Windows)', async () => {
+    const c = await brokenCapture(async (dir, text) => {
+      await fs.mkdir(path.join(dir, 'photos'));
+      for (const f of await fs.readdir(dir)) if (f.endsWith('.png')) await fs.rename(path.join(dir, f), path.join(dir, 'photos', f));
+      return rows(text).map((r, k) => (k === 0 ? r : `photos\\${r}`)).join('\r\n');
+    });
+    const r = await encodeStack({ input: c.lp, output: c.out, basis: 'ptm', exactBasis: true });
+    expect(r.lights).toBe(12);
+  });
+
+  it("RTIBuilder's absolute paths: an error that names --images, then the encode with it", async () => {
+    const p = await rtiBuilderProject();
+    await expectFailure(p.lp, p.out, /project\.lp:2: image "C:\\Users\\me\\project\\jpeg-exports\\image00\.png" points outside the folder of the light file; .*--images/);
+    const r = await encodeStack({ input: p.lp, output: p.out, basis: 'ptm', exactBasis: true, images: p.images });
+    const reference = await encodeStack({ input: p.original, output: `${p.out}-reference`, basis: 'ptm', exactBasis: true });
+    expect(r.lights).toBe(12);
+    // the same rows, the same images: the same dataset
+    const info = JSON.parse(await fs.readFile(path.join(p.out, 'info.json'), 'utf8'));
+    const referenceInfo = JSON.parse(await fs.readFile(path.join(`${p.out}-reference`, 'info.json'), 'utf8'));
+    expect(info.lights).toEqual(referenceInfo.lights);
+    expect(await fs.readFile(path.join(p.out, 'plane_0.jpg'))).toEqual(await fs.readFile(path.join(`${p.out}-reference`, 'plane_0.jpg')));
+    expect(reference.bytes).toBe(r.bytes);
+  });
+
+  it('an --images folder that does not exist is named in the error', async () => {
+    const p = await rtiBuilderProject();
+    await expectFailure(p.lp, p.out, /jpeg-export: no such folder; expected the folder that holds the images \(--images\)/, { images: `${p.images.slice(0, -1)}` });
+  });
+});
+
 describe('the CLI', () => {
   const rti = (args: string[]): { status: number | null; stdout: string; stderr: string } => {
     const r = spawnSync(process.execPath, [path.join(ROOT, 'bin/rti.mjs'), ...args], { encoding: 'utf8', cwd: ROOT });
@@ -181,10 +229,18 @@ describe('the CLI', () => {
     expect(json.bpp).toBeGreaterThan(0);
   });
 
+  it('--images looks the rows up by file name in that folder', async () => {
+    const p = await rtiBuilderProject();
+    const r = rti(['encode', path.dirname(p.lp), '-o', p.out, '--basis', 'ptm', '--images', p.images, '--json']);
+    expect(r.stderr).not.toMatch(/error/);
+    expect(r.status).toBe(0);
+    expect(JSON.parse(r.stdout).lights).toBe(12);
+  });
+
   it('--help lists the options', () => {
     const r = rti(['--help']);
     expect(r.status).toBe(0);
-    for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish']) expect(r.stdout).toContain(flag);
+    for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish', '--images']) expect(r.stdout).toContain(flag);
   });
 });
 

@@ -36,6 +36,21 @@ describe('parseLightFile', () => {
     expect(() => parseLightFile('1\na.jpg 0.5 0 -0.5\n', 'x.lp')).toThrow(/x.lp:2: light of a.jpg is below the horizon/);
   });
 
+  it('reads backslashes as folder separators (light files written on Windows)', () => {
+    const r = parseLightFile('2\r\nphotos\\a.jpg 0 0 1\r\nphotos\\b c.jpg 0.6 0 0.8\r\n', 'x.lp');
+    expect(r.entries.map((e) => e.file)).toEqual(['photos/a.jpg', 'photos/b c.jpg']);
+    expect(() => parseLightFile('1\n..\\a.jpg 0 0 1\n', 'x.lp')).toThrow(/x.lp:2: image "\.\.\\a\.jpg" points outside the folder/);
+  });
+
+  it('with namesOnly keeps each file name alone, whatever path precedes it', () => {
+    const text = '3\nC:\\Users\\me\\jpeg-exports\\a.jpg 0 0 1\n/home/me/b.jpg 0.6 0 0.8\nc.jpg 0 0.6 0.8\n';
+    expect(() => parseLightFile(text, 'x.lp')).toThrow(/x.lp:2: .*points outside the folder of the light file; .*--images/);
+    expect(parseLightFile(text, 'x.lp', { namesOnly: true }).entries.map((e) => e.file)).toEqual(['a.jpg', 'b.jpg', 'c.jpg']);
+    expect(() => parseLightFile('1\nC:\\captures\\ 0 0 1\n', 'x.lp', { namesOnly: true })).toThrow(/x.lp:2: expected an image file name but "C:\\captures\\" ends in a folder/);
+    // two paths to one name would read one image twice
+    expect(() => parseLightFile('2\nA/a.jpg 0 0 1\nB/a.jpg 0.6 0 0.8\n', 'x.lp', { namesOnly: true })).toThrow(/x.lp:3: image a.jpg is listed twice/);
+  });
+
   const bad: [string, string, RegExp][] = [
     ['malformed number', '1\na.jpg 0 zero 1\n', /x.lp:2: expected a number for y but found "zero"/],
     ['missing column', '1\na.jpg 0 1\n', /x.lp:2: expected "filename x y z"/],
