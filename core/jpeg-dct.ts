@@ -31,6 +31,7 @@
  * memory (`replay`) instead of entropy decoding them again: the same sums in the same order.
  */
 import { JPEG_DCT_WASM } from './jpeg-dct-wasm.ts';
+import { iccProfileName, isSrgbProfile } from './color.ts';
 import type { PlaneCodes } from './quantize.ts';
 
 export interface JpegComponent {
@@ -82,6 +83,8 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
   let frame: { width: number; height: number; components: JpegComponent[] } | null = null;
   let adobeTransform = -1;
   let jfif = false;
+  // the chunks of an embedded ICC profile (APP2 "ICC_PROFILE", in sequence order)
+  const icc: Uint8Array[] = [];
   let p = 2;
   while (p + 4 <= n) {
     if (bytes[p] !== 0xff) return `no marker at byte ${p}`;
@@ -140,6 +143,8 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
       restart = (bytes[s] << 8) | bytes[s + 1];
     } else if (m === 0xe0 && len >= 7 && String.fromCharCode(...bytes.subarray(s, s + 4)) === 'JFIF') {
       jfif = true;
+    } else if (m === 0xe2 && len >= 16 && String.fromCharCode(...bytes.subarray(s, s + 11)) === 'ICC_PROFILE' && bytes[s + 11] === 0) {
+      icc[bytes[s + 12]] = bytes.subarray(s + 14, end);
     } else if (m === 0xee && len >= 14 && String.fromCharCode(...bytes.subarray(s, s + 5)) === 'Adobe') {
       adobeTransform = bytes[s + 11];
     } else if (m === 0xda) {
@@ -156,6 +161,13 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
       if (cb.h !== 1 || cb.v !== 1 || cr.h !== 1 || cr.v !== 1 || y.h > 2 || y.v > y.h) return `chroma sampling ${frame.components.map((c) => `${c.h}×${c.v}`).join(', ')}`;
       // what libjpeg reads as RGB rather than YCbCr
       if (adobeTransform === 0 || (!jfif && adobeTransform < 0 && y.id === 0x52 && cb.id === 0x47 && cr.id === 0x42)) return 'RGB (not YCbCr) JPEG';
+      // sharp converts an embedded profile's colours to sRGB as it decodes; the coefficients are the file's own
+      if (icc.length) {
+        const chunks = icc.filter((c) => c !== undefined);
+        const profile = new Uint8Array(chunks.reduce((n, c) => n + c.length, 0));
+        chunks.reduce((at, c) => (profile.set(c, at), at + c.length), 0);
+        if (!isSrgbProfile(profile)) return `an embedded colour profile other than sRGB (${iccProfileName(profile) ?? 'unnamed'})`;
+      }
       for (const c of frame.components) {
         if (!quant[c.tq]) return `quantization table ${c.tq} is missing`;
         if (!dc[c.td] || !ac[c.ta]) return `Huffman table ${c.td}/${c.ta} is missing`;

@@ -7,6 +7,7 @@ import path from 'node:path';
 import { sharp } from './sharp.ts';
 import { RtiError } from '../core/errors.ts';
 import { parseLightFile, type LightEntry, type Vec3 } from '../core/lights.ts';
+import { iccProfileName, isSrgbProfile } from '../core/color.ts';
 import { inOrder } from './in-order.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 
@@ -17,6 +18,8 @@ export interface CaptureImage {
   absolutePath: string;
   light: Vec3;
   line: number;
+  /** The image carries a colour profile other than sRGB (converted to sRGB as it is decoded). */
+  foreignProfile?: boolean;
 }
 
 export interface Capture {
@@ -99,6 +102,9 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
   let height = 0;
   let depth: 8 | 16 = 8;
   const images: CaptureImage[] = [];
+  // images whose embedded colour profile is not sRGB, and images tagged to be shown rotated
+  const profiled: { file: string; name: string }[] = [];
+  const rotated: { file: string; orientation: number }[] = [];
   for (const e of entries) {
     const abs = path.join(folder, e.file);
     let meta;
@@ -118,8 +124,19 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
     } else if (d !== depth) {
       warnings.push(`${abs}: ${d}-bit image in a ${depth}-bit stack; read as ${depth}-bit`);
     }
-    images.push({ file: e.file, absolutePath: abs, light: e.light, line: e.line });
+    const foreignProfile = meta.icc !== undefined && !isSrgbProfile(meta.icc);
+    if (foreignProfile) profiled.push({ file: e.file, name: iccProfileName(meta.icc as Uint8Array) ?? 'unnamed' });
+    if (meta.orientation !== undefined && meta.orientation > 1) rotated.push({ file: e.file, orientation: meta.orientation });
+    images.push({ file: e.file, absolutePath: abs, light: e.light, line: e.line, ...(foreignProfile ? { foreignProfile } : {}) });
   }
+  if (profiled.length)
+    warnings.push(
+      `${profiled.length} of the ${images.length} images (${profiled[0].file} first) carry the colour profile "${profiled[0].name}"; their colours are converted to sRGB as they are read (the planes hold sRGB values)`,
+    );
+  if (rotated.length)
+    warnings.push(
+      `${rotated.length} of the ${images.length} images (${rotated[0].file} first) are tagged to be shown rotated or mirrored (EXIF orientation ${rotated[0].orientation}); the dataset keeps the pixels as stored, unrotated`,
+    );
   return { lpPath, images, width, height, depth, warnings };
 }
 
@@ -134,7 +151,9 @@ export async function decodeImage(image: CaptureImage, capture: Pick<Capture, 'w
   const n = capture.width * capture.height * 3;
   try {
     if (capture.depth === 16) {
-      const { data, info } = await sharp(image.absolutePath).removeAlpha().toColourspace('rgb16').raw({ depth: 'ushort' }).toBuffer({ resolveWithObject: true });
+      // (sharp converts a profile to sRGB on its own only for 8-bit output)
+      const read = sharp(image.absolutePath).removeAlpha();
+      const { data, info } = await (image.foreignProfile ? read.withIccProfile('srgb') : read).toColourspace('rgb16').raw({ depth: 'ushort' }).toBuffer({ resolveWithObject: true });
       checkDecoded(info.width, info.height, info.channels, capture, image);
       if (data.byteOffset % 2 === 0) return new Uint16Array(data.buffer, data.byteOffset, n);
       return new Uint16Array(data.buffer.slice(data.byteOffset, data.byteOffset + n * 2));
