@@ -242,8 +242,10 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
 
   const displayLut = makeLut(capture.depth, 'sRGB');
   const pixels = capture.width * capture.height;
+  // (linear values asked for up front are projected from pixels; display values, or a profile still to choose, may take the coefficient path)
+  const mayTakeCoefficients = profileOption !== 'RGB';
   // (ptm/hsh on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
-  const randomPixels = (basis === 'ptm' || basis === 'hsh') && profileOption !== 'RGB' && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
+  const randomPixels = (basis === 'ptm' || basis === 'hsh') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
   const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES, randomPixels);
   // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the
@@ -300,8 +302,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     passStreamBytes: passBudget(stackBytes, stackBytes / lights.length),
     spillFolder,
     parallelFromPixels: options.parallelFromPixels,
-    // (linear values and lptm are projected from pixels: asked for up front, a pass on coefficients would be wasted)
-    jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && profileOption !== 'RGB' && basis !== 'lptm',
+    // (lptm too is projected from pixels: a pass on coefficients would be wasted)
+    jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients && basis !== 'lptm',
     coefficientsAnySize: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',

@@ -1,6 +1,6 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import sharp from 'sharp';
+import sharp, { type Sharp } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
 import { iccProfileName, isSrgbProfile } from '../core/color.ts';
 import { parseJpeg } from '../core/jpeg-dct.ts';
@@ -10,7 +10,7 @@ import { decodeImage, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
 
 /** A flat image in sRGB (200, 60, 40), stored in profile `icc` (sharp converts the values into it and embeds it). */
-const flat = (icc?: string): sharp.Sharp => {
+const flat = (icc?: string): Sharp => {
   const w = 16;
   const raw = Buffer.alloc(w * w * 3);
   for (let i = 0; i < w * w; i++) raw.set([200, 60, 40], 3 * i);
