@@ -14,6 +14,12 @@ export interface LoadCallbacks {
   onModel?(model: RtiModel): void;
   /** Plane file j is decoded. The receiver owns the bitmap (close it when done). */
   onPlane?(index: number, bitmap: ImageBitmap): void;
+  /**
+   * The largest side a plane may have (the GPU's texture limit), asked once the model is
+   * known: larger planes are delivered downscaled to it. The coefficients are linear in the
+   * texels, so a downscaled plane renders as the average of the pixels it covers.
+   */
+  maxTextureSize?(): number;
 }
 
 /** Resolve a dataset folder URL so that relative file names append to it. */
@@ -60,8 +66,14 @@ export function planeFileName(info: RtiInfo, j: number): string {
   return `plane_${j}.${ext}`;
 }
 
-/** Fetch and decode one plane file, checking its size against info.json. */
-export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal): Promise<ImageBitmap> {
+/** The size a width × height plane takes within maxSide: the same aspect, each side at least 1. */
+export function fitWithin(width: number, height: number, maxSide: number): { width: number; height: number } {
+  const scale = Math.min(1, maxSide / Math.max(width, height));
+  return scale >= 1 ? { width, height } : { width: Math.max(1, Math.floor(width * scale)), height: Math.max(1, Math.floor(height * scale)) };
+}
+
+/** Fetch and decode one plane file, checking its size against info.json; downscaled to fit maxSide. */
+export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal, maxSide = Infinity): Promise<ImageBitmap> {
   const url = new URL(planeFileName(info, j), folder);
   const blob = await (await fetchChecked(url, planeFileName(info, j), signal)).blob();
   let bitmap: ImageBitmap;
@@ -75,7 +87,13 @@ export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: 
     bitmap.close();
     throw new DatasetError(url.href, message);
   }
-  return bitmap;
+  const fitted = fitWithin(bitmap.width, bitmap.height, maxSide);
+  if (fitted.width === bitmap.width && fitted.height === bitmap.height) return bitmap;
+  try {
+    return await createImageBitmap(bitmap, { resizeWidth: fitted.width, resizeHeight: fitted.height, resizeQuality: 'high', colorSpaceConversion: 'none', premultiplyAlpha: 'none' } as ImageBitmapOptions);
+  } finally {
+    bitmap.close();
+  }
 }
 
 /**
@@ -90,7 +108,7 @@ export async function loadDataset(folder: URL, callbacks: LoadCallbacks, signal?
   callbacks.onModel?.(model);
   const files = planeFileCount(model.info.nplanes);
   const deliver = async (j: number): Promise<void> => {
-    const bitmap = await loadPlane(folder, model.info, j, signal);
+    const bitmap = await loadPlane(folder, model.info, j, signal, callbacks.maxTextureSize?.() ?? Infinity);
     if (signal?.aborted) {
       bitmap.close();
       return;

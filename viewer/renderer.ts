@@ -28,6 +28,7 @@ import {
 import type { Vec3 } from '../core/lights.ts';
 import type { RtiModel } from '../core/model.ts';
 import { UnsupportedError } from './errors.ts';
+import { fitWithin } from './loader.ts';
 import { computeDefines, computeDequantizationUniforms, computeLightUniforms, MAX_PLANE_FILES, type LightUniforms } from './uniforms.ts';
 import vertexSource from './shaders/rti.vert.glsl?raw';
 import fragmentSource from './shaders/rti.frag.glsl?raw';
@@ -145,6 +146,19 @@ export class RtiRenderer {
     this.scene.add(mesh);
   }
 
+  /** The largest texture side this GPU takes (planes larger than it are downscaled as they load). */
+  get maxTextureSize(): number {
+    const context = this.gl.getContext();
+    return context.getParameter(context.MAX_TEXTURE_SIZE) as number;
+  }
+
+  /** The largest image renderFullResolution can draw: the render buffer and viewport limits. */
+  private maxRenderSize(): number {
+    const context = this.gl.getContext();
+    const viewport = context.getParameter(context.MAX_VIEWPORT_DIMS) as Int32Array;
+    return Math.min(context.getParameter(context.MAX_RENDERBUFFER_SIZE) as number, viewport[0], viewport[1]);
+  }
+
   /** Number of plane files uploaded so far. */
   get loadedCount(): number {
     return this.loaded.filter(Boolean).length;
@@ -208,12 +222,14 @@ export class RtiRenderer {
 
   /**
    * Render the whole image at its full resolution into an offscreen target and read it
-   * back: RGBA bytes, row 0 at the top (image order).
+   * back: RGBA bytes, row 0 at the top (image order). A dataset larger than the GPU can
+   * render (its render buffer or viewport limit) is drawn at the largest size that fits, with
+   * the same aspect.
    */
   renderFullResolution(): { width: number; height: number; data: Uint8Array } {
     if (this.disposed) throw new Error('the renderer is disposed');
     if (this.contextLost) throw new UnsupportedError('the WebGL context is lost; try again when it is restored');
-    const { width, height } = this.model.info;
+    const { width, height } = fitWithin(this.model.info.width, this.model.info.height, this.maxRenderSize());
     const target = new WebGLRenderTarget(width, height, { depthBuffer: false, stencilBuffer: false, generateMipmaps: false, minFilter: LinearFilter, magFilter: LinearFilter });
     target.texture.colorSpace = NoColorSpace;
     const view = (this.material.uniforms.u_view.value as Vector4).clone();

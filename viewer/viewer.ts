@@ -12,7 +12,7 @@ import { normalizeLight, type Vec3 } from '../core/lights.ts';
 import type { RtiModel } from '../core/model.ts';
 import { PointerLightController } from './controller.ts';
 import { UnsupportedError } from './errors.ts';
-import { loadDataset, resolveDatasetUrl } from './loader.ts';
+import { fitWithin, loadDataset, resolveDatasetUrl } from './loader.ts';
 import { hasWebGL2, RtiRenderer } from './renderer.ts';
 import { createViewerUi, type ViewerUi } from './ui.ts';
 import { computeViewRect, createViewState, panView, zoomView, type ViewState } from './view.ts';
@@ -61,6 +61,8 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
   private frame = 0;
   private isLoaded = false;
   private allPlanes = false;
+  /** The planes are larger than the GPU takes and are shown downscaled (said once). */
+  private downscaled = false;
   private disposed = false;
   private resolveReady!: () => void;
   private rejectReady!: (e: unknown) => void;
@@ -128,6 +130,16 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
           const root = this.ui.root;
           root.style.setProperty('--rti-aspect', String(model.info.width / model.info.height));
           if (root.clientHeight < 2) root.style.aspectRatio = `${model.info.width} / ${model.info.height}`;
+        },
+        maxTextureSize: () => {
+          const limit = this.renderer?.maxTextureSize ?? Infinity;
+          const info = this.model?.info;
+          if (info && Math.max(info.width, info.height) > limit && !this.downscaled) {
+            this.downscaled = true;
+            const shown = fitWithin(info.width, info.height, limit);
+            console.warn(`rti-viewer: ${src}: the planes are ${info.width}×${info.height} pixels, more than this GPU's texture limit (${limit}); showing them at ${shown.width}×${shown.height}`);
+          }
+          return limit;
         },
         onPlane: (j, bitmap) => {
           if (this.disposed || this.failed || !this.renderer) {

@@ -3,7 +3,7 @@
  * progressive display and dispose().
  */
 import { join } from 'node:path';
-import { compareWithReference, GENERATED_DIR, loadReference } from './support/datasets.ts';
+import { compareWithReference, GENERATED_DIR, loadReference, WIDE_FIT } from './support/datasets.ts';
 import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
 
 type ViewerElement = HTMLElement & {
@@ -125,4 +125,39 @@ test('dispose() removes the viewer and its canvas', async ({ page, server }) => 
     return el.shadowRoot!.querySelectorAll('canvas').length;
   });
   expect(left).toBe(0);
+});
+
+test("a dataset wider than the GPU's texture limit is shown downscaled, and snapshot() draws the largest size it can", async ({ page, server }) => {
+  const { renderImage, toBytes } = await import('../../core/render.ts');
+  const sharp = (await import('sharp')).default;
+  const warnings: string[] = [];
+  page.on('console', (m) => void (m.type() === 'warning' && warnings.push(m.text())));
+  await openViewers(page, server, ['/gen/wide-ptm/'], '&light=0.3,0.2,0.9');
+  expect(await waitReady(page)).toBeNull();
+  const limits = await page.evaluate(() => {
+    const gl = document.createElement('canvas').getContext('webgl2')!;
+    return { texture: gl.getParameter(gl.MAX_TEXTURE_SIZE) as number, render: gl.getParameter(gl.MAX_RENDERBUFFER_SIZE) as number };
+  });
+  // (the case is real on this GPU: the strip is wider than both limits)
+  expect(WIDE_FIT.width).toBeGreaterThan(Math.max(limits.texture, limits.render));
+  expect(warnings.join('\n')).toMatch(new RegExp(`the planes are ${WIDE_FIT.width}×8 pixels, more than this GPU's texture limit \\(${limits.texture}\\)`));
+  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+  const { data, info } = await sharp(await snapshotPng(page)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
+  expect(info.width).toBe(Math.min(limits.texture, limits.render));
+  // against the CPU reference at full size, averaged over 32 columns of the strip: the planes were uploaded and are in place
+  const reference = await loadReference(join(GENERATED_DIR, WIDE_FIT.name));
+  const expected = toBytes(renderImage(reference.model, reference.planes, light));
+  const width = reference.model.info.width;
+  const bins = 32;
+  const mean = (bytes: ArrayLike<number>, w: number, h: number, b: number): number => {
+    let sum = 0;
+    let n = 0;
+    for (let y = 0; y < h; y++)
+      for (let x = Math.floor((b * w) / bins); x < Math.floor(((b + 1) * w) / bins); x++)
+        for (let c = 0; c < 3; c++, n++) sum += bytes[(y * w + x) * 3 + c];
+    return sum / n;
+  };
+  let worst = 0;
+  for (let b = 0; b < bins; b++) worst = Math.max(worst, Math.abs(mean(data, info.width, info.height, b) - mean(expected, width, reference.model.info.height, b)));
+  expect(worst).toBeLessThan(3);
 });

@@ -29,6 +29,8 @@ interface SyntheticFit {
   planes: number;
   linear: boolean;
   size: number;
+  /** A width other than size (the height is then size). */
+  width?: number;
 }
 
 export const SYNTHETIC_FITS: readonly SyntheticFit[] = [
@@ -38,11 +40,14 @@ export const SYNTHETIC_FITS: readonly SyntheticFit[] = [
   { name: 'synthetic-pca', basis: 'pca', planes: 9, linear: false, size: 96 },
 ];
 
+/** A strip wider than SwiftShader's texture and render limits (8192): the viewer must downscale it. */
+export const WIDE_FIT: SyntheticFit = { name: 'wide-ptm', basis: 'ptm', planes: 18, linear: false, size: 8, width: 8320 };
+
 /** Encode the synthetic scene with the real encoder (a small capture written as PNG first). */
 async function writeFit(fit: SyntheticFit, dir: string): Promise<void> {
   const capture = `${dir}-capture`;
   rmSync(capture, { recursive: true, force: true });
-  await writeSampleCapture(capture, { width: fit.size, height: fit.size, seed: 3, lights: 30, format: 'png' });
+  await writeSampleCapture(capture, { width: fit.width ?? fit.size, height: fit.size, seed: 3, lights: 30, format: 'png' });
   await encodeStack({
     input: capture,
     output: dir,
@@ -98,7 +103,7 @@ async function writeBadDatasets(good: string): Promise<void> {
 /** Write every generated dataset (idempotent within a run). */
 export async function generateDatasets(): Promise<void> {
   rmSync(GENERATED_DIR, { recursive: true, force: true });
-  for (const fit of SYNTHETIC_FITS) await writeFit(fit, join(GENERATED_DIR, fit.name));
+  for (const fit of [...SYNTHETIC_FITS, WIDE_FIT]) await writeFit(fit, join(GENERATED_DIR, fit.name));
   await writeBadDatasets(join(GENERATED_DIR, 'synthetic-ptm'));
 }
 
