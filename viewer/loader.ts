@@ -8,6 +8,7 @@ import { FormatError } from '../core/errors.ts';
 import { needsBasis, parseInfo, planeFileCount, type RtiInfo } from '../core/format.ts';
 import { createModel, type RtiModel } from '../core/model.ts';
 import { DatasetError } from './errors.ts';
+import { loadDeepZoomLevel, parseDeepZoom, type DeepZoomDescriptor } from './deepzoom.ts';
 
 export interface LoadCallbacks {
   /** The model is known (info.json and basis parsed); planes follow. */
@@ -72,21 +73,68 @@ export function fitWithin(width: number, height: number, maxSide: number): { wid
   return scale >= 1 ? { width, height } : { width: Math.max(1, Math.floor(width * scale)), height: Math.max(1, Math.floor(height * scale)) };
 }
 
-/** Fetch and decode one plane file, checking its size against info.json; downscaled to fit maxSide. */
-export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal, maxSide = Infinity): Promise<ImageBitmap> {
-  const url = new URL(planeFileName(info, j), folder);
-  const blob = await (await fetchChecked(url, planeFileName(info, j), signal)).blob();
-  let bitmap: ImageBitmap;
+/** How a dataset's planes are stored: one image per plane file, or a Deep Zoom pyramid (plane_k.dzi). */
+export type PlaneLayout = 'image' | 'deepzoom';
+
+/** Decode an image file's bytes as coefficients (no colour conversion, no premultiplication). */
+async function decodePlaneImage(blob: Blob, url: URL, name: string): Promise<ImageBitmap> {
   try {
-    bitmap = await createImageBitmap(blob, { colorSpaceConversion: 'none', premultiplyAlpha: 'none', imageOrientation: 'none' } as ImageBitmapOptions);
+    return await createImageBitmap(blob, { colorSpaceConversion: 'none', premultiplyAlpha: 'none', imageOrientation: 'none' } as ImageBitmapOptions);
   } catch (e) {
-    throw new DatasetError(url.href, `could not decode ${planeFileName(info, j)} as an image (${(e as Error).message || 'invalid image data'})`);
+    throw new DatasetError(url.href, `could not decode ${name} as an image (${(e as Error).message || 'invalid image data'})`);
   }
+}
+
+/** Plane file j of a Deep Zoom dataset (RELIGHT's tiled layout), at the largest level within maxSide. */
+async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: AbortSignal | undefined, maxSide: number, descriptor?: Response): Promise<ImageBitmap> {
+  const name = `plane_${j}.dzi`;
+  const url = new URL(name, folder);
+  const xml = await (descriptor ?? (await fetchChecked(url, name, signal))).text();
+  let d: DeepZoomDescriptor;
+  try {
+    d = parseDeepZoom(xml);
+  } catch (e) {
+    throw new DatasetError(url.href, `${name}: ${(e as Error).message}`);
+  }
+  if (d.width !== info.width || d.height !== info.height) throw new DatasetError(url.href, `${name} is ${d.width}×${d.height} pixels but info.json says ${info.width}×${info.height}`);
+  const tileName = (tile: URL): string => tile.pathname.split('/').slice(-3).join('/');
+  return loadDeepZoomLevel(url, d, maxSide, async (tile) => decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile)));
+}
+
+/**
+ * Fetch and decode one plane file, checking its size against info.json; downscaled to fit
+ * maxSide. Where plane_j.jpg is missing (HTTP 404) and the layout is not known yet, a Deep
+ * Zoom plane_j.dzi is looked for; the layout found is returned for the other planes.
+ */
+export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal, maxSide = Infinity): Promise<ImageBitmap> {
+  return (await loadPlaneAs(folder, info, j, signal, maxSide)).bitmap;
+}
+
+/** loadPlane, with the layout found (or given, for the planes after the first). */
+async function loadPlaneAs(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal, maxSide = Infinity, layout?: PlaneLayout): Promise<{ bitmap: ImageBitmap; layout: PlaneLayout }> {
+  if (layout === 'deepzoom') return { bitmap: await loadDeepZoomPlane(folder, info, j, signal, maxSide), layout };
+  const url = new URL(planeFileName(info, j), folder);
+  let response: Response;
+  try {
+    response = await fetchChecked(url, planeFileName(info, j), signal);
+  } catch (e) {
+    if (layout || !(e instanceof DatasetError) || !/HTTP 404/.test(e.message)) throw e;
+    // (no single-file plane: a Deep Zoom one, or the .jpg's error)
+    const dzi = await fetch(new URL(`plane_${j}.dzi`, folder), { signal }).catch(() => null);
+    if (!dzi?.ok) throw e;
+    return { bitmap: await loadDeepZoomPlane(folder, info, j, signal, maxSide, dzi), layout: 'deepzoom' };
+  }
+  const bitmap = await decodePlaneImage(await response.blob(), url, planeFileName(info, j));
   if (bitmap.width !== info.width || bitmap.height !== info.height) {
     const message = `${planeFileName(info, j)} is ${bitmap.width}×${bitmap.height} pixels but info.json says ${info.width}×${info.height}`;
     bitmap.close();
     throw new DatasetError(url.href, message);
   }
+  return { bitmap: await fitBitmap(bitmap, maxSide), layout: 'image' };
+}
+
+/** A bitmap downscaled (same aspect) to fit maxSide, or itself; the original is closed when replaced. */
+async function fitBitmap(bitmap: ImageBitmap, maxSide: number): Promise<ImageBitmap> {
   const fitted = fitWithin(bitmap.width, bitmap.height, maxSide);
   if (fitted.width === bitmap.width && fitted.height === bitmap.height) return bitmap;
   try {
@@ -107,8 +155,11 @@ export async function loadDataset(folder: URL, callbacks: LoadCallbacks, signal?
   const model = await loadModel(folder, signal);
   callbacks.onModel?.(model);
   const files = planeFileCount(model.info.nplanes);
+  let layout: PlaneLayout | undefined;
   const deliver = async (j: number): Promise<void> => {
-    const bitmap = await loadPlane(folder, model.info, j, signal, callbacks.maxTextureSize?.() ?? Infinity);
+    const loaded = await loadPlaneAs(folder, model.info, j, signal, callbacks.maxTextureSize?.() ?? Infinity, layout);
+    layout = loaded.layout;
+    const bitmap = loaded.bitmap;
     if (signal?.aborted) {
       bitmap.close();
       return;

@@ -12,7 +12,7 @@ import { normalizeLight, type Vec3 } from '../core/lights.ts';
 import type { RtiModel } from '../core/model.ts';
 import { PointerLightController } from './controller.ts';
 import { UnsupportedError } from './errors.ts';
-import { fitWithin, loadDataset, resolveDatasetUrl } from './loader.ts';
+import { loadDataset, resolveDatasetUrl } from './loader.ts';
 import { hasWebGL2, RtiRenderer } from './renderer.ts';
 import { createViewerUi, type ViewerUi } from './ui.ts';
 import { computeViewRect, createViewState, panView, zoomView, type ViewState } from './view.ts';
@@ -136,8 +136,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
           const info = this.model?.info;
           if (info && Math.max(info.width, info.height) > limit && !this.downscaled) {
             this.downscaled = true;
-            const shown = fitWithin(info.width, info.height, limit);
-            console.warn(`rti-viewer: ${src}: the planes are ${info.width}×${info.height} pixels, more than this GPU's texture limit (${limit}); showing them at ${shown.width}×${shown.height}`);
+            console.warn(`rti-viewer: ${src}: the planes are ${info.width}×${info.height} pixels, more than this GPU's texture limit (${limit}); showing them downscaled to fit it`);
           }
           return limit;
         },

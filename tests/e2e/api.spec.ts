@@ -3,7 +3,7 @@
  * progressive display and dispose().
  */
 import { join } from 'node:path';
-import { compareWithReference, GENERATED_DIR, loadReference, WIDE_FIT } from './support/datasets.ts';
+import { compareWithReference, DEEPZOOM_DATASET, GENERATED_DIR, loadReference, WIDE_FIT } from './support/datasets.ts';
 import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
 
 type ViewerElement = HTMLElement & {
@@ -159,5 +159,43 @@ test("a dataset wider than the GPU's texture limit is shown downscaled, and snap
   };
   let worst = 0;
   for (let b = 0; b < bins; b++) worst = Math.max(worst, Math.abs(mean(data, info.width, info.height, b) - mean(expected, width, reference.model.info.height, b)));
+  expect(worst).toBeLessThan(3);
+});
+
+test('a Deep Zoom dataset (plane_k.dzi + plane_k_files/, as RELIGHT writes large ones) renders like its single-file planes', async ({ page, server }) => {
+  await openViewers(page, server, [`/gen/${DEEPZOOM_DATASET}/`], '&light=0.3,0.2,0.9');
+  expect(await waitReady(page)).toBeNull();
+  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+  // the tiles were re-encoded at quality 100: within a few levels of the original planes' CPU render
+  const d = await compareWithReference(await snapshotPng(page), await loadReference(join(GENERATED_DIR, 'synthetic-ptm')), light);
+  expect(d.mean).toBeLessThan(1);
+  expect(d.max).toBeLessThanOrEqual(8);
+});
+
+test('a Deep Zoom dataset wider than the texture limit is read at the largest level that fits', async ({ page, server }) => {
+  const { renderImage, toBytes } = await import('../../core/render.ts');
+  const sharp = (await import('sharp')).default;
+  const requested: string[] = [];
+  page.on('request', (r) => void requested.push(new URL(r.url()).pathname));
+  await openViewers(page, server, [`/gen/${WIDE_FIT.name}-deepzoom/`], '&light=0.3,0.2,0.9');
+  expect(await waitReady(page)).toBeNull();
+  // 8320 wide: level 14 is the full size, level 13 (4160 × 4) fits SwiftShader's 8192; no tile of level 14 is fetched
+  expect(requested.some((p) => p.includes('/plane_0_files/13/'))).toBe(true);
+  expect(requested.some((p) => p.includes('/plane_0_files/14/'))).toBe(false);
+  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+  const { data, info } = await sharp(await snapshotPng(page)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
+  const reference = await loadReference(join(GENERATED_DIR, WIDE_FIT.name));
+  const expected = toBytes(renderImage(reference.model, reference.planes, light));
+  const bins = 32;
+  const mean = (bytes: ArrayLike<number>, w: number, h: number, b: number): number => {
+    let sum = 0;
+    let n = 0;
+    for (let y = 0; y < h; y++)
+      for (let x = Math.floor((b * w) / bins); x < Math.floor(((b + 1) * w) / bins); x++)
+        for (let c = 0; c < 3; c++, n++) sum += bytes[(y * w + x) * 3 + c];
+    return sum / n;
+  };
+  let worst = 0;
+  for (let b = 0; b < bins; b++) worst = Math.max(worst, Math.abs(mean(data, info.width, info.height, b) - mean(expected, reference.model.info.width, reference.model.info.height, b)));
   expect(worst).toBeLessThan(3);
 });

@@ -72,7 +72,20 @@ export const BAD_DATASETS: readonly { name: string; expected: RegExp }[] = [
   { name: 'wrong-size', expected: /plane_0\.jpg is 64×64 pixels but info\.json says 128×128/ },
   { name: 'missing-basis', expected: /materials\.bin/ },
   { name: 'html-in-text', expected: /<img src=x onerror=/ },
+  { name: 'deepzoom-missing-tile', expected: /plane_1_files\/7\/1_2\.jpeg: HTTP 404/ },
+  { name: 'deepzoom-bad-descriptor', expected: /plane_0\.dzi: expected an integer of at least 1 for TileSize but found "0"/ },
 ];
+
+/** Broken Deep Zoom copies of the Deep Zoom dataset (BAD_DATASETS). */
+function writeBadDeepZoom(good: string): void {
+  const copy = (name: string, mutate: (dir: string) => void): void => {
+    const dir = join(GENERATED_DIR, name);
+    cpSync(good, dir, { recursive: true });
+    mutate(dir);
+  };
+  copy('deepzoom-missing-tile', (dir) => rmSync(join(dir, 'plane_1_files', '7', '1_2.jpeg')));
+  copy('deepzoom-bad-descriptor', (dir) => writeFileSync(join(dir, 'plane_0.dzi'), readFileSync(join(dir, 'plane_0.dzi'), 'utf8').replace(/TileSize="\d+"/, 'TileSize="0"')));
+}
 
 async function writeBadDatasets(good: string): Promise<void> {
   const info = JSON.parse(readFileSync(join(good, 'info.json'), 'utf8'));
@@ -100,11 +113,27 @@ async function writeBadDatasets(good: string): Promise<void> {
   writeFileSync(join(pcaDir, 'info.json'), JSON.stringify(pca));
 }
 
+/** A copy of a dataset with its planes as Deep Zoom pyramids (RELIGHT's tiled layout: plane_k.dzi + plane_k_files/), tiles of `tileSize` with a 1-pixel overlap, at JPEG quality 100 4:4:4. */
+async function writeDeepZoom(source: string, dir: string, tileSize: number): Promise<void> {
+  rmSync(dir, { recursive: true, force: true });
+  mkdirSync(dir, { recursive: true });
+  cpSync(join(source, 'info.json'), join(dir, 'info.json'));
+  const info = JSON.parse(readFileSync(join(source, 'info.json'), 'utf8')) as { nplanes: number };
+  for (let j = 0; j * 3 < info.nplanes; j++)
+    await sharp(join(source, `plane_${j}.jpg`)).jpeg({ quality: 100, chromaSubsampling: '4:4:4' }).tile({ size: tileSize, overlap: 1, layout: 'dz' }).toFile(join(dir, `plane_${j}.dz`));
+}
+
+/** synthetic-ptm as Deep Zoom, 48-pixel tiles: 3 × 3 tiles at full size, edges and overlaps included. */
+export const DEEPZOOM_DATASET = 'synthetic-ptm-deepzoom';
+
 /** Write every generated dataset (idempotent within a run). */
 export async function generateDatasets(): Promise<void> {
   rmSync(GENERATED_DIR, { recursive: true, force: true });
   for (const fit of [...SYNTHETIC_FITS, WIDE_FIT]) await writeFit(fit, join(GENERATED_DIR, fit.name));
   await writeBadDatasets(join(GENERATED_DIR, 'synthetic-ptm'));
+  await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, DEEPZOOM_DATASET), 48);
+  writeBadDeepZoom(join(GENERATED_DIR, DEEPZOOM_DATASET));
+  await writeDeepZoom(join(GENERATED_DIR, WIDE_FIT.name), join(GENERATED_DIR, `${WIDE_FIT.name}-deepzoom`), 254);
 }
 
 /** Load a dataset folder in Node as core sees it: the model and its decoded planes. */
