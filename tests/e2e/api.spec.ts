@@ -3,7 +3,7 @@
  * progressive display and dispose().
  */
 import { join } from 'node:path';
-import { compareWithReference, DEEPZOOM_DATASET, GENERATED_DIR, loadReference, WIDE_FIT } from './support/datasets.ts';
+import { compareWithReference, DEEPZOOM_DATASET, GENERATED_DIR, loadReference, WIDE_FIT, worstColumnDifference } from './support/datasets.ts';
 import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
 
 type ViewerElement = HTMLElement & {
@@ -147,18 +147,7 @@ test("a dataset wider than the GPU's texture limit is shown downscaled, and snap
   // against the CPU reference at full size, averaged over 32 columns of the strip: the planes were uploaded and are in place
   const reference = await loadReference(join(GENERATED_DIR, WIDE_FIT.name));
   const expected = toBytes(renderImage(reference.model, reference.planes, light));
-  const width = reference.model.info.width;
-  const bins = 32;
-  const mean = (bytes: ArrayLike<number>, w: number, h: number, b: number): number => {
-    let sum = 0;
-    let n = 0;
-    for (let y = 0; y < h; y++)
-      for (let x = Math.floor((b * w) / bins); x < Math.floor(((b + 1) * w) / bins); x++)
-        for (let c = 0; c < 3; c++, n++) sum += bytes[(y * w + x) * 3 + c];
-    return sum / n;
-  };
-  let worst = 0;
-  for (let b = 0; b < bins; b++) worst = Math.max(worst, Math.abs(mean(data, info.width, info.height, b) - mean(expected, width, reference.model.info.height, b)));
+  const worst = worstColumnDifference({ data, width: info.width, height: info.height }, { data: expected, width: reference.model.info.width, height: reference.model.info.height }, 32);
   expect(worst).toBeLessThan(3);
 });
 
@@ -186,16 +175,6 @@ test('a Deep Zoom dataset wider than the texture limit is read at the largest le
   const { data, info } = await sharp(await snapshotPng(page)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
   const reference = await loadReference(join(GENERATED_DIR, WIDE_FIT.name));
   const expected = toBytes(renderImage(reference.model, reference.planes, light));
-  const bins = 32;
-  const mean = (bytes: ArrayLike<number>, w: number, h: number, b: number): number => {
-    let sum = 0;
-    let n = 0;
-    for (let y = 0; y < h; y++)
-      for (let x = Math.floor((b * w) / bins); x < Math.floor(((b + 1) * w) / bins); x++)
-        for (let c = 0; c < 3; c++, n++) sum += bytes[(y * w + x) * 3 + c];
-    return sum / n;
-  };
-  let worst = 0;
-  for (let b = 0; b < bins; b++) worst = Math.max(worst, Math.abs(mean(data, info.width, info.height, b) - mean(expected, reference.model.info.width, reference.model.info.height, b)));
+  const worst = worstColumnDifference({ data, width: info.width, height: info.height }, { data: expected, width: reference.model.info.width, height: reference.model.info.height }, 32);
   expect(worst).toBeLessThan(3);
 });

@@ -169,3 +169,22 @@ export async function compareWithReference(png: Buffer, reference: { model: RtiM
   }
   return { max, mean: sum / expected.length };
 }
+
+/**
+ * Two RGB images of one scene at different sizes (a downscaled render against the full-size
+ * reference), compared by the mean of each of `bins` bands of columns: the largest difference
+ * of band means, in 8-bit levels.
+ */
+export function worstColumnDifference(a: { data: ArrayLike<number>; width: number; height: number }, b: { data: ArrayLike<number>; width: number; height: number }, bins: number): number {
+  const mean = (img: typeof a, k: number): number => {
+    let sum = 0;
+    let n = 0;
+    for (let y = 0; y < img.height; y++)
+      for (let x = Math.floor((k * img.width) / bins); x < Math.floor(((k + 1) * img.width) / bins); x++)
+        for (let c = 0; c < 3; c++, n++) sum += img.data[(y * img.width + x) * 3 + c];
+    return sum / n;
+  };
+  let worst = 0;
+  for (let k = 0; k < bins; k++) worst = Math.max(worst, Math.abs(mean(a, k) - mean(b, k)));
+  return worst;
+}
