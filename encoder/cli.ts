@@ -20,7 +20,8 @@ Usage:
   rti --help | --version
 
 Encode options:
-  -o, --output DIR      dataset folder (default: out/<capture folder name>)
+  -o, --output DIR      dataset folder (default: out/<capture folder name>; for RTIBuilder's
+                        <project>/assembly-files/*.lp, out/<project>)
   --basis B             ${BASES.join(' | ')} | auto (default ${DEFAULTS.basis})
   --target-psnr DB      with --basis auto: the smallest dataset estimated to reach DB on unseen lights
   --max-bytes SIZE      with --basis auto: the most accurate dataset within SIZE (e.g. 2MB, 500kB)
@@ -165,7 +166,9 @@ async function encodeCommand(argv: string[]): Promise<void> {
   });
   if (positionals.length !== 1) fail(`Expected one capture (an .lp file or a folder) for encode but received ${positionals.length}; see rti --help`);
   const input = positionals[0];
-  const inputName = path.basename(input.toLowerCase().endsWith('.lp') ? path.dirname(path.resolve(input)) : path.resolve(input));
+  // (the capture's folder name; for RTIBuilder's layout, its project's: <project>/assembly-files/*.lp)
+  const inputFolder = input.toLowerCase().endsWith('.lp') ? path.dirname(path.resolve(input)) : path.resolve(input);
+  const inputName = path.basename(path.basename(inputFolder).toLowerCase() === 'assembly-files' ? path.dirname(inputFolder) : inputFolder);
   const output = values.output ?? path.join('out', inputName);
   const { encodeStack } = await import('./encode.ts');
   const bar = new ProgressBar(Boolean(values.json));

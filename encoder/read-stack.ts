@@ -79,14 +79,42 @@ export async function readCapture(input: string, options: ReadCaptureOptions = {
     throw new InputError(`${folder}: no such folder; expected the folder that holds the images (--images)`);
   let entries: LightEntry[] = [];
   const missing: LightEntry[] = [];
+  // names that match a file only ignoring case (a light file written on Windows or macOS, read on Linux)
+  const recased: { from: string; to: string }[] = [];
+  const listings = new Map<string, Promise<string[]>>();
+  const listing = (dir: string): Promise<string[]> => {
+    if (!listings.has(dir)) listings.set(dir, fs.readdir(dir).catch(() => []));
+    return listings.get(dir) as Promise<string[]>;
+  };
   for (const e of parsed.entries) {
     const abs = path.join(folder, e.file);
     try {
       await fs.access(abs);
       entries.push(e);
+      continue;
     } catch {
-      missing.push(e);
+      // looked for below, ignoring case
     }
+    const name = path.basename(e.file).toLowerCase();
+    const matches = (await listing(path.dirname(abs))).filter((f) => f.toLowerCase() === name);
+    if (matches.length !== 1) {
+      missing.push(e);
+      continue;
+    }
+    const file = path.join(path.dirname(e.file), matches[0]);
+    recased.push({ from: e.file, to: file });
+    entries.push({ ...e, file });
+  }
+  if (recased.length) {
+    const seen = new Map<string, LightEntry>();
+    for (const e of entries) {
+      const other = seen.get(e.file);
+      if (other) throw new InputError(`${lpPath}:${e.line}: image ${e.file} is listed twice, ignoring case (also on line ${other.line})`);
+      seen.set(e.file, e);
+    }
+    warnings.push(
+      `${lpPath}: ${recased.length} image names match their files only ignoring case (${recased.slice(0, 2).map((r) => `${r.from} is ${r.to}`).join(', ')}${recased.length > 2 ? ', …' : ''}); using those files`,
+    );
   }
   if (missing.length > 0) {
     const list = missing.slice(0, 3).map((m) => `${m.file} (line ${m.line})`).join(', ') + (missing.length > 3 ? `, and ${missing.length - 3} more` : '');

@@ -175,6 +175,16 @@ describe('light files written by other tools', () => {
     expect(r.lights).toBe(12);
   });
 
+  it('names that match their files only ignoring case (a light file written on Windows) are read, with a warning', async () => {
+    const c = await brokenCapture(async (_dir, text) => rows(text).map((r, k) => (k === 0 ? r : k % 2 ? r.replace('image', 'IMAGE').replace('.png', '.PNG') : r)).join('\n'));
+    const r = await encodeStack({ input: c.lp, output: c.out, basis: 'ptm', exactBasis: true });
+    expect(r.lights).toBe(12);
+    expect(r.warnings.join('\n')).toMatch(/6 image names match their files only ignoring case \(IMAGE00\.PNG is image00\.png, IMAGE02\.PNG is image02\.png, …\); using those files/);
+    // two rows naming one file in two cases: listed twice
+    const twice = await brokenCapture(editRow(2, (r) => `IMAGE00.PNG ${r[2].split(' ').slice(1).join(' ')}`));
+    await expectFailure(twice.lp, twice.out, /dirs\.lp:3: image image00\.png is listed twice, ignoring case \(also on line 2\)/);
+  });
+
   it("RTIBuilder's absolute paths: an error that names --images, then the encode with it", async () => {
     const p = await rtiBuilderProject();
     await expectFailure(p.lp, p.out, /project\.lp:2: image "C:\\Users\\me\\project\\jpeg-exports\\image00\.png" points outside the folder of the light file; .*--images/);
@@ -229,12 +239,15 @@ describe('the CLI', () => {
     expect(json.bpp).toBeGreaterThan(0);
   });
 
-  it('--images looks the rows up by file name in that folder', async () => {
+  it('--images looks the rows up by file name in that folder; the dataset is named after the project', async () => {
     const p = await rtiBuilderProject();
-    const r = rti(['encode', path.dirname(p.lp), '-o', p.out, '--basis', 'ptm', '--images', p.images, '--json']);
+    // (run where the default output folder, out/project, may be written)
+    const r = spawnSync(process.execPath, [path.join(ROOT, 'bin/rti.mjs'), 'encode', path.dirname(p.lp), '--basis', 'ptm', '--images', p.images, '--json'], { encoding: 'utf8', cwd: p.dir });
     expect(r.stderr).not.toMatch(/error/);
     expect(r.status).toBe(0);
-    expect(JSON.parse(r.stdout).lights).toBe(12);
+    const json = JSON.parse(r.stdout);
+    expect(json.lights).toBe(12);
+    expect(json.output).toBe(path.join(await fs.realpath(p.dir), 'out', 'project'));
   });
 
   it('--help lists the options', () => {
