@@ -98,7 +98,20 @@ async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: 
   }
   if (d.width !== info.width || d.height !== info.height) throw new DatasetError(url.href, `${name} is ${d.width}×${d.height} pixels but info.json says ${info.width}×${info.height}`);
   const tileName = (tile: URL): string => tile.pathname.split('/').slice(-3).join('/');
-  return loadDeepZoomLevel(url, d, maxSide, async (tile) => decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile)));
+  const fetchTile = async (tile: URL): Promise<ImageBitmap | null> => {
+    try {
+      return await decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile));
+    } catch (e) {
+      if (e instanceof DatasetError && /HTTP 404/.test(e.message)) return null;
+      throw e;
+    }
+  };
+  try {
+    return await loadDeepZoomLevel(url, d, maxSide, fetchTile);
+  } catch (e) {
+    if (e instanceof DatasetError || signal?.aborted) throw e;
+    throw new DatasetError(url.href, `${name}: ${(e as Error).message}`);
+  }
 }
 
 /**

@@ -151,26 +151,29 @@ test("a dataset wider than the GPU's texture limit is shown downscaled, and snap
   expect(worst).toBeLessThan(3);
 });
 
-test('a Deep Zoom dataset (plane_k.dzi + plane_k_files/, as RELIGHT writes large ones) renders like its single-file planes', async ({ page, server }) => {
-  await openViewers(page, server, [`/gen/${DEEPZOOM_DATASET}/`], '&light=0.3,0.2,0.9');
-  expect(await waitReady(page)).toBeNull();
-  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
-  // the tiles were re-encoded at quality 100: within a few levels of the original planes' CPU render
-  const d = await compareWithReference(await snapshotPng(page), await loadReference(join(GENERATED_DIR, 'synthetic-ptm')), light);
-  expect(d.mean).toBeLessThan(1);
-  expect(d.max).toBeLessThanOrEqual(8);
-});
+for (const numbering of ['', '-onetile']) {
+  test(`a Deep Zoom dataset (plane_k.dzi + plane_k_files/, levels numbered ${numbering ? 'as RELIGHT does' : 'from 1 × 1'}) renders like its single-file planes`, async ({ page, server }) => {
+    await openViewers(page, server, [`/gen/${DEEPZOOM_DATASET}${numbering}/`], '&light=0.3,0.2,0.9');
+    expect(await waitReady(page)).toBeNull();
+    const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+    // the tiles were re-encoded at quality 100: within a few levels of the original planes' CPU render
+    const d = await compareWithReference(await snapshotPng(page), await loadReference(join(GENERATED_DIR, 'synthetic-ptm')), light);
+    expect(d.mean).toBeLessThan(1);
+    expect(d.max).toBeLessThanOrEqual(8);
+  });
+}
 
-test('a Deep Zoom dataset wider than the texture limit is read at the largest level that fits', async ({ page, server }) => {
+test('a Deep Zoom dataset wider than the texture limit, numbered as RELIGHT does, is read at the largest level that fits', async ({ page, server }) => {
   const { renderImage, toBytes } = await import('../../core/render.ts');
   const sharp = (await import('sharp')).default;
   const requested: string[] = [];
   page.on('request', (r) => void requested.push(new URL(r.url()).pathname));
   await openViewers(page, server, [`/gen/${WIDE_FIT.name}-deepzoom/`], '&light=0.3,0.2,0.9');
   expect(await waitReady(page)).toBeNull();
-  // 8320 wide: level 14 is the full size, level 13 (4160 × 4) fits SwiftShader's 8192; no tile of level 14 is fetched
-  expect(requested.some((p) => p.includes('/plane_0_files/13/'))).toBe(true);
-  expect(requested.some((p) => p.includes('/plane_0_files/14/'))).toBe(false);
+  // 8320 wide, numbered as RELIGHT does: level 6 is the full size, level 5 (4160 × 4) fits SwiftShader's 8192;
+  // no tile of level 6 is fetched (the standard numbering's level 13 was tried first, and is not there)
+  expect(requested.filter((p) => p.includes('/plane_0_files/')).slice(0, 2)).toEqual([`/gen/${WIDE_FIT.name}-deepzoom/plane_0_files/13/0_0.jpeg`, `/gen/${WIDE_FIT.name}-deepzoom/plane_0_files/5/0_0.jpeg`]);
+  expect(requested.some((p) => p.includes('/plane_0_files/6/'))).toBe(false);
   const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
   const { data, info } = await sharp(await snapshotPng(page)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
   const reference = await loadReference(join(GENERATED_DIR, WIDE_FIT.name));

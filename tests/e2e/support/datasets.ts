@@ -113,17 +113,22 @@ async function writeBadDatasets(good: string): Promise<void> {
   writeFileSync(join(pcaDir, 'info.json'), JSON.stringify(pca));
 }
 
-/** A copy of a dataset with its planes as Deep Zoom pyramids (RELIGHT's tiled layout: plane_k.dzi + plane_k_files/), tiles of `tileSize` with a 1-pixel overlap, at JPEG quality 100 4:4:4. */
-async function writeDeepZoom(source: string, dir: string, tileSize: number): Promise<void> {
+/**
+ * A copy of a dataset with its planes as Deep Zoom pyramids (plane_k.dzi + plane_k_files/),
+ * tiles of `tileSize` with a 1-pixel overlap, at JPEG quality 100 4:4:4; levels numbered
+ * from 1 × 1 (`onepixel`, the standard) or, as RELIGHT numbers them, from the first level
+ * that fits one tile (`onetile`).
+ */
+async function writeDeepZoom(source: string, dir: string, tileSize: number, depth: 'onepixel' | 'onetile'): Promise<void> {
   rmSync(dir, { recursive: true, force: true });
   mkdirSync(dir, { recursive: true });
   cpSync(join(source, 'info.json'), join(dir, 'info.json'));
   const info = JSON.parse(readFileSync(join(source, 'info.json'), 'utf8')) as { nplanes: number };
   for (let j = 0; j * 3 < info.nplanes; j++)
-    await sharp(join(source, `plane_${j}.jpg`)).jpeg({ quality: 100, chromaSubsampling: '4:4:4' }).tile({ size: tileSize, overlap: 1, layout: 'dz' }).toFile(join(dir, `plane_${j}.dz`));
+    await sharp(join(source, `plane_${j}.jpg`)).jpeg({ quality: 100, chromaSubsampling: '4:4:4' }).tile({ size: tileSize, overlap: 1, layout: 'dz', depth }).toFile(join(dir, `plane_${j}.dz`));
 }
 
-/** synthetic-ptm as Deep Zoom, 48-pixel tiles: 3 × 3 tiles at full size, edges and overlaps included. */
+/** synthetic-ptm as Deep Zoom, 48-pixel tiles: 3 × 3 tiles at full size, edges and overlaps included (also numbered as RELIGHT does: `-onetile`). */
 export const DEEPZOOM_DATASET = 'synthetic-ptm-deepzoom';
 
 /** Write every generated dataset (idempotent within a run). */
@@ -131,9 +136,10 @@ export async function generateDatasets(): Promise<void> {
   rmSync(GENERATED_DIR, { recursive: true, force: true });
   for (const fit of [...SYNTHETIC_FITS, WIDE_FIT]) await writeFit(fit, join(GENERATED_DIR, fit.name));
   await writeBadDatasets(join(GENERATED_DIR, 'synthetic-ptm'));
-  await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, DEEPZOOM_DATASET), 48);
+  await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, DEEPZOOM_DATASET), 48, 'onepixel');
+  await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, `${DEEPZOOM_DATASET}-onetile`), 48, 'onetile');
   writeBadDeepZoom(join(GENERATED_DIR, DEEPZOOM_DATASET));
-  await writeDeepZoom(join(GENERATED_DIR, WIDE_FIT.name), join(GENERATED_DIR, `${WIDE_FIT.name}-deepzoom`), 254);
+  await writeDeepZoom(join(GENERATED_DIR, WIDE_FIT.name), join(GENERATED_DIR, `${WIDE_FIT.name}-deepzoom`), 254, 'onetile');
 }
 
 /** Load a dataset folder in Node as core sees it: the model and its decoded planes. */
