@@ -43,6 +43,9 @@ Encode options:
   --images DIR          look each .lp row's image up in DIR by its file name alone, whatever
                         path the .lp gives (RTIBuilder: assembly-files/*.lp lists absolute
                         paths; pass --images <project>/jpeg-exports)
+  --layout L            image: one plane_k.jpg per plane file (default); deepzoom: Deep Zoom
+                        pyramids (plane_k.dzi + plane_k_files/, 256-pixel tiles, levels numbered
+                        as RELIGHT does) for large captures in OpenLIME
   --publish             also write the viewer and index.html into the dataset
   --force               replace an existing dataset
   --threads N           worker threads (default: all cores)
@@ -157,6 +160,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
       profile: { type: 'string' },
       'skip-missing': { type: 'boolean' },
       images: { type: 'string' },
+      layout: { type: 'string' },
       'exact-basis': { type: 'boolean' },
       publish: { type: 'boolean' },
       force: { type: 'boolean' },
@@ -188,6 +192,7 @@ async function encodeCommand(argv: string[]): Promise<void> {
     force: values.force,
     skipMissing: values['skip-missing'],
     images: values.images,
+    layout: values.layout as 'image' | 'deepzoom' | undefined,
     exactBasis: values['exact-basis'],
     threads: toInteger('threads', values.threads),
     onProgress: (p) => bar.update(p),

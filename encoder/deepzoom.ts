@@ -3,7 +3,9 @@
  * large images (FORMAT.md "Tiled layouts": `plane_k.dzi` + `plane_k_files/<level>/<x>_<y>.jpg`),
  * which OpenLIME renders tile by tile and our viewer reads at the largest level its GPU takes.
  * Each plane_k.jpg is decoded and tiled by libvips (sharp's tile()) at the file's own quality
- * and quantization table, then removed. Tiles of 256 pixels without overlap start on the 8×8
+ * and quantization table, then removed. Levels are numbered as RELIGHT's deepzoom.cpp numbers
+ * them (level 0 the first that fits one tile: OpenLIME's "deepzoom" layout), and info.json
+ * says `rti.layout: "deepzoom"`. Tiles of 256 pixels without overlap start on the 8×8
  * block grid, so the full-size level re-quantizes blocks the file already quantized the same
  * way (nearly lossless: measured in tests/deepzoom-encode.test.ts); the smaller levels are
  * averages of the coefficient planes, as rendering is linear in them.
@@ -43,7 +45,7 @@ export async function planesToDeepZoom(folder: string, files: number, quality: F
     const { data, info } = await sharp(source, { ignoreIcc: true }).removeAlpha().raw().toBuffer({ resolveWithObject: true });
     await sharp(data, { raw: { width: info.width, height: info.height, channels: 3 } })
       .jpeg({ quality: qualities[j], chromaSubsampling: '4:4:4', optimiseCoding: true, ...(table === undefined ? {} : { quantisationTable: table }) })
-      .tile({ size: tileSize, overlap: 0, layout: 'dz' })
+      .tile({ size: tileSize, overlap: 0, layout: 'dz', depth: 'onetile' })
       .toFile(path.join(folder, `plane_${j}.dz`));
     await fs.rm(source);
     // (libvips leaves a vips-properties.xml beside the levels: not part of the layout)

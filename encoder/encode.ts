@@ -5,7 +5,7 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
-import { stringifyInfo, type RtiInfo } from '../core/format.ts';
+import { planeFileCount, stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
@@ -16,7 +16,8 @@ import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads, projectsInParallel } from './parallel.ts';
 import { computePlanes, sampleStack, settledFit } from './pipeline.ts';
-import { checkBasis, checkInteger, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
+import { checkBasis, checkInteger, checkLayout, checkPlanes, defaultPlanes, DEFAULTS, type BasisName, type PlaneLayout } from './options.ts';
+import { planesToDeepZoom } from './deepzoom.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
@@ -79,6 +80,13 @@ export interface EncodeOptions {
   exclude?: readonly number[];
   /** Smaller JPEGs with mozjpeg's trellis quantization (about 10× slower to write). */
   mozjpeg?: boolean;
+  /**
+   * "deepzoom": each plane file as a Deep Zoom pyramid (plane_k.dzi + plane_k_files/, levels
+   * numbered as RELIGHT does) for large captures in OpenLIME; default "image" (plane_k.jpg).
+   */
+  layout?: PlaneLayout;
+  /** Deep Zoom tile size (default DEEPZOOM_TILE, 256; for tests). */
+  deepZoomTile?: number;
   /** One quantization step for all planes (default true) instead of a range per plane. */
   sharedScale?: boolean;
   /** ptm/hsh: stream stacks larger than this many decoded bytes (default: streamsStack's memory model). */
@@ -213,6 +221,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let fileQualities = checkFileQualities(options.fileQualities);
   let quality = fileQualities ? fileQualities[fileQualities.length - 1] : checkInteger('quality', options.quality ?? DEFAULTS.quality, 1, 100);
   let resolution = checkInteger('resolution', options.resolution ?? DEFAULTS.resolution, 2, 32);
+  const planeLayout = checkLayout(options.layout ?? 'image');
   const profileOption = options.colorProfile ?? DEFAULTS.colorProfile;
   if (profileOption !== 'sRGB' && profileOption !== 'RGB' && profileOption !== 'auto')
     throw new RtiError(`Expected "sRGB", "RGB" or "auto" for colorProfile but received "${profileOption}"`);
@@ -393,12 +402,17 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     };
     const written = spilled ? await writeSpilledPlaneFiles(write, spilled) : await writePlaneFiles(write);
     totalBytes += written.bytes;
-    const json = stringifyInfo(info);
-    await fs.writeFile(path.join(temporary, 'info.json'), json);
-    totalBytes += Buffer.byteLength(json);
     progress({ stage: 'check', done: 0, total: 1 });
     fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, tiles, stride, lights);
     progress({ stage: 'check', done: 1, total: 1 });
+    if (planeLayout === 'deepzoom') {
+      // (the fit check read the single files as written; the pyramids are made from them)
+      totalBytes = await planesToDeepZoom(temporary, planeFileCount(info.nplanes), perFile ?? quality, info.colorspace, options.deepZoomTile);
+      info.rti = { ...info.rti, layout: 'deepzoom' };
+    }
+    const json = stringifyInfo(info);
+    await fs.writeFile(path.join(temporary, 'info.json'), json);
+    totalBytes += Buffer.byteLength(json);
     await moveIntoPlace(temporary, output, options.force ?? false);
   } catch (e) {
     await fs.rm(temporary, { recursive: true, force: true });

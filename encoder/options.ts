@@ -36,6 +36,15 @@ export function checkInteger(name: string, value: unknown, min: number, max: num
   return value;
 }
 
+/** How plane files are written: one JPEG each (plane_k.jpg), or Deep Zoom pyramids (plane_k.dzi + plane_k_files/, encoder/deepzoom.ts). */
+export type PlaneLayout = 'image' | 'deepzoom';
+export const LAYOUTS: readonly PlaneLayout[] = ['image', 'deepzoom'];
+
+export function checkLayout(value: unknown): PlaneLayout {
+  if (typeof value !== 'string' || !LAYOUTS.includes(value as PlaneLayout)) throw expectationError(`one of ${LAYOUTS.join(', ')}`, 'layout', value);
+  return value as PlaneLayout;
+}
+
 export function checkBasis(value: unknown): BasisName {
   if (typeof value !== 'string' || !BASES.includes(value as BasisName)) throw expectationError(`one of ${BASES.join(', ')}`, 'basis', value);
   return value as BasisName;

@@ -253,7 +253,7 @@ describe('the CLI', () => {
   it('--help lists the options', () => {
     const r = rti(['--help']);
     expect(r.status).toBe(0);
-    for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish', '--images']) expect(r.stdout).toContain(flag);
+    for (const flag of ['--basis', '--planes', '--quality', '--force', '--json', '--publish', '--images', '--layout']) expect(r.stdout).toContain(flag);
   });
 });
 

@@ -168,7 +168,8 @@ export async function loadDataset(folder: URL, callbacks: LoadCallbacks, signal?
   const model = await loadModel(folder, signal);
   callbacks.onModel?.(model);
   const files = planeFileCount(model.info.nplanes);
-  let layout: PlaneLayout | undefined;
+  // (our encoder says so in info.json; other datasets are probed: plane_0.jpg, then plane_0.dzi)
+  let layout: PlaneLayout | undefined = model.info.rti?.layout === 'deepzoom' ? 'deepzoom' : undefined;
   const deliver = async (j: number): Promise<void> => {
     const loaded = await loadPlaneAs(folder, model.info, j, signal, callbacks.maxTextureSize?.() ?? Infinity, layout);
     layout = loaded.layout;

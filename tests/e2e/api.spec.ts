@@ -3,7 +3,7 @@
  * progressive display and dispose().
  */
 import { join } from 'node:path';
-import { compareWithReference, DEEPZOOM_DATASET, GENERATED_DIR, loadReference, WIDE_FIT, worstColumnDifference } from './support/datasets.ts';
+import { compareWithReference, DEEPZOOM_DATASET, ENCODED_DEEPZOOM, GENERATED_DIR, loadReference, WIDE_FIT, worstColumnDifference } from './support/datasets.ts';
 import { expect, openViewers, snapshotPng, test, waitReady } from './support/fixtures.ts';
 
 type ViewerElement = HTMLElement & {
@@ -162,6 +162,20 @@ for (const numbering of ['', '-onetile']) {
     expect(d.max).toBeLessThanOrEqual(8);
   });
 }
+
+test('a dataset the encoder wrote with --layout deepzoom renders like its single files, without looking for them', async ({ page, server }) => {
+  const requested: string[] = [];
+  page.on('request', (r) => void requested.push(new URL(r.url()).pathname));
+  await openViewers(page, server, [`/gen/${ENCODED_DEEPZOOM.name}/`], '&light=0.3,0.2,0.9');
+  expect(await waitReady(page)).toBeNull();
+  // (info.json says rti.layout "deepzoom": no plane_k.jpg is asked for)
+  expect(requested.filter((p) => p.endsWith('.jpg'))).toEqual([]);
+  expect(requested.filter((p) => p.endsWith('.dzi'))).toHaveLength(6);
+  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+  const d = await compareWithReference(await snapshotPng(page), await loadReference(join(GENERATED_DIR, 'synthetic-ptm')), light);
+  expect(d.mean).toBeLessThan(0.5);
+  expect(d.max).toBeLessThanOrEqual(8);
+});
 
 test('a Deep Zoom dataset wider than the texture limit, numbered as RELIGHT does, is read at the largest level that fits', async ({ page, server }) => {
   const { renderImage, toBytes } = await import('../../core/render.ts');

@@ -31,6 +31,8 @@ interface SyntheticFit {
   size: number;
   /** A width other than size (the height is then size). */
   width?: number;
+  /** Written as Deep Zoom pyramids by the encoder (--layout deepzoom), tiles of this size. */
+  deepZoomTile?: number;
 }
 
 export const SYNTHETIC_FITS: readonly SyntheticFit[] = [
@@ -58,6 +60,7 @@ async function writeFit(fit: SyntheticFit, dir: string): Promise<void> {
     force: true,
     // the dataset is named by its basis: keep it whatever the basis guard would prefer
     exactBasis: true,
+    ...(fit.deepZoomTile ? { layout: 'deepzoom' as const, deepZoomTile: fit.deepZoomTile } : {}),
   });
   rmSync(capture, { recursive: true, force: true });
 }
@@ -128,13 +131,16 @@ async function writeDeepZoom(source: string, dir: string, tileSize: number, dept
     await sharp(join(source, `plane_${j}.jpg`)).jpeg({ quality: 100, chromaSubsampling: '4:4:4' }).tile({ size: tileSize, overlap: 1, layout: 'dz', depth }).toFile(join(dir, `plane_${j}.dz`));
 }
 
+/** synthetic-ptm as the encoder writes it with --layout deepzoom (48-pixel tiles: 3 × 3 at full size). */
+export const ENCODED_DEEPZOOM: SyntheticFit = { ...SYNTHETIC_FITS[0], name: 'synthetic-ptm-encoded-deepzoom', deepZoomTile: 48 };
+
 /** synthetic-ptm as Deep Zoom, 48-pixel tiles: 3 × 3 tiles at full size, edges and overlaps included (also numbered as RELIGHT does: `-onetile`). */
 export const DEEPZOOM_DATASET = 'synthetic-ptm-deepzoom';
 
 /** Write every generated dataset (idempotent within a run). */
 export async function generateDatasets(): Promise<void> {
   rmSync(GENERATED_DIR, { recursive: true, force: true });
-  for (const fit of [...SYNTHETIC_FITS, WIDE_FIT]) await writeFit(fit, join(GENERATED_DIR, fit.name));
+  for (const fit of [...SYNTHETIC_FITS, WIDE_FIT, ENCODED_DEEPZOOM]) await writeFit(fit, join(GENERATED_DIR, fit.name));
   await writeBadDatasets(join(GENERATED_DIR, 'synthetic-ptm'));
   await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, DEEPZOOM_DATASET), 48, 'onepixel');
   await writeDeepZoom(join(GENERATED_DIR, 'synthetic-ptm'), join(GENERATED_DIR, `${DEEPZOOM_DATASET}-onetile`), 48, 'onetile');
