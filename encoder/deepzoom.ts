@@ -38,7 +38,9 @@ async function folderBytes(dir: string): Promise<number> {
 export async function planesToDeepZoom(folder: string, files: number, quality: FileQualities, colorspace: string | undefined, tileSize = DEEPZOOM_TILE): Promise<number> {
   const qualities = expandFileQualities(quality, files);
   let total = 0;
-  for (let j = 0; j < files; j++) {
+  // (two files at a time: both cores)
+  let next = 0;
+  const one = async (j: number): Promise<void> => {
     const source = path.join(folder, `plane_${j}.jpg`);
     const table = fileTable(colorspace, j);
     // (the coefficients as stored: no colour management, RGB as written)
@@ -51,6 +53,10 @@ export async function planesToDeepZoom(folder: string, files: number, quality: F
     // (libvips leaves a vips-properties.xml beside the levels: not part of the layout)
     await fs.rm(path.join(folder, `plane_${j}_files`, 'vips-properties.xml'), { force: true });
     total += (await fs.stat(path.join(folder, `plane_${j}.dzi`))).size + (await folderBytes(path.join(folder, `plane_${j}_files`)));
-  }
+  };
+  const worker = async (): Promise<void> => {
+    while (next < files) await one(next++);
+  };
+  await Promise.all([worker(), worker()]);
   return total;
 }
