@@ -124,7 +124,7 @@ function summary(r: EncodeResult): string {
     `dataset    ${r.output}`,
     `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.fileQualities ? `${r.fileQualities.join('/')} (per file)` : r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
     `input      ${r.lights} lights, ${r.width}×${r.height}`,
-    `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel`,
+    `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel${r.layout === 'deepzoom' ? ' (Deep Zoom pyramids: plane_k.dzi + plane_k_files/)' : ''}`,
     `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.estimatedPsnr !== undefined ? `; ${r.estimatedPsnr.toFixed(2)} dB estimated for unseen lights (cross-validation on tiles${r.auto ? '' : ', one fold: a tenth of the lights left out'})` : ''}`,
     `time       ${r.seconds.toFixed(2)} s`,
   ];

@@ -52,7 +52,9 @@ export async function planesToDeepZoom(folder: string, files: number, quality: F
     await fs.rm(source);
     // (libvips leaves a vips-properties.xml beside the levels: not part of the layout)
     await fs.rm(path.join(folder, `plane_${j}_files`, 'vips-properties.xml'), { force: true });
-    total += (await fs.stat(path.join(folder, `plane_${j}.dzi`))).size + (await folderBytes(path.join(folder, `plane_${j}_files`)));
+    // (the sum taken before it is added: `total += await …` would read total before the wait, and lose the other file's)
+    const bytes = (await fs.stat(path.join(folder, `plane_${j}.dzi`))).size + (await folderBytes(path.join(folder, `plane_${j}_files`)));
+    total += bytes;
   };
   const worker = async (): Promise<void> => {
     while (next < files) await one(next++);

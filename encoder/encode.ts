@@ -121,6 +121,8 @@ export interface EncodeResult {
   lights: number;
   /** Total bytes of info.json and the planes. */
   bytes: number;
+  /** How the plane files were written (EncodeOptions.layout). */
+  layout: PlaneLayout;
   bpp: number;
   seconds: number;
   /** PSNR (dB) of the written dataset at the training lights, on a pixel sample. */
@@ -438,6 +440,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     height: capture.height,
     lights: lights.length,
     bytes: totalBytes,
+    layout: planeLayout,
     bpp: totalBytes / pixels,
     seconds,
     fitPsnr,

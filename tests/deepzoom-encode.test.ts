@@ -40,6 +40,8 @@ describe('--layout deepzoom', () => {
     expect(tiled.bytes).toBe([...written.values()].reduce((a, b) => a + b, 0));
     const info = JSON.parse(await fs.readFile(path.join(out, 'dz', 'info.json'), 'utf8'));
     expect(info.rti.layout).toBe('deepzoom');
+    expect(tiled.layout).toBe('deepzoom');
+    expect(single.layout).toBe('image');
     const dzi = await fs.readFile(path.join(out, 'dz', 'plane_0.dzi'), 'utf8');
     expect(dzi).toMatch(/TileSize="32"/);
     expect(dzi).toMatch(/Overlap="0"/);
