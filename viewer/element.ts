@@ -1,5 +1,5 @@
 /**
- * `<rti-viewer src="datasets/coin/" light="0.3,0.2,0.93">`: the viewer as a custom element,
+ * `<rti-viewer src="datasets/coin/" light="0.3,0.2,0.93" max-size="2048">`: the viewer as a custom element,
  * with the API of createViewer (setLight, getLight, loaded, ready, snapshot, dispose) and
  * its events dispatched on the element.
  */
@@ -63,7 +63,8 @@ export class RtiViewerElement extends HTMLElement implements RtiViewerApi {
     const src = this.getAttribute('src');
     if (src === null) return;
     const light = parseLightAttribute(this.getAttribute('light'));
-    const viewer = new RtiViewer(this.shadow, { src, light }, this);
+    const maxSize = Number(this.getAttribute('max-size') ?? NaN);
+    const viewer = new RtiViewer(this.shadow, { src, light, ...(maxSize >= 1 ? { maxSize } : {}) }, this);
     this.viewer = viewer;
     const host = this;
     viewer.ready.then(

@@ -159,6 +159,12 @@ export class RtiRenderer {
     return Math.min(context.getParameter(context.MAX_RENDERBUFFER_SIZE) as number, viewport[0], viewport[1]);
   }
 
+  /** The size of the first plane texture uploaded (all planes load at one size), or null before it. */
+  planeSize(): { width: number; height: number } | null {
+    const image = this.textures[0]?.image as { width: number; height: number } | undefined;
+    return image ? { width: image.width, height: image.height } : null;
+  }
+
   /** Number of plane files uploaded so far. */
   get loadedCount(): number {
     return this.loaded.filter(Boolean).length;

@@ -22,6 +22,11 @@ export interface ViewerOptions {
   src: string;
   /** Initial light direction (normalized); default straight from the front. */
   light?: Readonly<Vec3>;
+  /**
+   * The largest side, in pixels, the planes are held at (default: the GPU's texture limit):
+   * less GPU memory on phones, and for a Deep Zoom dataset a smaller level downloaded.
+   */
+  maxSize?: number;
 }
 
 /** What `createViewer` returns and `<rti-viewer>` implements. */
@@ -72,6 +77,8 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
   private pixelRatio = 0;
   /** Plane files decoded so far, and how many the dataset has (0 until info.json is read). */
   loadedPlanes = 0;
+  /** ViewerOptions.maxSize (Infinity: none). */
+  private readonly maxSize: number;
   totalPlanes = 0;
 
   constructor(container: HTMLElement | ShadowRoot, options: ViewerOptions, eventTarget?: EventTarget) {
@@ -84,6 +91,7 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
     this.ready.catch(() => {}); // the error event and the message report it; avoid an unhandled rejection
     this.initialLight = options.light ? toHemisphere(options.light[0], options.light[1], options.light[2]) : [...DEFAULT_LIGHT];
     this.light = [...this.initialLight];
+    this.maxSize = options.maxSize !== undefined && Number.isFinite(options.maxSize) && options.maxSize >= 1 ? Math.floor(options.maxSize) : Infinity;
     this.ui = createViewerUi(container);
     this.ui.setIndicator(this.light);
     this.ui.onReset(() => {
@@ -138,7 +146,8 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
             this.downscaled = true;
             console.warn(`rti-viewer: ${src}: the planes are ${info.width}×${info.height} pixels, more than this GPU's texture limit (${limit}); showing them downscaled to fit it`);
           }
-          return limit;
+          // (a page's own limit, max-size, is not warned about)
+          return Math.min(limit, this.maxSize);
         },
         onPlane: (j, bitmap) => {
           if (this.disposed || this.failed || !this.renderer) {
@@ -227,6 +236,11 @@ export class RtiViewer extends EventTarget implements RtiViewerApi {
   /** The viewer's root element (canvas, indicator, messages). */
   get rootElement(): HTMLDivElement {
     return this.ui.root;
+  }
+
+  /** The size the planes are held at on the GPU (the dataset's, or less: the texture limit, maxSize, a Deep Zoom level); null before the first plane. */
+  get planeSize(): { width: number; height: number } | null {
+    return this.renderer?.planeSize() ?? null;
   }
 
   get loaded(): boolean {

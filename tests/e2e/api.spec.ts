@@ -195,3 +195,24 @@ test('a Deep Zoom dataset wider than the texture limit, numbered as RELIGHT does
   const worst = worstColumnDifference({ data, width: info.width, height: info.height }, { data: expected, width: reference.model.info.width, height: reference.model.info.height }, 32);
   expect(worst).toBeLessThan(3);
 });
+
+test('max-size holds the planes at most that large, and takes a smaller Deep Zoom level (fewer bytes)', async ({ page, server }) => {
+  const requested: string[] = [];
+  page.on('request', (r) => void requested.push(new URL(r.url()).pathname));
+  await openViewers(page, server, ['/gen/synthetic-ptm/', `/gen/${DEEPZOOM_DATASET}/`], '&max-size=40');
+  for (const i of [0, 1]) expect(await waitReady(page, i)).toBeNull();
+  const sizes = await page.evaluate(() => [...document.querySelectorAll('rti-viewer')].map((el) => (el as unknown as { viewerInstance: { planeSize: { width: number; height: number } } }).viewerInstance.planeSize));
+  // 128 × 128 planes: downscaled to 40 × 40; the pyramid's level 5 (32 × 32, the largest within 40), one tile a plane
+  expect(sizes).toEqual([{ width: 40, height: 40 }, { width: 32, height: 32 }]);
+  const tiles = requested.filter((p) => p.includes(`/${DEEPZOOM_DATASET}/plane_0_files/`));
+  expect(tiles).toEqual([`/gen/${DEEPZOOM_DATASET}/plane_0_files/5/0_0.jpeg`]);
+  // the image still renders at the dataset's size, from the smaller planes: its detail is gone, its bands of columns are the full planes' render
+  const { renderImage, toBytes } = await import('../../core/render.ts');
+  const sharp = (await import('sharp')).default;
+  const light = await page.evaluate(() => (document.querySelector('rti-viewer') as unknown as { getLight(): [number, number, number] }).getLight());
+  const { data, info } = await sharp(await snapshotPng(page, 0)).removeAlpha().raw().toBuffer({ resolveWithObject: true });
+  expect([info.width, info.height]).toEqual([128, 128]);
+  const reference = await loadReference(join(GENERATED_DIR, 'synthetic-ptm'));
+  const expected = toBytes(renderImage(reference.model, reference.planes, light));
+  expect(worstColumnDifference({ data, width: 128, height: 128 }, { data: expected, width: 128, height: 128 }, 8)).toBeLessThan(3);
+});
