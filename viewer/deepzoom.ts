@@ -122,7 +122,7 @@ export async function loadDeepZoomLevel(
       first = tile;
       break;
     }
-    tried.push(tile ? `${name(url)} is ${tile.width}×${tile.height}, expected ${expected.width}×${expected.height}` : `${name(url)}: HTTP 404`);
+    tried.push(tile ? `${name(url)} is ${tile.width}×${tile.height}, expected ${expected.width}×${expected.height}` : `${name(url)}: not found on the server`);
     tile?.close();
   }
   if (!level || !first) throw new Error(`no level of the pyramid fits (${tried.join('; ')})`);
@@ -139,7 +139,7 @@ export async function loadDeepZoomLevel(
       const t = tiles[next++];
       const url = tileUrl(level.directory, t.column, t.row);
       const tile = await fetchTile(url);
-      if (!tile) throw new Error(`${name(url)}: HTTP 404`);
+      if (!tile) throw new Error(`${name(url)}: not found on the server`);
       context.drawImage(tile, t.left, t.top);
       tile.close();
     }

@@ -73,6 +73,9 @@ export function fitWithin(width: number, height: number, maxSide: number): { wid
   return scale >= 1 ? { width, height } : { width: Math.max(1, Math.floor(width * scale)), height: Math.max(1, Math.floor(height * scale)) };
 }
 
+/** How a host says a file is not there: 404, or 403 (a bucket that may not be listed) or 410. */
+const MISSING = /HTTP (403|404|410)\b/;
+
 /** How a dataset's planes are stored: one image per plane file, or a Deep Zoom pyramid (plane_k.dzi). */
 export type PlaneLayout = 'image' | 'deepzoom';
 
@@ -102,7 +105,7 @@ async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: 
     try {
       return await decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile));
     } catch (e) {
-      if (e instanceof DatasetError && /HTTP 404/.test(e.message)) return null;
+      if (e instanceof DatasetError && MISSING.test(e.message)) return null;
       throw e;
     }
   };
@@ -116,7 +119,7 @@ async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: 
 
 /**
  * Fetch and decode one plane file, checking its size against info.json; downscaled to fit
- * maxSide. Where plane_j.jpg is missing (HTTP 404) and the layout is not known yet, a Deep
+ * maxSide. Where plane_j.jpg is missing (HTTP 404, or 403 or 410 as some hosts say it) and the layout is not known yet, a Deep
  * Zoom plane_j.dzi is looked for; the layout found is returned for the other planes.
  */
 export async function loadPlane(folder: URL, info: RtiInfo, j: number, signal?: AbortSignal, maxSide = Infinity): Promise<ImageBitmap> {
@@ -131,7 +134,7 @@ async function loadPlaneAs(folder: URL, info: RtiInfo, j: number, signal?: Abort
   try {
     response = await fetchChecked(url, planeFileName(info, j), signal);
   } catch (e) {
-    if (layout || !(e instanceof DatasetError) || !/HTTP 404/.test(e.message)) throw e;
+    if (layout || !(e instanceof DatasetError) || !MISSING.test(e.message)) throw e;
     // (no single-file plane: a Deep Zoom one, or the .jpg's error)
     const dzi = await fetch(new URL(`plane_${j}.dzi`, folder), { signal }).catch(() => null);
     if (!dzi?.ok) throw e;

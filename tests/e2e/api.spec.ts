@@ -216,3 +216,9 @@ test('max-size holds the planes at most that large, and takes a smaller Deep Zoo
   const expected = toBytes(renderImage(reference.model, reference.planes, light));
   expect(worstColumnDifference({ data, width: 128, height: 128 }, { data: expected, width: 128, height: 128 }, 8)).toBeLessThan(3);
 });
+
+test('a host that answers 403 for a missing plane_0.jpg (a bucket that may not be listed) still gets the Deep Zoom planes', async ({ page, server }) => {
+  await page.route(/synthetic-ptm-deepzoom\/plane_\d+\.jpg$/, (route) => route.fulfill({ status: 403, body: 'AccessDenied' }));
+  await openViewers(page, server, [`/gen/${DEEPZOOM_DATASET}/`]);
+  expect(await waitReady(page)).toBeNull();
+});

@@ -75,7 +75,7 @@ export const BAD_DATASETS: readonly { name: string; expected: RegExp }[] = [
   { name: 'wrong-size', expected: /plane_0\.jpg is 64×64 pixels but info\.json says 128×128/ },
   { name: 'missing-basis', expected: /materials\.bin/ },
   { name: 'html-in-text', expected: /<img src=x onerror=/ },
-  { name: 'deepzoom-missing-tile', expected: /plane_1_files\/7\/1_2\.jpeg: HTTP 404/ },
+  { name: 'deepzoom-missing-tile', expected: /plane_1_files\/7\/1_2\.jpeg: not found on the server/ },
   { name: 'deepzoom-bad-descriptor', expected: /plane_0\.dzi: expected an integer of at least 1 for TileSize but found "0"/ },
 ];
 
