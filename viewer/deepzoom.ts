@@ -11,7 +11,7 @@
 export interface DeepZoomDescriptor {
   tileSize: number;
   overlap: number;
-  /** The tiles' file extension (Format: "jpg", "jpeg", "png"). */
+  /** The tiles' file extension, as the descriptor spells it (Format: "jpg", "jpeg", "png"). */
   format: string;
   width: number;
   height: number;
@@ -40,7 +40,7 @@ export function parseDeepZoom(xml: string): DeepZoomDescriptor {
   return {
     tileSize: integer(image[1], 'TileSize', 1),
     overlap: integer(image[1], 'Overlap', 0),
-    format: format.toLowerCase(),
+    format,
     width: integer(size[1], 'Width', 1),
     height: integer(size[1], 'Height', 1),
   };
