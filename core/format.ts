@@ -25,8 +25,14 @@ export interface RtiExtension {
   maxTheta?: number;
   /** Free-form notes (warnings the encoder emitted). */
   warnings?: string[];
+  /** How the plane files are stored (absent: one image each). */
+  layout?: PlaneLayout;
   [key: string]: unknown;
 }
+
+/** How plane files are stored: one image each (plane_k.jpg), or Deep Zoom pyramids (plane_k.dzi + plane_k_files/: core/deepzoom.ts). */
+export type PlaneLayout = 'image' | 'deepzoom';
+export const PLANE_LAYOUTS: readonly PlaneLayout[] = ['image', 'deepzoom'];
 
 export interface RtiInfo {
   width: number;

@@ -4,7 +4,8 @@
  * which OpenLIME renders tile by tile and our viewer reads at the largest level its GPU takes.
  * Each plane_k.jpg is decoded and tiled by libvips (sharp's tile()) at the file's own quality
  * and quantization table, then removed. Levels are numbered as RELIGHT's deepzoom.cpp numbers
- * them (level 0 the first that fits one tile: OpenLIME's "deepzoom" layout), and info.json
+ * them (level 0 the first that fits one tile: OpenLIME's "deepzoom" layout; the arithmetic
+ * the viewer reads them by is core/deepzoom.ts), and info.json
  * says `rti.layout: "deepzoom"`. Tiles of 256 pixels without overlap start on the 8×8
  * block grid, so the full-size level re-quantizes blocks the file already quantized the same
  * way (nearly lossless: measured in tests/deepzoom-encode.test.ts); the smaller levels are

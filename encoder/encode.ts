@@ -5,7 +5,7 @@
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
-import { planeFileCount, stringifyInfo, type RtiInfo } from '../core/format.ts';
+import { planeFileCount, stringifyInfo, type PlaneLayout, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
 import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
@@ -16,7 +16,7 @@ import { shadedPsnr } from '../core/render.ts';
 import { readCapture } from './read-stack.ts';
 import { defaultThreads, projectsInParallel } from './parallel.ts';
 import { computePlanes, sampleStack, settledFit } from './pipeline.ts';
-import { checkBasis, checkInteger, checkLayout, checkPlanes, defaultPlanes, DEFAULTS, type BasisName, type PlaneLayout } from './options.ts';
+import { checkBasis, checkInteger, checkLayout, checkPlanes, defaultPlanes, DEFAULTS, type BasisName } from './options.ts';
 import { planesToDeepZoom } from './deepzoom.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';

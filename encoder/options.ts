@@ -1,5 +1,6 @@
 /** Encoder options: names, defaults, and the one predicate helper behind every option error. */
 import { expectationError } from '../core/errors.ts';
+import { PLANE_LAYOUTS, type PlaneLayout } from '../core/format.ts';
 
 export type BasisName = 'ptm' | 'lptm' | 'hsh' | 'pca';
 export const BASES: readonly BasisName[] = ['ptm', 'lptm', 'hsh', 'pca'];
@@ -36,12 +37,9 @@ export function checkInteger(name: string, value: unknown, min: number, max: num
   return value;
 }
 
-/** How plane files are written: one JPEG each (plane_k.jpg), or Deep Zoom pyramids (plane_k.dzi + plane_k_files/, encoder/deepzoom.ts). */
-export type PlaneLayout = 'image' | 'deepzoom';
-export const LAYOUTS: readonly PlaneLayout[] = ['image', 'deepzoom'];
-
+/** How plane files are written (core's PlaneLayout; encoder/deepzoom.ts writes the pyramids). */
 export function checkLayout(value: unknown): PlaneLayout {
-  if (typeof value !== 'string' || !LAYOUTS.includes(value as PlaneLayout)) throw expectationError(`one of ${LAYOUTS.join(', ')}`, 'layout', value);
+  if (typeof value !== 'string' || !PLANE_LAYOUTS.includes(value as PlaneLayout)) throw expectationError(`one of ${PLANE_LAYOUTS.join(', ')}`, 'layout', value);
   return value as PlaneLayout;
 }
 

@@ -2,6 +2,7 @@ import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp, { type OverlayOptions } from 'sharp';
 import { describe, expect, it } from 'vitest';
+import { levelTiles, levelWithin, parseDeepZoom } from '../core/deepzoom.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { captureFixture, makeTempDir } from './helpers.ts';
 
@@ -16,13 +17,12 @@ async function files(dir: string, prefix = ''): Promise<Map<string, number>> {
   return out;
 }
 
-/** The full-size level of plane_j's pyramid put together (tiles without overlap). */
-async function topLevel(dir: string, j: number, width: number, height: number, tile: number, level: number): Promise<Buffer> {
-  const composite: OverlayOptions[] = [];
-  for (let row = 0; row * tile < height; row++)
-    for (let column = 0; column * tile < width; column++)
-      composite.push({ input: path.join(dir, `plane_${j}_files`, String(level), `${column}_${row}.jpeg`), left: column * tile, top: row * tile });
-  return sharp({ create: { width, height, channels: 3, background: { r: 0, g: 0, b: 0 } } }).composite(composite).removeAlpha().raw().toBuffer();
+/** The full-size level of plane_j's pyramid put together, as its descriptor and RELIGHT's level numbering place the tiles (core/deepzoom.ts). */
+async function topLevel(dir: string, j: number): Promise<Buffer> {
+  const d = parseDeepZoom(await fs.readFile(path.join(dir, `plane_${j}.dzi`), 'utf8'));
+  const level = levelWithin(d, Infinity, 'onetile');
+  const composite: OverlayOptions[] = levelTiles(d, level).map((t) => ({ input: path.join(dir, `plane_${j}_files`, String(level.directory), `${t.column}_${t.row}.${d.format}`), left: t.left, top: t.top }));
+  return sharp({ create: { width: level.width, height: level.height, channels: 3, background: { r: 0, g: 0, b: 0 } } }).composite(composite).removeAlpha().raw().toBuffer();
 }
 
 describe('--layout deepzoom', () => {
@@ -51,7 +51,7 @@ describe('--layout deepzoom', () => {
     expect([...written.keys()].filter((f) => f.startsWith('plane_0_files/')).map((f) => f.split('/')[1]).filter((v, i, a) => a.indexOf(v) === i).sort()).toEqual(['0', '1', '2']);
     for (let j = 0; j < 2; j++) {
       const expected = await sharp(path.join(out, 'image', `plane_${j}.jpg`)).removeAlpha().raw().toBuffer();
-      const got = await topLevel(path.join(out, 'dz'), j, 100, 76, 32, 2);
+      const got = await topLevel(path.join(out, 'dz'), j);
       let sum = 0;
       let max = 0;
       for (let i = 0; i < expected.length; i++) {

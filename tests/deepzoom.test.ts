@@ -1,5 +1,5 @@
 import { describe, expect, it } from 'vitest';
-import { levelTiles, levelWithin, parseDeepZoom } from '../viewer/deepzoom.ts';
+import { levelTiles, levelWithin, parseDeepZoom } from '../core/deepzoom.ts';
 
 // as libvips (sharp's tile()) writes it; RELIGHT's differ in Format="jpg" and the tile size
 const LIBVIPS = `<?xml version="1.0" encoding="UTF-8"?>

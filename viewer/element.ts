@@ -63,8 +63,9 @@ export class RtiViewerElement extends HTMLElement implements RtiViewerApi {
     const src = this.getAttribute('src');
     if (src === null) return;
     const light = parseLightAttribute(this.getAttribute('light'));
-    const maxSize = Number(this.getAttribute('max-size') ?? NaN);
-    const viewer = new RtiViewer(this.shadow, { src, light, ...(maxSize >= 1 ? { maxSize } : {}) }, this);
+    // (the viewer ignores a max-size that is not a number of at least 1)
+    const maxSize = this.hasAttribute('max-size') ? Number(this.getAttribute('max-size')) : undefined;
+    const viewer = new RtiViewer(this.shadow, { src, light, maxSize }, this);
     this.viewer = viewer;
     const host = this;
     viewer.ready.then(

@@ -5,10 +5,12 @@
  * each is reported as it arrives so the viewer can draw before the last one is in. No GL here.
  */
 import { FormatError } from '../core/errors.ts';
-import { needsBasis, parseInfo, planeFileCount, type RtiInfo } from '../core/format.ts';
+import { needsBasis, parseInfo, planeFileCount, type PlaneLayout, type RtiInfo } from '../core/format.ts';
 import { createModel, type RtiModel } from '../core/model.ts';
 import { DatasetError } from './errors.ts';
-import { loadDeepZoomLevel, parseDeepZoom, type DeepZoomDescriptor } from './deepzoom.ts';
+import { parseDeepZoom, type DeepZoomDescriptor } from '../core/deepzoom.ts';
+import { loadDeepZoomLevel } from './deepzoom.ts';
+import { fitWithin } from './view.ts';
 
 export interface LoadCallbacks {
   /** The model is known (info.json and basis parsed); planes follow. */
@@ -67,17 +69,8 @@ export function planeFileName(info: RtiInfo, j: number): string {
   return `plane_${j}.${ext}`;
 }
 
-/** The size a width × height plane takes within maxSide: the same aspect, each side at least 1. */
-export function fitWithin(width: number, height: number, maxSide: number): { width: number; height: number } {
-  const scale = Math.min(1, maxSide / Math.max(width, height));
-  return scale >= 1 ? { width, height } : { width: Math.max(1, Math.floor(width * scale)), height: Math.max(1, Math.floor(height * scale)) };
-}
-
 /** How a host says a file is not there: 404, or 403 (a bucket that may not be listed) or 410. */
 const MISSING = /HTTP (403|404|410)\b/;
-
-/** How a dataset's planes are stored: one image per plane file, or a Deep Zoom pyramid (plane_k.dzi). */
-export type PlaneLayout = 'image' | 'deepzoom';
 
 /** Decode an image file's bytes as coefficients (no colour conversion, no premultiplication). */
 async function decodePlaneImage(blob: Blob, url: URL, name: string): Promise<ImageBitmap> {

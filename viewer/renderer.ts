@@ -28,7 +28,7 @@ import {
 import type { Vec3 } from '../core/lights.ts';
 import type { RtiModel } from '../core/model.ts';
 import { UnsupportedError } from './errors.ts';
-import { fitWithin } from './loader.ts';
+import { fitWithin } from './view.ts';
 import { computeDefines, computeDequantizationUniforms, computeLightUniforms, MAX_PLANE_FILES, type LightUniforms } from './uniforms.ts';
 import vertexSource from './shaders/rti.vert.glsl?raw';
 import fragmentSource from './shaders/rti.frag.glsl?raw';

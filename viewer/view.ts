@@ -55,3 +55,9 @@ export function zoomView(view: ViewState, factor: number, px: number, py: number
   view.centerY = v - (py / cssHeight - 0.5) * after.height;
   clampCenter(view);
 }
+
+/** The size a width × height image takes within maxSide: the same aspect, each side at least 1 (planes past the GPU's limits). */
+export function fitWithin(width: number, height: number, maxSide: number): { width: number; height: number } {
+  const scale = Math.min(1, maxSide / Math.max(width, height));
+  return scale >= 1 ? { width, height } : { width: Math.max(1, Math.floor(width * scale)), height: Math.max(1, Math.floor(height * scale)) };
+}
