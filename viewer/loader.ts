@@ -40,7 +40,7 @@ async function fetchChecked(url: URL, what: string, signal?: AbortSignal): Promi
     if (signal?.aborted) throw e;
     throw new DatasetError(url.href, `could not fetch ${what} (${(e as Error).message})`);
   }
-  if (!response.ok) throw new DatasetError(url.href, `could not fetch ${what}: HTTP ${response.status} ${response.statusText}`.trim());
+  if (!response.ok) throw new DatasetError(url.href, `could not fetch ${what}: HTTP ${response.status} ${response.statusText}`.trim(), response.status);
   return response;
 }
 
@@ -69,8 +69,8 @@ export function planeFileName(info: RtiInfo, j: number): string {
   return `plane_${j}.${ext}`;
 }
 
-/** How a host says a file is not there: 404, or 403 (a bucket that may not be listed) or 410. */
-const MISSING = /HTTP (403|404|410)\b/;
+/** Whether a fetch failed because the file is not there: HTTP 404, or 403 (a bucket that may not be listed) or 410. */
+const isMissing = (e: unknown): e is DatasetError => e instanceof DatasetError && (e.status === 403 || e.status === 404 || e.status === 410);
 
 /** Decode an image file's bytes as coefficients (no colour conversion, no premultiplication). */
 async function decodePlaneImage(blob: Blob, url: URL, name: string): Promise<ImageBitmap> {
@@ -98,7 +98,7 @@ async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: 
     try {
       return await decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile));
     } catch (e) {
-      if (e instanceof DatasetError && MISSING.test(e.message)) return null;
+      if (isMissing(e)) return null;
       throw e;
     }
   };
@@ -127,7 +127,7 @@ async function loadPlaneAs(folder: URL, info: RtiInfo, j: number, signal?: Abort
   try {
     response = await fetchChecked(url, planeFileName(info, j), signal);
   } catch (e) {
-    if (layout || !(e instanceof DatasetError) || !MISSING.test(e.message)) throw e;
+    if (layout || !isMissing(e)) throw e;
     // (no single-file plane: a Deep Zoom one, or the .jpg's error)
     const dzi = await fetch(new URL(`plane_${j}.dzi`, folder), { signal }).catch(() => null);
     if (!dzi?.ok) throw e;
