@@ -248,7 +248,7 @@ interface Exports {
   set_comp(st: number, c: number, h: number, v: number, dc: number, ac: number, wq: number, firstBlock: number): void;
   state_pos(st: number): number;
   state_error(st: number): number;
-  decode_mcus(st: number, count: number, acc: number, opad: number, bpm: number, ring: number, mcux: number): number;
+  decode_mcus(st: number, count: number, acc: number, opad: number, bpm: number, ring: number, mcux: number, keep: number): number;
   set_store(st: number, at: number, end: number): void;
   store_pos(st: number): number;
   replay_mcus(st: number, count: number, acc: number, opad: number, bpm: number): void;
@@ -475,6 +475,29 @@ function chromaBasis(sx: number, sy: number): Float32Array {
  * while (p.step()) await nextTurn();
  * const { planes } = p.finish();
  */
+/**
+ * The MCUs whose coefficients the samples at `pixels` read (sample_pixels: the block of the
+ * pixel's Y and those of its chroma upsampling's taps), one byte per MCU of the image (row
+ * major), 1 for those: decode_mcus keeps only their coefficients in the rings. (Chroma:
+ * one block per MCU, as sample_pixels takes it.)
+ */
+export function ringMcus(width: number, height: number, g: ReturnType<typeof mcuGeometry>, pixels: ArrayLike<number>): Uint8Array {
+  const keep = new Uint8Array(g.mcux * g.mcuy);
+  const cw = Math.ceil(width / g.hmax);
+  const ch = Math.ceil(height / g.vmax);
+  for (let k = 0; k < pixels.length; k++) {
+    const x = pixels[k] % width;
+    const y = (pixels[k] - x) / width;
+    keep[Math.floor(y / (8 * g.vmax)) * g.mcux + Math.floor(x / (8 * g.hmax))] = 1;
+    const j = Math.min(Math.floor(x / g.hmax), cw - 1);
+    const r = Math.min(Math.floor(y / g.vmax), ch - 1);
+    const jn = g.hmax === 1 ? j : x % 2 === 1 ? Math.min(j + 1, cw - 1) : Math.max(j - 1, 0);
+    const rn = g.vmax === 1 ? r : y % 2 === 1 ? Math.min(r + 1, ch - 1) : Math.max(r - 1, 0);
+    for (const cy of [r, rn]) for (const cx of [j, jn]) keep[(cy >> 3) * g.mcux + (cx >> 3)] = 1;
+  }
+  return keep;
+}
+
 export class JpegProjection {
   private readonly ex: Exports;
   private readonly job: JpegProjectionJob;
@@ -489,6 +512,8 @@ export class JpegProjection {
   private readonly a1: number;
   private readonly states: number[];
   private readonly rings: number[];
+  /** Where the rings are kept: one byte per MCU of the image, 1 for those the samples read (ringMcus). */
+  private readonly ringKeep: number;
   private readonly quants: number[];
   private readonly acc: number;
   private readonly dest: number;
@@ -575,6 +600,7 @@ export class JpegProjection {
     // (per block 64 coefficients of 2 bytes, then its mask of 8)
     const ringBytes = byRow.size > 0 ? 3 * g.mcux * g.blocksPerMcu * (64 * 2 + 8) : 0;
     this.rings = job.jpegs.map(() => (ringBytes ? take(ringBytes) : 0));
+    this.ringKeep = ringBytes ? take(g.mcux * g.mcuy, 1) : 0;
     this.quants = job.jpegs.map(() => take(3 * 64 * 4));
     this.basis = take(64 * 64 * 4);
     this.chromaBasis = take(9 * 64 * 64 * 4);
@@ -608,6 +634,7 @@ export class JpegProjection {
     f32.set(PIXEL_BASIS, this.basis / 4);
     f32.set(chromaBasis(g.hmax, g.vmax), this.chromaBasis / 4);
     u32.set([g.hmax, g.vmax, Math.ceil(width / g.hmax), Math.ceil(height / g.vmax)], this.geom / 4);
+    if (this.ringKeep) u8.set(ringMcus(width, height, g, pixels), this.ringKeep);
     this.sampleRows = new Map(
       rows.map(([r, list, pix, out]) => {
         list.forEach((k, j) => {
@@ -738,7 +765,7 @@ export class JpegProjection {
     for (let mx = 0; mx < g.mcux; mx += RUN_MCUS) {
       const count = Math.min(RUN_MCUS, g.mcux - mx);
       if (this.job.replay) for (let i = 0; i < this.n; i++) ex.replay_mcus(this.states[i], count, this.acc, opad, g.blocksPerMcu);
-      else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux);
+      else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux, this.ringKeep);
       if (!accumulate) continue;
       comps.forEach((c, ci) => {
         const d = this.dest / 4 + ci * 9;

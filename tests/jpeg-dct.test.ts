@@ -175,6 +175,23 @@ describe('JpegProjection', () => {
       }
     });
 
+  it('keeps in its rings the coefficients of every MCU a sample reads: a few samples at MCU edges get the values they get among samples of every pixel', async () => {
+    for (const sub of ['4:2:0', '4:4:4'] as const) {
+      const [width, height] = [67, 50];
+      const files = await Promise.all([0, 1].map((s) => jpeg(testImage(width, height, s), width, height, sub)));
+      const size = width * height;
+      // (the first pixels of MCUs, whose chroma upsampling's taps are in the MCUs before, left alone there; and the last pixel)
+      const edges = [16, 48].flatMap((x) => [16, 32].map((y) => y * width + x)).concat([size - 1]);
+      const few = project(files, 'separable', new Float32Array(0), new Float32Array(0), 0, Int32Array.from(edges));
+      const all = project(files, 'separable', new Float32Array(0), new Float32Array(0), 0, Int32Array.from({ length: size }, (_, p) => p));
+      files.forEach((_, i) =>
+        edges.forEach((p, s) => {
+          for (let c = 0; c < 3; c++) expect(few.samples[i * 3 * edges.length + 3 * s + c]).toBe(all.samples[i * 3 * size + 3 * p + c]);
+        }),
+      );
+    }
+  });
+
   it('gives planes a decoded-pixel projection would not have for other weights (the comparison above can fail)', async () => {
     const files = await fixtures('420');
     const images = await Promise.all(files.map(decode));

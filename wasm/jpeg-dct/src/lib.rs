@@ -384,9 +384,11 @@ unsafe fn mac(acc: *mut f32, w: *const f32, c: f32, opad: usize) {
 /// `acc` (per MCU, blocks_per_mcu blocks of 64 (zigzag) × opad floats; null: decode only).
 /// `ring` (null: none) keeps the raw coefficients of the last three MCU rows, row r in
 /// slot r mod 3 (mcux MCUs of blocks_per_mcu × 64 i16), for the samples, then a mask per
-/// block of the coefficients it holds (ring_masks). Returns the error flags.
+/// block of the coefficients it holds (ring_masks), of the MCUs `keep` (one byte per MCU of
+/// the image, null: all) marks: those the samples read (the others' slots are left as they
+/// are). Returns the error flags.
 #[no_mangle]
-pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, opad: u32, blocks_per_mcu: u32, ring: *mut i16, mcux: u32) -> u32 {
+pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, opad: u32, blocks_per_mcu: u32, ring: *mut i16, mcux: u32, keep: *const u8) -> u32 {
     let s = &mut *st;
     let opad = opad as usize;
     let bpm = blocks_per_mcu as usize;
@@ -396,8 +398,8 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
         if s.restart > 0 && s.mcu > 0 && s.mcu % s.restart == 0 {
             s.restart_marker();
         }
-        let (kept, masks) = if ring.is_null() {
-            (ring, core::ptr::null_mut())
+        let (kept, masks) = if ring.is_null() || (!keep.is_null() && *keep.add(s.mcu as usize) == 0) {
+            (core::ptr::null_mut(), core::ptr::null_mut())
         } else {
             let mcu = s.mcu as usize;
             let slot = ((mcu / mcux) % 3) * mcux + mcu % mcux;
@@ -829,10 +831,31 @@ unsafe fn upsample_row(c: *const f32, crows: usize, out: *mut f32, row: usize, w
         }
         return;
     }
-    for x in x0..x1 {
+    let one = |x: usize| {
         let j = (x / 2).min(cw - 1);
         let jn = if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
         *out.add(x) = 0.75 * *col.add(j) + 0.25 * *col.add(jn);
+    };
+    // inside the row, eight pixels from four chroma samples and their neighbours at once
+    // (the same products and sums as `one`, so the same floats)
+    let mut x = x0;
+    while x < x1 && (x % 2 == 1 || x < 2) {
+        one(x);
+        x += 1;
+    }
+    let (k75, k25) = (f32x4_splat(0.75), f32x4_splat(0.25));
+    while x + 8 <= x1 && x / 2 + 5 <= cw {
+        let j = x / 2;
+        let a = f32x4_mul(k75, v128_load(col.add(j) as *const v128));
+        let even = f32x4_add(a, f32x4_mul(k25, v128_load(col.add(j - 1) as *const v128)));
+        let odd = f32x4_add(a, f32x4_mul(k25, v128_load(col.add(j + 1) as *const v128)));
+        v128_store(out.add(x) as *mut v128, i32x4_shuffle::<0, 4, 1, 5>(even, odd));
+        v128_store(out.add(x + 4) as *mut v128, i32x4_shuffle::<2, 6, 3, 7>(even, odd));
+        x += 8;
+    }
+    while x < x1 {
+        one(x);
+        x += 1;
     }
 }
 
