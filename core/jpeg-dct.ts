@@ -365,9 +365,17 @@ export interface JpegProjectionJob {
   columns?: [number, number];
   /**
    * Called once row of MCUs `row` is in the rings (ringRow: this projection's partial sums),
-   * before any output row that needs it is formed: to hand them on and add the others'.
+   * to hand them on and add the others' (to this row or earlier ones). Returns how many rows,
+   * from the first, hold their whole sums now: at least row + 1 − ringSlack, and with `last`
+   * (the last row decoded) all of them. An output row is formed once the rows around it are whole.
    */
-  onRingRow?: (row: number) => void;
+  onRingRow?: (row: number, last: boolean) => number;
+  /**
+   * With onRingRow: how many rows past the last whole one this projection may decode ahead
+   * (its rings hold that many more), so that a projection that shares its rows with others
+   * waits for them only when it is that far ahead (default 0: every row's sums are whole before the next row is decoded).
+   */
+  ringSlack?: number;
   /**
    * Plane k's values at every `step`-th pixel (row-major index i = 0, step, 2·step, …) into
    * values[k][i / step], for the pixels this projection forms: quantileRange's sample of
@@ -539,6 +547,11 @@ export class JpegProjection {
   /** Per MCU row: sample indices, their (x, y) pairs' offset in memory, and the output bytes. */
   private readonly sampleRows: Map<number, { index: Int32Array; pix: number; out: number }>;
   private row = 0;
+  /** Rows whose sums are whole (all of them from the first), and rows formed so far (combineRow). */
+  private whole = 0;
+  private formed = 0;
+  /** MCU rows the rings of sums hold (3: a row and its neighbours, plus job.ringSlack). */
+  private readonly ringRows: number;
   /** With job.keep: each image's region for its coefficients, and where the regions end. */
   private readonly keepAt: number[] = [];
   private readonly keepEnd: number = 0;
@@ -611,8 +624,9 @@ export class JpegProjection {
     this.acc = take(RUN_MCUS * g.blocksPerMcu * 64 * opad * 4);
     this.dest = take(3 * 9 * 4 + 3 * opad * 4);
     this.tmp = take(2 * (width + chromaStride) * 4);
-    this.yRings = Array.from({ length: t }, () => take(3 * mcuHeight * width * 4));
-    this.chromaRings = Array.from({ length: chromaPlanes }, () => take(3 * 8 * chromaStride * 4));
+    const ringRows = (this.ringRows = 3 + (job.onRingRow ? Math.max(0, Math.floor(job.ringSlack ?? 0)) : 0));
+    this.yRings = Array.from({ length: t }, () => take(ringRows * mcuHeight * width * 4));
+    this.chromaRings = Array.from({ length: chromaPlanes }, () => take(ringRows * 8 * chromaStride * 4));
     this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
     this.scratch = job.onRingRow ? take(Math.max(mcuHeight * width, 8 * chromaStride) * 4) : 0;
     // (codes: each plane's lo and 1 / step, and a row of a file's interleaved codes)
@@ -691,7 +705,7 @@ export class JpegProjection {
       const ptrs = u32.subarray(tablesAt / 4 + ci * opad, tablesAt / 4 + (ci + 1) * opad);
       for (let o = 0; o < t; o++) ptrs[o] = ci === 0 ? this.yRings[o] : this.chromaRings[job.mode === 'separable' ? 2 * o + ci - 1 : o];
       const stride = ci === 0 ? width : chromaStride;
-      u32.set([c.h, c.v, stride, stride, 3 * 8 * c.v, 0, 0, tablesAt + ci * opad * 4, job.mode === 'joint' && ci === 2 ? 1 : 0], this.dest / 4 + ci * 9);
+      u32.set([c.h, c.v, stride, stride, ringRows * 8 * c.v, 0, 0, tablesAt + ci * opad * 4, job.mode === 'joint' && ci === 2 ? 1 : 0], this.dest / 4 + ci * 9);
     }
     // the constant of each output: the level shift's 128 · Σ w (Y: the sum of an image's three
     // weights, joint) and the LUT's shift · Σ w, in fitting units (joint: plus the offset), of
@@ -770,19 +784,19 @@ export class JpegProjection {
       comps.forEach((c, ci) => {
         const d = this.dest / 4 + ci * 9;
         u32[d + 5] = mx * c.h * 8;
-        u32[d + 6] = (row % 3) * c.v * 8;
+        u32[d + 6] = (row % this.ringRows) * c.v * 8;
       });
       ex.idct_mcus(this.acc, count, opad, g.blocksPerMcu, 3, this.dest);
     }
-    if (accumulate) this.job.onRingRow?.(row);
-    // the row above has its neighbours in the rings now
+    const last = row + 1 === this.a1;
+    this.whole = accumulate && this.job.onRingRow ? this.job.onRingRow(row, last) : row + 1;
+    // (the samples read this image's own coefficients: the row above has its neighbours now)
     this.sampleRow(row - 1);
-    this.combineRow(row - 1);
+    if (last) this.sampleRow(row);
+    // every row whose neighbours' sums are whole (all, after the last)
+    const upTo = last ? this.whole : this.whole - 1;
+    while (this.formed < upTo) this.combineRow(this.formed++);
     this.row++;
-    if (this.row === this.a1) {
-      this.sampleRow(row);
-      this.combineRow(row);
-    }
     return this.row < this.a1;
   }
 
@@ -816,8 +830,8 @@ export class JpegProjection {
     const { stride, w: cw, h: ch } = this.chroma;
     for (let o = 0; o < job.outputs; o++) {
       if (job.mode === 'separable')
-        ex.combine_rgb(this.yRings[o], 3 * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 24, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
-      else ex.combine_sum(this.yRings[o], 3 * mcuHeight, this.chromaRings[o], 24, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
+        ex.combine_rgb(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 8 * this.ringRows, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
+      else ex.combine_sum(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[o], 8 * this.ringRows, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
     }
     const mem = ex.memory.buffer;
     const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
@@ -864,7 +878,8 @@ export class JpegProjection {
     const mem = ex.memory.buffer;
     const y = 8 * g.vmax * width;
     const c = 8 * chroma.stride;
-    return [...this.yRings.map((p) => new Float32Array(mem, p + (row % 3) * y * 4, y)), ...this.chromaRings.map((p) => new Float32Array(mem, p + (row % 3) * c * 4, c))];
+    const slot = row % this.ringRows;
+    return [...this.yRings.map((p) => new Float32Array(mem, p + slot * y * 4, y)), ...this.chromaRings.map((p) => new Float32Array(mem, p + slot * c * 4, c))];
   }
 
   /**

@@ -149,6 +149,22 @@ export async function touchRows(planes: (Float32Array | Uint16Array)[], rowState
   }
 }
 
+/** Most MCU rows a worker decodes ahead of the last row whose sums it has whole (ringSlack). */
+const MAX_RING_SLACK = 8;
+/** Memory the slack's rows may take, all workers together (their rings and slots). */
+const RING_SLACK_BYTES = 96e6;
+
+/**
+ * How many MCU rows each of `k` workers that share a stack's rows may decode ahead of the
+ * last one it has the others' sums of (JpegProjectionJob.ringSlack): each such row takes
+ * one more ring row and one more slot (`rowFloats` each) per worker. In step with no slack,
+ * the workers waited for each other's rows for 0.1 s each at 4096² × 60 (ptm 18) in a quiet
+ * hour, and for up to 1.1 s in a noisy one, when one core ran slower than the other for a while.
+ */
+export function ringSlack(k: number, rowFloats: number): number {
+  return Math.max(0, Math.min(MAX_RING_SLACK, Math.floor(RING_SLACK_BYTES / (k * 2 * 4 * rowFloats))));
+}
+
 /** Worker threads for the coefficient path; close them when done. */
 export class JpegWorkers {
   private readonly workers: Worker[];
@@ -192,7 +208,8 @@ export class JpegWorkers {
    * fresh planes' pages (touchRows); with `sampling`, the samples too. `replay`: from the coefficients the workers kept;
    * `keepAfter`: they keep them for another replay; `into`: the planes of an earlier job to
    * project into (overwritten); `strided`: each plane's values at every step-th pixel
-   * gathered into `values` as they are formed (JpegProjectionJob.strided).
+   * gathered into `values` as they are formed (JpegProjectionJob.strided); `slack`: the rows
+   * a worker may decode ahead of the others' sums (default ringSlack's; the planes are the same for any).
    */
   async project(
     capture: Capture,
@@ -202,7 +219,7 @@ export class JpegWorkers {
     sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array },
     onRows?: (rows: number, total: number) => void,
     replay = false,
-    more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] } } = {},
+    more: { keepAfter?: boolean; into?: Float32Array[]; strided?: { step: number; values: Float32Array[] }; slack?: number } = {},
   ): Promise<Float32Array[]> {
     return (await this.projectPlanes(capture, layouts, fit, line, sampling, onRows, replay, more)) as Float32Array[];
   }
@@ -235,7 +252,7 @@ export class JpegWorkers {
     sampling: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array } | undefined,
     onRows: ((rows: number, total: number) => void) | undefined,
     replay: boolean,
-    more: { keepAfter?: boolean; into?: (Float32Array | Uint16Array)[]; strided?: { step: number; values: Float32Array[] }; codes?: PlaneCodes; clamped?: Int32Array },
+    more: { keepAfter?: boolean; into?: (Float32Array | Uint16Array)[]; strided?: { step: number; values: Float32Array[] }; codes?: PlaneCodes; clamped?: Int32Array; slack?: number },
   ): Promise<(Float32Array | Uint16Array)[]> {
     const { width, height } = capture;
     const n = capture.images.length;
@@ -255,7 +272,9 @@ export class JpegWorkers {
     const t = fit.outputs;
     const rowFloats = ringRowFloats(layouts[0], t, fit.mode);
     const published = new Int32Array(new SharedArrayBuffer(4 * (k + 1)));
-    const slots = k > 1 && t > 0 ? new Float32Array(new SharedArrayBuffer(4 * 2 * k * rowFloats)) : null;
+    const slack = k > 1 && t > 0 ? (more.slack ?? ringSlack(k, rowFloats)) : 0;
+    const slots = k > 1 && t > 0 ? new Float32Array(new SharedArrayBuffer(4 * (slack + 2) * k * rowFloats)) : null;
+    const whole = new Int32Array(new SharedArrayBuffer(4 * k));
     // fresh planes: their pages touched here from the last MCU row up while the workers decode (see touchRows)
     const rowState = more.into || t === 0 ? undefined : new Int32Array(new SharedArrayBuffer(4 * g.mcuy));
     const per = fit.mode === 'separable' ? 1 : 3;
@@ -276,7 +295,7 @@ export class JpegWorkers {
         ...line,
         planes,
         worker: j,
-        ...(slots ? { share: { columns: Array.from({ length: k }, (_, w) => columns(w)), slots, rowFloats, published }, stackProjection: fit.projection } : {}),
+        ...(slots ? { share: { columns: Array.from({ length: k }, (_, w) => columns(w)), slots, rowFloats, published, whole, slack }, stackProjection: fit.projection } : {}),
         ...(rowState ? { rowState } : {}),
         ...(more.strided ? { strided: more.strided } : {}),
         ...(more.codes ? { codes: more.codes, clamped: more.clamped } : {}),

@@ -31,10 +31,12 @@ export interface JpegJobMessage {
   /**
    * Where several workers share the images (each its run of them): the pixel columns each
    * forms in `planes` from the sums of all (this one's: columns[worker]), and the exchange of partial sums: per
-   * worker two slots of `rowFloats` (core's ringRowFloats) for its MCU rows in
-   * turn, and per worker how many it has published (the last entry, set to 1, aborts).
+   * worker slack + 2 slots of `rowFloats` (core's ringRowFloats) for its MCU rows in
+   * turn, per worker how many it has published (the last entry, set to 1, aborts), and per
+   * worker how many rows it has taken the others' sums of (`whole`). A worker decodes up to
+   * `slack` rows ahead of the last row whose sums it has whole (JpegProjectionJob.ringSlack).
    */
-  share?: { columns: [number, number][]; slots: Float32Array; rowFloats: number; published: Int32Array };
+  share?: { columns: [number, number][]; slots: Float32Array; rowFloats: number; published: Int32Array; whole: Int32Array; slack: number };
   /** Fresh planes whose pages the main thread touches from the bottom up (jpeg-stack.ts touchRows): a worker takes each MCU row (3) before it stores it, or waits while it is being touched (1). */
   rowState?: Int32Array;
   /** Each plane's values at every step-th pixel, gathered as this worker forms its columns (JpegProjectionJob.strided). */
@@ -112,27 +114,42 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
       }
     : undefined;
   const onRingRow = share
-    ? (row: number): void => {
-        const { slots, rowFloats, published, columns } = share;
+    ? (row: number, last: boolean): number => {
+        const { slots, rowFloats, published, columns, whole, slack } = share;
         const k = published.length - 1;
+        const count = slack + 2;
         // the ring columns each worker forms its pixels from; with two, each sends the other just its columns (with more, all)
         const need = columns.map(([x0, x1]) => projection.ringColumns(x0, x1));
-        const whole = projection.ringColumns(0, columns[k - 1][1]);
-        const sent = (w: number) => (k === 2 ? need[1 - w] : whole);
-        // (two slots a worker: the others read row r from one while it publishes r + 1 into the other; r + 2 waits for all of them to publish r + 1)
-        const slot = (w: number): number => (2 * w + (row % 2)) * rowFloats;
-        projection.publishRingRow(row, slots, slot(index), sent(index));
+        const all = projection.ringColumns(0, columns[k - 1][1]);
+        const sent = (w: number) => (k === 2 ? need[1 - w] : all);
+        const slot = (w: number, r: number): number => (count * w + (r % count)) * rowFloats;
+        const waitFor = (counts: Int32Array, w: number, value: number): void => {
+          while (Atomics.load(counts, w) < value) {
+            if (Atomics.load(published, k) !== 0) throw new Error('stopped: another JPEG worker failed');
+            Atomics.wait(counts, w, Atomics.load(counts, w), 200);
+          }
+        };
+        // this row goes into the slot of row − count, once every other worker has taken that row
+        for (let w = 0; w < k; w++) if (w !== index) waitFor(whole, w, row - count + 1);
+        projection.publishRingRow(row, slots, slot(index, row), sent(index));
         Atomics.store(published, index, row + 1);
         Atomics.notify(published, index);
-        // the others' partial sums, in worker order: the sums do not depend on timing
-        for (let w = 0; w < k; w++) {
-          if (w === index) continue;
-          while (Atomics.load(published, w) < row + 1) {
-            if (Atomics.load(published, k) !== 0) throw new Error('stopped: another JPEG worker failed');
-            Atomics.wait(published, w, Atomics.load(published, w), 200);
+        // the others' partial sums of each row in turn, in worker order (the sums do not depend
+        // on timing): waiting only for a row this worker is more than `slack` rows ahead of, or at the last
+        let done = Atomics.load(whole, index);
+        while (done <= row) {
+          const wait = last || row - done >= slack;
+          if (!wait && !Array.from({ length: k }, (_, w) => w === index || Atomics.load(published, w) > done).every(Boolean)) break;
+          for (let w = 0; w < k; w++) {
+            if (w === index) continue;
+            waitFor(published, w, done + 1);
+            projection.addRingRow(done, slots.subarray(slot(w, done), slot(w, done) + rowFloats), sent(w), need[index]);
           }
-          projection.addRingRow(row, slots.subarray(slot(w), slot(w) + rowFloats), sent(w), need[index]);
+          done++;
+          Atomics.store(whole, index, done);
+          Atomics.notify(whole, index);
         }
+        return done;
       }
     : undefined;
   const projection = new JpegProjection({
@@ -142,7 +159,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
     layouts,
     samples,
     planes,
-    ...(share ? { columns: share.columns[index], onRingRow } : {}),
+    ...(share ? { columns: share.columns[index], onRingRow, ringSlack: share.slack } : {}),
     ...(beforeStore ? { beforeStore } : {}),
     keep: job.keep && !replay,
     replay: replay?.coefficients,

@@ -15,7 +15,7 @@ import { quantileRange, quantileStep } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
-import { JpegWorkers, jpegStackLayouts, share, touchRows } from '../encoder/jpeg-stack.ts';
+import { JpegWorkers, jpegStackLayouts, ringSlack, share, touchRows } from '../encoder/jpeg-stack.ts';
 import { codesServe, computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
@@ -256,6 +256,34 @@ describe('the coefficient path of the encoder', () => {
     await fs.writeFile(path.join(dir, 'dirs.lp'), rows.join('\n') + '\n');
     return path.join(dir, 'dirs.lp');
   }
+
+  it('gives workers that decode ahead of each other the planes of workers in step, bit for bit (two and three workers)', async () => {
+    // (tall: 25 rows of MCUs, more than the rows a worker may run ahead)
+    const lp = await jpegCapture(40, 397);
+    const capture = await readCapture(lp);
+    const layouts = (await jpegStackLayouts(capture))!;
+    const n = capture.images.length;
+    const fit = { mode: 'separable' as const, projection: Float32Array.from({ length: 4 * n }, (_, i) => Math.cos(i * 0.9) * 0.4), offset: new Float32Array(0), outputs: 4, planes: 12 };
+    const line = { scale: 1 / 255, shift: 0 };
+    const planes = async (workers: number, slack?: number): Promise<Float32Array[]> => {
+      const w = new JpegWorkers(2, workers);
+      try {
+        return await w.project(capture, layouts, fit, line, undefined, undefined, false, slack === undefined ? {} : { slack });
+      } finally {
+        await w.close();
+      }
+    };
+    expect(ringSlack(2, 100)).toBe(8);
+    // (each worker sums its own images first: the sums of two or three differ from one's in rounding, so each count against itself in step)
+    for (const workers of [2, 3]) {
+      const inStep = await planes(workers, 0);
+      expect(inStep.length).toBe(12);
+      for (const slack of [1, 3, undefined]) {
+        const got = await planes(workers, slack);
+        got.forEach((p, j) => expect(p.every((v, i) => v === inStep[j][i]), `${workers} workers, slack ${slack}, plane ${j}`).toBe(true));
+      }
+    }
+  });
 
   it('projects on workers to the planes and samples of the pixel path, and names a file it cannot decode', async () => {
     const lp = await jpegCapture(203, 77);
