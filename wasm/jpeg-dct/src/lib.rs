@@ -350,19 +350,20 @@ impl State {
     }
 }
 
-/// A block's coefficient k, of value `val`: added to each output's sum (where `accumulate`),
-/// kept in the ring (`raw`, where not null, its bit set in the block's `mask`), and written to the block's record (`w`, where
-/// not null; `count` its entries).
+/// A block's coefficient k, of value `val`: added to each output's sum (ACC), kept in the
+/// ring (RAW: `raw`, its bit set in the block's `mask`), and written to the block's record
+/// (REC: at `w`; `count` its entries). OPAD: the outputs (padded), 0 where `opad` says.
 #[inline(always)]
-unsafe fn take(k: usize, val: i32, accumulate: bool, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, mask: *mut u64, w: &mut *mut u8, count: &mut u8) {
-    if accumulate {
+unsafe fn take<const ACC: bool, const RAW: bool, const REC: bool, const OPAD: usize>(k: usize, val: i32, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, mask: *mut u64, w: &mut *mut u8, count: &mut u8) {
+    if ACC {
+        let opad = if OPAD > 0 { OPAD } else { opad };
         mac(base.add(k * opad), wq.add(k * opad), val as f32, opad);
     }
-    if !raw.is_null() {
+    if RAW {
         *raw.add(k) = val as i16;
         *mask |= 1u64 << k;
     }
-    if !w.is_null() {
+    if REC {
         *w = w.add(put(*w, k, val));
         *count += 1;
     }
@@ -377,6 +378,53 @@ unsafe fn mac(acc: *mut f32, w: *const f32, c: f32, opad: usize) {
         let wv = v128_load(w.add(g) as *const v128);
         v128_store(a, f32x4_add(v128_load(a), f32x4_mul(wv, cv)));
         g += 4;
+    }
+}
+
+/// One block of decode_mcus: its DC (component `ci`'s prediction) and AC coefficients, each taken as `take` says.
+#[inline(never)]
+unsafe fn decode_block<const ACC: bool, const RAW: bool, const REC: bool, const OPAD: usize>(s: &mut State, dc: &Huff, ac: &Huff, ci: usize, base: *mut f32, wq: *const f32, opad: usize, raw: *mut i16, mask: *mut u64, w: &mut *mut u8, count: &mut u8) {
+    let t = s.sym(dc);
+    let d = if t != 0 { s.receive(t) } else { 0 };
+    let pred = s.comps[ci].pred + d;
+    s.comps[ci].pred = pred;
+    take::<ACC, RAW, REC, OPAD>(0, pred, base, wq, opad, raw, mask, w, count);
+    let mut k = 1usize;
+    while k < 64 {
+        // a short code and its value bits in one look
+        if s.n < 16 {
+            s.fill();
+        }
+        let fa = ac.fast_ac[((s.buf >> (s.n - 9)) & 511) as usize];
+        if fa != 0 {
+            s.n -= (fa & 15) as u32;
+            k += ((fa >> 4) & 15) as usize;
+            if k > 63 {
+                s.error |= 2;
+                break;
+            }
+            take::<ACC, RAW, REC, OPAD>(k, fa >> 16, base, wq, opad, raw, mask, w, count);
+            k += 1;
+            continue;
+        }
+        let rs = s.sym(ac);
+        let r = (rs >> 4) as usize;
+        let sz = rs & 15;
+        if sz == 0 {
+            if r == 15 {
+                k += 16;
+                continue;
+            }
+            break;
+        }
+        k += r;
+        if k > 63 {
+            s.error |= 2;
+            break;
+        }
+        let val = s.receive(sz);
+        take::<ACC, RAW, REC, OPAD>(k, val, base, wq, opad, raw, mask, w, count);
+        k += 1;
     }
 }
 
@@ -424,48 +472,28 @@ pub unsafe extern "C" fn decode_mcus(st: *mut State, count: u32, acc: *mut f32, 
                     s.store = core::ptr::null_mut();
                 }
                 let mut w = if record.is_null() { record } else { record.add(1) };
-                let t = s.sym(dc);
-                let d = if t != 0 { s.receive(t) } else { 0 };
-                let pred = s.comps[ci].pred + d;
-                s.comps[ci].pred = pred;
                 let mut count = 0u8;
-                take(0, pred, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
-                let mut k = 1usize;
-                while k < 64 {
-                    // a short code and its value bits in one look
-                    if s.n < 16 {
-                        s.fill();
-                    }
-                    let fa = ac.fast_ac[((s.buf >> (s.n - 9)) & 511) as usize];
-                    if fa != 0 {
-                        s.n -= (fa & 15) as u32;
-                        k += ((fa >> 4) & 15) as usize;
-                        if k > 63 {
-                            s.error |= 2;
-                            break;
-                        }
-                        take(k, fa >> 16, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
-                        k += 1;
-                        continue;
-                    }
-                    let rs = s.sym(ac);
-                    let r = (rs >> 4) as usize;
-                    let sz = rs & 15;
-                    if sz == 0 {
-                        if r == 15 {
-                            k += 16;
-                            continue;
-                        }
-                        break;
-                    }
-                    k += r;
-                    if k > 63 {
-                        s.error |= 2;
-                        break;
-                    }
-                    let val = s.receive(sz);
-                    take(k, val, accumulate, base, wq, opad, raw, mask, &mut w, &mut count);
-                    k += 1;
+                let has_raw = !raw.is_null();
+                let has_rec = !record.is_null();
+                // (one copy of the block's loop for each case, with no test per coefficient: the usual ones with their outputs as constants)
+                macro_rules! go {
+                    ($acc:literal, $raw:literal, $rec:literal, $opad:literal) => {
+                        decode_block::<$acc, $raw, $rec, $opad>(s, dc, ac, ci, base, wq, opad, raw, mask, &mut w, &mut count)
+                    };
+                }
+                match (accumulate, has_raw, has_rec, opad) {
+                    (true, false, false, 8) => go!(true, false, false, 8),
+                    (true, false, false, 12) => go!(true, false, false, 12),
+                    (true, true, false, 8) => go!(true, true, false, 8),
+                    (true, true, false, 12) => go!(true, true, false, 12),
+                    (true, false, false, _) => go!(true, false, false, 0),
+                    (true, true, false, _) => go!(true, true, false, 0),
+                    (true, false, true, _) => go!(true, false, true, 0),
+                    (true, true, true, _) => go!(true, true, true, 0),
+                    (false, false, false, _) => go!(false, false, false, 0),
+                    (false, true, false, _) => go!(false, true, false, 0),
+                    (false, false, true, _) => go!(false, false, true, 0),
+                    (false, true, true, _) => go!(false, true, true, 0),
                 }
                 if !record.is_null() {
                     *record = count;
