@@ -193,6 +193,8 @@ async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: n
  * while libuv's threads encode the others.
  */
 const HUFFMAN_WORKER_PIXELS = 4_000_000;
+/** Re-codings of HuffmanWorker.warm's JPEG. */
+const WARM_CALLS = 3;
 
 /** optimizeHuffman on a worker thread of its own (end() when done); where the worker fails, on this thread. */
 export class HuffmanWorker {
@@ -229,6 +231,20 @@ export class HuffmanWorker {
     });
     return out === undefined ? optimizeHuffman(jpeg) : out;
   };
+
+  /**
+   * Re-code a small JPEG of noise a few times on the worker, as it starts: WebAssembly
+   * starts in V8's baseline compiler and moves a function to the optimizing one only
+   * for its next call, so the first plane file, one long call, was re-coded all in
+   * baseline code (at 4096², hsh 27: a third of the nine files' re-coding time).
+   */
+  async warm(): Promise<void> {
+    const side = 256;
+    const noise = new Uint8Array(side * side * 3);
+    for (let i = 0, x = 12345; i < noise.length; i++) noise[i] = (x = (x * 1103515245 + 12345) >>> 0) >>> 24;
+    const jpeg = new Uint8Array(await sharp(noise, { raw: { width: side, height: side, channels: 3 } }).jpeg({ quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false }).toBuffer());
+    if (!this.failed) this.worker.postMessage({ id: -1, jpeg, repeat: WARM_CALLS });
+  }
 
   end(): Promise<void> {
     this.worker.removeAllListeners('exit');
@@ -451,6 +467,8 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   let done = 0;
   o.onFile?.(0, which.length);
   const huffman = !mozjpeg && pixels >= HUFFMAN_WORKER_PIXELS && which.length > 1 ? new HuffmanWorker() : null;
+  // (while the first file is quantized and encoded; a failure only leaves the worker cold)
+  huffman?.warm().catch(() => undefined);
   try {
     await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
       const j = which[k];
