@@ -838,13 +838,15 @@ export class JpegProjection {
     const [x0, x1] = this.columns;
     if (job.strided) {
       const { step, values } = job.strided;
-      for (let y = row0; y < row1; y++) {
-        const start = y * width + x0;
-        const first = Math.ceil(start / step) * step;
-        rows.forEach((r, k) => {
-          const out = values[k];
-          for (let i = first; i < y * width + x1; i += step) out[i / step] = r[i - row0 * width];
-        });
+      const base = row0 * width;
+      for (let k = 0; k < rows.length; k++) {
+        const r = rows[k];
+        const out = values[k];
+        for (let y = row0; y < row1; y++) {
+          const end = y * width + x1;
+          let i = Math.ceil((y * width + x0) / step) * step;
+          for (let o = i / step; i < end; i += step, o++) out[o] = r[i - base];
+        }
       }
     }
     if (job.codes) {
