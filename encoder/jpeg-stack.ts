@@ -331,7 +331,10 @@ export class JpegWorkers {
       // the others stop at their next row
       Atomics.store(published, k, 1);
       Atomics.notify(published, k);
-      for (let j = 0; j < k; j++) Atomics.notify(published, j);
+      for (let j = 0; j < k; j++) {
+        Atomics.notify(published, j);
+        Atomics.notify(whole, j);
+      }
       throw e;
     }
     return planes;
