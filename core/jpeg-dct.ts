@@ -343,7 +343,7 @@ export interface JpegProjectionJob {
   samplePixels?: Int32Array;
   samples?: Float32Array;
   sampleLut?: Float32Array;
-  /** The rows of MCUs to project, [start, end) (default: all). */
+  /** The rows of MCUs to project, [start, end) (default: all; not with onRingRow). */
   mcuRows?: [number, number];
   /**
    * Where the planes go (full image size each; only the projected rows are written); default:
@@ -592,6 +592,8 @@ export class JpegProjection {
     }
     const replay = job.replay;
     if ((job.keep || replay) && job.mcuRows) throw new Error('JpegProjection: kept coefficients cover every row');
+    // (projections that share their rows count them from the first: see onRingRow)
+    if (job.onRingRow && job.mcuRows) throw new Error('JpegProjection: rows shared with other projections cover every row');
     if (replay && (byRow.size > 0 || replay.regions.length !== n || job.outputs === 0)) throw new Error('JpegProjection: a replay takes no samples, projects, and has the images kept');
     const ex = (this.ex = replay ? (replay.instance as Exports) : instantiate());
     const huff = ex.huff_size();
