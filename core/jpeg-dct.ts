@@ -249,6 +249,7 @@ interface Exports {
   state_pos(st: number): number;
   state_error(st: number): number;
   decode_mcus(st: number, count: number, acc: number, opad: number, bpm: number, ring: number, mcux: number, keep: number): number;
+  mark_ring_mcus(pix: number, count: number, geom: number, mcux: number, keep: number): void;
   set_store(st: number, at: number, end: number): void;
   store_pos(st: number): number;
   replay_mcus(st: number, count: number, acc: number, opad: number, bpm: number): void;
@@ -483,29 +484,6 @@ function chromaBasis(sx: number, sy: number): Float32Array {
  * while (p.step()) await nextTurn();
  * const { planes } = p.finish();
  */
-/**
- * The MCUs whose coefficients the samples at `pixels` read (sample_pixels: the block of the
- * pixel's Y and those of its chroma upsampling's taps), one byte per MCU of the image (row
- * major), 1 for those: decode_mcus keeps only their coefficients in the rings. (Chroma:
- * one block per MCU, as sample_pixels takes it.)
- */
-export function ringMcus(width: number, height: number, g: ReturnType<typeof mcuGeometry>, pixels: ArrayLike<number>): Uint8Array {
-  const keep = new Uint8Array(g.mcux * g.mcuy);
-  const cw = Math.ceil(width / g.hmax);
-  const ch = Math.ceil(height / g.vmax);
-  for (let k = 0; k < pixels.length; k++) {
-    const x = pixels[k] % width;
-    const y = (pixels[k] - x) / width;
-    keep[Math.floor(y / (8 * g.vmax)) * g.mcux + Math.floor(x / (8 * g.hmax))] = 1;
-    const j = Math.min(Math.floor(x / g.hmax), cw - 1);
-    const r = Math.min(Math.floor(y / g.vmax), ch - 1);
-    const jn = g.hmax === 1 ? j : x % 2 === 1 ? Math.min(j + 1, cw - 1) : Math.max(j - 1, 0);
-    const rn = g.vmax === 1 ? r : y % 2 === 1 ? Math.min(r + 1, ch - 1) : Math.max(r - 1, 0);
-    for (const cy of [r, rn]) for (const cx of [j, jn]) keep[(cy >> 3) * g.mcux + (cx >> 3)] = 1;
-  }
-  return keep;
-}
-
 export class JpegProjection {
   private readonly ex: Exports;
   private readonly job: JpegProjectionJob;
@@ -520,7 +498,7 @@ export class JpegProjection {
   private readonly a1: number;
   private readonly states: number[];
   private readonly rings: number[];
-  /** Where the rings are kept: one byte per MCU of the image, 1 for those the samples read (ringMcus). */
+  /** Where the rings are kept: one byte per MCU of the image, 1 for those the samples read (the module's mark_ring_mcus). */
   private readonly ringKeep: number;
   private readonly quants: number[];
   private readonly acc: number;
@@ -650,7 +628,6 @@ export class JpegProjection {
     f32.set(PIXEL_BASIS, this.basis / 4);
     f32.set(chromaBasis(g.hmax, g.vmax), this.chromaBasis / 4);
     u32.set([g.hmax, g.vmax, Math.ceil(width / g.hmax), Math.ceil(height / g.vmax)], this.geom / 4);
-    if (this.ringKeep) u8.set(ringMcus(width, height, g, pixels), this.ringKeep);
     this.sampleRows = new Map(
       rows.map(([r, list, pix, out]) => {
         list.forEach((k, j) => {
@@ -658,6 +635,8 @@ export class JpegProjection {
           u32[pix / 4 + 2 * j] = x;
           u32[pix / 4 + 2 * j + 1] = (pixels[k] - x) / width;
         });
+        // (the MCUs these samples read: the rings keep only those)
+        ex.mark_ring_mcus(pix, list.length, this.geom, g.mcux, this.ringKeep);
         return [r, { index: Int32Array.from(list), pix, out }];
       }),
     );

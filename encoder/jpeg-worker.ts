@@ -136,10 +136,13 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
         Atomics.notify(published, index);
         // the others' partial sums of each row in turn, in worker order (the sums do not depend
         // on timing): waiting only for a row this worker is more than `slack` rows ahead of, or at the last
+        const allPublished = (r: number): boolean => {
+          for (let w = 0; w < k; w++) if (w !== index && Atomics.load(published, w) <= r) return false;
+          return true;
+        };
         let done = Atomics.load(whole, index);
         while (done <= row) {
-          const wait = last || row - done >= slack;
-          if (!wait && !Array.from({ length: k }, (_, w) => w === index || Atomics.load(published, w) > done).every(Boolean)) break;
+          if (!(last || row - done >= slack) && !allPublished(done)) break;
           for (let w = 0; w < k; w++) {
             if (w === index) continue;
             waitFor(published, w, done + 1);

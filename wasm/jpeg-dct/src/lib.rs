@@ -559,6 +559,38 @@ fn to_byte(v: f32) -> u8 {
     }
 }
 
+/// The chroma samples pixel (x, y) is upsampled from (libjpeg's triangle filter): its own
+/// (j, r) and the nearer neighbour along each doubled axis (jn, rn; the same where not doubled).
+#[inline(always)]
+fn chroma_taps(x: usize, y: usize, hmax: usize, vmax: usize, cw: usize, ch: usize) -> (usize, usize, usize, usize) {
+    let j = (x / hmax).min(cw - 1);
+    let r = (y / vmax).min(ch - 1);
+    let jn = if hmax == 1 { j } else if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
+    let rn = if vmax == 1 { r } else if y % 2 == 1 { (r + 1).min(ch - 1) } else { r.saturating_sub(1) };
+    (j, r, jn, rn)
+}
+
+/// Mark in `keep` (one byte per MCU of the image, row major) the MCUs whose coefficients
+/// sample_pixels reads for the `count` pixels at `pix` (x, y pairs): the block of each
+/// pixel's Y and those of its chroma taps (one chroma block per MCU). decode_mcus keeps
+/// only those in the rings.
+#[no_mangle]
+pub unsafe extern "C" fn mark_ring_mcus(pix: *const u32, count: u32, geom: *const u32, mcux: u32, keep: *mut u8) {
+    let mcux = mcux as usize;
+    let (hmax, vmax, cw, ch) = (*geom as usize, *geom.add(1) as usize, *geom.add(2) as usize, *geom.add(3) as usize);
+    for i in 0..count as usize {
+        let x = *pix.add(2 * i) as usize;
+        let y = *pix.add(2 * i + 1) as usize;
+        *keep.add((y / (8 * vmax)) * mcux + x / (8 * hmax)) = 1;
+        let (j, r, jn, rn) = chroma_taps(x, y, hmax, vmax, cw, ch);
+        for cy in [r, rn] {
+            for cx in [j, jn] {
+                *keep.add((cy / 8) * mcux + cx / 8) = 1;
+            }
+        }
+    }
+}
+
 /// The 8-bit RGB values of `count` sample pixels (x, y pairs in `pix`) of one image, all in
 /// MCU rows whose neighbours are in `ring` (and its masks: see decode_mcus), as a decoder gives them:
 /// Y, Cb, Cr at each pixel (chroma upsampled as combine_rgb does), converted, rounded and
@@ -589,10 +621,7 @@ pub unsafe extern "C" fn sample_pixels(ring: *const i16, mcux: u32, blocks_per_m
         let slot = ((y / (8 * vmax)) % 3) * mcux + x / (8 * hmax);
         let b = ((y / 8) % vmax) * hmax + (x / 8) % hmax;
         let yy = dot(slot * bpm + b, quant, basis.add(((y % 8) * 8 + (x % 8)) * 64)) + 128.0;
-        let j = (x / hmax).min(cw - 1);
-        let r = (y / vmax).min(ch - 1);
-        let jn = if hmax == 1 { j } else if x % 2 == 1 { (j + 1).min(cw - 1) } else { j.saturating_sub(1) };
-        let rn = if vmax == 1 { r } else if y % 2 == 1 { (r + 1).min(ch - 1) } else { r.saturating_sub(1) };
+        let (j, r, jn, rn) = chroma_taps(x, y, hmax, vmax, cw, ch);
         let wx = if hmax == 1 { 1.0 } else { 0.75 };
         let wy = if vmax == 1 { 1.0 } else { 0.75 };
         let mut cb = 0.0f32;
