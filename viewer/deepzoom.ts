@@ -6,6 +6,9 @@
  */
 import { levelTiles, levelWithin, tileExtent, type DeepZoomDescriptor } from '../core/deepzoom.ts';
 
+/** A tile's name in messages: <plane>_files/<level>/<column>_<row>.<format>. */
+export const tileName = (url: URL): string => url.pathname.split('/').slice(-3).join('/');
+
 /** Tiles fetched at a time. */
 const TILES_IN_FLIGHT = 8;
 
@@ -23,7 +26,6 @@ export async function loadDeepZoomLevel(
 ): Promise<ImageBitmap> {
   const base = dziUrl.pathname.replace(/\.dzi$/i, '_files');
   const tileUrl = (directory: number, column: number, row: number): URL => new URL(`${base}/${directory}/${column}_${row}.${d.format}`, dziUrl);
-  const name = (url: URL): string => url.pathname.split('/').slice(-3).join('/');
   // the first tile, in each numbering in turn: the one whose tile exists with the size it should have
   let level: ReturnType<typeof levelWithin> | undefined;
   let first: ImageBitmap | undefined;
@@ -38,7 +40,7 @@ export async function loadDeepZoomLevel(
       first = tile;
       break;
     }
-    tried.push(tile ? `${name(url)} is ${tile.width}×${tile.height}, expected ${expected.width}×${expected.height}` : `${name(url)}: not found on the server`);
+    tried.push(tile ? `${tileName(url)} is ${tile.width}×${tile.height}, expected ${expected.width}×${expected.height}` : `${tileName(url)}: not found on the server`);
     tile?.close();
   }
   if (!level || !first) throw new Error(`no level of the pyramid fits (${tried.join('; ')})`);
@@ -55,7 +57,7 @@ export async function loadDeepZoomLevel(
       const t = tiles[next++];
       const url = tileUrl(level.directory, t.column, t.row);
       const tile = await fetchTile(url);
-      if (!tile) throw new Error(`${name(url)}: not found on the server`);
+      if (!tile) throw new Error(`${tileName(url)}: not found on the server`);
       context.drawImage(tile, t.left, t.top);
       tile.close();
     }

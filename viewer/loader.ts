@@ -9,7 +9,7 @@ import { needsBasis, parseInfo, planeFileCount, type PlaneLayout, type RtiInfo }
 import { createModel, type RtiModel } from '../core/model.ts';
 import { DatasetError } from './errors.ts';
 import { parseDeepZoom, type DeepZoomDescriptor } from '../core/deepzoom.ts';
-import { loadDeepZoomLevel } from './deepzoom.ts';
+import { loadDeepZoomLevel, tileName } from './deepzoom.ts';
 import { fitWithin } from './view.ts';
 
 export interface LoadCallbacks {
@@ -93,7 +93,6 @@ async function loadDeepZoomPlane(folder: URL, info: RtiInfo, j: number, signal: 
     throw new DatasetError(url.href, `${name}: ${(e as Error).message}`);
   }
   if (d.width !== info.width || d.height !== info.height) throw new DatasetError(url.href, `${name} is ${d.width}×${d.height} pixels but info.json says ${info.width}×${info.height}`);
-  const tileName = (tile: URL): string => tile.pathname.split('/').slice(-3).join('/');
   const fetchTile = async (tile: URL): Promise<ImageBitmap | null> => {
     try {
       return await decodePlaneImage(await (await fetchChecked(tile, tileName(tile), signal)).blob(), tile, tileName(tile));
