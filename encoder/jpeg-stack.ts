@@ -21,6 +21,7 @@ import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
 import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, ringRowFloats, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { InputError, type Capture } from './read-stack.ts';
+import { touchedOnceFloat32, touchedOnceUint16 } from './touched-once.ts';
 import type { PlaneCodes, PlaneRange } from '../core/quantize.ts';
 import type { JpegJobMessage, JpegRangesMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
@@ -186,7 +187,7 @@ export class JpegWorkers {
    */
   async samples(capture: Capture, lut: Float32Array, samplePixels: Int32Array, onDecode?: (done: number, total: number) => void, keep = false): Promise<Float32Array> {
     const n = capture.images.length;
-    const samples = new Float32Array(new SharedArrayBuffer(n * 3 * samplePixels.length * 4));
+    const samples = touchedOnceFloat32(n * 3 * samplePixels.length);
     const k = Math.min(this.workers.length, n);
     const progress = new Int32Array(new SharedArrayBuffer(4 * k));
     const sizes = await fileSizes(capture);
@@ -260,7 +261,7 @@ export class JpegWorkers {
     // (codes: one array a plane file, its three planes' codes interleaved)
     const perPixel = more.codes ? 3 : 1;
     const count = more.codes ? fit.outputs : fit.planes;
-    const fresh = (): Float32Array | Uint16Array => (more.codes ? new Uint16Array(new SharedArrayBuffer(3 * width * height * 2)) : new Float32Array(new SharedArrayBuffer(width * height * 4)));
+    const fresh = (): Float32Array | Uint16Array => (more.codes ? touchedOnceUint16(3 * width * height) : touchedOnceFloat32(width * height));
     const planes: (Float32Array | Uint16Array)[] = more.into ? more.into.slice(0, count) : Array.from({ length: count }, fresh);
     const kind = more.codes ? Uint16Array : Float32Array;
     if (planes.length < count || planes.some((p) => !(p instanceof kind) || p.length !== perPixel * width * height || !(p.buffer instanceof SharedArrayBuffer))) throw new Error('JpegWorkers.project: the planes to reuse are too few, of another size or kind, or not shared');

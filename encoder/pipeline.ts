@@ -40,6 +40,7 @@ import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 import { quantileStep, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
+import { touchedOnceFloat32 } from './touched-once.ts';
 
 export interface Fit {
   mode: ProjectionMode;
@@ -453,7 +454,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
   const layouts = line ? await jpegStackLayouts(capture) : null;
   if (!line || !layouts) return null;
   const n = capture.images.length;
-  const samples = new Float32Array(new SharedArrayBuffer(n * 3 * options.samplePixels.length * 4));
+  const samples = touchedOnceFloat32(n * 3 * options.samplePixels.length);
   const workers = new JpegWorkers(options.threads);
   let settled: Fit;
   try {
@@ -461,7 +462,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
     const pixels = capture.width * capture.height;
     const step = quantileStep(pixels);
-    const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => new Float32Array(new SharedArrayBuffer(4 * Math.ceil(pixels / step)))) });
+    const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => touchedOnceFloat32(Math.ceil(pixels / step))) });
     // The planes of fit f (with the samples, where asked), as codes where asked for; their
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
@@ -618,7 +619,7 @@ async function projectWhole(options: PipelineOptions, stack: ImageData[] | Stack
   const pixels = capture.width * capture.height;
   const job = { mode: built.mode, lut: built.lut ?? lut, projection: built.projection, offset: built.offset, outputs: built.outputs };
   if (stack instanceof StackWorkers) {
-    const planes = reuse ?? Array.from({ length: built.planes }, () => new Float32Array(new SharedArrayBuffer(pixels * 4)));
+    const planes = reuse ?? Array.from({ length: built.planes }, () => touchedOnceFloat32(pixels));
     await stack.project({ ...job, planes }, (rows) => options.onProject?.(rows, capture.height));
     return planes;
   }

@@ -1,0 +1,49 @@
+/**
+ * Shared memory for large arrays that are written once and never freed before the encode
+ * ends (the planes' 16-bit codes): taken from a shared WebAssembly.Memory rather than a
+ * SharedArrayBuffer, so that its pages are faulted in 4 KiB at a time instead of as
+ * transparent huge pages.
+ *
+ * Why: the CLI runs large encodes with glibc.malloc.hugetlb=1 (bin/malloc-tunables.mjs), so
+ * every big malloc'd buffer, SharedArrayBuffers included, is madvised for huge pages. That
+ * pays where buffers are freed and taken again (decoded images, libjpeg's buffers: a page
+ * faulted in once serves many). But on the microVMs this project is measured on, the first
+ * touch of memory the guest has not used lately is slow, and slower in huge pages: 906 MB
+ * (hsh 27's codes at 4096²) took 1.28–1.51 s as a SharedArrayBuffer with the tunable, and
+ * 0.66–0.83 s as a shared WebAssembly.Memory, which V8 maps itself, without that advice
+ * (fresh processes, 7 s apart; docs/encode-speed.md, stop 27). A buffer written once
+ * gains nothing from huge pages afterwards.
+ *
+ * Where a memory of that size cannot be made (over 4 GiB, no shared WebAssembly memory, or
+ * no address space left for its reservation), and for buffers under 16 MiB, a plain
+ * SharedArrayBuffer is used.
+ */
+
+const PAGE = 65536;
+/** Smaller buffers are plain SharedArrayBuffers: each memory reserves gigabytes of address space. */
+const MIN_BYTES = 16 << 20;
+/** A WebAssembly memory (32-bit) holds at most 65536 pages of 64 KiB. */
+const MAX_PAGES = 65536;
+
+/** A zeroed shared buffer of at least `bytes` bytes, written once (see above). */
+export function touchedOnceBuffer(bytes: number): SharedArrayBuffer {
+  const pages = Math.ceil(bytes / PAGE);
+  if (bytes >= MIN_BYTES && pages <= MAX_PAGES && typeof WebAssembly !== 'undefined') {
+    try {
+      return new WebAssembly.Memory({ initial: pages, maximum: pages, shared: true }).buffer as unknown as SharedArrayBuffer;
+    } catch {
+      // (no memory of that size here: a SharedArrayBuffer below)
+    }
+  }
+  return new SharedArrayBuffer(bytes);
+}
+
+/** A zeroed shared Uint16Array of `length` values (touchedOnceBuffer). */
+export function touchedOnceUint16(length: number): Uint16Array {
+  return new Uint16Array(touchedOnceBuffer(length * 2), 0, length);
+}
+
+/** A zeroed shared Float32Array of `length` values (touchedOnceBuffer). */
+export function touchedOnceFloat32(length: number): Float32Array {
+  return new Float32Array(touchedOnceBuffer(length * 4), 0, length);
+}
