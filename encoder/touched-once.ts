@@ -21,14 +21,22 @@
 
 const PAGE = 65536;
 /** Smaller buffers are plain SharedArrayBuffers: each memory reserves gigabytes of address space. */
-const MIN_BYTES = 16 << 20;
+export const TOUCHED_ONCE_MIN_BYTES = 16 << 20;
+let minBytes = TOUCHED_ONCE_MIN_BYTES;
+
+/** Buffers from this many bytes come from WebAssembly memory (tests lower it to use that path on small images); returns the previous value. */
+export function setTouchedOnceMinimum(bytes: number): number {
+  const previous = minBytes;
+  minBytes = bytes;
+  return previous;
+}
 /** A WebAssembly memory (32-bit) holds at most 65536 pages of 64 KiB. */
 const MAX_PAGES = 65536;
 
 /** A zeroed shared buffer of at least `bytes` bytes, written once (see above). */
 export function touchedOnceBuffer(bytes: number): SharedArrayBuffer {
   const pages = Math.ceil(bytes / PAGE);
-  if (bytes >= MIN_BYTES && pages <= MAX_PAGES && typeof WebAssembly !== 'undefined') {
+  if (bytes >= minBytes && pages > 0 && pages <= MAX_PAGES && typeof WebAssembly !== 'undefined') {
     try {
       return new WebAssembly.Memory({ initial: pages, maximum: pages, shared: true }).buffer as unknown as SharedArrayBuffer;
     } catch {

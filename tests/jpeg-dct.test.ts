@@ -18,6 +18,7 @@ import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import { JpegWorkers, jpegStackLayouts, ringSlack, share, touchRows } from '../encoder/jpeg-stack.ts';
 import { codesServe, computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
+import { setTouchedOnceMinimum, touchedOnceBuffer, TOUCHED_ONCE_MIN_BYTES } from '../encoder/touched-once.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
 
 const FIXTURES = path.join(import.meta.dirname, 'fixtures', 'jpeg-restart');
@@ -463,6 +464,41 @@ describe('the coefficient path of the encoder', () => {
     }
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('keeps arrays written once in WebAssembly memory (whole 64 KiB pages) from 16 MiB, and the workers fill them as they fill plain shared buffers', async () => {
+    // (a WebAssembly memory's buffer holds whole pages; a SharedArrayBuffer the bytes asked for)
+    const big = touchedOnceBuffer(TOUCHED_ONCE_MIN_BYTES + 6);
+    expect(big).toBeInstanceOf(SharedArrayBuffer);
+    expect(big.byteLength).toBe(TOUCHED_ONCE_MIN_BYTES + 65536);
+    expect(new Uint8Array(big).every((v) => v === 0)).toBe(true);
+    expect(touchedOnceBuffer(1000).byteLength).toBe(1000);
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const lut = makeLut(8, 'sRGB');
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2 };
+    for (const [basis, planes, codes] of [['hsh', 27, true], ['ptm', 18, false]] as const) {
+      const fit = { ...buildTermFit(basis, planes, lights), lut };
+      const plain = await computePlanes({ ...base, planeCodes: codes }, fit);
+      const previous = setTouchedOnceMinimum(0);
+      let wasm: Awaited<ReturnType<typeof computePlanes>>;
+      try {
+        wasm = await computePlanes({ ...base, planeCodes: codes }, fit);
+      } finally {
+        setTouchedOnceMinimum(previous);
+      }
+      const arrays = codes ? wasm.coded!.files : wasm.planes;
+      const plainArrays = codes ? plain.coded!.files : plain.planes;
+      expect(arrays).toHaveLength(codes ? planes / 3 : planes);
+      arrays.forEach((a, j) => {
+        expect(a.buffer.byteLength % 65536, `${basis}: array ${j} in WebAssembly memory`).toBe(0);
+        expect(a.buffer.byteLength).toBeGreaterThan(a.byteLength);
+        expect(a.every((v, i) => v === plainArrays[j][i]), `${basis}: array ${j}`).toBe(true);
+      });
+      expect(wasm.samples).toEqual(plain.samples);
+      expect(wasm.ranges).toEqual(plain.ranges);
+    }
   });
 
   it('holds ptm and hsh planes as 16-bit codes within half a code step of the float planes, the same ranges; floats again where the codes would not serve', async () => {
