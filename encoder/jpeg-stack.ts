@@ -274,7 +274,7 @@ export class JpegWorkers {
     const rowFloats = ringRowFloats(layouts[0], t, fit.mode);
     const published = new Int32Array(new SharedArrayBuffer(4 * (k + 1)));
     const slack = k > 1 && t > 0 ? (more.slack ?? ringSlack(k, rowFloats)) : 0;
-    const slots = k > 1 && t > 0 ? new Float32Array(new SharedArrayBuffer(4 * (slack + 2) * k * rowFloats)) : null;
+    const slots = k > 1 && t > 0 ? touchedOnceFloat32((slack + 2) * k * rowFloats) : null;
     const whole = new Int32Array(new SharedArrayBuffer(4 * k));
     // fresh planes: their pages touched here from the last MCU row up while the workers decode (see touchRows)
     const rowState = more.into || t === 0 ? undefined : new Int32Array(new SharedArrayBuffer(4 * g.mcuy));

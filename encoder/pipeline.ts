@@ -462,7 +462,12 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
     const pixels = capture.width * capture.height;
     const step = quantileStep(pixels);
-    const strided = (f: Fit) => ({ step, values: Array.from({ length: f.planes }, () => touchedOnceFloat32(Math.ceil(pixels / step))) });
+    const strided = (f: Fit) => {
+      // (one buffer for all planes' values: one memory, not a mapping each)
+      const count = Math.ceil(pixels / step);
+      const all = touchedOnceFloat32(f.planes * count);
+      return { step, values: Array.from({ length: f.planes }, (_, p) => all.subarray(p * count, (p + 1) * count)) };
+    };
     // The planes of fit f (with the samples, where asked), as codes where asked for; their
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a

@@ -1,6 +1,7 @@
 /**
- * Shared memory for large arrays that are written once and never freed before the encode
- * ends (the planes' 16-bit codes): taken from a shared WebAssembly.Memory rather than a
+ * Shared memory for large arrays that are made once and held until the projection or the
+ * encode ends (the planes' 16-bit codes, float planes, the samples, the quantiles' strided
+ * values, the workers' hand-over slots): taken from a shared WebAssembly.Memory rather than a
  * SharedArrayBuffer, so that its pages are faulted in 4 KiB at a time instead of as
  * transparent huge pages.
  *
@@ -11,8 +12,9 @@
  * touch of memory the guest has not used lately is slow, and slower in huge pages: 906 MB
  * (hsh 27's codes at 4096²) took 1.28–1.51 s as a SharedArrayBuffer with the tunable, and
  * 0.66–0.83 s as a shared WebAssembly.Memory, which V8 maps itself, without that advice
- * (fresh processes, 7 s apart; docs/encode-speed.md, stop 27). A buffer written once
- * gains nothing from huge pages afterwards.
+ * (fresh processes, 7 s apart; bench/first-touch.ts: medians 1042 against 616 ms for 960 MB;
+ * docs/encode-speed.md, stop 27). A buffer that is never freed
+ * and taken again gains little from huge pages afterwards.
  *
  * Where a memory of that size cannot be made (over 4 GiB, no shared WebAssembly memory, or
  * no address space left for its reservation), and for buffers under 16 MiB, a plain
