@@ -17,8 +17,8 @@
  * and taken again gains little from huge pages afterwards.
  *
  * Where a memory of that size cannot be made (over 4 GiB, no shared WebAssembly memory, or
- * no address space left for its reservation), and for buffers under 16 MiB, a plain
- * SharedArrayBuffer is used.
+ * no address space left for its reservation), for buffers under 16 MiB, and past MAX_LIVE
+ * such memories at once, a plain SharedArrayBuffer is used.
  */
 
 const PAGE = 65536;
@@ -35,12 +35,24 @@ export function setTouchedOnceMinimum(bytes: number): number {
 /** A WebAssembly memory (32-bit) holds at most 65536 pages of 64 KiB. */
 const MAX_PAGES = 65536;
 
+/**
+ * At most this many of these memories at once: V8 reserves about 10 GiB of address space for
+ * each WebAssembly memory and caps the total at about 1 TiB, which the encoder's own modules
+ * (the coefficient workers', the kernels') must still find room in. (pca 24 at 4096² holds 27.)
+ */
+const MAX_LIVE = 40;
+let live = 0;
+const released = typeof FinalizationRegistry === 'undefined' ? null : new FinalizationRegistry<null>(() => void live--);
+
 /** A zeroed shared buffer of at least `bytes` bytes, written once (see above). */
 export function touchedOnceBuffer(bytes: number): SharedArrayBuffer {
   const pages = Math.ceil(bytes / PAGE);
-  if (bytes >= minBytes && pages > 0 && pages <= MAX_PAGES && typeof WebAssembly !== 'undefined') {
+  if (bytes >= minBytes && pages > 0 && pages <= MAX_PAGES && live < MAX_LIVE && released && typeof WebAssembly !== 'undefined') {
     try {
-      return new WebAssembly.Memory({ initial: pages, maximum: pages, shared: true }).buffer as unknown as SharedArrayBuffer;
+      const buffer = new WebAssembly.Memory({ initial: pages, maximum: pages, shared: true }).buffer as unknown as SharedArrayBuffer;
+      live++;
+      released.register(buffer, null);
+      return buffer;
     } catch {
       // (no memory of that size here: a SharedArrayBuffer below)
     }

@@ -499,6 +499,15 @@ describe('the coefficient path of the encoder', () => {
       expect(wasm.samples).toEqual(plain.samples);
       expect(wasm.ranges).toEqual(plain.ranges);
     }
+    // at most 40 such memories at once (each reserves address space), then plain buffers
+    const previousMinimum = setTouchedOnceMinimum(0);
+    try {
+      const held = Array.from({ length: 41 }, () => touchedOnceBuffer(1000));
+      expect(held.filter((b) => b.byteLength === 65536).length).toBeLessThanOrEqual(40);
+      expect(held.at(-1)!.byteLength).toBe(1000);
+    } finally {
+      setTouchedOnceMinimum(previousMinimum);
+    }
   });
 
   it('holds ptm and hsh planes as 16-bit codes within half a code step of the float planes, the same ranges; floats again where the codes would not serve', async () => {
