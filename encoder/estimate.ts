@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
-import { encodePlaneFile, expandFileQualities } from './write-planes.ts';
+import { encodePlaneFile, expandFileQualities, planeFileRgb } from './write-planes.ts';
 import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
@@ -353,10 +353,15 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const shared = top ? project(top) : undefined;
   // JPEG round trips by file, quality and quantization (and plane count, where planes are not shared)
   const trips = new Map<string, Promise<{ jpeg: Buffer; decoded: Uint8Array }>>();
-  const roundTrip = (key: string, bytes: Uint8Array[], j: number, quality: number, colorspace: string): Promise<{ jpeg: Buffer; decoded: Uint8Array }> => {
+  // (and each file's interleaved RGB, by file and quantization: the same for every quality)
+  const rgbs = new Map<string, Uint8Array>();
+  const roundTrip = (file: string, quality: number, bytes: Uint8Array[], j: number, colorspace: string): Promise<{ jpeg: Buffer; decoded: Uint8Array }> => {
+    const key = `${file}/${quality}`;
     let trip = trips.get(key);
     if (!trip) {
-      trip = encodePlaneFile(bytes, j, mosaicW, mosaicH, quality, { colorspace }).then(async (jpeg) => {
+      let rgb = rgbs.get(file);
+      if (!rgb) rgbs.set(file, (rgb = planeFileRgb(bytes, j, mosaicW * mosaicH)));
+      trip = encodePlaneFile(bytes, j, mosaicW, mosaicH, quality, { colorspace }, rgb).then(async (jpeg) => {
         const data = await sharp(jpeg).raw().toBuffer();
         return { jpeg, decoded: new Uint8Array(data.buffer, data.byteOffset, data.length) };
       });
@@ -386,7 +391,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
         Array.from({ length: files }, (_, f) => {
           const quality = qualities[f];
           const planesOf = [0, 1, 2].map((c) => `${scale[3 * f + c]},${bias[3 * f + c]}`).join(';');
-          return roundTrip(`${shared ? '' : k}/${f}/${quality}/${planesOf}`, planeBytes, f, quality, info.colorspace);
+          return roundTrip(`${shared ? '' : k}/${f}/${planesOf}`, quality, planeBytes, f, info.colorspace);
         }),
       );
     };

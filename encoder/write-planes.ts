@@ -288,15 +288,22 @@ export async function encodePlaneFiles(bytes: Uint8Array[], width: number, heigh
   return out;
 }
 
-/** Plane file j of byte planes (planes 3j, 3j + 1, 3j + 2 as R, G, B; 0s past the last plane) at one quality. */
-export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}): Promise<Buffer> {
-  const pixels = width * height;
+/** The interleaved RGB of plane file j of byte planes (planes 3j, 3j + 1, 3j + 2 as R, G, B; 0s past the last plane). */
+export function planeFileRgb(bytes: Uint8Array[], j: number, pixels: number): Uint8Array {
   const rgb = new Uint8Array(pixels * 3);
   for (let c = 0; c < 3; c++) {
     const src = bytes[3 * j + c];
     if (!src) continue;
     for (let i = 0, o = c; i < pixels; i++, o += 3) rgb[o] = src[i];
   }
+  return rgb;
+}
+
+/**
+ * Plane file j of byte planes at one quality; `rgb`: its planeFileRgb, where the caller
+ * encodes the same file at several qualities (the estimator).
+ */
+export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}, rgb = planeFileRgb(bytes, j, width * height)): Promise<Buffer> {
   return jpegOf(rgb, width, height, quality, options.mozjpeg ?? false, fileTable(options.colorspace, j));
 }
 
