@@ -17,18 +17,12 @@
  * --pause S waits S seconds before the floor and before each encode, so that each starts as
  * a lone encode does: without the memory the run before it has just freed, which the next
  * process gets back quickly (and much faster than memory the machine has not used lately).
- *
- * AB_PRETOUCH_MB=N in a variant's variables is this script's, not the encoder's: right
- * before that variant's encode (untimed), another process writes to N MB of fresh memory
- * and exits, so that the encode finds that much memory the machine has just backed. On the
- * microVMs here the first write to memory the guest has not touched lately costs about
- * 1 s per GB (docs/encode-speed.md, stop 27); this variant measures what that costs an encode.
  */
 import { spawnSync } from 'node:child_process';
 import { existsSync, promises as fs } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { objectsToCsv, ROOT } from './args.ts';
+import { objectsToCsv, ROOT, sleepSeconds } from './args.ts';
 
 interface Variant {
   name: string;
@@ -73,14 +67,6 @@ const median = (v: number[]): number => {
   return s.length % 2 ? s[(s.length - 1) / 2] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2;
 };
 
-/** Write to `mb` MB of fresh memory in a process of its own, which then exits (AB_PRETOUCH_MB). */
-function pretouchMemory(mb: number): void {
-  if (!(mb > 0)) fail(`AB_PRETOUCH_MB: expected a number of MB above 0, got ${mb}`);
-  const touch = `const b = new Uint8Array(${Math.round(mb)} * 1048576); for (let i = 0; i < b.length; i += 4096) b[i] = 1;`;
-  const run = spawnSync(process.execPath, ['-e', touch], { encoding: 'utf8' });
-  if (run.status !== 0) fail(`AB_PRETOUCH_MB: the process touching ${mb} MB failed: ${run.stderr}`);
-}
-
 async function main(): Promise<void> {
   const variants = argValues('variant').map(parseVariant);
   if (variants.length === 0) fail('give at least one --variant NAME=TREE');
@@ -93,25 +79,20 @@ async function main(): Promise<void> {
   const csv = argValues('csv')[0] ?? path.join(ROOT, 'docs', 'bench', 'ab.csv');
   const pause = Number(argValues('pause')[0] ?? '0');
   if (!(pause >= 0)) fail('--pause: expected a number of seconds from 0');
-  const rest = (): void => {
-    if (pause > 0) Atomics.wait(new Int32Array(new SharedArrayBuffer(4)), 0, 0, pause * 1000);
-  };
   const out = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-ab-'));
   const rows: Row[] = [];
   try {
     for (let r = 1; r <= rounds; r++) {
-      rest();
+      sleepSeconds(pause);
       const floorRun = spawnSync(process.execPath, ['--import', 'tsx', path.join(ROOT, 'bench', 'encode-speed.ts'), '--child', 'floor', '--lp', lp, '--in-flight', '2'], { cwd: ROOT, encoding: 'utf8' });
       if (floorRun.status !== 0) fail(`the floor failed: ${floorRun.stderr}`);
       const floor = (JSON.parse(floorRun.stdout.trim().split('\n').pop()!) as { seconds: number }).seconds;
       const order = variants.map((_, k) => variants[(k + r - 1) % variants.length]);
       const line: string[] = [`round ${r}: floor ${floor.toFixed(2)} s`];
       for (const v of order) {
-        const { AB_PRETOUCH_MB: pretouch, ...env } = v.env;
-        rest();
-        if (pretouch) pretouchMemory(Number(pretouch));
+        sleepSeconds(pause);
         const t = performance.now();
-        const run = spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...env } });
+        const run = spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...v.env } });
         const seconds = (performance.now() - t) / 1000;
         if (run.status !== 0) fail(`${v.name} failed (exit ${run.status}):\n${run.stderr}`);
         rows.push({ round: r, variant: v.name, floor, seconds, ratio: seconds / floor });

@@ -1,4 +1,5 @@
 /** Shared bits of the bench scripts: command-line options and where things are. */
+import { spawnSync } from 'node:child_process';
 import path from 'node:path';
 
 /** The value after `--name` on the command line, or the fallback. */
@@ -18,4 +19,21 @@ export function objectsToCsv<T extends object>(rows: readonly T[]): string {
   const header = Object.keys(rows[0]) as (keyof T)[];
   const cell = (v: unknown): string => (typeof v === 'number' ? (Number.isFinite(v) ? String(Number(v.toFixed(3))) : '') : `"${String(v ?? '').replace(/"/g, '""')}"`);
   return [header.join(','), ...rows.map((r) => header.map((h) => cell(r[h])).join(','))].join('\n') + '\n';
+}
+
+/**
+ * Milliseconds a fresh Node process takes to write one byte in every 4 KiB page of `mb` MB,
+ * in arrays of at most 1 GiB, each made by `alloc` (a JavaScript expression of `bytes`),
+ * all kept until it exits (bench/first-touch.ts; encode-speed.ts --warm-gb).
+ */
+export function touchMemoryInChild(mb: number, alloc = 'new ArrayBuffer(bytes)', env: NodeJS.ProcessEnv = process.env): number {
+  const script = `const keep = []; let ms = 0; for (let left = ${Math.round(mb)} * 1048576; left > 0; left -= 1 << 30) { const bytes = Math.min(left, 1 << 30); const b = new Uint8Array(${alloc}); const t = performance.now(); for (let i = 0; i < b.length; i += 4096) b[i] = 1; ms += performance.now() - t; keep.push(b); } console.log(ms);`;
+  const run = spawnSync(process.execPath, ['-e', script], { encoding: 'utf8', env });
+  if (run.status !== 0) throw new Error(`touching ${mb} MB in a child process failed (exit ${run.status}): ${run.stderr}`);
+  return Number(run.stdout.trim());
+}
+
+/** Block this thread for `seconds` (between measurements that must start cold). */
+export function sleepSeconds(seconds: number): void {
+  if (seconds > 0) Atomics.wait(new Int32Array(new SharedArrayBuffer(4)), 0, 0, seconds * 1000);
 }

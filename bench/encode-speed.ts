@@ -49,7 +49,7 @@ import { existsSync, promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
+import { argValue, objectsToCsv, REALRTI, ROOT, touchMemoryInChild } from './args.ts';
 // @ts-expect-error plain JavaScript module without types
 import { encodeEnv, tunedEnv } from '../bin/malloc-tunables.mjs';
 
@@ -199,9 +199,7 @@ function runChild(kind: 'floor' | 'encode', args: string[], env?: NodeJS.Process
 function warmMemory(): void {
   const gb = Number(argValue('warm-gb', '0'));
   if (!(gb > 0)) return;
-  const script = `const keep=[];for(let i=0;i<${Math.ceil(gb)};i++){const a=new Uint8Array(1<<30);for(let o=0;o<a.length;o+=4096)a[o]=1;keep.push(a)}`;
-  const r = spawnSync(process.execPath, ['-e', script], { encoding: 'utf8' });
-  if (r.status !== 0) throw new Error(`--warm-gb ${gb}: the child failed (${r.status}): ${r.stderr}`);
+  touchMemoryInChild(Math.ceil(gb) * 1024);
 }
 
 /** The decode floor, in a child process: every image decoded with sharp to raw RGB, `--in-flight` at a time. */

@@ -12,12 +12,11 @@
  * after a process that freed as much memory in huge pages (memory the machine has just
  * backed). Writes round, kind, ms and MB/s to the CSV and prints the medians.
  */
-import { spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 // @ts-expect-error plain JavaScript module without types
 import { TUNABLE } from '../bin/malloc-tunables.mjs';
-import { argValue, objectsToCsv, ROOT } from './args.ts';
+import { argValue, objectsToCsv, ROOT, sleepSeconds, touchMemoryInChild } from './args.ts';
 
 interface Row {
   round: number;
@@ -32,16 +31,8 @@ const KINDS = {
   'WebAssembly memory (hugetlb=1)': { alloc: 'new WebAssembly.Memory({ initial: bytes / 65536, maximum: bytes / 65536, shared: true }).buffer', tunable: true },
 };
 
-/** One fresh process touching `mb` MB of `alloc`; the milliseconds its writes took. */
-function touch(mb: number, alloc: string, tunable: boolean): number {
-  const script = `const bytes = ${mb} * 1048576; const b = new Uint8Array(${alloc}); const t = performance.now(); for (let i = 0; i < b.length; i += 4096) b[i] = 1; console.log(performance.now() - t);`;
-  const env = { ...process.env, GLIBC_TUNABLES: tunable ? TUNABLE : '' };
-  const run = spawnSync(process.execPath, ['-e', script], { encoding: 'utf8', env });
-  if (run.status !== 0) throw new Error(`bench/first-touch: the touching process failed: ${run.stderr}`);
-  return Number(run.stdout.trim());
-}
-
-const sleep = (s: number): void => void Atomics.wait(new Int32Array(new SharedArrayBuffer(4)), 0, 0, s * 1000);
+/** One fresh process touching `mb` MB of `alloc`, with or without the tunable; the milliseconds its writes took. */
+const touch = (mb: number, alloc: string, tunable: boolean): number => touchMemoryInChild(mb, alloc, { ...process.env, GLIBC_TUNABLES: tunable ? TUNABLE : '' });
 const median = (v: number[]): number => [...v].sort((a, b) => a - b)[Math.floor((v.length - 1) / 2)];
 
 async function main(): Promise<void> {
@@ -56,7 +47,7 @@ async function main(): Promise<void> {
   };
   for (let r = 1; r <= rounds; r++) {
     for (const [kind, k] of Object.entries(KINDS)) {
-      sleep(pause);
+      sleepSeconds(pause);
       add(r, kind, touch(mb, k.alloc, k.tunable));
     }
     // right after a process freed as much in huge pages
