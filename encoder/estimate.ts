@@ -15,7 +15,7 @@ import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
-import { encodePlaneFile, expandFileQualities, planeFileRgb } from './write-planes.ts';
+import { encodePlaneRgb, expandFileQualities, planeFileRgb } from './write-planes.ts';
 import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
@@ -361,7 +361,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     if (!trip) {
       let rgb = rgbs.get(file);
       if (!rgb) rgbs.set(file, (rgb = planeFileRgb(bytes, j, mosaicW * mosaicH)));
-      trip = encodePlaneFile(bytes, j, mosaicW, mosaicH, quality, { colorspace }, rgb).then(async (jpeg) => {
+      trip = encodePlaneRgb(rgb, j, mosaicW, mosaicH, quality, { colorspace }).then(async (jpeg) => {
         const data = await sharp(jpeg).raw().toBuffer();
         return { jpeg, decoded: new Uint8Array(data.buffer, data.byteOffset, data.length) };
       });

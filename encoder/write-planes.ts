@@ -299,11 +299,13 @@ export function planeFileRgb(bytes: Uint8Array[], j: number, pixels: number): Ui
   return rgb;
 }
 
-/**
- * Plane file j of byte planes at one quality; `rgb`: its planeFileRgb, where the caller
- * encodes the same file at several qualities (the estimator).
- */
-export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}, rgb = planeFileRgb(bytes, j, width * height)): Promise<Buffer> {
+/** Plane file j of byte planes at one quality. */
+export function encodePlaneFile(bytes: Uint8Array[], j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}): Promise<Buffer> {
+  return encodePlaneRgb(planeFileRgb(bytes, j, width * height), j, width, height, quality, options);
+}
+
+/** Plane file j from its planeFileRgb at one quality (for a file encoded at several: the estimator). */
+export function encodePlaneRgb(rgb: Uint8Array, j: number, width: number, height: number, quality: number, options: Pick<PlaneFileOptions, 'mozjpeg' | 'colorspace'> = {}): Promise<Buffer> {
   return jpegOf(rgb, width, height, quality, options.mozjpeg ?? false, fileTable(options.colorspace, j));
 }
 
