@@ -14,7 +14,7 @@
  *   The PCA basis is computed on the resampled grid vectors of a pixel sample.
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
-import { sampleCovariance, sampleGramWasm } from './gram-wasm.ts';
+import { sampleCovariance, sampleGramWasm, stridedSampleGramWasm } from './gram-wasm.ts';
 import { domeLights, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, neighbourBlocks, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
@@ -59,6 +59,15 @@ export function sampleGram(y: SampleMatrix, n: number, columns: number): Float64
   return sampleGramJs(y, n, columns);
 }
 
+/**
+ * sampleGram of every `step`-th column of Y (N × C), each value mapped by `curve` when
+ * given (C/step columns); null where it would not take the WebAssembly kernel (the caller
+ * then copies the columns out and takes sampleGram).
+ */
+export function stridedSampleGram(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array | null {
+  return (n * (n + 1) * Math.ceil(columns / step)) / 2 > WASM_GRAM_MACS ? stridedSampleGramWasm(y, n, columns, step, curve) : null;
+}
+
 /** sampleGram in plain JavaScript (the reference the kernel is tested against). */
 export function sampleGramJs(y: SampleMatrix, n: number, columns: number): Float64Array {
   const g = new Float64Array(n * n);
@@ -80,6 +89,13 @@ export function sampleGramJs(y: SampleMatrix, n: number, columns: number): Float
  * Unlike the hat-matrix shortcut it stays right when N is close to T (H_ii → 1).
  * With `blocks`, light i is left out together with blocks[i]; with `predictAt` (N × T),
  * light i is predicted from row i of it instead of A's (e.g. through a grid lookup).
+ *
+ * Per light it takes O(T³ + T²) after O(N²T) once: the fit without the lights left out
+ * (the set L) weighs kept light k by h_k = a_k·u, u = (S_L + μI)⁻¹·p_i with S_L = AᵀA less
+ * their rows' a_j·a_jᵀ, so h = A·u − Σ_{j∈L} w_j·e_j (w_j = a_j·u, and a_i·u + 1 for light
+ * i, whose h_i is −1), and hᵀGh = uᵀ(AᵀGA)u − 2·Σ_j w_j·(GAu)_j + Σ_{j,k} w_j·w_k·G_jk.
+ * (Forming each left-out fit's T × N projection and hᵀGh directly took about 15× as long:
+ * 42 calls in the basis guard of an hsh 27 encode, 75 ms warm on this machine.)
  */
 export function ridgeLeaveOneOut(
   a: Float64Array,
@@ -92,33 +108,58 @@ export function ridgeLeaveOneOut(
   predictAt: Float64Array = a,
 ): Float64Array {
   const out = new Float64Array(n);
-  const h = new Float64Array(n);
+  const full = gram(a, n, t);
+  const ga = new Float64Array(n * t);
+  multiply(ga, g, a, n, n, t);
+  const agaFull = new Float64Array(t * t);
+  multiply(agaFull, transpose(a, n, t), ga, t, n, t);
+  const s = new Float64Array(t * t);
+  const p = new Float64Array(t);
   const left = new Uint8Array(n);
+  const set: number[] = [];
+  const w: number[] = [];
   for (let i = 0; i < n; i++) {
-    // light i, and with `blocks` the lights near it, left out
-    left.fill(0);
+    // light i, and with `blocks` the lights near it, left out (each once)
+    set.length = 0;
+    set.push(i);
     left[i] = 1;
-    for (const j of blocks?.[i] ?? []) left[j] = 1;
-    const kept = n - left.reduce((x, v) => x + v, 0);
-    const sub = new Float64Array(kept * t);
-    for (let r = 0, o = 0; r < n; r++) if (!left[r]) sub.set(a.subarray(r * t, (r + 1) * t), t * o++);
-    const p = ridgeProjection(sub, kept, t, lambda); // t × kept
-    h.fill(0);
-    for (let k = 0, o = 0; k < n; k++) {
-      if (left[k]) continue;
-      let v = 0;
-      for (let q = 0; q < t; q++) v += predictAt[i * t + q] * p[q * kept + o];
-      h[k] = v;
-      o++;
+    for (const j of blocks?.[i] ?? [])
+      if (!left[j]) {
+        left[j] = 1;
+        set.push(j);
+      }
+    for (const j of set) left[j] = 0;
+    s.set(full);
+    for (const j of set) {
+      const o = j * t;
+      for (let q = 0; q < t; q++) {
+        const aq = a[o + q];
+        if (aq !== 0) for (let r = 0; r < t; r++) s[q * t + r] -= aq * a[o + r];
+      }
     }
-    h[i] = -1; // e_i = y_i − h·Y = −(h − δ_i)·Y
+    let trace = 0;
+    for (let q = 0; q < t; q++) trace += s[q * t + q];
+    for (let q = 0; q < t; q++) p[q] = predictAt[i * t + q];
+    const u = solveRidge(s, t, p, 1, (lambda * trace) / t);
     let quad = 0;
-    for (let r = 0; r < n; r++) {
-      if (h[r] === 0) continue;
+    for (let q = 0; q < t; q++) {
       let v = 0;
-      for (let k = 0; k < n; k++) v += g[r * n + k] * h[k];
-      quad += h[r] * v;
+      for (let r = 0; r < t; r++) v += agaFull[q * t + r] * u[r];
+      quad += u[q] * v;
     }
+    w.length = 0;
+    for (const j of set) {
+      let v = 0;
+      let gv = 0;
+      for (let q = 0; q < t; q++) {
+        v += a[j * t + q] * u[q];
+        gv += ga[j * t + q] * u[q];
+      }
+      const wj = j === i ? v + 1 : v;
+      w.push(wj);
+      quad -= 2 * wj * gv;
+    }
+    for (let x = 0; x < set.length; x++) for (let y = 0; y < set.length; y++) quad += w[x] * w[y] * g[set[x] * n + set[y]];
     out[i] = Math.max(0, quad) / columns;
   }
   return out;

@@ -69,6 +69,22 @@ export function sampleGramWasm(y: SampleMatrix, n: number, columns: number): Flo
 }
 
 /**
+ * sampleGramWasm of every `step`-th column of Y (each value mapped by `curve` when given),
+ * read straight into the kernel's memory: the same sums as on the columns copied out first
+ * (fits.ts termSampleGram at 4096²: 2.1 M values, whose 17 MB copy took longer than the sums).
+ */
+export function stridedSampleGramWasm(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array | null {
+  return chunkedGram(n, Math.ceil(columns / step), (mem, stride, c0, len) => {
+    for (let i = 0; i < n; i++) {
+      const row = i * columns + c0 * step;
+      const o = i * stride;
+      if (curve) for (let j = 0; j < len; j++) mem[o + j] = curve(y[row + j * step]);
+      else for (let j = 0; j < len; j++) mem[o + j] = y[row + j * step];
+    }
+  });
+}
+
+/**
  * Mean and second moment about it (X·Xᵀ/S of the centred rows) of the N × 3S sample
  * matrix y (column 3s + c), rows ordered (light, channel), without forming the 3N × S
  * centred matrix (each column chunk is centred as it is copied into the kernel's memory).

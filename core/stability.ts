@@ -17,7 +17,7 @@
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
 import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
-import { gram, conditionNumber } from './linalg.ts';
+import { gram, conditionNumber, solveRidge } from './linalg.ts';
 import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
@@ -239,10 +239,12 @@ export function chooseTermFit(
   let best = { terms: top, lambda: RIDGE_CANDIDATES[0], looPsnr: -Infinity };
   let fallback = { ...best };
   let defaultLooPsnr = -Infinity;
+  // (AᵀY on the storage columns once, for every order's and ridge's coefficient ranges)
+  const products = storage && storageProducts(a, n, t, storage);
   for (const k of eligible) {
     const ak = leadingColumns(a, n, t, k);
     for (const lambda of RIDGE_CANDIDATES) {
-      const looPsnr = scoredLeaveOneOut(ak, n, k, lambda, g, columns, storage);
+      const looPsnr = scoredLeaveOneOut(ak, n, k, lambda, g, columns, products);
       tried.push({ terms: k, lambda, looPsnr });
       if (k === t && lambda === RIDGE_CANDIDATES[0]) defaultLooPsnr = looPsnr;
       if (k === top && lambda === RIDGE_CANDIDATES[0]) fallback = { terms: k, lambda, looPsnr };
@@ -285,56 +287,69 @@ const STORAGE_LEVELS = 255;
 const STORAGE_NOISE_STEPS2 = 0.25;
 
 /**
+ * What the storage noise of chooseTermFit's candidates is measured on: AᵀY (`rows` × C,
+ * row q = Σ_i a_iq·y_i) of a design A (N × rows) on the storage columns of the samples.
+ * A candidate of order k ≤ rows and ridge μ has coefficients V = (A_kᵀA_k + μI)⁻¹·(AᵀY)_k
+ * (its first k rows: nested orders are A's leading columns), k² multiply–adds a column
+ * instead of k·N for P·Y. Made once for all of a design's candidates.
+ */
+export interface StorageProducts {
+  ay: Float64Array;
+  rows: number;
+  columns: number;
+}
+
+/** StorageProducts of design A (N × T) on the storage samples (N × C). */
+export function storageProducts(a: Float64Array, n: number, t: number, storage: { y: SampleMatrix; columns: number }): StorageProducts {
+  const c = storage.columns;
+  const y = storage.y;
+  const ay = new Float64Array(t * c);
+  // row by row of Y (contiguous reads), every coefficient's sum from one read of each row
+  for (let i = 0; i < n; i++) {
+    const row = i * c;
+    for (let q = 0; q < t; q++) {
+      const w = a[i * t + q];
+      if (w === 0) continue;
+      const o = q * c;
+      for (let j = 0; j < c; j++) ay[o + j] += w * y[row + j];
+    }
+  }
+  return { ay, rows: t, columns: c };
+}
+
+/**
  * Add to per-light errors what 8-bit storage will cost: every plane shares one
  * quantization step (the widest plane's range / 255, encoder/fits.ts quantizePlanes),
  * and plane noise reaches light i as Σ_k w_ik²·noise. An ill-conditioned fit has huge
- * coefficient ranges, so this is where it fails, not in the float fit.
+ * coefficient ranges, so this is where it fails, not in the float fit. The fit's
+ * coefficients at the storage columns come from `products` (of a design whose leading
+ * columns are A's).
  */
-function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, p: Float64Array, storage: { y: SampleMatrix; columns: number }): void {
-  const c = storage.columns;
-  const y = storage.y;
+function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, lambda: number, products: StorageProducts): void {
+  const { ay, columns: c } = products;
+  // (A_kᵀA_k + μI)⁻¹ as ridgeProjection regularizes it (the same matrix and ridge)
+  const ata = gram(a, n, t);
+  let trace = 0;
+  for (let q = 0; q < t; q++) trace += ata[q * t + q];
+  const identity = new Float64Array(t * t);
+  for (let q = 0; q < t; q++) identity[q * t + q] = 1;
+  const m = solveRidge(ata, t, identity, t, (lambda * trace) / t);
   let widest = 0;
-  // coefficient q at every column, summed over the lights in order (row by row: contiguous
-  // reads), up to three coefficients at a time from one read of each row (the same sums)
-  const v0 = new Float64Array(c);
-  const v1 = new Float64Array(c);
-  const v2 = new Float64Array(c);
-  for (let q = 0; q < t; q += 3) {
-    const k = Math.min(3, t - q);
-    v0.fill(0);
-    v1.fill(0);
-    v2.fill(0);
-    for (let i = 0; i < n; i++) {
-      const row = i * c;
-      const w0 = p[q * n + i];
-      if (k === 1) for (let j = 0; j < c; j++) v0[j] += w0 * y[row + j];
-      else if (k === 2) {
-        const w1 = p[(q + 1) * n + i];
-        for (let j = 0; j < c; j++) {
-          const x = y[row + j];
-          v0[j] += w0 * x;
-          v1[j] += w1 * x;
-        }
-      } else {
-        const w1 = p[(q + 1) * n + i];
-        const w2 = p[(q + 2) * n + i];
-        for (let j = 0; j < c; j++) {
-          const x = y[row + j];
-          v0[j] += w0 * x;
-          v1[j] += w1 * x;
-          v2[j] += w2 * x;
-        }
-      }
+  const v = new Float64Array(c);
+  for (let q = 0; q < t; q++) {
+    v.fill(0);
+    for (let r = 0; r < t; r++) {
+      const w = m[q * t + r];
+      const o = r * c;
+      for (let j = 0; j < c; j++) v[j] += w * ay[o + j];
     }
-    for (const v of [v0, v1, v2].slice(0, k)) {
-      let lo = Infinity;
-      let hi = -Infinity;
-      for (let j = 0; j < c; j++) {
-        if (v[j] < lo) lo = v[j];
-        if (v[j] > hi) hi = v[j];
-      }
-      widest = Math.max(widest, hi - lo);
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (let j = 0; j < c; j++) {
+      if (v[j] < lo) lo = v[j];
+      if (v[j] > hi) hi = v[j];
     }
+    widest = Math.max(widest, hi - lo);
   }
   const noise = (widest / STORAGE_LEVELS) ** 2 * STORAGE_NOISE_STEPS2;
   for (let i = 0; i < n; i++) {
@@ -359,7 +374,8 @@ export function blockedLeaveOneOutPsnr(
   storage?: { y: SampleMatrix; columns: number },
   scored?: readonly number[],
 ): number {
-  return scoredLeaveOneOut(leadingColumns(a, n, t, choice.terms), n, choice.terms, choice.lambda, g, columns, storage, blocks, scored);
+  const ak = leadingColumns(a, n, t, choice.terms);
+  return scoredLeaveOneOut(ak, n, choice.terms, choice.lambda, g, columns, storage && storageProducts(ak, n, choice.terms, storage), blocks, scored);
 }
 
 /** Lights left out together, and the lights scored, of a cross-validation other than plain leave-one-out. */
@@ -392,7 +408,7 @@ export function elevationBlocks(lights: readonly Readonly<Vec3>[], minKept: numb
   return { blocks, scored: [...low, ...high] };
 }
 
-/** Mean leave-one-out PSNR of one candidate fit (design A, N × T), with what 8-bit storage adds when `storage` is given. */
+/** Mean leave-one-out PSNR of one candidate fit (design A, N × T), with what 8-bit storage adds when `products` (of A or a design it leads) are given. */
 function scoredLeaveOneOut(
   a: Float64Array,
   n: number,
@@ -400,12 +416,12 @@ function scoredLeaveOneOut(
   lambda: number,
   g: Float64Array,
   columns: number,
-  storage?: { y: SampleMatrix; columns: number },
+  products?: StorageProducts,
   blocks?: readonly (readonly number[])[],
   scored?: readonly number[],
 ): number {
   const errors = ridgeLeaveOneOut(a, n, t, lambda, g, columns, blocks);
-  if (storage) addStorageNoise(errors, a, n, t, ridgeProjection(a, n, t, lambda), storage);
+  if (products) addStorageNoise(errors, a, n, t, lambda, products);
   return meanPsnrOfErrors(scoredErrors(errors, scored));
 }
 

@@ -15,6 +15,7 @@ import {
   pcaProjection,
   quantizeBasis,
   ridgeProjection,
+  stridedSampleGram,
   type KernelChoice,
   type PcaResult,
   type SampleMatrix,
@@ -337,7 +338,8 @@ function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
   const storage = { y: strideColumns(samples.y, n, samples.columns, storageStep, samples.curve), columns: Math.ceil(samples.columns / storageStep) };
-  return { g: sampleGram(step === 1 && !samples.curve ? samples.y : strideColumns(samples.y, n, samples.columns, step, samples.curve), n, columns), columns, storage };
+  const g = step === 1 && !samples.curve ? sampleGram(samples.y, n, columns) : (stridedSampleGram(samples.y, n, samples.columns, step, samples.curve) ?? sampleGram(strideColumns(samples.y, n, samples.columns, step, samples.curve), n, columns));
+  return { g, columns, storage };
 }
 
 /** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */

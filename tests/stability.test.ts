@@ -13,8 +13,8 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, coverageGaps, elevationBlocks, elevationDegrees, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
-import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection } from '../core/fit.ts';
+import { blockedLeaveOneOutPsnr, chooseTermFit, coverageGaps, elevationBlocks, elevationDegrees, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
+import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
@@ -140,6 +140,80 @@ describe('leave-one-out', () => {
     // extrapolating over a block costs more than leaving one light out
     const plain = ridgeLeaveOneOut(a, 18, 6, 1e-3, sampleGram(y, 18, 4), 4);
     expect(blocked.reduce((x, v) => x + v, 0)).toBeGreaterThan(plain.reduce((x, v) => x + v, 0));
+  });
+
+  it('predicting through another design (predictAt), with blocks: each light as a brute-force refit without its block, predicted at its own row', () => {
+    const lights = domeLights(16, 15);
+    const a = ptmRows(lights);
+    const y = new Float64Array(16 * 5).map((_, k) => Math.sin(k * 0.55) + 0.6);
+    // predicted at a perturbed design (as the PCA kernel choice predicts through its grid lookup)
+    const at = a.map((v, k) => v * (1 + 0.1 * Math.cos(k)));
+    const blocks = neighbourBlocks(lights, 0.5, 7);
+    const errors = ridgeLeaveOneOut(a, 16, 6, 1e-2, sampleGram(y, 16, 5), 5, blocks, at);
+    for (let i = 0; i < 16; i++) {
+      const keep = Array.from({ length: 16 }, (_, r) => r).filter((r) => r !== i && !blocks[i].includes(r));
+      const sub = new Float64Array(keep.length * 6);
+      keep.forEach((r, o) => sub.set(a.subarray(r * 6, (r + 1) * 6), o * 6));
+      const p = ridgeProjection(sub, keep.length, 6, 1e-2);
+      let e = 0;
+      for (let c = 0; c < 5; c++) {
+        let pred = 0;
+        for (let q = 0; q < 6; q++) keep.forEach((r, o) => (pred += at[i * 6 + q] * p[q * keep.length + o] * y[r * 5 + c]));
+        e += (y[i * 5 + c] - pred) ** 2;
+      }
+      expect(errors[i]).toBeCloseTo(e / 5, 9);
+    }
+  });
+
+  it('storage noise: every order and ridge scored as leave-one-out plus the shared 8-bit step of its coefficient ranges (the ranges from the fit of all lights)', () => {
+    const lights = domeLights(24, 15);
+    const a = ptmRows(lights);
+    const cols = 40;
+    const y = new Float64Array(24 * cols).map((_, k) => 0.5 + 0.4 * Math.sin(k * 0.37) * Math.cos(k * 0.011));
+    const g = sampleGram(y, 24, cols);
+    const choice = chooseTermFit(a, 24, 6, [1, 3, 6], g, cols, { y, columns: cols });
+    expect(choice.tried).toHaveLength(3 * RIDGE_CANDIDATES.length);
+    for (const tried of choice.tried) {
+      const k = tried.terms;
+      const ak = new Float64Array(24 * k);
+      for (let i = 0; i < 24; i++) for (let q = 0; q < k; q++) ak[i * k + q] = a[i * 6 + q];
+      // brute force: the coefficients P·Y of the fit on all lights, their widest range over 255 levels
+      const p = ridgeProjection(ak, 24, k, tried.lambda);
+      let widest = 0;
+      for (let q = 0; q < k; q++) {
+        let lo = Infinity;
+        let hi = -Infinity;
+        for (let c = 0; c < cols; c++) {
+          let v = 0;
+          for (let i = 0; i < 24; i++) v += p[q * 24 + i] * y[i * cols + c];
+          lo = Math.min(lo, v);
+          hi = Math.max(hi, v);
+        }
+        widest = Math.max(widest, hi - lo);
+      }
+      const errors = ridgeLeaveOneOut(ak, 24, k, tried.lambda, g, cols);
+      for (let i = 0; i < 24; i++) {
+        let w2 = 0;
+        for (let q = 0; q < k; q++) w2 += ak[i * k + q] ** 2;
+        errors[i] += (widest / 255) ** 2 * 0.25 * w2;
+      }
+      expect(tried.looPsnr).toBeCloseTo(meanPsnrOfErrors(errors), 8);
+    }
+  });
+
+  it('the Gram matrix of every step-th sample column, read in place, is that of the columns copied out (bit for bit, with and without a curve)', () => {
+    const n = 40;
+    const columns = 3 * 5003;
+    const y = new Float32Array(n * columns).map((_, k) => ((k * 7919) % 1000) / 1000);
+    for (const curve of [undefined, srgbToLinear]) {
+      const step = 3;
+      const k = Math.ceil(columns / step);
+      const copied = new Float64Array(n * k);
+      for (let i = 0; i < n; i++) for (let j = 0; j < k; j++) copied[i * k + j] = curve ? curve(y[i * columns + j * step]) : y[i * columns + j * step];
+      const strided = stridedSampleGram(y, n, columns, step, curve);
+      expect(strided).not.toBeNull();
+      expect(Array.from(strided!)).toEqual(Array.from(sampleGram(copied, n, k)));
+    }
   });
 
   it('elevation blocks: the lowest and the highest third of the lights, each left out together and the only lights scored, as a brute-force refit', () => {
