@@ -284,32 +284,34 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
 }
 
 /**
- * Each light's tile mosaic, display values × `max` rounded, made once per input (every
- * fold and family uses it): as a 16-bit "image" (× 65535, exact for 8-bit input) every
- * fold projects, and in 8 bits (× 255) what the scoring compares with.
+ * Light i's tile mosaic, display values × 65535 rounded (a 16-bit "image", exact for 8-bit
+ * input), which a fold projects where it trains on light i, or × 255, what a fold that
+ * leaves light i out compares with; each made once per input and light (every fold and
+ * family uses them), only when a fold asks for it: a fold needs its training lights' 16-bit
+ * mosaics and its left-out lights' 8-bit ones, not both of every light (in a fresh
+ * estimate worker the whole of both took 0.25 s of its first fold's 0.43 at 4096²).
  */
-const mosaics = new WeakMap<SampleMatrix, Map<string, (Uint16Array | Uint8Array)[]>>();
-function mosaicValues(input: EstimateInput, tilePixels: number, max: 255): Uint8Array[];
-function mosaicValues(input: EstimateInput, tilePixels: number, max: 65535): Uint16Array[];
-function mosaicValues(input: EstimateInput, tilePixels: number, max: 255 | 65535): (Uint16Array | Uint8Array)[] {
-  let byMax = mosaics.get(input.display);
-  if (!byMax) mosaics.set(input.display, (byMax = new Map()));
+const mosaics = new WeakMap<SampleMatrix, Map<number, { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[] }>>();
+function mosaicCache(input: EstimateInput, tilePixels: number): { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[] } {
+  let byLayout = mosaics.get(input.display);
+  if (!byLayout) mosaics.set(input.display, (byLayout = new Map()));
   // (one display matrix may serve inputs of different layouts)
-  const key = `${max} ${tilePixels}`;
-  let images = byMax.get(key);
-  if (!images) {
-    const cols = 3 * (input.stride ?? input.samples);
-    const { display } = input;
-    const length = tilePixels * 3;
-    images = input.lights.map((_, i) => {
-      const img = max === 255 ? new Uint8Array(length) : new Uint16Array(length);
-      // Math.round of the display values (from 0 to 1) scaled to 0…max, as ⌊x + ½⌋: a third of the time
-      for (let k = 0, o = i * cols; k < length; k++) img[k] = (display[o + k] * max + 0.5) | 0;
-      return img;
-    });
-    byMax.set(key, images);
-  }
-  return images;
+  let cache = byLayout.get(tilePixels);
+  if (!cache) byLayout.set(tilePixels, (cache = { wide: [], narrow: [] }));
+  return cache;
+}
+function wideMosaic(input: EstimateInput, tilePixels: number, i: number): Uint16Array {
+  const cache = mosaicCache(input, tilePixels);
+  return (cache.wide[i] ??= scaledRow(new Uint16Array(3 * tilePixels), input.display, i * 3 * (input.stride ?? input.samples), 65535));
+}
+function narrowMosaic(input: EstimateInput, tilePixels: number, i: number): Uint8Array {
+  const cache = mosaicCache(input, tilePixels);
+  return (cache.narrow[i] ??= scaledRow(new Uint8Array(3 * tilePixels), input.display, i * 3 * (input.stride ?? input.samples), 255));
+}
+/** out[k] = round(display[offset + k] × max) for display values 0…1 (as ⌊x + ½⌋: a third of Math.round's time). */
+function scaledRow<T extends Uint8Array | Uint16Array>(out: T, display: SampleMatrix, offset: number, max: number): T {
+  for (let k = 0; k < out.length; k++) out[k] = (display[offset + k] * max + 0.5) | 0;
+  return out;
 }
 
 /** The folds of an estimate (light index mod FOLD_PERIOD left out in turn). */
@@ -333,9 +335,10 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
   const pcaColumns = family.basis === 'pca' ? pcaSubset(input, train, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
   const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
-  const all = mosaicValues(input, tilePixels, 65535);
-  const truth = mosaicValues(input, tilePixels, 255);
-  const images = train.map((i) => all[i]);
+  const images = train.map((i) => wideMosaic(input, tilePixels, i));
+  // (by light index: scoreFold reads those of the left-out lights)
+  const truth: Uint8Array[] = [];
+  for (const i of test) truth[i] = narrowMosaic(input, tilePixels, i);
   const counts = family.planes.filter((k) => variants.some((v) => measures(family, k, v.key)));
   const project = (fit: Fit): Float32Array[] => {
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
