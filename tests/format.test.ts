@@ -49,6 +49,27 @@ describe('quantization', () => {
     expect(quantizeValue(range.max, scale, bias)).toBe(255);
     expect(dequantizeValue(quantizeValue(0.5, scale, bias), scale, bias)).toBeCloseTo(0.5, 2);
   });
+  it('takes the order statistics of a full sort of its strided sample, on long planes with ties, outliers and any length', () => {
+    let seed = 7;
+    const random = () => ((seed = (seed * 1103515245 + 12345) >>> 0) / 2 ** 32);
+    for (const [length, maxSamples] of [
+      [200003, 1 << 20],
+      [300001, 100000],
+      [65539, 1 << 20],
+    ]) {
+      // a smooth plane quantized to few levels (ties at the thresholds), with a few outliers
+      const values = Float32Array.from({ length }, (_, i) => Math.round(40 * Math.sin(i * 0.0007) + 8 * random()) / 16);
+      for (let k = 0; k < 50; k++) values[Math.floor(random() * length)] = (random() - 0.5) * 1e4;
+      // and a third of the plane at one value below the rest (the low quantile falls on the tie)
+      if (maxSamples < 1 << 20) for (let k = 0; k < length / 3; k++) values[Math.floor(random() * length)] = -3;
+      const step = Math.max(1, Math.floor(length / maxSamples));
+      const sample = Float64Array.from({ length: Math.ceil(length / step) }, (_, k) => values[k * step]).sort();
+      const count = sample.length;
+      const range = quantileRange(values, 0.0025, maxSamples);
+      expect(range.min).toBe(sample[Math.floor(0.0025 * (count - 1))]);
+      expect(range.max).toBe(sample[Math.ceil(0.9975 * (count - 1))]);
+    }
+  });
   it('gives a finite range for a constant plane', () => {
     const r = quantileRange(new Float32Array(100).fill(0.3));
     expect(r.max - r.min).toBeGreaterThan(0);
