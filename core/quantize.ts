@@ -126,34 +126,35 @@ function tailQuantiles(values: ArrayLike<number>, step: number, count: number, l
   let na = 0;
   let atLo = 0;
   let atHi = 0;
-  /** One value off the fast path: false for a NaN, or a value past a full buffer (the thresholds missed). */
-  const tally = (v: number): boolean => {
-    if (v < tLo) {
-      if (nb === capLo) return false;
-      below[nb++] = v;
-    } else if (v > tHi) {
-      if (na === capHi) return false;
-      above[na++] = v;
-    } else if (v === tLo) atLo++;
-    else if (v === tHi) atHi++;
-    else if (v !== v) return false;
-    return true;
-  };
   // four values at a time: most lie strictly between the thresholds, and one test of all
-  // four skips them (2.3× faster than a value at a time through the tests above); a group
-  // with any other value is tallied value by value
+  // four skips them (1.5–2× faster warm than five tests a value); a group with any other
+  // value, and the last values, are tallied one by one (inline: a closure for them made the
+  // first call, the one an encode's workers make, slower than before)
   const length = values.length;
+  const group = 4 * step;
   const groups = length - 3 * step;
-  let i = 0;
-  for (; i < groups; i += 4 * step) {
-    const v0 = values[i];
-    const v1 = values[i + step];
-    const v2 = values[i + 2 * step];
-    const v3 = values[i + 3 * step];
-    if (v0 > tLo && v0 < tHi && v1 > tLo && v1 < tHi && v2 > tLo && v2 < tHi && v3 > tLo && v3 < tHi) continue;
-    if (!tally(v0) || !tally(v1) || !tally(v2) || !tally(v3)) return null;
+  for (let i = 0; i < length; i += group) {
+    if (i < groups) {
+      const v0 = values[i];
+      const v1 = values[i + step];
+      const v2 = values[i + 2 * step];
+      const v3 = values[i + 3 * step];
+      if (v0 > tLo && v0 < tHi && v1 > tLo && v1 < tHi && v2 > tLo && v2 < tHi && v3 > tLo && v3 < tHi) continue;
+    }
+    for (let k = i, end = Math.min(length, i + group); k < end; k += step) {
+      const v = values[k];
+      if (v > tLo && v < tHi) continue;
+      if (v < tLo) {
+        if (nb === capLo) return null;
+        below[nb++] = v;
+      } else if (v > tHi) {
+        if (na === capHi) return null;
+        above[na++] = v;
+      } else if (v === tLo) atLo++;
+      else if (v === tHi) atHi++;
+      else return null; // NaN
+    }
   }
-  for (; i < length; i += step) if (!tally(values[i])) return null;
   // every value ≤ tLo was seen: the lo-th smallest is among them if there are more than lo
   let a: number;
   if (nb > lo) a = select(below.subarray(0, nb), lo);
