@@ -288,7 +288,8 @@ const STORAGE_NOISE_STEPS2 = 0.25;
 
 /**
  * What the storage noise of chooseTermFit's candidates is measured on: AᵀY (`rows` × C,
- * row q = Σ_i a_iq·y_i) of a design A (N × rows) on the storage columns of the samples.
+ * row q = Σ_i a_iq·y_i, held column by column: ay[j·rows + q]) of a design A (N × rows) on
+ * the storage columns of the samples.
  * A candidate of order k ≤ rows and ridge μ has coefficients V = (A_kᵀA_k + μI)⁻¹·(AᵀY)_k
  * (its first k rows: nested orders are A's leading columns), k² multiply–adds a column
  * instead of k·N for P·Y. Made once for all of a design's candidates.
@@ -303,7 +304,7 @@ export interface StorageProducts {
 export function storageProducts(a: Float64Array, n: number, t: number, storage: { y: SampleMatrix; columns: number }): StorageProducts {
   const c = storage.columns;
   const y = storage.y;
-  const ay = new Float64Array(t * c);
+  const rows = new Float64Array(t * c);
   // row by row of Y (contiguous reads), every coefficient's sum from one read of each row
   for (let i = 0; i < n; i++) {
     const row = i * c;
@@ -311,9 +312,12 @@ export function storageProducts(a: Float64Array, n: number, t: number, storage: 
       const w = a[i * t + q];
       if (w === 0) continue;
       const o = q * c;
-      for (let j = 0; j < c; j++) ay[o + j] += w * y[row + j];
+      for (let j = 0; j < c; j++) rows[o + j] += w * y[row + j];
     }
   }
+  // kept column by column (a column's T sums together), as addStorageNoise reads them
+  const ay = new Float64Array(c * t);
+  for (let q = 0; q < t; q++) for (let j = 0; j < c; j++) ay[j * t + q] = rows[q * c + j];
   return { ay, rows: t, columns: c };
 }
 
@@ -334,23 +338,23 @@ function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: nu
   const identity = new Float64Array(t * t);
   for (let q = 0; q < t; q++) identity[q * t + q] = 1;
   const m = solveRidge(ata, t, identity, t, (lambda * trace) / t);
-  let widest = 0;
-  const v = new Float64Array(c);
-  for (let q = 0; q < t; q++) {
-    v.fill(0);
-    for (let r = 0; r < t; r++) {
-      const w = m[q * t + r];
-      const o = r * c;
-      for (let j = 0; j < c; j++) v[j] += w * ay[o + j];
+  // column by column: each coefficient's value there, summed over r in order as a row of M
+  // times the column's products, and its running range
+  const stride = products.rows;
+  const lo = new Float64Array(t).fill(Infinity);
+  const hi = new Float64Array(t).fill(-Infinity);
+  for (let j = 0; j < c; j++) {
+    const o = j * stride;
+    for (let q = 0; q < t; q++) {
+      const mq = q * t;
+      let v = 0;
+      for (let r = 0; r < t; r++) v += m[mq + r] * ay[o + r];
+      if (v < lo[q]) lo[q] = v;
+      if (v > hi[q]) hi[q] = v;
     }
-    let lo = Infinity;
-    let hi = -Infinity;
-    for (let j = 0; j < c; j++) {
-      if (v[j] < lo) lo = v[j];
-      if (v[j] > hi) hi = v[j];
-    }
-    widest = Math.max(widest, hi - lo);
   }
+  let widest = 0;
+  for (let q = 0; q < t; q++) widest = Math.max(widest, hi[q] - lo[q]);
   const noise = (widest / STORAGE_LEVELS) ** 2 * STORAGE_NOISE_STEPS2;
   for (let i = 0; i < n; i++) {
     let w2 = 0;
