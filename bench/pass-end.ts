@@ -9,7 +9,7 @@
  * then the median of three more), the checkouts alternating from round to round:
  * - `guard hsh 27`, `guard ptm 18`: the basis guard's fit (encoder/fits.ts termFitWithNote)
  *   on samples of the shape an encode at 4096² × 60 lights gathers (12 tiles of 48², 20 000
- *   random pixels), a Lambertian scene with albedo and noise under the bench stack's dome;
+ *   random pixels), a Lambertian scene with albedo and noise under a 60-light dome;
  * - `ranges 14 planes`: quantileRange of 14 planes of 1 M strided values (what one of the
  *   two JPEG workers takes after an hsh 27 pass);
  * - `estimate fold sRGB`, `estimate fold RGB`: the colour-profile estimate's fold of hsh 27
@@ -35,7 +35,7 @@ interface Row {
 
 const median = (v: number[]): number => [...v].sort((a, b) => a - b)[Math.floor((v.length - 1) / 2)];
 
-/** A dome of 60 lights (golden-angle spiral, 10°–85° of elevation), as the bench stack's. */
+/** A dome of n lights: a golden-angle spiral from 10° to 85° of elevation. */
 function dome(n: number): [number, number, number][] {
   return Array.from({ length: n }, (_, i) => {
     const e = ((10 + (75 * i) / (n - 1)) * Math.PI) / 180;
