@@ -516,6 +516,29 @@ export interface PcaResult {
   totalVariance: number;
 }
 
+/** Mean (3N) and covariance (3N × 3N) of samples as 3N-vectors ordered (light, channel), as sampleCovariance gives them. */
+export interface SampleMoments {
+  mean: Float64Array;
+  cov: Float64Array;
+}
+
+/**
+ * The moments of the samples of some of N lights (`rows`, increasing) from those of all N:
+ * sampleCovariance's entry for two rows is the same sum whatever the other rows (each row
+ * centred on its own mean, each pair's dot products over the same column chunks), so these
+ * are, bit for bit, what it gives on those lights' samples alone. The estimator's folds
+ * share one such computation (estimate.ts foldMoments) instead of one per fold and grid.
+ */
+export function lightsMoments(all: SampleMoments, n: number, rows: readonly number[]): SampleMoments {
+  const m = 3 * rows.length;
+  const full = 3 * n;
+  const index = rows.flatMap((r) => [3 * r, 3 * r + 1, 3 * r + 2]);
+  const mean = Float64Array.from(index, (a) => all.mean[a]);
+  const cov = new Float64Array(m * m);
+  for (let a = 0; a < m; a++) for (let b = 0; b < m; b++) cov[a * m + b] = all.cov[index[a] * full + index[b]];
+  return { mean, cov };
+}
+
 /** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix: the fallback without WebAssembly SIMD. */
 export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
   const m3 = 3 * n;
@@ -540,10 +563,10 @@ export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mea
  * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
  * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
  */
-export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: SampleMatrix, s: number, k: number): PcaResult {
+export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: SampleMatrix, s: number, k: number, moments?: SampleMoments): PcaResult {
   const m3 = 3 * n;
-  // mean and covariance of the samples as 3N-vectors ordered (light, channel)
-  const { mean: meanY, cov: covY } = sampleCovariance(y, n, s) ?? sampleCovarianceJs(y, n, s);
+  // mean and covariance of the samples as 3N-vectors ordered (light, channel), unless given (lightsMoments)
+  const { mean: meanY, cov: covY } = moments ?? sampleCovariance(y, n, s) ?? sampleCovarianceJs(y, n, s);
   const m = 3 * d;
   // Wk (m × 3N) = W ⊗ I₃ maps a pixel's samples to its grid vector.
   const wk = new Float64Array(m * m3);

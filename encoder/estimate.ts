@@ -20,7 +20,8 @@ import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
 import type { BasisName } from './options.ts';
-import type { SampleMatrix } from '../core/fit.ts';
+import { lightsMoments, type SampleMatrix, type SampleMoments } from '../core/fit.ts';
+import { sampleCovariance } from '../core/gram-wasm.ts';
 
 export interface Candidate {
   basis: BasisName;
@@ -256,6 +257,26 @@ function pcaSubset(input: EstimateInput, rows: readonly number[], curve?: (v: nu
   return selectSamplePixels(input.display, rows.length, input.stride ?? input.samples, keep, out, rows, curve);
 }
 
+/**
+ * The moments (core/fit.ts sampleCovariance) of the PCA subset (pcaSubset) of the training
+ * lights `rows`, taken from those of every light's, made once per input and colour profile:
+ * the same numbers, bit for bit (lightsMoments), where each fold and grid of a walk made them
+ * again (the covariance was 14 % of the walk's CPU time, stop 27). Undefined without the
+ * WebAssembly kernel (its JavaScript fallback then runs per fold, as before).
+ */
+const allMoments = new WeakMap<SampleMatrix, Map<string, SampleMoments | null>>();
+function foldMoments(input: EstimateInput, rows: readonly number[], profile: 'sRGB' | 'RGB'): SampleMoments | undefined {
+  let byProfile = allMoments.get(input.display);
+  if (!byProfile) allMoments.set(input.display, (byProfile = new Map()));
+  let all = byProfile.get(profile);
+  if (all === undefined) {
+    const n = input.lights.length;
+    const { y, s } = pcaSubset(input, Array.from({ length: n }, (_, i) => i), profile === 'RGB' ? srgbToLinear : undefined);
+    byProfile.set(profile, (all = sampleCovariance(y, n, s)));
+  }
+  return all ? lightsMoments(all, input.lights.length, rows) : undefined;
+}
+
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
 function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], truth: Uint8Array[], tilePixels: number): number[] {
   const model = createModel(info);
@@ -334,7 +355,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const trainLights = train.map((i) => lights[i]);
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
   const pcaColumns = family.basis === 'pca' ? pcaSubset(input, train, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
-  const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s) : undefined;
+  const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s, foldMoments(input, train, family.colorProfile)) : undefined;
   const images = train.map((i) => wideMosaic(input, tilePixels, i));
   // (by light index: scoreFold reads those of the left-out lights)
   const truth: Uint8Array[] = [];

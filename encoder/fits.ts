@@ -19,6 +19,7 @@ import {
   type KernelChoice,
   type PcaResult,
   type SampleMatrix,
+  type SampleMoments,
 } from '../core/fit.ts';
 import { createRandom } from '../core/synthetic.ts';
 import {
@@ -532,13 +533,13 @@ export interface PcaModel {
 }
 
 /** Kernel choice, grid resampling and PCA with up to `maxPlanes` components. */
-export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: SampleMatrix, s: number): PcaModel {
+export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: SampleMatrix, s: number, moments?: SampleMoments): PcaModel {
   const n = lights.length;
   const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
   const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);
   const w = gridResampling(lights, resolution, kernel); // D × N
   const d = resolution * resolution;
-  return { lights, resolution, kernel, w, pca: gridPrincipalComponents(w, d, n, y, s, maxPlanes) };
+  return { lights, resolution, kernel, w, pca: gridPrincipalComponents(w, d, n, y, s, maxPlanes, moments) };
 }
 
 /** The fit keeping the first `planes` components of a PCA model (components are nested). */

@@ -11,7 +11,7 @@ import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm
 import { groupColumns, integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
+import { lightsMoments, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
 import { buildPcaModel, buildTermFit, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
@@ -281,6 +281,23 @@ describe('row Gram matrices (the PCA covariance)', () => {
           expect(Math.abs(js.cov[a * m + b] - v / s)).toBeLessThan(1e-12);
         }
       }
+    }
+  });
+
+  it('the moments of some lights taken from those of all (lightsMoments) are, bit for bit, sampleCovariance of those lights alone', () => {
+    let seed = 9;
+    const random = (): number => (seed = (seed * 16807) % 2147483647) / 2147483647;
+    const n = 13;
+    const s = 4099; // two full column chunks and a short, odd one
+    const y = Float32Array.from({ length: n * 3 * s }, random);
+    const all = sampleCovariance(y, n, s)!;
+    for (const rows of [[0, 1, 2, 3, 5, 8, 12], [1, 2, 4, 6, 7, 9, 10, 11], [3]]) {
+      const alone = new Float32Array(rows.length * 3 * s);
+      rows.forEach((r, k) => alone.set(y.subarray(r * 3 * s, (r + 1) * 3 * s), k * 3 * s));
+      const direct = sampleCovariance(alone, rows.length, s)!;
+      const taken = lightsMoments(all, n, rows);
+      expect(Array.from(taken.mean)).toEqual(Array.from(direct.mean));
+      expect(Array.from(taken.cov)).toEqual(Array.from(direct.cov));
     }
   });
 
