@@ -43,10 +43,14 @@ export function designMatrix(lights: readonly Vec3[], basis: TermBasis, terms: n
 
 /** Ridge least-squares projection P (T × N) for design matrix A (N × T); λ is relative to the mean diagonal of AᵀA. */
 export function ridgeProjection(a: Float64Array, n: number, t: number, lambda: number): Float64Array {
-  const ata = gram(a, n, t);
+  return solveRelativeRidge(gram(a, n, t), t, transpose(a, n, t), n, lambda);
+}
+
+/** (AᵀA + μI)⁻¹·B (T × M) for a given AᵀA (T × T), with μ = λ times the mean diagonal of AᵀA (ridgeProjection's ridge). */
+export function solveRelativeRidge(ata: Float64Array, t: number, b: Float64Array, m: number, lambda: number): Float64Array {
   let trace = 0;
   for (let i = 0; i < t; i++) trace += ata[i * t + i];
-  return solveRidge(ata, t, transpose(a, n, t), n, (lambda * trace) / t);
+  return solveRidge(ata, t, b, m, (lambda * trace) / t);
 }
 
 /** Above this many multiply–adds sampleGram takes the WebAssembly kernel (3–4× faster; the same sums in another order). */
@@ -61,11 +65,26 @@ export function sampleGram(y: SampleMatrix, n: number, columns: number): Float64
 
 /**
  * sampleGram of every `step`-th column of Y (N × C), each value mapped by `curve` when
- * given (C/step columns); null where it would not take the WebAssembly kernel (the caller
- * then copies the columns out and takes sampleGram).
+ * given (C/step columns): read in place by the WebAssembly kernel where sampleGram would
+ * take it, otherwise on the columns copied out (strideColumns), the same sums either way.
  */
-export function stridedSampleGram(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array | null {
-  return (n * (n + 1) * Math.ceil(columns / step)) / 2 > WASM_GRAM_MACS ? stridedSampleGramWasm(y, n, columns, step, curve) : null;
+export function stridedSampleGram(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array {
+  const k = Math.ceil(columns / step);
+  if (step === 1 && !curve) return sampleGram(y, n, columns);
+  return ((n * (n + 1) * k) / 2 > WASM_GRAM_MACS ? stridedSampleGramWasm(y, n, columns, step, curve) : null) ?? sampleGram(strideColumns(y, n, columns, step, curve), n, k);
+}
+
+/** Every `step`-th column of an N × C matrix (each value mapped by `curve` when given). */
+export function strideColumns(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array {
+  const k = Math.ceil(columns / step);
+  const out = new Float64Array(n * k);
+  // (two loops, not a test per value: a quarter of the time at 4096²)
+  for (let i = 0, o = 0; i < n; i++) {
+    const row = i * columns;
+    if (curve) for (let j = 0; j < k; j++) out[o++] = curve(y[row + j * step]);
+    else for (let j = 0; j < k; j++) out[o++] = y[row + j * step];
+  }
+  return out;
 }
 
 /** sampleGram in plain JavaScript (the reference the kernel is tested against). */
@@ -94,8 +113,8 @@ export function sampleGramJs(y: SampleMatrix, n: number, columns: number): Float
  * (the set L) weighs kept light k by h_k = a_k·u, u = (S_L + μI)⁻¹·p_i with S_L = AᵀA less
  * their rows' a_j·a_jᵀ, so h = A·u − Σ_{j∈L} w_j·e_j (w_j = a_j·u, and a_i·u + 1 for light
  * i, whose h_i is −1), and hᵀGh = uᵀ(AᵀGA)u − 2·Σ_j w_j·(GAu)_j + Σ_{j,k} w_j·w_k·G_jk.
- * (Forming each left-out fit's T × N projection and hᵀGh directly took about 15× as long:
- * 42 calls in the basis guard of an hsh 27 encode, 75 ms warm on this machine.)
+ * (Forming each left-out fit's T × N projection and hᵀGh directly took about 5× as long a
+ * call: 2.6 against 0.5 ms at 60 lights and 9 terms, 42 calls in an hsh 27 basis guard.)
  */
 export function ridgeLeaveOneOut(
   a: Float64Array,
@@ -137,10 +156,8 @@ export function ridgeLeaveOneOut(
         if (aq !== 0) for (let r = 0; r < t; r++) s[q * t + r] -= aq * a[o + r];
       }
     }
-    let trace = 0;
-    for (let q = 0; q < t; q++) trace += s[q * t + q];
     for (let q = 0; q < t; q++) p[q] = predictAt[i * t + q];
-    const u = solveRidge(s, t, p, 1, (lambda * trace) / t);
+    const u = solveRelativeRidge(s, t, p, 1, lambda);
     let quad = 0;
     for (let q = 0; q < t; q++) {
       let v = 0;

@@ -17,8 +17,8 @@
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
 import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
-import { gram, conditionNumber, solveRidge } from './linalg.ts';
-import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, type SampleMatrix } from './fit.ts';
+import { gram, conditionNumber } from './linalg.ts';
+import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
@@ -332,12 +332,9 @@ export function storageProducts(a: Float64Array, n: number, t: number, storage: 
 function addStorageNoise(errors: Float64Array, a: Float64Array, n: number, t: number, lambda: number, products: StorageProducts): void {
   const { ay, columns: c } = products;
   // (A_kᵀA_k + μI)⁻¹ as ridgeProjection regularizes it (the same matrix and ridge)
-  const ata = gram(a, n, t);
-  let trace = 0;
-  for (let q = 0; q < t; q++) trace += ata[q * t + q];
   const identity = new Float64Array(t * t);
   for (let q = 0; q < t; q++) identity[q * t + q] = 1;
-  const m = solveRidge(ata, t, identity, t, (lambda * trace) / t);
+  const m = solveRelativeRidge(gram(a, n, t), t, identity, t, lambda);
   // column by column: each coefficient's value there, summed over r in order as a row of M
   // times the column's products, and its running range
   const stride = products.rows;

@@ -15,6 +15,7 @@ import {
   pcaProjection,
   quantizeBasis,
   ridgeProjection,
+  strideColumns,
   stridedSampleGram,
   type KernelChoice,
   type PcaResult,
@@ -35,7 +36,6 @@ import {
   neighbourBlocks,
   termOrderCap,
   FRAGILE_LIGHTS_PER_TERM,
-  sampleGram,
   type TermFitChoice,
   type HoldOutBlocks,
 } from '../core/stability.ts';
@@ -339,8 +339,7 @@ function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));
   const storage = { y: strideColumns(samples.y, n, samples.columns, storageStep, samples.curve), columns: Math.ceil(samples.columns / storageStep) };
-  const g = step === 1 && !samples.curve ? sampleGram(samples.y, n, columns) : (stridedSampleGram(samples.y, n, samples.columns, step, samples.curve) ?? sampleGram(strideColumns(samples.y, n, samples.columns, step, samples.curve), n, columns));
-  return { g, columns, storage };
+  return { g: stridedSampleGram(samples.y, n, samples.columns, step, samples.curve), columns, storage };
 }
 
 /** Pixel columns used to estimate coefficient ranges (and so the 8-bit storage noise) of each candidate. */
@@ -473,18 +472,6 @@ export function switchMargin(basis: BasisName, gaps = false): number {
   return basis === 'lptm' ? LPTM_SWITCH_MARGIN_DB : basis === 'ptm' && gaps ? GAP_SWITCH_MARGIN_DB : SWITCH_MARGIN_DB;
 }
 
-/** Every `step`-th column of an N × C matrix (each value mapped by `curve` when given). */
-function strideColumns(y: SampleMatrix, n: number, columns: number, step: number, curve?: (v: number) => number): Float64Array {
-  const k = Math.ceil(columns / step);
-  const out = new Float64Array(n * k);
-  // (two loops, not a test per value: a quarter of the time at 4096²)
-  for (let i = 0, o = 0; i < n; i++) {
-    const row = i * columns;
-    if (curve) for (let j = 0; j < k; j++) out[o++] = curve(y[row + j * step]);
-    else for (let j = 0; j < k; j++) out[o++] = y[row + j * step];
-  }
-  return out;
-}
 
 /**
  * The given sampled pixels (columns of an N × 3S sample matrix, 3 per pixel), as an
