@@ -9,7 +9,8 @@
  * then the median of three more), the checkouts alternating from round to round:
  * - `guard hsh 27`, `guard ptm 18`: the basis guard's fit (encoder/fits.ts termFitWithNote)
  *   on samples of the shape an encode at 4096² × 60 lights gathers (12 tiles of 48², 20 000
- *   random pixels), a Lambertian scene with albedo and noise under a 60-light dome;
+ *   random pixels), a Lambertian scene with albedo and noise under 60 lights (core/lights.ts
+ *   domeLights, down to 10°);
  * - `ranges 14 planes`: quantileRange of 14 planes of 1 M strided values (what one of the
  *   two JPEG workers takes after an hsh 27 pass);
  * - `estimate fold sRGB`, `estimate fold RGB`: the colour-profile estimate's fold of hsh 27
@@ -21,6 +22,7 @@ import { spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import { argValue, objectsToCsv, ROOT } from './args.ts';
+import { domeLights, type Vec3 } from '../core/lights.ts';
 
 const PIECES = ['guard hsh 27', 'guard ptm 18', 'ranges 14 planes', 'estimate fold sRGB', 'estimate fold RGB'] as const;
 type Piece = (typeof PIECES)[number];
@@ -35,17 +37,9 @@ interface Row {
 
 const median = (v: number[]): number => [...v].sort((a, b) => a - b)[Math.floor((v.length - 1) / 2)];
 
-/** A dome of n lights: a golden-angle spiral from 10° to 85° of elevation. */
-function dome(n: number): [number, number, number][] {
-  return Array.from({ length: n }, (_, i) => {
-    const e = ((10 + (75 * i) / (n - 1)) * Math.PI) / 180;
-    const a = i * 2.39996;
-    return [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
-  });
-}
 
 /** Display values (N × 3S, 0…1) of a Lambertian scene with albedo and a little noise. */
-function scene(lights: [number, number, number][], pixels: number): Float32Array {
+function scene(lights: readonly Vec3[], pixels: number): Float32Array {
   let seed = 1;
   const random = (): number => (seed = (seed * 1103515245 + 12345) >>> 0) / 2 ** 32;
   const columns = 3 * pixels;
@@ -66,7 +60,7 @@ function scene(lights: [number, number, number][], pixels: number): Float32Array
 /** In a child: the piece from the checkout at `tree`, its first call and the median of three more (ms). */
 async function child(tree: string, piece: Piece): Promise<void> {
   const from = (file: string) => import(path.join(tree, file));
-  const lights = dome(60);
+  const lights = domeLights(60, 10);
   const { encoderSample, estimateInput, estimateFold, candidateFamily, PROFILE_TILES, TERM_SAMPLE_PIXELS, ESTIMATE_RANDOM_PIXELS, DEFAULT_FOLDS } = await from('encoder/estimate.ts');
   const { layout, sample } = encoderSample(4096, 4096, PROFILE_TILES, TERM_SAMPLE_PIXELS);
   const samples = sample.length;
