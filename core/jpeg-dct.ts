@@ -238,7 +238,7 @@ export function idctBlock(coefficients: ArrayLike<number>, quant: ArrayLike<numb
   return out;
 }
 
-interface Exports {
+export interface Exports {
   memory: WebAssembly.Memory;
   __heap_base: WebAssembly.Global;
   huff_size(): number;
@@ -261,6 +261,16 @@ interface Exports {
   to_u16_rgb(r: number, g: number, b: number, n: number, lo: number, inv: number, dst: number): number;
   quantize_u16_rgb(src: number, n: number, k: number, c0: number, out: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
+  enc_size(): number;
+  enc_planes_len(width: number): number;
+  enc_init(enc: number, width: number, quant: number, tables: number, planes: number, rec: number, recCap: number): number;
+  enc_records(enc: number): number;
+  enc_room(enc: number, recCap: number): void;
+  enc_strip_records(enc: number): number;
+  enc_rows_rgb(enc: number, src: number, rows: number): number;
+  enc_rows_codes(enc: number, src: number, rows: number, k: number, c0: number, rgb: number): number;
+  enc_bound(enc: number): number;
+  enc_finish(enc: number, head: number, headLen: number, sos: number, sosLen: number, dst: number, cap: number): number;
 }
 
 let compiled: WebAssembly.Module | null = null;
@@ -272,7 +282,8 @@ function decodeBase64(text: string): Uint8Array<ArrayBuffer> {
   return out;
 }
 
-function instantiate(): Exports {
+/** A fresh instance of the module (its own memory). */
+export function instantiate(): Exports {
   compiled ??= new WebAssembly.Module(decodeBase64(JPEG_DCT_WASM));
   return new WebAssembly.Instance(compiled, {}).exports as unknown as Exports;
 }

@@ -9,6 +9,8 @@
 #![no_std]
 use core::arch::wasm32::*;
 
+mod encode;
+
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
     core::arch::wasm32::unreachable()

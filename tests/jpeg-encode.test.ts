@@ -1,0 +1,95 @@
+/**
+ * The WebAssembly JPEG encoder (core/jpeg-encode.ts, wasm/jpeg-dct/src/encode.rs) against
+ * sharp's own encoder with optimal Huffman tables: the same bytes, for images of every
+ * kind (noise, gradients, flat), sizes that are not whole blocks, qualities 1–100, the
+ * standard and mozjpeg's table set 3, from RGB bytes and from 16-bit codes; and the
+ * templates it declines.
+ */
+import sharp, { type JpegOptions } from 'sharp';
+import { describe, expect, it } from 'vitest';
+import { quantizeCodesRgb } from '../core/jpeg-dct.ts';
+import { encodeJpeg, jpegTemplate, type JpegTemplate } from '../core/jpeg-encode.ts';
+import { createRandom } from '../core/synthetic.ts';
+
+type Kind = 'noise' | 'gradient' | 'waves' | 'flat';
+
+function image(width: number, height: number, kind: Kind, seed: number): Uint8Array {
+  const random = createRandom(seed);
+  const px = new Uint8Array(width * height * 3);
+  for (let y = 0; y < height; y++)
+    for (let x = 0; x < width; x++)
+      for (let c = 0; c < 3; c++) {
+        const i = (y * width + x) * 3 + c;
+        if (kind === 'noise') px[i] = Math.floor(random() * 256);
+        else if (kind === 'gradient') px[i] = (x * (c + 1) + 3 * y) & 255;
+        else if (kind === 'waves') px[i] = Math.max(0, Math.min(255, Math.round(128 + 100 * Math.sin(x / 5 + c) * Math.cos(y / 3) + (random() - 0.5) * 30)));
+        else px[i] = 77 + 50 * c;
+      }
+  return px;
+}
+
+function sharpJpeg(px: Uint8Array, width: number, height: number, options: JpegOptions): Promise<Buffer> {
+  return sharp(px, { raw: { width, height, channels: 3 } }).jpeg(options).toBuffer();
+}
+
+async function template(options: JpegOptions): Promise<JpegTemplate> {
+  const t = jpegTemplate(new Uint8Array(await sharpJpeg(new Uint8Array(8 * 8 * 3), 8, 8, { ...options, optimiseCoding: false })));
+  if (typeof t === 'string') throw new Error(t);
+  return t;
+}
+
+describe('encodeJpeg', () => {
+  it('writes the bytes sharp writes with optimiseCoding, for every kind of image, size, quality and table set', async () => {
+    const sizes: [number, number][] = [[1, 1], [8, 8], [37, 21], [17, 64], [200, 131]];
+    const kinds: Kind[] = ['noise', 'gradient', 'waves', 'flat'];
+    let cases = 0;
+    for (const [width, height] of sizes)
+      for (const [k, kind] of kinds.entries())
+        for (const quality of [1, 35, 80, 95, 100])
+          for (const quantisationTable of [undefined, 3]) {
+            const options: JpegOptions = { quality, chromaSubsampling: '4:4:4', ...(quantisationTable === undefined ? {} : { quantisationTable }) };
+            const px = image(width, height, kind, 10 * k + quality);
+            const ours = encodeJpeg(await template(options), width, height, { rgb: px });
+            const theirs = await sharpJpeg(px, width, height, { ...options, optimiseCoding: true });
+            expect(ours, `${kind} ${width}×${height} q${quality} table ${quantisationTable ?? 0}`).not.toBeNull();
+            expect(Buffer.from(ours!).equals(theirs), `${kind} ${width}×${height} q${quality} table ${quantisationTable ?? 0}`).toBe(true);
+            cases++;
+          }
+    expect(cases).toBe(200);
+  });
+
+  it('grows its room for symbols past what it starts with (a noise image at quality 100)', async () => {
+    // (512² × 3 blocks of up to 64 symbols: more than the 2^18 records it starts with)
+    const px = image(512, 512, 'noise', 5);
+    const options: JpegOptions = { quality: 100, chromaSubsampling: '4:4:4' };
+    const ours = encodeJpeg(await template(options), 512, 512, { rgb: px });
+    expect(Buffer.from(ours!).equals(await sharpJpeg(px, 512, 512, { ...options, optimiseCoding: true }))).toBe(true);
+  });
+
+  it('from 16-bit codes writes the file of their bytes (quantizeCodesRgb)', async () => {
+    const width = 45;
+    const height = 29;
+    const random = createRandom(3);
+    const codes = Uint16Array.from({ length: 3 * width * height }, () => Math.floor(random() * 65536));
+    const k = [0.0041, 0.0037, 0.005];
+    const c0 = [-10.2, 3.5, -40.7];
+    const rgb = new Uint8Array(3 * width * height);
+    quantizeCodesRgb(codes, width * height, k, c0, rgb);
+    const t = await template({ quality: 70, chromaSubsampling: '4:4:4' });
+    const fromCodes = encodeJpeg(t, width, height, { codes, k, c0 });
+    expect(Buffer.from(fromCodes!).equals(Buffer.from(encodeJpeg(t, width, height, { rgb })!))).toBe(true);
+    expect(Buffer.from(fromCodes!).equals(await sharpJpeg(rgb, width, height, { quality: 70, chromaSubsampling: '4:4:4', optimiseCoding: true }))).toBe(true);
+  });
+
+  it('declines templates it cannot reproduce: subsampled chroma, progressive, restart markers, not a JPEG', async () => {
+    const px = new Uint8Array(16 * 16 * 3);
+    expect(jpegTemplate(new Uint8Array(await sharpJpeg(px, 16, 16, { chromaSubsampling: '4:2:0' })))).toMatch(/4:4:4/);
+    expect(jpegTemplate(new Uint8Array(await sharpJpeg(px, 16, 16, { chromaSubsampling: '4:4:4', progressive: true })))).toMatch(/baseline/);
+    const plain = new Uint8Array(await sharpJpeg(px, 16, 16, { chromaSubsampling: '4:4:4' }));
+    // a DRI segment (restart every MCU) inserted after SOI
+    const restart = new Uint8Array([0xff, 0xd8, 0xff, 0xdd, 0, 4, 0, 1, ...plain.subarray(2)]);
+    expect(jpegTemplate(restart)).toMatch(/restart/);
+    expect(jpegTemplate(new Uint8Array([1, 2, 3, 4]))).toMatch(/not a JPEG/);
+    expect(encodeJpeg(await template({ quality: 80, chromaSubsampling: '4:4:4' }), 0, 5, { rgb: px })).toBeNull();
+  });
+});
