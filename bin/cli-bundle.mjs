@@ -24,7 +24,7 @@ const ENTRIES = {
   'worker-entry': 'encoder/worker.ts',
   'estimate-worker-entry': 'encoder/estimate-worker.ts',
   'jpeg-worker-entry': 'encoder/jpeg-worker.ts',
-  'huffman-worker-entry': 'encoder/huffman-worker.ts',
+  'plane-encoder-worker-entry': 'encoder/plane-encoder-worker.ts',
 };
 
 /** Hash of every TypeScript source the bundle is made from (relative path and contents), and of this script (how it is made). */

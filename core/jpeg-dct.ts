@@ -264,6 +264,7 @@ export interface Exports {
   enc_size(): number;
   enc_planes_len(width: number): number;
   enc_init(enc: number, width: number, quant: number, tables: number, planes: number, rec: number, recCap: number): number;
+  enc_mosaic(enc: number, blocks: number, count: number, dst: number, across: number): void;
   enc_records(enc: number): number;
   enc_room(enc: number, recCap: number): void;
   enc_strip_records(enc: number): number;

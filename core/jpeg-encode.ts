@@ -102,6 +102,24 @@ export function jpegTemplate(jpeg: Uint8Array): JpegTemplate | string {
 /** A file's pixels: interleaved RGB bytes, or interleaved 16-bit codes with each channel's byte map (quantizeCodesRgb's k, c0). */
 export type JpegSource = { rgb: Uint8Array } | { codes: Uint16Array; k: readonly number[]; c0: readonly number[] };
 
+/**
+ * Blocks to copy out of the image as it is encoded, into a mosaic (`width` × `height` pixels,
+ * width / 8 blocks across): block k of `blocks` (row-major indices over the image's 8×8
+ * blocks, ascending) at mosaic row k / (width / 8), column k % (width / 8), edge blocks
+ * padded with the last column and row. The fit check's pixels (encoder/write-planes.ts).
+ */
+export interface MosaicRequest {
+  blocks: Int32Array;
+  width: number;
+  height: number;
+}
+
+export interface EncodedJpeg {
+  jpeg: Uint8Array;
+  /** The mosaic's RGB bytes, where one was asked for. */
+  mosaic?: Uint8Array;
+}
+
 /** Records a fresh instance starts with room for; doubled as needed. */
 const FIRST_RECORDS = 1 << 18;
 
@@ -113,11 +131,11 @@ let encoder: Exports | null = null;
  * quantization, and optimal Huffman tables. Null where the module cannot (no memory for it,
  * a coefficient out of baseline's range): the caller encodes another way.
  */
-export function encodeJpeg(template: JpegTemplate, width: number, height: number, source: JpegSource): Uint8Array | null {
+export function encodeJpeg(template: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): EncodedJpeg | null {
   if (width < 1 || height < 1 || width > 65535 || height > 65535) return null;
   const ex = (encoder ??= instantiate());
   try {
-    return encodeWith(ex, template, width, height, source);
+    return encodeWith(ex, template, width, height, source, mosaic);
   } catch {
     // (a trap or no memory: the instance may be left in any state, so the next call makes a fresh one)
     encoder = null;
@@ -125,7 +143,7 @@ export function encodeJpeg(template: JpegTemplate, width: number, height: number
   }
 }
 
-function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number, source: JpegSource): Uint8Array | null {
+function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): EncodedJpeg | null {
   const align = (x: number): number => (x + 15) & ~15;
   const codes = 'codes' in source;
   const enc = align(ex.__heap_base.value as number);
@@ -137,7 +155,10 @@ function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number,
   const strip = align(rgb + 8 * 3 * width);
   const head = align(strip + 8 * 3 * width * (codes ? 2 : 1));
   const sos = head + t.head.length;
-  const records = align(sos + t.sos.length);
+  const blocks = align(sos + t.sos.length);
+  const mosaicBytes = mosaic ? 3 * mosaic.width * mosaic.height : 0;
+  const mosaicAt = align(blocks + 4 * (mosaic?.blocks.length ?? 0));
+  const records = align(mosaicAt + mosaicBytes);
   let room = FIRST_RECORDS;
   const grow = (need: number): void => {
     const have = ex.memory.buffer.byteLength;
@@ -155,6 +176,12 @@ function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number,
   mem.set(t.sos, sos);
   if ('codes' in source) new Float32Array(ex.memory.buffer, params, 6).set([...source.k.slice(0, 3), ...source.c0.slice(0, 3)]);
   if (ex.enc_init(enc, width, quant, tables, planes, records, room) !== 0) return null;
+  if (mosaic) {
+    new Int32Array(ex.memory.buffer, blocks, mosaic.blocks.length).set(mosaic.blocks);
+    // (the slots past the last block stay 0s)
+    new Uint8Array(ex.memory.buffer, mosaicAt, mosaicBytes).fill(0);
+    ex.enc_mosaic(enc, blocks, mosaic.blocks.length, mosaicAt, mosaic.width / 8);
+  }
   const perStrip = ex.enc_strip_records(enc);
   const rowValues = 3 * width;
   for (let y = 0; y < height; y += 8) {
@@ -179,5 +206,6 @@ function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number,
   grow(out + cap);
   const written = ex.enc_finish(enc, head, t.head.length, sos, t.sos.length, out, cap);
   mem = new Uint8Array(ex.memory.buffer);
-  return written > 0 ? mem.slice(out, out + written) : null;
+  if (written === 0) return null;
+  return { jpeg: mem.slice(out, out + written), ...(mosaic ? { mosaic: mem.slice(mosaicAt, mosaicAt + mosaicBytes) } : {}) };
 }

@@ -7,8 +7,9 @@
  * - quantization without a division (a multiply–add, truncated by the byte store), fused
  *   with the RGB interleave: each file's three planes go straight into its RGB buffer, by a
  *   WebAssembly SIMD kernel (quantize-wasm.ts; the same bytes as the scalar loop);
- * - pipelined: file j's JPEG is encoded (sharp, on a libuv thread) while file j + 1 is
- *   quantized, two files in flight (both cores);
+ * - the JPEG files by core's encodeJpeg (WebAssembly): the bytes sharp writes with optimal
+ *   Huffman tables, in one pass, from a plane file's bytes or straight from its 16-bit codes;
+ *   for large images on two worker threads (PlaneEncoders), three files in flight;
  * - the fit check reads the written JPEGs from memory as each is encoded, and keeps only
  *   the texels of the pixels it checks (no second pass over the files, no decoded files held).
  */
@@ -21,6 +22,7 @@ import { quantileRange, rangeToScaleBias, type CodedFiles, type PlaneRange } fro
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
 import { optimizeHuffman, quantizeCodesRgb } from '../core/jpeg-dct.ts';
+import { encodeJpeg, jpegTemplate, type EncodedJpeg, type JpegSource, type JpegTemplate, type MosaicRequest } from '../core/jpeg-encode.ts';
 import { endWorker } from './end-worker.ts';
 import type { SpilledPlanes } from './spill.ts';
 
@@ -115,14 +117,7 @@ export function quantizeFile(planeData: readonly Float32Array[], scale: number[]
  */
 function quantizeCodedFile(coded: CodedFiles, scale: number[], bias: number[], j: number, pixels: number, simd: boolean, rgb: Uint8Array): Uint8Array {
   const file = coded.files[j];
-  const k: number[] = [];
-  const c0: number[] = [];
-  for (let c = 0; c < 3; c++) {
-    const p = 3 * j + c;
-    const m = byteMap(scale[p], bias[p]);
-    k.push(Math.fround(m.k * coded.codes.step[p]));
-    c0.push(Math.fround(m.k * coded.codes.lo[p] + m.c0));
-  }
+  const { k, c0 } = codedByteMaps(coded, scale, bias, j);
   if (simd) {
     quantizeCodesRgb(file, pixels, k, c0, rgb);
     return rgb;
@@ -133,6 +128,19 @@ function quantizeCodedFile(coded: CodedFiles, scale: number[], bias: number[], j
     rgb[i] = v < 0 ? 0 : v > 255 ? 255 : v;
   }
   return rgb;
+}
+
+/** Per channel of coded file j, the float32 k and c0 of its bytes: byte = clamp(trunc(code · k + c0)) (quantizeCodedFile). */
+function codedByteMaps(coded: CodedFiles, scale: number[], bias: number[], j: number): { k: number[]; c0: number[] } {
+  const k: number[] = [];
+  const c0: number[] = [];
+  for (let c = 0; c < 3; c++) {
+    const p = 3 * j + c;
+    const m = byteMap(scale[p], bias[p]);
+    k.push(Math.fround(m.k * coded.codes.step[p]));
+    c0.push(Math.fround(m.k * coded.codes.lo[p] + m.c0));
+  }
+  return { k, c0 };
 }
 
 /**
@@ -158,97 +166,164 @@ export function fileTable(colorspace: string | undefined, j: number): number | u
 }
 
 /**
- * Re-codes a JPEG with optimal Huffman tables (optimizeHuffman), or null to keep libjpeg's
- * own. (jpegOf given none keeps JPEG's standard tables: for a file only decoded again.)
+ * Whether plane files are encoded by core's encodeJpeg (the default) or, with
+ * RTI_WRITE=sharp, as before stop 29: sharp with JPEG's standard tables, then
+ * optimizeHuffman (the same files; for comparisons).
  */
-type HuffmanOptimizer = (jpeg: Uint8Array) => Promise<Uint8Array | null>;
+function fusedWrite(): boolean {
+  return process.env.RTI_WRITE !== 'sharp';
+}
 
-const inThisThread: HuffmanOptimizer = async (jpeg) => optimizeHuffman(jpeg);
+const templates = new Map<string, Promise<JpegTemplate | null>>();
 
 /**
- * A plane file's JPEG. Its Huffman tables are optimized (11–14 % fewer bytes than JPEG's
- * standard tables on the bench's planes), but not by libjpeg: sharp encodes with the
- * standard tables and core's optimizeHuffman codes the scan again with the tables libjpeg's
- * optimize_coding would have built — the same file, byte for byte (tests/jpeg-dct.test.ts),
- * in less than half the CPU time at 4096² (0.09 + 0.06–0.15 s against 0.31–0.39 s a file
- * here), as libjpeg's optimizing mode buffers the whole image's coefficients and takes a
- * slower path through them. (mozjpeg's own mode keeps sharp's encoder as it is.)
+ * The headers and quantization tables sharp writes at `quality` with table set `table` (from
+ * an 8×8 file it encodes), for encodeJpeg; null where encodeJpeg cannot reproduce them.
  */
-async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number, optimize: HuffmanOptimizer | null = inThisThread): Promise<Buffer> {
+export function jpegTemplateFor(quality: number, table?: number): Promise<JpegTemplate | null> {
+  const key = `${quality}/${table ?? 0}`;
+  let t = templates.get(key);
+  if (!t) {
+    t = sharp(new Uint8Array(8 * 8 * 3), { raw: { width: 8, height: 8, channels: 3 } })
+      .jpeg({ quality, chromaSubsampling: '4:4:4', optimiseCoding: false, ...(table === undefined ? {} : { quantisationTable: table }) })
+      .toBuffer()
+      .then((b) => {
+        const parsed = jpegTemplate(new Uint8Array(b));
+        return typeof parsed === 'string' ? null : parsed;
+      })
+      .catch(() => null);
+    templates.set(key, t);
+  }
+  return t;
+}
+
+/**
+ * A plane file's JPEG with optimal Huffman tables (11–14 % fewer bytes than JPEG's standard
+ * tables on the bench's planes), by core's encodeJpeg on this thread: the file sharp writes
+ * with `optimiseCoding: true`, byte for byte (tests/jpeg-encode.test.ts), in a fraction of its
+ * time (libjpeg's optimizing mode keeps every block's coefficients and codes them twice).
+ * Where encodeJpeg declines, and with RTI_WRITE=sharp, sharp encodes with the standard tables
+ * and core's optimizeHuffman codes the scan again with the tables libjpeg would have built
+ * (the same file again). With `optimal` false the standard tables are kept: for a file only
+ * decoded again. (mozjpeg's own mode keeps sharp's encoder as it is.)
+ */
+async function jpegOf(rgb: Uint8Array, width: number, height: number, quality: number, mozjpeg: boolean, table?: number, optimal = true): Promise<Buffer> {
   const encode = (optimiseCoding: boolean): Promise<Buffer> =>
     sharp(rgb, { raw: { width, height, channels: 3 } })
       .jpeg({ quality, chromaSubsampling: '4:4:4', mozjpeg, optimiseCoding, ...(table === undefined ? {} : { quantisationTable: table }) })
       .toBuffer();
   if (mozjpeg) return encode(true);
+  if (optimal && fusedWrite()) {
+    const template = await jpegTemplateFor(quality, table);
+    const out = template && encodeJpeg(template, width, height, { rgb });
+    if (out) return asBuffer(out.jpeg);
+  }
   const plain = await encode(false);
-  if (!optimize) return plain;
-  const optimized = await optimize(plain);
+  if (!optimal) return plain;
+  const optimized = optimizeHuffman(plain);
   // (a file it does not take is left to libjpeg)
-  return optimized ? Buffer.from(optimized.buffer, optimized.byteOffset, optimized.length) : encode(true);
+  return optimized ? asBuffer(optimized) : encode(true);
+}
+
+function asBuffer(bytes: Uint8Array): Buffer {
+  return Buffer.from(bytes.buffer, bytes.byteOffset, bytes.length);
+}
+
+/** Files from this many pixels are encoded on worker threads (PlaneEncoders). */
+const ENCODE_WORKER_PIXELS = 4_000_000;
+/** Worker threads that encode plane files: one per core here. */
+const ENCODE_WORKERS = 2;
+/** encodeJpeg calls of a small image a worker makes as it starts (PlaneEncoders.warm). */
+const WARM_CALLS = 2;
+
+interface EncodeJob {
+  id: number;
+  template: JpegTemplate;
+  width: number;
+  height: number;
+  /** Its arrays in shared memory: the worker reads them where they are. */
+  source: JpegSource;
+  mosaic?: MosaicRequest;
+}
+
+/** Whether a view's memory is shared (a SharedArrayBuffer, or shared WebAssembly memory), so that a worker can read it without a copy. */
+function shared(view: ArrayBufferView): boolean {
+  return typeof SharedArrayBuffer !== 'undefined' && view.buffer instanceof SharedArrayBuffer;
 }
 
 /**
- * Files from this many pixels have their Huffman tables optimized on a worker thread: this
- * thread quantizes each file (0.1–0.2 s at 4096²) and would otherwise code it again too,
- * while libuv's threads encode the others.
+ * Plane files encoded by encodeJpeg on worker threads of their own, each taking the next
+ * file once it is done with its last (end() when done). The sources are read in shared
+ * memory. Where a worker fails, what it had and everything after is encoded on the caller's
+ * thread instead (encode() resolves undefined for the caller to do it).
  */
-const HUFFMAN_WORKER_PIXELS = 4_000_000;
-/** Re-codings of HuffmanWorker.warm's JPEG. */
-const WARM_CALLS = 3;
-
-/** optimizeHuffman on a worker thread of its own (end() when done); where the worker fails, on this thread. */
-export class HuffmanWorker {
-  private readonly worker: Worker;
-  /** Per file in flight, what to call with its re-coding (null: declined; undefined: the worker failed, so re-code it here). */
-  private readonly waiting = new Map<number, (out: Uint8Array | null | undefined) => void>();
+export class PlaneEncoders {
+  private readonly workers: Worker[] = [];
+  private readonly idle: Worker[] = [];
+  private readonly queue: { job: EncodeJob; resolve: (out: EncodedJpeg | null | undefined) => void }[] = [];
+  private readonly waiting = new Map<number, (out: EncodedJpeg | null | undefined) => void>();
   private next = 0;
   private failed = false;
 
-  /** `entry`: the worker's script (tests give one that fails). */
-  constructor(entry: URL = new URL('./huffman-worker-entry.mjs', import.meta.url)) {
-    this.worker = new Worker(entry);
-    this.worker.on('message', (m: { id: number; out: Uint8Array | null }) => {
-      this.waiting.get(m.id)?.(m.out);
-      this.waiting.delete(m.id);
-    });
-    this.worker.on('error', () => this.fail());
-    this.worker.on('exit', () => this.fail());
+  /** `entry`: the workers' script (tests give one that fails). */
+  constructor(count = ENCODE_WORKERS, entry: URL = new URL('./plane-encoder-worker-entry.mjs', import.meta.url)) {
+    for (let i = 0; i < count; i++) {
+      const worker = new Worker(entry);
+      worker.on('message', (m: { id: number; out: EncodedJpeg | null }) => {
+        this.waiting.get(m.id)?.(m.out);
+        this.waiting.delete(m.id);
+        this.idle.push(worker);
+        this.pump();
+      });
+      worker.on('error', () => this.fail());
+      worker.on('exit', () => this.fail());
+      this.workers.push(worker);
+      this.idle.push(worker);
+    }
   }
 
   private fail(): void {
     this.failed = true;
-    // (what was in flight is done here instead)
+    // (what was in flight or waiting is done on the caller's thread instead)
     for (const resolve of this.waiting.values()) resolve(undefined);
     this.waiting.clear();
+    for (const { resolve } of this.queue.splice(0)) resolve(undefined);
   }
 
-  readonly optimize: HuffmanOptimizer = async (jpeg) => {
-    if (this.failed) return optimizeHuffman(jpeg);
-    const id = this.next++;
-    const out = await new Promise<Uint8Array | null | undefined>((resolve) => {
-      this.waiting.set(id, resolve);
-      this.worker.postMessage({ id, jpeg });
+  private pump(): void {
+    while (!this.failed && this.idle.length && this.queue.length) {
+      const worker = this.idle.shift()!;
+      const { job, resolve } = this.queue.shift()!;
+      this.waiting.set(job.id, resolve);
+      worker.postMessage(job);
+    }
+  }
+
+  /** The file of `source` (its arrays shared), and the mosaic asked for, as encodeJpeg makes them: null where it declines, undefined where the workers failed (encode it here). */
+  encode(template: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): Promise<EncodedJpeg | null | undefined> {
+    if (this.failed) return Promise.resolve(undefined);
+    return new Promise((resolve) => {
+      this.queue.push({ job: { id: this.next++, template, width, height, source, ...(mosaic ? { mosaic } : {}) }, resolve });
+      this.pump();
     });
-    return out === undefined ? optimizeHuffman(jpeg) : out;
-  };
+  }
 
   /**
-   * Re-code a small JPEG of noise a few times on the worker, as it starts: WebAssembly
-   * starts in V8's baseline compiler and moves a function to the optimizing one only
-   * for its next call, so the first plane file, one long call, was re-coded all in
-   * baseline code (at 4096², hsh 27: a third of the nine files' re-coding time).
+   * Each worker encodes a small image of noise a few times as it starts: WebAssembly starts
+   * in V8's baseline compiler and moves a function to the optimizing one only for its later
+   * calls, so a cold worker's first file was coded in slower code.
    */
-  async warm(): Promise<void> {
-    const side = 256;
-    const noise = new Uint8Array(side * side * 3);
-    for (let i = 0, x = 12345; i < noise.length; i++) noise[i] = (x = (x * 1103515245 + 12345) >>> 0) >>> 24;
-    const jpeg = new Uint8Array(await sharp(noise, { raw: { width: side, height: side, channels: 3 } }).jpeg({ quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false }).toBuffer());
-    if (!this.failed) this.worker.postMessage({ id: -1, jpeg, repeat: WARM_CALLS });
+  warm(template: JpegTemplate): void {
+    for (const worker of this.workers) worker.postMessage({ warm: template, repeat: WARM_CALLS });
   }
 
-  end(): Promise<void> {
-    this.worker.removeAllListeners('exit');
-    return endWorker(this.worker);
+  async end(): Promise<void> {
+    await Promise.all(
+      this.workers.map((worker) => {
+        worker.removeAllListeners('exit');
+        return endWorker(worker);
+      }),
+    );
   }
 }
 
@@ -369,8 +444,11 @@ export function checkMosaic(width: number, height: number, pixels: Int32Array): 
   return { width: mosaicWidth, height: 8 * Math.ceil(blocks.length / perRow), blocks, at };
 }
 
-/** The mosaic's RGB from a file's RGB (width × height × 3), edge blocks padded by the last column and row. */
-function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosaic): Uint8Array {
+/**
+ * The mosaic's RGB, edge blocks padded by the last column and row, from a file's pixels:
+ * `put(s, out, d)` writes pixel s's three bytes to out[d …].
+ */
+function mosaicRgb(width: number, height: number, m: CheckMosaic, put: (s: number, out: Uint8Array, d: number) => void): Uint8Array {
   const out = new Uint8Array(m.width * m.height * 3);
   const across = Math.ceil(width / 8);
   const perRow = m.width / 8;
@@ -381,22 +459,25 @@ function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosai
     const my = Math.floor(k / perRow) * 8;
     for (let dy = 0; dy < 8; dy++) {
       const sy = Math.min(height - 1, y0 + dy);
-      for (let dx = 0; dx < 8; dx++) {
-        const s = (sy * width + Math.min(width - 1, x0 + dx)) * 3;
-        const d = ((my + dy) * m.width + mx + dx) * 3;
-        out[d] = rgb[s];
-        out[d + 1] = rgb[s + 1];
-        out[d + 2] = rgb[s + 2];
-      }
+      for (let dx = 0; dx < 8; dx++) put(sy * width + Math.min(width - 1, x0 + dx), out, ((my + dy) * m.width + mx + dx) * 3);
     }
   });
   return out;
 }
 
-/** Decoded RGB at the check pixels of the file whose RGB is `rgb`, by way of its block mosaic (3 bytes each). */
-async function mosaicTexels(rgb: Uint8Array, width: number, height: number, m: CheckMosaic, quality: number, table?: number): Promise<Uint8Array> {
+/** mosaicRgb of a file's RGB bytes (width × height × 3). */
+function mosaicOfRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosaic): Uint8Array {
+  return mosaicRgb(width, height, m, (s, out, d) => {
+    out[d] = rgb[3 * s];
+    out[d + 1] = rgb[3 * s + 1];
+    out[d + 2] = rgb[3 * s + 2];
+  });
+}
+
+/** Decoded RGB at the check pixels of a file, by way of its block mosaic's RGB (mosaicRgb; 3 bytes each). */
+async function mosaicTexels(mosaicPixels: Uint8Array, m: CheckMosaic, quality: number, table?: number): Promise<Uint8Array> {
   // (its Huffman tables do not change what it decodes to: the standard ones)
-  const jpeg = await jpegOf(mosaicRgb(rgb, width, height, m), m.width, m.height, quality, false, table, null);
+  const jpeg = await jpegOf(mosaicPixels, m.width, m.height, quality, false, table, false);
   return pickTexels(await sharp(jpeg).raw().toBuffer(), m.at);
 }
 
@@ -416,6 +497,8 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   checkByDecode?: boolean;
   /** At the start (0) and after each file is written: files written so far, and of how many. */
   onFile?: (done: number, total: number) => void;
+  /** Images of at least this many pixels are encoded on worker threads (default ENCODE_WORKER_PIXELS; tests give less). */
+  encodeWorkersFrom?: number;
   /** Write only these files (indices of plane_j.jpg; default all): the planes of the others are not read. */
   files?: readonly number[];
   /**
@@ -460,8 +543,8 @@ const WRITE_IN_FLIGHT = 3;
 
 /**
  * Quantize, encode and write plane_0.jpg … (three planes per file, 4:4:4), pipelined:
- * each file is quantized straight into its RGB buffer on this thread while the previous
- * files encode, are written, and are decoded again (from memory) for the texels of
+ * each file is quantized (into its RGB, or, held as codes, as it is encoded) and encoded
+ * while the previous files are written and decoded again (from memory) for the texels of
  * `checkPixels`. The same files as quantizePlanes + encodePlaneFiles.
  */
 export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPlanes> {
@@ -472,28 +555,59 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   const check = o.checkPixels ?? new Int32Array(0);
   const mosaic = mozjpeg || o.checkByDecode ? null : checkMosaic(width, height, check);
   const texels: Uint8Array[] = new Array(Math.ceil(planeData.length / 3));
+  const fused = !mozjpeg && fusedWrite();
   let bytes = 0;
   let done = 0;
   o.onFile?.(0, which.length);
-  const huffman = !mozjpeg && pixels >= HUFFMAN_WORKER_PIXELS && which.length > 1 ? new HuffmanWorker() : null;
-  // (while the first file is quantized and encoded; a failure only leaves the worker cold)
-  huffman?.warm().catch(() => undefined);
+  const pool = fused && pixels >= (o.encodeWorkersFrom ?? ENCODE_WORKER_PIXELS) && which.length > 1 ? new PlaneEncoders() : null;
+  if (pool) {
+    // (while the first file is quantized; a failure only leaves the workers cold)
+    const first = await jpegTemplateFor(fileQuality(quality, which[0]), fileTable(o.colorspace, which[0]));
+    if (first) pool.warm(first);
+  }
   try {
     await inOrder(which.length, o.concurrency ?? WRITE_IN_FLIGHT, async (k) => {
       const j = which[k];
-      const rgb = quantizeFile(planeData, scale, bias, j, pixels, true, o.consumePlanes ? inPlace(planeData, j, pixels, o.coded) : undefined, o.coded);
       const q = fileQuality(quality, j);
       const table = fileTable(o.colorspace, j);
-      const [jpeg, fromMosaic] = await Promise.all([jpegOf(rgb, width, height, q, mozjpeg, table, huffman?.optimize), mosaic ? mosaicTexels(rgb, width, height, mosaic, q, table) : null]);
-      const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), fromMosaic ?? texelsOf(jpeg, check)]);
+      const template = fused ? await jpegTemplateFor(q, table) : null;
+      let source: JpegSource;
+      if (template && o.coded) {
+        // (coded straight from the codes: no RGB of the whole file is made)
+        source = { codes: o.coded.files[j], ...codedByteMaps(o.coded, scale, bias, j) };
+      } else {
+        // (a worker reads the bytes in shared memory: the file's own, or fresh)
+        const own = o.consumePlanes ? inPlace(planeData, j, pixels, o.coded) : undefined;
+        const into = own ?? (pool ? new Uint8Array(new SharedArrayBuffer(3 * pixels)) : undefined);
+        source = { rgb: quantizeFile(planeData, scale, bias, j, pixels, true, into, o.coded) };
+      }
+      const { jpeg, mosaicPixels } = await planeJpeg(source, template, pool, width, height, q, mozjpeg, table, mosaic, o, j);
+      const [, t] = await Promise.all([fs.writeFile(path.join(o.folder, `plane_${j}.jpg`), jpeg), mosaic && mosaicPixels ? mosaicTexels(mosaicPixels, mosaic, q, table) : texelsOf(jpeg, check)]);
       texels[j] = t;
       bytes += jpeg.length;
       o.onFile?.(++done, which.length);
     });
   } finally {
-    await huffman?.end();
+    await pool?.end();
   }
   return { bytes, texels };
+}
+
+/**
+ * Plane file j's JPEG from its source, and the RGB of the check's mosaic: by encodeJpeg, on
+ * the pool's workers where the source is in shared memory, else on this thread; where
+ * encodeJpeg declines (or there is no template), by sharp from the file's RGB (jpegOf).
+ */
+async function planeJpeg(source: JpegSource, template: JpegTemplate | null, pool: PlaneEncoders | null, width: number, height: number, quality: number, mozjpeg: boolean, table: number | undefined, mosaic: CheckMosaic | null, o: WritePlanesOptions, j: number): Promise<{ jpeg: Buffer; mosaicPixels?: Uint8Array }> {
+  const request = mosaic ? { blocks: mosaic.blocks, width: mosaic.width, height: mosaic.height } : undefined;
+  if (template) {
+    const arrays = 'codes' in source ? source.codes : source.rgb;
+    let out = pool && shared(arrays) ? await pool.encode(template, width, height, source, request) : undefined;
+    if (out === undefined) out = encodeJpeg(template, width, height, source, request);
+    if (out) return { jpeg: asBuffer(out.jpeg), mosaicPixels: out.mosaic };
+  }
+  const rgb = 'rgb' in source ? source.rgb : quantizeFile(o.planeData, o.quantization.scale, o.quantization.bias, j, width * height, true, undefined, o.coded);
+  return { jpeg: await jpegOf(rgb, width, height, quality, mozjpeg, table), mosaicPixels: mosaic ? mosaicOfRgb(rgb, width, height, mosaic) : undefined };
 }
 
 /**

@@ -52,7 +52,7 @@ describe('encodeJpeg', () => {
             const ours = encodeJpeg(await template(options), width, height, { rgb: px });
             const theirs = await sharpJpeg(px, width, height, { ...options, optimiseCoding: true });
             expect(ours, `${kind} ${width}×${height} q${quality} table ${quantisationTable ?? 0}`).not.toBeNull();
-            expect(Buffer.from(ours!).equals(theirs), `${kind} ${width}×${height} q${quality} table ${quantisationTable ?? 0}`).toBe(true);
+            expect(Buffer.from(ours!.jpeg).equals(theirs), `${kind} ${width}×${height} q${quality} table ${quantisationTable ?? 0}`).toBe(true);
             cases++;
           }
     expect(cases).toBe(200);
@@ -63,7 +63,7 @@ describe('encodeJpeg', () => {
     const px = image(512, 512, 'noise', 5);
     const options: JpegOptions = { quality: 100, chromaSubsampling: '4:4:4' };
     const ours = encodeJpeg(await template(options), 512, 512, { rgb: px });
-    expect(Buffer.from(ours!).equals(await sharpJpeg(px, 512, 512, { ...options, optimiseCoding: true }))).toBe(true);
+    expect(Buffer.from(ours!.jpeg).equals(await sharpJpeg(px, 512, 512, { ...options, optimiseCoding: true }))).toBe(true);
   });
 
   it('from 16-bit codes writes the file of their bytes (quantizeCodesRgb)', async () => {
@@ -77,8 +77,38 @@ describe('encodeJpeg', () => {
     quantizeCodesRgb(codes, width * height, k, c0, rgb);
     const t = await template({ quality: 70, chromaSubsampling: '4:4:4' });
     const fromCodes = encodeJpeg(t, width, height, { codes, k, c0 });
-    expect(Buffer.from(fromCodes!).equals(Buffer.from(encodeJpeg(t, width, height, { rgb })!))).toBe(true);
-    expect(Buffer.from(fromCodes!).equals(await sharpJpeg(rgb, width, height, { quality: 70, chromaSubsampling: '4:4:4', optimiseCoding: true }))).toBe(true);
+    expect(Buffer.from(fromCodes!.jpeg).equals(Buffer.from(encodeJpeg(t, width, height, { rgb })!.jpeg))).toBe(true);
+    expect(Buffer.from(fromCodes!.jpeg).equals(await sharpJpeg(rgb, width, height, { quality: 70, chromaSubsampling: '4:4:4', optimiseCoding: true }))).toBe(true);
+  });
+
+  it('copies the blocks asked for into a mosaic as it encodes, edge blocks padded with the last column and row, from RGB and from codes', async () => {
+    const [width, height] = [45, 29];
+    const across = Math.ceil(width / 8);
+    const blocks = Int32Array.from([0, 4, 5, across + 2, 3 * across + 1, 3 * across + 5]); // (5: the right edge; row 3: the bottom)
+    const perRow = 4;
+    const mosaic = { blocks, width: 8 * perRow, height: 8 * Math.ceil(blocks.length / perRow) };
+    const random = createRandom(9);
+    const codes = Uint16Array.from({ length: 3 * width * height }, () => Math.floor(random() * 65536));
+    const k = [0.0039, 0.0039, 0.0039];
+    const c0 = [0.5, 0.5, 0.5];
+    const rgb = new Uint8Array(3 * width * height);
+    quantizeCodesRgb(codes, width * height, k, c0, rgb);
+    const expected = new Uint8Array(3 * mosaic.width * mosaic.height);
+    blocks.forEach((b, n) => {
+      for (let dy = 0; dy < 8; dy++)
+        for (let dx = 0; dx < 8; dx++) {
+          const sx = Math.min(width - 1, (b % across) * 8 + dx);
+          const sy = Math.min(height - 1, Math.floor(b / across) * 8 + dy);
+          const d = ((Math.floor(n / perRow) * 8 + dy) * mosaic.width + (n % perRow) * 8 + dx) * 3;
+          for (let c = 0; c < 3; c++) expected[d + c] = rgb[(sy * width + sx) * 3 + c];
+        }
+    });
+    const t = await template({ quality: 80, chromaSubsampling: '4:4:4' });
+    for (const source of [{ rgb }, { codes, k, c0 }]) {
+      const out = encodeJpeg(t, width, height, source, mosaic);
+      expect(Array.from(out!.mosaic!)).toEqual(Array.from(expected));
+      expect(Buffer.from(out!.jpeg).equals(Buffer.from(encodeJpeg(t, width, height, { rgb })!.jpeg))).toBe(true);
+    }
   });
 
   it('declines templates it cannot reproduce: subsampled chroma, progressive, restart markers, not a JPEG', async () => {

@@ -8,8 +8,8 @@ import sharp from 'sharp';
 import type { RtiInfo } from '../core/format.ts';
 import { quantizeValue, rangeToScaleBias } from '../core/quantize.ts';
 import { datasetInfo } from '../encoder/fits.ts';
-import { checkMosaic, encodePlaneFiles, expandFileQualities, fileTable, HuffmanWorker, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
-import { optimizeHuffman } from '../core/jpeg-dct.ts';
+import { checkMosaic, encodePlaneFiles, expandFileQualities, fileTable, jpegTemplateFor, PlaneEncoders, planeQuantization, quantizeFile, quantizePlanes, writePlaneFiles } from '../encoder/write-planes.ts';
+import { encodeJpeg } from '../core/jpeg-encode.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { makeCapture } from './helpers.ts';
 import { hasQuantizeKernel } from '../encoder/quantize-wasm.ts';
@@ -218,9 +218,9 @@ describe('write-planes', () => {
     }
   });
 
-  it('writePlaneFiles on a large image (its Huffman tables optimized on a worker thread) writes the files libjpeg writes with optimized tables', async () => {
+  it('writePlaneFiles on a large image (encoded on the plane encoders, worker threads) writes the files libjpeg writes with optimized tables', async () => {
     const random = createRandom(5);
-    const [w, h] = [2048, 2048]; // from 4 MP: the worker
+    const [w, h] = [2048, 2048]; // from 4 MP: the workers
     const dir = await mkdtemp(path.join(tmpdir(), 'write-planes-'));
     try {
       const planes = Array.from({ length: 6 }, (_, j) => Float32Array.from({ length: w * h }, (_, i) => Math.sin((i % w) / (20 + j)) + Math.cos(i / w / 30) + (random() - 0.5) * 0.2));
@@ -235,29 +235,93 @@ describe('write-planes', () => {
     }
   });
 
-  it('the Huffman worker re-codes as this thread does, and where it fails (a script that throws, or exits) this thread re-codes instead', async () => {
-    const px = Uint8Array.from({ length: 96 * 64 * 3 }, (_, i) => (i * 31) % 253);
-    const plain = await sharp(px, { raw: { width: 96, height: 64, channels: 3 } }).jpeg({ quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: false }).toBuffer();
-    const expected = Buffer.from(optimizeHuffman(plain)!);
-    const dir = await mkdtemp(path.join(tmpdir(), 'huffman-worker-'));
+  it('the plane encoders encode as this thread does, and where they fail (a script that throws, or exits) they hand the files back', async () => {
+    const px = new Uint8Array(new SharedArrayBuffer(96 * 64 * 3)).map((_, i) => (i * 31) % 253);
+    const template = (await jpegTemplateFor(80))!;
+    const expected = Buffer.from(encodeJpeg(template, 96, 64, { rgb: px })!.jpeg);
+    expect(expected.equals(await sharp(px, { raw: { width: 96, height: 64, channels: 3 } }).jpeg({ quality: 80, chromaSubsampling: '4:4:4', optimiseCoding: true }).toBuffer())).toBe(true);
+    const dir = await mkdtemp(path.join(tmpdir(), 'plane-encoders-'));
     try {
       const failing = path.join(dir, 'fails.mjs');
       const exiting = path.join(dir, 'exits.mjs');
       await writeFile(failing, "throw new Error('no worker here');\n");
       await writeFile(exiting, "import { parentPort } from 'node:worker_threads';\nparentPort.on('message', () => process.exit(3));\n");
-      for (const entry of [undefined, pathToFileURL(failing), pathToFileURL(exiting)]) {
-        const worker = new HuffmanWorker(entry);
+      const pool = new PlaneEncoders();
+      try {
+        pool.warm(template);
+        // (more files than workers: they queue)
+        const outs = await Promise.all([0, 1, 2, 3, 4].map(() => pool.encode(template, 96, 64, { rgb: px })));
+        for (const out of outs) expect(Buffer.from(out!.jpeg).equals(expected)).toBe(true);
+      } finally {
+        await pool.end();
+      }
+      for (const entry of [pathToFileURL(failing), pathToFileURL(exiting)]) {
+        const broken = new PlaneEncoders(2, entry);
         try {
-          const outs = await Promise.all([worker.optimize(plain), worker.optimize(plain)]);
-          for (const out of outs) expect(Buffer.from(out!).equals(expected), String(entry)).toBe(true);
+          expect(await Promise.all([0, 1, 2].map(() => broken.encode(template, 96, 64, { rgb: px }))), String(entry)).toEqual([undefined, undefined, undefined]);
           // and after a failure, later files too
-          expect(Buffer.from((await worker.optimize(plain))!).equals(expected), String(entry)).toBe(true);
+          expect(await broken.encode(template, 96, 64, { rgb: px }), String(entry)).toBeUndefined();
         } finally {
-          await worker.end();
+          await broken.end();
         }
       }
     } finally {
       await rm(dir, { recursive: true, force: true });
+    }
+  });
+
+  it('writePlaneFiles writes the same files and texels from codes or floats, on workers or this thread, as sharp and optimizeHuffman did (RTI_WRITE=sharp)', async () => {
+    const [w, h] = [77, 45];
+    const n = w * h;
+    const random = createRandom(11);
+    const root = await mkdtemp(path.join(tmpdir(), 'write-fused-'));
+    try {
+      const planes = Array.from({ length: 9 }, (_, j) => Float32Array.from({ length: n }, (_, i) => Math.sin((i % w) / (3 + j)) * Math.cos(i / w / (2 + j)) + (random() - 0.5) * 0.3));
+      const info = { ...datasetInfo({ width: w, height: h, basis: 'hsh', planes: 9, quality: 80, resolution: 12, colorProfile: 'sRGB', lights: [[0, 0, 1]] }), nplanes: 9 };
+      const quantization = planeQuantization(planes, info, true);
+      // the same planes as 16-bit codes: value = lo + code · step
+      const lo = planes.map((p) => Math.min(...p) - 0.01);
+      const step = planes.map((p, k) => (Math.max(...p) + 0.01 - lo[k]) / 65535);
+      const files = [0, 1, 2].map((j) => {
+        const f = new Uint16Array(new SharedArrayBuffer(3 * n * 2));
+        for (let i = 0; i < n; i++) for (let c = 0; c < 3; c++) f[3 * i + c] = Math.round((planes[3 * j + c][i] - lo[3 * j + c]) / step[3 * j + c]);
+        return f;
+      });
+      const coded = { files, codes: { lo, step } };
+      const checkPixels = Int32Array.from({ length: 40 }, (_, m) => (m * 977) % n);
+      const run = async (name: string, options: Partial<Parameters<typeof writePlaneFiles>[0]>, env?: string): Promise<{ files: Buffer[]; texels: Uint8Array[] }> => {
+        const folder = path.join(root, name);
+        await mkdir(folder);
+        const before = process.env.RTI_WRITE;
+        if (env) process.env.RTI_WRITE = env;
+        try {
+          const written = await writePlaneFiles({ folder, planeData: planes, quantization, width: w, height: h, quality: [90, 75], checkPixels, ...options });
+          return { files: await Promise.all([0, 1, 2].map((j) => readFile(path.join(folder, `plane_${j}.jpg`)))), texels: written.texels };
+        } finally {
+          if (env) process.env.RTI_WRITE = before;
+        }
+      };
+      const placeholders = Array.from({ length: 9 }, () => new Float32Array(0));
+      const results = {
+        floatsHere: await run('floats-here', {}),
+        floatsWorkers: await run('floats-workers', { encodeWorkersFrom: 0 }),
+        floatsSharp: await run('floats-sharp', {}, 'sharp'),
+        codesHere: await run('codes-here', { planeData: placeholders, coded }),
+        codesWorkers: await run('codes-workers', { planeData: placeholders, coded, encodeWorkersFrom: 0 }),
+        codesSharp: await run('codes-sharp', { planeData: placeholders, coded }, 'sharp'),
+        codesByDecode: await run('codes-decode', { planeData: placeholders, coded, checkByDecode: true }),
+      };
+      for (const [name, r] of Object.entries(results)) {
+        const ref = name.startsWith('floats') ? results.floatsSharp : results.codesSharp;
+        for (let j = 0; j < 3; j++) {
+          expect(r.files[j].equals(ref.files[j]), `${name} plane_${j}.jpg`).toBe(true);
+          expect(Array.from(r.texels[j]), `${name} texels of plane_${j}.jpg`).toEqual(Array.from(ref.texels[j]));
+        }
+      }
+      // (the codes' bytes are not the floats' exactly: rounded to a code first)
+      expect(results.codesSharp.files.some((f, j) => !f.equals(results.floatsSharp.files[j]))).toBe(true);
+    } finally {
+      await rm(root, { recursive: true, force: true });
     }
   });
 

@@ -40,6 +40,15 @@ pub struct Encoder {
     error: u32,
     /// The strip's Y, Cb and Cr, each 8 rows of 8·blocks_across, levels shifted (−128).
     planes: *mut i16,
+    /// The mosaic of blocks to copy out (enc_mosaic): its block indices (row-major over the
+    /// image's blocks, ascending), how many, the next not yet copied, where it goes, and its
+    /// width in blocks; the next strip's row of blocks.
+    mosaic_blocks: *const i32,
+    mosaic_count: u32,
+    mosaic_next: u32,
+    mosaic_dst: *mut u8,
+    mosaic_across: u32,
+    strip_row: u32,
     /// For each row r of a block and byte b of its nonzero mask (bit x: column x), the bits
     /// of those coefficients in zigzag order.
     zigzag: [[u64; 256]; 8],
@@ -109,6 +118,9 @@ pub unsafe extern "C" fn enc_init(enc: *mut Encoder, width: u32, quant: *const u
     e.rec_cap = rec_cap;
     e.error = 0;
     e.planes = planes;
+    e.mosaic_count = 0;
+    e.mosaic_next = 0;
+    e.strip_row = 0;
     let mut pos = [0u8; 64];
     for (z, &n) in NATURAL.iter().enumerate() {
         pos[n as usize] = z as u8;
@@ -125,6 +137,45 @@ pub unsafe extern "C" fn enc_init(enc: *mut Encoder, width: u32, quant: *const u
         }
     }
     0
+}
+
+/// Copy the RGB of these blocks (`count` block indices, row-major over the image's 8×8
+/// blocks, ascending) out as the strips pass, into a mosaic `across` blocks wide at `dst`
+/// (block k at row k / across, column k % across; edge blocks padded with the last column and
+/// row, as the encoder pads them): the pixels the fit check decodes (write-planes.ts checkMosaic).
+#[no_mangle]
+pub unsafe extern "C" fn enc_mosaic(enc: *mut Encoder, blocks: *const i32, count: u32, dst: *mut u8, across: u32) {
+    let e = &mut *enc;
+    e.mosaic_blocks = blocks;
+    e.mosaic_count = count;
+    e.mosaic_next = 0;
+    e.mosaic_dst = dst;
+    e.mosaic_across = across.max(1);
+}
+
+/// The mosaic's blocks in the strip at `src` (`rows` rows), copied out.
+unsafe fn mosaic_strip(e: &mut Encoder, src: *const u8, rows: usize) {
+    let (w, ba) = (e.width as usize, e.blocks_across as usize);
+    let mw = 8 * e.mosaic_across as usize;
+    while e.mosaic_next < e.mosaic_count {
+        let b = *e.mosaic_blocks.add(e.mosaic_next as usize) as usize;
+        if b / ba != e.strip_row as usize {
+            break;
+        }
+        let k = e.mosaic_next as usize;
+        let (x0, mx, my) = ((b % ba) * 8, (k % e.mosaic_across as usize) * 8, (k / e.mosaic_across as usize) * 8);
+        for dy in 0..8 {
+            let row = src.add(3 * w * dy.min(rows - 1));
+            let out = e.mosaic_dst.add(3 * ((my + dy) * mw + mx));
+            for dx in 0..8 {
+                let s = row.add(3 * (x0 + dx).min(w - 1));
+                *out.add(3 * dx) = *s;
+                *out.add(3 * dx + 1) = *s.add(1);
+                *out.add(3 * dx + 2) = *s.add(2);
+            }
+        }
+        e.mosaic_next += 1;
+    }
 }
 
 /// Records made so far.
@@ -397,6 +448,12 @@ pub unsafe extern "C" fn enc_rows_rgb(enc: *mut Encoder, src: *const u8, rows: u
     let e = &mut *enc;
     let rows = rows.clamp(1, 8) as usize;
     let stride = 8 * e.blocks_across as usize;
+    // (blocks before this row were never asked for in order: skipped)
+    while e.mosaic_next < e.mosaic_count && (*e.mosaic_blocks.add(e.mosaic_next as usize) as u32) / e.blocks_across < e.strip_row {
+        e.mosaic_next += 1;
+    }
+    mosaic_strip(e, src, rows);
+    e.strip_row += 1;
     for y in 0..rows {
         ycc_row(e, src.add(3 * e.width as usize * y), y);
     }
