@@ -417,27 +417,43 @@ unsafe fn block(e: &mut Encoder, out: &mut Sink, c: usize, bx: usize) {
     }
     let (td, ta) = (e.td[c], e.ta[c]);
     out.emit(td, sz, sz, bits & 0xffff);
-    // AC: runs of zeros in zigzag order, 16 at a time (ZRL), then end of block
+    // AC: runs of zeros in zigzag order, 16 at a time (ZRL), then end of block (the AC
+    // table's counts and the records' tag taken once)
+    let fac = out.freq.add(257 * ta);
+    let tag = (ta as u32) << 28;
+    let mut rec = out.rec;
     let mut m = nonzero & !1u64;
     let mut prev = 0u32;
+    let mut widest = 0u32;
     while m != 0 {
         let k = m.trailing_zeros();
         let mut run = k - prev - 1;
         while run > 15 {
-            out.emit(ta, 0xf0, 0, 0);
+            *fac.add(0xf0) += 1;
+            *rec = tag | (0xf0 << 20);
+            rec = rec.add(1);
             run -= 16;
         }
         let v = *q.get_unchecked(*NATURAL.get_unchecked(k as usize) as usize) as i32;
-        let (sz, bits) = magnitude(v);
-        if sz > 10 {
-            e.error |= 1;
-        }
-        out.emit(ta, (run << 4) | sz, sz, bits & 0xffff);
+        let sz = 32 - v.unsigned_abs().leading_zeros();
+        // (negative values as v − 1: its low sz bits)
+        let bits = (v + (v >> 31)) as u32 & ((1u32 << sz) - 1);
+        widest = widest.max(sz);
+        let sym = (run << 4) | sz;
+        *fac.add(sym as usize) += 1;
+        *rec = tag | (sym << 20) | (sz << 16) | bits;
+        rec = rec.add(1);
         prev = k;
         m &= m - 1;
     }
     if prev != 63 {
-        out.emit(ta, 0, 0, 0);
+        *fac += 1;
+        *rec = tag;
+        rec = rec.add(1);
+    }
+    out.rec = rec;
+    if widest > 10 {
+        e.error |= 1;
     }
 }
 
