@@ -17,6 +17,12 @@
  * --pause S waits S seconds before the floor and before each encode, so that each starts as
  * a lone encode does: without the memory the run before it has just freed, which the next
  * process gets back quickly (and much faster than memory the machine has not used lately).
+ *
+ * --stages runs each variant's bench/encode-child.mjs instead of its CLI (the encode in one
+ * process, with the malloc tunables the CLI sets for large inputs, and `--args` in its
+ * options: --basis, --planes, --profile, …) and adds its CPU seconds and the stages' times
+ * to the CSV: `write_s` (writing the plane files), `after_pass_s` (from the end of the pass to
+ * the end), for changes that shorten one part of an encode by less than the noise of the whole.
  */
 import { spawnSync } from 'node:child_process';
 import { existsSync, promises as fs } from 'node:fs';
@@ -36,6 +42,20 @@ interface Row {
   floor: number;
   seconds: number;
   ratio: number;
+  cpu_s?: number;
+  write_s?: number;
+  after_pass_s?: number;
+}
+
+/** The CLI's malloc tunables for large inputs (bin/malloc-tunables.mjs), which encode-child does not set itself. */
+const TUNABLES = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
+
+/** What --stages takes from encode-child's JSON line. */
+function stageColumns(stdout: string): Pick<Row, 'cpu_s' | 'write_s' | 'after_pass_s'> {
+  const r = JSON.parse(stdout.trim().split('\n').pop()!) as { seconds: number; cpuSeconds: number; stages: Record<string, [number, number]> };
+  const passEnd = Math.max(r.stages.project?.[1] ?? 0, r.stages.decode?.[1] ?? 0);
+  const write = r.stages.write;
+  return { cpu_s: r.cpuSeconds, ...(write ? { write_s: write[1] - write[0] } : {}), after_pass_s: r.seconds - passEnd };
 }
 
 /** Every value of a repeated `--name value` option. */
@@ -78,6 +98,8 @@ async function main(): Promise<void> {
   const extra = (argValues('args')[0] ?? '--basis ptm --profile srgb').split(/\s+/).filter(Boolean);
   const csv = argValues('csv')[0] ?? path.join(ROOT, 'docs', 'bench', 'ab.csv');
   const pause = Number(argValues('pause')[0] ?? '0');
+  const stages = process.argv.includes('--stages');
+  if (stages) for (const v of variants) if (!existsSync(path.join(v.tree, 'bench', 'encode-child.mjs'))) fail(`--variant ${v.name}: ${v.tree} has no bench/encode-child.mjs`);
   if (!(pause >= 0)) fail('--pause: expected a number of seconds from 0');
   const out = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-ab-'));
   const rows: Row[] = [];
@@ -92,11 +114,14 @@ async function main(): Promise<void> {
       for (const v of order) {
         sleepSeconds(pause);
         const t = performance.now();
-        const run = spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...v.env } });
+        const run = stages
+          ? spawnSync(process.execPath, [path.join(v.tree, 'bench', 'encode-child.mjs'), '--lp', lp, '--output', path.join(out, v.name), ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: TUNABLES, ...v.env } })
+          : spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...v.env } });
         const seconds = (performance.now() - t) / 1000;
         if (run.status !== 0) fail(`${v.name} failed (exit ${run.status}):\n${run.stderr}`);
-        rows.push({ round: r, variant: v.name, floor, seconds, ratio: seconds / floor });
-        line.push(`${v.name} ${seconds.toFixed(2)} s ×${(seconds / floor).toFixed(2)}`);
+        const more = stages ? stageColumns(run.stdout) : {};
+        rows.push({ round: r, variant: v.name, floor, seconds, ratio: seconds / floor, ...more });
+        line.push(`${v.name} ${seconds.toFixed(2)} s ×${(seconds / floor).toFixed(2)}${more.write_s === undefined ? '' : ` (write ${more.write_s.toFixed(2)} s, after the pass ${more.after_pass_s!.toFixed(2)} s, ${more.cpu_s!.toFixed(1)} CPU s)`}`);
       }
       console.log(line.join('  '));
     }
@@ -105,7 +130,8 @@ async function main(): Promise<void> {
   }
   for (const v of variants) {
     const mine = rows.filter((row) => row.variant === v.name);
-    console.log(`${v.name}: median ×${median(mine.map((row) => row.ratio)).toFixed(2)} (×${Math.min(...mine.map((row) => row.ratio)).toFixed(2)}–${Math.max(...mine.map((row) => row.ratio)).toFixed(2)}), ${median(mine.map((row) => row.seconds)).toFixed(2)} s`);
+    const extraMedians = stages ? `; write ${median(mine.map((row) => row.write_s ?? 0)).toFixed(2)} s, after the pass ${median(mine.map((row) => row.after_pass_s ?? 0)).toFixed(2)} s, ${median(mine.map((row) => row.cpu_s ?? 0)).toFixed(1)} CPU s` : '';
+    console.log(`${v.name}: median ×${median(mine.map((row) => row.ratio)).toFixed(2)} (×${Math.min(...mine.map((row) => row.ratio)).toFixed(2)}–${Math.max(...mine.map((row) => row.ratio)).toFixed(2)}), ${median(mine.map((row) => row.seconds)).toFixed(2)} s${extraMedians}`);
   }
   await fs.mkdir(path.dirname(csv), { recursive: true });
   await fs.writeFile(csv, objectsToCsv(rows));

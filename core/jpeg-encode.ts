@@ -202,9 +202,16 @@ function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number,
     if (error !== 0) return null;
   }
   const out = align(records + 4 * ex.enc_records(enc));
-  const cap = ex.enc_bound(enc) + t.head.length + t.sos.length;
-  grow(out + cap);
-  const written = ex.enc_finish(enc, head, t.head.length, sos, t.sos.length, out, cap);
+  // (room for the bytes the counts give and 1/64 more for the stuffing, which is about
+  // 1/256 of them; past that, once more with room for every byte stuffed)
+  let written = 0;
+  for (const worst of [0, 1]) {
+    const cap = ex.enc_bound(enc, worst) + t.head.length + t.sos.length;
+    if (cap === t.head.length + t.sos.length) return null;
+    grow(out + cap);
+    written = ex.enc_finish(enc, head, t.head.length, sos, t.sos.length, out, cap);
+    if (written > 0) break;
+  }
   mem = new Uint8Array(ex.memory.buffer);
   if (written === 0) return null;
   return { jpeg: mem.slice(out, out + written), ...(mosaic ? { mosaic: mem.slice(mosaicAt, mosaicAt + mosaicBytes) } : {}) };

@@ -502,12 +502,43 @@ pub unsafe extern "C" fn enc_rows_codes(enc: *mut Encoder, src: *const u16, rows
     enc_rows_rgb(enc, rgb, rows)
 }
 
-/// An upper bound of the bytes enc_finish writes after `head` and `sos`: the tables, the
-/// scan with every byte stuffed, EOI.
+/// The bytes enc_finish writes after `head` and `sos` as the counts say, before JPEG's byte
+/// stuffing (a 0 after each 0xff of the scan: at most as many again, about 1/256 of them on
+/// coded data): the tables, the scan, EOI. With `worst`, a bound that holds whatever the
+/// stuffing (0 where a table cannot be built).
 #[no_mangle]
-pub unsafe extern "C" fn enc_bound(enc: *const Encoder) -> u32 {
-    // (a record codes at most 16 + 11 bits)
-    4 * (17 + 256 + 5) + 2 * ((*enc).rec_len * 27).div_ceil(8) + 16
+pub unsafe extern "C" fn enc_bound(enc: *const Encoder, worst: u32) -> u32 {
+    let e = &*enc;
+    let mut bits = 0u64;
+    let mut sent = [false; 4];
+    let (mut tbits, mut vals) = ([0u8; 17], [0u8; 256]);
+    let mut code = [0u32; 256];
+    let mut size = [0u8; 256];
+    for c in 0..3 {
+        for t in [e.td[c], e.ta[c]] {
+            if sent[t] {
+                continue;
+            }
+            sent[t] = true;
+            let mut freq: Freq = [0; 257];
+            for (f, &n) in freq.iter_mut().zip(e.freq[t].iter()) {
+                *f = n as i64;
+            }
+            if optimal_table(&freq, &mut tbits, &mut vals) == 0 {
+                return 0;
+            }
+            encode_table(&tbits, &vals, &mut code, &mut size);
+            for sym in 0..256usize {
+                // (value bits: a DC symbol is their count, an AC symbol's low nibble)
+                let value = if t & 1 == 0 { sym } else { sym & 15 } as u64;
+                bits += e.freq[t][sym] as u64 * (size[sym] as u64 + value);
+            }
+        }
+    }
+    let scan = bits.div_ceil(8);
+    let tables = 4 * (5 + 16 + 256) as u64;
+    let total = if worst != 0 { 2 * scan } else { scan + scan / 64 } + tables + 16;
+    total.min(u32::MAX as u64) as u32
 }
 
 /// Write the file to `dst` (room for `cap` bytes): `head` (SOI up to the frame header, as
