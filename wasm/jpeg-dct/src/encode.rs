@@ -10,7 +10,7 @@
 //! re-coder records them); `enc_finish` builds the tables from the counts and writes the
 //! records with them. The caller keeps room for a strip's worst case before each strip.
 
-use super::{encode_table, optimal_table, quantize_u16_rgb, write_records, BitWriter, Codes, Freq};
+use super::{encode_table, optimal_table, quantize_u16_rgb, write_dht, write_records, BitWriter, Codes, Freq};
 use core::arch::wasm32::*;
 
 /// jpeg_natural_order: the natural (row-major) index of each zigzag position.
@@ -509,11 +509,30 @@ pub unsafe extern "C" fn enc_rows_codes(enc: *mut Encoder, src: *const u16, rows
 #[no_mangle]
 pub unsafe extern "C" fn enc_bound(enc: *const Encoder, worst: u32) -> u32 {
     let e = &*enc;
+    let mut codes: Codes = core::mem::zeroed();
     let mut bits = 0u64;
+    let built = optimal_tables(e, &mut codes, |t, _, _, _, codes| {
+        for sym in 0..256usize {
+            // (value bits: a DC symbol is their count, an AC symbol's low nibble)
+            let value = if t & 1 == 0 { sym } else { sym & 15 } as u64;
+            bits += e.freq[t][sym] as u64 * (codes.size[t][sym] as u64 + value);
+        }
+    });
+    if !built {
+        return 0;
+    }
+    let scan = bits.div_ceil(8);
+    let tables = 4 * (5 + 16 + 256) as u64;
+    let total = if worst != 0 { 2 * scan } else { scan + scan / 64 } + tables + 16;
+    total.min(u32::MAX as u64) as u32
+}
+
+/// The optimal table of each table the scan uses, from the counts, in the order libjpeg emits
+/// them (per component its DC then its AC table, each once): its codes put in `codes`, then
+/// `each(t, bits, symbols, count, codes)`. False where one cannot be built.
+unsafe fn optimal_tables(e: &Encoder, codes: &mut Codes, mut each: impl FnMut(usize, &[u8; 17], &[u8; 256], usize, &Codes)) -> bool {
+    let (mut bits, mut vals) = ([0u8; 17], [0u8; 256]);
     let mut sent = [false; 4];
-    let (mut tbits, mut vals) = ([0u8; 17], [0u8; 256]);
-    let mut code = [0u32; 256];
-    let mut size = [0u8; 256];
     for c in 0..3 {
         for t in [e.td[c], e.ta[c]] {
             if sent[t] {
@@ -524,21 +543,15 @@ pub unsafe extern "C" fn enc_bound(enc: *const Encoder, worst: u32) -> u32 {
             for (f, &n) in freq.iter_mut().zip(e.freq[t].iter()) {
                 *f = n as i64;
             }
-            if optimal_table(&freq, &mut tbits, &mut vals) == 0 {
-                return 0;
+            let count = optimal_table(&freq, &mut bits, &mut vals);
+            if count == 0 {
+                return false;
             }
-            encode_table(&tbits, &vals, &mut code, &mut size);
-            for sym in 0..256usize {
-                // (value bits: a DC symbol is their count, an AC symbol's low nibble)
-                let value = if t & 1 == 0 { sym } else { sym & 15 } as u64;
-                bits += e.freq[t][sym] as u64 * (size[sym] as u64 + value);
-            }
+            encode_table(&bits, &vals, &mut codes.code[t], &mut codes.size[t]);
+            each(t, &bits, &vals, count, codes);
         }
     }
-    let scan = bits.div_ceil(8);
-    let tables = 4 * (5 + 16 + 256) as u64;
-    let total = if worst != 0 { 2 * scan } else { scan + scan / 64 } + tables + 16;
-    total.min(u32::MAX as u64) as u32
+    true
 }
 
 /// Write the file to `dst` (room for `cap` bytes): `head` (SOI up to the frame header, as
@@ -556,35 +569,9 @@ pub unsafe extern "C" fn enc_finish(enc: *const Encoder, head: *const u8, head_l
         w.byte(*head.add(i));
     }
     let mut codes: Codes = core::mem::zeroed();
-    let mut bits = [0u8; 17];
-    let mut vals = [0u8; 256];
-    let mut sent = [false; 4];
-    for c in 0..3 {
-        for t in [e.td[c], e.ta[c]] {
-            if sent[t] {
-                continue;
-            }
-            sent[t] = true;
-            let mut freq: Freq = [0; 257];
-            for (f, &n) in freq.iter_mut().zip(e.freq[t].iter()) {
-                *f = n as i64;
-            }
-            let count = optimal_table(&freq, &mut bits, &mut vals);
-            if count == 0 {
-                return 0;
-            }
-            encode_table(&bits, &vals, &mut codes.code[t], &mut codes.size[t]);
-            let l = 2 + 1 + 16 + count;
-            for b in [0xff, 0xc4, (l >> 8) as u8, l as u8, (((t & 1) << 4) | (t >> 1)) as u8] {
-                w.byte(b);
-            }
-            for i in 1..17 {
-                w.byte(bits[i]);
-            }
-            for i in 0..count {
-                w.byte(vals[i]);
-            }
-        }
+    let built = optimal_tables(e, &mut codes, |t, bits, vals, count, _| write_dht(&mut w, t, bits, vals, count));
+    if !built {
+        return 0;
     }
     for i in 0..sos_len as usize {
         w.byte(*sos.add(i));

@@ -1208,6 +1208,20 @@ unsafe fn walk_scan<const ENCODE: bool>(st: &mut State, comps: &[ScanComp; 3], n
     st.error == 0
 }
 
+/// A DHT segment of table `t` (2·table for DC, + 1 for AC): its code lengths and `count` symbols.
+unsafe fn write_dht(w: &mut BitWriter, t: usize, bits: &[u8; 17], vals: &[u8; 256], count: usize) {
+    let l = 2 + 1 + 16 + count;
+    for b in [0xff, 0xc4, (l >> 8) as u8, l as u8, (((t & 1) << 4) | (t >> 1)) as u8] {
+        w.byte(b);
+    }
+    for i in 1..17 {
+        w.byte(bits[i]);
+    }
+    for i in 0..count {
+        w.byte(vals[i]);
+    }
+}
+
 /// The recorded symbols written with their new codes; false where one has none.
 unsafe fn write_records(rec: *const u32, count: usize, codes: &Codes, w: &mut BitWriter) -> bool {
     for i in 0..count {
@@ -1387,16 +1401,7 @@ pub unsafe extern "C" fn optimize_huffman(src: *const u8, len: u32, dst: *mut u8
                             return 0;
                         }
                         encode_table(&bits[t], &vals[t], &mut codes.code[t], &mut codes.size[t]);
-                        let l = 2 + 1 + 16 + count;
-                        for b in [0xff, 0xc4, (l >> 8) as u8, l as u8, (((t & 1) << 4) | (t >> 1)) as u8] {
-                            w.byte(b);
-                        }
-                        for i in 1..17 {
-                            w.byte(bits[t][i]);
-                        }
-                        for i in 0..count {
-                            w.byte(vals[t][i]);
-                        }
+                        write_dht(&mut w, t, &bits[t], &vals[t], count);
                     }
                 }
                 // the scan header as it was, then the symbols again under the new codes
