@@ -23,10 +23,13 @@ pub struct Encoder {
     width: u32,
     blocks_across: u32,
     /// Per component, natural order: libjpeg-turbo's reciprocal, correction and scale for
-    /// a divisor of 8·q (compute_reciprocal): |c| → (((|c| + corr) · recip) >> 16) · scale >> 16.
+    /// a divisor of 8·q (compute_reciprocal): |c| → (((|c| + corr) · recip) >> 16) · scale >> 16,
+    /// the second step, a shift by s (scale = 2^(16 − s), s ≥ 2), taken as a rounding Q15
+    /// multiply by 2^(15 − s) of the value less 2^(s − 1): `half` and `q15` below.
     recip: [[u16; 64]; 3],
     corr: [[u16; 64]; 3],
-    scale: [[u16; 64]; 3],
+    half: [[u16; 64]; 3],
+    q15: [[u16; 64]; 3],
     /// Per component its DC and AC table indices (2·dc, 2·ac + 1, as Codes indexes them).
     td: [usize; 3],
     ta: [usize; 3],
@@ -102,7 +105,8 @@ pub unsafe extern "C" fn enc_init(enc: *mut Encoder, width: u32, quant: *const u
             let (fq, corr, scale) = reciprocal(8 * q);
             e.recip[c][k] = fq as u16;
             e.corr[c][k] = corr as u16;
-            e.scale[c][k] = scale as u16;
+            e.half[c][k] = ((1u32 << 15) / scale) as u16;
+            e.q15[c][k] = (scale / 2) as u16;
         }
         let t = *tables.add(c);
         if t >> 4 > 1 || t & 15 > 1 {
@@ -392,20 +396,23 @@ unsafe fn block(e: &mut Encoder, out: &mut Sink, c: usize, bx: usize) {
     // rows: lanes are rows after the transpose; columns: lanes are the row pass's frequencies
     let f = fdct8::<false>(&transpose8(&fdct8::<true>(&transpose8(&rows))));
     // quantize (f[v] lane u: coefficient 8v + u), as libjpeg-turbo's SIMD quantize:
-    // |c| + corr, times recip, high 16 bits, times scale, high 16 bits, sign restored
+    // |c| + corr, times recip, high 16 bits, then that >> s, sign restored. The shift: t < 2^15
+    // (|c| stays far below), and (t − 2^(s−1)) · 2^(15−s) + 2^14, the Q15 multiply's rounded
+    // product before its >> 15, is t · 2^(15−s) exactly, so the multiply gives t >> s
     let mut q = [0i16; 64];
     let mut nonzero = 0u64;
-    let (recip, corr, scale) = (e.recip[c].as_ptr(), e.corr[c].as_ptr(), e.scale[c].as_ptr());
+    let (recip, corr, half, q15) = (e.recip[c].as_ptr(), e.corr[c].as_ptr(), e.half[c].as_ptr(), e.q15[c].as_ptr());
     let mulhi = |a: v128, b: v128| u16x8_narrow_i32x4(u32x4_shr(u32x4_extmul_low_u16x8(a, b), 16), u32x4_shr(u32x4_extmul_high_u16x8(a, b), 16));
     for v in 0..8 {
         let at = 8 * v;
         let neg = i16x8_shr(f[v], 15);
         let a = i16x8_add(i16x8_abs(f[v]), v128_load(corr.add(at) as *const v128));
-        let t = mulhi(mulhi(a, v128_load(recip.add(at) as *const v128)), v128_load(scale.add(at) as *const v128));
+        let t = mulhi(a, v128_load(recip.add(at) as *const v128));
+        let t = i16x8_q15mulr_sat(i16x8_sub(t, v128_load(half.add(at) as *const v128)), v128_load(q15.add(at) as *const v128));
         let row = i16x8_sub(v128_xor(t, neg), neg);
         v128_store(q.as_mut_ptr().add(at) as *mut v128, row);
-        let bits = i16x8_bitmask(v128_not(i16x8_eq(row, i16x8_splat(0)))) as usize;
-        nonzero |= *e.zigzag.get_unchecked(v).get_unchecked(bits);
+        let zeros = i16x8_bitmask(i16x8_eq(row, i16x8_splat(0))) as usize;
+        nonzero |= *e.zigzag.get_unchecked(v).get_unchecked(zeros ^ 0xff);
     }
     // DC: the difference from the component's last block
     let dc = q[0] as i32;
