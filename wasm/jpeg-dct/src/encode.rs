@@ -52,6 +52,13 @@ pub struct Encoder {
     mosaic_dst: *mut u8,
     mosaic_across: u32,
     strip_row: u32,
+    /// The optimal tables as enc_bound built them (for enc_finish): codes, and per table its
+    /// code lengths, symbols and their count (`built`: whether they are there).
+    codes: Codes,
+    dht_bits: [[u8; 17]; 4],
+    dht_vals: [[u8; 256]; 4],
+    dht_count: [usize; 4],
+    built: bool,
     /// For each row r of a block and byte b of its nonzero mask (bit x: column x), the bits
     /// of those coefficients in zigzag order.
     zigzag: [[u64; 256]; 8],
@@ -125,6 +132,7 @@ pub unsafe extern "C" fn enc_init(enc: *mut Encoder, width: u32, quant: *const u
     e.mosaic_count = 0;
     e.mosaic_next = 0;
     e.strip_row = 0;
+    e.built = false;
     let mut pos = [0u8; 64];
     for (z, &n) in NATURAL.iter().enumerate() {
         pos[n as usize] = z as u8;
@@ -514,19 +522,21 @@ pub unsafe extern "C" fn enc_rows_codes(enc: *mut Encoder, src: *const u16, rows
 /// coded data): the tables, the scan, EOI. With `worst`, a bound that holds whatever the
 /// stuffing (0 where a table cannot be built).
 #[no_mangle]
-pub unsafe extern "C" fn enc_bound(enc: *const Encoder, worst: u32) -> u32 {
-    let e = &*enc;
-    let mut codes: Codes = core::mem::zeroed();
+pub unsafe extern "C" fn enc_bound(enc: *mut Encoder, worst: u32) -> u32 {
+    let e = &mut *enc;
+    if !build_tables(e) {
+        return 0;
+    }
     let mut bits = 0u64;
-    let built = optimal_tables(e, &mut codes, |t, _, _, _, codes| {
+    for t in 0..4 {
+        if e.dht_count[t] == 0 {
+            continue;
+        }
         for sym in 0..256usize {
             // (value bits: a DC symbol is their count, an AC symbol's low nibble)
             let value = if t & 1 == 0 { sym } else { sym & 15 } as u64;
-            bits += e.freq[t][sym] as u64 * (codes.size[t][sym] as u64 + value);
+            bits += e.freq[t][sym] as u64 * (e.codes.size[t][sym] as u64 + value);
         }
-    });
-    if !built {
-        return 0;
     }
     let scan = bits.div_ceil(8);
     let tables = 4 * (5 + 16 + 256) as u64;
@@ -534,30 +544,32 @@ pub unsafe extern "C" fn enc_bound(enc: *const Encoder, worst: u32) -> u32 {
     total.min(u32::MAX as u64) as u32
 }
 
-/// The optimal table of each table the scan uses, from the counts, in the order libjpeg emits
-/// them (per component its DC then its AC table, each once): its codes put in `codes`, then
-/// `each(t, bits, symbols, count, codes)`. False where one cannot be built.
-unsafe fn optimal_tables(e: &Encoder, codes: &mut Codes, mut each: impl FnMut(usize, &[u8; 17], &[u8; 256], usize, &Codes)) -> bool {
-    let (mut bits, mut vals) = ([0u8; 17], [0u8; 256]);
-    let mut sent = [false; 4];
+/// The optimal table of each table the scan uses, from the counts (once: kept in `e`), with
+/// its codes; tables it does not use keep a count of 0. False where one cannot be built.
+unsafe fn build_tables(e: &mut Encoder) -> bool {
+    if e.built {
+        return true;
+    }
+    e.codes = core::mem::zeroed();
+    e.dht_count = [0; 4];
     for c in 0..3 {
         for t in [e.td[c], e.ta[c]] {
-            if sent[t] {
+            if e.dht_count[t] != 0 {
                 continue;
             }
-            sent[t] = true;
             let mut freq: Freq = [0; 257];
             for (f, &n) in freq.iter_mut().zip(e.freq[t].iter()) {
                 *f = n as i64;
             }
-            let count = optimal_table(&freq, &mut bits, &mut vals);
+            let count = optimal_table(&freq, &mut e.dht_bits[t], &mut e.dht_vals[t]);
             if count == 0 {
                 return false;
             }
-            encode_table(&bits, &vals, &mut codes.code[t], &mut codes.size[t]);
-            each(t, &bits, &vals, count, codes);
+            e.dht_count[t] = count;
+            encode_table(&e.dht_bits[t], &e.dht_vals[t], &mut e.codes.code[t], &mut e.codes.size[t]);
         }
     }
+    e.built = true;
     true
 }
 
@@ -566,24 +578,29 @@ unsafe fn optimal_tables(e: &Encoder, codes: &mut Codes, mut each: impl FnMut(us
 /// once, as libjpeg emits them), `sos` (the scan header), the scan, EOI. Returns the length,
 /// or 0 where the room ran out, a record was lost or a coefficient is out of range.
 #[no_mangle]
-pub unsafe extern "C" fn enc_finish(enc: *const Encoder, head: *const u8, head_len: u32, sos: *const u8, sos_len: u32, dst: *mut u8, cap: u32) -> u32 {
-    let e = &*enc;
-    if e.error != 0 {
+pub unsafe extern "C" fn enc_finish(enc: *mut Encoder, head: *const u8, head_len: u32, sos: *const u8, sos_len: u32, dst: *mut u8, cap: u32) -> u32 {
+    let e = &mut *enc;
+    if e.error != 0 || !build_tables(e) {
         return 0;
     }
     let mut w = BitWriter { out: dst, pos: 0, cap: cap as usize, acc: 0, n: 0, overflow: false };
     for i in 0..head_len as usize {
         w.byte(*head.add(i));
     }
-    let mut codes: Codes = core::mem::zeroed();
-    let built = optimal_tables(e, &mut codes, |t, bits, vals, count, _| write_dht(&mut w, t, bits, vals, count));
-    if !built {
-        return 0;
+    // (per component its DC then its AC table, each once, as libjpeg emits them)
+    let mut sent = [false; 4];
+    for c in 0..3 {
+        for t in [e.td[c], e.ta[c]] {
+            if !sent[t] {
+                sent[t] = true;
+                write_dht(&mut w, t, &e.dht_bits[t], &e.dht_vals[t], e.dht_count[t]);
+            }
+        }
     }
     for i in 0..sos_len as usize {
         w.byte(*sos.add(i));
     }
-    if !write_records(e.rec, e.rec_len as usize, &codes, &mut w) {
+    if !write_records(e.rec, e.rec_len as usize, &e.codes, &mut w) {
         return 0;
     }
     w.flush();

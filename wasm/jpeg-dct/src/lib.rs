@@ -937,20 +937,32 @@ fn optimal_table(freq_in: &Freq, bits_out: &mut [u8; 17], vals: &mut [u8; 256]) 
     let mut codesize = [0i32; 257];
     let mut others = [-1i32; 257];
     freq[256] = 1;
+    // the symbols whose frequency is not 0, ascending (the searches below visit only these,
+    // in the same order as libjpeg's over all 257, so they pick the same ones)
+    let mut live = [0u16; 257];
+    let mut n = 0usize;
+    for i in 0..257 {
+        if freq[i] != 0 {
+            live[n] = i as u16;
+            n += 1;
+        }
+    }
     loop {
         // the smallest nonzero frequency, ties to the larger symbol; then the next smallest
         let mut c1: i32 = -1;
         let mut v: i64 = 1_000_000_000_000;
-        for i in 0..257 {
-            if freq[i] != 0 && freq[i] <= v {
+        for &i in &live[..n] {
+            let i = i as usize;
+            if freq[i] <= v {
                 v = freq[i];
                 c1 = i as i32;
             }
         }
         let mut c2: i32 = -1;
         v = 1_000_000_000_000;
-        for i in 0..257 {
-            if freq[i] != 0 && freq[i] <= v && i as i32 != c1 {
+        for &i in &live[..n] {
+            let i = i as usize;
+            if freq[i] <= v && i as i32 != c1 {
                 v = freq[i];
                 c2 = i as i32;
             }
@@ -958,6 +970,16 @@ fn optimal_table(freq_in: &Freq, bits_out: &mut [u8; 17], vals: &mut [u8; 256]) 
         if c2 < 0 {
             break;
         }
+        // (c2's frequency goes to c1: it leaves the list)
+        let mut k = 0usize;
+        while live[k] as i32 != c2 {
+            k += 1;
+        }
+        while k + 1 < n {
+            live[k] = live[k + 1];
+            k += 1;
+        }
+        n -= 1;
         let (mut a, mut b) = (c1 as usize, c2 as usize);
         freq[a] += freq[b];
         freq[b] = 0;
