@@ -270,7 +270,7 @@ export interface Exports {
   enc_strip_records(enc: number): number;
   enc_rows_rgb(enc: number, src: number, rows: number): number;
   enc_rows_codes(enc: number, src: number, rows: number, k: number, c0: number, rgb: number): number;
-  enc_bound(enc: number, worst: number): number;
+  enc_bound(enc: number, stuffing: number): number;
   enc_finish(enc: number, head: number, headLen: number, sos: number, sosLen: number, dst: number, cap: number): number;
 }
 

@@ -132,10 +132,21 @@ let encoder: Exports | null = null;
  * a coefficient out of baseline's range): the caller encodes another way.
  */
 export function encodeJpeg(template: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): EncodedJpeg | null {
+  return encodeJpegWithRoom(template, width, height, source, mosaic, ROOM_FOR_STUFFING);
+}
+
+/** enc_bound's room for byte stuffing on the first try: 1/64 of the scan (then, if that ran out, the scan again). */
+const ROOM_FOR_STUFFING = 1;
+
+/**
+ * encodeJpeg with the first try's room for byte stuffing given (enc_bound: 0 none, 1 1/64
+ * of the scan): with none, any file whose scan holds a 0xff byte takes the second try (for tests).
+ */
+export function encodeJpegWithRoom(template: JpegTemplate, width: number, height: number, source: JpegSource, mosaic: MosaicRequest | undefined, firstRoom: number): EncodedJpeg | null {
   if (width < 1 || height < 1 || width > 65535 || height > 65535) return null;
   const ex = (encoder ??= instantiate());
   try {
-    return encodeWith(ex, template, width, height, source, mosaic);
+    return encodeWith(ex, template, width, height, source, mosaic, firstRoom);
   } catch {
     // (a trap or no memory: the instance may be left in any state, so the next call makes a fresh one)
     encoder = null;
@@ -143,7 +154,7 @@ export function encodeJpeg(template: JpegTemplate, width: number, height: number
   }
 }
 
-function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): EncodedJpeg | null {
+function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number, source: JpegSource, mosaic: MosaicRequest | undefined, firstRoom: number): EncodedJpeg | null {
   const align = (x: number): number => (x + 15) & ~15;
   const codes = 'codes' in source;
   const enc = align(ex.__heap_base.value as number);
@@ -205,8 +216,8 @@ function encodeWith(ex: Exports, t: JpegTemplate, width: number, height: number,
   // (room for the bytes the counts give and 1/64 more for the stuffing, which is about
   // 1/256 of them; past that, once more with room for every byte stuffed)
   let written = 0;
-  for (const worst of [0, 1]) {
-    const cap = ex.enc_bound(enc, worst) + t.head.length + t.sos.length;
+  for (const stuffing of [firstRoom, 2]) {
+    const cap = ex.enc_bound(enc, stuffing) + t.head.length + t.sos.length;
     if (cap === t.head.length + t.sos.length) return null;
     grow(out + cap);
     written = ex.enc_finish(enc, head, t.head.length, sos, t.sos.length, out, cap);

@@ -8,7 +8,7 @@
 import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it } from 'vitest';
 import { quantizeCodesRgb } from '../core/jpeg-dct.ts';
-import { encodeJpeg, jpegTemplate, type JpegTemplate } from '../core/jpeg-encode.ts';
+import { encodeJpeg, encodeJpegWithRoom, jpegTemplate, type JpegTemplate } from '../core/jpeg-encode.ts';
 import { createRandom } from '../core/synthetic.ts';
 
 type Kind = 'noise' | 'gradient' | 'waves' | 'flat';
@@ -64,6 +64,18 @@ describe('encodeJpeg', () => {
     const options: JpegOptions = { quality: 100, chromaSubsampling: '4:4:4' };
     const ours = encodeJpeg(await template(options), 512, 512, { rgb: px });
     expect(Buffer.from(ours!.jpeg).equals(await sharpJpeg(px, 512, 512, { ...options, optimiseCoding: true }))).toBe(true);
+  });
+
+  it('where its first room runs out (the byte stuffing), tries again with room for every byte stuffed', async () => {
+    const px = image(512, 512, 'noise', 8);
+    const options: JpegOptions = { quality: 100, chromaSubsampling: '4:4:4' };
+    // first try with no room for stuffing at all
+    const ours = encodeJpegWithRoom(await template(options), 512, 512, { rgb: px }, undefined, 0);
+    expect(Buffer.from(ours!.jpeg).equals(await sharpJpeg(px, 512, 512, { ...options, optimiseCoding: true }))).toBe(true);
+    // (its stuffed bytes are more than the first try's slack, at most 4 tables' worth and 16, so that try ran out)
+    let stuffed = 0;
+    for (let i = 0; i + 1 < ours!.jpeg.length; i++) if (ours!.jpeg[i] === 0xff && ours!.jpeg[i + 1] === 0) stuffed++;
+    expect(stuffed).toBeGreaterThan(4 * (5 + 16 + 256) + 16);
   });
 
   it('from 16-bit codes writes the file of their bytes (quantizeCodesRgb)', async () => {

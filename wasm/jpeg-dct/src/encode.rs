@@ -519,10 +519,11 @@ pub unsafe extern "C" fn enc_rows_codes(enc: *mut Encoder, src: *const u16, rows
 
 /// The bytes enc_finish writes after `head` and `sos` as the counts say, before JPEG's byte
 /// stuffing (a 0 after each 0xff of the scan: at most as many again, about 1/256 of them on
-/// coded data): the tables, the scan, EOI. With `worst`, a bound that holds whatever the
-/// stuffing (0 where a table cannot be built).
+/// coded data): the tables, the scan, EOI, and `stuffing` more: 0, none (for tests: room
+/// that any stuffing overruns); 1, 1/64 of the scan; 2, the scan again (whatever the
+/// stuffing). 0 where a table cannot be built.
 #[no_mangle]
-pub unsafe extern "C" fn enc_bound(enc: *mut Encoder, worst: u32) -> u32 {
+pub unsafe extern "C" fn enc_bound(enc: *mut Encoder, stuffing: u32) -> u32 {
     let e = &mut *enc;
     if !build_tables(e) {
         return 0;
@@ -540,7 +541,12 @@ pub unsafe extern "C" fn enc_bound(enc: *mut Encoder, worst: u32) -> u32 {
     }
     let scan = bits.div_ceil(8);
     let tables = 4 * (5 + 16 + 256) as u64;
-    let total = if worst != 0 { 2 * scan } else { scan + scan / 64 } + tables + 16;
+    let total = match stuffing {
+        0 => scan,
+        1 => scan + scan / 64,
+        _ => 2 * scan,
+    } + tables
+        + 16;
     total.min(u32::MAX as u64) as u32
 }
 
