@@ -29,6 +29,9 @@ import { existsSync, promises as fs } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { objectsToCsv, ROOT, sleepSeconds } from './args.ts';
+// (the CLI's malloc tunables for large inputs, which encode-child does not set itself)
+// @ts-expect-error plain JavaScript module without types
+import { TUNABLE } from '../bin/malloc-tunables.mjs';
 
 interface Variant {
   name: string;
@@ -47,8 +50,6 @@ interface Row {
   after_pass_s?: number;
 }
 
-/** The CLI's malloc tunables for large inputs (bin/malloc-tunables.mjs), which encode-child does not set itself. */
-const TUNABLES = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
 
 /** What --stages takes from encode-child's JSON line. */
 function stageColumns(stdout: string): Pick<Row, 'cpu_s' | 'write_s' | 'after_pass_s'> {
@@ -115,7 +116,7 @@ async function main(): Promise<void> {
         sleepSeconds(pause);
         const t = performance.now();
         const run = stages
-          ? spawnSync(process.execPath, [path.join(v.tree, 'bench', 'encode-child.mjs'), '--lp', lp, '--output', path.join(out, v.name), ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: TUNABLES, ...v.env } })
+          ? spawnSync(process.execPath, [path.join(v.tree, 'bench', 'encode-child.mjs'), '--lp', lp, '--output', path.join(out, v.name), ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: TUNABLE, ...v.env } })
           : spawnSync(process.execPath, [path.join(v.tree, 'bin', 'rti.mjs'), 'encode', lp, '-o', path.join(out, v.name), '--force', ...extra], { cwd: v.tree, encoding: 'utf8', env: { ...process.env, ...v.env } });
         const seconds = (performance.now() - t) / 1000;
         if (run.status !== 0) fail(`${v.name} failed (exit ${run.status}):\n${run.stderr}`);

@@ -13,7 +13,8 @@ import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp from 'sharp';
 import { optimizeHuffman } from '../core/jpeg-dct.ts';
-import { encodeJpeg, jpegTemplate } from '../core/jpeg-encode.ts';
+import { encodeJpeg } from '../core/jpeg-encode.ts';
+import { jpegTemplateFor } from '../encoder/write-planes.ts';
 import { objectsToCsv, ROOT } from './args.ts';
 
 function fail(message: string): never {
@@ -44,8 +45,7 @@ async function main(): Promise<void> {
     }),
   );
   const options = { quality, chromaSubsampling: '4:4:4' } as const;
-  const template = jpegTemplate(new Uint8Array(await sharp(new Uint8Array(192), { raw: { width: 8, height: 8, channels: 3 } }).jpeg({ ...options, optimiseCoding: false }).toBuffer()));
-  if (typeof template === 'string') fail(template);
+  const template = (await jpegTemplateFor(quality)) ?? fail(`no template encodeJpeg can reproduce at quality ${quality}`);
   // (both ways once first: compiled and warm)
   for (const f of files.slice(0, 1)) {
     encodeJpeg(template, f.width, f.height, { rgb: f.rgb });

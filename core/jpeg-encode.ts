@@ -14,7 +14,7 @@
  * block's coefficients and codes them twice; the project's earlier way, standard tables
  * then optimizeHuffman, entropy codes the scan twice and decodes it once).
  */
-import { instantiate, type Exports } from './jpeg-dct.ts';
+import { instantiate, ZIGZAG, type Exports } from './jpeg-dct.ts';
 
 export interface JpegTemplate {
   /** SOI and every segment before the scan header except the Huffman tables, the frame header's size at `sizeAt` (height, then width). */
@@ -27,12 +27,6 @@ export interface JpegTemplate {
   /** Per component, (DC table << 4) | AC table. */
   tables: Uint8Array;
 }
-
-/** Natural (row-major) index of the k-th coefficient in zigzag order. */
-const NATURAL = [
-  0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27, 20, 13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23,
-  30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
-];
 
 /**
  * What encodeJpeg needs of a file written with the options to reproduce, or why it cannot
@@ -67,7 +61,7 @@ export function jpegTemplate(jpeg: Uint8Array): JpegTemplate | string {
         if (tables[c] >> 4 > 1 || (tables[c] & 15) > 1) return 'Huffman table numbers past 1';
         const q = quantById[comps[c].tq];
         if (!q) return `no quantization table ${comps[c].tq}`;
-        for (let k = 0; k < 64; k++) quant[64 * c + NATURAL[k]] = q[k];
+        for (let k = 0; k < 64; k++) quant[64 * c + ZIGZAG[k]] = q[k];
       }
       if (sizeAt < 0) return 'no frame header';
       return { head: Uint8Array.from(head), sizeAt, sos: seg.slice(), quant, tables };

@@ -444,11 +444,8 @@ export function checkMosaic(width: number, height: number, pixels: Int32Array): 
   return { width: mosaicWidth, height: 8 * Math.ceil(blocks.length / perRow), blocks, at };
 }
 
-/**
- * The mosaic's RGB, edge blocks padded by the last column and row, from a file's pixels:
- * `put(s, out, d)` writes pixel s's three bytes to out[d …].
- */
-function mosaicRgb(width: number, height: number, m: CheckMosaic, put: (s: number, out: Uint8Array, d: number) => void): Uint8Array {
+/** The mosaic's RGB from a file's RGB (width × height × 3), edge blocks padded by the last column and row. */
+function mosaicRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosaic): Uint8Array {
   const out = new Uint8Array(m.width * m.height * 3);
   const across = Math.ceil(width / 8);
   const perRow = m.width / 8;
@@ -459,19 +456,16 @@ function mosaicRgb(width: number, height: number, m: CheckMosaic, put: (s: numbe
     const my = Math.floor(k / perRow) * 8;
     for (let dy = 0; dy < 8; dy++) {
       const sy = Math.min(height - 1, y0 + dy);
-      for (let dx = 0; dx < 8; dx++) put(sy * width + Math.min(width - 1, x0 + dx), out, ((my + dy) * m.width + mx + dx) * 3);
+      for (let dx = 0; dx < 8; dx++) {
+        const s = (sy * width + Math.min(width - 1, x0 + dx)) * 3;
+        const d = ((my + dy) * m.width + mx + dx) * 3;
+        out[d] = rgb[s];
+        out[d + 1] = rgb[s + 1];
+        out[d + 2] = rgb[s + 2];
+      }
     }
   });
   return out;
-}
-
-/** mosaicRgb of a file's RGB bytes (width × height × 3). */
-function mosaicOfRgb(rgb: Uint8Array, width: number, height: number, m: CheckMosaic): Uint8Array {
-  return mosaicRgb(width, height, m, (s, out, d) => {
-    out[d] = rgb[3 * s];
-    out[d + 1] = rgb[3 * s + 1];
-    out[d + 2] = rgb[3 * s + 2];
-  });
 }
 
 /** Decoded RGB at the check pixels of a file, by way of its block mosaic's RGB (mosaicRgb; 3 bytes each). */
@@ -607,7 +601,7 @@ async function planeJpeg(source: JpegSource, template: JpegTemplate | null, pool
     if (out) return { jpeg: asBuffer(out.jpeg), mosaicPixels: out.mosaic };
   }
   const rgb = 'rgb' in source ? source.rgb : quantizeFile(o.planeData, o.quantization.scale, o.quantization.bias, j, width * height, true, undefined, o.coded);
-  return { jpeg: await jpegOf(rgb, width, height, quality, mozjpeg, table), mosaicPixels: mosaic ? mosaicOfRgb(rgb, width, height, mosaic) : undefined };
+  return { jpeg: await jpegOf(rgb, width, height, quality, mozjpeg, table), mosaicPixels: mosaic ? mosaicRgb(rgb, width, height, mosaic) : undefined };
 }
 
 /**

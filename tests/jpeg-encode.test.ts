@@ -10,6 +10,7 @@ import { describe, expect, it } from 'vitest';
 import { quantizeCodesRgb } from '../core/jpeg-dct.ts';
 import { encodeJpeg, encodeJpegWithRoom, jpegTemplate, type JpegTemplate } from '../core/jpeg-encode.ts';
 import { createRandom } from '../core/synthetic.ts';
+import { jpegTemplateFor } from '../encoder/write-planes.ts';
 
 type Kind = 'noise' | 'gradient' | 'waves' | 'flat';
 
@@ -32,9 +33,10 @@ function sharpJpeg(px: Uint8Array, width: number, height: number, options: JpegO
   return sharp(px, { raw: { width, height, channels: 3 } }).jpeg(options).toBuffer();
 }
 
+/** The template the encoder takes for these options (encoder/write-planes.ts: an 8×8 file sharp writes with them). */
 async function template(options: JpegOptions): Promise<JpegTemplate> {
-  const t = jpegTemplate(new Uint8Array(await sharpJpeg(new Uint8Array(8 * 8 * 3), 8, 8, { ...options, optimiseCoding: false })));
-  if (typeof t === 'string') throw new Error(t);
+  const t = await jpegTemplateFor(options.quality ?? 80, options.quantisationTable);
+  if (!t) throw new Error(`no template for ${JSON.stringify(options)}`);
   return t;
 }
 

@@ -10,13 +10,8 @@
 //! re-coder records them); `enc_finish` builds the tables from the counts and writes the
 //! records with them. The caller keeps room for a strip's worst case before each strip.
 
-use super::{encode_table, optimal_table, quantize_u16_rgb, write_dht, write_records, BitWriter, Codes, Freq};
+use super::{encode_table, optimal_table, quantize_u16_rgb, write_dht, write_records, BitWriter, Codes, Freq, ZIGZAG};
 use core::arch::wasm32::*;
-
-/// jpeg_natural_order: the natural (row-major) index of each zigzag position.
-const NATURAL: [u8; 64] = [
-    0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27, 20, 13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23, 30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
-];
 
 #[repr(C)]
 pub struct Encoder {
@@ -134,7 +129,7 @@ pub unsafe extern "C" fn enc_init(enc: *mut Encoder, width: u32, quant: *const u
     e.strip_row = 0;
     e.built = false;
     let mut pos = [0u8; 64];
-    for (z, &n) in NATURAL.iter().enumerate() {
+    for (z, &n) in ZIGZAG.iter().enumerate() {
         pos[n as usize] = z as u8;
     }
     for r in 0..8 {
@@ -449,7 +444,7 @@ unsafe fn block(e: &mut Encoder, out: &mut Sink, c: usize, bx: usize) {
             rec = rec.add(1);
             run -= 16;
         }
-        let v = *q.get_unchecked(*NATURAL.get_unchecked(k as usize) as usize) as i32;
+        let v = *q.get_unchecked(*ZIGZAG.get_unchecked(k as usize) as usize) as i32;
         let sz = 32 - v.unsigned_abs().leading_zeros();
         // (negative values as v − 1: its low sz bits)
         let bits = (v + (v >> 31)) as u32 & ((1u32 << sz) - 1);
