@@ -557,7 +557,7 @@ export function lightsMoments(all: SampleMoments, n: number, rows: readonly numb
 }
 
 /** sampleCovariance (core/gram-wasm.ts) in plain JavaScript, through the centred 3N × S matrix: the fallback without WebAssembly SIMD. */
-export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mean: Float64Array; cov: Float64Array } {
+export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number, curve?: (v: number) => number): { mean: Float64Array; cov: Float64Array } {
   const m3 = 3 * n;
   const mean = new Float64Array(m3);
   const x = new Float64Array(m3 * s);
@@ -566,7 +566,8 @@ export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mea
       const src = i * 3 * s + c;
       const dst = (3 * i + c) * s;
       let sum = 0;
-      for (let j = 0; j < s; j++) sum += x[dst + j] = y[src + 3 * j];
+      if (curve) for (let j = 0; j < s; j++) sum += x[dst + j] = curve(y[src + 3 * j]);
+      else for (let j = 0; j < s; j++) sum += x[dst + j] = y[src + 3 * j];
       const mu = sum / s;
       mean[3 * i + c] = mu;
       for (let j = 0; j < s; j++) x[dst + j] -= mu;
@@ -578,12 +579,13 @@ export function sampleCovarianceJs(y: SampleMatrix, n: number, s: number): { mea
 
 /**
  * PCA of grid vectors g = (W ⊗ I₃)·y without forming them: the covariance of g is
- * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c).
+ * (W ⊗ I₃)·Cov(y)·(W ⊗ I₃)ᵀ, and Cov(y) is only 3N × 3N. `y` is N × 3S (column 3s + c),
+ * each value mapped by `curve` when given.
  */
-export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: SampleMatrix, s: number, k: number, moments?: SampleMoments): PcaResult {
+export function gridPrincipalComponents(w: Float64Array, d: number, n: number, y: SampleMatrix, s: number, k: number, moments?: SampleMoments, curve?: (v: number) => number): PcaResult {
   const m3 = 3 * n;
   // mean and covariance of the samples as 3N-vectors ordered (light, channel), unless given (lightsMoments)
-  const { mean: meanY, cov: covY } = moments ?? sampleCovariance(y, n, s) ?? sampleCovarianceJs(y, n, s);
+  const { mean: meanY, cov: covY } = moments ?? sampleCovariance(y, n, s, curve) ?? sampleCovarianceJs(y, n, s, curve);
   const m = 3 * d;
   // Wk (m × 3N) = W ⊗ I₃ maps a pixel's samples to its grid vector.
   const wk = new Float64Array(m * m3);

@@ -88,27 +88,36 @@ export function stridedSampleGramWasm(y: SampleMatrix, n: number, columns: numbe
  * Mean and second moment about it (X·Xᵀ/S of the centred rows) of the N × 3S sample
  * matrix y (column 3s + c), rows ordered (light, channel), without forming the 3N × S
  * centred matrix (each column chunk is centred as it is copied into the kernel's memory).
- * Null without WebAssembly SIMD.
+ * Each value is mapped by `curve` when given; where `keep` is given, only those of y's s
+ * pixels are read (S = keep.length). The same sums as on those values copied out and
+ * mapped first, without the copy. Null without WebAssembly SIMD.
  */
-export function sampleCovariance(y: SampleMatrix, n: number, s: number): { mean: Float64Array; cov: Float64Array } | null {
+export function sampleCovariance(y: SampleMatrix, n: number, s: number, curve?: (v: number) => number, keep?: ArrayLike<number>): { mean: Float64Array; cov: Float64Array } | null {
   const m = 3 * n;
+  const count = keep ? keep.length : s;
+  // (pixel j of a row at 3·j, or at 3·keep[j]: separate loops, the first as fast as before keep)
+  const value = curve ?? ((v: number) => v);
   const mean = new Float64Array(m);
   for (let i = 0; i < n; i++) {
     const row = i * 3 * s;
-    for (let j = 0; j < s; j++) for (let c = 0; c < 3; c++) mean[3 * i + c] += y[row + 3 * j + c];
+    if (keep) for (let j = 0; j < count; j++) for (let c = 0; c < 3; c++) mean[3 * i + c] += value(y[row + 3 * keep[j] + c]);
+    else if (curve) for (let j = 0; j < count; j++) for (let c = 0; c < 3; c++) mean[3 * i + c] += curve(y[row + 3 * j + c]);
+    else for (let j = 0; j < count; j++) for (let c = 0; c < 3; c++) mean[3 * i + c] += y[row + 3 * j + c];
   }
-  for (let a = 0; a < m; a++) mean[a] /= s;
-  const gram = chunkedGram(m, s, (mem, stride, c0, len) => {
+  for (let a = 0; a < m; a++) mean[a] /= count;
+  const gram = chunkedGram(m, count, (mem, stride, c0, len) => {
     for (let i = 0; i < n; i++)
       for (let c = 0; c < 3; c++) {
-        const src = i * 3 * s + 3 * c0 + c;
+        const src = i * 3 * s + c;
         const dst = (3 * i + c) * stride;
         const mu = mean[3 * i + c];
-        for (let j = 0; j < len; j++) mem[dst + j] = y[src + 3 * j] - mu;
+        if (keep) for (let j = 0; j < len; j++) mem[dst + j] = value(y[src + 3 * keep[c0 + j]]) - mu;
+        else if (curve) for (let j = 0; j < len; j++) mem[dst + j] = curve(y[src + 3 * (c0 + j)]) - mu;
+        else for (let j = 0; j < len; j++) mem[dst + j] = y[src + 3 * (c0 + j)] - mu;
       }
   });
   if (!gram) return null;
-  for (let i = 0; i < m * m; i++) gram[i] /= s;
+  for (let i = 0; i < m * m; i++) gram[i] /= count;
   return { mean, cov: gram };
 }
 

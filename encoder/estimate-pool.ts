@@ -12,7 +12,7 @@ import { Worker } from 'node:worker_threads';
 import { endWorker } from './end-worker.ts';
 import { estimateFold, estimateFolds, foldCost, mergeFolds, type Estimate, type EstimateInput, type Family, type FoldSums } from './estimate.ts';
 import { buildPcaModel, type PcaModel } from './fits.ts';
-import { srgbToLinearAll } from '../core/color.ts';
+import { srgbToLinear } from '../core/color.ts';
 import type { Vec3 } from '../core/lights.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 
@@ -262,7 +262,7 @@ function familyKey(f: Family): string {
 export async function runWork(input: EstimateInput | null, work: Work): Promise<unknown> {
   if (work.kind === 'pca') {
     const r = work.request;
-    return buildPcaModel(r.maxPlanes, r.resolution, r.lights, r.linear ? srgbToLinearAll(r.y) : r.y, r.samples);
+    return buildPcaModel(r.maxPlanes, r.resolution, r.lights, r.y, r.samples, undefined, r.linear ? srgbToLinear : undefined);
   }
   if (!input) throw new Error('estimate worker: no input');
   return estimateFold(input, work.family, work.fold);

@@ -14,7 +14,7 @@ import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit } from './fits.ts';
+import { buildPcaModel, buildTermFit, kernelColumns, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit, type PcaModel } from './fits.ts';
 import { encodePlaneRgb, expandFileQualities, planeFileRgb } from './write-planes.ts';
 import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
@@ -242,19 +242,24 @@ export async function estimateCapture(input: string, candidate: Candidate, optio
   return estimateCandidate((await captureEstimateInput(input, options)).input, candidate);
 }
 
-/**
- * The PCA's sample for one fold, straight from the display values (no copy of the whole
- * fold): the training lights' rows, every 4th tile pixel and all random pixels after the
- * tiles, in fitting units (`curve`, e.g. sRGB → linear; identity when absent).
- */
-function pcaSubset(input: EstimateInput, rows: readonly number[], curve?: (v: number) => number): { y: SampleMatrix; s: number } {
+/** The PCA's pixels of the estimator's sample: every 4th tile pixel and all random pixels after the tiles. */
+function pcaPixels(input: EstimateInput): number[] {
   const tiles = input.layout.pixels.length;
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += 4) keep.push(k);
   for (let k = tiles; k < input.samples; k++) keep.push(input.randomColumns ? input.randomColumns[k - tiles] : k);
+  return keep;
+}
+
+/**
+ * The PCA's sample for one fold, straight from the display values (no copy of the whole
+ * fold): the training lights' rows at `pixels` (pcaPixels), in fitting units (`curve`,
+ * e.g. sRGB → linear; identity when absent).
+ */
+function pcaSubset(input: EstimateInput, rows: readonly number[], pixels: readonly number[], curve?: (v: number) => number): { y: SampleMatrix; s: number } {
   // display values stay float32 (exact); mapped ones are float64
-  const out = curve ? undefined : new Float32Array(rows.length * 3 * keep.length);
-  return selectSamplePixels(input.display, rows.length, input.stride ?? input.samples, keep, out, rows, curve);
+  const out = curve ? undefined : new Float32Array(rows.length * 3 * pixels.length);
+  return selectSamplePixels(input.display, rows.length, input.stride ?? input.samples, pixels, out, rows, curve);
 }
 
 /**
@@ -271,8 +276,8 @@ function foldMoments(input: EstimateInput, rows: readonly number[], profile: 'sR
   let all = byProfile.get(profile);
   if (all === undefined) {
     const n = input.lights.length;
-    const { y, s } = pcaSubset(input, Array.from({ length: n }, (_, i) => i), profile === 'RGB' ? srgbToLinear : undefined);
-    byProfile.set(profile, (all = sampleCovariance(y, n, s)));
+    // read in place (a copy of the PCA's sample of every light, float64 on linear values, was 29 MB on a real capture's 72 lights)
+    byProfile.set(profile, (all = sampleCovariance(input.display, n, input.stride ?? input.samples, profile === 'RGB' ? srgbToLinear : undefined, pcaPixels(input))));
   }
   return all ? lightsMoments(all, input.lights.length, rows) : undefined;
 }
@@ -354,8 +359,16 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   if (test.length === 0 || train.length < 4) return { used: false, sums: [] };
   const trainLights = train.map((i) => lights[i]);
   // the PCA needs a sample, not every tile pixel: the random pixels and every 4th tile pixel
-  const pcaColumns = family.basis === 'pca' ? pcaSubset(input, train, family.colorProfile === 'RGB' ? srgbToLinear : undefined) : undefined;
-  const model = pcaColumns ? buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, pcaColumns.y, pcaColumns.s, foldMoments(input, train, family.colorProfile)) : undefined;
+  let model: PcaModel | undefined;
+  if (family.basis === 'pca') {
+    const curve = family.colorProfile === 'RGB' ? srgbToLinear : undefined;
+    const pixels = pcaPixels(input);
+    const moments = foldMoments(input, train, family.colorProfile);
+    // with the moments known, the model reads only the kernel choice's columns: just those are copied
+    const kernel = moments ? kernelColumns(pixels.length).map((j) => pixels[j]) : pixels;
+    const columns = pcaSubset(input, train, kernel, curve);
+    model = buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, columns.y, columns.s, moments);
+  }
   const images = train.map((i) => wideMosaic(input, tilePixels, i));
   // (by light index: scoreFold reads those of the left-out lights)
   const truth: Uint8Array[] = [];

@@ -11,7 +11,7 @@
  * among the walk's estimates (speculatePca).
  */
 import type { Vec3 } from '../core/lights.ts';
-import { srgbToLinear, srgbToLinearAll } from '../core/color.ts';
+import { srgbToLinear } from '../core/color.ts';
 import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
@@ -209,7 +209,7 @@ export class FitPlan {
     const asked = (this.asked ??= { basis: choice.basis, planes: choice.planes });
     if (asked.basis === 'pca') {
       // (a model built ahead with at least this many components gives the same fit)
-      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, profile === 'RGB' ? srgbToLinearAll(display) : display, ctx.samples), asked.planes);
+      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, display, ctx.samples, undefined, profile === 'RGB' ? srgbToLinear : undefined), asked.planes);
       choice.planes = fit.planes;
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {

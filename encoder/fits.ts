@@ -503,9 +503,14 @@ export function selectSamplePixels(
 }
 
 /** Every `step`-th sampled pixel, about `count` of them. */
-function subsampleColumns(y: SampleMatrix, n: number, s: number, count: number): { y: SampleMatrix; s: number } {
-  const step = Math.max(1, Math.floor(s / count));
-  return selectSamplePixels(y, n, s, Array.from({ length: Math.ceil(s / step) }, (_, j) => j * step));
+/**
+ * The columns of an S-column sample the kernel choice reads (every step-th, about
+ * SAMPLE_PIXELS_KERNEL of them, fewer than twice as many): a sample of just these columns
+ * gives all of its own columns back, so a caller may pass buildPcaModel only them.
+ */
+export function kernelColumns(s: number): number[] {
+  const step = Math.max(1, Math.floor(s / SAMPLE_PIXELS_KERNEL));
+  return Array.from({ length: Math.ceil(s / step) }, (_, j) => j * step);
 }
 
 /** The part of a PCA fit that does not depend on the number of planes kept. */
@@ -519,14 +524,19 @@ export interface PcaModel {
   pca: PcaResult;
 }
 
-/** Kernel choice, grid resampling and PCA with up to `maxPlanes` components. */
-export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: SampleMatrix, s: number, moments?: SampleMoments): PcaModel {
+/**
+ * Kernel choice, grid resampling and PCA with up to `maxPlanes` components, of the samples
+ * `y` each mapped by `curve` when given (e.g. sRGB → linear: the same model as from the
+ * mapped samples, without a float64 copy of them, twice the size of float32 samples).
+ * Given the samples' `moments`, only their kernelColumns are read: `y` may hold just those.
+ */
+export function buildPcaModel(maxPlanes: number, resolution: number, lights: Vec3[], y: SampleMatrix, s: number, moments?: SampleMoments, curve?: (v: number) => number): PcaModel {
   const n = lights.length;
-  const sub = subsampleColumns(y, n, s, SAMPLE_PIXELS_KERNEL);
+  const sub = selectSamplePixels(y, n, s, kernelColumns(s), undefined, undefined, curve);
   const kernel = chooseKernel(lights, resolution, sub.y, 3 * sub.s);
   const w = gridResampling(lights, resolution, kernel); // D × N
   const d = resolution * resolution;
-  return { lights, resolution, kernel, w, pca: gridPrincipalComponents(w, d, n, y, s, maxPlanes, moments) };
+  return { lights, resolution, kernel, w, pca: gridPrincipalComponents(w, d, n, y, s, maxPlanes, moments, curve) };
 }
 
 /** The fit keeping the first `planes` components of a PCA model (components are nested). */

@@ -14,7 +14,8 @@ import { createRandom } from '../core/synthetic.ts';
 import { lightsMoments, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
-import { buildPcaModel, buildTermFit, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
+import { buildPcaModel, buildTermFit, kernelColumns, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
+import { srgbToLinear } from '../core/color.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture } from './helpers.ts';
 
@@ -298,6 +299,57 @@ describe('row Gram matrices (the PCA covariance)', () => {
       const taken = lightsMoments(all, n, rows);
       expect(Array.from(taken.mean)).toEqual(Array.from(direct.mean));
       expect(Array.from(taken.cov)).toEqual(Array.from(direct.cov));
+    }
+  });
+
+  it('sampleCovariance (and its fallback) of mapped values at chosen pixels equals, bit for bit, that of the values selected and mapped first', () => {
+    let seed = 21;
+    const random = (): number => (seed = (seed * 16807) % 2147483647) / 2147483647;
+    const n = 7;
+    const s = 5003;
+    const y = Float32Array.from({ length: n * 3 * s }, () => Math.fround(Math.round(random() * 255) / 255));
+    const keep = Array.from({ length: 4101 }, (_, j) => (j * 13 + (j % 5)) % s); // two chunks and a short, odd one; repeats and any order
+    for (const curve of [srgbToLinear, undefined]) {
+      const copied = new Float64Array(n * 3 * keep.length);
+      for (let i = 0; i < n; i++) keep.forEach((p, j) => { for (let c = 0; c < 3; c++) copied[i * 3 * keep.length + 3 * j + c] = (curve ?? ((v: number) => v))(y[i * 3 * s + 3 * p + c]); });
+      const direct = sampleCovariance(copied, n, keep.length)!;
+      const read = sampleCovariance(y, n, s, curve, keep)!;
+      expect(Array.from(read.mean)).toEqual(Array.from(direct.mean));
+      expect(Array.from(read.cov)).toEqual(Array.from(direct.cov));
+    }
+    const whole = Float64Array.from(y, srgbToLinear);
+    const js = sampleCovarianceJs(y, n, s, srgbToLinear);
+    const jsDirect = sampleCovarianceJs(whole, n, s);
+    expect(Array.from(js.mean)).toEqual(Array.from(jsDirect.mean));
+    expect(Array.from(js.cov)).toEqual(Array.from(jsDirect.cov));
+  });
+
+  it('a PCA model from mapped samples (buildPcaModel curve), or from moments and the kernel columns alone, is the model of the whole mapped sample', () => {
+    let seed = 23;
+    const random = (): number => (seed = (seed * 16807) % 2147483647) / 2147483647;
+    const lights = Array.from({ length: 24 }, (_, i) => {
+      const z = 0.25 + 0.7 * ((i * 7) % 24) / 24;
+      const a = (i * 2.4) % (2 * Math.PI);
+      const r = Math.sqrt(1 - z * z);
+      return [r * Math.cos(a), r * Math.sin(a), z] as [number, number, number];
+    });
+    const n = lights.length;
+    const s = 9001;
+    const y = Float32Array.from({ length: n * 3 * s }, () => Math.fround(Math.round(random() * 255) / 255));
+    const mapped = Float64Array.from(y, srgbToLinear);
+    const reference = buildPcaModel(6, 8, lights, mapped, s);
+    const curved = buildPcaModel(6, 8, lights, y, s, undefined, srgbToLinear);
+    const moments = sampleCovariance(y, n, s, srgbToLinear)!;
+    const columns = kernelColumns(s);
+    expect(columns.length).toBeLessThan(s);
+    const kernelOnly = new Float64Array(n * 3 * columns.length);
+    for (let i = 0; i < n; i++) columns.forEach((p, j) => { for (let c = 0; c < 3; c++) kernelOnly[i * 3 * columns.length + 3 * j + c] = mapped[i * 3 * s + 3 * p + c]; });
+    expect(kernelColumns(columns.length)).toEqual(columns.map((_, j) => j));
+    const fromMoments = buildPcaModel(6, 8, lights, kernelOnly, columns.length, moments);
+    for (const model of [curved, fromMoments]) {
+      expect(model.kernel).toEqual(reference.kernel);
+      expect(Array.from(model.w)).toEqual(Array.from(reference.w));
+      expect(Array.from(model.pca.components)).toEqual(Array.from(reference.pca.components));
     }
   });
 
