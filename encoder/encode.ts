@@ -97,6 +97,8 @@ export interface EncodeOptions {
   parallelFromPixels?: number;
   /** Large baseline JPEG stacks: project the DCT coefficients without decoding to pixels (default true unless RTI_JPEG=pixels; false: decode with sharp). */
   jpegCoefficients?: boolean;
+  /** Plane files of at least this many pixels are encoded on worker threads (default 4 megapixels: write-planes.ts ENCODE_WORKER_PIXELS; for tests). */
+  encodeWorkersFrom?: number;
   /** ptm and hsh projected on coefficients: hold the planes as 16-bit codes where they serve (pipeline.ts separableCodes; default true unless RTI_PLANES=float). */
   planeCodes?: boolean;
   /** Worker threads (default: all cores). */
@@ -329,127 +331,136 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // sampled first: the plan's fit once its estimates are in (no speculation: the samples are in hand)
   if (sampleFirst) knownFit = await settledFit(plan.build(await sampleStack({ ...pipeline, onDecode: (done, total) => progress({ stage: 'sample', done, total }) })));
   const guess = streamGuess && { guess: streamGuess, settle: plan.build };
-  const { planes: floatPlanes, coded, samples, spilled, ranges } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
+  const { planes: floatPlanes, coded, samples, spilled, ranges, lent } = await computePlanes(pipeline, knownFit ?? guess ?? plan.build)
     .catch(async (e: unknown) => {
       await fs.rm(spillFolder, { recursive: true, force: true });
       untrackSpill();
       throw e;
     })
     .finally(() => pool.close());
-  if (!spilled) untrackSpill();
-  ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
-  const { colorProfile } = plan.choice;
-  const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
-
-  const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
-  // (planes held as codes: one placeholder a plane, their ranges known)
-  const planeData = coded ? Array.from({ length: 3 * coded.files.length }, () => new Float32Array(0)) : floatPlanes;
-  const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, ranges ?? spilled?.ranges);
-  const files = Math.ceil(planeData.length / 3);
-  const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
-  const perFile = writtenQualities && writtenQualities.some((q) => q !== writtenQualities[0]) ? writtenQualities : undefined;
-  if (writtenQualities && !perFile) info.quality = quality = writtenQualities[0];
-  info.rti = {
-    encoder: 'rti-web 0.1',
-    ...(perFile ? { fileQualities: perFile } : {}),
-    ...(fit
-      ? {
-          kernel: Number.isFinite(fit.kernel.lambda)
-            ? { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda }
-            : { trendOnly: true, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda },
-        }
-      : {}),
-    ...(estimatedPsnr !== undefined ? { estimatedPsnr: Number(estimatedPsnr.toFixed(2)) } : {}),
-    ...(autoChoice
-      ? {
-          auto: {
-            target: { targetPsnr: options.targetPsnr, maxBytes: options.maxBytes, maxBpp: options.maxBpp },
-            met: autoChoice.met,
-            estimatedBytes: autoChoice.chosen.bytes,
-            candidates: autoChoice.curve.length,
-            ...(autoChoice.screenedOut.length ? { screenedOut: autoChoice.screenedOut.length } : {}),
-          },
-        }
-      : {}),
-    ...(warnings.length ? { warnings } : {}),
-  };
-
-  // write to a temporary folder next to the output, then rename into place
-  const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
-  const untrack = trackUnfinished(temporary);
-  let totalBytes = 0;
-  let fitPsnr = 0;
+  // (the stack's threads, lent for the plane files, are ended whatever happens)
   try {
-    // (inside the try: a folder that cannot be made still removes the spilled planes)
-    await fs.mkdir(temporary, { recursive: true });
-    // the fit check reads the JPEGs back as they are encoded, at every stride-th of the
-    // random sampled pixels (not the tiles: a dozen patches, which weighed their parts of
-    // the image more, by a share that moved with the random pixels' count)
-    const tiles = layout.pixels.length;
-    const stride = checkStride(sample.length - tiles);
-    const checkPixels = Int32Array.from({ length: Math.ceil((sample.length - tiles) / stride) }, (_, m) => sample[tiles + m * stride]);
-    const write = {
-      folder: temporary,
-      planeData,
-      ...(coded ? { coded } : {}),
-      quantization,
+    if (!spilled) untrackSpill();
+    ({ basis, planes, quality, resolution, fileQualities } = plan.choice);
+    const { colorProfile } = plan.choice;
+    const { estimatedPsnr, estimates, autoChoice, pcaFit: fit } = plan;
+
+    const info = datasetInfo({ width: capture.width, height: capture.height, basis, planes, quality, resolution, colorProfile, lights, pca: fit });
+    // (planes held as codes: one placeholder a plane, their ranges known)
+    const planeData = coded ? Array.from({ length: 3 * coded.files.length }, () => new Float32Array(0)) : floatPlanes;
+    const quantization = planeQuantization(planeData, info, options.sharedScale ?? true, undefined, ranges ?? spilled?.ranges);
+    const files = Math.ceil(planeData.length / 3);
+    const writtenQualities = fileQualities ? expandFileQualities(fileQualities, files) : undefined;
+    const perFile = writtenQualities && writtenQualities.some((q) => q !== writtenQualities[0]) ? writtenQualities : undefined;
+    if (writtenQualities && !perFile) info.quality = quality = writtenQualities[0];
+    info.rti = {
+      encoder: 'rti-web 0.1',
+      ...(perFile ? { fileQualities: perFile } : {}),
+      ...(fit
+        ? {
+            kernel: Number.isFinite(fit.kernel.lambda)
+              ? { sigma: round(fit.kernel.sigma), lambda: fit.kernel.lambda, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda }
+              : { trendOnly: true, trendTerms: fit.kernel.trendTerms, trendLambda: fit.kernel.trendLambda },
+          }
+        : {}),
+      ...(estimatedPsnr !== undefined ? { estimatedPsnr: Number(estimatedPsnr.toFixed(2)) } : {}),
+      ...(autoChoice
+        ? {
+            auto: {
+              target: { targetPsnr: options.targetPsnr, maxBytes: options.maxBytes, maxBpp: options.maxBpp },
+              met: autoChoice.met,
+              estimatedBytes: autoChoice.chosen.bytes,
+              candidates: autoChoice.curve.length,
+              ...(autoChoice.screenedOut.length ? { screenedOut: autoChoice.screenedOut.length } : {}),
+            },
+          }
+        : {}),
+      ...(warnings.length ? { warnings } : {}),
+    };
+
+    // write to a temporary folder next to the output, then rename into place
+    const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
+    const untrack = trackUnfinished(temporary);
+    let totalBytes = 0;
+    let fitPsnr = 0;
+    try {
+      // (inside the try: a folder that cannot be made still removes the spilled planes)
+      await fs.mkdir(temporary, { recursive: true });
+      // the fit check reads the JPEGs back as they are encoded, at every stride-th of the
+      // random sampled pixels (not the tiles: a dozen patches, which weighed their parts of
+      // the image more, by a share that moved with the random pixels' count)
+      const tiles = layout.pixels.length;
+      const stride = checkStride(sample.length - tiles);
+      const checkPixels = Int32Array.from({ length: Math.ceil((sample.length - tiles) / stride) }, (_, m) => sample[tiles + m * stride]);
+      const write = {
+        folder: temporary,
+        planeData,
+        ...(coded ? { coded } : {}),
+        quantization,
+        width: capture.width,
+        height: capture.height,
+        quality: perFile ?? quality,
+        mozjpeg: options.mozjpeg ?? false,
+        colorspace: info.colorspace,
+        checkPixels,
+        consumePlanes: true,
+        ...(lent ? { encodeThreads: lent.workers } : {}),
+        ...(options.encodeWorkersFrom !== undefined ? { encodeWorkersFrom: options.encodeWorkersFrom } : {}),
+        onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
+      };
+      const written = spilled ? await writeSpilledPlaneFiles(write, spilled) : await writePlaneFiles(write);
+      // (the threads go now, not after the check)
+      void lent?.close();
+      totalBytes += written.bytes;
+      progress({ stage: 'check', done: 0, total: 1 });
+      fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, tiles, stride, lights);
+      progress({ stage: 'check', done: 1, total: 1 });
+      if (planeLayout === 'deepzoom') {
+        // (the fit check read the single files as written; the pyramids are made from them)
+        totalBytes = await planesToDeepZoom(temporary, planeFileCount(info.nplanes), perFile ?? quality, info.colorspace, options.deepZoomTile);
+        info.rti = { ...info.rti, layout: 'deepzoom' };
+      }
+      const json = stringifyInfo(info);
+      await fs.writeFile(path.join(temporary, 'info.json'), json);
+      totalBytes += Buffer.byteLength(json);
+      await moveIntoPlace(temporary, output, options.force ?? false);
+    } catch (e) {
+      await fs.rm(temporary, { recursive: true, force: true });
+      throw e;
+    } finally {
+      untrack();
+      if (spilled) {
+        await spilled.remove();
+        untrackSpill();
+      }
+    }
+    const seconds = (performance.now() - started) / 1000;
+    return {
+      output,
+      info,
+      basis,
+      planes,
+      quality,
+      ...(perFile ? { fileQualities: perFile } : {}),
+      resolution: basis === 'pca' ? resolution : undefined,
+      colorProfile,
       width: capture.width,
       height: capture.height,
-      quality: perFile ?? quality,
-      mozjpeg: options.mozjpeg ?? false,
-      colorspace: info.colorspace,
-      checkPixels,
-      consumePlanes: true,
-      onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
+      lights: lights.length,
+      bytes: totalBytes,
+      layout: planeLayout,
+      bpp: totalBytes / pixels,
+      seconds,
+      fitPsnr,
+      looPsnr: fit?.kernel.looPsnr,
+      estimatedPsnr,
+      estimates,
+      auto: autoChoice,
+      warnings,
     };
-    const written = spilled ? await writeSpilledPlaneFiles(write, spilled) : await writePlaneFiles(write);
-    totalBytes += written.bytes;
-    progress({ stage: 'check', done: 0, total: 1 });
-    fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, tiles, stride, lights);
-    progress({ stage: 'check', done: 1, total: 1 });
-    if (planeLayout === 'deepzoom') {
-      // (the fit check read the single files as written; the pyramids are made from them)
-      totalBytes = await planesToDeepZoom(temporary, planeFileCount(info.nplanes), perFile ?? quality, info.colorspace, options.deepZoomTile);
-      info.rti = { ...info.rti, layout: 'deepzoom' };
-    }
-    const json = stringifyInfo(info);
-    await fs.writeFile(path.join(temporary, 'info.json'), json);
-    totalBytes += Buffer.byteLength(json);
-    await moveIntoPlace(temporary, output, options.force ?? false);
-  } catch (e) {
-    await fs.rm(temporary, { recursive: true, force: true });
-    throw e;
   } finally {
-    untrack();
-    if (spilled) {
-      await spilled.remove();
-      untrackSpill();
-    }
+    await lent?.close();
   }
-  const seconds = (performance.now() - started) / 1000;
-  return {
-    output,
-    info,
-    basis,
-    planes,
-    quality,
-    ...(perFile ? { fileQualities: perFile } : {}),
-    resolution: basis === 'pca' ? resolution : undefined,
-    colorProfile,
-    width: capture.width,
-    height: capture.height,
-    lights: lights.length,
-    bytes: totalBytes,
-    layout: planeLayout,
-    bpp: totalBytes / pixels,
-    seconds,
-    fitPsnr,
-    looPsnr: fit?.kernel.looPsnr,
-    estimatedPsnr,
-    estimates,
-    auto: autoChoice,
-    warnings,
-  };
 }
 
 /**

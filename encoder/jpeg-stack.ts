@@ -167,6 +167,12 @@ export function ringSlack(k: number, rowFloats: number): number {
 }
 
 /** Worker threads for the coefficient path; close them when done. */
+/** Worker threads lent on (JpegWorkers.lending), for their borrower to end (close(), which may be called again). */
+export interface LentThreads {
+  workers: readonly Worker[];
+  close(): Promise<void>;
+}
+
 export class JpegWorkers {
   private readonly workers: Worker[];
 
@@ -387,6 +393,26 @@ export class JpegWorkers {
 
   async close(): Promise<void> {
     await Promise.all(this.workers.map((w) => endWorker(w)));
+  }
+
+  /**
+   * The workers' end, for a function that may lend them on with its result (lend: the
+   * result's caller then closes them, PipelineResult.lent) or not (closeUnlent, in its
+   * `finally`, closes them unless they were lent).
+   */
+  lending(): { lend<T extends object>(result: T): T & { lent: LentThreads }; closeUnlent(): Promise<void> } {
+    let lent = false;
+    let closing: Promise<void> | undefined;
+    return {
+      lend: (result) => {
+        lent = true;
+        // (once: the borrower may end them as soon as it is done, and again in its finally)
+        return { ...result, lent: { workers: this.workers, close: () => (closing ??= this.close()) } };
+      },
+      closeUnlent: async () => {
+        if (!lent) await this.close();
+      },
+    };
   }
 
   private base(capture: Capture, first: number, end: number): Pick<JpegJobMessage, 'type' | 'files' | 'first'> {

@@ -7,6 +7,7 @@
 import { closeSync, fstatSync, openSync, readSync } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
 import { endsWorker } from './end-worker.ts';
+import { planeEncoderMessage } from './plane-encode.ts';
 import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
 import { quantileRange, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 
@@ -201,6 +202,8 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
 
 parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage) => {
   if (endsWorker(job)) return;
+  // (lent to the plane writer once the projection is done: JpegWorkers.lend)
+  if (planeEncoderMessage(job)) return;
   if (job.type === 'ranges') {
     parentPort?.postMessage({ type: 'ranges', ranges: job.values.map((v) => quantileRange(v, undefined, v.length)) } satisfies JpegWorkerReply);
     return;

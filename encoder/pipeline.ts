@@ -35,7 +35,7 @@
 import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
-import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit } from './jpeg-stack.ts';
+import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit, type LentThreads } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 import { quantileStep, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
@@ -153,6 +153,12 @@ export interface PipelineResult {
   spilled?: SpilledPlanes;
   /** Each plane's quantization range, where it was taken as the planes were made (the range quantileRange takes of the plane). */
   ranges?: PlaneRange[];
+  /**
+   * The stack's worker threads, lent for the plane files once the planes are made (they
+   * encode plane-encode.ts's messages: no thread need start for the files); the caller
+   * ends them (close()) whatever happens.
+   */
+  lent?: LentThreads;
 }
 
 /**
@@ -275,6 +281,7 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
   const { capture } = options;
   const workers = new JpegWorkers(options.threads);
   let built: Fit;
+  const lending = workers.lending();
   try {
     // (the coefficients kept where they fit, so that the planes' pass decodes nothing again)
     const keep = options.keepCoefficients ?? (await keepsCoefficients(capture, layouts, options.threads));
@@ -303,9 +310,9 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
       projected = null;
       projected = await project(built);
     }
-    if (projected) return { planes: projected.planes, samples, fit: built, ...(projected.spilled ? { spilled: projected.spilled } : {}) };
+    if (projected) return lending.lend({ planes: projected.planes, samples, fit: built, ...(projected.spilled ? { spilled: projected.spilled } : {}) });
   } finally {
-    await workers.close();
+    await lending.closeUnlent();
   }
   // (linear values: a separable fit streams, in passes where its planes need them; pca and lrgb are held)
   if (built.mode === 'separable') {
@@ -457,6 +464,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
   const samples = touchedOnceFloat32(n * 3 * options.samplePixels.length);
   const workers = new JpegWorkers(options.threads);
   let settled: Fit;
+  const lending = workers.lending();
   try {
     const job = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
     // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
@@ -499,14 +507,14 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     };
     const first = await projectFit(known, line, { samplePixels: options.samplePixels, samples, lut: options.lut });
     options.onDecode?.(n, n);
-    if (!guess) return { samples, fit: known, ...(await first.result()) };
+    if (!guess) return lending.lend({ samples, fit: known, ...(await first.result()) });
     settled = await settledFit(guess.settle(samples));
-    if (sameFit(settled, known, options.lut)) return { samples, fit: known, ...(await first.result()) };
+    if (sameFit(settled, known, options.lut)) return lending.lend({ samples, fit: known, ...(await first.result()) });
     await first.ranges.catch(() => undefined);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) return { samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes })).result()) };
+    if (again) return lending.lend({ samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes })).result()) });
   } finally {
-    await workers.close();
+    await lending.closeUnlent();
   }
   // (linear values or lrgb: on decoded pixels, a second pass over the stack)
   return (await streamSeparable(options, settled)) ?? pixelWhole(options, settled, true);

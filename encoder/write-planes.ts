@@ -25,6 +25,7 @@ import { optimizeHuffman, quantizeCodesRgb } from '../core/jpeg-dct.ts';
 import { encodeJpeg, jpegTemplate, type EncodedJpeg, type JpegSource, type JpegTemplate, type MosaicRequest } from '../core/jpeg-encode.ts';
 import { endWorker } from './end-worker.ts';
 import type { SpilledPlanes } from './spill.ts';
+import type { PlaneEncodedReply, PlaneEncodeMessage } from './plane-encode.ts';
 
 /** Per-plane scale and bias (FORMAT.md), as info.materials[0] stores them. */
 export interface PlaneQuantization {
@@ -237,6 +238,7 @@ const ENCODE_WORKERS = 2;
 const WARM_CALLS = 2;
 
 interface EncodeJob {
+  type: 'plane-encode';
   id: number;
   template: JpegTemplate;
   width: number;
@@ -252,34 +254,50 @@ function shared(view: ArrayBufferView): boolean {
 }
 
 /**
- * Plane files encoded by encodeJpeg on worker threads of their own, each taking the next
- * file once it is done with its last (end() when done). The sources are read in shared
- * memory. Where a worker fails, what it had and everything after is encoded on the caller's
- * thread instead (encode() resolves undefined for the caller to do it).
+ * Plane files encoded by encodeJpeg on worker threads (plane-encode.ts), each taking the
+ * next file once it is done with its last (end() when done): threads of their own, or
+ * threads lent to them (PlaneEncoders.on: the JPEG stack's workers, whose owner ends them).
+ * The sources are read in shared memory. Where a worker fails, what it had and everything
+ * after is encoded on the caller's thread instead (encode() resolves undefined for the
+ * caller to do it).
  */
 export class PlaneEncoders {
   private readonly workers: Worker[] = [];
   private readonly idle: Worker[] = [];
   private readonly queue: { job: EncodeJob; resolve: (out: EncodedJpeg | null | undefined) => void }[] = [];
   private readonly waiting = new Map<number, (out: EncodedJpeg | null | undefined) => void>();
+  private readonly detach: (() => void)[] = [];
   private next = 0;
   private failed = false;
 
-  /** `entry`: the workers' script (tests give one that fails). */
-  constructor(count = ENCODE_WORKERS, entry: URL = new URL('./plane-encoder-worker-entry.mjs', import.meta.url)) {
-    for (let i = 0; i < count; i++) {
-      const worker = new Worker(entry);
-      worker.on('message', (m: { id: number; out: EncodedJpeg | null }) => {
-        this.waiting.get(m.id)?.(m.out);
-        this.waiting.delete(m.id);
+  /** `entry`: the workers' script (tests give one that fails); `lent`: threads to use instead of starting any (not ended by end()). */
+  constructor(count = ENCODE_WORKERS, entry: URL = new URL('./plane-encoder-worker-entry.mjs', import.meta.url), private readonly lent?: readonly Worker[]) {
+    for (const worker of lent ?? Array.from({ length: count }, () => new Worker(entry))) {
+      const onMessage = (m: PlaneEncodedReply | { type?: string }): void => {
+        if (m?.type !== 'plane-encoded') return;
+        const { id, out } = m as PlaneEncodedReply;
+        this.waiting.get(id)?.(out);
+        this.waiting.delete(id);
         this.idle.push(worker);
         this.pump();
+      };
+      const onFailure = (): void => this.fail();
+      worker.on('message', onMessage);
+      worker.on('error', onFailure);
+      worker.on('exit', onFailure);
+      this.detach.push(() => {
+        worker.off('message', onMessage);
+        worker.off('error', onFailure);
+        worker.off('exit', onFailure);
       });
-      worker.on('error', () => this.fail());
-      worker.on('exit', () => this.fail());
       this.workers.push(worker);
       this.idle.push(worker);
     }
+  }
+
+  /** Encoders on threads already running (each handles plane-encode.ts's messages), which stay their owner's to end. */
+  static on(workers: readonly Worker[]): PlaneEncoders {
+    return new PlaneEncoders(workers.length, undefined, workers);
   }
 
   private fail(): void {
@@ -303,7 +321,7 @@ export class PlaneEncoders {
   encode(template: JpegTemplate, width: number, height: number, source: JpegSource, mosaic?: MosaicRequest): Promise<EncodedJpeg | null | undefined> {
     if (this.failed) return Promise.resolve(undefined);
     return new Promise((resolve) => {
-      this.queue.push({ job: { id: this.next++, template, width, height, source, ...(mosaic ? { mosaic } : {}) }, resolve });
+      this.queue.push({ job: { type: 'plane-encode', id: this.next++, template, width, height, source, ...(mosaic ? { mosaic } : {}) }, resolve });
       this.pump();
     });
   }
@@ -314,16 +332,14 @@ export class PlaneEncoders {
    * calls, so a cold worker's first file was coded in slower code.
    */
   warm(template: JpegTemplate): void {
-    for (const worker of this.workers) worker.postMessage({ warm: template, repeat: WARM_CALLS });
+    for (const worker of this.workers) worker.postMessage({ type: 'plane-warm', template, repeat: WARM_CALLS } satisfies PlaneEncodeMessage);
   }
 
+  /** Ends the threads of its own; lent ones are only let go (their owner ends them). */
   async end(): Promise<void> {
-    await Promise.all(
-      this.workers.map((worker) => {
-        worker.removeAllListeners('exit');
-        return endWorker(worker);
-      }),
-    );
+    this.detach.forEach((d) => d());
+    if (this.lent) return;
+    await Promise.all(this.workers.map((worker) => endWorker(worker)));
   }
 }
 
@@ -493,6 +509,8 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   onFile?: (done: number, total: number) => void;
   /** Images of at least this many pixels are encoded on worker threads (default ENCODE_WORKER_PIXELS; tests give less). */
   encodeWorkersFrom?: number;
+  /** Threads to encode on (the JPEG stack's, lent: JpegWorkers.threads) instead of starting PlaneEncoders' own. */
+  encodeThreads?: readonly Worker[];
   /** Write only these files (indices of plane_j.jpg; default all): the planes of the others are not read. */
   files?: readonly number[];
   /**
@@ -553,7 +571,7 @@ export async function writePlaneFiles(o: WritePlanesOptions): Promise<WrittenPla
   let bytes = 0;
   let done = 0;
   o.onFile?.(0, which.length);
-  const pool = fused && pixels >= (o.encodeWorkersFrom ?? ENCODE_WORKER_PIXELS) && which.length > 1 ? new PlaneEncoders() : null;
+  const pool = fused && pixels >= (o.encodeWorkersFrom ?? ENCODE_WORKER_PIXELS) && which.length > 1 ? (o.encodeThreads?.length ? PlaneEncoders.on(o.encodeThreads) : new PlaneEncoders()) : null;
   if (pool) {
     // (while the first file is quantized; a failure only leaves the workers cold)
     const first = await jpegTemplateFor(fileQuality(quality, which[0]), fileTable(o.colorspace, which[0]));

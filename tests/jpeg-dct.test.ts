@@ -19,6 +19,7 @@ import { JpegWorkers, jpegStackLayouts, ringSlack, share, touchRows } from '../e
 import { codesServe, computePlanes } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { setTouchedOnceMinimum, touchedOnceBuffer, TOUCHED_ONCE_MIN_BYTES } from '../encoder/touched-once.ts';
+import { PlaneEncoders } from '../encoder/write-planes.ts';
 import { makeCapture, makeTempDir } from './helpers.ts';
 
 const FIXTURES = path.join(import.meta.dirname, 'fixtures', 'jpeg-restart');
@@ -461,6 +462,32 @@ describe('the coefficient path of the encoder', () => {
       expect(off.colorProfile).toBe(on.colorProfile);
       expect(on.fitPsnr).toBeGreaterThan(20);
       expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
+    }
+    await fs.rm(out, { recursive: true, force: true });
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('writes the plane files on the stack\'s workers once the planes are made (lent, not new threads), the same files as on this thread, and ends them after', async () => {
+    const { dir, lp } = await makeCapture({ width: 100, height: 76, lights: 30, format: 'jpg' });
+    const out = await makeTempDir();
+    for (const [basis, planes, colorProfile] of [['hsh', 27, 'auto'], ['ptm', 18, 'sRGB'], ['pca', 6, 'sRGB']] as const) {
+      const encode = (name: string, encodeWorkersFrom: number) =>
+        encodeStack({ input: lp, output: path.join(out, `${basis}-${name}`), basis, planes, colorProfile, exactBasis: true, streamAboveBytes: 0, parallelFromPixels: 1, threads: 2, encodeWorkersFrom });
+      const on = vi.spyOn(PlaneEncoders, 'on');
+      const own = vi.spyOn(PlaneEncoders.prototype, 'end');
+      await encode('lent', 1);
+      expect(on, basis).toHaveBeenCalledTimes(1);
+      const lent = on.mock.calls[0][0];
+      expect(lent).toHaveLength(2);
+      // (ended with the encode: no thread left running)
+      expect(lent.map((w) => w.threadId)).toEqual([-1, -1]);
+      expect(own).toHaveBeenCalledTimes(1);
+      on.mockRestore();
+      own.mockRestore();
+      await encode('here', Infinity);
+      const files = (await fs.readdir(path.join(out, `${basis}-here`))).filter((f) => f.endsWith('.jpg'));
+      expect(files.length).toBeGreaterThan(1);
+      for (const f of files) expect((await fs.readFile(path.join(out, `${basis}-lent`, f))).equals(await fs.readFile(path.join(out, `${basis}-here`, f))), `${basis} ${f}`).toBe(true);
     }
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
