@@ -339,6 +339,8 @@ export class PlaneEncoders {
   async end(): Promise<void> {
     this.detach.forEach((d) => d());
     if (this.lent) return;
+    // (a thread of its own that failed may still report it: heard, not thrown)
+    for (const worker of this.workers) worker.on('error', () => undefined);
     await Promise.all(this.workers.map((worker) => endWorker(worker)));
   }
 }
