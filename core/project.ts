@@ -57,6 +57,11 @@ export interface ProjectionJob {
    * (byte pairs, int16 coefficients: 1.8× the float one's speed) unless this is false.
    */
   integer?: boolean;
+  /**
+   * 8-bit values through the table even where it is a linear map (true): the sums the same
+   * values give as 16-bit ones (a 16-bit job of the same values, the table's at k·257).
+   */
+  viaTable?: boolean;
   /** For a group of a larger projection's images: its integerSteps (else the job's own). */
   integerSteps?: Float64Array;
 }
@@ -444,7 +449,7 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const { images, lut, projection, offset, planes, outputs } = job;
   const b = WASM_BLOCK;
   const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
-  const scale = bps === 1 ? linearScale(lut) : NaN;
+  const scale = bps === 1 && job.viaTable !== true ? linearScale(lut) : NaN;
   const useLut = Number.isNaN(scale);
   // 8-bit values by a linear map: byte pairs × int16 coefficients (the map folded into them)
   const dot = !useLut && bps === 1 && job.integer !== false;
@@ -498,7 +503,7 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
   const n = images.length;
   const b = WASM_BLOCK;
   const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
-  const scale = bps === 1 ? linearScale(lut) : NaN;
+  const scale = bps === 1 && job.viaTable !== true ? linearScale(lut) : NaN;
   const useLut = Number.isNaN(scale);
   // the joint path's layout for the planar floats; its coefficients are P's, over the N rows of S
   const l = { ...layout('joint', n, bps, lut.length, t, false), rows: n };

@@ -315,15 +315,17 @@ function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; til
  * leaves light i out compares with; each made once per input and light (every fold and
  * family uses them), only when a fold asks for it: a fold needs its training lights' 16-bit
  * mosaics and its left-out lights' 8-bit ones, not both of every light (in a fresh
- * estimate worker the whole of both took 0.25 s of its first fold's 0.43 at 4096²).
+ * estimate worker the whole of both took 0.25 s of its first fold's 0.43 at 4096²). Where
+ * a light's values are 8-bit ones (each k/255 as float32: 8-bit input), its 8-bit mosaic
+ * serves for both (trainingMosaics): a third of the memory (with 120 lights, 30 MB less).
  */
-const mosaics = new WeakMap<SampleMatrix, Map<number, { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[] }>>();
-function mosaicCache(input: EstimateInput, tilePixels: number): { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[] } {
+const mosaics = new WeakMap<SampleMatrix, Map<number, { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[]; eight: (boolean | undefined)[] }>>();
+function mosaicCache(input: EstimateInput, tilePixels: number): { wide: (Uint16Array | undefined)[]; narrow: (Uint8Array | undefined)[]; eight: (boolean | undefined)[] } {
   let byLayout = mosaics.get(input.display);
   if (!byLayout) mosaics.set(input.display, (byLayout = new Map()));
   // (one display matrix may serve inputs of different layouts)
   let cache = byLayout.get(tilePixels);
-  if (!cache) byLayout.set(tilePixels, (cache = { wide: [], narrow: [] }));
+  if (!cache) byLayout.set(tilePixels, (cache = { wide: [], narrow: [], eight: [] }));
   return cache;
 }
 function wideMosaic(input: EstimateInput, tilePixels: number, i: number): Uint16Array {
@@ -333,6 +335,30 @@ function wideMosaic(input: EstimateInput, tilePixels: number, i: number): Uint16
 function narrowMosaic(input: EstimateInput, tilePixels: number, i: number): Uint8Array {
   const cache = mosaicCache(input, tilePixels);
   return (cache.narrow[i] ??= scaledRow(new Uint8Array(3 * tilePixels), input.display, i * 3 * (input.stride ?? input.samples), 255));
+}
+/** Whether light i's mosaic values are all 8-bit ones: each exactly the float32 of k/255 for its 8-bit mosaic's k. */
+function eightBitMosaic(input: EstimateInput, tilePixels: number, i: number): boolean {
+  const cache = mosaicCache(input, tilePixels);
+  let eight = cache.eight[i];
+  if (eight === undefined) {
+    const narrow = narrowMosaic(input, tilePixels, i);
+    const offset = i * 3 * (input.stride ?? input.samples);
+    eight = true;
+    for (let k = 0; k < narrow.length && eight; k++) eight = input.display[offset + k] === DISPLAY_8BIT[narrow[k]];
+    cache.eight[i] = eight;
+  }
+  return eight;
+}
+const DISPLAY_8BIT = makeLut(8, 'sRGB');
+
+/**
+ * The training lights' mosaics and the table of their values in fitting units: their 8-bit
+ * mosaics where all are 8-bit (the 8-bit table's values are the 16-bit table's at k·257, so
+ * a projection by the same kernel sums the same numbers), else their 16-bit ones.
+ */
+function trainingMosaics(input: EstimateInput, tilePixels: number, train: readonly number[], profile: 'sRGB' | 'RGB'): { images: (Uint8Array | Uint16Array)[]; lut: Float32Array } {
+  if (train.every((i) => eightBitMosaic(input, tilePixels, i))) return { images: train.map((i) => narrowMosaic(input, tilePixels, i)), lut: makeLut(8, profile) };
+  return { images: train.map((i) => wideMosaic(input, tilePixels, i)), lut: makeLut(16, profile) };
 }
 /** out[k] = round(display[offset + k] × max) for display values 0…1 (as ⌊x + ½⌋: a third of Math.round's time). */
 function scaledRow<T extends Uint8Array | Uint16Array>(out: T, display: SampleMatrix, offset: number, max: number): T {
@@ -350,7 +376,6 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const { lights, layout } = input;
   const n = lights.length;
   const { mosaicW, mosaicH, tilePixels } = mosaicSize(layout);
-  const lut = makeLut(16, family.colorProfile);
   const variants = familyQualities(family);
   const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
   const train: number[] = [];
@@ -369,14 +394,15 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
     const columns = pcaSubset(input, train, kernel, curve);
     model = buildPcaModel(Math.max(...family.planes), family.resolution, trainLights, columns.y, columns.s, moments);
   }
-  const images = train.map((i) => wideMosaic(input, tilePixels, i));
+  const { images, lut } = trainingMosaics(input, tilePixels, train, family.colorProfile);
   // (by light index: scoreFold reads those of the left-out lights)
   const truth: Uint8Array[] = [];
   for (const i of test) truth[i] = narrowMosaic(input, tilePixels, i);
   const counts = family.planes.filter((k) => variants.some((v) => measures(family, k, v.key)));
   const project = (fit: Fit): Float32Array[] => {
     const planes = Array.from({ length: fit.planes }, () => new Float32Array(tilePixels));
-    projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes });
+    // (viaTable: 8-bit mosaics through their table, as 16-bit ones are: the same sums)
+    projectBand({ mode: fit.mode, images, lut, width: tilePixels, rowStart: 0, rowEnd: 1, projection: fit.projection, offset: fit.offset, outputs: fit.outputs, planes, viaTable: true });
     return planes;
   };
   // pca: the components are nested, so every plane count's planes are the first ones of the

@@ -261,6 +261,31 @@ describe('integer kernels (byte pairs × int16 coefficients)', () => {
   });
 });
 
+describe('8-bit images through their table (viaTable)', () => {
+  it('project, bit for bit, as the same values in 16 bits do (the estimator\'s 8-bit tile mosaics), in every mode and profile', () => {
+    const random = createRandom(31);
+    const n = 7;
+    const width = 333;
+    const u8 = Array.from({ length: n }, () => Uint8Array.from({ length: 3 * width }, () => Math.floor(random() * 256)));
+    const u16 = u8.map((im) => Uint16Array.from(im, (k) => k * 257));
+    for (const profile of ['sRGB', 'RGB'] as const)
+      for (const [mode, outputs] of [['joint', 5], ['separable', 6], ['lrgb', 6]] as const) {
+        const cols = mode === 'joint' ? 3 * n : n;
+        const projection = Float32Array.from({ length: outputs * cols }, () => random() - 0.5);
+        const offset = mode === 'joint' ? Float32Array.from({ length: outputs }, () => random()) : new Float32Array(0);
+        const planes = (): Float32Array[] => Array.from({ length: mode === 'joint' ? outputs : 3 * outputs }, () => new Float32Array(width));
+        const run = (images: (Uint8Array | Uint16Array)[], depth: 8 | 16, viaTable: boolean): Float32Array[] => {
+          const out = planes();
+          projectBand({ mode, images, lut: makeLut(depth, profile), width, rowStart: 0, rowEnd: 1, projection, offset, outputs, planes: out, viaTable, ...(mode === 'lrgb' ? { sumSquares: new Float32Array(width) } : {}) });
+          return out;
+        };
+        const wide = run(u16, 16, false);
+        const narrow = run(u8, 8, true);
+        narrow.forEach((p, j) => expect(Array.from(p), `${profile} ${mode} plane ${j}`).toEqual(Array.from(wide[j])));
+      }
+  });
+});
+
 describe('row Gram matrices (the PCA covariance)', () => {
   it('sampleCovariance and its JavaScript fallback equal the mean and covariance computed directly', () => {
     let seed = 5;
