@@ -189,6 +189,34 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
   return held > 1.3 * stackBytes + 300e6 - HOLD_MARGIN_BYTES;
 }
 /**
+ * A small stack held whole (one not projected on worker threads): whether its colour-profile
+ * estimate may run on a worker thread of its own beside the fit, and how many random pixels
+ * (besides the `tiles` pixels of the tile mosaic) to sample, within issue #2's memory bar
+ * (1.3 × the stack + 300 MB) less SMALL_STACK_MARGIN_BYTES. Measured (pca 9, sRGB 8-bit
+ * captures, `bench/encode-child.mjs`), an encode peaked at about 116 MB + the stack + the
+ * sample matrix (N × 3 × 4 bytes a sampled pixel) + 1.1 MB a light with the estimate on a
+ * worker (the estimate's tile mosaics and projections, the worker's heap and code): 192 MB
+ * for 200 × 150 × 40 lights, 299 MB at 600 × 450 × 60, 304 on realrti item3 (402 × 395 ×
+ * 72), 480 at 600 × 450 × 120 and 400 at 200 × 150 × 150 (bars 305, 363, 345, 426 and 318).
+ * With the estimate on this thread, after the fit, about 97 MB + the stack + the samples +
+ * 1.0 MB a light (0.3 MB without an estimate): 433, 272 and 348 MB for the last three, and
+ * 11–31 % more time. So the estimate runs here where the worker would pass that margin, and
+ * where this thread would too, fewer random pixels are sampled (at least
+ * MIN_RANDOM_PIXELS, or all there were). The real captures keep their worker and samples.
+ */
+export function smallStackRoom(stackBytes: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number } {
+  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
+  const perPixel = lights * 3 * 4;
+  if (estimate && 116e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random };
+  const room = Math.floor((bar - 97e6 - stackBytes - (estimate ? 1.0e6 : 0.3e6) * lights) / perPixel) - tiles;
+  return { worker: false, random: Math.max(Math.min(random, MIN_RANDOM_PIXELS), Math.min(random, room)) };
+}
+/** Run to run, a small capture's peak moves by 10–25 MB (600 × 450 × 120, estimate here: 416–441 MB). */
+const SMALL_STACK_MARGIN_BYTES = 30e6;
+/** Random pixels a small stack samples at least (the profile estimate's ESTIMATE_RANDOM_PIXELS come from them). */
+const MIN_RANDOM_PIXELS = 10000;
+
+/**
  * What a streamed encode may hold in planes and images: 1.3× the decoded stack, less
  * STREAM_MARGIN_BYTES. The memory bar of issue #2 is 1.3× the stack + 300 MB, and the
  * process takes about 300 MB besides the planes and images (Node, sharp, the samples), and
@@ -259,7 +287,19 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const mayTakeCoefficients = profileOption !== 'RGB';
   // (ptm/hsh on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
   const randomPixels = (basis === 'ptm' || basis === 'hsh') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
-  const { layout, sample } = encoderSample(capture.width, capture.height, auto ? AUTO_TILES : PROFILE_TILES, randomPixels);
+  const tileCount = auto ? AUTO_TILES : PROFILE_TILES;
+  let { layout, sample } = encoderSample(capture.width, capture.height, tileCount, randomPixels);
+  const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
+  const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
+  // a small stack, held whole: the profile estimate on a worker of its own only where the
+  // memory bar leaves room for it, and no more random sampled pixels than it leaves room for
+  let profileWorker = true;
+  if (!auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
+    const tiles = layout.pixels.length;
+    const room = smallStackRoom(stackBytes, lights.length, tiles, sample.length - tiles, estimateProfile);
+    profileWorker = room.worker;
+    if (room.random < sample.length - tiles) ({ layout, sample } = encoderSample(capture.width, capture.height, tileCount, room.random));
+  }
   // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
   // (memory: the planes, not the stack). On well-spread lights the fit depends on the
   // lights only and is known before any pixel is read. Lights that are ill-conditioned,
@@ -276,7 +316,6 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let knownFit: Fit | undefined;
   let streamGuess: Fit | undefined;
   let sampleFirst = false;
-  const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
   // (lptm's planes while streaming: its 6 luminance terms, 3 albedo sums and Σ S²)
   if ((basis === 'ptm' || basis === 'hsh' || basis === 'lptm') && streamsStack(stackBytes, (basis === 'lptm' ? terms + 4 : planes) * pixels * 4, options.streamAboveBytes)) {
     const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
@@ -284,12 +323,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       streamGuess = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
     else sampleFirst = true;
   }
-  const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // the profile estimate needs one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
   // worker holds its folds' copies of the samples, ~100–200 MB)
   // (a stack that streams with a guess asks for estimates once its last image is decoded: its worker starts then)
-  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? (auto ? Math.min(2, threads) : 1) : 0, undefined, streamGuess !== undefined);
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 && profileWorker ? (auto ? Math.min(2, threads) : 1) : 0, undefined, streamGuess !== undefined);
   const plan = new FitPlan(
     { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
     {

@@ -11,7 +11,9 @@ import { SpilledPlanes } from '../encoder/spill.ts';
 import { END, endWorker } from '../encoder/end-worker.ts';
 import { Worker } from 'node:worker_threads';
 import { RtiError } from '../core/errors.ts';
-import { holdsPastBar, streamsStack } from '../encoder/encode.ts';
+import { encodeStack, holdsPastBar, smallStackRoom, streamsStack } from '../encoder/encode.ts';
+import { EstimatorPool } from '../encoder/estimate-pool.ts';
+import { vi } from 'vitest';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
 import { groupColumns, integerSteps, PlaneAccumulator } from '../core/project.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
@@ -330,6 +332,57 @@ describe('inOrder (the decoders\' and the plane writer\'s runner)', () => {
     await expect(inOrder(6, 2, task)).rejects.toThrow('bad image 1');
     // 0 was still running when 1 failed: it is awaited before the throw, and nothing else starts
     expect(settled).toEqual([0]);
+  });
+});
+
+describe('smallStackRoom (a small held stack within the memory bar: the profile estimate\'s worker, the random samples)', () => {
+  const stack = (w: number, h: number, lights: number): number => w * h * 3 * lights;
+  const TILES = 27648;
+
+  it('keeps the worker and every random sample on captures of the real ones\' sizes, and without an estimate', () => {
+    // realrti item3 (402 × 395, 72 lights) and item11 (567 × 534, 54 lights)
+    expect(smallStackRoom(stack(402, 395, 72), 72, TILES, 60000, true)).toEqual({ worker: true, random: 60000 });
+    expect(smallStackRoom(stack(567, 534, 54), 54, TILES, 60000, true)).toEqual({ worker: true, random: 60000 });
+    expect(smallStackRoom(stack(600, 450, 60), 60, TILES, 60000, true)).toEqual({ worker: true, random: 60000 });
+    // (no estimate: no worker to start, the samples as they were where they fit)
+    expect(smallStackRoom(stack(402, 395, 72), 72, TILES, 60000, false)).toEqual({ worker: false, random: 60000 });
+  });
+
+  it('runs the estimate on this thread, with fewer random samples, where many lights bring a small stack near the bar', () => {
+    // 600 × 450 × 120 peaked at 480 MB with the worker (bar 426), 377–385 MB with neither
+    const many = smallStackRoom(stack(600, 450, 120), 120, TILES, 60000, true);
+    expect(many.worker).toBe(false);
+    expect(many.random).toBeLessThan(60000);
+    expect(many.random).toBeGreaterThan(20000);
+    // what it leaves: the model on this thread under the bar less its margin
+    const bytes = 97e6 + stack(600, 450, 120) + 120 * 12 * (TILES + many.random) + 1.0e6 * 120;
+    expect(bytes).toBeLessThanOrEqual(1.3 * stack(600, 450, 120) + 300e6 - 30e6);
+    // 200 × 150 × 150 (bar 318 MB): no room left, the fewest the estimate takes
+    expect(smallStackRoom(stack(200, 150, 150), 150, TILES, 30000, true)).toEqual({ worker: false, random: 10000 });
+    // fewer than that already: all of them
+    expect(smallStackRoom(stack(100, 80, 150), 150, TILES, 8000, true)).toEqual({ worker: false, random: 8000 });
+  });
+
+  it('an encode with many lights on a small stack estimates the profile on this thread (no worker) and still chooses it', async () => {
+    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights: 160, format: 'jpg' });
+    const out = await makeTempDir();
+    // (whether the pool runs its estimates inline, as its input is set: once closed, every pool does)
+    const inline: boolean[] = [];
+    const original = EstimatorPool.prototype.setInput;
+    const setInput = vi.spyOn(EstimatorPool.prototype, 'setInput').mockImplementation(function (this: EstimatorPool, input) {
+      inline.push(this.inline);
+      return original.call(this, input);
+    });
+    try {
+      const r = await encodeStack({ input: lp, output: path.join(out, 'many'), basis: 'ptm', threads: 2 });
+      expect(inline).toEqual([true]);
+      expect(r.estimates?.map((e) => e.colorProfile).sort()).toEqual(['RGB', 'sRGB']);
+      expect(r.estimates!.every((e) => Number.isFinite(e.psnr))).toBe(true);
+    } finally {
+      setInput.mockRestore();
+      await fs.rm(out, { recursive: true, force: true });
+      await fs.rm(dir, { recursive: true, force: true });
+    }
   });
 });
 
