@@ -323,11 +323,17 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       streamGuess = { ...buildTermFit(basis, planes, lights), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
     else sampleFirst = true;
   }
-  // the profile estimate needs one worker beside the main thread's fit and projection;
+  // the profile estimate gets one worker beside the main thread's fit and projection;
   // --basis auto, whose estimates are the critical path, gets one per core (memory: each
-  // worker holds its folds' copies of the samples, ~100–200 MB)
-  // (a stack that streams with a guess asks for estimates once its last image is decoded: its worker starts then)
-  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 && profileWorker ? (auto ? Math.min(2, threads) : 1) : 0, undefined, streamGuess !== undefined);
+  // worker holds its folds' copies of the samples, ~100–200 MB). A stack that streams with a
+  // guess asks for estimates only once its last image is decoded, when both cores are busy
+  // with the end of the pass, the quantile ranges and the fit: a worker starting then (its
+  // code loaded and compiled, about 0.1 CPU s) made that part longer, so the estimate runs
+  // on this thread after the fit (hsh 27 at 4096²: after the pass 1.49 and 1.57 s against
+  // 1.68 and 1.90 with the worker, shorter in 11 of 14 alternating rounds; ptm 18: 1.59
+  // against 1.71, 3 of 6; the same estimates).
+  const estimateWorkers = streamGuess !== undefined && !auto ? 0 : auto ? Math.min(2, threads) : 1;
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 && profileWorker ? estimateWorkers : 0, undefined, streamGuess !== undefined);
   const plan = new FitPlan(
     { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
     {
