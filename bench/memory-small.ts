@@ -10,6 +10,7 @@
  * height, lights, tree, config, repeat, seconds, peak_mb, bar_mb, under_bar).
  *
  *   npx tsx bench/memory-small.ts [--repeat 2] [--configs default,hsh:27,ptm:18] [--tree /tmp/old] [--csv file]
+ *       [--captures 200x150x40,600x450x60]   (width x height x lights; these five by default)
  */
 import { spawnSync } from 'node:child_process';
 import { existsSync, promises as fs } from 'node:fs';
@@ -38,16 +39,23 @@ function configArgs(config: string): string[] {
   return ['--basis', basis, ...(planes ? ['--planes', planes] : [])];
 }
 
+function parseCapture(text: string): [number, number, number] {
+  const parts = text.split('x').map(Number);
+  if (parts.length !== 3 || !parts.every((n) => Number.isInteger(n) && n > 0)) throw new Error(`--captures: "${text}" is not WIDTHxHEIGHTxLIGHTS (three positive integers)`);
+  return parts as [number, number, number];
+}
+
 async function main(): Promise<void> {
   const repeat = Number(option('repeat', '2'));
   const configs = option('configs', 'default').split(',');
   const csv = option('csv', path.join(ROOT, 'docs', 'bench', 'memory-small.csv'));
   const tree = option('tree', '');
+  const captures = args.includes('--captures') ? option('captures', '').split(',').map(parseCapture) : CAPTURES;
   if (tree && !existsSync(path.join(tree, 'bench', 'encode-child.mjs'))) throw new Error(`--tree ${tree}: no bench/encode-child.mjs there`);
   const trees = [ROOT, ...(tree ? [path.resolve(tree)] : [])];
   const root = path.join(ROOT, '.tmp', 'memory-small');
   const rows: Record<string, string | number | boolean>[] = [];
-  for (const [width, height, lights] of CAPTURES) {
+  for (const [width, height, lights] of captures) {
     const name = `${width}x${height}x${lights}`;
     const dir = path.join(root, name);
     if (!existsSync(path.join(dir, 'dirs.lp'))) await writeSampleCapture(dir, { width, height, lights, format: 'jpg' });
