@@ -202,14 +202,20 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
  * 1.0 MB a light (0.3 MB without an estimate): 433, 272 and 348 MB for the last three, and
  * 11–31 % more time. So the estimate runs here where the worker would pass that margin, and
  * where this thread would too, fewer random pixels are sampled (at least
- * MIN_RANDOM_PIXELS, or all there were). The real captures keep their worker and samples.
+ * MIN_RANDOM_PIXELS, or all there were). Where even the fewest would pass it (a tiny image
+ * under very many lights: 120 × 90 × 200 peaked at 334–348 MB with the estimate, bar 308;
+ * 227 MB without), the profile is not estimated (`estimate: false`): display values are
+ * fitted, the usual choice. The real captures keep their worker and samples.
  */
-export function smallStackRoom(stackBytes: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number } {
+export function smallStackRoom(stackBytes: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number; estimate: boolean } {
   const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
   const perPixel = lights * 3 * 4;
-  if (estimate && 116e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random };
-  const room = Math.floor((bar - 97e6 - stackBytes - (estimate ? 1.0e6 : 0.3e6) * lights) / perPixel) - tiles;
-  return { worker: false, random: Math.max(Math.min(random, MIN_RANDOM_PIXELS), Math.min(random, room)) };
+  if (estimate && 116e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random, estimate: true };
+  // (random pixels this thread leaves room for, with or without the estimate)
+  const room = (perLight: number): number => Math.floor((bar - 97e6 - stackBytes - perLight * lights) / perPixel) - tiles;
+  const least = Math.min(random, MIN_RANDOM_PIXELS);
+  if (estimate && room(1.0e6) >= least) return { worker: false, random: Math.min(random, room(1.0e6)), estimate: true };
+  return { worker: false, random: Math.max(least, Math.min(random, room(0.3e6))), estimate: false };
 }
 /** Run to run, a small capture's peak moves by 10–25 MB (600 × 450 × 120, estimate here: 416–441 MB). */
 const SMALL_STACK_MARGIN_BYTES = 30e6;
@@ -290,7 +296,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const tileCount = auto ? AUTO_TILES : PROFILE_TILES;
   let { layout, sample } = encoderSample(capture.width, capture.height, tileCount, randomPixels);
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
-  const estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
+  let estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // a small stack, held whole: the profile estimate on a worker of its own only where the
   // memory bar leaves room for it, and no more random sampled pixels than it leaves room for
   let profileWorker = true;
@@ -298,6 +304,10 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     const tiles = layout.pixels.length;
     const room = smallStackRoom(stackBytes, lights.length, tiles, sample.length - tiles, estimateProfile);
     profileWorker = room.worker;
+    if (estimateProfile && !room.estimate) {
+      estimateProfile = false;
+      warn(`${lights.length} lights on ${capture.width} × ${capture.height} pixels: the colour profile is not estimated (its samples would take more memory than issue #2's bar of 1.3 × the stack + 300 MB); display values (sRGB) are fitted, the usual choice (--profile linear fits linear values)`);
+    }
     if (room.random < sample.length - tiles) ({ layout, sample } = encoderSample(capture.width, capture.height, tileCount, room.random));
   }
   // A ptm/lptm/hsh stack too large to hold within the memory bar (streamsStack) streams: each image is projected as it is decoded and dropped
