@@ -306,7 +306,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     profileWorker = room.worker;
     if (estimateProfile && !room.estimate) {
       estimateProfile = false;
-      warn(`${lights.length} lights on ${capture.width} × ${capture.height} pixels: the colour profile is not estimated (its samples would take more memory than issue #2's bar of 1.3 × the stack + 300 MB); display values (sRGB) are fitted, the usual choice (--profile linear fits linear values)`);
+      warn(`${lights.length} lights on ${capture.width} × ${capture.height} pixels: the colour profile is not estimated (its samples would need more memory than the encoder allows itself: 1.3 × the decoded images + 300 MB); display values (sRGB) are fitted, the usual choice (--profile linear fits linear values)`);
     }
     if (room.random < sample.length - tiles) ({ layout, sample } = encoderSample(capture.width, capture.height, tileCount, room.random));
   }
