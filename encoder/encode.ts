@@ -193,30 +193,36 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
  * estimate may run on a worker thread of its own beside the fit, and how many random pixels
  * (besides the `tiles` pixels of the tile mosaic) to sample, within issue #2's memory bar
  * (1.3 × the stack + 300 MB) less SMALL_STACK_MARGIN_BYTES. Measured (pca 9, sRGB 8-bit
- * captures, `bench/encode-child.mjs`), an encode peaked at about 116 MB + the stack + the
- * sample matrix (N × 3 × 4 bytes a sampled pixel) + 1.1 MB a light with the estimate on a
- * worker (the estimate's tile mosaics and projections, the worker's heap and code): 192 MB
- * for 200 × 150 × 40 lights, 299 MB at 600 × 450 × 60, 304 on realrti item3 (402 × 395 ×
- * 72), 480 at 600 × 450 × 120 and 400 at 200 × 150 × 150 (bars 305, 363, 345, 426 and 318).
- * With the estimate on this thread, after the fit, about 97 MB + the stack + the samples +
- * 1.0 MB a light (0.3 MB without an estimate): 433, 272 and 348 MB for the last three, and
- * 11–31 % more time. So the estimate runs here where the worker would pass that margin, and
+ * captures, `bench/encode-child.mjs`), an encode peaked at about 106 MB + the stack + the
+ * sample matrix (N × 3 × 4 bytes a sampled pixel) + 1.1 MB a light + 50 bytes an image pixel
+ * (SMALL_STACK_PIXEL_BYTES) with the estimate on a worker (the estimate's tile mosaics and
+ * projections, the worker's heap and code): 192 MB for 200 × 150 × 40 lights, 299 MB at 600 ×
+ * 450 × 60, 304 on realrti item3 (402 × 395 × 72), 480 at 600 × 450 × 120, 400 at 200 × 150 ×
+ * 150, 665 at 1000 × 750 × 120 and 963–967 at 1500 × 1000 × 120 (bars 305, 363, 345, 426,
+ * 318, 651 and 1002). With the estimate on this thread, after the fit, about 87 MB + the stack
+ * + the samples + 1.0 MB a light + 50 bytes a pixel (0.3 MB a light without an estimate):
+ * 433, 272, 348, 606–625 and 923 MB for the last five, and 11–31 % more time. So the estimate runs here where the worker would pass that margin, and
  * where this thread would too, fewer random pixels are sampled (at least
  * MIN_RANDOM_PIXELS, or all there were). Where even the fewest would pass it (a tiny image
  * under very many lights: 120 × 90 × 200 peaked at 334–348 MB with the estimate, bar 308;
  * 227 MB without), the profile is not estimated (`estimate: false`): display values are
  * fitted, the usual choice. The real captures keep their worker and samples.
  */
-export function smallStackRoom(stackBytes: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number; estimate: boolean } {
-  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
+export function smallStackRoom(stackBytes: number, pixels: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number; estimate: boolean } {
+  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES - SMALL_STACK_PIXEL_BYTES * pixels;
   const perPixel = lights * 3 * 4;
-  if (estimate && 116e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random, estimate: true };
+  if (estimate && 106e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random, estimate: true };
   // (random pixels this thread leaves room for, with or without the estimate)
-  const room = (perLight: number): number => Math.floor((bar - 97e6 - stackBytes - perLight * lights) / perPixel) - tiles;
+  const room = (perLight: number): number => Math.floor((bar - 87e6 - stackBytes - perLight * lights) / perPixel) - tiles;
   const least = Math.min(random, MIN_RANDOM_PIXELS);
   if (estimate && room(1.0e6) >= least) return { worker: false, random: Math.min(random, room(1.0e6)), estimate: true };
   return { worker: false, random: Math.max(least, Math.min(random, room(0.3e6))), estimate: false };
 }
+/**
+ * What each image pixel costs besides the stack (the planes, their codes and files): 1500 ×
+ * 1000 × 120 peaked 40–61 MB above the model without it, 1000 × 750 × 120 12–21 MB.
+ */
+const SMALL_STACK_PIXEL_BYTES = 50;
 /** Run to run, a small capture's peak moves by 10–25 MB (600 × 450 × 120, estimate here: 416–441 MB). */
 const SMALL_STACK_MARGIN_BYTES = 30e6;
 /** Random pixels a small stack samples at least (the profile estimate's ESTIMATE_RANDOM_PIXELS come from them). */
@@ -302,7 +308,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let profileWorker = true;
   if (!auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
     const tiles = layout.pixels.length;
-    const room = smallStackRoom(stackBytes, lights.length, tiles, sample.length - tiles, estimateProfile);
+    const room = smallStackRoom(stackBytes, pixels, lights.length, tiles, sample.length - tiles, estimateProfile);
     profileWorker = room.worker;
     if (estimateProfile && !room.estimate) {
       estimateProfile = false;

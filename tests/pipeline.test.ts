@@ -341,25 +341,27 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
 
   it('keeps the worker and every random sample on captures of the real ones\' sizes, and without an estimate', () => {
     // realrti item3 (402 × 395, 72 lights) and item11 (567 × 534, 54 lights)
-    expect(smallStackRoom(stack(402, 395, 72), 72, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
-    expect(smallStackRoom(stack(567, 534, 54), 54, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
-    expect(smallStackRoom(stack(600, 450, 60), 60, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
+    expect(smallStackRoom(stack(402, 395, 72), 402 * 395, 72, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
+    expect(smallStackRoom(stack(567, 534, 54), 567 * 534, 54, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
+    expect(smallStackRoom(stack(600, 450, 60), 600 * 450, 60, TILES, 60000, true)).toEqual({ worker: true, random: 60000, estimate: true });
     // (no estimate: no worker to start, the samples as they were where they fit)
-    expect(smallStackRoom(stack(402, 395, 72), 72, TILES, 60000, false)).toEqual({ worker: false, random: 60000, estimate: false });
+    expect(smallStackRoom(stack(402, 395, 72), 402 * 395, 72, TILES, 60000, false)).toEqual({ worker: false, random: 60000, estimate: false });
   });
 
   it('runs the estimate on this thread, with fewer random samples, where many lights bring a small stack near the bar', () => {
     // 600 × 450 × 120 peaked at 480 MB with the worker (bar 426), 377–385 MB with neither
-    const many = smallStackRoom(stack(600, 450, 120), 120, TILES, 60000, true);
+    const many = smallStackRoom(stack(600, 450, 120), 600 * 450, 120, TILES, 60000, true);
     expect(many.worker).toBe(false);
     expect(many.estimate).toBe(true);
     expect(many.random).toBeLessThan(60000);
     expect(many.random).toBeGreaterThan(20000);
     // what it leaves: the model on this thread under the bar less its margin
-    const bytes = 97e6 + stack(600, 450, 120) + 120 * 12 * (TILES + many.random) + 1.0e6 * 120;
+    const bytes = 87e6 + stack(600, 450, 120) + 120 * 12 * (TILES + many.random) + 1.0e6 * 120 + 50 * 600 * 450;
     expect(bytes).toBeLessThanOrEqual(1.3 * stack(600, 450, 120) + 300e6 - 30e6);
-    // 300 × 200 × 90 (bar 321 MB): room for fewer, more than the fewest the estimate takes
-    const some = smallStackRoom(stack(300, 200, 90), 90, TILES, 60000, true);
+    // a larger image's planes count too: 1500 × 1000 × 120 peaked at 963–967 MB with the worker (bar 1002), 923 without
+    expect(smallStackRoom(stack(1500, 1000, 120), 1500 * 1000, 120, TILES, 60000, true)).toEqual({ worker: false, random: 60000, estimate: true });
+    // 600 × 450 × 100 (bar 405 MB): room for fewer, more than the fewest the estimate takes
+    const some = smallStackRoom(stack(600, 450, 100), 600 * 450, 100, TILES, 60000, true);
     expect(some).toEqual({ worker: false, random: some.random, estimate: true });
     expect(some.random).toBeGreaterThan(10000);
     expect(some.random).toBeLessThan(60000);
@@ -367,11 +369,11 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
 
   it('does not estimate the profile where even the fewest samples it takes would pass the bar, and keeps the samples that fit', () => {
     // 120 × 90 × 200 peaked at 334–348 MB with the estimate on this thread (bar 308), 227 MB without
-    expect(smallStackRoom(stack(120, 90, 200), 200, 19200, 10800, true)).toEqual({ worker: false, random: 10800, estimate: false });
+    expect(smallStackRoom(stack(120, 90, 200), 120 * 90, 200, 19200, 10800, true)).toEqual({ worker: false, random: 10800, estimate: false });
     // 200 × 150 × 150 (bar 318 MB, 311–313 MB with the estimate here): all its random pixels, without it
-    expect(smallStackRoom(stack(200, 150, 150), 150, TILES, 30000, true)).toEqual({ worker: false, random: 30000, estimate: false });
+    expect(smallStackRoom(stack(200, 150, 150), 200 * 150, 150, TILES, 30000, true)).toEqual({ worker: false, random: 30000, estimate: false });
     // and where not even those fit without it, fewer, down to the fewest
-    const crowded = smallStackRoom(stack(200, 150, 400), 400, TILES, 30000, true);
+    const crowded = smallStackRoom(stack(200, 150, 400), 200 * 150, 400, TILES, 30000, true);
     expect(crowded).toEqual({ worker: false, random: crowded.random, estimate: false });
     expect(crowded.random).toBeLessThan(30000);
     expect(crowded.random).toBeGreaterThanOrEqual(10000);
@@ -399,7 +401,7 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
     }
   });
   it('an encode of a tiny image under very many lights fits display values without an estimate, and says why', async () => {
-    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights: 160, format: 'jpg' });
+    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights: 180, format: 'jpg' });
     const out = await makeTempDir();
     const setInput = vi.spyOn(EstimatorPool.prototype, 'setInput');
     try {
@@ -407,7 +409,7 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
       expect(setInput).not.toHaveBeenCalled();
       expect(r.estimates).toBeUndefined();
       expect(r.colorProfile).toBe('sRGB');
-      expect(r.warnings.some((w) => /160 lights on 64 × 48 pixels: the colour profile is not estimated/.test(w))).toBe(true);
+      expect(r.warnings.some((w) => /180 lights on 64 × 48 pixels: the colour profile is not estimated/.test(w))).toBe(true);
       // an explicit profile asks for no estimate, so nothing to say
       const linear = await encodeStack({ input: lp, output: path.join(out, 'linear'), basis: 'ptm', colorProfile: 'RGB', threads: 2 });
       expect(linear.colorProfile).toBe('RGB');
