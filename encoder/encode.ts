@@ -206,18 +206,33 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
  * MIN_RANDOM_PIXELS, or all there were). Where even the fewest would pass it (a tiny image
  * under very many lights: 120 × 90 × 200 peaked at 334–348 MB with the estimate, bar 308;
  * 227 MB without), the profile is not estimated (`estimate: false`): display values are
- * fitted, the usual choice. The real captures keep their worker and samples.
+ * fitted, the usual choice. The real captures keep their worker and samples. Those figures
+ * are pca's; ptm, hsh and lptm cost less with many lights (ESTIMATE_COSTS, `basis`).
  */
-export function smallStackRoom(stackBytes: number, pixels: number, lights: number, tiles: number, random: number, estimate: boolean): { worker: boolean; random: number; estimate: boolean } {
+export function smallStackRoom(stackBytes: number, pixels: number, lights: number, tiles: number, random: number, estimate: boolean, basis: BasisName = 'pca'): { worker: boolean; random: number; estimate: boolean } {
   const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES - SMALL_STACK_PIXEL_BYTES * pixels;
   const perPixel = lights * 3 * 4;
-  if (estimate && 106e6 + stackBytes + perPixel * (tiles + random) + 1.1e6 * lights <= bar) return { worker: true, random, estimate: true };
+  const cost = ESTIMATE_COSTS[basis === 'pca' || basis === 'lptm' ? basis : 'ptm'];
+  if (estimate && cost.worker[0] + stackBytes + perPixel * (tiles + random) + cost.worker[1] * lights <= bar) return { worker: true, random, estimate: true };
   // (random pixels this thread leaves room for, with or without the estimate)
-  const room = (perLight: number): number => Math.floor((bar - 87e6 - stackBytes - perLight * lights) / perPixel) - tiles;
+  const room = ([fixed, perLight]: readonly [number, number]): number => Math.floor((bar - fixed - stackBytes - perLight * lights) / perPixel) - tiles;
   const least = Math.min(random, MIN_RANDOM_PIXELS);
-  if (estimate && room(1.0e6) >= least) return { worker: false, random: Math.min(random, room(1.0e6)), estimate: true };
-  return { worker: false, random: Math.max(least, Math.min(random, room(0.3e6))), estimate: false };
+  if (estimate && room(cost.inline) >= least) return { worker: false, random: Math.min(random, room(cost.inline)), estimate: true };
+  return { worker: false, random: Math.max(least, Math.min(random, room([87e6, 0.3e6]))), estimate: false };
 }
+/**
+ * A small stack's peak besides the stack, the samples and its pixels, with the profile
+ * estimate on a worker and on this thread: bytes, and bytes a light. ptm's and hsh's estimates
+ * fit their few terms and cost no more with more lights (ptm 18 / hsh 27 with the worker:
+ * 225–226 MB at 120 × 90 × 200, 265 at 200 × 150 × 150, 381–394 at 600 × 450 × 120; on this
+ * thread 196–199, 236–243, 368–385); lptm's, with its luminance fit and albedo sums, about
+ * 0.5 MB a light (281, 309, 408, and 258 on realrti item3; on this thread 255, 286, 389, 243).
+ */
+const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number, number]; inline: readonly [number, number] }> = {
+  pca: { worker: [106e6, 1.1e6], inline: [87e6, 1.0e6] },
+  ptm: { worker: [165e6, 0], inline: [155e6, 0] },
+  lptm: { worker: [115e6, 0.5e6], inline: [105e6, 0.4e6] },
+};
 /**
  * What each image pixel costs besides the stack (the planes, their codes and files): 1500 ×
  * 1000 × 120 peaked 40–61 MB above the model without it, 1000 × 750 × 120 12–21 MB.
@@ -308,7 +323,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let profileWorker = true;
   if (!auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
     const tiles = layout.pixels.length;
-    const room = smallStackRoom(stackBytes, pixels, lights.length, tiles, sample.length - tiles, estimateProfile);
+    const room = smallStackRoom(stackBytes, pixels, lights.length, tiles, sample.length - tiles, estimateProfile, basis);
     profileWorker = room.worker;
     if (estimateProfile && !room.estimate) {
       estimateProfile = false;

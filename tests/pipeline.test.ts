@@ -372,6 +372,10 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
     expect(smallStackRoom(stack(120, 90, 200), 120 * 90, 200, 19200, 10800, true)).toEqual({ worker: false, random: 10800, estimate: false });
     // 200 × 150 × 150 (bar 318 MB, 311–313 MB with the estimate here): all its random pixels, without it
     expect(smallStackRoom(stack(200, 150, 150), 200 * 150, 150, TILES, 30000, true)).toEqual({ worker: false, random: 30000, estimate: false });
+    // ptm's, hsh's and lptm's estimates cost less with many lights: ptm 18 peaked at 265 MB there with the worker, 225 at 120 × 90 × 200
+    expect(smallStackRoom(stack(200, 150, 150), 200 * 150, 150, TILES, 30000, true, 'ptm')).toEqual({ worker: true, random: 30000, estimate: true });
+    expect(smallStackRoom(stack(120, 90, 200), 120 * 90, 200, 19200, 10800, true, 'hsh')).toEqual({ worker: true, random: 10800, estimate: true });
+    expect(smallStackRoom(stack(120, 90, 200), 120 * 90, 200, 19200, 10800, true, 'lptm').estimate).toBe(true);
     // and where not even those fit without it, fewer, down to the fewest
     const crowded = smallStackRoom(stack(200, 150, 400), 200 * 150, 400, TILES, 30000, true);
     expect(crowded).toEqual({ worker: false, random: crowded.random, estimate: false });
@@ -390,7 +394,7 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
       return original.call(this, input);
     });
     try {
-      const r = await encodeStack({ input: lp, output: path.join(out, 'many'), basis: 'ptm', threads: 2 });
+      const r = await encodeStack({ input: lp, output: path.join(out, 'many'), basis: 'pca', planes: 3, resolution: 8, threads: 2 });
       expect(inline).toEqual([true]);
       expect(r.estimates?.map((e) => e.colorProfile).sort()).toEqual(['RGB', 'sRGB']);
       expect(r.estimates!.every((e) => Number.isFinite(e.psnr))).toBe(true);
@@ -401,19 +405,19 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
     }
   });
   it('an encode of a tiny image under very many lights fits display values without an estimate, and says why', async () => {
-    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights: 180, format: 'jpg' });
+    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights: 170, format: 'jpg' });
     const out = await makeTempDir();
     const setInput = vi.spyOn(EstimatorPool.prototype, 'setInput');
     try {
-      const r = await encodeStack({ input: lp, output: path.join(out, 'tiny'), basis: 'ptm', threads: 2 });
+      const r = await encodeStack({ input: lp, output: path.join(out, 'tiny'), basis: 'pca', planes: 3, resolution: 8, threads: 2 });
       expect(setInput).not.toHaveBeenCalled();
       expect(r.estimates).toBeUndefined();
       expect(r.colorProfile).toBe('sRGB');
-      expect(r.warnings.some((w) => /180 lights on 64 × 48 pixels: the colour profile is not estimated/.test(w))).toBe(true);
-      // an explicit profile asks for no estimate, so nothing to say
-      const linear = await encodeStack({ input: lp, output: path.join(out, 'linear'), basis: 'ptm', colorProfile: 'RGB', threads: 2 });
-      expect(linear.colorProfile).toBe('RGB');
-      expect(linear.warnings.some((w) => /not estimated/.test(w))).toBe(false);
+      expect(r.warnings.some((w) => /170 lights on 64 × 48 pixels: the colour profile is not estimated/.test(w))).toBe(true);
+      // ptm's estimate costs less with many lights: it keeps it, on a worker
+      const ptm = await encodeStack({ input: lp, output: path.join(out, 'ptm'), basis: 'ptm', threads: 2 });
+      expect(ptm.estimates?.map((e) => e.colorProfile).sort()).toEqual(['RGB', 'sRGB']);
+      expect((ptm.warnings ?? []).some((w) => /not estimated/.test(w))).toBe(false);
     } finally {
       setInput.mockRestore();
       await fs.rm(out, { recursive: true, force: true });
