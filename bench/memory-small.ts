@@ -16,13 +16,7 @@ import { spawnSync } from 'node:child_process';
 import { existsSync, promises as fs } from 'node:fs';
 import path from 'node:path';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { objectsToCsv, ROOT } from './args.ts';
-
-const args = process.argv.slice(2);
-const option = (name: string, fallback: string): string => {
-  const i = args.indexOf(`--${name}`);
-  return i >= 0 && args[i + 1] !== undefined ? args[i + 1] : fallback;
-};
+import { argValue, objectsToCsv, ROOT } from './args.ts';
 
 /** Width, height, lights: domes of 60–150 lights on images of 0.03–0.27 megapixels. */
 const CAPTURES: [number, number, number][] = [
@@ -46,11 +40,12 @@ function parseCapture(text: string): [number, number, number] {
 }
 
 async function main(): Promise<void> {
-  const repeat = Number(option('repeat', '2'));
-  const configs = option('configs', 'default').split(',');
-  const csv = option('csv', path.join(ROOT, 'docs', 'bench', 'memory-small.csv'));
-  const tree = option('tree', '');
-  const captures = args.includes('--captures') ? option('captures', '').split(',').map(parseCapture) : CAPTURES;
+  const repeat = Number(argValue('repeat', '2'));
+  const configs = argValue('configs', 'default').split(',');
+  const csv = argValue('csv', path.join(ROOT, 'docs', 'bench', 'memory-small.csv'));
+  const tree = argValue('tree', '');
+  const listed = argValue('captures', '');
+  const captures = listed ? listed.split(',').map(parseCapture) : CAPTURES;
   if (tree && !existsSync(path.join(tree, 'bench', 'encode-child.mjs'))) throw new Error(`--tree ${tree}: no bench/encode-child.mjs there`);
   const trees = [ROOT, ...(tree ? [path.resolve(tree)] : [])];
   const root = path.join(ROOT, '.tmp', 'memory-small');

@@ -201,8 +201,9 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
  * 150, 665 at 1000 × 750 × 120 and 963–967 at 1500 × 1000 × 120 (bars 305, 363, 345, 426,
  * 318, 651 and 1002). With the estimate on this thread, after the fit, about 87 MB + the stack
  * + the samples + 1.0 MB a light + 50 bytes a pixel (0.3 MB a light without an estimate):
- * 433, 272, 348, 606–625 and 923 MB for the last five, and 11–31 % more time. So the estimate runs here where the worker would pass that margin, and
- * where this thread would too, fewer random pixels are sampled (at least
+ * 433, 272, 348, 606–625 and 923 MB for the last five, and 11–31 % more time. So the
+ * estimate runs here where the worker would pass that margin, and where this thread would
+ * too, fewer random pixels are sampled (at least
  * MIN_RANDOM_PIXELS, or all there were). Where even the fewest would pass it (a tiny image
  * under very many lights: 120 × 90 × 200 peaked at 334–348 MB with the estimate, bar 308;
  * 227 MB without), the profile is not estimated (`estimate: false`): display values are
@@ -218,7 +219,7 @@ export function smallStackRoom(stackBytes: number, pixels: number, lights: numbe
   const room = ([fixed, perLight]: readonly [number, number]): number => Math.floor((bar - fixed - stackBytes - perLight * lights) / perPixel) - tiles;
   const least = Math.min(random, MIN_RANDOM_PIXELS);
   if (estimate && room(cost.inline) >= least) return { worker: false, random: Math.min(random, room(cost.inline)), estimate: true };
-  return { worker: false, random: Math.max(least, Math.min(random, room([87e6, 0.3e6]))), estimate: false };
+  return { worker: false, random: Math.max(least, Math.min(random, room(NO_ESTIMATE_COST))), estimate: false };
 }
 /**
  * A small stack's peak besides the stack, the samples and its pixels, with the profile
@@ -233,6 +234,8 @@ const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number,
   ptm: { worker: [165e6, 0], inline: [155e6, 0] },
   lptm: { worker: [115e6, 0.5e6], inline: [105e6, 0.4e6] },
 };
+/** The same without a profile estimate (pca's; the other bases' are lower). */
+const NO_ESTIMATE_COST = [87e6, 0.3e6] as const;
 /**
  * What each image pixel costs besides the stack (the planes, their codes and files): 1500 ×
  * 1000 × 120 peaked 40–61 MB above the model without it, 1000 × 750 × 120 12–21 MB.
@@ -363,8 +366,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // on this thread after the fit (hsh 27 at 4096²: after the pass 1.49 and 1.57 s against
   // 1.68 and 1.90 with the worker, shorter in 11 of 14 alternating rounds; ptm 18: 1.59
   // against 1.71, 3 of 6; the same estimates).
-  const estimateWorkers = streamGuess !== undefined && !auto ? 0 : auto ? Math.min(2, threads) : 1;
-  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 && profileWorker ? estimateWorkers : 0, undefined, streamGuess !== undefined);
+  // (and a small stack near the memory bar runs it on this thread too: smallStackRoom)
+  const estimateWorkers = !profileWorker || (streamGuess !== undefined && !auto) ? 0 : auto ? Math.min(2, threads) : 1;
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? estimateWorkers : 0, undefined, streamGuess !== undefined);
   const plan = new FitPlan(
     { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
     {

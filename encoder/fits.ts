@@ -502,7 +502,6 @@ export function selectSamplePixels(
   return { y: dst, s: k };
 }
 
-/** Every `step`-th sampled pixel, about `count` of them. */
 /**
  * The columns of an S-column sample the kernel choice reads (every step-th, about
  * SAMPLE_PIXELS_KERNEL of them, fewer than twice as many): a sample of just these columns

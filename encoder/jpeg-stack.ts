@@ -166,13 +166,13 @@ export function ringSlack(k: number, rowFloats: number): number {
   return Math.max(0, Math.min(MAX_RING_SLACK, Math.floor(RING_SLACK_BYTES / (k * 2 * 4 * rowFloats))));
 }
 
-/** Worker threads for the coefficient path; close them when done. */
 /** Worker threads lent on (JpegWorkers.lending), for their borrower to end (close(), which may be called again). */
 export interface LentThreads {
   workers: readonly Worker[];
   close(): Promise<void>;
 }
 
+/** Worker threads for the coefficient path; close them when done. */
 export class JpegWorkers {
   private readonly workers: Worker[];
 

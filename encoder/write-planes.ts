@@ -237,16 +237,8 @@ const ENCODE_WORKERS = 2;
 /** encodeJpeg calls of a small image a worker makes as it starts (PlaneEncoders.warm). */
 const WARM_CALLS = 2;
 
-interface EncodeJob {
-  type: 'plane-encode';
-  id: number;
-  template: JpegTemplate;
-  width: number;
-  height: number;
-  /** Its arrays in shared memory: the worker reads them where they are. */
-  source: JpegSource;
-  mosaic?: MosaicRequest;
-}
+/** A file for a worker (its source's arrays in shared memory: the worker reads them where they are). */
+type EncodeJob = Extract<PlaneEncodeMessage, { type: 'plane-encode' }>;
 
 /** Whether a view's memory is shared (a SharedArrayBuffer, or shared WebAssembly memory), so that a worker can read it without a copy. */
 function shared(view: ArrayBufferView): boolean {
@@ -511,7 +503,7 @@ export interface WritePlanesOptions extends PlaneFileOptions {
   onFile?: (done: number, total: number) => void;
   /** Images of at least this many pixels are encoded on worker threads (default ENCODE_WORKER_PIXELS; tests give less). */
   encodeWorkersFrom?: number;
-  /** Threads to encode on (the JPEG stack's, lent: JpegWorkers.threads) instead of starting PlaneEncoders' own. */
+  /** Threads to encode on (the JPEG stack's, lent with the planes: PipelineResult.lent) instead of starting PlaneEncoders' own. */
   encodeThreads?: readonly Worker[];
   /** Write only these files (indices of plane_j.jpg; default all): the planes of the others are not read. */
   files?: readonly number[];
