@@ -176,26 +176,31 @@ export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: nu
   return { lights, display: y, samples: keep.length, layout, folds };
 }
 
+/** Random pixels (besides the tiles) the estimator keeps. */
+export const ESTIMATE_RANDOM_PIXELS = 10000;
 /** Pixels the encoder samples besides the tiles (seed and count shared with encodeStack). */
 export const SAMPLE_PIXELS = 60000;
 /**
  * … and for ptm and hsh on display values (or the profile estimate) on images projected
  * on worker threads (4.2 MP and more: parallel.ts projectsInParallel), which take the JPEG
- * coefficient path where they can. There each sample is a dot of its blocks' coefficients,
- * image by image: at 4096² × 60 the samples' dots took 8 % of an hsh 27 encode's CPU
- * (perf), two thirds of it for the 60 000 random pixels. Their fits use at most 10 000
- * (the basis guard's leave-one-out takes every k-th of the samples' values, 30 000 at
- * most; the profile estimate ESTIMATE_RANDOM_PIXELS). The guard's columns then come from
- * the tiles by about 58 % instead of 32 %: on the bench stack its choices for ptm 18 and
- * hsh 12/27/48 stayed the same, but one near its margin can go the other way. lptm's did
- * (its colour estimate, 0.4 dB from its margin, wrote hsh 12 instead), and lptm, which is
- * projected from pixels, where samples are cheap, keeps 60 000; so do pca (its basis is
- * the samples' principal components), linear values (pixels too) and --basis auto.
+ * coefficient path where they can: as many as the estimator keeps (ESTIMATE_RANDOM_PIXELS).
+ * There each sample is a dot of its blocks' coefficients, image by image, and each random
+ * pixel's MCU has its coefficients kept for it as the image is decoded (a tile's pixels
+ * share theirs): at 4096², 20 000 random pixels added about 25 ms of a core to each image's
+ * decode (57 ms without samples; a pass takes about 100 ms of a core per image), and 10 000
+ * cut an hsh 27 encode's CPU by 7 % (8.9 against 9.6 CPU s, 4 of 4 alternating rounds; with
+ * 60 000, before stop 24, the samples' dots were 8 % of its CPU). The fits use them thus:
+ * the profile estimate the estimator's 10 000 (the same estimate as from every second of
+ * 20 000: the draw is stratified), the basis guard's leave-one-out every sample (it thins
+ * them only past twice TERM_CHOICE_COLUMNS), now 73 % tiles instead of 58 % (32 % with
+ * 60 000), and the fit check all 10 000. At 4096² the files of ptm 18 and hsh 12, 27
+ * and 48 are the same (`cmp`), but a guard choice near its margin can go the other way.
+ * lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB from its
+ * margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the samples'
+ * principal components), linear values (pixels too) and --basis auto.
  */
-export const TERM_SAMPLE_PIXELS = 20000;
+export const TERM_SAMPLE_PIXELS = ESTIMATE_RANDOM_PIXELS;
 const SAMPLE_SEED = 13;
-/** Random pixels (besides the tiles) the estimator keeps. */
-export const ESTIMATE_RANDOM_PIXELS = 10000;
 
 /**
  * Tiles of the estimate: 12 for the colour-profile choice (a difference between two
