@@ -183,17 +183,17 @@ export const SAMPLE_PIXELS = 60000;
 /**
  * … and for ptm and hsh on display values (or the profile estimate) on images projected
  * on worker threads (4.2 MP and more: parallel.ts projectsInParallel), which take the JPEG
- * coefficient path where they can: as many as the estimator keeps (ESTIMATE_RANDOM_PIXELS).
+ * coefficient path where they can: as many as the estimator keeps (ESTIMATE_RANDOM_PIXELS;
+ * though a ptm or hsh estimate reads only the tiles: the random pixels serve pca's).
  * There each sample is a dot of its blocks' coefficients, image by image, and each random
  * pixel's MCU has its coefficients kept for it as the image is decoded (a tile's pixels
  * share theirs): at 4096², 20 000 random pixels added about 25 ms of a core to each image's
  * decode (57 ms without samples; a pass takes about 100 ms of a core per image), and 10 000
  * cut an hsh 27 encode's CPU by 7 % (8.9 against 9.6 CPU s, 4 of 4 alternating rounds; with
- * 60 000, before stop 24, the samples' dots were 8 % of its CPU). The fits use them thus:
- * the profile estimate the estimator's 10 000 (the same estimate as from every second of
- * 20 000: the draw is stratified), the basis guard's leave-one-out every sample (it thins
- * them only past twice TERM_CHOICE_COLUMNS), now 73 % tiles instead of 58 % (32 % with
- * 60 000), and the fit check all 10 000. At 4096² the files of ptm 18 and hsh 12, 27
+ * 60 000, before stop 24, the samples' dots were 8 % of its CPU). What reads them: the basis
+ * guard's leave-one-out, every sample (it thins them only past twice TERM_CHOICE_COLUMNS),
+ * now 73 % tiles instead of 58 % (32 % with 60 000), and the fit check, all 10 000; the
+ * profile estimate reads the tiles only (its estimates are unchanged). At 4096² the files of ptm 18 and hsh 12, 27
  * and 48 are the same (`cmp`), but a guard choice near its margin can go the other way.
  * lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB from its
  * margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the samples'
