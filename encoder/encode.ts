@@ -21,7 +21,10 @@ import { planesToDeepZoom } from './deepzoom.ts';
 import { designCondition, FRAGILE_LIGHTS_PER_TERM, lightWarnings } from '../core/stability.ts';
 import { designMatrix, type SampleMatrix } from '../core/fit.ts';
 import type { Fit } from './pipeline.ts';
-import { expandFileQualities, planeQuantization, writePlaneFiles, writeSpilledPlaneFiles } from './write-planes.ts';
+import { expandFileQualities, planeQuantization, writePlaneFiles, writeSpilledPlaneFiles, type FileQualities, type PlaneQuantization } from './write-planes.ts';
+import type { CodedFiles } from '../core/quantize.ts';
+import type { LentThreads } from './jpeg-stack.ts';
+import type { SpilledPlanes } from './spill.ts';
 import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 import { trackUnfinished } from './unfinished.ts';
 
@@ -457,62 +460,26 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       ...(warnings.length ? { warnings } : {}),
     };
 
-    // write to a temporary folder next to the output, then rename into place
-    const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
-    const untrack = trackUnfinished(temporary);
-    let totalBytes = 0;
-    let fitPsnr = 0;
-    try {
-      // (inside the try: a folder that cannot be made still removes the spilled planes)
-      await fs.mkdir(temporary, { recursive: true });
-      // the fit check reads the JPEGs back as they are encoded, at every stride-th of the
-      // random sampled pixels (not the tiles: a dozen patches, which weighed their parts of
-      // the image more, by a share that moved with the random pixels' count)
-      const tiles = layout.pixels.length;
-      const stride = checkStride(sample.length - tiles);
-      const checkPixels = Int32Array.from({ length: Math.ceil((sample.length - tiles) / stride) }, (_, m) => sample[tiles + m * stride]);
-      const write = {
-        folder: temporary,
-        planeData,
-        ...(coded ? { coded } : {}),
-        quantization,
-        width: capture.width,
-        height: capture.height,
-        quality: perFile ?? quality,
-        mozjpeg: options.mozjpeg ?? false,
-        colorspace: info.colorspace,
-        checkPixels,
-        consumePlanes: true,
-        ...(lent ? { encodeThreads: lent.workers } : {}),
-        ...(options.encodeWorkersFrom !== undefined ? { encodeWorkersFrom: options.encodeWorkersFrom } : {}),
-        onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
-      };
-      const written = spilled ? await writeSpilledPlaneFiles(write, spilled) : await writePlaneFiles(write);
-      // (the threads go now, not after the check)
-      void lent?.close();
-      totalBytes += written.bytes;
-      progress({ stage: 'check', done: 0, total: 1 });
-      fitPsnr = measureFitPsnr(info, written.texels, samples, sample.length, tiles, stride, lights);
-      progress({ stage: 'check', done: 1, total: 1 });
-      if (planeLayout === 'deepzoom') {
-        // (the fit check read the single files as written; the pyramids are made from them)
-        totalBytes = await planesToDeepZoom(temporary, planeFileCount(info.nplanes), perFile ?? quality, info.colorspace, options.deepZoomTile);
-        info.rti = { ...info.rti, layout: 'deepzoom' };
-      }
-      const json = stringifyInfo(info);
-      await fs.writeFile(path.join(temporary, 'info.json'), json);
-      totalBytes += Buffer.byteLength(json);
-      await moveIntoPlace(temporary, output, options.force ?? false);
-    } catch (e) {
-      await fs.rm(temporary, { recursive: true, force: true });
-      throw e;
-    } finally {
-      untrack();
-      if (spilled) {
-        await spilled.remove();
-        untrackSpill();
-      }
-    }
+    const { bytes: totalBytes, fitPsnr } = await writeDataset({
+      output,
+      force: options.force ?? false,
+      info,
+      planeData,
+      ...(coded ? { coded } : {}),
+      quantization,
+      quality: perFile ?? quality,
+      mozjpeg: options.mozjpeg ?? false,
+      ...(lent ? { lent } : {}),
+      ...(spilled ? { spilled } : {}),
+      ...(options.encodeWorkersFrom !== undefined ? { encodeWorkersFrom: options.encodeWorkersFrom } : {}),
+      layout: planeLayout,
+      ...(options.deepZoomTile !== undefined ? { deepZoomTile: options.deepZoomTile } : {}),
+      sample,
+      tiles: layout.pixels.length,
+      samples,
+      lights,
+      progress,
+    }).finally(() => spilled && untrackSpill());
     const seconds = (performance.now() - started) / 1000;
     return {
       output,
@@ -539,6 +506,93 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     };
   } finally {
     await lent?.close();
+  }
+}
+
+/** What writeDataset writes, and what its fit check reads. */
+interface DatasetWrite {
+  output: string;
+  force: boolean;
+  info: RtiInfo;
+  /** The planes (with `coded`, placeholders: one a plane). */
+  planeData: Float32Array[];
+  coded?: CodedFiles;
+  quantization: PlaneQuantization;
+  quality: FileQualities;
+  mozjpeg: boolean;
+  /** The stack's threads, lent for the plane files (ended once they are written). */
+  lent?: LentThreads;
+  /** Planes of earlier passes, on disk (removed once written). */
+  spilled?: SpilledPlanes;
+  encodeWorkersFrom?: number;
+  layout: PlaneLayout;
+  deepZoomTile?: number;
+  /** The sampled pixels (the tiles', then the random ones) and their values at the capture lights. */
+  sample: Int32Array;
+  tiles: number;
+  samples: SampleMatrix;
+  lights: Vec3[];
+  progress: (p: Progress) => void;
+}
+
+/**
+ * The dataset's files (plane_j.jpg, or their Deep Zoom pyramids, and info.json), written to a
+ * temporary folder next to the output and renamed into place; the fit check reads the plane
+ * files back as they are encoded. Nothing is left behind on a failure (the spilled planes
+ * included).
+ */
+async function writeDataset(w: DatasetWrite): Promise<{ bytes: number; fitPsnr: number }> {
+  const { info, output, progress } = w;
+  const temporary = `${output}.tmp-${process.pid}-${Date.now()}`;
+  const untrack = trackUnfinished(temporary);
+  let bytes = 0;
+  try {
+    // (inside the try: a folder that cannot be made still removes the spilled planes)
+    await fs.mkdir(temporary, { recursive: true });
+    // the fit check reads the JPEGs back as they are encoded, at every stride-th of the
+    // random sampled pixels (not the tiles: a dozen patches, which weighed their parts of
+    // the image more, by a share that moved with the random pixels' count)
+    const stride = checkStride(w.sample.length - w.tiles);
+    const checkPixels = Int32Array.from({ length: Math.ceil((w.sample.length - w.tiles) / stride) }, (_, m) => w.sample[w.tiles + m * stride]);
+    const write = {
+      folder: temporary,
+      planeData: w.planeData,
+      ...(w.coded ? { coded: w.coded } : {}),
+      quantization: w.quantization,
+      width: info.width,
+      height: info.height,
+      quality: w.quality,
+      mozjpeg: w.mozjpeg,
+      colorspace: info.colorspace,
+      checkPixels,
+      consumePlanes: true,
+      ...(w.lent ? { encodeThreads: w.lent.workers } : {}),
+      ...(w.encodeWorkersFrom !== undefined ? { encodeWorkersFrom: w.encodeWorkersFrom } : {}),
+      onFile: (done: number, total: number) => progress({ stage: 'write', done, total }),
+    };
+    const written = w.spilled ? await writeSpilledPlaneFiles(write, w.spilled) : await writePlaneFiles(write);
+    // (the threads go now, not after the check)
+    void w.lent?.close();
+    bytes += written.bytes;
+    progress({ stage: 'check', done: 0, total: 1 });
+    const fitPsnr = measureFitPsnr(info, written.texels, w.samples, w.sample.length, w.tiles, stride, w.lights);
+    progress({ stage: 'check', done: 1, total: 1 });
+    if (w.layout === 'deepzoom') {
+      // (the fit check read the single files as written; the pyramids are made from them)
+      bytes = await planesToDeepZoom(temporary, planeFileCount(info.nplanes), w.quality, info.colorspace, w.deepZoomTile);
+      info.rti = { ...info.rti, layout: 'deepzoom' };
+    }
+    const json = stringifyInfo(info);
+    await fs.writeFile(path.join(temporary, 'info.json'), json);
+    bytes += Buffer.byteLength(json);
+    await moveIntoPlace(temporary, output, w.force);
+    return { bytes, fitPsnr };
+  } catch (e) {
+    await fs.rm(temporary, { recursive: true, force: true });
+    throw e;
+  } finally {
+    untrack();
+    await w.spilled?.remove();
   }
 }
 
