@@ -183,23 +183,27 @@ export const SAMPLE_PIXELS = 60000;
 /**
  * … and for ptm and hsh on display values (or the profile estimate) on images projected
  * on worker threads (4.2 MP and more: parallel.ts projectsInParallel), which take the JPEG
- * coefficient path where they can: as many as the estimator keeps (ESTIMATE_RANDOM_PIXELS;
- * though a ptm or hsh estimate reads only the tiles: the random pixels serve pca's).
- * There each sample is a dot of its blocks' coefficients, image by image, and each random
- * pixel's MCU has its coefficients kept for it as the image is decoded (a tile's pixels
- * share theirs): at 4096², 20 000 random pixels added about 25 ms of a core to each image's
- * decode (57 ms without samples; a pass takes about 100 ms of a core per image), and 10 000
- * cut an hsh 27 encode's CPU by 7 % (8.9 against 9.6 CPU s, 4 of 4 alternating rounds; with
- * 60 000, before stop 24, the samples' dots were 8 % of its CPU). What reads them: the basis
- * guard's leave-one-out, every sample (it thins them only past twice TERM_CHOICE_COLUMNS),
- * now 73 % tiles instead of 58 % (32 % with 60 000), and the fit check, all 10 000; the
- * profile estimate reads the tiles only (its estimates are unchanged). At 4096² the files of ptm 18 and hsh 12, 27
- * and 48 are the same (`cmp`), but a guard choice near its margin can go the other way.
- * lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB from its
- * margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the samples'
- * principal components), linear values (pixels too) and --basis auto.
+ * coefficient path where they can. There each sample is a dot of its blocks' coefficients,
+ * image by image, and each random pixel's MCU has its coefficients kept for it as the image
+ * is decoded (a tile's pixels share theirs): at 4096², 20 000 random pixels added about
+ * 20–25 ms of a core to each image's decode and 10 000 about 10 (`bench/sample-cost.ts`; the
+ * decode alone takes about 45–55, a pass about 100 with the projection). For ptm and hsh
+ * they serve only the basis guard, whose leave-one-out reads every sample (it thins them only
+ * past twice TERM_CHOICE_COLUMNS), and the fit check; the profile estimate reads the tiles
+ * only (a ptm or hsh family fits and scores the tile mosaics; the random pixels serve pca's).
+ * Stop 24 cut them from 60 000 to 20 000, stop 31 to 10 000 and then 5 000: hsh 27 at 4096²
+ * with the profile estimated, alternating against 10 000, a median of 1.41× the floor against
+ * 1.51× (6.0 against 6.4 CPU s, shorter in 7 of 8 rounds); 10 000 against 20 000, 1.51×
+ * against 1.57× (6 of 6). The guard's samples are then 85 % tile pixels (73 % with 10 000,
+ * 58 % with 20 000, 32 % with 60 000): 12 patches weigh more in its choice. At 4096² (the
+ * bench stack, and realrti items 1, 3 and 9 scaled up 8×: ptm 18 and hsh 12/27/48) the
+ * choices were those of 20 000 but one, a ridge near its margin (0.03 for 0.1, ptm 18 on
+ * item3 scaled up, as with 10 000); the fit check (10 000 → 5 000 pixels) moves by up to
+ * 0.15 dB. lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB
+ * from its margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the
+ * samples' principal components), linear values (pixels too) and --basis auto.
  */
-export const TERM_SAMPLE_PIXELS = ESTIMATE_RANDOM_PIXELS;
+export const TERM_SAMPLE_PIXELS = 5000;
 const SAMPLE_SEED = 13;
 
 /**

@@ -162,7 +162,7 @@ describe('round trip on a synthetic stack', () => {
 
 describe('the sampled pixels of a large ptm/hsh encode', () => {
   // 256² (65 536 pixels): held on one thread, the encoder samples 60 000 random pixels
-  // besides the tiles; projected on worker threads (as from 4.2 MP), 10 000
+  // besides the tiles; projected on worker threads (as from 4.2 MP), 5 000
   const large = captureFixture({ width: 256, height: 256, seed: 3, lights: 30 });
   it('fewer on worker threads: the same fit, and a fit check on the random pixels that agrees', async () => {
     const inline = await encodeStack({ input: large.lp, output: path.join(large.dir, 'inline'), basis: 'ptm', colorProfile: 'sRGB', threads: 1 });
