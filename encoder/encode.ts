@@ -383,6 +383,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
       auto: auto ? options : null,
       estimateProfile,
       exactBasis: options.exactBasis ?? false,
+      // (few random pixels: the guard reads as many tile pixels as random ones, at most)
+      ...(randomPixels === TERM_SAMPLE_PIXELS ? { guardTileStep: Math.max(1, Math.ceil(layout.pixels.length / Math.max(1, sample.length - layout.pixels.length))) } : {}),
       pool,
       warn,
       progress: (stage, done, total) => progress({ stage, done, total }),

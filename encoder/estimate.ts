@@ -194,12 +194,13 @@ export const SAMPLE_PIXELS = 60000;
  * Stop 24 cut them from 60 000 to 20 000, stop 31 to 10 000 and then 5 000: hsh 27 at 4096²
  * with the profile estimated, alternating against 10 000, a median of 1.41× the floor against
  * 1.51× (6.0 against 6.4 CPU s, shorter in 7 of 8 rounds); 10 000 against 20 000, 1.51×
- * against 1.57× (6 of 6). The guard's samples are then 85 % tile pixels (73 % with 10 000,
- * 58 % with 20 000, 32 % with 60 000): 12 patches weigh more in its choice. At 4096² (the
- * bench stack, and realrti items 1, 3 and 9 scaled up 8×: ptm 18 and hsh 12/27/48) the
- * choices were those of 20 000 but one, a ridge near its margin (0.03 for 0.1, ptm 18 on
- * item3 scaled up, as with 10 000); the fit check (10 000 → 5 000 pixels) moves by up to
- * 0.15 dB. lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB
+ * against 1.57× (6 of 6). Read whole, the guard's samples would then be 85 % tile pixels
+ * (58 % with 20 000, 32 % with 60 000), and 12 patches would weigh more in its choice (with
+ * 10 000 and 5 000, a ridge near its margin went from 0.1 to 0.03 for ptm 18 on realrti item3
+ * scaled up 8×); so the guard reads no more tile pixels than random ones here (every k-th:
+ * fit-plan.ts guardSamples, encode.ts guardTileStep). At 4096² (the bench stack, and items 1, 3
+ * and 9 scaled up 8×: ptm 18, hsh 27 and 48) every plane file is then that of 20 000; the fit
+ * check (5 000 pixels) moves by up to 0.15 dB. lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB
  * from its margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the
  * samples' principal components), linear values (pixels too) and --basis auto.
  */

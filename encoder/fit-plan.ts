@@ -55,6 +55,12 @@ export interface PlanContext {
   /** Estimate the colour profile (--profile auto with enough lights to leave some out). */
   estimateProfile: boolean;
   exactBasis: boolean;
+  /**
+   * The basis guard reads every `guardTileStep`-th tile pixel (and every random one): where
+   * the encoder samples few random pixels (encode.ts, TERM_SAMPLE_PIXELS), so that the tile
+   * mosaic's patches do not outweigh the pixels spread over the image (guardSamples).
+   */
+  guardTileStep?: number;
   pool: EstimatorPool;
   warn: (m: string) => void;
   progress: (stage: 'estimate' | 'fit', done: number, total: number) => void;
@@ -213,7 +219,8 @@ export class FitPlan {
       choice.planes = fit.planes;
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
-      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { y: display, columns: 3 * ctx.samples, curve: profile === 'RGB' ? srgbToLinear : undefined }, note, ctx.exactBasis));
+      const guard = guardSamples(display, ctx.lights.length, ctx.samples, ctx.layout.pixels.length, ctx.guardTileStep ?? 1);
+      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { ...guard, curve: profile === 'RGB' ? srgbToLinear : undefined }, note, ctx.exactBasis));
       this.swapped = choice.basis !== asked.basis || choice.planes !== asked.planes;
     }
     fit.lut = makeLut(ctx.depth, profile);
@@ -235,3 +242,26 @@ const SPECULATIVE_PRIORITY = SCREEN_PRIORITY - 1;
 
 /** The grid of the PCA built ahead in --basis auto (the finest the walk measures). */
 const SPECULATIVE_RESOLUTION = 16;
+
+/**
+ * The samples the basis guard reads (N × 3S values, column 3s + c, the `tiles` tile pixels
+ * first): all of them, or, with a `tileStep` above 1, every tileStep-th tile pixel and every
+ * random one, copied into a matrix of their own.
+ */
+export function guardSamples(display: SampleMatrix, n: number, samples: number, tiles: number, tileStep: number): { y: SampleMatrix; columns: number } {
+  if (tileStep <= 1) return { y: display, columns: 3 * samples };
+  const keep: number[] = [];
+  for (let k = 0; k < tiles; k += tileStep) keep.push(k);
+  for (let k = tiles; k < samples; k++) keep.push(k);
+  const y = new Float32Array(n * 3 * keep.length);
+  for (let i = 0; i < n; i++) {
+    const from = i * 3 * samples;
+    const to = i * 3 * keep.length;
+    keep.forEach((k, j) => {
+      y[to + 3 * j] = display[from + 3 * k];
+      y[to + 3 * j + 1] = display[from + 3 * k + 1];
+      y[to + 3 * j + 2] = display[from + 3 * k + 2];
+    });
+  }
+  return { y, columns: 3 * keep.length };
+}

@@ -12,6 +12,7 @@ import { randomLights } from '../encoder/sample-command.ts';
 import { captureFixture, hasSharedData, makeTempDir, SHARED_DATA } from './helpers.ts';
 import { NOISE_VARIANCE_FRACTION, signalPlanes } from '../encoder/fits.ts';
 import { decodeImage, readCapture } from '../encoder/read-stack.ts';
+import { guardSamples } from '../encoder/fit-plan.ts';
 
 const SCENE = { width: 48, height: 48, seed: 1 };
 
@@ -174,6 +175,19 @@ describe('the sampled pixels of a large ptm/hsh encode', () => {
     // both scores are of random pixels (a third of them against most of the image)
     expect(Math.abs(workers.fitPsnr - inline.fitPsnr)).toBeLessThan(0.1);
   }, 60_000);
+
+  it("gives the basis guard every step-th tile pixel and every random one, each pixel's three values, light by light", () => {
+    // 2 lights, 5 tile pixels then 3 random ones; value = 100·light + 10·pixel + channel
+    const n = 2;
+    const samples = 8;
+    const display = Float32Array.from({ length: n * 3 * samples }, (_, k) => 100 * Math.floor(k / (3 * samples)) + 10 * Math.floor((k % (3 * samples)) / 3) + (k % 3));
+    expect(guardSamples(display, n, samples, 5, 1)).toEqual({ y: display, columns: 3 * samples });
+    const { y, columns } = guardSamples(display, n, samples, 5, 2);
+    // tile pixels 0, 2, 4 and random pixels 5, 6, 7
+    const kept = [0, 2, 4, 5, 6, 7];
+    expect(columns).toBe(3 * kept.length);
+    expect(Array.from(y)).toEqual([0, 1].flatMap((i) => kept.flatMap((p) => [0, 1, 2].map((c) => 100 * i + 10 * p + c))));
+  });
 });
 
 describe('planes that carry no signal', () => {
