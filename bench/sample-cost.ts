@@ -2,10 +2,10 @@
  * What the sampled pixels cost the coefficient path (issue 2): the decode of a few of a
  * stack's baseline JPEG files on this thread (core's JpegProjection, no outputs), without
  * samples, with the estimator's 12 tiles only, with the random pixels only, and with both,
- * in turns, each run several times (after one run not counted). Prints the milliseconds of each run and the medians'
- * differences from the run without samples.
+ * in turns, each run several times (after one run not counted). Prints the milliseconds of
+ * each run and the medians' differences from the run without samples.
  *
- *   npx tsx bench/sample-cost.ts [--lp .tmp/speed/stack-4096-60-v2/dirs.lp] [--images 6] [--random 10000] [--rounds 6]
+ *   npx tsx bench/sample-cost.ts [--lp .tmp/speed/stack-4096-60-v2/dirs.lp] [--images 6] [--random 5000] [--rounds 6]
  *
  * (The bench stack is written by `npx tsx bench/encode-speed.ts`, into .tmp/speed.)
  */

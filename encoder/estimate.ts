@@ -200,9 +200,10 @@ export const SAMPLE_PIXELS = 60000;
  * scaled up 8×); so the guard reads no more tile pixels than random ones here (every k-th:
  * fit-plan.ts guardSamples, encode.ts guardTileStep). At 4096² (the bench stack, and items 1, 3
  * and 9 scaled up 8×: ptm 18, hsh 27 and 48) every plane file is then that of 20 000; the fit
- * check (5 000 pixels) moves by up to 0.15 dB. lptm, projected from pixels where samples are cheap (its colour estimate, 0.4 dB
- * from its margin, chose hsh 12 with 20 000), keeps 60 000; so do pca (its basis is the
- * samples' principal components), linear values (pixels too) and --basis auto.
+ * check (5 000 pixels) moves by up to 0.15 dB. lptm, projected from pixels where samples are
+ * cheap (its colour estimate, 0.4 dB from its margin, chose hsh 12 with 20 000), keeps
+ * 60 000; so do pca (its basis is the samples' principal components), linear values (pixels
+ * too) and --basis auto.
  */
 export const TERM_SAMPLE_PIXELS = 5000;
 const SAMPLE_SEED = 13;

@@ -16,7 +16,7 @@ import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidat
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
-import { buildPcaModel, makeLut, pcaFitFromModel, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
+import { buildPcaModel, makeLut, pcaFitFromModel, selectSamplePixels, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
 import type { BasisName } from './options.ts';
 import type { SampleMatrix } from '../core/fit.ts';
 
@@ -253,15 +253,7 @@ export function guardSamples(display: SampleMatrix, n: number, samples: number, 
   const keep: number[] = [];
   for (let k = 0; k < tiles; k += tileStep) keep.push(k);
   for (let k = tiles; k < samples; k++) keep.push(k);
-  const y = new Float32Array(n * 3 * keep.length);
-  for (let i = 0; i < n; i++) {
-    const from = i * 3 * samples;
-    const to = i * 3 * keep.length;
-    keep.forEach((k, j) => {
-      y[to + 3 * j] = display[from + 3 * k];
-      y[to + 3 * j + 1] = display[from + 3 * k + 1];
-      y[to + 3 * j + 2] = display[from + 3 * k + 2];
-    });
-  }
+  // (float32, as the samples are: half the memory of selectSamplePixels' default)
+  const { y } = selectSamplePixels(display, n, samples, keep, new Float32Array(n * 3 * keep.length));
   return { y, columns: 3 * keep.length };
 }
