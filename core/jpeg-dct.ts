@@ -408,6 +408,14 @@ export interface JpegProjectionJob {
    * samples; every row.
    */
   replay?: KeptCoefficients;
+  /**
+   * The instance of an earlier projection on this thread (JpegProjection.instance), whose
+   * memory this one works in, cleared, instead of a fresh instance's: the earlier memory
+   * would otherwise stay allocated until it is garbage collected, beside this one's (a
+   * second projection of hsh 48's codes at 5 MP peaked 350 MB higher than the first).
+   * Not with `replay`.
+   */
+  reuse?: unknown;
 }
 
 /**
@@ -585,7 +593,7 @@ export class JpegProjection {
     // (projections that share their rows count them from the first: see onRingRow)
     if (job.onRingRow && job.mcuRows) throw new Error('JpegProjection: rows shared with other projections cover every row');
     if (replay && (byRow.size > 0 || replay.regions.length !== n || job.outputs === 0)) throw new Error('JpegProjection: a replay takes no samples, projects, and has the images kept');
-    const ex = (this.ex = replay ? (replay.instance as Exports) : instantiate());
+    const ex = (this.ex = replay ? (replay.instance as Exports) : ((job.reuse as Exports | undefined) ?? instantiate()));
     const huff = ex.huff_size();
     const state = align(ex.state_size(), 16);
     let at = replay ? replay.end : align(ex.__heap_base.value as number, 16);
@@ -630,6 +638,7 @@ export class JpegProjection {
     const u8 = new Uint8Array(ex.memory.buffer);
     // (a replay works in memory that the projection which kept the coefficients has used: cleared, as a fresh instance's is)
     if (replay) u8.fill(0, replay.end, at);
+    else if (job.reuse) u8.fill(0, align(ex.__heap_base.value as number, 16), at);
     const u32 = new Uint32Array(ex.memory.buffer);
     const f32 = new Float32Array(ex.memory.buffer);
     if (job.codes)
@@ -757,6 +766,11 @@ export class JpegProjection {
   }
 
   /** MCU rows decoded so far, of those to decode. */
+  /** The WebAssembly instance this projection works in, for a later one to reuse (JpegProjectionJob.reuse) once this one is done with. */
+  get instance(): unknown {
+    return this.ex;
+  }
+
   get progress(): { done: number; rows: number } {
     return { done: this.row, rows: this.a1 };
   }

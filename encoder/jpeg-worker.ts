@@ -69,6 +69,13 @@ export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'range
 /** What this worker's last job kept (JpegJobMessage.keep), until the next job. */
 let kept: { files: string[]; layouts: JpegLayout[]; coefficients: KeptCoefficients } | null = null;
 
+/**
+ * The instance of this worker's last projection that kept nothing, for its next projection to
+ * work in (JpegProjectionJob.reuse) rather than allocate a fresh memory beside it; let go
+ * when the worker is lent to the plane writer.
+ */
+let spare: unknown = null;
+
 /** A file this worker cannot read: the user's error, naming it. */
 function cannotRead(file: string, e: unknown): Error {
   return Object.assign(new Error(`${file}: cannot read the image (${(e as NodeJS.ErrnoException).code ?? (e as Error).message})`), { input: true });
@@ -167,7 +174,9 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
     ...(beforeStore ? { beforeStore } : {}),
     keep: job.keep && !replay,
     replay: replay?.coefficients,
+    ...(replay || !spare ? {} : { reuse: spare }),
   });
+  spare = null;
   layouts.forEach((l, i) => {
     if (replay) return;
     const region = projection.fileRegion(i);
@@ -193,6 +202,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
     // (a replay leaves the kept coefficients as they were: they serve the next one too)
     const coefficients = job.keep ? (replay ? replay.coefficients : projection.kept()) : null;
     if (coefficients) kept = { files: job.files, layouts, coefficients };
+    else if (!replay) spare = projection.instance;
   } catch (e) {
     if (e instanceof JpegDataError) throw Object.assign(new Error(`${job.files[e.image]}: cannot decode the image (${e.message})`), { input: true });
     throw e;
@@ -203,7 +213,10 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
 parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage) => {
   if (endsWorker(job)) return;
   // (lent to the plane writer once the projection is done: JpegWorkers.lend)
-  if (planeEncoderMessage(job)) return;
+  if (planeEncoderMessage(job)) {
+    spare = null;
+    return;
+  }
   if (job.type === 'ranges') {
     parentPort?.postMessage({ type: 'ranges', ranges: job.values.map((v) => quantileRange(v, undefined, v.length)) } satisfies JpegWorkerReply);
     return;

@@ -32,6 +32,8 @@
  * the stack is held (at 4096² × 60, pca 9: 1.9–2.0 GB peak against 3.9–4.1 decoded and
  * held, and about 10 % faster).
  */
+import v8 from 'node:v8';
+import vm from 'node:vm';
 import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
@@ -207,11 +209,13 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   let whole = guess ? guess.settle : (fit as Exclude<typeof fit, StreamGuess>);
   const known = guess ? guess.guess : typeof whole === 'function' ? null : whole;
   // large stacks of baseline JPEG files on display values, a separable fit known up front, in one pass: on their
-  // coefficients. Planes as codes take half the bytes of floats, so that a fit known for certain (no guess) whose
-  // float planes would take passes (hsh 48 at 4096² × 60) takes one. A guess whose floats take passes does not: a
-  // guess the samples settle otherwise costs a second whole projection (for hsh 48 on 6000 × 4000 × 40 lights,
-  // 15.8–18.6 s against 12.2 with the samples first and the planes from kept coefficients, jpegWhole).
-  const oneCodePass = !guess && !!options.planeCodes && !!known && termShares(options, known, 2).length === 1;
+  // coefficients. Planes as codes take half the bytes of floats, so that a fit whose float planes would take passes
+  // (hsh 48 at 4096² × 60) takes one where the codes fit the pass budget with the quantile ranges' strided values
+  // beside them (codeBytesPerValue). A guess among them too: where the samples settle it otherwise, the settled fit
+  // is projected again into the same memory, a second decode of the files, against the samples pass and the float
+  // passes the other path takes whatever the settle finds (hsh 48 at 4096² × 60: 4.4 s held, 8.1 s settled
+  // otherwise, against 9.6 s; at 2232 × 2312 × 60, 1.73 s against 1.98; docs/encode-speed.md, stop 32).
+  const oneCodePass = !!options.planeCodes && !!known && termShares(options, known, codeBytesPerValue(options.capture.width * options.capture.height)).length === 1;
   if (known?.mode === 'separable' && options.jpegCoefficients !== false && (termShares(options, known).length === 1 || oneCodePass) && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
     try {
       const direct = await jpegSeparable(options, known, guess);
@@ -456,14 +460,35 @@ function acrossPasses(report: ((done: number, total: number) => void) | undefine
  * pixels. Null where the stack is not such files (then it streams on pixels).
  */
 async function jpegSeparable(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | null> {
-  const { capture } = options;
   const line = linearLut(known.lut ?? options.lut);
-  const layouts = line ? await jpegStackLayouts(capture) : null;
+  const layouts = line ? await jpegStackLayouts(options.capture) : null;
   if (!line || !layouts) return null;
+  const projected = await projectOnCodes(options, known, guess, line, layouts);
+  if (!('settled' in projected)) return projected;
+  // (linear values or lrgb: on decoded pixels, a second pass over the stack, in passes where its float planes need
+  // them. The first projection's planes are garbage by now, but take memory until they are collected: collected
+  // first where the process allows it, and else counted as held)
+  const { settled } = projected;
+  const stream = collectGarbage() ? options : { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - projected.held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - projected.held }) };
+  if (settled.mode === 'separable' && termShares(stream, settled).length > 1) {
+    const passed = await streamInPasses(stream, settled, null);
+    if (!('whole' in passed)) return passed;
+  }
+  return (await streamSeparable(stream, settled)) ?? pixelWhole(stream, settled, true);
+}
+
+/**
+ * jpegSeparable's projection on the files' coefficients: the planes of `known` (with the samples), and where a guess
+ * is settled otherwise, of the settled fit where it can be projected there too; else that fit, for jpegSeparable to
+ * stream on pixels, and the bytes the first projection took (its planes and strided values).
+ */
+async function projectOnCodes(options: PipelineOptions, known: Fit, guess: StreamGuess | null, line: { scale: number; shift: number }, layouts: JpegLayout[]): Promise<PipelineResult | { settled: Fit; held: number }> {
+  const { capture } = options;
   const n = capture.images.length;
   const samples = touchedOnceFloat32(n * 3 * options.samplePixels.length);
   const workers = new JpegWorkers(options.threads);
   let settled: Fit;
+  let held = 0;
   const lending = workers.lending();
   try {
     const job = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
@@ -480,9 +505,9 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
     // step) are projected again as floats.
-    // (`into`: an earlier projection's code files or float planes, overwritten: a second pass takes no more memory than the first)
-    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, into?: { coded: Uint16Array[] | null; planes: Float32Array[] | null }) => {
-      const values = strided(f);
+    // (`into`: an earlier projection's code files or float planes, and its strided values, overwritten: a second pass takes no more memory than the first)
+    const projectFit = async (f: Fit, l: { scale: number; shift: number }, sampling?: { samplePixels: Int32Array; samples: Float32Array; lut: Float32Array }, into?: { coded: Uint16Array[] | null; planes: Float32Array[] | null; values: ReturnType<typeof strided> }) => {
+      const values = into && into.values.values.length >= f.planes ? { step: into.values.step, values: into.values.values.slice(0, f.planes) } : strided(f);
       const codes = options.planeCodes ? separableCodes(f, l, n) : null;
       const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
       const codesInto = into?.coded && into.coded.length >= f.outputs ? { into: into.coded } : {};
@@ -499,11 +524,11 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
         // (float planes past one pass's budget: in passes, by the other paths; the codes' memory let go first)
         coded = null;
         if (termShares(options, f).length > 1) throw new FloatsInPasses(f);
-        const again = strided(f);
-        const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: again });
-        return { planes: floats, ranges: await workers.ranges(again.values) };
+        // (the strided values' memory too: their ranges are read)
+        const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: values });
+        return { planes: floats, ranges: await workers.ranges(values.values) };
       };
-      return { result, ranges, coded, planes };
+      return { result, ranges, coded, planes, values };
     };
     const first = await projectFit(known, line, { samplePixels: options.samplePixels, samples, lut: options.lut });
     options.onDecode?.(n, n);
@@ -511,13 +536,46 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
     settled = await settledFit(guess.settle(samples));
     if (sameFit(settled, known, options.lut)) return lending.lend({ samples, fit: known, ...(await first.result()) });
     await first.ranges.catch(() => undefined);
+    held = (first.coded ?? first.planes ?? []).reduce((sum, p) => sum + p.byteLength, 0) + first.values.values.reduce((sum, v) => sum + v.byteLength, 0);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
-    if (again) return lending.lend({ samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes })).result()) });
+    if (again) return lending.lend({ samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes, values: first.values })).result()) });
   } finally {
     await lending.closeUnlent();
   }
-  // (linear values or lrgb: on decoded pixels, a second pass over the stack)
-  return (await streamSeparable(options, settled)) ?? pixelWhole(options, settled, true);
+  return { settled, held };
+}
+
+/**
+ * Collect garbage now: for memory that must be let go before more is taken, such as a first
+ * projection's planes before a second pass over the stack (V8 lets go of a shared memory only
+ * when it collects; at 2480² × 48 hsh 27's 0.5 GB of codes and strided values were still held
+ * when the pass that streamed linear values peaked, over the memory bar). V8's collector is
+ * reached through its flag, set at run time; false where that fails or RTI_NO_GC is set
+ * (then the caller counts the memory as held).
+ */
+export function collectGarbage(): boolean {
+  if (collector === undefined) {
+    try {
+      v8.setFlagsFromString('--expose-gc');
+      const gc: unknown = vm.runInNewContext('gc');
+      collector = typeof gc === 'function' ? (gc as () => void) : null;
+    } catch {
+      collector = null;
+    }
+  }
+  if (!collector || process.env.RTI_NO_GC) return false;
+  collector();
+  return true;
+}
+let collector: (() => void) | null | undefined;
+
+/**
+ * Memory per plane value of a projection to 16-bit codes (JpegWorkers.projectCodes): the code,
+ * and the plane's values at every quantileStep-th pixel that its quantization range is read
+ * from (float32; at 2232 × 2312, every 4th: 248 MB for hsh 48's 48 planes beside its 495 MB of codes).
+ */
+function codeBytesPerValue(pixels: number): number {
+  return 2 + (4 * Math.ceil(pixels / quantileStep(pixels))) / pixels;
 }
 
 /** jpegSeparable's codes did not serve `fit`, whose float planes take more than one pass (computePlanes projects it again without codes). */

@@ -16,7 +16,7 @@ import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { buildTermFit, makeLut, samplePixels } from '../encoder/fits.ts';
 import { JpegWorkers, jpegStackLayouts, ringSlack, share, touchRows } from '../encoder/jpeg-stack.ts';
-import { codesServe, computePlanes } from '../encoder/pipeline.ts';
+import { codesServe, collectGarbage, computePlanes, termShares } from '../encoder/pipeline.ts';
 import { InputError, readCapture } from '../encoder/read-stack.ts';
 import { setTouchedOnceMinimum, touchedOnceBuffer, TOUCHED_ONCE_MIN_BYTES } from '../encoder/touched-once.ts';
 import { PlaneEncoders } from '../encoder/write-planes.ts';
@@ -399,6 +399,40 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(path.dirname(lp), { recursive: true, force: true });
   });
 
+  it('streams a guess that its pass on codes settles on linear values from the decoded pixels, the first pass\'s memory collected first (or counted as held): the planes of the linear fit', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const lut = makeLut(8, 'sRGB');
+    const fit = { ...buildTermFit('hsh', 27, lights), lut };
+    const linear = { ...buildTermFit('hsh', 27, lights), lut: makeLut(8, 'RGB') };
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true };
+    // (V8's collector is reachable through its flag, set at run time: what the encoder relies on)
+    expect(collectGarbage()).toBe(true);
+    const direct = await computePlanes(base, linear);
+    const coded = vi.spyOn(JpegWorkers.prototype, 'projectCodes');
+    const collected = await computePlanes(base, { guess: fit, settle: () => linear });
+    expect(coded).toHaveBeenCalledTimes(1);
+    process.env.RTI_NO_GC = '1';
+    let counted: Awaited<ReturnType<typeof computePlanes>>;
+    try {
+      expect(collectGarbage()).toBe(false);
+      counted = await computePlanes({ ...base, streamBytes: 64e6 }, { guess: fit, settle: () => linear });
+    } finally {
+      delete process.env.RTI_NO_GC;
+    }
+    expect(coded).toHaveBeenCalledTimes(2);
+    coded.mockRestore();
+    for (const r of [collected, counted]) {
+      expect(r.fit.lut).toBe(linear.lut);
+      expect(r.coded).toBeUndefined();
+      expect(r.planes).toHaveLength(27);
+      let worst = 0;
+      r.planes.forEach((p, k) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - direct.planes[k][i])))));
+      expect(worst).toBeLessThan(1e-4);
+    }
+  });
+
   it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
     const k = 4;
     const n = 9;
@@ -579,33 +613,57 @@ describe('the coefficient path of the encoder', () => {
     expect(fallback.coded).toBeUndefined();
     expect(fallback.planes).toHaveLength(18);
     expect(fallback.planes[0]).toBeInstanceOf(Float32Array);
-    // where the float planes would take passes and the codes one (hsh 48 at 4096² × 60): one pass on codes; where
-    // those do not serve, the floats in passes (spilled)
+    // where the float planes would take passes and the codes one (hsh 48 at 4096² × 60), with the strided values
+    // the ranges are read from counted beside the codes (at 1800², every 3rd pixel: 3.33 bytes a value against the
+    // floats' 4): one pass on codes, for a guess too (settled otherwise, it is projected again into the same memory:
+    // below); where the codes do not serve, the floats in passes (spilled)
+    const side = 1800;
+    const big = await readCapture(await jpegCapture(side, side));
+    const bigFlat = await makeTempDir();
+    const flatRows = ['9'];
+    const flatJpeg = await jpeg(new Uint8Array(side * side * 3).fill(120), side, side, '4:2:0');
+    for (const [i, l] of domeLights(9, 20).entries()) {
+      await fs.writeFile(path.join(bigFlat, `i${i}.jpg`), flatJpeg);
+      flatRows.push(`i${i}.jpg ${l.join(' ')}`);
+    }
+    await fs.writeFile(path.join(bigFlat, 'dirs.lp'), flatRows.join('\n') + '\n');
+    const bigFlatCapture = await readCapture(path.join(bigFlat, 'dirs.lp'));
     const spillFolder = path.join(flat, 'spill');
-    const budget = (pixels: number): number => 6 * 3 * pixels * 3;
+    // (ptm 18: 6 terms of 3 planes; 66 bytes a pixel lies between the codes' 60 and the floats' 72)
+    const budget = 66 * side * side;
+    const bigBase = { lut, samplePixels: samplePixels(side * side, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget, spillFolder };
     const project = vi.spyOn(JpegWorkers.prototype, 'project');
     const coded = vi.spyOn(JpegWorkers.prototype, 'projectCodes');
-    const fit = { ...buildTermFit('ptm', 18, lights), lut };
-    const one = await computePlanes({ capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(203 * 77), spillFolder }, fit);
+    const bigFit = { ...buildTermFit('ptm', 18, big.images.map((im) => im.light)), lut };
+    expect(termShares({ ...bigBase, capture: big }, bigFit)).toHaveLength(2);
+    const one = await computePlanes({ ...bigBase, capture: big }, bigFit);
     expect(coded).toHaveBeenCalledTimes(1);
     expect(project).not.toHaveBeenCalled();
     expect(one.coded).toBeDefined();
     expect(one.spilled).toBeUndefined();
-    // a guess does not take that pass (were it settled otherwise, a second whole projection): the floats in passes
-    const guessed = await computePlanes({ capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(203 * 77), spillFolder }, { guess: fit, settle: () => fit });
-    expect(coded).toHaveBeenCalledTimes(1);
-    expect(guessed.coded).toBeUndefined();
-    expect(guessed.spilled).toBeDefined();
-    await guessed.spilled!.remove();
-    const passes = await computePlanes({ capture: flatCapture, lut, samplePixels: samplePixels(64 * 48, 100, 5), parallelFromPixels: 1, threads: 2, planeCodes: true, passPlaneBytes: budget(64 * 48), spillFolder }, flatFit);
+    const guessed = await computePlanes({ ...bigBase, capture: big }, { guess: bigFit, settle: () => bigFit });
     expect(coded).toHaveBeenCalledTimes(2);
+    expect(project).not.toHaveBeenCalled();
+    const fileBytes = (f: Uint16Array): Buffer => Buffer.from(f.buffer, f.byteOffset, f.byteLength);
+    expect(guessed.coded!.files.every((f, j) => fileBytes(f).equals(fileBytes(one.coded!.files[j])))).toBe(true);
+    // (with a budget under the codes' 60 bytes a pixel, no pass on codes: the floats in passes)
+    const under = await computePlanes({ ...bigBase, capture: big, passPlaneBytes: 58 * side * side }, bigFit);
+    expect(coded).toHaveBeenCalledTimes(2);
+    expect(under.coded).toBeUndefined();
+    expect(under.spilled).toBeDefined();
+    await under.spilled!.remove();
+    const bigFlatFit = { ...buildTermFit('ptm', 18, bigFlatCapture.images.map((im) => im.light)), lut };
+    const passes = await computePlanes({ ...bigBase, capture: bigFlatCapture }, bigFlatFit);
+    expect(coded).toHaveBeenCalledTimes(3);
     expect(passes.coded).toBeUndefined();
     expect(passes.spilled).toBeDefined();
     expect(passes.planes).toHaveLength(18);
     await passes.spilled!.remove();
     project.mockRestore();
     coded.mockRestore();
+    await fs.rm(bigFlat, { recursive: true, force: true });
     // a guess settled otherwise: projected again into the first projection's memory, to the planes of the settled fit
+    const fit = { ...buildTermFit('ptm', 18, lights), lut };
     const other = { ...fit, projection: fit.projection.map((w) => w * 0.9) };
     const settledBase = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2 };
     for (const planeCodes of [true, false]) {
