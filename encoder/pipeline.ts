@@ -285,11 +285,12 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
   const { capture } = options;
   const workers = new JpegWorkers(options.threads);
   let built: Fit;
+  let samples: Float32Array;
   const lending = workers.lending();
   try {
     // (the coefficients kept where they fit, so that the planes' pass decodes nothing again)
     const keep = options.keepCoefficients ?? (await keepsCoefficients(capture, layouts, options.threads));
-    const samples = await workers.samples(capture, options.lut, options.samplePixels, options.onDecode, keep);
+    samples = await workers.samples(capture, options.lut, options.samplePixels, options.onDecode, keep);
     const result = typeof fit === 'function' ? await fit(samples) : fit;
     const speculative = 'confirm' in result ? result : null;
     built = speculative ? speculative.fit : (result as Fit);
@@ -311,17 +312,28 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
     if (replacement) {
       built = replacement;
       await projected?.spilled?.remove();
+      // (the speculative planes let go of before the replacement's are made: collectGarbage)
       projected = null;
+      collectGarbage();
       projected = await project(built);
     }
     if (projected) return lending.lend({ planes: projected.planes, samples, fit: built, ...(projected.spilled ? { spilled: projected.spilled } : {}) });
   } finally {
     await lending.closeUnlent();
   }
-  // (linear values: a separable fit streams, in passes where its planes need them; pca and lrgb are held)
+  // (linear values: a separable fit streams, in passes where its planes need them, and so does a joint one (pca:
+  // JointAccumulator; this path serves only large stacks and those that held whole would come near the memory
+  // bar, coefficientsAnySize); lrgb is held; the speculative planes and the workers' kept coefficients let go of
+  // first: collectGarbage)
+  collectGarbage();
   if (built.mode === 'separable') {
     const streamed = termShares(options, built).length > 1 ? await streamInPasses(options, built, null) : await streamSeparable(options, built);
     if (streamed && !('whole' in streamed)) return streamed;
+  }
+  if (built.mode === 'joint') {
+    // (the samples are in: the stream only projects)
+    const streamed = await streamSeparable(options, built, { samples });
+    if (streamed) return streamed;
   }
   return pixelWhole(options, built, large);
 }
@@ -735,7 +747,41 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
 }
 
 interface StreamedPlanes extends PipelineResult {
-  accumulator: PlaneAccumulator | LrgbAccumulator;
+  accumulator: PlaneAccumulator | LrgbAccumulator | JointAccumulator;
+}
+
+/**
+ * streamSeparable's accumulator for a joint fit (pca): each group's projection added to the
+ * planes band by band (projectBand; the offset with a band's first group), so that a pca fit
+ * on linear values, which cannot be projected on the files' coefficients, streams its images
+ * instead of holding the decoded stack (at 3840² × 49 that peaked over the memory bar: 3.11–3.32
+ * GB against 3.12).
+ */
+class JointAccumulator {
+  readonly planes: Float32Array[];
+  /** Rows whose first group's sums are in (the rest are memory never touched). */
+  private readonly written: Uint8Array;
+
+  constructor(
+    readonly width: number,
+    readonly height: number,
+    readonly outputs: number,
+    planeCount: number,
+    readonly maxImages: number,
+    readonly lut: Float32Array,
+    private readonly offset: Float32Array,
+  ) {
+    this.planes = Array.from({ length: planeCount }, () => touchedOnceFloat32(width * height));
+    this.written = new Uint8Array(height);
+  }
+
+  /** Add the projection of `images` (P's columns for them: K × 3·images.length) over rows [rowStart, rowEnd), `steps` the whole projection's integerSteps. */
+  add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, steps?: Float64Array): void {
+    if (images.length > this.maxImages) throw new Error(`JointAccumulator: ${images.length} images in one group, more than the ${this.maxImages} it was made for`);
+    const first = this.written[rowStart] === 0;
+    projectBand({ mode: 'joint', images, lut: this.lut, width: this.width, rowStart, rowEnd, projection, offset: this.offset, outputs: this.outputs, planes: this.planes, accumulate: !first, ...(steps ? { integerSteps: steps } : {}) });
+    this.written.fill(1, rowStart, rowEnd);
+  }
 }
 
 /**
@@ -744,26 +790,35 @@ interface StreamedPlanes extends PipelineResult {
  * planes are overwritten). `onSamples`: called with the samples once every image is
  * decoded (some may still be projecting).
  */
-async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: StreamedPlanes, onSamples?: (samples: SampleMatrix) => void): Promise<StreamedPlanes | null> {
+async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: Pick<StreamedPlanes, 'samples'> & Partial<Pick<StreamedPlanes, 'accumulator'>>, onSamples?: (samples: SampleMatrix) => void): Promise<StreamedPlanes | null> {
   const { capture } = options;
   const n = capture.images.length;
   const s = options.samplePixels.length;
   const { width, height } = capture;
   const imageBytes = width * height * 3 * (capture.depth / 8);
-  // lrgb (lptm): its luminance terms, three albedo sums and Σ S²
+  // lrgb (lptm): its luminance terms, three albedo sums and Σ S²; joint (pca): a plane an output
   const lrgb = fit.mode === 'lrgb';
-  const planeBytes = (lrgb ? fit.outputs + 4 : 3 * fit.outputs) * width * height * 4;
+  const joint = fit.mode === 'joint';
+  const planeBytes = (lrgb ? fit.outputs + 4 : joint ? fit.planes : 3 * fit.outputs) * width * height * 4;
   const budget = Math.min(STREAM_BYTES, options.streamBytes ?? STREAM_BYTES);
   let group = Math.max(1, Math.min(n, options.groupImages ?? Math.max(MIN_GROUP, Math.floor((budget - planeBytes) / (2 * imageBytes)))));
   const lut = fit.lut ?? options.lut;
   // a second pass takes over the first's memory where its planes are of the same kind; else they go first
-  const reusable = previous !== undefined && previous.accumulator instanceof LrgbAccumulator === lrgb;
-  if (previous && reusable) group = Math.min(group, previous.accumulator.maxImages);
+  // (a joint fit's planes are never taken over)
+  const reusable = previous?.accumulator !== undefined && !joint && !(previous.accumulator instanceof JointAccumulator) && previous.accumulator instanceof LrgbAccumulator === lrgb;
+  if (previous?.accumulator && reusable) group = Math.min(group, previous.accumulator.maxImages);
   if (previous && !reusable && previous.accumulator instanceof LrgbAccumulator) previous.accumulator.release();
-  const accumulator = previous && reusable ? previous.accumulator.reuse(fit.outputs, lut) : lrgb ? LrgbAccumulator.create(width, height, fit.outputs, group, lut) : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
+  const accumulator =
+    previous?.accumulator && reusable
+      ? (previous.accumulator as PlaneAccumulator | LrgbAccumulator).reuse(fit.outputs, lut)
+      : lrgb
+        ? LrgbAccumulator.create(width, height, fit.outputs, group, lut)
+        : joint
+          ? new JointAccumulator(width, height, fit.outputs, fit.planes, group, lut, fit.offset)
+          : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;
   // every group rounds the integer kernel's coefficients as one job of all the images would
-  const steps = integerSteps(lrgb ? 'lrgb' : 'separable', fit.projection, fit.outputs, n, lut);
+  const steps = integerSteps(fit.mode, fit.projection, fit.outputs, n, lut);
   // (in shared memory: the estimator's workers read it in place; a second pass has them already)
   const samples = previous ? (previous.samples as Float32Array) : new Float32Array(new SharedArrayBuffer(n * 3 * s * 4));
   const ready: { index: number; data: ImageData }[] = [];
@@ -819,8 +874,10 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: St
     for (const e of take) ready.splice(ready.indexOf(e), 1);
     projecting = take.length;
     const g = take.length;
-    const columns = new Float32Array(t * g);
-    for (let k = 0; k < t; k++) for (let j = 0; j < g; j++) columns[k * g + j] = fit.projection[k * n + take[j].index];
+    // (joint: three columns an image)
+    const per = joint ? 3 : 1;
+    const columns = new Float32Array(t * per * g);
+    for (let k = 0; k < t; k++) for (let j = 0; j < g; j++) for (let c = 0; c < per; c++) columns[(k * g + j) * per + c] = fit.projection[(k * n + take[j].index) * per + c];
     const images = take.map((e) => e.data);
     for (let r = 0; r < height; r += band) {
       accumulator.add(images, columns, r, Math.min(height, r + band), steps);

@@ -433,6 +433,35 @@ describe('the coefficient path of the encoder', () => {
     }
   });
 
+  it('streams a joint fit on linear values (pca), which the coefficients cannot give, from the decoded images in groups after the samples pass: the planes of holding the stack', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const n = 9;
+    const lut = makeLut(8, 'sRGB');
+    const k = 5;
+    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.sin(i * 1.7) * 0.3);
+    const joint = { mode: 'joint' as const, projection, offset: Float32Array.from({ length: k }, (_, i) => i * 0.1 - 0.2), outputs: k, planes: k, lut: makeLut(8, 'RGB') };
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 400, 3), parallelFromPixels: 1, threads: 2 };
+    const held = await computePlanes({ ...base, jpegCoefficients: false }, () => joint);
+    const samplesPass = vi.spyOn(JpegWorkers.prototype, 'samples');
+    // (groups of 2 images: the planes summed over five groups, the offset added once)
+    const streamed = await computePlanes({ ...base, groupImages: 2 }, () => joint);
+    expect(samplesPass).toHaveBeenCalledTimes(1);
+    samplesPass.mockRestore();
+    expect(streamed.fit).toBe(joint);
+    // (streamed, not held: a stream's result comes with its accumulator)
+    expect((streamed as { accumulator?: unknown }).accumulator).toBeDefined();
+    expect((held as { accumulator?: unknown }).accumulator).toBeUndefined();
+    // (the samples pass's, from the coefficients: within a level or two of the decoder's)
+    expect((streamed.samples as Float32Array).every((v, i) => Math.abs(v - (held.samples as Float32Array)[i]) < 2.5 / 255)).toBe(true);
+    expect(streamed.planes).toHaveLength(k);
+    let worst = 0;
+    let largest = 0;
+    streamed.planes.forEach((p, o) => p.forEach((v, i) => ((worst = Math.max(worst, Math.abs(v - held.planes[o][i]))), (largest = Math.max(largest, Math.abs(held.planes[o][i]))))));
+    expect(largest).toBeGreaterThan(0.1);
+    expect(worst).toBeLessThan(1e-5);
+  });
+
   it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
     const k = 4;
     const n = 9;
