@@ -221,9 +221,10 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
       const direct = await jpegSeparable(options, known, guess);
       if (direct) return direct;
     } catch (e) {
-      // codes that did not serve a fit whose float planes need passes: that fit, without codes (the other paths, in passes)
+      // codes that did not serve a fit whose float planes need passes: that fit, without codes (the other paths, in
+      // passes), the codes' memory let go of first (collectGarbage; else counted as held, as in jpegSeparable)
       if (!(e instanceof FloatsInPasses)) throw e;
-      return computePlanes({ ...options, planeCodes: false }, e.fit);
+      return computePlanes({ ...afterGarbage(options, e.held), planeCodes: false }, e.fit);
     }
   }
   if (known?.mode === 'separable' && termShares(options, known).length > 1) {
@@ -481,7 +482,7 @@ async function jpegSeparable(options: PipelineOptions, known: Fit, guess: Stream
   // them. The first projection's planes are garbage by now, but take memory until they are collected: collected
   // first where the process allows it, and else counted as held)
   const { settled } = projected;
-  const stream = collectGarbage() ? options : { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - projected.held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - projected.held }) };
+  const stream = afterGarbage(options, projected.held);
   if (settled.mode === 'separable' && termShares(stream, settled).length > 1) {
     const passed = await streamInPasses(stream, settled, null);
     if (!('whole' in passed)) return passed;
@@ -534,8 +535,9 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
         if (coded && codes && codesServe(codes, clamped, r, options.sharedScale ?? true)) return { planes: [], coded: { files: coded, codes }, ranges: r };
         if (planes) return { planes, ranges: r };
         // (float planes past one pass's budget: in passes, by the other paths; the codes' memory let go first)
+        const codeBytes = (coded ?? []).reduce((sum, p) => sum + p.byteLength, 0) + values.values.reduce((sum, v) => sum + v.byteLength, 0);
         coded = null;
-        if (termShares(options, f).length > 1) throw new FloatsInPasses(f);
+        if (termShares(options, f).length > 1) throw new FloatsInPasses(f, codeBytes);
         // (the strided values' memory too: their ranges are read)
         const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: values });
         return { planes: floats, ranges: await workers.ranges(values.values) };
@@ -555,6 +557,16 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
     await lending.closeUnlent();
   }
   return { settled, held };
+}
+
+/**
+ * `options` for a pass that follows memory which is garbage now but took `held` bytes: as they
+ * are once that is collected (collectGarbage), else with the stream budgets less what it may
+ * still hold.
+ */
+function afterGarbage(options: PipelineOptions, held: number): PipelineOptions {
+  if (collectGarbage() || !(held > 0)) return options;
+  return { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - held }) };
 }
 
 /**
@@ -592,7 +604,11 @@ function codeBytesPerValue(pixels: number): number {
 
 /** jpegSeparable's codes did not serve `fit`, whose float planes take more than one pass (computePlanes projects it again without codes). */
 class FloatsInPasses extends Error {
-  constructor(readonly fit: Fit) {
+  /** `held`: the bytes of the codes and strided values that did not serve, until they are collected. */
+  constructor(
+    readonly fit: Fit,
+    readonly held: number,
+  ) {
     super('the planes as floats take passes');
   }
 }
