@@ -535,7 +535,7 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
         if (coded && codes && codesServe(codes, clamped, r, options.sharedScale ?? true)) return { planes: [], coded: { files: coded, codes }, ranges: r };
         if (planes) return { planes, ranges: r };
         // (float planes past one pass's budget: in passes, by the other paths; the codes' memory let go first)
-        const codeBytes = (coded ?? []).reduce((sum, p) => sum + p.byteLength, 0) + values.values.reduce((sum, v) => sum + v.byteLength, 0);
+        const codeBytes = byteTotal(coded ?? []) + byteTotal(values.values);
         coded = null;
         if (termShares(options, f).length > 1) throw new FloatsInPasses(f, codeBytes);
         // (the strided values' memory too: their ranges are read)
@@ -550,7 +550,7 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
     settled = await settledFit(guess.settle(samples));
     if (sameFit(settled, known, options.lut)) return lending.lend({ samples, fit: known, ...(await first.result()) });
     await first.ranges.catch(() => undefined);
-    held = (first.coded ?? first.planes ?? []).reduce((sum, p) => sum + p.byteLength, 0) + first.values.values.reduce((sum, v) => sum + v.byteLength, 0);
+    held = byteTotal(first.coded ?? first.planes ?? []) + byteTotal(first.values.values);
     const again = settled.mode === 'separable' ? linearLut(settled.lut ?? options.lut) : null;
     if (again) return lending.lend({ samples, fit: settled, ...(await (await projectFit(settled, again, undefined, { coded: first.coded, planes: first.planes, values: first.values })).result()) });
   } finally {
@@ -558,6 +558,9 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
   }
   return { settled, held };
 }
+
+/** Bytes of some arrays. */
+const byteTotal = (arrays: readonly ArrayBufferView[]): number => arrays.reduce((sum, a) => sum + a.byteLength, 0);
 
 /**
  * `options` for a pass that follows memory which is garbage now but took `held` bytes: as they
@@ -770,8 +773,8 @@ interface StreamedPlanes extends PipelineResult {
  * streamSeparable's accumulator for a joint fit (pca): each group's projection added to the
  * planes band by band (projectBand; the offset with a band's first group), so that a pca fit
  * on linear values, which cannot be projected on the files' coefficients, streams its images
- * instead of holding the decoded stack (at 3840² × 49 that peaked over the memory bar: 3.11–3.32
- * GB against 3.12).
+ * instead of holding the decoded stack (at 3840² × 49 that peaked at 2.93–3.24 GB, against a
+ * memory bar of 3.12).
  */
 class JointAccumulator {
   readonly planes: Float32Array[];
