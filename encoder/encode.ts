@@ -402,6 +402,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     // (lptm too is projected from pixels: a pass on coefficients would be wasted)
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients && basis !== 'lptm',
     coefficientsAnySize: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
+    // (and where they are not baseline JPEG files on display values: sampled, then streamed)
+    streamPastBar: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
     sharedScale: options.sharedScale ?? true,

@@ -116,6 +116,13 @@ export interface PipelineOptions {
    */
   coefficientsAnySize?: boolean;
   /**
+   * A stack that holding whole with its planes would take over the memory bar (encode.ts
+   * holdsPastBar), for a fit that needs the samples first (pca): where it does not take the
+   * files' coefficients (PNG, TIFF, 16-bit or progressive files), sampled in a first pass and
+   * then streamed to the planes (sampleThenStream), never held.
+   */
+  streamPastBar?: boolean;
+  /**
    * ptm and hsh in one pass on coefficients (jpegSeparable): hold the planes as 16-bit codes
    * (PipelineResult.coded, half the memory) where their precision serves the written bytes
    * (separableCodes); encode.ts asks for it. `sharedScale`: the planes will be quantized with
@@ -256,6 +263,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
     const layouts = await jpegStackLayouts(options.capture);
     if (layouts) return jpegWhole(options, whole, layouts, large);
   }
+  if (options.streamPastBar) return sampleThenStream(options, whole, large);
   return pixelWhole(options, whole, large);
 }
 
@@ -264,6 +272,25 @@ async function takesCoefficients(options: PipelineOptions, fit: Fit): Promise<bo
   const large = projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels);
   if (!(large || options.coefficientsAnySize) || options.jpegCoefficients === false || !linearLut(fit.lut ?? options.lut)) return false;
   return (await jpegStackLayouts(options.capture)) !== null;
+}
+
+/**
+ * A stack too large to hold with its planes (PipelineOptions.streamPastBar), for a fit that
+ * needs the samples first: the samples in a pass of their own (each image decoded and
+ * dropped), the fit (a speculative one confirmed first: nothing is projected before), then
+ * the planes streamed from a second decode of the stack (a joint fit: JointAccumulator).
+ * PNG 3000² × 20 lights, pca 9 held whole, peaked at 1046 MB against a bar of 1002.
+ */
+async function sampleThenStream(options: PipelineOptions, fit: Fit | FitBuilder, large: boolean): Promise<PipelineResult> {
+  const samples = await sampleStack(options);
+  const result = typeof fit === 'function' ? await fit(samples) : fit;
+  const speculative = 'confirm' in result ? result : null;
+  await speculative?.whileWaiting?.();
+  const built = (await speculative?.confirm) ?? (speculative ? speculative.fit : (result as Fit));
+  // (the first pass's decoded images let go of)
+  collectGarbage();
+  const streamed = built.mode === 'lrgb' ? null : await streamSeparable(options, built, { samples });
+  return streamed ?? pixelWhole(options, built, large);
 }
 
 /** The whole-stack path on decoded pixels: large images on worker threads, which start now (before the capture is decoded). */

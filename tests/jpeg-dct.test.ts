@@ -462,6 +462,32 @@ describe('the coefficient path of the encoder', () => {
     expect(worst).toBeLessThan(1e-5);
   });
 
+  it('samples a stack too large to hold with its planes (streamPastBar) in a pass of its own, then streams a joint fit to the planes of holding it, building the fit once', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const n = 9;
+    const lut = makeLut(8, 'sRGB');
+    const k = 4;
+    const projection = Float32Array.from({ length: k * 3 * n }, (_, i) => Math.cos(i * 0.9) * 0.25);
+    const joint = { mode: 'joint' as const, projection, offset: Float32Array.from({ length: k }, (_, i) => 0.05 * i), outputs: k, planes: k };
+    // (decoded pixels, as a PNG or TIFF stack would be)
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 400, 3), parallelFromPixels: 1, threads: 2, jpegCoefficients: false };
+    const held = await computePlanes(base, () => joint);
+    let built = 0;
+    const streamed = await computePlanes({ ...base, streamPastBar: true, groupImages: 4 }, (samples) => {
+      built++;
+      expect(samples).toEqual(held.samples);
+      return joint;
+    });
+    expect(built).toBe(1);
+    expect((streamed as { accumulator?: unknown }).accumulator).toBeDefined();
+    expect((held as { accumulator?: unknown }).accumulator).toBeUndefined();
+    expect(streamed.samples).toEqual(held.samples);
+    let worst = 0;
+    streamed.planes.forEach((p, o) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - held.planes[o][i])))));
+    expect(worst).toBeLessThan(1e-5);
+  });
+
   it('takes small images to the coefficient path only when asked to (coefficientsAnySize), with the same planes', async () => {
     const k = 4;
     const n = 9;
