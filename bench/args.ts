@@ -37,3 +37,20 @@ export function touchMemoryInChild(mb: number, alloc = 'new ArrayBuffer(bytes)',
 export function sleepSeconds(seconds: number): void {
   if (seconds > 0) Atomics.wait(new Int32Array(new SharedArrayBuffer(4)), 0, 0, seconds * 1000);
 }
+
+/** bench/encode-child.mjs's options for a config "default" or "basis[:planes]" (memory benches). */
+export function encodeChildArgs(config: string): string[] {
+  if (config === 'default') return ['--default', '1'];
+  const [basis, planes] = config.split(':');
+  return ['--basis', basis, ...(planes ? ['--planes', planes] : [])];
+}
+
+/**
+ * One encode in a fresh process, as the CLI runs it (bench/encode-child.mjs of checkout `tree`):
+ * its seconds, peak resident set and choice; throws with the child's last line of stderr, naming `label`.
+ */
+export function encodeInChild(tree: string, lp: string, output: string, config: string, label: string, env: NodeJS.ProcessEnv = process.env): { seconds: number; maxRssMb: number; choice?: { colorProfile?: string } } {
+  const run = spawnSync(process.execPath, [path.join(tree, 'bench', 'encode-child.mjs'), '--lp', lp, '--output', output, ...encodeChildArgs(config)], { cwd: tree, encoding: 'utf8', env });
+  if (run.status !== 0) throw new Error(`${label} ${config} (${tree}): ${run.stderr.trim().split('\n').pop()}`);
+  return JSON.parse(run.stdout.trim().split('\n').pop()!) as { seconds: number; maxRssMb: number; choice?: { colorProfile?: string } };
+}

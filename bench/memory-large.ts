@@ -26,7 +26,7 @@ import sharp from 'sharp';
 // @ts-expect-error plain JavaScript module without types
 import { tunedEnv } from '../bin/malloc-tunables.mjs';
 import { readCapture } from '../encoder/read-stack.ts';
-import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
+import { argValue, encodeInChild, objectsToCsv, REALRTI, ROOT } from './args.ts';
 
 const SYNTHRTI = path.resolve(ROOT, '../shared/data/synthrti');
 
@@ -37,12 +37,6 @@ const SCALED: [string, string, number][] = [
 ];
 const PNG = 'png-3000x3000x20';
 const PNG_LP = path.join(ROOT, '.tmp', 'speed', 'stack-3000x3000-20-png', 'dirs.lp');
-
-function configArgs(config: string): string[] {
-  if (config === 'default') return ['--default', '1'];
-  const [basis, planes] = config.split(':');
-  return ['--basis', basis, ...(planes ? ['--planes', planes] : [])];
-}
 
 /** The capture scaled up into `dir` (its light file copied, every listed image resized), once. */
 async function scaled(lp: string, scale: number, dir: string): Promise<void> {
@@ -105,9 +99,7 @@ async function main(): Promise<void> {
       for (let r = 1; r <= repeat; r++)
         for (const t of r % 2 ? trees : [...trees].reverse()) {
           const out = path.join(root, `out-${process.pid}`);
-          const run = spawnSync(process.execPath, [path.join(t, 'bench', 'encode-child.mjs'), '--lp', lp, '--output', out, ...configArgs(config)], { cwd: t, encoding: 'utf8', env });
-          if (run.status !== 0) throw new Error(`${name} ${config} (${t}): ${run.stderr.trim().split('\n').pop()}`);
-          const result = JSON.parse(run.stdout.trim().split('\n').pop()!) as { seconds: number; maxRssMb: number; choice?: { colorProfile?: string } };
+          const result = encodeInChild(t, lp, out, config, name, env);
           const row = { capture: name, width, height, lights, tree: t === ROOT ? '.' : t, config, repeat: r, profile: result.choice?.colorProfile ?? '', seconds: Number(result.seconds.toFixed(2)), peak_mb: Number(result.maxRssMb.toFixed(1)), bar_mb: Number(bar.toFixed(1)), under_bar: result.maxRssMb <= bar };
           rows.push(row);
           console.log(`${name} ${config} ${row.tree} #${r}: ${row.profile} ${row.peak_mb} MB (bar ${row.bar_mb}) in ${row.seconds} s`);

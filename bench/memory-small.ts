@@ -12,11 +12,10 @@
  *   npx tsx bench/memory-small.ts [--repeat 2] [--configs default,hsh:27,ptm:18] [--tree /tmp/old] [--csv file]
  *       [--captures 200x150x40,600x450x60]   (width x height x lights; these five by default)
  */
-import { spawnSync } from 'node:child_process';
 import { existsSync, promises as fs } from 'node:fs';
 import path from 'node:path';
 import { writeSampleCapture } from '../encoder/sample.ts';
-import { argValue, objectsToCsv, ROOT } from './args.ts';
+import { argValue, encodeInChild, objectsToCsv, ROOT } from './args.ts';
 
 /** Width, height, lights: domes of 60–150 lights on images of 0.03–0.27 megapixels. */
 const CAPTURES: [number, number, number][] = [
@@ -26,12 +25,6 @@ const CAPTURES: [number, number, number][] = [
   [600, 450, 120],
   [200, 150, 150],
 ];
-
-function configArgs(config: string): string[] {
-  if (config === 'default') return ['--default', '1'];
-  const [basis, planes] = config.split(':');
-  return ['--basis', basis, ...(planes ? ['--planes', planes] : [])];
-}
 
 function parseCapture(text: string): [number, number, number] {
   const parts = text.split('x').map(Number);
@@ -59,9 +52,7 @@ async function main(): Promise<void> {
       for (let r = 1; r <= repeat; r++)
         for (const t of r % 2 ? trees : [...trees].reverse()) {
           const out = path.join(root, `out-${process.pid}`);
-          const run = spawnSync(process.execPath, [path.join(t, 'bench', 'encode-child.mjs'), '--lp', path.join(dir, 'dirs.lp'), '--output', out, ...configArgs(config)], { cwd: t, encoding: 'utf8' });
-          if (run.status !== 0) throw new Error(`${name} ${config} (${t}): ${run.stderr.trim().split('\n').pop()}`);
-          const result = JSON.parse(run.stdout.trim().split('\n').pop()!) as { seconds: number; maxRssMb: number };
+          const result = encodeInChild(t, path.join(dir, 'dirs.lp'), out, config, name);
           const row = { capture: name, width, height, lights, tree: t === ROOT ? '.' : t, config, repeat: r, seconds: Number(result.seconds.toFixed(2)), peak_mb: Number(result.maxRssMb.toFixed(1)), bar_mb: Number(bar.toFixed(1)), under_bar: result.maxRssMb <= bar };
           rows.push(row);
           console.log(`${name} ${config} ${row.tree} #${r}: ${row.peak_mb} MB (bar ${row.bar_mb}) in ${row.seconds} s`);

@@ -765,12 +765,12 @@ export class JpegProjection {
     return { regions, bytes: regions.reduce((t, r) => t + r.bytes, 0), instance: this.ex, end: this.keepEnd };
   }
 
-  /** MCU rows decoded so far, of those to decode. */
   /** The WebAssembly instance this projection works in, for a later one to reuse (JpegProjectionJob.reuse) once this one is done with. */
   get instance(): unknown {
     return this.ex;
   }
 
+  /** MCU rows decoded so far, of those to decode. */
   get progress(): { done: number; rows: number } {
     return { done: this.row, rows: this.a1 };
   }

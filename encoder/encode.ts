@@ -393,6 +393,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // planes that do not fit with the images under the memory bar stream in passes of whole files, spilled next to the output
   const spillFolder = `${output}.spill-${process.pid}-${Date.now()}`;
   const untrackSpill = trackUnfinished(spillFolder);
+  // a pca stack that held whole with its planes would come near the memory bar
+  const pcaPastBar = basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4);
   const pipeline = {
     streamBytes: streamBudget(stackBytes),
     passPlaneBytes: options.passPlaneBytes,
@@ -401,9 +403,9 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     parallelFromPixels: options.parallelFromPixels,
     // (lptm too is projected from pixels: a pass on coefficients would be wasted)
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients && basis !== 'lptm',
-    coefficientsAnySize: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
+    coefficientsAnySize: pcaPastBar,
     // (and where they are not baseline JPEG files on display values: sampled, then streamed)
-    streamPastBar: basis === 'pca' && holdsPastBar(stackBytes, planes * pixels * 4),
+    streamPastBar: pcaPastBar,
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
     sharedScale: options.sharedScale ?? true,
