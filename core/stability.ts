@@ -18,7 +18,7 @@
  */
 import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, type SampleMatrix } from './fit.ts';
+import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
@@ -195,7 +195,7 @@ export function leadingColumns(a: Float64Array, n: number, t: number, k: number)
 }
 
 export interface TermFitChoice {
-  /** Terms actually fitted (a prefix of the basis order); the rest get zero coefficients. */
+  /** Terms actually fitted (a prefix of the basis's fit order, fitColumns); the rest get zero coefficients. */
   terms: number;
   /** Relative ridge weight (see ridgeProjection). */
   lambda: number;
@@ -482,18 +482,85 @@ export function lrgbLeaveOneOutPsnr(
 }
 
 
-/** Projection (T × N) of a choice: ridge fit on the first `terms` columns, zero rows after. */
-export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number): Float64Array {
+/**
+ * Projection (T × N) of a choice: ridge fit on the first `terms` columns of `a` (a design
+ * in fit order: fitDesign), zero rows after; with `columns` (fitColumns of that design),
+ * its rows in the basis's own term order, as the planes are written.
+ */
+export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number, columns?: readonly number[]): Float64Array {
   const p = ridgeProjection(leadingColumns(a, n, t, terms), n, terms, lambda);
-  if (terms === t) return p;
+  if (terms === t && !columns) return p;
   const out = new Float64Array(t * n);
-  out.set(p);
+  for (let r = 0; r < terms; r++) out.set(p.subarray(r * n, (r + 1) * n), (columns ? columns[r] : r) * n);
   return out;
 }
 
-/** Nested orders a basis can fall back to: prefixes of its coefficient order. */
+/** Nested orders a basis can fall back to: prefixes of its terms in fit order (fitColumns). */
 export function nestedOrders(basis: 'ptm' | 'hsh', terms: number): number[] {
   return (basis === 'ptm' ? [1, 3, 6] : [1, 4, 9, 16]).filter((k) => k <= terms);
+}
+
+/**
+ * The orders a fit of `n` lights chooses among: nestedOrders, except for hsh of 9 terms or
+ * more on a band of elevations (`band`) with the lights for 9 terms (termOrderCap), which
+ * goes no lower than 6 in fit order (fitColumns: its first 4 terms and the two sectoral
+ * ones of order 2): 6, 9 and 16. With fewer lights, the cap holds it at 4 terms as on a
+ * dome: in the stability study, 6 terms on bands of 10 and 11 lights (every fourth light
+ * of realrti item5 and item11, spanning 48°–50°) were 2.8 and 0.2 dB under 4.
+ *
+ * Leave-one-out among a band's own lights cannot see how a fit extrapolates to lights
+ * above and below it, and it often chose the first 4 terms there, which hold no more
+ * than a linear change of the image around the band. On the 23 bands of 9 lights or more
+ * cut from the six real captures (bench/elevation-bands.ts, docs/stability/bands.md),
+ * scored on their held-out photos at every elevation, hsh 27 as written gained 16.4 dB
+ * in all over stop 32's nested orders (up to 3.1 on one band, at worst −0.14), and was
+ * more than 0.5 dB under the better of ptm and hsh 12 planes on none (4 before: up to
+ * 2.4 dB). On synthrti's Dome/ lights cut the same way and scored on Test/ (lights at
+ * discrete elevations: 10°, 30°, 50°, 70°, 90°), nothing changed but two elevations
+ * (UNDETERMINED_CONDITION).
+ */
+export function termOrders(basis: 'ptm' | 'hsh', terms: number, n: number, band: boolean, a: Float64Array): number[] {
+  if (!(basis === 'hsh' && band && terms >= 9 && termOrderCap(basis, terms, n) >= 9)) return nestedOrders(basis, terms);
+  return [6, 9, 16].filter((k) => k <= terms && (k === 6 || designCondition(leadingColumns(a, n, terms, k), n, k) <= UNDETERMINED_CONDITION));
+}
+
+/**
+ * Above this condition number of AᵀA a term fit has directions that its lights do not set
+ * at all: the smallest ridge candidate (1e-6 of AᵀA's mean diagonal, about 1e-7 of its
+ * largest eigenvalue over 9 terms) outweighs them, so the ridge, not the photos, decides
+ * them. On a band, termOrders takes no such order above 6: lights at two elevations
+ * (synthrti's Dome/ lights at 10° and 30°: 2.9e10 for hsh's 9 terms, 11 for its 6 in
+ * fit order) cannot separate its three terms of order m = 0, and 9 terms held Test/'s
+ * lights at 20°–80° 6–18 dB under 6 (bench/band-orders.ts). The real captures' bands
+ * reach 8.3e6 (realrti item9's 11 lights within 10° of the median elevation; 3.9e5 and
+ * below on the bands of 14 lights or more, where 9 terms may be taken).
+ */
+export const UNDETERMINED_CONDITION = 1e8;
+
+/**
+ * The order in which nested fits take a basis's terms (designMatrix's columns). ptm's, and
+ * hsh's up to 4 terms, as they are. hsh from 9 terms takes the two sectoral terms of order 2
+ * (H₂^±2, columns 4 and 8: cos 2φ and sin 2φ, times sin²θ) before the other three (H₂^0
+ * and H₂^±1): on a band of elevations those three are nearly multiples of order 1's, set
+ * by how the band's few elevations happen to lie, while the sectoral ones hold how the
+ * image changes around the band, as PTM's quadratic terms do (termOrders). On realrti
+ * item1's band of 14 lights (46° ± 10°) in the stability study, hsh 27 as its first 4
+ * terms held the held-out lights at 32.9 dB, ptm at 34.2 and these 6 terms at 34.3.
+ */
+export function fitColumns(basis: 'ptm' | 'hsh', terms: number): number[] {
+  const columns = Array.from({ length: terms }, (_, i) => i);
+  if (basis === 'hsh' && terms >= 9) columns.splice(5, 4, 8, 5, 6, 7);
+  return columns;
+}
+
+/** Design matrix A (N × T) of a term fit with its columns in fit order (fitColumns): the design nested orders and chooseTermFit take. */
+export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array {
+  const a = designMatrix(lights, basis, terms);
+  const columns = fitColumns(basis, terms);
+  if (columns.every((c, i) => c === i)) return a;
+  const out = new Float64Array(a.length);
+  for (let i = 0; i < lights.length; i++) for (let j = 0; j < terms; j++) out[i * terms + j] = a[i * terms + columns[j]];
+  return out;
 }
 
 /** Lights per term below which a fit gets the fragile-fit warning. */

@@ -33,6 +33,9 @@ import {
   lightRange,
   lrgbLeaveOneOutPsnr,
   nestedOrders,
+  termOrders,
+  fitColumns,
+  fitDesign,
   neighbourBlocks,
   termOrderCap,
   FRAGILE_LIGHTS_PER_TERM,
@@ -110,19 +113,33 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   const n = lights.length;
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
-  const a = designMatrix(lights, family, terms);
   let p: Float64Array;
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
+    // (the choice on the design in fit order, its projection back in the terms' own order)
+    const a = fitDesign(lights, family, terms);
     const { g, columns, storage } = gramOf();
-    choice = chooseTermFit(a, n, terms, nestedOrders(family, terms), g, columns, storage, termOrderCap(family, terms, n));
-    p = choiceProjection(a, n, terms, choice.terms, choice.lambda);
-  } else p = ridgeProjection(a, n, terms, RIDGE);
+    const band = isBand(lights);
+    choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
+    p = choiceProjection(a, n, terms, choice.terms, choice.lambda, fitColumns(family, terms));
+  } else p = ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
 }
 
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
 export const ILL_CONDITIONED = 1e4;
+
+/** How a warning names the first `k` of a fit's `terms` in fit order (hsh's 6: its first 4 terms and the sectoral two of order 2). */
+function termsName(basis: BasisName, k: number, terms: number): string {
+  return basis === 'hsh' && k === 6 ? `6 of the ${terms} terms (orders 0–1 and the two sectoral terms of order 2)` : `${k} of the ${terms} terms`;
+}
+
+/** The planes a fit of the first `k` terms in fit order leaves zero (1-based terms, as in info.json's plane order). */
+function leftZero(basis: BasisName, k: number, terms: number): string {
+  const zero = fitColumns(basis === 'hsh' ? 'hsh' : 'ptm', terms).slice(k).sort((x, y) => x - y);
+  const highest = zero.every((t, i) => t === terms - zero.length + i);
+  return highest ? 'higher planes' : `the planes of terms ${zero.map((t) => t + 1).join(', ')}`;
+}
 
 /** What the order/ridge guard of a ptm/hsh fit found (ill-conditioning, an order cap, a lower order or ridge), as warnings. */
 function noteTermChoice(basis: BasisName, planes: number, n: number, c: TermFitChoice | undefined, warn: (m: string) => void): void {
@@ -130,13 +147,18 @@ function noteTermChoice(basis: BasisName, planes: number, n: number, c: TermFitC
   const terms = termsOf(basis, planes);
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
-  if (c.maxTerms < terms)
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  if (c.maxTerms < terms && termOrderCap(family, terms, n) >= terms)
     warn(
-      `--basis ${basis} with ${planes} planes: ${n} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${c.maxTerms} (higher planes left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
+      `--basis ${basis} with ${planes} planes: the lights lie at too few elevations to determine all ${terms} terms; fitting at most ${termsName(basis, c.maxTerms, terms)} (${leftZero(basis, c.maxTerms, terms)} left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
+    );
+  else if (c.maxTerms < terms)
+    warn(
+      `--basis ${basis} with ${planes} planes: ${n} lights are fewer than ${FRAGILE_LIGHTS_PER_TERM} per term for all ${terms} terms; fitting at most ${basis === 'hsh' && c.maxTerms === 6 ? termsName(basis, 6, terms) : c.maxTerms} (${leftZero(basis, c.maxTerms, terms)} left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
     );
   else if (c.terms < terms || c.lambda !== RIDGE)
     warn(
-      `--basis ${basis} with ${planes} planes: leave-one-out over the ${n} lights prefers ${c.terms < terms ? `${c.terms} of the ${terms} terms (higher planes left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
+      `--basis ${basis} with ${planes} planes: leave-one-out over the ${n} lights prefers ${c.terms < terms ? `${termsName(basis, c.terms, terms)} (${leftZero(basis, c.terms, terms)} left zero)` : `all ${terms} terms`} with ridge ${c.lambda} (${c.looPsnr.toFixed(1)} dB vs ${c.defaultLooPsnr.toFixed(1)} dB unregularized); using it`,
     );
 }
 
@@ -188,10 +210,13 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     return { fit: buildTermFit('hsh', 12, lights, samples, sampleGramOnce), basis: 'hsh', planes: 12 };
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
-  // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES)
+  // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES); not ptm for hsh on a band,
+  // where leave-one-out among the band's lights does not see PTM's quadratic run away above and below it
+  // (synthrti's Dome/ lights at 10° and 30°: it put ptm 3.2 dB above hsh's 6 terms in fit order, which held
+  // Test/'s lights at 20°–80° 11 dB better; on the real captures' bands it never chose ptm)
   const alternatives =
     basis === 'hsh'
-      ? terms > 6
+      ? terms > 6 && !isBand(lights)
         ? [{ basis: 'ptm' as const, planes: 18, family: 'ptm' as const, terms: 6 }]
         : []
       : isRing(lights)
@@ -217,9 +242,9 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
     held ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, held.blocks, storage, held.scored) : choice.looPsnr;
   // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
-  const own = score(designMatrix(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, held) : 0);
+  const own = score(fitDesign(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, held) : 0);
   for (const alt of alternatives) {
-    const a = designMatrix(lights, alt.family, alt.terms);
+    const a = fitDesign(lights, alt.family, alt.terms);
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
     if (loo > own + suggestMargin(basis) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
@@ -265,8 +290,8 @@ function bandOrderCap(planes: number, lights: Vec3[], choice: TermFitChoice, gra
   if (!held) return null;
   const n = lights.length;
   const { g, columns, storage } = gramOf();
-  const own = blockedLeaveOneOutPsnr(designMatrix(lights, 'hsh', terms), n, terms, choice, g, columns, held.blocks, storage, held.scored);
-  const a4 = designMatrix(lights, 'hsh', 4);
+  const own = blockedLeaveOneOutPsnr(fitDesign(lights, 'hsh', terms), n, terms, choice, g, columns, held.blocks, storage, held.scored);
+  const a4 = fitDesign(lights, 'hsh', 4);
   const c4 = chooseTermFit(a4, n, 4, nestedOrders('hsh', 4), g, columns, storage, termOrderCap('hsh', 4, n));
   const low = blockedLeaveOneOutPsnr(a4, n, 4, c4, g, columns, held.blocks, storage, held.scored);
   return low > own + SWITCH_MARGIN_DB ? { own, low } : null;

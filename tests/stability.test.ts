@@ -13,8 +13,8 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, chooseTermFit, coverageGaps, elevationBlocks, elevationDegrees, guardLight, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, sampleGram, sanitizeLight } from '../core/stability.ts';
-import { leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
+import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION } from '../core/stability.ts';
+import { designMatrix, leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
@@ -605,6 +605,52 @@ describe('encoder guards', () => {
     const { result } = await encodeLights(domeLights(16, 15), 'hsh', 27);
     expect(result.basis).toBe('hsh');
     expect(result.warnings.join('\n')).not.toMatch(/a ring/);
+  });
+
+  it('on lights at two elevations (10° and 30°), fits hsh 27/48 as the 6 terms the lights determine, says so, and writes no ptm for it; unseen lights within 0.5 dB of hsh 12 planes', async () => {
+    // two rings cannot separate HSH's three terms of m = 0 (condition number ~1e10): the full
+    // 9 terms held these unseen lights 5.5 dB under hsh 12 planes in the stability study
+    const lights = [...ringLights(16, 10), ...ringLights(16, 30).map((l) => fromAngles(elevationDegrees(l), (Math.atan2(l[1], l[0]) * 180) / Math.PI + 11.25))];
+    const heldOut = domeLights(24, 15, 1.234);
+    const hsh12 = heldOutPsnr((await encodeLights(lights, 'hsh', 12)).dataset, heldOut);
+    for (const planes of [27, 48]) {
+      const { result, dataset } = await encodeLights(lights, 'hsh', planes);
+      expect([result.basis, result.planes]).toEqual(['hsh', planes]);
+      const said = result.warnings.join('\n');
+      expect(said).toMatch(new RegExp(`--basis hsh with ${planes} planes: the lights lie at too few elevations to determine all ${planes / 3} terms; fitting at most 6 of the ${planes / 3} terms \\(orders 0–1 and the two sectoral terms of order 2\\) \\(the planes of terms 6, 7, 8(, 10, 11, 12, 13, 14, 15, 16)? left zero\\)`));
+      expect(said).not.toMatch(/--basis ptm --planes 18/);
+      // the planes of H₂^0 and H₂^±1 (terms 6–8, 1-based) carry nothing
+      for (const t of [5, 6, 7]) expect(dataset.planes[t].every((v, i) => v === dataset.planes[t][i % 3]), `term ${t + 1}`).toBe(true);
+      expect(heldOutPsnr(dataset, heldOut), `hsh ${planes}`).toBeGreaterThan(hsh12 - 0.5);
+    }
+  }, 30_000);
+
+  it('on a band of elevations, takes hsh\'s terms in fit order and goes no lower than its 6 (first 4 and sectoral of order 2) where the lights carry 9; fewer lights keep the cap at 4', () => {
+    expect(fitColumns('hsh', 9)).toEqual([0, 1, 2, 3, 4, 8, 5, 6, 7]);
+    expect(fitColumns('hsh', 16)).toEqual([0, 1, 2, 3, 4, 8, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15]);
+    expect(fitColumns('hsh', 4)).toEqual([0, 1, 2, 3]);
+    expect(fitColumns('ptm', 6)).toEqual([0, 1, 2, 3, 4, 5]);
+    const band = domeLights(24, 36).filter((l) => elevationDegrees(l) <= 60);
+    const n = band.length;
+    expect(n).toBeGreaterThanOrEqual(14);
+    const a = fitDesign(band, 'hsh', 9);
+    const natural = designMatrix(band, 'hsh', 9);
+    for (let i = 0; i < n; i++) expect([5, 6, 7, 8].map((j) => a[i * 9 + j])).toEqual([8, 5, 6, 7].map((j) => natural[i * 9 + j]));
+    expect(termOrders('hsh', 9, n, true, a)).toEqual([6, 9]);
+    expect(termOrders('hsh', 16, 24, true, fitDesign(domeLights(24, 36), 'hsh', 16))).toEqual([6, 9, 16]);
+    expect(termOrders('hsh', 9, n, false, a)).toEqual([1, 4, 9]);
+    expect(termOrders('hsh', 9, 11, true, a)).toEqual([1, 4, 9]);
+    expect(termOrders('ptm', 6, n, true, fitDesign(band, 'ptm', 6))).toEqual([1, 3, 6]);
+    // lights at two elevations: 9 terms are not determined (UNDETERMINED_CONDITION), 6 are
+    const two = [...ringLights(8, 10), ...ringLights(8, 30)];
+    const a2 = fitDesign(two, 'hsh', 9);
+    expect(designCondition(a2, 16, 9)).toBeGreaterThan(UNDETERMINED_CONDITION);
+    expect(termOrders('hsh', 9, 16, true, a2)).toEqual([6]);
+    // the projection of 6 terms in fit order lands in the terms' own rows, the others zero
+    const p6 = choiceProjection(a, n, 9, 6, 0.01, fitColumns('hsh', 9));
+    const direct = ridgeProjection(leadingColumns(a, n, 9, 6), n, 6, 0.01);
+    for (const [row, term] of [0, 1, 2, 3, 4, 8].entries()) expect(Array.from(p6.subarray(term * n, (term + 1) * n))).toEqual(Array.from(direct.subarray(row * n, (row + 1) * n)));
+    for (const term of [5, 6, 7]) expect(p6.subarray(term * n, (term + 1) * n).every((v) => v === 0)).toBe(true);
   });
 
   it('on a ring of lights at one elevation, keeps ptm and weighs no hsh 12 planes against ptm or lptm (HSH cannot determine its elevation term there)', async () => {
