@@ -8,7 +8,8 @@
  * lptm and hsh 27 with the basis guard on (encoder/fits.ts BAND_SPREAD_DEGREES), and scored on the
  * held-out photos at every elevation. Beside that, hsh 12 − ptm as plain leave-one-out
  * and as the elevation cross-validation (core/stability.ts elevationBlocks) score them on
- * the band's own photos. Writes docs/stability/bands.{csv,md}.
+ * the band's own photos. The same bands of the synthrti sets' Dome/ lights follow, scored on
+ * their Test/ photos (skipped with --items). Writes docs/stability/bands.{csv,md}.
  *
  * Options: --items a,b, --out DIR.
  */
@@ -16,14 +17,15 @@ import { promises as fs, existsSync } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import sharp from 'sharp';
-import { heldOutPsnr, realCases, writeLightFile, type HeldOut } from './stability-cases.ts';
+import { heldOutPsnr, realCases, REAL_WIDTH as STUDY_WIDTH, writeLightFile, type HeldOut } from './stability-cases.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { readCapture } from '../encoder/read-stack.ts';
 import { designMatrix, sampleGram } from '../core/fit.ts';
 import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
-import { REALRTI_ITEMS } from './datasets.ts';
+import { REALRTI_ITEMS, SHARED_DATA, SYNTHRTI_SETS } from './datasets.ts';
+import type { Vec3 } from '../core/lights.ts';
 
 const REPO = ROOT;
 const DATA = REALRTI;
@@ -85,6 +87,25 @@ const written = async (dir: string): Promise<string> => {
   return `${info.type}${info.type === 'hsh' ? ` ${info.nplanes}` : ''}`;
 };
 
+/** A synthrti set as the study's real captures are read: Dome/'s photos 160 px wide to fit, Test/'s as the held-out photos. */
+async function synthrtiCase(dir: string, work: string): Promise<{ lp: string; heldOut: HeldOut[] }> {
+  await fs.mkdir(work, { recursive: true });
+  const dome = await readCapture(path.join(dir, 'Dome', 'dirs.lp'), { skipMissing: true });
+  const test = await readCapture(path.join(dir, 'Test', 'dirs.lp'), { skipMissing: true });
+  const rows: { name: string; light: Vec3 }[] = [];
+  for (const [i, im] of dome.images.entries()) {
+    const name = `dome${String(i).padStart(3, '0')}.png`;
+    await sharp(im.absolutePath).resize({ width: Math.min(STUDY_WIDTH, dome.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(path.join(work, name));
+    rows.push({ name, light: im.light });
+  }
+  const heldOut: HeldOut[] = [];
+  for (const im of test.images) {
+    const truth = await sharp(im.absolutePath).resize({ width: Math.min(STUDY_WIDTH, test.width) }).removeAlpha().raw().toBuffer();
+    heldOut.push({ light: im.light, truth: new Uint8Array(truth) });
+  }
+  return { lp: await writeLightFile(path.join(work, 'dome.lp'), rows), heldOut };
+}
+
 async function main(): Promise<void> {
   if (!existsSync(DATA)) {
     console.log(`bench/elevation-bands: ${DATA} not found; skipped`);
@@ -95,9 +116,16 @@ async function main(): Promise<void> {
   const work = await fs.mkdtemp(path.join(os.tmpdir(), 'rti-bands-'));
   const rows: BandRow[] = [];
   try {
+    const sources: { item: string; all: { lp: string; heldOut: HeldOut[] } }[] = [];
     for (const item of items) {
       const cases = await realCases(item, path.join(DATA, item, 'dirs.lp'), work, false);
-      const all = cases.find((c) => c.level.startsWith('all'))!;
+      sources.push({ item, all: cases.find((c) => c.level.startsWith('all'))! });
+    }
+    // synthrti: bands of Dome/'s lights (at 10°, 30°, 50°, 70° and 90°), scored on Test/'s photos
+    const synth = path.join(SHARED_DATA, 'synthrti');
+    if (existsSync(synth) && !argValue('items', '')) for (const set of SYNTHRTI_SETS) sources.push({ item: set, all: await synthrtiCase(path.join(synth, set), path.join(work, set)) });
+    else if (!existsSync(synth)) console.log(`bench/elevation-bands: ${synth} not found; synthrti skipped`);
+    for (const { item, all } of sources) {
       const train = (await readCapture(all.lp, {})).images.map((im) => ({ name: im.file, light: im.light }));
       const el = train.map((t) => elevationDegrees(t.light));
       const sorted = [...el].sort((a, b) => a - b);
@@ -177,7 +205,7 @@ function report(rows: BandRow[]): string {
   const lines = [
     '# Bands of elevation: ptm or hsh 12 planes?',
     '',
-    `Written by \`npx tsx bench/elevation-bands.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [bands.csv](bands.csv). Bands of each realrti capture's training lights (160 px wide, every fifth photo held out, as in the stability study), scored on the held-out photos at every elevation (dB). "Gain" = hsh 12 − ptm: on held-out photos, and as plain leave-one-out and the elevation cross-validation (the lowest, then the highest third of the band's lights left out; core/stability.ts elevationBlocks) estimate it from the band's own photos. "Guard" = what \`--basis ptm\` / \`--basis lptm\` wrote, and its held-out PSNR.`,
+    `Written by \`npx tsx bench/elevation-bands.ts\` on ${new Date().toISOString().slice(0, 10)}; raw data [bands.csv](bands.csv). Bands of each realrti capture's training lights (160 px wide, every fifth photo held out, as in the stability study), scored on the held-out photos at every elevation (dB); then the same bands of each synthrti set's Dome/ lights (at 10°, 30°, 50°, 70° and 90°, so its ±10° and ±15° bands are one ring and its lowest 40 % two), scored on its Test/ photos. "Gain" = hsh 12 − ptm: on held-out photos, and as plain leave-one-out and the elevation cross-validation (the lowest, then the highest third of the band's lights left out; core/stability.ts elevationBlocks) estimate it from the band's own photos. "Guard" = what \`--basis ptm\` / \`--basis lptm\` wrote, and its held-out PSNR.`,
     '',
     '| item | band | lights | elevations | ptm | lptm | hsh 12 | hsh 27 | gain held out | gain leave-one-out | gain elevation cv | guard ptm | guard lptm | guard hsh 27 |',
     '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
@@ -185,7 +213,17 @@ function report(rows: BandRow[]): string {
       (r) =>
         `| ${r.item} | ${r.band} | ${r.lights} | ${r.elevation_min.toFixed(0)}°–${r.elevation_max.toFixed(0)}° | ${f(r.ptm)} | ${f(r.lptm)} | ${f(r.hsh12)} | ${Number.isFinite(r.hsh27) ? f(r.hsh27) : '–'} | ${f(r.heldout_gain)} | ${f(r.loo_gain)} | ${f(r.elevation_cv_gain)} | ${r.ptm_written} ${f(r.ptm_guarded)} | ${r.lptm_written} ${f(r.lptm_guarded)} | ${r.hsh27_written ? `${r.hsh27_written} ${f(r.hsh27_guarded)}` : '–'} |`,
     ),
-    '',
+  ];
+  const real = rows.filter((r) => /^item\d+$/.test(r.item));
+  const synth = rows.filter((r) => !/^item\d+$/.test(r.item));
+  for (const [label, group] of [['realrti', real], ['synthrti', synth]] as const) if (group.length) lines.push('', `## ${label}`, '', ...summary(group));
+  return lines.join('\n');
+}
+
+/** The scores' and the guard's losses on a group of bands. */
+function summary(rows: BandRow[]): string[] {
+  const f = (v: number): string => v.toFixed(2);
+  const lines = [
     'dB lost against the better of ptm and hsh 12 planes (sum over the bands, worst) when each score swaps ptm for hsh 12 above a margin:',
     '',
     '| score | margin 0 | margin 0.5 dB | margin 1 dB |',
@@ -215,10 +253,9 @@ function report(rows: BandRow[]): string {
   };
   const capped = hsh.filter((r) => r.hsh27_written !== 'hsh 27');
   lines.push(
-    `hsh 27 planes on the ${hsh.length} bands of 9 lights or more, against the better of hsh 12 and ptm: as asked (--exact-basis) it falls short by ${short((r) => r.hsh27)}; with the guard (which writes hsh 12 where cross-validation over elevation finds HSH's first 4 terms 1 dB better: on ${capped.length} bands) by ${short((r) => r.hsh27_guarded)}. The guard's gain over hsh 27 as asked: ${f(hsh.reduce((a, r) => a + r.hsh27_guarded - r.hsh27, 0))} dB in all.`,
-    '',
+    `hsh 27 planes on the ${hsh.length} bands of 9 lights or more, against the better of hsh 12 and ptm: as asked (--exact-basis) it falls short by ${short((r) => r.hsh27)}; with the guard (on a band of 14 lights or more its terms in fit order, no lower than 6 and none the lights do not determine; hsh 12 written where cross-validation over elevation finds HSH's first 4 terms 1 dB better, ptm 18 on a ring: on ${capped.length} bands) by ${short((r) => r.hsh27_guarded)}. The guard's gain over hsh 27 as asked: ${f(hsh.reduce((a, r) => a + r.hsh27_guarded - r.hsh27, 0))} dB in all.`,
   );
-  return lines.join('\n');
+  return lines;
 }
 
 await main();

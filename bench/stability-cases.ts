@@ -175,6 +175,8 @@ function syntheticSpecs(quick: boolean): SyntheticSpec[] {
     ['ring 16 at 20°', ring(16, 20)],
     ['ring 16 at 45°', ring(16, 45)],
     ['ring 16 at 70°', ring(16, 70)],
+    // (lights at two elevations: too few to set HSH's terms of m = 0 above order 1)
+    ['two rings at 10° and 30°', [...ring(16, 10), ...ring(16, 30, 11.25)]],
   ];
   for (const [level, lights] of quick ? cluster.filter((_, i) => i === 0 || i === 2 || i === 4) : cluster) specs.push({ condition: 'clustered lights', level, lights, heldOut: h });
   for (const min of quick ? [10, 40] : [10, 25, 40, 55]) {
@@ -211,7 +213,7 @@ export async function syntheticCases(work: string, quick: boolean, size: number)
   return out;
 }
 
-const REAL_WIDTH = 160;
+export const REAL_WIDTH = 160;
 
 /**
  * Real cases for one capture: every fifth light (phase 2) is held out throughout;
