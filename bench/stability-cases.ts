@@ -175,8 +175,6 @@ function syntheticSpecs(quick: boolean): SyntheticSpec[] {
     ['ring 16 at 20°', ring(16, 20)],
     ['ring 16 at 45°', ring(16, 45)],
     ['ring 16 at 70°', ring(16, 70)],
-    // (lights at two elevations: too few to set HSH's terms of m = 0 above order 1)
-    ['two rings at 10° and 30°', [...ring(16, 10), ...ring(16, 30, 11.25)]],
   ];
   for (const [level, lights] of quick ? cluster.filter((_, i) => i === 0 || i === 2 || i === 4) : cluster) specs.push({ condition: 'clustered lights', level, lights, heldOut: h });
   for (const min of quick ? [10, 40] : [10, 25, 40, 55]) {
@@ -185,6 +183,9 @@ function syntheticSpecs(quick: boolean): SyntheticSpec[] {
   }
   for (const noise of quick ? [0, 5] : [0, 2, 5, 10]) specs.push({ condition: 'light vector noise', level: `${noise}°`, lights: domeLights(32, 10, 0.4), heldOut: h, noiseDeg: noise });
   for (const exposure of quick ? [0.25, 4] : [0.125, 0.25, 0.5, 1, 2, 4]) specs.push({ condition: 'exposure (saturated / dark pixels)', level: `×${exposure}`, lights: domeLights(32, 10, 0.4), heldOut: h, exposure });
+  // lights at two elevations, too few to set HSH's terms of m = 0 above order 1 or PTM's run above and below them
+  // (last, so that the cases before it keep their seeds)
+  if (!quick) specs.push({ condition: 'clustered lights', level: 'two rings at 10° and 30°', lights: [...ring(16, 10), ...ring(16, 30, 11.25)], heldOut: h });
   return specs;
 }
 

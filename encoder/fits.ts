@@ -29,6 +29,7 @@ import {
   coverageGaps,
   blockedLeaveOneOutPsnr,
   elevationBlocks,
+  elevationDegrees,
   elevationSpread,
   lightRange,
   lrgbLeaveOneOutPsnr,
@@ -306,7 +307,8 @@ function elevationScoreName(lights: readonly Vec3[]): string {
  * The other basis that the lights' layout alone calls for, and why: on lights that leave
  * WIDE_GAP_QUADRANTS or more quadrants unsampled at every elevation, ptm/lptm and hsh 27/48
  * → hsh 12 planes; on a ring (RING_SPREAD_DEGREES), hsh 27/48 → ptm 18, and lptm → ptm 18
- * (more planes, the same six terms with colour per channel).
+ * (more planes, the same six terms with colour per channel); on two rings
+ * (TWO_RINGS_GAP_DEGREES), ptm/lptm → hsh 12 planes.
  */
 export function layoutSwap(basis: BasisName, planes: number, lights: readonly Vec3[]): { basis: BasisName; planes: number; why: string } | null {
   const empty = coverageGaps(lights).filter((g) => g.band === 'all').length;
@@ -327,6 +329,13 @@ export function layoutSwap(basis: BasisName, planes: number, lights: readonly Ve
   }
   if (basis !== 'ptm' && basis !== 'lptm') return null;
   if (empty < WIDE_GAP_QUADRANTS) {
+    const rings = twoRings(lights);
+    if (rings)
+      return {
+        basis: 'hsh',
+        planes: 12,
+        why: `--basis ${basis} with ${planes} planes: the ${lights.length} lights lie at two elevations (${rings.map((e) => `${e.toFixed(0)}°`).join(' and ')}), where PTM's quadratic in elevation, set by those two alone, runs away above and below them (TWO_RINGS_GAP_DEGREES)`,
+      };
     if (basis === 'lptm' && isRing(lights))
       return {
         basis: 'ptm',
@@ -423,6 +432,36 @@ function isBand(lights: readonly Vec3[]): boolean {
  */
 export function layoutGuarded(basis: BasisName, planes: number, lights: readonly Vec3[]): boolean {
   return layoutSwap(basis, planes, lights) !== null || ((basis !== 'hsh' || planes > 12) && isBand(lights));
+}
+
+/**
+ * Lights at two elevations (two rings): their elevations fall in two groups, each within
+ * RING_SPREAD_DEGREES, with a gap of at least this between them. There PTM's dependence on
+ * elevation (its constant and lu² + lv²) is set by the two elevations alone, and leave-one-
+ * out and the cross-validation over elevation, which predict one ring's lights from lights
+ * on both, do not see it run away above and below them, where the viewer's guard lets the
+ * light go (2.5× the lights' median spacing: over 50° here). ptm and lptm are written as hsh
+ * 12 planes there. In the stability study (32 lights at 10° and 30°, the synthetic scene,
+ * held out over 12°–85°), ptm and lptm were 2.7 and 3.2 dB under hsh 12 planes, whose first
+ * order extrapolates less; on synthrti's Dome/ lights at 10° and 30° (bench/elevation-bands.ts,
+ * scored on Test/ at 20°–80°), ptm was 3.9–11.9 dB under them on all five sets, and the
+ * cross-validation put it ahead. No real capture's lights here lie at two elevations.
+ */
+export const TWO_RINGS_GAP_DEGREES = 10;
+
+/** The mean elevations of the two rings the lights lie on (TWO_RINGS_GAP_DEGREES), or null. */
+function twoRings(lights: readonly Vec3[]): [number, number] | null {
+  const e = lights.map((l) => elevationDegrees(l)).sort((a, b) => a - b);
+  if (e.length < 2) return null;
+  // (split at the widest gap between consecutive elevations)
+  let cut = 1;
+  for (let i = 2; i < e.length; i++) if (e[i] - e[i - 1] > e[cut] - e[cut - 1]) cut = i;
+  const low = e.slice(0, cut);
+  const high = e.slice(cut);
+  const ring = (g: number[]): boolean => g.length >= 3 && g[g.length - 1] - g[0] < RING_SPREAD_DEGREES;
+  if (!ring(low) || !ring(high) || high[0] - low[low.length - 1] < TWO_RINGS_GAP_DEGREES) return null;
+  const mean = (g: number[]): number => g.reduce((x, y) => x + y, 0) / g.length;
+  return [mean(low), mean(high)];
 }
 
 /** Whether the lights form a ring (RING_SPREAD_DEGREES). */

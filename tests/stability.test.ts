@@ -607,7 +607,7 @@ describe('encoder guards', () => {
     expect(result.warnings.join('\n')).not.toMatch(/a ring/);
   });
 
-  it('on lights at two elevations (10° and 30°), fits hsh 27/48 as the 6 terms the lights determine, says so, and writes no ptm for it; unseen lights within 0.5 dB of hsh 12 planes', async () => {
+  it('on lights at two elevations (10° and 30°), fits hsh 27/48 as the 6 terms the lights determine, says so, and writes no ptm for it (unseen lights within 0.5 dB of hsh 12 planes); writes ptm/lptm as hsh 12 planes', async () => {
     // two rings cannot separate HSH's three terms of m = 0 (condition number ~1e10): the full
     // 9 terms held these unseen lights 5.5 dB under hsh 12 planes in the stability study
     const lights = [...ringLights(16, 10), ...ringLights(16, 30).map((l) => fromAngles(elevationDegrees(l), (Math.atan2(l[1], l[0]) * 180) / Math.PI + 11.25))];
@@ -623,7 +623,18 @@ describe('encoder guards', () => {
       for (const t of [5, 6, 7]) expect(dataset.planes[t].every((v, i) => v === dataset.planes[t][i % 3]), `term ${t + 1}`).toBe(true);
       expect(heldOutPsnr(dataset, heldOut), `hsh ${planes}`).toBeGreaterThan(hsh12 - 0.5);
     }
-  }, 30_000);
+    // ptm and lptm are written as hsh 12 planes there (TWO_RINGS_GAP_DEGREES), which hold these lights better; --exact-basis keeps them
+    for (const [basis, planes] of [['ptm', 18], ['lptm', 9]] as const) {
+      const swapped = await encodeLights(lights, basis, planes);
+      expect([swapped.result.basis, swapped.result.planes]).toEqual(['hsh', 12]);
+      expect(swapped.result.warnings.join('\n')).toMatch(new RegExp(`--basis ${basis} with ${planes} planes: the 32 lights lie at two elevations \\(10° and 30°\\).*writing --basis hsh --planes 12 instead \\(--exact-basis keeps ${basis}\\)`));
+      const exact = await encodeLights(lights, basis, planes, true);
+      expect(exact.result.basis).toBe(basis);
+      expect(heldOutPsnr(swapped.dataset, heldOut), basis).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 1);
+    }
+    // one ring, or lights spread over elevations: no such swap
+    for (const spread of [ringLights(16, 30), domeLights(32, 10)]) expect((await encodeLights(spread, 'ptm', 18)).result.warnings.join('\n')).not.toMatch(/two elevations/);
+  }, 60_000);
 
   it('on a band of elevations, takes hsh\'s terms in fit order and goes no lower than its 6 (first 4 and sectoral of order 2) where the lights carry 9; fewer lights keep the cap at 4', () => {
     expect(fitColumns('hsh', 9)).toEqual([0, 1, 2, 3, 4, 8, 5, 6, 7]);
