@@ -17,7 +17,7 @@ import { promises as fs, existsSync } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import sharp from 'sharp';
-import { heldOutPsnr, realCases, REAL_WIDTH as STUDY_WIDTH, writeLightFile, type HeldOut } from './stability-cases.ts';
+import { heldOutPsnr, realCases, synthrtiCapture, writeLightFile, type HeldOut } from './stability-cases.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { readCapture } from '../encoder/read-stack.ts';
@@ -25,7 +25,6 @@ import { designMatrix, sampleGram } from '../core/fit.ts';
 import { blockedLeaveOneOutPsnr, chooseTermFit, elevationBlocks, elevationDegrees, nestedOrders } from '../core/stability.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 import { REALRTI_ITEMS, SHARED_DATA, SYNTHRTI_SETS } from './datasets.ts';
-import type { Vec3 } from '../core/lights.ts';
 
 const REPO = ROOT;
 const DATA = REALRTI;
@@ -87,25 +86,6 @@ const written = async (dir: string): Promise<string> => {
   return `${info.type}${info.type === 'hsh' ? ` ${info.nplanes}` : ''}`;
 };
 
-/** A synthrti set as the study's real captures are read: Dome/'s photos 160 px wide to fit, Test/'s as the held-out photos. */
-async function synthrtiCase(dir: string, work: string): Promise<{ lp: string; heldOut: HeldOut[] }> {
-  await fs.mkdir(work, { recursive: true });
-  const dome = await readCapture(path.join(dir, 'Dome', 'dirs.lp'), { skipMissing: true });
-  const test = await readCapture(path.join(dir, 'Test', 'dirs.lp'), { skipMissing: true });
-  const rows: { name: string; light: Vec3 }[] = [];
-  for (const [i, im] of dome.images.entries()) {
-    const name = `dome${String(i).padStart(3, '0')}.png`;
-    await sharp(im.absolutePath).resize({ width: Math.min(STUDY_WIDTH, dome.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(path.join(work, name));
-    rows.push({ name, light: im.light });
-  }
-  const heldOut: HeldOut[] = [];
-  for (const im of test.images) {
-    const truth = await sharp(im.absolutePath).resize({ width: Math.min(STUDY_WIDTH, test.width) }).removeAlpha().raw().toBuffer();
-    heldOut.push({ light: im.light, truth: new Uint8Array(truth) });
-  }
-  return { lp: await writeLightFile(path.join(work, 'dome.lp'), rows), heldOut };
-}
-
 async function main(): Promise<void> {
   if (!existsSync(DATA)) {
     console.log(`bench/elevation-bands: ${DATA} not found; skipped`);
@@ -123,7 +103,7 @@ async function main(): Promise<void> {
     }
     // synthrti: bands of Dome/'s lights (at 10°, 30°, 50°, 70° and 90°), scored on Test/'s photos
     const synth = path.join(SHARED_DATA, 'synthrti');
-    if (existsSync(synth) && !argValue('items', '')) for (const set of SYNTHRTI_SETS) sources.push({ item: set, all: await synthrtiCase(path.join(synth, set), path.join(work, set)) });
+    if (existsSync(synth) && !argValue('items', '')) for (const set of SYNTHRTI_SETS) sources.push({ item: set, all: await synthrtiCapture(set, path.join(synth, set), work) });
     else if (!existsSync(synth)) console.log(`bench/elevation-bands: ${synth} not found; synthrti skipped`);
     for (const { item, all } of sources) {
       const train = (await readCapture(all.lp, {})).images.map((im) => ({ name: im.file, light: im.light }));

@@ -76,6 +76,16 @@ export async function writeLightFile(lp: string, rows: readonly { name: string; 
   return lp;
 }
 
+/** Which of the study's three groups a case's source is: the synthetic scene, a realrti item, or a synthrti set. */
+export function sourceGroup(source: string): 'synthetic' | 'realrti' | 'synthrti' {
+  return source === 'synthetic' ? 'synthetic' : /^item\d+$/.test(source) ? 'realrti' : 'synthrti';
+}
+
+/** Short names of the synthrti sets as the study's sources (multi_object1_material1 → multi1). */
+export function synthrtiSource(set: string): string {
+  return set.replace(/^(multi|single)_object\d+_material(\d+)$/, '$1$2');
+}
+
 export interface StudyCase {
   source: string;
   condition: string;
@@ -236,6 +246,41 @@ export async function realCases(item: string, source: string, work: string, quic
     if (i % 5 === 2) heldOut.push({ light: img.light, truth: await readPhoto(file) });
     else train.push({ name, light: img.light });
   }
+  return subsetCases(item, train, heldOut, dir, quick);
+}
+
+/**
+ * A synthrti set as a real capture of the study: its Dome/ photos (160 px wide) to draw the
+ * training sets from, its Test/ photos (lights none of Dome/'s) held out.
+ */
+export async function synthrtiCases(set: string, source: string, work: string, quick: boolean): Promise<StudyCase[]> {
+  const { train, heldOut, dir } = await synthrtiCapture(set, source, work);
+  return subsetCases(set, train, heldOut, dir, quick);
+}
+
+/** A synthrti set's Dome/ photos 160 px wide under `work` (train, and the light file of them all) and its Test/ photos (held out). */
+export async function synthrtiCapture(set: string, source: string, work: string): Promise<{ train: { name: string; light: Vec3 }[]; heldOut: HeldOut[]; dir: string; lp: string }> {
+  const dome = await readCapture(path.join(source, 'Dome', 'dirs.lp'), { skipMissing: true });
+  const test = await readCapture(path.join(source, 'Test', 'dirs.lp'), { skipMissing: true });
+  const dir = path.join(work, `synthrti-${set}`);
+  await fs.mkdir(dir, { recursive: true });
+  const train: { name: string; light: Vec3 }[] = [];
+  for (const [i, img] of dome.images.entries()) {
+    const name = `image${String(i).padStart(3, '0')}.png`;
+    await sharp(img.absolutePath).resize({ width: Math.min(REAL_WIDTH, dome.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(path.join(dir, name));
+    train.push({ name, light: img.light });
+  }
+  const heldOut: HeldOut[] = [];
+  for (const img of test.images) {
+    const file = path.join(dir, `test${String(heldOut.length).padStart(3, '0')}.png`);
+    await sharp(img.absolutePath).resize({ width: Math.min(REAL_WIDTH, test.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(file);
+    heldOut.push({ light: img.light, truth: await readPhoto(file) });
+  }
+  return { train, heldOut, dir, lp: await writeLightFile(path.join(dir, 'dome.lp'), train) };
+}
+
+/** The study's training sets drawn from a capture's training lights (light count, clustered lights), each scored on `heldOut`. */
+async function subsetCases(item: string, train: { name: string; light: Vec3 }[], heldOut: HeldOut[], dir: string, quick: boolean): Promise<StudyCase[]> {
   const writeLp = (label: string, subset: typeof train): Promise<string> => writeLightFile(path.join(dir, `${label}.lp`), subset);
   const cases: StudyCase[] = [];
   const every = (k: number): typeof train => train.filter((_, i) => i % k === 0);

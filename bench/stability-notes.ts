@@ -1,5 +1,6 @@
 /** The per-basis narrative of docs/stability/README.md, with numbers pulled from the rows. */
 import type { StudyRow } from './stability.ts';
+import { sourceGroup } from './stability-cases.ts';
 
 const FAILURE: Record<string, string> = {
   hsh4: 'too smooth to hold highlights and shadows, but the most robust: it degrades last as lights get few or clustered.',
@@ -29,8 +30,8 @@ export function basisNotes(rows: StudyRow[]): string {
   for (const m of methods) {
     const rs = rows.filter((r) => r.method === m);
     const parts: string[] = [];
-    for (const source of ['synthetic', 'realrti']) {
-      const src = rs.filter((r) => (source === 'synthetic' ? r.source === 'synthetic' : r.source !== 'synthetic'));
+    for (const source of ['synthetic', 'realrti', 'synthrti'] as const) {
+      const src = rs.filter((r) => sourceGroup(r.source) === source);
       if (!src.length) continue;
       const conds = [...new Set(src.map((r) => r.condition))].map((c) => {
         const cr = src.filter((r) => r.condition === c && Number.isFinite(r.psnr));

@@ -45,6 +45,8 @@ export interface ReportContext {
   seconds: number;
   size: number;
   items: string[];
+  /** synthrti sets in the study (short names), empty when absent or --quick. */
+  synthrti?: string[];
 }
 
 export async function writeStabilityReadme(file: string, rows: StudyRow[], sweeps: { dataset: string; sweep: SweepResult }[], charts: string[], ctx: ReportContext): Promise<void> {
@@ -59,7 +61,7 @@ export async function writeStabilityReadme(file: string, rows: StudyRow[], sweep
   lines.push('');
   lines.push(`Written by \`npm run bench:stability\`${ctx.quick ? ' **(--quick run: fewer levels, one real capture)**' : ''} in ${(ctx.seconds / 60).toFixed(1)} min. Data: results.csv (one row per encode), sweep.csv (render-direction sweep).`);
   lines.push('');
-  lines.push(`Protocol: every case is encoded by \`encodeStack\` (quality 90, sRGB fitting, all guards on) and rendered with the CPU reference (the viewer's weights) at held-out lights. Synthetic: core's Cook–Torrance scene at ${ctx.size}×${ctx.size}, ground truth rendered at each held-out light (30 lights over 12°–85°, none a training light; for extrapolation 16 lights 6° and 15° below the lowest training light). Real: ${ctx.items.length ? ctx.items.join(', ') : '(realrti absent)'} downscaled to 160 px wide, every fifth photo held out, training sets drawn from the rest. Numbers are mean per-light PSNR (dB, 8-bit); in brackets the PSNR with the viewer's extrapolation guard off, where it differs by ≥ 0.05 dB. "Gap" = best lower-order basis − this basis (lower order: ${METHODS.map((m) => `${m.name} → ${LOWER_ORDER[m.name].join(', ') || '—'}`).join('; ')}).`);
+  lines.push(`Protocol: every case is encoded by \`encodeStack\` (quality 90, sRGB fitting, all guards on) and rendered with the CPU reference (the viewer's weights) at held-out lights. Synthetic: core's Cook–Torrance scene at ${ctx.size}×${ctx.size}, ground truth rendered at each held-out light (30 lights over 12°–85°, none a training light; for extrapolation 16 lights 6° and 15° below the lowest training light). Real: ${ctx.items.length ? ctx.items.join(', ') : '(realrti absent)'} downscaled to 160 px wide, every fifth photo held out, training sets drawn from the rest.${ctx.synthrti?.length ? ` synthrti: ${ctx.synthrti.join(', ')} (its sets, rendered scenes) at 160 px wide, training sets drawn the same way from Dome/'s lights (at 10°, 30°, 50°, 70° and 90°), Test/'s photos held out.` : ''} Numbers are mean per-light PSNR (dB, 8-bit); in brackets the PSNR with the viewer's extrapolation guard off, where it differs by ≥ 0.05 dB. "Gap" = best lower-order basis − this basis (lower order: ${METHODS.map((m) => `${m.name} → ${LOWER_ORDER[m.name].join(', ') || '—'}`).join('; ')}).`);
   lines.push('');
   lines.push('## The bar');
   lines.push('');

@@ -2,8 +2,9 @@
  * Stability study (`npm run bench:stability`, `-- --quick` for ~2 minutes): for each
  * basis, held-out PSNR as conditions worsen — fewer lights, clustered lights, held-out
  * lights below the lowest training light, noisy light vectors, saturated/dark pixels —
- * on the synthetic scene (ground truth at any light) and on subsets of the realrti
- * captures' lights; plus a sweep of render directions on every dataset. Writes
+ * on the synthetic scene (ground truth at any light), on subsets of the realrti
+ * captures' lights, and on the same subsets of the synthrti sets' Dome/ lights scored on
+ * their Test/ photos (not with --quick); plus a sweep of render directions on every dataset. Writes
  * docs/stability/{results.csv, sweep.csv, *.svg, README.md}.
  *
  * Options: --quick, --out DIR, --size N (synthetic image side, default 96), --items a,b.
@@ -16,7 +17,8 @@ import * as vl from 'vega-lite';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
 import { createModel } from '../core/model.ts';
-import { heldOutPsnr, LOWER_ORDER, METHODS, SAME_FAMILY_LOWER, realCases, syntheticCases, type StudyCase } from './stability-cases.ts';
+import { heldOutPsnr, LOWER_ORDER, METHODS, SAME_FAMILY_LOWER, realCases, sourceGroup, syntheticCases, synthrtiCases, synthrtiSource, type StudyCase } from './stability-cases.ts';
+import { SYNTHRTI_SETS } from './datasets.ts';
 import { sweepModel, type SweepResult } from './stability-sweep.ts';
 
 const REPO = path.resolve(import.meta.dirname, '..');
@@ -154,6 +156,11 @@ async function main(): Promise<void> {
   const realAvailable = existsSync(path.join(SHARED, 'realrti'));
   if (!realAvailable) console.log(`SKIPPED realrti: ${path.join(SHARED, 'realrti')} not found`);
   else for (const item of o.items) cases.push(...(await realCases(item, path.join(SHARED, 'realrti', item, 'dirs.lp'), work, o.quick)));
+  // synthrti: the same training sets drawn from each set's Dome/ lights, scored on its Test/ photos
+  const synthrti = path.join(SHARED, 'synthrti');
+  const synthAvailable = !o.quick && existsSync(synthrti);
+  if (!existsSync(synthrti)) console.log(`SKIPPED synthrti: ${synthrti} not found`);
+  else if (synthAvailable) for (const set of SYNTHRTI_SETS) cases.push(...(await synthrtiCases(synthrtiSource(set), path.join(synthrti, set), work, false)));
   const rows: StudyRow[] = [];
   const sweeps: { dataset: string; sweep: SweepResult }[] = [];
   for (const c of cases) {
@@ -183,12 +190,12 @@ async function main(): Promise<void> {
   const charts: string[] = [];
   const groups = new Map<string, StudyRow[]>();
   for (const r of rows) {
-    const key = `${r.source === 'synthetic' ? 'synthetic' : 'realrti'}|${r.condition}`;
+    const key = `${sourceGroup(r.source)}|${r.condition}`;
     groups.set(key, [...(groups.get(key) ?? []), r]);
   }
   for (const [key, group] of groups) {
     const [src, condition] = key.split('|');
-    // real captures: average over items per level position
+    // real and synthrti captures: average over items per level position
     const plotted = src === 'synthetic' ? group : averageReal(group);
     const file = `${slug(src)}-${slug(condition)}.svg`;
     const both = condition.startsWith('extrapolation') || condition === 'clustered lights';
@@ -196,7 +203,7 @@ async function main(): Promise<void> {
     charts.push(file);
   }
   const { writeStabilityReadme } = await import('./stability-report.ts');
-  await writeStabilityReadme(path.join(o.out, 'README.md'), rows, sweeps, charts, { quick: o.quick, seconds: (performance.now() - started) / 1000, size: o.size, items: realAvailable ? o.items : [] });
+  await writeStabilityReadme(path.join(o.out, 'README.md'), rows, sweeps, charts, { quick: o.quick, seconds: (performance.now() - started) / 1000, size: o.size, items: realAvailable ? o.items : [], synthrti: synthAvailable ? SYNTHRTI_SETS.map(synthrtiSource) : [] });
   console.log(`wrote ${o.out} in ${((performance.now() - started) / 1000).toFixed(0)} s`);
 }
 
