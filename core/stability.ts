@@ -513,7 +513,7 @@ export function nestedOrders(basis: 'ptm' | 'hsh', terms: number): number[] {
  * than a linear change of the image around the band. On the 23 bands of 9 lights or more
  * cut from the six real captures (bench/elevation-bands.ts, docs/stability/bands.md),
  * scored on their held-out photos at every elevation, hsh 27 as written gained 16.4 dB
- * in all over stop 32's nested orders (up to 3.1 on one band, at worst −0.14), and was
+ * in all over stop 32's nested orders (up to 3.1 on one band, at worst −0.13), and was
  * more than 0.5 dB under the better of ptm and hsh 12 planes on none (4 before: up to
  * 2.4 dB). On synthrti's Dome/ lights cut the same way and scored on Test/ (lights at
  * discrete elevations: 10°, 30°, 50°, 70°, 90°), nothing changed but two elevations
@@ -531,7 +531,7 @@ export function termOrders(basis: 'ptm' | 'hsh', terms: number, n: number, band:
  * them. On a band, termOrders takes no such order above 6: lights at two elevations
  * (synthrti's Dome/ lights at 10° and 30°: 2.9e10 for hsh's 9 terms, 11 for its 6 in
  * fit order) cannot separate its three terms of order m = 0, and 9 terms held Test/'s
- * lights at 20°–80° 6–18 dB under 6 (bench/band-orders.ts). The real captures' bands
+ * lights at 20°–80° 10–18 dB under 6 (bench/elevation-bands.ts). The real captures' bands
  * reach 8.3e6 (realrti item9's 11 lights within 10° of the median elevation; 3.9e5 and
  * below on the bands of 14 lights or more, where 9 terms may be taken).
  */
@@ -540,7 +540,8 @@ export const UNDETERMINED_CONDITION = 1e8;
 /**
  * The order in which nested fits take a basis's terms (designMatrix's columns). ptm's, and
  * hsh's up to 4 terms, as they are. hsh from 9 terms takes the two sectoral terms of order 2
- * (H₂^±2, columns 4 and 8: cos 2φ and sin 2φ, times sin²θ) before the other three (H₂^0
+ * (H₂^±2, columns 4 and 8: cos 2φ and sin 2φ, times a function of elevation that
+ * vanishes at the pole and the horizon) before the other three (H₂^0
  * and H₂^±1): on a band of elevations those three are nearly multiples of order 1's, set
  * by how the band's few elevations happen to lie, while the sectoral ones hold how the
  * image changes around the band, as PTM's quadratic terms do (termOrders). On realrti
