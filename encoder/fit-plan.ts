@@ -16,9 +16,9 @@ import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidat
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
-import { buildPcaModel, makeLut, pcaFitFromModel, selectSamplePixels, termFitWithNote, type PcaFit, type PcaModel } from './fits.ts';
+import { buildPcaModel, makeLut, pcaFitFromModel, selectSamplePixels, termFitWithNote, trendTermFit, type PcaFit, type PcaModel } from './fits.ts';
 import type { BasisName } from './options.ts';
-import type { SampleMatrix } from '../core/fit.ts';
+import type { KernelChoice, SampleMatrix } from '../core/fit.ts';
 
 /** Linear fitting must beat display fitting by this much in the estimate to be chosen. */
 const LINEAR_MARGIN_DB = 0.3;
@@ -215,7 +215,22 @@ export class FitPlan {
     const asked = (this.asked ??= { basis: choice.basis, planes: choice.planes });
     if (asked.basis === 'pca') {
       // (a model built ahead with at least this many components gives the same fit)
-      fit = this.pcaFit = pcaFitFromModel(this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, display, ctx.samples, undefined, profile === 'RGB' ? srgbToLinear : undefined), asked.planes);
+      const model = this.model ?? buildPcaModel(asked.planes, choice.resolution, ctx.lights, display, ctx.samples, undefined, profile === 'RGB' ? srgbToLinear : undefined);
+      if (trendAlone(model.kernel) && !ctx.auto) {
+        // the kernel choice kept the trend alone: hsh's first 4 terms, which hsh 12 planes hold
+        // without the grid's interpolation (trendAlone)
+        const why = `pca: with these ${ctx.lights.length} lights leave-one-out keeps no kernel over the grid's 4-term HSH trend, which --basis hsh --planes 12 fits without the grid's interpolation`;
+        if (ctx.exactBasis) note(`${why}; consider it`);
+        else {
+          note(`${why}; writing that instead (--exact-basis keeps pca)`);
+          fit = trendTermFit(ctx.lights, model.kernel.trendLambda);
+          Object.assign(choice, { basis: 'hsh', planes: 12 });
+          this.swapped = true;
+          fit.lut = makeLut(ctx.depth, profile);
+          return fit;
+        }
+      }
+      fit = this.pcaFit = pcaFitFromModel(model, asked.planes);
       choice.planes = fit.planes;
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
@@ -233,6 +248,23 @@ export class FitPlan {
   private speculativeModel?: Promise<{ profile: Profile; planes: number; model: PcaModel } | undefined>;
   private speculationWanted = true;
   private model?: PcaModel;
+}
+
+/**
+ * Whether a PCA model's kernel choice kept the trend alone (no kernel, with fewer than
+ * KERNEL_MARGIN_LIGHTS lights): its grid then holds HSH's first 4 terms, and bilinear
+ * interpolation between the grid's nodes only adds error. Such a pca is written as hsh 12
+ * planes holding that trend, with the ridge its choice made (fits.ts trendTermFit), unless
+ * --exact-basis (or --basis auto, whose estimates are of the pca). In the stability study
+ * the trend alone was kept in 20 of 515 encodes (5–11 lights); written as hsh 12 they gained
+ * 2.35 dB in all on held-out lights (best +0.47: synthrti single1's 7 lights, 37.05 → 37.52 dB,
+ * where pca had been 0.76 dB under hsh 12 planes as fitted on their own; worst −0.16), in
+ * fewer bytes (single1: 40 045 → 28 935; realrti item1's 6 lights 47 930 → 29 389: the pca
+ * basis in info.json is a large share of a small dataset). The grid at 24 or 32 nodes a side
+ * did no better than at 16 (37.00 and 37.20 dB on single1).
+ */
+export function trendAlone(kernel: KernelChoice): boolean {
+  return !Number.isFinite(kernel.lambda) && kernel.trendTerms === 4;
 }
 
 /** Above every fold's cost (estimate.ts foldCost): the walk's screening folds go first. */

@@ -15,6 +15,7 @@ import {
   pcaProjection,
   quantizeBasis,
   ridgeProjection,
+  TREND_RIDGES,
   strideColumns,
   stridedSampleGram,
   type KernelChoice,
@@ -125,6 +126,16 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
     p = choiceProjection(a, n, terms, choice.terms, choice.lambda, fitColumns(family, terms));
   } else p = ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
+}
+
+/**
+ * hsh 12 planes as the 4-term HSH trend of a PCA kernel choice that kept the trend alone
+ * (core/fit.ts kernelResampling without the kernel): the same projection, with the ridge
+ * that choice made, evaluated at any light rather than read off the grid (fit-plan.ts trendAlone).
+ */
+export function trendTermFit(lights: readonly Vec3[], trendLambda = TREND_RIDGES[0]): TermFit {
+  const p = ridgeProjection(designMatrix(lights, 'hsh', 4), lights.length, 4, trendLambda);
+  return { mode: 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: 4, planes: 12 };
 }
 
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */

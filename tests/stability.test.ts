@@ -584,6 +584,23 @@ describe('encoder guards', () => {
     expect(heldOutPsnr(kept.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) - 0.5);
   });
 
+  it('writes pca as hsh 12 planes where its kernel choice keeps the 4-term trend alone (few lights), which does at least as well on unseen lights; pca with --exact-basis, which suggests it', async () => {
+    const heldOut = domeLights(24, 15, 1.234);
+    for (const n of [6, 8]) {
+      const lights = domeLights(n, 10, 0.4);
+      const swapped = await encodeLights(lights, 'pca', 9);
+      expect([swapped.result.basis, swapped.result.planes], `${n} lights`).toEqual(['hsh', 12]);
+      expect(swapped.result.warnings.join('\n')).toMatch(/pca: with these \d+ lights leave-one-out keeps no kernel over the grid's 4-term HSH trend.*writing that instead \(--exact-basis keeps pca\)/);
+      const exact = await encodeLights(lights, 'pca', 9, true);
+      expect(exact.result.basis).toBe('pca');
+      expect(exact.result.warnings.join('\n')).toMatch(/4-term HSH trend.*consider it/);
+      expect(heldOutPsnr(swapped.dataset, heldOut), `${n} lights`).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) - 0.05);
+    }
+    // with lights enough for a kernel, pca stays pca
+    const dome = await encodeLights(domeLights(32, 10, 0.4), 'pca', 9);
+    expect(dome.result.basis).toBe('pca');
+  }, 60_000);
+
   it('writes ptm for hsh 27/48 on a ring of lights at one elevation, which ptm holds better at other elevations; hsh with --exact-basis', async () => {
     const ring = ringLights(16, 20);
     const heldOut = domeLights(24, 15, 1.234);
