@@ -203,18 +203,28 @@ export interface KernelParameters {
 /** Relative ridge weights tried for the kernel's HSH trend; the first is the historical fixed one. */
 export const TREND_RIDGES = [1e-6, 1e-3, 1e-2, 3e-2, 0.1, 0.3];
 
+/**
+ * The coefficients (T × N projection) of a kernel's HSH trend of `terms` terms from the values
+ * at `lights`, with its relative ridge (see ridgeProjection): the trend kernelResampling
+ * evaluates at its queries, and what hsh 12 planes hold for a kernel choice that keeps the
+ * trend alone (encoder/fits.ts trendTermFit).
+ */
+export function trendProjection(lights: readonly Vec3[], terms: number, lambda = TREND_RIDGES[0]): Float64Array {
+  return ridgeProjection(designMatrix(lights, 'hsh', terms), lights.length, terms, lambda);
+}
+
 /** Linear operator (Q × N) mapping the samples at `lights` to values at `queries`. */
 export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3[], p: KernelParameters): Float64Array {
   const n = lights.length;
   const q = queries.length;
   const t = Math.min(p.trendTerms, n);
-  const at = designMatrix(lights, 'hsh', t);
-  const pt = ridgeProjection(at, n, t, p.trendLambda ?? TREND_RIDGES[0]); // t × n
+  const pt = trendProjection(lights, t, p.trendLambda); // t × n
   const tq = designMatrix(queries, 'hsh', t);
   const out = new Float64Array(q * n);
   multiply(out, tq, pt, q, t, n);
   if (!Number.isFinite(p.lambda)) return out;
   // residual operator R = I − A_t·P_t (n × n)
+  const at = designMatrix(lights, 'hsh', t);
   const r = new Float64Array(n * n);
   multiply(r, at, pt, n, t, n);
   for (let i = 0; i < n * n; i++) r[i] = -r[i];

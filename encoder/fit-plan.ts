@@ -224,6 +224,8 @@ export class FitPlan {
         else {
           note(`${why}; writing that instead (--exact-basis keeps pca)`);
           fit = trendTermFit(ctx.lights, model.kernel.trendLambda);
+          // (no pca fit goes with it: a display-value one made before a linear re-fit is dropped)
+          this.pcaFit = undefined;
           Object.assign(choice, { basis: 'hsh', planes: 12 });
           this.swapped = true;
           fit.lut = makeLut(ctx.depth, profile);

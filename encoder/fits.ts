@@ -15,7 +15,7 @@ import {
   pcaProjection,
   quantizeBasis,
   ridgeProjection,
-  TREND_RIDGES,
+  trendProjection,
   strideColumns,
   stridedSampleGram,
   type KernelChoice,
@@ -130,12 +130,11 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
 
 /**
  * hsh 12 planes as the 4-term HSH trend of a PCA kernel choice that kept the trend alone
- * (core/fit.ts kernelResampling without the kernel): the same projection, with the ridge
+ * (core/fit.ts trendProjection, kernelResampling without the kernel): the same projection, with the ridge
  * that choice made, evaluated at any light rather than read off the grid (fit-plan.ts trendAlone).
  */
-export function trendTermFit(lights: readonly Vec3[], trendLambda = TREND_RIDGES[0]): TermFit {
-  const p = ridgeProjection(designMatrix(lights, 'hsh', 4), lights.length, 4, trendLambda);
-  return { mode: 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: 4, planes: 12 };
+export function trendTermFit(lights: readonly Vec3[], trendLambda?: number): TermFit {
+  return { mode: 'separable', projection: Float32Array.from(trendProjection(lights, 4, trendLambda)), offset: new Float32Array(0), outputs: 4, planes: 12 };
 }
 
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
