@@ -5,7 +5,7 @@
  * the stability study, every fifth photo held out) four bands of its training lights:
  * within 10° and 15° of the median elevation, the lowest and the highest 40 %. Each is
  * encoded as ptm 18, lptm 9, hsh 12 and hsh 27 planes with --exact-basis, and as ptm,
- * lptm and hsh 27 with the basis guard on (encoder/fits.ts BAND_SPREAD_DEGREES), and scored on the
+ * lptm and hsh 27 with the basis guard on (core/stability.ts BAND_SPREAD_DEGREES), and scored on the
  * held-out photos at every elevation. Beside that, hsh 12 − ptm as plain leave-one-out
  * and as the elevation cross-validation (core/stability.ts elevationBlocks) score them on
  * the band's own photos. The same bands of the synthrti sets' Dome/ lights follow, scored on

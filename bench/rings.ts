@@ -73,7 +73,7 @@ async function main(): Promise<void> {
   const md = [
     '# lptm on rings of lights',
     '',
-    `Written by \`npx tsx bench/rings.ts\`; raw data [rings.csv](rings.csv). The stability study's synthetic scene (${SIZE}², seeds ${seeds.join(', ')}) under rings of ${counts.join(', ')} lights at one elevation, encoded at quality 90 on display values; held-out PSNR (dB) at the study's 30 lights over 12°–85°. lptm is written as ptm 18 on a ring (encoder/fits.ts RING_SPREAD_DEGREES); "written" is what the encoder wrote when asked for lptm. Gap = hsh 12 − lptm (the stability study holds lptm to hsh 12 planes, bar ${BAR_DB} dB); the last column the same for ptm 18.`,
+    `Written by \`npx tsx bench/rings.ts\`; raw data [rings.csv](rings.csv). The stability study's synthetic scene (${SIZE}², seeds ${seeds.join(', ')}) under rings of ${counts.join(', ')} lights at one elevation, encoded at quality 90 on display values; held-out PSNR (dB) at the study's 30 lights over 12°–85°. lptm is written as ptm 18 on a ring (core/stability.ts RING_SPREAD_DEGREES); "written" is what the encoder wrote when asked for lptm. Gap = hsh 12 − lptm (the stability study holds lptm to hsh 12 planes, bar ${BAR_DB} dB); the last column the same for ptm 18.`,
     '',
     `- ptm − lptm as asked: ${Math.min(...ptmBetter).toFixed(2)} … ${Math.max(...ptmBetter).toFixed(2)} dB over the ${rows.length} rings.`,
     `- Gap over ${BAR_DB} dB: ${miss('gap_asked')} of ${rows.length} as asked, ${miss('gap_written')} as written (ptm 18: ${miss('gap_ptm')}).`,

@@ -13,6 +13,8 @@
  *   the capture can vouch for. Any light (NaN, zero length, below the horizon) gives
  *   a finite one.
  * - `coverageGaps`: hemisphere cells (4 quadrants × 2 elevation bands) with no light.
+ * - `isRing` / `isBand` / `twoRings`: lights at one elevation, within a band of
+ *   elevations, or at two elevations, where the basis guard has layout rules.
  * - `chooseTermFit`: nested order (prefix of the basis terms) and ridge λ of a
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
@@ -179,6 +181,87 @@ export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
   if (lights.length === 0) return 0;
   const e = lights.map(elevationDegrees);
   return Math.max(...e) - Math.min(...e);
+}
+
+/**
+ * Lights within this many degrees of elevation of each other form a ring: hsh 27/48 is
+ * written as ptm 18 there, and ptm/lptm are never swapped for hsh 12 planes (whose third
+ * term varies with elevation only: on the synthetic 20° ring leave-one-out preferred it to
+ * lptm by 0.4 dB, and it was 4.0 dB worse on held-out lights; on the 45° ring the swap lost
+ * 0.68 dB for ptm and 0.18 for lptm). HSH's terms beyond the first vary with the light's elevation,
+ * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
+ * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
+ * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
+ * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
+ * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
+ * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
+ * real-capture rings (±10° of elevation) are bands (BAND_SPREAD_DEGREES).
+ *
+ * lptm on a ring is written as ptm 18: hsh 12 cannot stand in for it there, and on 99
+ * synthetic rings (bench/rings.ts, docs/stability/rings.md: three scenes, 8, 16 and 32
+ * lights at 20°–80°) ptm did 0.18–0.58 dB better than lptm on held-out lights over the
+ * hemisphere in every one, while lptm was more than 0.5 dB under hsh 12 in 24 of them (at
+ * 30°–40° and 70°–75°), and ptm in one (0.51). Leave-one-out around the ring, which compares
+ * the two fairly (the same six functions of (lu, lv)), saw lptm's colour cost only near the
+ * pole with 16 lights or more (0.9–3.8 dB from 70°; 0–0.3 dB below 60° and with 8 lights),
+ * so it is not asked. ptm takes about 1.5–2× lptm's bytes.
+ */
+export const RING_SPREAD_DEGREES = 10;
+
+/**
+ * Lights whose elevations span less than this (and more than a ring's RING_SPREAD_DEGREES)
+ * form a band: ptm/lptm and hsh 12 planes are then weighed by how they extrapolate in
+ * elevation (core/stability.ts elevationBlocks: the lowest and the highest third of the
+ * lights left out in turn), not by leave-one-out, and ptm is switched at the usual
+ * SWITCH_MARGIN_DB (the score sees the extrapolation that GAP_SWITCH_MARGIN_DB makes up
+ * for). On 24 bands cut from the six real captures (the lights within 10° and 15° of the
+ * median elevation, the lowest and the highest 40 %; spreads of 15°–48°), scored on
+ * their held-out photos at every elevation (bench/elevation-bands.ts,
+ * docs/stability/bands.md), swapping on leave-one-out lost 16.6 dB over the 24 against
+ * the better of the two (8.8 at worst), on the elevation cross-validation at a 1 dB
+ * margin 2.9 (1.5 at worst). On synthetic bands at 10°–35° neither score saw that hsh 12
+ * was 2 dB better above the band. The full domes here span 58°–85°.
+ */
+export const BAND_SPREAD_DEGREES = 50;
+
+/** Whether the lights form a band of elevations (BAND_SPREAD_DEGREES), where ptm/lptm are weighed against hsh 12, and hsh 27/48 against its first 4 terms, by how they extrapolate in elevation. */
+export function isBand(lights: readonly Readonly<Vec3>[]): boolean {
+  return elevationSpread(lights) < BAND_SPREAD_DEGREES;
+}
+
+/**
+ * Lights at two elevations (two rings): their elevations fall in two groups, each within
+ * RING_SPREAD_DEGREES, with a gap of at least this between them. There PTM's dependence on
+ * elevation (its constant and lu² + lv²) is set by the two elevations alone, and leave-one-
+ * out and the cross-validation over elevation, which predict one ring's lights from lights
+ * on both, do not see it run away above and below them, where the viewer's guard lets the
+ * light go (2.5× the lights' median spacing: over 50° here). ptm and lptm are written as hsh
+ * 12 planes there. In the stability study (32 lights at 10° and 30°, the synthetic scene,
+ * held out over 12°–85°), ptm and lptm were 2.7 and 3.2 dB under hsh 12 planes, whose first
+ * order extrapolates less; on synthrti's Dome/ lights at 10° and 30° (bench/elevation-bands.ts,
+ * scored on Test/ at 20°–80°), ptm was 3.9–11.9 dB under them on all five sets, and the
+ * cross-validation put it ahead. No real capture's lights here lie at two elevations.
+ */
+export const TWO_RINGS_GAP_DEGREES = 10;
+
+/** The mean elevations of the two rings the lights lie on (TWO_RINGS_GAP_DEGREES), or null. */
+export function twoRings(lights: readonly Readonly<Vec3>[]): [number, number] | null {
+  const e = lights.map((l) => elevationDegrees(l)).sort((a, b) => a - b);
+  if (e.length < 2) return null;
+  // (split at the widest gap between consecutive elevations)
+  let cut = 1;
+  for (let i = 2; i < e.length; i++) if (e[i] - e[i - 1] > e[cut] - e[cut - 1]) cut = i;
+  const low = e.slice(0, cut);
+  const high = e.slice(cut);
+  const ring = (g: number[]): boolean => g.length >= 3 && g[g.length - 1] - g[0] < RING_SPREAD_DEGREES;
+  if (!ring(low) || !ring(high) || high[0] - low[low.length - 1] < TWO_RINGS_GAP_DEGREES) return null;
+  const mean = (g: number[]): number => g.reduce((x, y) => x + y, 0) / g.length;
+  return [mean(low), mean(high)];
+}
+
+/** Whether the lights form a ring (RING_SPREAD_DEGREES). */
+export function isRing(lights: readonly Readonly<Vec3>[]): boolean {
+  return elevationSpread(lights) < RING_SPREAD_DEGREES;
 }
 
 /** Condition number of AᵀA for a design matrix A (N × T). */

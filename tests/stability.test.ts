@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION } from '../core/stability.ts';
+import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, isBand, isRing, twoRings, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION } from '../core/stability.ts';
 import { designMatrix, leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -318,6 +318,22 @@ describe('encoder guards', () => {
     expect(dataset.model.info.rti?.warnings?.join('\n')).toMatch(/unsampled/);
     expect(coverageGaps(domeLights(48, 10)).length).toBe(0);
     expect(coverageGaps(domeLights(48, 45)).map((g) => g.message)).toContain('no light in the lower-left quadrant below 40° elevation');
+  });
+
+  it('tells a ring (under 10° of elevation), a band (under 50°) and two rings (two such groups at least 10° apart) from a dome', () => {
+    const ring16 = Array.from({ length: 16 }, (_, i) => fromAngles(30 + (i % 3), 22.5 * i));
+    expect([isRing(ring16), isBand(ring16), twoRings(ring16)]).toEqual([true, true, null]);
+    const band = Array.from({ length: 16 }, (_, i) => fromAngles(36 + (20 * i) / 15, 137 * i));
+    expect([isRing(band), isBand(band), twoRings(band)]).toEqual([false, true, null]);
+    const dome = domeLights(48, 10);
+    expect([isRing(dome), isBand(dome), twoRings(dome)]).toEqual([false, false, null]);
+    const two = [...Array.from({ length: 8 }, (_, i) => fromAngles(10, 45 * i)), ...Array.from({ length: 8 }, (_, i) => fromAngles(30 + (i % 2), 45 * i + 20))];
+    const means = twoRings(two);
+    expect(means?.[0]).toBeCloseTo(10, 6);
+    expect(means?.[1]).toBeCloseTo(30.5, 6);
+    // rings closer than 10°, or a group wider than a ring, are not two rings
+    expect(twoRings([...two.slice(0, 8), ...two.slice(8).map((l, i) => fromAngles(18, 45 * i))])).toBeNull();
+    expect(twoRings([...two.slice(0, 8), ...two.slice(8).map((l, i) => fromAngles(30 + 2 * i, 45 * i))])).toBeNull();
   });
 
   it('says where a band of elevations leaves lights to extrapolate: below its lowest light and above its highest', () => {
