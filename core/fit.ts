@@ -15,7 +15,7 @@
  */
 import { gram, rowGram, solveRidge, symmetricEigen, transpose, multiply } from './linalg.ts';
 import { sampleCovariance, sampleGramWasm, stridedSampleGramWasm } from './gram-wasm.ts';
-import { domeLights, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, neighbourBlocks, type Vec3 } from './lights.ts';
+import { domeLights, elevationDegrees, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, isRing, medianSpacing, neighbourBlocks, type Vec3 } from './lights.ts';
 import { ptmWeights } from './basis/ptm.ts';
 import { hshWeights } from './basis/hsh.ts';
 import { octahedralNodes, octahedralWeights } from './basis/octahedral.ts';
@@ -210,8 +210,112 @@ export const TREND_RIDGES = [1e-6, 1e-3, 1e-2, 3e-2, 0.1, 0.3];
  * trend alone (encoder/fits.ts trendTermFit).
  */
 export function trendProjection(lights: readonly Vec3[], terms: number, lambda = TREND_RIDGES[0]): Float64Array {
-  return ridgeProjection(designMatrix(lights, 'hsh', terms), lights.length, terms, lambda);
+  const a = designMatrix(lights, 'hsh', terms);
+  // (on a ring below 30°, its zonal terms centred: zonalCentring)
+  const centring = zonalCentring(lights, 'hsh', terms);
+  return centring ? centredRidgeProjection(a, lights.length, terms, lambda, centring) : ridgeProjection(a, lights.length, terms, lambda);
 }
+
+/**
+ * The terms whose change with the light's elevation a ring of lights leaves undetermined:
+ * ptm's x² and y² (their sum, 1 − z², is the same at every light of a ring), and hsh's zonal
+ * terms beyond the constant (H₁⁰, H₂⁰, H₃⁰: functions of elevation alone), in the basis's
+ * own term order.
+ */
+function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
+  return (basis === 'ptm' ? [3, 5] : [2, 6, 12]).filter((t) => t < terms);
+}
+
+/**
+ * How a term fit on a ring of lights (isRing) at one elevation, where the photos do not set
+ * how the image changes with elevation (AᵀA's condition number over UNDETERMINED_CONDITION),
+ * centres its zonal terms (zonalTerms) on the constant term: per term (in the basis's own
+ * order), the lights' mean of that term's column over the constant column, subtracted from
+ * it (0 for the others); null where no centring applies. The fit then spans the same functions, but the
+ * ridge, which sets the undetermined direction, sets it to an image that does not change
+ * with elevation, instead of to the smallest coefficients.
+ *
+ * Only where those smallest coefficients would make the image darker towards the pole than
+ * on the ring (a capture of one uniform grey, fitted with the smallest ridge, predicted at
+ * the pole), the opposite of how a lit surface behaves. ptm's always do: its constant is
+ * split between 1 and x² + y², which vanishes at the pole. hsh's do below 30°, where H₁⁰
+ * (∝ 2z − 1) is negative: the ridge there gives a model that is nearly black at the pole
+ * from a ring at 20°. Above 30°, H₁⁰ grows towards the pole, and the smallest coefficients
+ * brighten the image that way, as a lit surface does; they are kept.
+ *
+ * Measured through the encoder, at held-out lights over the hemisphere with the viewer's
+ * guard: on bench/rings.ts's 99 synthetic rings (docs/stability/rings.md; 8–32 lights at
+ * 20°–80°) ptm gained 44.0 dB in all (−0.01 to +1.43 per ring) and hsh 12 planes 40.1 (up to
+ * +4.6, at 20°); in the stability study 21 encodes on rings changed, +26.4 dB in all, and its
+ * last 3 misses of the bar (synthrti single8's ring at 30°: ptm, and lptm and hsh 27 written
+ * as ptm, 1.41 dB under hsh 12 planes) went. In a first try that fitted with a fixed ridge,
+ * hsh's 4 terms centred above 30° were 0.1–3.9 dB worse than as they were (synthrti's rings
+ * at 50° and 70°): hence the test. Rings whose lights spread a few degrees in elevation are
+ * centred too; there the photos set most of that change, and the centring moves only what
+ * the ridge adds (on 16 lights within ±4.5° of 15°–50°, −0.4 to +0.6 dB; within ±0.5° of 20°,
+ * as on an exact ring, hsh 12 planes +4.6 dB and ptm +1.4).
+ *
+ * The HSH trend of pca's kernel (trendProjection) is centred in the same way.
+ */
+export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array | null {
+  const zonal = zonalTerms(basis, terms);
+  if (zonal.length === 0 || lights.length < terms || !isRing(lights)) return null;
+  const n = lights.length;
+  const a = designMatrix(lights, basis, terms);
+  // one uniform grey under the lights moved to their mean elevation (what the ridge makes of
+  // a ring's undetermined direction), fitted with the smallest ridge, at the pole
+  const z = lights.reduce((sum, l) => sum + elevationDegrees(l), 0) / n;
+  const onRing = lights.map((l): Vec3 => {
+    const r = Math.hypot(l[0], l[1]) || 1;
+    const c = Math.cos((z * Math.PI) / 180);
+    return [(l[0] / r) * c, (l[1] / r) * c, Math.sin((z * Math.PI) / 180)];
+  });
+  const p = ridgeProjection(designMatrix(onRing, basis, terms), n, terms, TREND_RIDGES[0]);
+  const pole = designMatrix([[0, 0, 1]], basis, terms);
+  let atPole = 0;
+  for (let r = 0; r < terms; r++) {
+    let coefficient = 0;
+    for (let i = 0; i < n; i++) coefficient += p[r * n + i];
+    atPole += coefficient * pole[r];
+  }
+  if (!(atPole < 1 - ZONAL_DARKENING)) return null;
+  const centring = new Float64Array(terms);
+  for (const c of zonal) {
+    let mean = 0;
+    for (let i = 0; i < n; i++) mean += a[i * terms + c] / a[i * terms];
+    centring[c] = mean / n;
+  }
+  return centring;
+}
+
+/**
+ * ridgeProjection of a design (N × T, natural term order) with its columns centred as
+ * zonalCentring says: the fit of the centred columns, mapped back to the terms (c·(aⱼ − mⱼ·a₀)
+ * is c·aⱼ, less c·mⱼ on the constant).
+ */
+export function centredRidgeProjection(a: Float64Array, n: number, t: number, lambda: number, centring: Float64Array): Float64Array {
+  return uncentreProjection(ridgeProjection(centreColumns(a, n, t, centring), n, t, lambda), n, t, centring);
+}
+
+/** The design with column j less centring[j] times the constant column (zonalCentring). */
+export function centreColumns(a: Float64Array, n: number, t: number, centring: Float64Array): Float64Array {
+  const out = Float64Array.from(a);
+  for (let i = 0; i < n; i++) for (let j = 1; j < t; j++) out[i * t + j] -= centring[j] * a[i * t];
+  return out;
+}
+
+/** A projection (rows = the first `rows` terms) of centred columns mapped back to the terms: the constant's row takes back what they took from it. */
+export function uncentreProjection(p: Float64Array, n: number, rows: number, centring: Float64Array): Float64Array {
+  for (let r = 1; r < rows; r++) {
+    const m = centring[r];
+    if (m !== 0) for (let i = 0; i < n; i++) p[i] -= m * p[r * n + i];
+  }
+  return p;
+}
+
+/** How much darker at the pole than on the ring (as a share) a uniform grey's fit may be before zonalCentring applies. */
+const ZONAL_DARKENING = 1e-3;
+
 
 /** Linear operator (Q × N) mapping the samples at `lights` to values at `queries`. */
 export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3[], p: KernelParameters): Float64Array {

@@ -203,3 +203,53 @@ export function neighbourBlocks(lights: readonly Readonly<Vec3>[], radius: numbe
       .map((e) => e.j),
   );
 }
+
+/** Elevation in degrees of a unit light. */
+export function elevationDegrees(l: Readonly<Vec3>): number {
+  return (Math.asin(Math.max(-1, Math.min(1, l[2]))) * 180) / Math.PI;
+}
+
+/**
+ * Degrees of elevation between a capture's lowest and highest light. A ring of lights
+ * at one elevation (spread near 0) says nothing about how a pixel changes with the
+ * light's elevation.
+ */
+export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
+  if (lights.length === 0) return 0;
+  const e = lights.map(elevationDegrees);
+  return Math.max(...e) - Math.min(...e);
+}
+
+/**
+ * Lights within this many degrees of elevation of each other form a ring: hsh 27/48 is
+ * written as ptm 18 there, and ptm/lptm are never swapped for hsh 12 planes (whose third
+ * term varies with elevation only: on the synthetic 20° ring leave-one-out preferred it to
+ * lptm by 0.4 dB, and it was 4.0 dB worse on held-out lights; on the 45° ring the swap lost
+ * 0.68 dB for ptm and 0.18 for lptm; since both fit the change with elevation a ring leaves
+ * undetermined as none (core/fit.ts zonalCentring), hsh 12 is 1.0 dB under ptm on the 20°
+ * ring, and on bench/rings.ts's 99 rings ptm is never more than 0.31 dB under it, against
+ * 0.51 before). HSH's terms beyond the first vary with the light's elevation,
+ * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
+ * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
+ * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
+ * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
+ * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
+ * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
+ * real-capture rings (±10° of elevation) are bands (BAND_SPREAD_DEGREES).
+ *
+ * lptm on a ring is written as ptm 18: hsh 12 cannot stand in for it there, and on 99
+ * synthetic rings (bench/rings.ts, docs/stability/rings.md: three scenes, 8, 16 and 32
+ * lights at 20°–80°) ptm did 0.18–0.58 dB better than lptm on held-out lights over the
+ * hemisphere in every one, while lptm was more than 0.5 dB under hsh 12 in 24 of them (at
+ * 30°–40° and 70°–75°), and ptm in one (0.51); with zonalCentring, ptm 0.19–0.60 better,
+ * lptm 15 times more than 0.5 under hsh 12, ptm none. Leave-one-out around the ring, which compares
+ * the two fairly (the same six functions of (lu, lv)), saw lptm's colour cost only near the
+ * pole with 16 lights or more (0.9–3.8 dB from 70°; 0–0.3 dB below 60° and with 8 lights),
+ * so it is not asked. ptm takes about 1.5–2× lptm's bytes.
+ */
+export const RING_SPREAD_DEGREES = 10;
+
+/** Whether the lights form a ring (RING_SPREAD_DEGREES). */
+export function isRing(lights: readonly Readonly<Vec3>[]): boolean {
+  return elevationSpread(lights) < RING_SPREAD_DEGREES;
+}

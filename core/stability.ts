@@ -18,13 +18,14 @@
  * - `chooseTermFit`: nested order (prefix of the basis terms) and ridge λ of a
  *   least-squares fit chosen by exact leave-one-out over lights on sample pixels.
  */
-import { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, type Vec3 } from './lights.ts';
+import { elevationDegrees, elevationSpread, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, RING_SPREAD_DEGREES, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, type SampleMatrix } from './fit.ts';
+import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, uncentreProjection, zonalCentring, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
-export { GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, neighbourBlocks } from './lights.ts';
+export { elevationDegrees, elevationSpread, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, isRing, neighbourBlocks, RING_SPREAD_DEGREES } from './lights.ts';
+export { zonalCentring } from './fit.ts';
 
 /** The captured range of light directions a renderer trusts. */
 export interface LightRange {
@@ -35,7 +36,6 @@ export interface LightRange {
   /** Farthest a rendered light may be from its nearest capture light (chord length). */
   radius: number;
 }
-
 
 /** A unit light on the upper hemisphere from anything: NaN, zero length or z < 0 give the nearest sane light ([0, 0, 1] if none). */
 export function sanitizeLight(l: Readonly<ArrayLike<number>>): Vec3 {
@@ -127,11 +127,6 @@ export function extrapolationDamping(range: LightRange, light: Readonly<ArrayLik
   return linear ? f : Math.pow(f, 1 / 2.2);
 }
 
-/** Elevation in degrees of a unit light. */
-export function elevationDegrees(l: Readonly<Vec3>): number {
-  return (Math.asin(Math.max(-1, Math.min(1, l[2]))) * 180) / Math.PI;
-}
-
 export interface CoverageGap {
   quadrant: 'upper-right' | 'upper-left' | 'lower-left' | 'lower-right';
   /** 'low' below `splitDegrees`, 'high' at or above. */
@@ -171,42 +166,6 @@ export function coverageGaps(lights: readonly Readonly<Vec3>[], splitDegrees = 4
   });
   return gaps;
 }
-
-/**
- * Degrees of elevation between a capture's lowest and highest light. A ring of lights
- * at one elevation (spread near 0) says nothing about how a pixel changes with the
- * light's elevation.
- */
-export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
-  if (lights.length === 0) return 0;
-  const e = lights.map(elevationDegrees);
-  return Math.max(...e) - Math.min(...e);
-}
-
-/**
- * Lights within this many degrees of elevation of each other form a ring: hsh 27/48 is
- * written as ptm 18 there, and ptm/lptm are never swapped for hsh 12 planes (whose third
- * term varies with elevation only: on the synthetic 20° ring leave-one-out preferred it to
- * lptm by 0.4 dB, and it was 4.0 dB worse on held-out lights; on the 45° ring the swap lost
- * 0.68 dB for ptm and 0.18 for lptm). HSH's terms beyond the first vary with the light's elevation,
- * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
- * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
- * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
- * there). In the stability study's synthetic rings of 16 lights at 20° and 45°, hsh 9
- * and 16 terms were 1.0–4.8 dB under the best lower-order basis on held-out lights at
- * 12–85° (docs/stability, before this rule); written as ptm they are at or above it. Its
- * real-capture rings (±10° of elevation) are bands (BAND_SPREAD_DEGREES).
- *
- * lptm on a ring is written as ptm 18: hsh 12 cannot stand in for it there, and on 99
- * synthetic rings (bench/rings.ts, docs/stability/rings.md: three scenes, 8, 16 and 32
- * lights at 20°–80°) ptm did 0.18–0.58 dB better than lptm on held-out lights over the
- * hemisphere in every one, while lptm was more than 0.5 dB under hsh 12 in 24 of them (at
- * 30°–40° and 70°–75°), and ptm in one (0.51). Leave-one-out around the ring, which compares
- * the two fairly (the same six functions of (lu, lv)), saw lptm's colour cost only near the
- * pole with 16 lights or more (0.9–3.8 dB from 70°; 0–0.3 dB below 60° and with 8 lights),
- * so it is not asked. ptm takes about 1.5–2× lptm's bytes.
- */
-export const RING_SPREAD_DEGREES = 10;
 
 /**
  * Lights whose elevations span less than this (and more than a ring's RING_SPREAD_DEGREES)
@@ -257,11 +216,6 @@ export function twoRings(lights: readonly Readonly<Vec3>[]): [number, number] | 
   if (!ring(low) || !ring(high) || high[0] - low[low.length - 1] < TWO_RINGS_GAP_DEGREES) return null;
   const mean = (g: number[]): number => g.reduce((x, y) => x + y, 0) / g.length;
   return [mean(low), mean(high)];
-}
-
-/** Whether the lights form a ring (RING_SPREAD_DEGREES). */
-export function isRing(lights: readonly Readonly<Vec3>[]): boolean {
-  return elevationSpread(lights) < RING_SPREAD_DEGREES;
 }
 
 /** Condition number of AᵀA for a design matrix A (N × T). */
@@ -564,14 +518,17 @@ export function lrgbLeaveOneOutPsnr(
   return { lrgb: meanPsnrOfErrors(scoredErrors(errors, scored)), rgb: meanPsnrOfErrors(scoredErrors(rgb, scored)) };
 }
 
-
 /**
  * Projection (T × N) of a choice: ridge fit on the first `terms` columns of `a` (a design
  * in fit order: fitDesign), zero rows after; with `columns` (fitColumns of that design),
- * its rows in the basis's own term order, as the planes are written.
+ * its rows in the basis's own term order, as the planes are written; with `centring`
+ * (zonalCentring of that design), the constant's row takes back what the centred columns
+ * took from it.
  */
-export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number, columns?: readonly number[]): Float64Array {
+export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number, columns?: readonly number[], centring?: Float64Array | null): Float64Array {
   const p = ridgeProjection(leadingColumns(a, n, t, terms), n, terms, lambda);
+  // a design with centred columns (zonalCentring, by term: here in fit order)
+  if (centring) uncentreProjection(p, n, terms, columns ? Float64Array.from({ length: terms }, (_, r) => centring[columns[r]]) : centring);
   if (terms === t && !columns) return p;
   const out = new Float64Array(t * n);
   for (let r = 0; r < terms; r++) out.set(p.subarray(r * n, (r + 1) * n), (columns ? columns[r] : r) * n);
@@ -637,13 +594,20 @@ export function fitColumns(basis: 'ptm' | 'hsh', terms: number): number[] {
   return columns;
 }
 
-/** Design matrix A (N × T) of a term fit with its columns in fit order (fitColumns): the design nested orders and chooseTermFit take. */
+/**
+ * Design matrix A (N × T) of a term fit with its columns in fit order (fitColumns): the
+ * design nested orders and chooseTermFit take. On a ring whose lights leave the terms'
+ * change with elevation to the ridge (zonalCentring), the columns that change with
+ * elevation alone are centred on the constant term.
+ */
 export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array {
   const a = designMatrix(lights, basis, terms);
   const columns = fitColumns(basis, terms);
-  if (columns.every((c, i) => c === i)) return a;
+  const centring = zonalCentring(lights, basis, terms);
+  if (columns.every((c, i) => c === i) && !centring) return a;
   const out = new Float64Array(a.length);
-  for (let i = 0; i < lights.length; i++) for (let j = 0; j < terms; j++) out[i * terms + j] = a[i * terms + columns[j]];
+  for (let i = 0; i < lights.length; i++)
+    for (let j = 0; j < terms; j++) out[i * terms + j] = a[i * terms + columns[j]] - (centring ? centring[columns[j]] * a[i * terms] : 0);
   return out;
 }
 

@@ -33,6 +33,7 @@ import {
   isBand,
   isRing,
   twoRings,
+  zonalCentring,
   elevationSpread,
   lightRange,
   lrgbLeaveOneOutPsnr,
@@ -125,8 +126,13 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
     const { g, columns, storage } = gramOf();
     const band = isBand(lights);
     choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
-    p = choiceProjection(a, n, terms, choice.terms, choice.lambda, fitColumns(family, terms));
-  } else p = ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
+    p = choiceProjection(a, n, terms, choice.terms, choice.lambda, fitColumns(family, terms), zonalCentring(lights, family, terms));
+  } else {
+    const centring = zonalCentring(lights, family, terms);
+    p = centring
+      ? choiceProjection(fitDesign(lights, family, terms), n, terms, terms, RIDGE, fitColumns(family, terms), centring)
+      : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
+  }
   return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
 }
 

@@ -13,7 +13,7 @@ import { createSyntheticScene, renderSyntheticImage } from '../core/synthetic.ts
 import { createModel, computeRenderWeights, effectiveLight } from '../core/model.ts';
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
-import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, isBand, isRing, twoRings, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION } from '../core/stability.ts';
+import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, isBand, isRing, twoRings, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION, zonalCentring } from '../core/stability.ts';
 import { designMatrix, leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -618,13 +618,17 @@ describe('encoder guards', () => {
   }, 60_000);
 
   it('writes ptm for hsh 27/48 on a ring of lights at one elevation, which ptm holds better at other elevations; hsh with --exact-basis', async () => {
-    const ring = ringLights(16, 20);
     const heldOut = domeLights(24, 15, 1.234);
-    for (const planes of [27, 48]) {
+    // (12 lights hold hsh 27 to its first 4 terms, which ptm beats; 16 lights give hsh 48 6 terms, which ptm matches)
+    for (const [planes, count, margin] of [
+      [27, 12, 0.5],
+      [48, 16, -0.5],
+    ]) {
+      const ring = ringLights(count, 20);
       const swapped = await encodeLights(ring, 'hsh', planes);
       expect([swapped.result.basis, swapped.result.planes]).toEqual(['ptm', 18]);
       expect(swapped.dataset.model.info.type).toBe('ptm');
-      expect(swapped.result.warnings.join('\n')).toMatch(new RegExp(`--basis hsh with ${planes} planes: the 16 lights lie within 0\\.0° of elevation \\(a ring\\).*writing --basis ptm --planes 18 instead \\(--exact-basis keeps hsh\\)`));
+      expect(swapped.result.warnings.join('\n')).toMatch(new RegExp(`--basis hsh with ${planes} planes: the ${count} lights lie within 0\\.0° of elevation \\(a ring\\).*writing --basis ptm --planes 18 instead \\(--exact-basis keeps hsh\\)`));
       // only the basis written is fitted and reported: no note on the hsh fit that was not made
       expect(swapped.result.warnings.filter((w) => w.startsWith(`--basis hsh with ${planes} planes`) && !/a ring/.test(w))).toEqual([]);
       const exactSaid = (await encodeLights(ring, 'hsh', planes, true)).result.warnings;
@@ -632,7 +636,7 @@ describe('encoder guards', () => {
       const exact = await encodeLights(ring, 'hsh', planes, true);
       expect(exact.result.basis).toBe('hsh');
       expect(exact.result.warnings.join('\n')).toMatch(/a ring.*consider --basis ptm --planes 18/);
-      expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + 0.5);
+      expect(heldOutPsnr(swapped.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(exact.dataset, heldOut) + margin);
     }
     // lights spread over elevations keep hsh
     const { result } = await encodeLights(domeLights(16, 15), 'hsh', 27);
@@ -699,7 +703,8 @@ describe('encoder guards', () => {
 
   it('on a ring of lights at one elevation, keeps ptm and weighs no hsh 12 planes against ptm or lptm (HSH cannot determine its elevation term there)', async () => {
     // 12 lights at 20°: leave-one-out around the ring prefers hsh 12 planes by about 4 dB,
-    // and at other elevations it is about 4 dB worse than ptm
+    // and at other elevations it is about 1 dB worse than ptm (4 dB before both fitted the
+    // ring's undetermined change with elevation as none: zonalCentring)
     const ring = ringLights(12, 20);
     const heldOut = domeLights(24, 15, 1.234);
     const hsh = await encodeLights(ring, 'hsh', 12);
@@ -707,8 +712,66 @@ describe('encoder guards', () => {
       const written = await encodeLights(ring, basis, planes, basis === 'lptm');
       expect([written.result.basis, written.result.planes]).toEqual([basis, planes]);
       expect(written.result.warnings.join('\n')).not.toMatch(/--basis hsh --planes 12/);
-      expect(heldOutPsnr(written.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 2);
+      expect(heldOutPsnr(written.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 0.5);
     }
+  });
+
+  it('on a ring of lights, fits the change with elevation the lights leave undetermined as none, where the ridge would darken the image towards the pole (ptm; hsh below 30°)', () => {
+    const grey = (lights: Vec3[], basis: 'ptm' | 'hsh', terms: number, centred: boolean): number => {
+      // a uniform grey (1 at every light) fitted with the smallest ridge, evaluated at the pole
+      const n = lights.length;
+      const a = centred ? fitDesign(lights, basis, terms) : designMatrix(lights, basis, terms);
+      const columns = fitColumns(basis, terms);
+      const p = centred ? choiceProjection(a, n, terms, terms, RIDGE_CANDIDATES[0], columns, zonalCentring(lights, basis, terms)) : ridgeProjection(a, n, terms, RIDGE_CANDIDATES[0]);
+      const pole = designMatrix([[0, 0, 1]], basis, terms);
+      let v = 0;
+      for (let r = 0; r < terms; r++) for (let i = 0; i < n; i++) v += p[r * n + i] * pole[r];
+      return v;
+    };
+    const ring20 = ringLights(16, 20);
+    expect(zonalCentring(ring20, 'ptm', 6)).not.toBeNull();
+    expect(zonalCentring(ring20, 'hsh', 4)).not.toBeNull();
+    expect(zonalCentring(ring20, 'hsh', 9)).not.toBeNull();
+    // the smallest coefficients: PTM's constant split between 1 and x² + y² (0.72 of it at the pole), HSH's nearly black
+    expect(grey(ring20, 'ptm', 6, false)).toBeLessThan(0.75);
+    expect(grey(ring20, 'hsh', 4, false)).toBeLessThan(0.1);
+    for (const [basis, terms] of [['ptm', 6], ['hsh', 4], ['hsh', 9]] as const) expect(grey(ring20, basis, terms, true)).toBeCloseTo(1, 4);
+    // hsh above 30°: its smallest coefficients brighten the image towards the pole, and stay
+    const ring45 = ringLights(16, 45);
+    expect(zonalCentring(ring45, 'hsh', 4)).toBeNull();
+    expect(grey(ring45, 'hsh', 4, false)).toBeGreaterThan(1.2);
+    expect(zonalCentring(ring45, 'ptm', 6)).not.toBeNull();
+    // lights spread over elevations, or a band, are fitted as they are
+    expect(zonalCentring(domeLights(24, 10), 'ptm', 6)).toBeNull();
+    expect(zonalCentring(Array.from({ length: 16 }, (_, i) => fromAngles(20 + (20 * i) / 15, 137 * i)), 'hsh', 4)).toBeNull();
+    // the centred fit spans the same functions: on the ring's own lights it fits a capture as the plain one does
+    const n = ring20.length;
+    const y = Float64Array.from({ length: n }, (_, i) => 0.4 + 0.2 * Math.cos((2 * Math.PI * i) / n) + 0.1 * Math.sin((4 * Math.PI * i) / n));
+    const fitted = (p: Float64Array): number[] => {
+      const a = designMatrix(ring20, 'ptm', 6);
+      return Array.from({ length: n }, (_, i) => {
+        let v = 0;
+        for (let r = 0; r < 6; r++) for (let j = 0; j < n; j++) v += a[i * 6 + r] * p[r * n + j] * y[j];
+        return v;
+      });
+    };
+    const plain = fitted(ridgeProjection(designMatrix(ring20, 'ptm', 6), n, 6, RIDGE_CANDIDATES[0]));
+    const centred = fitted(choiceProjection(fitDesign(ring20, 'ptm', 6), n, 6, 6, RIDGE_CANDIDATES[0], fitColumns('ptm', 6), zonalCentring(ring20, 'ptm', 6)));
+    centred.forEach((v, i) => expect(v).toBeCloseTo(plain[i], 5));
+    centred.forEach((v, i) => expect(v).toBeCloseTo(y[i], 5));
+  });
+
+  it('on a ring of lights at 20°, renders the image towards the pole no darker than on the ring, and hsh 12 planes within 1.5 dB of ptm at unseen lights', async () => {
+    const ring = ringLights(16, 20);
+    const heldOut = domeLights(24, 15, 1.234);
+    const mean = (ds: Awaited<ReturnType<typeof loadDataset>>, l: Vec3): number => renderImage(ds.model, ds.planes, l).reduce((x, v) => x + v, 0);
+    const truthMean = (l: Vec3): number => renderSyntheticImage(scene, l).reduce((x, v) => x + v, 0) / 255;
+    // the lit scene itself is brighter at the pole than under the ring
+    expect(truthMean([0, 0, 1])).toBeGreaterThan(truthMean(ring[0]));
+    const ptm = await encodeLights(ring, 'ptm', 18);
+    const hsh = await encodeLights(ring, 'hsh', 12);
+    for (const { dataset } of [ptm, hsh]) expect(mean(dataset, [0, 0, 1])).toBeGreaterThan(0.98 * mean(dataset, ring[0]));
+    expect(heldOutPsnr(hsh.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm.dataset, heldOut) - 1.5);
   });
 
   it('writes ptm 18 for lptm on a ring of lights (hsh 12 cannot stand in there), which does better at unseen lights; lptm with --exact-basis, which suggests it', async () => {
