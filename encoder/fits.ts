@@ -161,12 +161,17 @@ function leftZero(basis: BasisName, k: number, terms: number): string {
 }
 
 /** What the order/ridge guard of a ptm/hsh fit found (ill-conditioning, an order cap, a lower order or ridge), as warnings. */
-function noteTermChoice(basis: BasisName, planes: number, n: number, c: TermFitChoice | undefined, warn: (m: string) => void): void {
+function noteTermChoice(basis: BasisName, planes: number, lights: readonly Vec3[], c: TermFitChoice | undefined, warn: (m: string) => void): void {
   if (!c) return;
+  const n = lights.length;
   const terms = termsOf(basis, planes);
   if (c.condition > ILL_CONDITIONED)
     warn(`--basis ${basis} with ${planes} planes: the least-squares system is ill-conditioned (condition number ${c.condition.toExponential(1)}); the lights do not separate all ${terms} terms`);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  if (zonalCentring(lights, family, terms))
+    warn(
+      `--basis ${basis} with ${planes} planes: the ${n} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as doing neither (the smallest coefficients would darken it towards the pole)`,
+    );
   if (c.maxTerms < terms && termOrderCap(family, terms, n) >= terms)
     warn(
       `--basis ${basis} with ${planes} planes: the lights lie at too few elevations to determine all ${terms} terms; fitting at most ${termsName(basis, c.maxTerms, terms)} (${leftZero(basis, c.maxTerms, terms)} left zero): leave-one-out chose ${c.terms} with ridge ${c.lambda}`,
@@ -205,13 +210,13 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   if (forced && !exactBasis) {
     warn(`${forced.why}; writing --basis ${forced.basis} --planes ${forced.planes} instead (--exact-basis keeps ${basis})`);
     const fit = buildTermFit(forced.basis, forced.planes, lights, samples, sampleGramOnce);
-    noteTermChoice(forced.basis, forced.planes, lights.length, fit.choice, warn);
+    noteTermChoice(forced.basis, forced.planes, lights, fit.choice, warn);
     return { fit, basis: forced.basis, planes: forced.planes };
   }
   const fit = buildTermFit(basis, planes, lights, samples, sampleGramOnce);
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
-  noteTermChoice(basis, planes, lights.length, c, warn);
+  noteTermChoice(basis, planes, lights, c, warn);
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   if (forced) {

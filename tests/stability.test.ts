@@ -770,8 +770,13 @@ describe('encoder guards', () => {
     expect(truthMean([0, 0, 1])).toBeGreaterThan(truthMean(ring[0]));
     const ptm = await encodeLights(ring, 'ptm', 18);
     const hsh = await encodeLights(ring, 'hsh', 12);
-    for (const { dataset } of [ptm, hsh]) expect(mean(dataset, [0, 0, 1])).toBeGreaterThan(0.98 * mean(dataset, ring[0]));
+    for (const { dataset, result } of [ptm, hsh]) {
+      expect(mean(dataset, [0, 0, 1])).toBeGreaterThan(0.98 * mean(dataset, ring[0]));
+      expect(result.warnings.join('\n')).toMatch(/the 16 lights lie within 0\.0° of elevation \(a ring\), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as doing neither/);
+    }
     expect(heldOutPsnr(hsh.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm.dataset, heldOut) - 1.5);
+    // above 30° hsh keeps its own smallest coefficients, and says nothing of it
+    expect((await encodeLights(ringLights(16, 45), 'hsh', 12)).result.warnings.join('\n')).not.toMatch(/fitted as doing neither/);
   });
 
   it('writes ptm 18 for lptm on a ring of lights (hsh 12 cannot stand in there), which does better at unseen lights; lptm with --exact-basis, which suggests it', async () => {
