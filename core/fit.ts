@@ -255,7 +255,9 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
  * the ridge adds (on 16 lights within ±4.5° of 15°–50°, −0.4 to +0.6 dB; within ±0.5° of 20°,
  * as on an exact ring, hsh 12 planes +4.6 dB and ptm +1.4).
  *
- * The HSH trend of pca's kernel (trendProjection) is centred in the same way.
+ * The HSH trend of pca's kernel (trendProjection) is centred in the same way, and so is the
+ * trend chooseKernel scores. On 16 lights at 15° pca 9 planes then held the study's scene
+ * 16.6 dB against 11.8 (ptm 16.9); on 16 lights within ±4.5° of 15°, 22.2 against 21.5.
  */
 export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array | null {
   const zonal = zonalTerms(basis, terms);
@@ -531,8 +533,14 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Sam
   };
   const w = new Float64Array(n);
   for (const trend of trends) {
-    const at = designMatrix(lights, 'hsh', trend);
-    const bt = lookupRows(trend, (node, row) => hshWeights(row, node, trend));
+    // (on a ring below 30°, in the centred terms kernelResampling's trendProjection fits: zonalCentring)
+    const centring = zonalCentring(lights, 'hsh', trend);
+    const plain = designMatrix(lights, 'hsh', trend);
+    const at = centring ? centreColumns(plain, n, trend, centring) : plain;
+    const bt = lookupRows(trend, (node, row) => {
+      hshWeights(row, node, trend);
+      if (centring) for (let j = 1; j < trend; j++) row[j] -= centring[j] * row[0];
+    });
     // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through
     // the grid lookup (with many lights only the 4-term trend, the trend-alone candidate, needs it)
     let trendLambda = TREND_RIDGES[0];

@@ -761,7 +761,7 @@ describe('encoder guards', () => {
     centred.forEach((v, i) => expect(v).toBeCloseTo(y[i], 5));
   });
 
-  it('on a ring of lights at 20°, renders the image towards the pole no darker than on the ring, and hsh 12 planes within 1.5 dB of ptm at unseen lights', async () => {
+  it('on a ring of lights at 20°, renders the image towards the pole no darker than on the ring, and hsh 12 planes within 1.5 dB of ptm at unseen lights (pca 9 planes too, at 15°)', async () => {
     const ring = ringLights(16, 20);
     const heldOut = domeLights(24, 15, 1.234);
     const mean = (ds: Awaited<ReturnType<typeof loadDataset>>, l: Vec3): number => renderImage(ds.model, ds.planes, l).reduce((x, v) => x + v, 0);
@@ -775,6 +775,10 @@ describe('encoder guards', () => {
       expect(result.warnings.join('\n')).toMatch(/the 16 lights lie within 0\.0° of elevation \(a ring\), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as doing neither/);
     }
     expect(heldOutPsnr(hsh.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm.dataset, heldOut) - 1.5);
+    // pca's HSH trend is centred the same way (it had chosen the 4-term trend and gone dark towards the pole at 15°)
+    const ring15 = ringLights(16, 15);
+    const [pca15, ptm15] = [await encodeLights(ring15, 'pca', 9), await encodeLights(ring15, 'ptm', 18)];
+    expect(heldOutPsnr(pca15.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm15.dataset, heldOut) - 1.5);
     // above 30° hsh keeps its own smallest coefficients, and says nothing of it
     expect((await encodeLights(ringLights(16, 45), 'hsh', 12)).result.warnings.join('\n')).not.toMatch(/fitted as doing neither/);
   });
