@@ -227,13 +227,13 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
 }
 
 /**
- * How a term fit on a ring of lights (isRing) at one elevation, where the photos do not set
- * how the image changes with elevation (AᵀA's condition number over UNDETERMINED_CONDITION),
- * centres its zonal terms (zonalTerms) on the constant term: per term (in the basis's own
- * order), the lights' mean of that term's column over the constant column, subtracted from
- * it (0 for the others); null where no centring applies. The fit then spans the same functions, but the
- * ridge, which sets the undetermined direction, sets it to an image that does not change
- * with elevation, instead of to the smallest coefficients.
+ * How a term fit on a ring of lights (isRing: within RING_SPREAD_DEGREES of elevation), whose
+ * photos do not set how the image changes with elevation, centres its zonal terms (zonalTerms)
+ * on the constant term: per term (in the basis's own order), the lights' mean of that term's
+ * column over the constant column, subtracted from it (0 for the others); null where no
+ * centring applies. The fit then spans the same functions, but the ridge, which sets the
+ * undetermined direction, sets it to an image that does not change with elevation, instead of
+ * to the smallest coefficients. Where the photos do set it, only what the ridge adds moves.
  *
  * Only where those smallest coefficients would make the image darker towards the pole than
  * on the ring (a capture of one uniform grey, fitted with the smallest ridge, predicted at
@@ -317,7 +317,6 @@ export function uncentreProjection(p: Float64Array, n: number, rows: number, cen
 
 /** How much darker at the pole than on the ring (as a share) a uniform grey's fit may be before zonalCentring applies. */
 const ZONAL_DARKENING = 1e-3;
-
 
 /** Linear operator (Q × N) mapping the samples at `lights` to values at `queries`. */
 export function kernelResampling(lights: readonly Vec3[], queries: readonly Vec3[], p: KernelParameters): Float64Array {
