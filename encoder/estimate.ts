@@ -14,7 +14,8 @@ import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, kernelColumns, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit, type PcaModel } from './fits.ts';
+import { buildPcaModel, buildTermFit, termFitWithChoice, termSampleGram, kernelColumns, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit, type PcaModel } from './fits.ts';
+import type { TermSampleGram } from './fits.ts';
 import { encodePlaneRgb, expandFileQualities, planeFileRgb } from './write-planes.ts';
 import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
@@ -293,6 +294,60 @@ function foldMoments(input: EstimateInput, rows: readonly number[], profile: 'sR
   return all ? lightsMoments(all, input.lights.length, rows) : undefined;
 }
 
+/**
+ * A fold's ptm/hsh fit with the order and ridge the basis guard chooses on all the input's
+ * lights (buildTermFit with samples: leave-one-out over the lights; the order no higher than
+ * the fold's lights allow), so that the estimate is of the fit the encoder writes rather than
+ * of the full order with the smallest ridge. Before stop 34 it was of the latter: on the six
+ * real captures (`npx tsx bench/holdout.ts --configs hsh:48:80::,hsh:27:80::,ptm:18:80::,…`,
+ * every fifth light held out, the colour profile estimated) hsh 48's estimate ran 2.4 dB
+ * under the held-out PSNR measured on average, and 5.0 on item9; the mean gap |measured −
+ * estimated| went 2.72 → 1.14 dB for hsh 48, 1.40 → 1.12 for hsh 27, 1.35 → 1.01 for hsh 12,
+ * 1.75 → 1.53 for ptm and 1.49 → 1.25 for lptm. The guard's choice reads the PCA's sample
+ * (pcaPixels) thinned to GUARD_CHOICE_PIXELS, not the encoder's own samples, so a choice near
+ * its margin may differ; it costs 40–100 ms a candidate (at 4096²: 190 ms of a worker for hsh
+ * 27's two colour profiles).
+ */
+function foldTermFit(input: EstimateInput, family: Family, planes: number, trainLights: Vec3[]): Fit {
+  const choice = guardChoice(input, family, planes);
+  return choice ? termFitWithChoice(family.basis, planes, trainLights, choice) : buildTermFit(family.basis, planes, trainLights);
+}
+
+/** Pixels the guard's choice in the estimator reads (about a third of TERM_CHOICE_COLUMNS' pixels, the PCA's sample thinned). */
+const GUARD_CHOICE_PIXELS = 10000;
+
+/** buildTermFit's choice (order and ridge) on all the input's lights, per input, profile, basis and planes (and the samples' Gram matrix, per profile). */
+const guardChoices = new WeakMap<SampleMatrix, { choices: Map<string, { terms: number; lambda: number } | null>; samples?: { y: Float32Array; columns: number }; grams: Map<string, TermSampleGram> }>();
+function guardChoice(input: EstimateInput, family: Family, planes: number): { terms: number; lambda: number } | null {
+  const n = input.lights.length;
+  if (n < 3) return null;
+  let cache = guardChoices.get(input.display);
+  if (!cache) guardChoices.set(input.display, (cache = { choices: new Map(), grams: new Map() }));
+  const key = `${family.colorProfile}/${family.basis}/${planes}`;
+  let choice = cache.choices.get(key);
+  if (choice === undefined) {
+    if (!cache.samples) {
+      const all = pcaPixels(input);
+      const step = Math.max(1, Math.floor(all.length / GUARD_CHOICE_PIXELS));
+      const pixels = all.filter((_, j) => j % step === 0);
+      const rows = Array.from({ length: n }, (_, i) => i);
+      const { y, s } = selectSamplePixels(input.display, n, input.stride ?? input.samples, pixels, new Float32Array(n * 3 * pixels.length), rows);
+      cache.samples = { y: y as Float32Array, columns: 3 * s };
+    }
+    // (display values, float32; on linear values the guard's curve maps the columns it reads)
+    const samples = { ...cache.samples, curve: family.colorProfile === 'RGB' ? srgbToLinear : undefined };
+    const grams = cache.grams;
+    const gramOf = (): TermSampleGram => {
+      let g = grams.get(family.colorProfile);
+      if (!g) grams.set(family.colorProfile, (g = termSampleGram(samples, n)));
+      return g;
+    };
+    const made = buildTermFit(family.basis, planes, input.lights, samples, gramOf).choice;
+    cache.choices.set(key, (choice = made ? { terms: made.terms, lambda: made.lambda } : null));
+  }
+  return choice;
+}
+
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
 function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], truth: Uint8Array[], tilePixels: number): number[] {
   const model = createModel(info);
@@ -447,7 +502,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   for (const k of counts) {
     const measured = variants.filter((v) => measures(family, k, v.key));
     let pca: PcaFit | undefined;
-    const fit = model ? (pca = pcaFitFromModel(model, k)) : buildTermFit(family.basis, k, trainLights);
+    const fit = model ? (pca = pcaFitFromModel(model, k)) : foldTermFit(input, family, k, trainLights);
     // fit.planes: pca drops components below the storage noise, as the encoder would write them
     const planes = shared ? shared.slice(0, fit.planes) : project(fit);
     const info = datasetInfo({ width: mosaicW, height: mosaicH, ...family, planes: fit.planes, quality: variants[0]?.quality ?? 80, lights: trainLights, pca });

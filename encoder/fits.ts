@@ -137,6 +137,24 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
 }
 
 /**
+ * A ptm/hsh fit with the order and ridge of a choice made on other lights (buildTermFit's on
+ * a capture's lights, applied to a subset of them: the held-out estimate's folds). The order
+ * is the largest of those these lights may take (termOrders, termOrderCap) that is no higher
+ * than the choice's.
+ */
+export function termFitWithChoice(basis: BasisName, planes: number, lights: Vec3[], choice: Pick<TermFitChoice, 'terms' | 'lambda'>): TermFit {
+  const n = lights.length;
+  const terms = termsOf(basis, planes);
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  const a = fitDesign(lights, family, terms);
+  const cap = termOrderCap(family, terms, n);
+  const orders = termOrders(family, terms, n, isBand(lights), a).filter((k) => k <= cap);
+  const k = Math.max(...orders.filter((o) => o <= choice.terms), Math.min(...orders));
+  const p = choiceProjection(a, n, terms, k, choice.lambda, fitColumns(family, terms), zonalCentring(lights, family, terms));
+  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes };
+}
+
+/**
  * hsh 12 planes as the 4-term HSH trend of a PCA kernel choice that kept the trend alone
  * (core/fit.ts trendProjection, kernelResampling without the kernel): the same projection, with the ridge
  * that choice made, evaluated at any light rather than read off the grid (fit-plan.ts trendAlone).
@@ -388,10 +406,10 @@ function lrgbPenalty(lights: Vec3[], samples: TermFitSamples, choice: TermFitCho
   return Math.max(0, rgb - lrgb);
 }
 
-type TermSampleGram = { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } };
+export type TermSampleGram = { g: Float64Array; columns: number; storage: { y: SampleMatrix; columns: number } };
 
 /** G = Y·Yᵀ on at most TERM_CHOICE_COLUMNS sample columns (termFitWithNote makes it once for its fits and scores). */
-function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
+export function termSampleGram(samples: TermFitSamples, n: number): TermSampleGram {
   const step = Math.max(1, Math.floor(samples.columns / TERM_CHOICE_COLUMNS));
   const columns = Math.ceil(samples.columns / step);
   const storageStep = Math.max(1, Math.floor(samples.columns / STORAGE_COLUMNS));

@@ -15,6 +15,7 @@ import { makeLut } from '../encoder/fits.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
+import { writeSampleCapture } from '../encoder/sample.ts';
 
 const PIXELS = 1_000_000;
 
@@ -245,6 +246,16 @@ describe('estimator', () => {
     expect([twelve.psnr, twelve.bpp]).toEqual([six.psnr, six.bpp]);
     expect(six.bpp).toBeGreaterThan(three.bpp);
     expect(twelve.psnr).toBeGreaterThan(three.psnr - 0.5);
+  });
+
+  it('estimates a ptm/hsh candidate with the order and ridge the basis guard writes: hsh 48 on 24 lights, written as 9 terms, as hsh 27', async () => {
+    // each fold's 21–22 lights would give the full 16 terms with the smallest ridge 1.9 dB under hsh 27's estimate
+    const dir = await makeTempDir();
+    const { lp } = await writeSampleCapture(path.join(dir, 'capture'), { width: 96, height: 96, seed: 5, lights: domeLights(24, 10), format: 'png' });
+    const run = (planes: number) => encodeStack({ input: lp, output: path.join(dir, `out${planes}`), basis: 'hsh', planes, quality: 90, threads: 1 });
+    const [h48, h27] = [await run(48), await run(27)];
+    expect(h48.warnings.join('\n')).toMatch(/prefers 9 of the 16 terms/);
+    expect(Math.abs(h48.estimatedPsnr! - h27.estimatedPsnr!)).toBeLessThan(0.5);
   });
 });
 
