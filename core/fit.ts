@@ -246,7 +246,12 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
  * Measured through the encoder, at held-out lights over the hemisphere with the viewer's
  * guard: on bench/rings.ts's 99 synthetic rings (docs/stability/rings.md; 8–32 lights at
  * 20°–80°) ptm gained 44.0 dB in all (−0.01 to +1.43 per ring) and hsh 12 planes 40.1 (up to
- * +4.6, at 20°); in the stability study 21 encodes on rings changed, +26.4 dB in all, and its
+ * +4.6, at 20°); on synthrti's Dome/ lights at each of their elevations (20 rings of 8–18
+ * lights, scored on Test/: the same bench), ptm 0.0 to +1.7 dB on every one and hsh 12 planes
+ * +4.2 to +6.4 at 10° (unchanged above 30°), and rings where ptm is more than 0.5 dB under hsh
+ * 12 planes went from 7 to 2 (single4 at 50° and 70°: 0.97 and 1.94 dB, where hsh's own
+ * smallest coefficients brighten the image towards the pole as it does, and ptm's centred
+ * fit holds it flat); in the stability study 21 encodes on rings changed, +26.4 dB in all, and its
  * last 3 misses of the bar (synthrti single8's ring at 30°: ptm, and lptm and hsh 27 written
  * as ptm, 1.41 dB under hsh 12 planes) went. In a first try that fitted with a fixed ridge,
  * hsh's 4 terms centred above 30° were 0.1–3.9 dB worse than as they were (synthrti's rings
