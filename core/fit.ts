@@ -268,7 +268,6 @@ export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', ter
   const zonal = zonalTerms(basis, terms);
   if (zonal.length === 0 || lights.length < terms || !isRing(lights)) return null;
   const n = lights.length;
-  const a = designMatrix(lights, basis, terms);
   // one uniform grey under the lights moved to their mean elevation (what the ridge makes of
   // a ring's undetermined direction), fitted with the smallest ridge, at the pole
   const z = lights.reduce((sum, l) => sum + elevationDegrees(l), 0) / n;
@@ -286,6 +285,7 @@ export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', ter
     atPole += coefficient * pole[r];
   }
   if (!(atPole < 1 - ZONAL_DARKENING)) return null;
+  const a = designMatrix(lights, basis, terms);
   const centring = new Float64Array(terms);
   for (const c of zonal) {
     let mean = 0;

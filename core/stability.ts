@@ -20,7 +20,7 @@
  */
 import { elevationDegrees, elevationSpread, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, RING_SPREAD_DEGREES, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, uncentreProjection, zonalCentring, type SampleMatrix } from './fit.ts';
+import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, centreColumns, uncentreProjection, zonalCentring, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
@@ -601,14 +601,23 @@ export function fitColumns(basis: 'ptm' | 'hsh', terms: number): number[] {
  * elevation alone are centred on the constant term.
  */
 export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array {
-  const a = designMatrix(lights, basis, terms);
-  const columns = fitColumns(basis, terms);
   const centring = zonalCentring(lights, basis, terms);
-  if (columns.every((c, i) => c === i) && !centring) return a;
+  const plain = designMatrix(lights, basis, terms);
+  const a = centring ? centreColumns(plain, lights.length, terms, centring) : plain;
+  const columns = fitColumns(basis, terms);
+  if (columns.every((c, i) => c === i)) return a;
   const out = new Float64Array(a.length);
-  for (let i = 0; i < lights.length; i++)
-    for (let j = 0; j < terms; j++) out[i * terms + j] = a[i * terms + columns[j]] - (centring ? centring[columns[j]] * a[i * terms] : 0);
+  for (let i = 0; i < lights.length; i++) for (let j = 0; j < terms; j++) out[i * terms + j] = a[i * terms + columns[j]];
   return out;
+}
+
+/**
+ * The projection (T × N, the basis's own term order) of a ptm/hsh fit of the first `k` terms
+ * in fit order with relative ridge `lambda` on these lights: choiceProjection of their
+ * fitDesign (given as `a` where the caller has it), with its fitColumns and zonalCentring.
+ */
+export function termProjection(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, k: number, lambda: number, a = fitDesign(lights, basis, terms)): Float64Array {
+  return choiceProjection(a, lights.length, terms, k, lambda, fitColumns(basis, terms), zonalCentring(lights, basis, terms));
 }
 
 /** Lights per term below which a fit gets the fragile-fit warning. */

@@ -26,7 +26,7 @@ import {
 import { createRandom } from '../core/synthetic.ts';
 import {
   chooseTermFit,
-  choiceProjection,
+  termProjection,
   coverageGaps,
   blockedLeaveOneOutPsnr,
   elevationBlocks,
@@ -126,14 +126,14 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
     const { g, columns, storage } = gramOf();
     const band = isBand(lights);
     choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
-    p = choiceProjection(a, n, terms, choice.terms, choice.lambda, fitColumns(family, terms), zonalCentring(lights, family, terms));
-  } else {
-    const centring = zonalCentring(lights, family, terms);
-    p = centring
-      ? choiceProjection(fitDesign(lights, family, terms), n, terms, terms, RIDGE, fitColumns(family, terms), centring)
-      : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
-  }
-  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes, choice };
+    p = termProjection(lights, family, terms, choice.terms, choice.lambda, a);
+  } else p = zonalCentring(lights, family, terms) ? termProjection(lights, family, terms, terms, RIDGE) : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
+  return termFit(basis, planes, p, choice);
+}
+
+/** A ptm/hsh fit of these planes from its projection (T × N, the basis's own term order). */
+function termFit(basis: BasisName, planes: number, p: Float64Array, choice?: TermFitChoice): TermFit {
+  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: termsOf(basis, planes), planes, choice };
 }
 
 /**
@@ -150,8 +150,7 @@ export function termFitWithChoice(basis: BasisName, planes: number, lights: Vec3
   const cap = termOrderCap(family, terms, n);
   const orders = termOrders(family, terms, n, isBand(lights), a).filter((k) => k <= cap);
   const k = Math.max(...orders.filter((o) => o <= choice.terms), Math.min(...orders));
-  const p = choiceProjection(a, n, terms, k, choice.lambda, fitColumns(family, terms), zonalCentring(lights, family, terms));
-  return { mode: basis === 'lptm' ? 'lrgb' : 'separable', projection: Float32Array.from(p), offset: new Float32Array(0), outputs: terms, planes };
+  return termFit(basis, planes, termProjection(lights, family, terms, k, choice.lambda, a));
 }
 
 /**
@@ -160,7 +159,7 @@ export function termFitWithChoice(basis: BasisName, planes: number, lights: Vec3
  * that choice made, evaluated at any light rather than read off the grid (fit-plan.ts trendAlone).
  */
 export function trendTermFit(lights: readonly Vec3[], trendLambda?: number): TermFit {
-  return { mode: 'separable', projection: Float32Array.from(trendProjection(lights, 4, trendLambda)), offset: new Float32Array(0), outputs: 4, planes: 12 };
+  return termFit('hsh', 12, trendProjection(lights, 4, trendLambda));
 }
 
 /** Condition number of AᵀA above which the encoder says the lights do not pin the terms down. */
