@@ -226,6 +226,11 @@ export async function syntheticCases(work: string, quick: boolean, size: number)
 
 export const REAL_WIDTH = 160;
 
+/** A capture's photo as the study reads it: at most REAL_WIDTH pixels wide, RGB, PNG. */
+async function writeStudyPhoto(source: string, width: number, file: string): Promise<void> {
+  await sharp(source).resize({ width: Math.min(REAL_WIDTH, width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(file);
+}
+
 /**
  * Real cases for one capture: every fifth light (phase 2) is held out throughout;
  * training sets are the rest, subsampled (1/2, 1/4, 1/8), one half (x ≥ 0) or one
@@ -241,7 +246,7 @@ export async function realCases(item: string, source: string, work: string, quic
   for (const [i, img] of capture.images.entries()) {
     const name = `image${String(i).padStart(3, '0')}.png`;
     const file = path.join(dir, name);
-    await sharp(img.absolutePath).resize({ width: Math.min(REAL_WIDTH, capture.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(file);
+    await writeStudyPhoto(img.absolutePath, capture.width, file);
     names.push(name);
     if (i % 5 === 2) heldOut.push({ light: img.light, truth: await readPhoto(file) });
     else train.push({ name, light: img.light });
@@ -267,13 +272,13 @@ export async function synthrtiCapture(set: string, source: string, work: string)
   const train: { name: string; light: Vec3 }[] = [];
   for (const [i, img] of dome.images.entries()) {
     const name = `image${String(i).padStart(3, '0')}.png`;
-    await sharp(img.absolutePath).resize({ width: Math.min(REAL_WIDTH, dome.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(path.join(dir, name));
+    await writeStudyPhoto(img.absolutePath, dome.width, path.join(dir, name));
     train.push({ name, light: img.light });
   }
   const heldOut: HeldOut[] = [];
   for (const img of test.images) {
     const file = path.join(dir, `test${String(heldOut.length).padStart(3, '0')}.png`);
-    await sharp(img.absolutePath).resize({ width: Math.min(REAL_WIDTH, test.width) }).removeAlpha().png({ compressionLevel: 1 }).toFile(file);
+    await writeStudyPhoto(img.absolutePath, test.width, file);
     heldOut.push({ light: img.light, truth: await readPhoto(file) });
   }
   return { train, heldOut, dir, lp: await writeLightFile(path.join(dir, 'dome.lp'), train) };
