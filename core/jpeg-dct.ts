@@ -193,12 +193,13 @@ export function mcuGeometry(l: Pick<JpegLayout, 'width' | 'height' | 'components
 }
 
 /**
- * Floats of one row of MCUs of a projection's rings (JpegProjection.ringRow): per output its
- * Y rows, then per chroma plane (separable: two an output; joint: one) its 8 rows of whole MCUs.
+ * Floats of one row of MCUs of the sums that projections sharing a stack's rows hand each
+ * other (JpegProjection.publishRingRow): per MCU, its blocks' 64 coefficients of each output
+ * (padded to a multiple of 4), as the accumulator lays them out. The same for either mode.
  */
-export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'components'>, outputs: number, mode: 'separable' | 'joint'): number {
+export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'components'>, outputs: number, _mode?: 'separable' | 'joint'): number {
   const g = mcuGeometry(l);
-  return outputs * 8 * g.vmax * l.width + (mode === 'separable' ? 2 * outputs : outputs) * 8 * g.mcux * 8;
+  return g.mcux * g.blocksPerMcu * 64 * align(outputs, 4);
 }
 
 /** Whether every layout has the same size and sampling (one projection takes them all). */
@@ -258,6 +259,7 @@ export interface Exports {
   combine_rgb(y: number, yrows: number, cb: number, cr: number, crows: number, r: number, g: number, b: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   combine_sum(y: number, yrows: number, c: number, crows: number, out: number, width: number, cs: number, cw: number, ch: number, sx: number, sy: number, row0: number, row1: number, a: number, bias: number, tmp: number, x0: number, x1: number): void;
   add_cols(dst: number, dstStride: number, src: number, srcStride: number, rows: number, cols: number): void;
+  add_f32(dst: number, src: number, len: number): void;
   to_u16_rgb(r: number, g: number, b: number, n: number, lo: number, inv: number, dst: number): number;
   quantize_u16_rgb(src: number, n: number, k: number, c0: number, out: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
@@ -373,19 +375,21 @@ export interface JpegProjectionJob {
   /**
    * The pixel columns [x0, x1) whose values this projection forms (default: all): where
    * several projections share a stack's images, each forms its own columns from the sums
-   * of all, their partial sums added in its rings by `onRingRow` (addRingRow).
+   * of all, their partial coefficient sums added to its own by `onRingRow` (addRingRow)
+   * before the inverse DCT, which each then runs for its own MCUs only (ringColumns).
    */
   columns?: [number, number];
   /**
-   * Called once row of MCUs `row` is in the rings (ringRow: this projection's partial sums),
-   * to hand them on and add the others' (to this row or earlier ones). Returns how many rows,
+   * Called once row of MCUs `row` is decoded (its coefficient sums in their slot: this
+   * projection's partial sums, publishRingRow), to hand them on and add the others' (to this
+   * row or earlier ones, addRingRow). Returns how many rows,
    * from the first, hold their whole sums now: at least row + 1 − ringSlack, and with `last`
    * (the last row decoded) all of them. An output row is formed once the rows around it are whole.
    */
   onRingRow?: (row: number, last: boolean) => number;
   /**
    * With onRingRow: how many rows past the last whole one this projection may decode ahead
-   * (its rings hold that many more), so that a projection that shares its rows with others
+   * (it holds the sums of that many more rows), so that a projection that shares its rows with others
    * waits for them only when it is that far ahead (default 0: every row's sums are whole before the next row is decoded).
    */
   ringSlack?: number;
@@ -548,8 +552,21 @@ export class JpegProjection {
   /** Rows whose sums are whole (all of them from the first), and rows formed so far (combineRow). */
   private whole = 0;
   private formed = 0;
-  /** MCU rows the rings of sums hold (3: a row and its neighbours, plus job.ringSlack). */
-  private readonly ringRows: number;
+  /** MCU rows the pixel rings hold: a row and its neighbours. */
+  private readonly ringRows = 3;
+  /**
+   * Where projections share a stack's rows (job.onRingRow): the coefficient sums of the MCU
+   * rows not yet whole (3 + job.ringSlack rows of ringRowFloats, row r in slot r mod coefRows),
+   * each transformed once whole, for this projection's MCUs only (`mcus`); 0 otherwise.
+   */
+  private readonly coef: number = 0;
+  private readonly coefRows: number = 0;
+  /** Floats of one MCU's sums (its blocks × 64 × opad). */
+  private readonly mcuFloats: number;
+  /** The MCUs [m0, m1) whose sums this projection transforms: its columns' and those their chroma upsampling reads. */
+  private readonly mcus: [number, number];
+  /** Rows whose sums are whole and transformed to the pixel rings (shared rows). */
+  private transformed = 0;
   /** With job.keep: each image's region for its coefficients, and where the regions end. */
   private readonly keepAt: number[] = [];
   private readonly keepEnd: number = 0;
@@ -621,18 +638,25 @@ export class JpegProjection {
     const scratch = take(1024);
     const rows: [number, number[], number, number][] = [...byRow].map(([r, list]) => [r, list, take(8 * list.length), take(3 * list.length)]);
     const files = (this.fileAt = job.jpegs.map((_, i) => (replay ? 0 : take(this.fileLength(i) - job.layouts[i].scanStart, 1))));
-    this.acc = take(RUN_MCUS * g.blocksPerMcu * 64 * opad * 4);
+    this.mcuFloats = g.blocksPerMcu * 64 * opad;
+    this.acc = job.onRingRow ? 0 : take(RUN_MCUS * this.mcuFloats * 4);
+    if (job.onRingRow) {
+      this.coefRows = 3 + Math.max(0, Math.floor(job.ringSlack ?? 0));
+      this.coef = take(this.coefRows * g.mcux * this.mcuFloats * 4);
+    }
     this.dest = take(3 * 9 * 4 + 3 * opad * 4);
     this.tmp = take(2 * (width + chromaStride) * 4);
-    const ringRows = (this.ringRows = 3 + (job.onRingRow ? Math.max(0, Math.floor(job.ringSlack ?? 0)) : 0));
+    const ringRows = this.ringRows;
     this.yRings = Array.from({ length: t }, () => take(ringRows * mcuHeight * width * 4));
     this.chromaRings = Array.from({ length: chromaPlanes }, () => take(ringRows * 8 * chromaStride * 4));
     this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
-    this.scratch = job.onRingRow ? take(Math.max(mcuHeight * width, 8 * chromaStride) * 4) : 0;
+    this.scratch = job.onRingRow ? take(g.mcux * this.mcuFloats * 4) : 0;
     // (codes: each plane's lo and 1 / step, and a row of a file's interleaved codes)
     this.codeParams = job.codes ? take(2 * planeCount * 4) : 0;
     this.codeRow = job.codes ? take(3 * width * 2) : 0;
     this.columns = job.columns ?? [0, width];
+    const own = this.ringColumns(...this.columns);
+    this.mcus = own.m;
     const have = ex.memory.buffer.byteLength;
     if (at > have) ex.memory.grow(Math.ceil((at - have) / 65536));
     const u8 = new Uint8Array(ex.memory.buffer);
@@ -781,30 +805,54 @@ export class JpegProjection {
     if (this.row >= this.a1) return false;
     const row = this.row;
     const accumulate = row >= this.a0 && this.opad > 0;
-    const u32 = new Uint32Array(ex.memory.buffer);
-    const comps = this.job.layouts[0].components;
+    // (shared rows: the sums go to the row's slot, transformed once the others' are added; else each run's straight away)
+    const shared = accumulate && this.job.onRingRow !== undefined;
+    const mcuBytes = 4 * this.mcuFloats;
+    const u8 = new Uint8Array(ex.memory.buffer);
     for (let mx = 0; mx < g.mcux; mx += RUN_MCUS) {
       const count = Math.min(RUN_MCUS, g.mcux - mx);
-      if (this.job.replay) for (let i = 0; i < this.n; i++) ex.replay_mcus(this.states[i], count, this.acc, opad, g.blocksPerMcu);
-      else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? this.acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux, this.ringKeep);
-      if (!accumulate) continue;
-      comps.forEach((c, ci) => {
-        const d = this.dest / 4 + ci * 9;
-        u32[d + 5] = mx * c.h * 8;
-        u32[d + 6] = (row % this.ringRows) * c.v * 8;
-      });
-      ex.idct_mcus(this.acc, count, opad, g.blocksPerMcu, 3, this.dest);
+      const acc = shared ? this.coefSlot(row) + mx * mcuBytes : this.acc;
+      if (shared) u8.fill(0, acc, acc + count * mcuBytes);
+      if (this.job.replay) for (let i = 0; i < this.n; i++) ex.replay_mcus(this.states[i], count, acc, opad, g.blocksPerMcu);
+      else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux, this.ringKeep);
+      if (accumulate && !shared) this.transform(acc, mx, count, row);
     }
     const last = row + 1 === this.a1;
-    this.whole = accumulate && this.job.onRingRow ? this.job.onRingRow(row, last) : row + 1;
     // (the samples read this image's own coefficients: the row above has its neighbours now)
     this.sampleRow(row - 1);
     if (last) this.sampleRow(row);
+    if (shared) {
+      this.whole = (this.job.onRingRow as NonNullable<JpegProjectionJob['onRingRow']>)(row, last);
+      // each row once whole, then every row whose neighbours are (a row's pixels are in the rings until the row three on)
+      const [m0, m1] = this.mcus;
+      while (this.transformed < this.whole) {
+        const r = this.transformed++;
+        this.transform(this.coefSlot(r) + m0 * mcuBytes, m0, m1 - m0, r);
+        while (this.formed < this.transformed - 1) this.combineRow(this.formed++);
+      }
+    } else this.whole = row + 1;
     // every row whose neighbours' sums are whole (all, after the last)
     const upTo = last ? this.whole : this.whole - 1;
     while (this.formed < upTo) this.combineRow(this.formed++);
     this.row++;
     return this.row < this.a1;
+  }
+
+  /** Where row `row`'s coefficient sums are (shared rows). */
+  private coefSlot(row: number): number {
+    return this.coef + (row % this.coefRows) * this.geometry.mcux * this.mcuFloats * 4;
+  }
+
+  /** The inverse DCT of `count` MCUs' sums at `acc` (MCU column mx on, of MCU row `row`) into the pixel rings; zeroes the sums. */
+  private transform(acc: number, mx: number, count: number, row: number): void {
+    const { ex } = this;
+    const u32 = new Uint32Array(ex.memory.buffer);
+    this.job.layouts[0].components.forEach((c, ci) => {
+      const d = this.dest / 4 + ci * 9;
+      u32[d + 5] = mx * c.h * 8;
+      u32[d + 6] = (row % this.ringRows) * c.v * 8;
+    });
+    if (count > 0) ex.idct_mcus(acc, count, this.opad, this.geometry.blocksPerMcu, 3, this.dest);
   }
 
   private sampleRow(row: number): void {
@@ -881,76 +929,42 @@ export class JpegProjection {
     else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
   }
 
-  /** The partial sums of MCU row `row` in the rings (its slot): views of this projection's memory, ringRowFloats in all. */
-  ringRow(row: number): Float32Array[] {
-    const { ex, geometry: g, width, chroma } = this;
-    const mem = ex.memory.buffer;
-    const y = 8 * g.vmax * width;
-    const c = 8 * chroma.stride;
-    const slot = row % this.ringRows;
-    return [...this.yRings.map((p) => new Float32Array(mem, p + slot * y * 4, y)), ...this.chromaRings.map((p) => new Float32Array(mem, p + slot * c * 4, c))];
+  /**
+   * The MCUs whose sums pixel columns [x0, x1) are formed from: those columns' own and those
+   * holding the chroma samples their upsampling reads (one more each side), as m: [start, end).
+   */
+  ringColumns(x0: number, x1: number): { m: [number, number] } {
+    const { geometry: g } = this;
+    if (x1 <= x0) return { m: [0, 0] };
+    const c0 = Math.floor(x0 / g.hmax) - 1;
+    const c1 = Math.floor((x1 - 1) / g.hmax) + 1;
+    return { m: [Math.max(0, Math.floor(c0 / 8)), Math.min(g.mcux, Math.floor(c1 / 8) + 1)] };
+  }
+
+  /** Copy the sums of MCU row `row` over the MCUs `cols` (ringColumns) into `out` from `at` (shared rows); the floats written. */
+  publishRingRow(row: number, out: Float32Array, at: number, cols: { m: [number, number] }): number {
+    const [m0, m1] = cols.m;
+    if (m1 <= m0) return 0;
+    const sums = new Float32Array(this.ex.memory.buffer, this.coefSlot(row) + 4 * m0 * this.mcuFloats, (m1 - m0) * this.mcuFloats);
+    out.set(sums, at);
+    return sums.length;
   }
 
   /**
-   * The ring columns that pixel columns [x0, x1) are formed from: those pixels' Y and the
-   * chroma samples their upsampling reads (one more each side), as [start, end) each.
+   * Add another projection's sums of MCU row `row`, published by publishRingRow for the MCUs
+   * `sent` (from the start of `partial`), to this one's over the MCUs `mine` (within `sent`),
+   * in float32.
    */
-  ringColumns(x0: number, x1: number): { y: [number, number]; chroma: [number, number] } {
-    const { geometry: g, chroma } = this;
-    if (x1 <= x0) return { y: [x0, x0], chroma: [0, 0] };
-    return { y: [x0, x1], chroma: [Math.max(0, Math.floor(x0 / g.hmax) - 1), Math.min(chroma.w, Math.floor((x1 + g.hmax - 1) / g.hmax) + 1)] };
-  }
-
-  /** Each part's rows, row stride and columns (Y, then chroma) for `cols` (ringColumns). */
-  private ringBlocks(cols: { y: [number, number]; chroma: [number, number] }): { rows: number; stride: number; c0: number; c1: number }[] {
-    const { geometry: g, width, chroma } = this;
-    return [
-      ...this.yRings.map(() => ({ rows: 8 * g.vmax, stride: width, c0: cols.y[0], c1: cols.y[1] })),
-      ...this.chromaRings.map(() => ({ rows: 8, stride: chroma.stride, c0: cols.chroma[0], c1: cols.chroma[1] })),
-    ];
-  }
-
-  /** Copy the columns `cols` of ringRow(row)'s parts, packed (each part rows × its columns), into `out` from `at`; the floats written. */
-  publishRingRow(row: number, out: Float32Array, at: number, cols: { y: [number, number]; chroma: [number, number] }): number {
-    const parts = this.ringRow(row);
-    const start = at;
-    this.ringBlocks(cols).forEach(({ rows, stride, c0, c1 }, k) => {
-      if (c1 <= c0) return;
-      if (c0 === 0 && c1 === stride) {
-        out.set(parts[k], at);
-        at += parts[k].length;
-        return;
-      }
-      for (let r = 0; r < rows; r++) {
-        out.set(parts[k].subarray(r * stride + c0, r * stride + c1), at);
-        at += c1 - c0;
-      }
-    });
-    return at - start;
-  }
-
-  /**
-   * Add another projection's partial sums of MCU row `row`, published by publishRingRow
-   * for the columns `sent` (packed, from the start of `partial`), to this one's rings over
-   * the columns `mine` (within `sent`), in float32.
-   */
-  addRingRow(row: number, partial: Float32Array, sent: { y: [number, number]; chroma: [number, number] }, mine: { y: [number, number]; chroma: [number, number] }): void {
-    const { ex, scratch } = this;
+  addRingRow(row: number, partial: Float32Array, sent: { m: [number, number] }, mine: { m: [number, number] }): void {
+    const { ex, scratch, mcuFloats } = this;
     if (!scratch) throw new Error('JpegProjection.addRingRow: only for a job with onRingRow');
-    const parts = this.ringRow(row);
-    const want = this.ringBlocks(mine);
-    let at = 0;
-    this.ringBlocks(sent).forEach(({ rows, stride, c0, c1 }, k) => {
-      const width = c1 - c0;
-      if (width <= 0) return;
-      const { c0: m0, c1: m1 } = want[k];
-      if (m1 > m0) {
-        if (m0 < c0 || m1 > c1) throw new Error('JpegProjection.addRingRow: the columns asked for were not sent');
-        new Float32Array(ex.memory.buffer, scratch, rows * width).set(partial.subarray(at, at + rows * width));
-        ex.add_cols(parts[k].byteOffset + 4 * m0, stride, scratch + 4 * (m0 - c0), width, rows, m1 - m0);
-      }
-      at += rows * width;
-    });
+    const [m0, m1] = mine.m;
+    if (m1 <= m0) return;
+    if (m0 < sent.m[0] || m1 > sent.m[1]) throw new Error('JpegProjection.addRingRow: the columns asked for were not sent');
+    const from = (m0 - sent.m[0]) * mcuFloats;
+    const len = (m1 - m0) * mcuFloats;
+    new Float32Array(ex.memory.buffer, scratch, len).set(partial.subarray(from, from + len));
+    ex.add_f32(this.coefSlot(row) + 4 * m0 * mcuFloats, scratch, len);
   }
 
   /**

@@ -126,7 +126,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
         const { slots, rowFloats, published, columns, whole, slack } = share;
         const k = published.length - 1;
         const count = slack + 2;
-        // the ring columns each worker forms its pixels from; with two, each sends the other just its columns (with more, all)
+        // the MCUs each worker forms its pixels from; with two, each sends the other just its MCUs' sums (with more, all)
         const need = columns.map(([x0, x1]) => projection.ringColumns(x0, x1));
         const all = projection.ringColumns(0, columns[k - 1][1]);
         const sent = (w: number) => (k === 2 ? need[1 - w] : all);
