@@ -812,7 +812,13 @@ export class JpegProjection {
     for (let mx = 0; mx < g.mcux; mx += RUN_MCUS) {
       const count = Math.min(RUN_MCUS, g.mcux - mx);
       const acc = shared ? this.coefSlot(row) + mx * mcuBytes : this.acc;
-      if (shared) u8.fill(0, acc, acc + count * mcuBytes);
+      // (a slot's sums of this projection's MCUs were zeroed by their inverse DCT; the others' are zeroed here, or start zero)
+      if (shared && this.row >= this.coefRows) {
+        const [m0, m1] = this.mcus;
+        const slot = this.coefSlot(row);
+        if (mx < m0) u8.fill(0, acc, slot + Math.min(m0, mx + count) * mcuBytes);
+        if (mx + count > m1) u8.fill(0, slot + Math.max(m1, mx) * mcuBytes, acc + count * mcuBytes);
+      }
       if (this.job.replay) for (let i = 0; i < this.n; i++) ex.replay_mcus(this.states[i], count, acc, opad, g.blocksPerMcu);
       else for (let i = 0; i < this.n; i++) ex.decode_mcus(this.states[i], count, accumulate ? acc : 0, opad, g.blocksPerMcu, this.rings[i], g.mcux, this.ringKeep);
       if (accumulate && !shared) this.transform(acc, mx, count, row);
