@@ -262,9 +262,26 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
  *
  * The HSH trend of pca's kernel (trendProjection) is centred in the same way, and so is the
  * trend chooseKernel scores. On 16 lights at 15° pca 9 planes then held the study's scene
- * 16.6 dB against 11.8 (ptm 16.9); on 16 lights within ±4.5° of 15°, 22.2 against 21.5.
+ * 16.6 dB against 11.8 (ptm 16.9, before the lift below); on 16 lights within ±4.5° of 15°,
+ * 22.2 against 21.5.
+ *
+ * ptm's constant is also lifted (`lift`): its column becomes 1 + β (r₀² − r²) in r² = x² + y²
+ * (1 on the ring: the same fit of the ring's photos), so that where the ridge leaves the
+ * centred terms at zero the image brightens towards the pole as a matte surface's does, to
+ * (1 / z₀)^γ times the ring's at the pole for a ring at height z₀ = sin(elevation): γ = 1 on
+ * linear values (n·l grows as z for the light's constant part), 1/2.2 on display values.
+ * Against the centring alone (the image held flat in elevation), through bench/rings.ts: on
+ * display values +160.4 dB over its 99 synthetic and 20 synthrti rings (−0.04 at worst; +4 to
+ * +16 on synthrti's rings at 10° and 30°), and rings where ptm is more than 0.5 dB under hsh
+ * 12 planes 2 → 1 (single4 at 70°: 1.39 dB); the full linear lift z / z₀ on display values
+ * gained only 44.6 (single1 at 30°: −1.7), and γ = 1/2.2 on linear values 52.3 against 159.0
+ * for γ = 1. In the stability study (display values) 27 encodes on rings, +90.8 dB in all,
+ * none worse. hsh's H₁⁰ lifted the same way gained 199.8 dB for hsh 12 planes on the same
+ * rings but lost up to 2.0 at 50°–70°, and made hsh 12 planes better than ptm by more than
+ * 0.5 dB on 8 of them (synthrti's rings at 10°, single8's at 30°), where the encoder writes
+ * ptm: not kept.
  */
-export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array | null {
+export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, linear = false): Centring | null {
   const zonal = zonalTerms(basis, terms);
   if (zonal.length === 0 || lights.length < terms || !isRing(lights)) return null;
   const n = lights.length;
@@ -286,13 +303,38 @@ export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', ter
   }
   if (!(atPole < 1 - ZONAL_DARKENING)) return null;
   const a = designMatrix(lights, basis, terms);
-  const centring = new Float64Array(terms);
+  const centring: Centring = new Float64Array(terms);
   for (const c of zonal) {
     let mean = 0;
     for (let i = 0; i < n; i++) mean += a[i * terms + c] / a[i * terms];
     centring[c] = mean / n;
   }
+  if (basis === 'ptm') {
+    // the constant's change with elevation, 1 + β (r₀² − r²) in x² + y² = r², as a matte
+    // surface's value: (z / z₀)^γ at the ring and at the pole
+    const z0 = Math.sin((z * Math.PI) / 180);
+    const r2 = 1 - z0 * z0;
+    const beta = r2 > 0 && z0 > 0 ? (Math.pow(1 / z0, linear ? 1 : 1 / DISPLAY_GAMMA) - 1) / r2 : 0;
+    const lift = new Float64Array(terms);
+    lift[3] = -beta;
+    lift[5] = -beta;
+    centring.lift = lift;
+  }
   return centring;
+}
+
+/** The power that takes display (sRGB) values to about linear ones: a matte surface's display value grows as its linear value to the 1/2.2. */
+const DISPLAY_GAMMA = 2.2;
+
+/** zonalCentring's centring per term, with `lift`: per term, how much of it the constant's column takes (the constant then changes with elevation as a lit surface does). */
+export type Centring = Float64Array & { lift?: Float64Array };
+
+/** `centring` by the terms `columns` lists (its lift too). */
+export function remapCentring(centring: Centring, columns: readonly number[], terms: number): Centring {
+  const out: Centring = Float64Array.from({ length: terms }, (_, r) => centring[columns[r]]);
+  const lift = centring.lift;
+  if (lift) out.lift = Float64Array.from({ length: terms }, (_, r) => lift[columns[r]]);
+  return out;
 }
 
 /**
@@ -305,14 +347,22 @@ export function centredRidgeProjection(a: Float64Array, n: number, t: number, la
 }
 
 /** The design with column j less centring[j] times the constant column (zonalCentring). */
-export function centreColumns(a: Float64Array, n: number, t: number, centring: Float64Array): Float64Array {
+export function centreColumns(a: Float64Array, n: number, t: number, centring: Centring): Float64Array {
   const out = Float64Array.from(a);
   for (let i = 0; i < n; i++) for (let j = 1; j < t; j++) out[i * t + j] -= centring[j] * a[i * t];
+  const lift = centring.lift;
+  if (lift) for (let i = 0; i < n; i++) for (let j = 1; j < t; j++) out[i * t] += lift[j] * out[i * t + j];
   return out;
 }
 
 /** A projection (rows = the first `rows` terms) of centred columns mapped back to the terms: the constant's row takes back what they took from it. */
-export function uncentreProjection(p: Float64Array, n: number, rows: number, centring: Float64Array): Float64Array {
+export function uncentreProjection(p: Float64Array, n: number, rows: number, centring: Centring): Float64Array {
+  const lift = centring.lift;
+  if (lift)
+    for (let r = 1; r < rows; r++) {
+      const d = lift[r];
+      if (d !== 0) for (let i = 0; i < n; i++) p[r * n + i] += d * p[i];
+    }
   for (let r = 1; r < rows; r++) {
     const m = centring[r];
     if (m !== 0) for (let i = 0; i < n; i++) p[i] -= m * p[r * n + i];
@@ -543,7 +593,11 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Sam
     const at = centring ? centreColumns(plain, n, trend, centring) : plain;
     const bt = lookupRows(trend, (node, row) => {
       hshWeights(row, node, trend);
-      if (centring) for (let j = 1; j < trend; j++) row[j] -= centring[j] * row[0];
+      if (centring) {
+        for (let j = 1; j < trend; j++) row[j] -= centring[j] * row[0];
+        const lift = (centring as Centring).lift;
+        if (lift) for (let j = 1; j < trend; j++) row[0] += lift[j] * row[j];
+      }
     });
     // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through
     // the grid lookup (with many lights only the 4-term trend, the trend-alone candidate, needs it)

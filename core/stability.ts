@@ -20,7 +20,7 @@
  */
 import { elevationDegrees, elevationSpread, GUARD_MIN_RADIUS, GUARD_SPACING_FACTOR, medianSpacing, RING_SPREAD_DEGREES, type Vec3 } from './lights.ts';
 import { gram, conditionNumber } from './linalg.ts';
-import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, centreColumns, uncentreProjection, zonalCentring, type SampleMatrix } from './fit.ts';
+import { designMatrix, meanPsnrOfErrors, ridgeLeaveOneOut, ridgeProjection, sampleGram, solveRelativeRidge, centreColumns, remapCentring, uncentreProjection, zonalCentring, type Centring, type SampleMatrix } from './fit.ts';
 
 // the leave-one-out core and the guard geometry live in fit.ts and lights.ts (fit.ts's kernel choice uses them too)
 export { ridgeLeaveOneOut, sampleGram } from './fit.ts';
@@ -525,13 +525,20 @@ export function lrgbLeaveOneOutPsnr(
  * (zonalCentring of that design), the constant's row takes back what the centred columns
  * took from it.
  */
-export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number, columns?: readonly number[], centring?: Float64Array | null): Float64Array {
-  const p = ridgeProjection(leadingColumns(a, n, t, terms), n, terms, lambda);
-  // a design with centred columns (zonalCentring, by term: here in fit order)
-  if (centring) uncentreProjection(p, n, terms, columns ? Float64Array.from({ length: terms }, (_, r) => centring[columns[r]]) : centring);
-  if (terms === t && !columns) return p;
+export function choiceProjection(a: Float64Array, n: number, t: number, terms: number, lambda: number, columns?: readonly number[], centring?: Centring | null): Float64Array {
+  const fitted = ridgeProjection(leadingColumns(a, n, t, terms), n, terms, lambda);
+  // a design with centred columns (zonalCentring, by term: here in fit order); with a lift,
+  // the constant's column holds terms past the first `terms` too, whose rows it then sets
+  let p = fitted;
+  if (centring?.lift && terms < t) {
+    p = new Float64Array(t * n);
+    p.set(fitted);
+  }
+  const rows = p.length / n;
+  if (centring) uncentreProjection(p, n, rows, columns ? remapCentring(centring, columns, rows) : centring);
+  if (rows === t && !columns) return p;
   const out = new Float64Array(t * n);
-  for (let r = 0; r < terms; r++) out.set(p.subarray(r * n, (r + 1) * n), (columns ? columns[r] : r) * n);
+  for (let r = 0; r < rows; r++) out.set(p.subarray(r * n, (r + 1) * n), (columns ? columns[r] : r) * n);
   return out;
 }
 
@@ -600,8 +607,8 @@ export function fitColumns(basis: 'ptm' | 'hsh', terms: number): number[] {
  * change with elevation to the ridge (zonalCentring), the columns that change with
  * elevation alone are centred on the constant term.
  */
-export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number): Float64Array {
-  const centring = zonalCentring(lights, basis, terms);
+export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, linear = false): Float64Array {
+  const centring = zonalCentring(lights, basis, terms, linear);
   const plain = designMatrix(lights, basis, terms);
   const a = centring ? centreColumns(plain, lights.length, terms, centring) : plain;
   const columns = fitColumns(basis, terms);
@@ -616,8 +623,8 @@ export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: 
  * in fit order with relative ridge `lambda` on these lights: choiceProjection of their
  * fitDesign (given as `a` where the caller has it), with its fitColumns and zonalCentring.
  */
-export function termProjection(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, k: number, lambda: number, a = fitDesign(lights, basis, terms)): Float64Array {
-  return choiceProjection(a, lights.length, terms, k, lambda, fitColumns(basis, terms), zonalCentring(lights, basis, terms));
+export function termProjection(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, k: number, lambda: number, linear = false, a = fitDesign(lights, basis, terms, linear)): Float64Array {
+  return choiceProjection(a, lights.length, terms, k, lambda, fitColumns(basis, terms), zonalCentring(lights, basis, terms, linear));
 }
 
 /** Lights per term below which a fit gets the fragile-fit warning. */

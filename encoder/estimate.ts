@@ -310,7 +310,8 @@ function foldMoments(input: EstimateInput, rows: readonly number[], profile: 'sR
  */
 function foldTermFit(input: EstimateInput, family: Family, planes: number, trainLights: Vec3[]): Fit {
   const choice = guardChoice(input, family, planes);
-  return choice ? termFitWithChoice(family.basis, planes, trainLights, choice) : buildTermFit(family.basis, planes, trainLights);
+  const linear = family.colorProfile === 'RGB';
+  return choice ? termFitWithChoice(family.basis, planes, trainLights, choice, linear) : buildTermFit(family.basis, planes, trainLights, undefined, undefined, linear);
 }
 
 /** Pixels the guard's choice in the estimator reads (about a third of TERM_CHOICE_COLUMNS' pixels, the PCA's sample thinned). */
@@ -335,7 +336,7 @@ function guardChoice(input: EstimateInput, family: Family, planes: number): { te
       cache.samples = { y: y as Float32Array, columns: 3 * s };
     }
     // (display values, float32; on linear values the guard's curve maps the columns it reads)
-    const samples = { ...cache.samples, curve: family.colorProfile === 'RGB' ? srgbToLinear : undefined };
+    const samples = { ...cache.samples, curve: family.colorProfile === 'RGB' ? srgbToLinear : undefined, linear: family.colorProfile === 'RGB' };
     const grams = cache.grams;
     const gramOf = (): TermSampleGram => {
       let g = grams.get(family.colorProfile);

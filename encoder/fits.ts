@@ -93,6 +93,8 @@ export interface TermFitSamples {
   columns: number;
   /** Fitting values from them (e.g. sRGB → linear; identity when absent), applied to the columns the choice reads rather than to the whole matrix. */
   curve?: (v: number) => number;
+  /** The fit is of linear values (the planes' LUT linear), not display values: how a ring's fit changes with elevation (core/fit.ts zonalCentring). */
+  linear?: boolean;
 }
 
 export interface TermFit extends Fit {
@@ -114,7 +116,7 @@ export function termsOf(basis: BasisName, planes: number): number {
  * leave-one-out over lights (stability guard, docs/stability), unchanged unless that
  * wins by TERM_FIT_MARGIN_DB.
  */
-export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples, gramOf: () => TermSampleGram = () => termSampleGram(samples!, lights.length)): TermFit {
+export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples, gramOf: () => TermSampleGram = () => termSampleGram(samples!, lights.length), linear = samples?.linear ?? false): TermFit {
   const n = lights.length;
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
@@ -122,12 +124,12 @@ export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], s
   let choice: TermFitChoice | undefined;
   if (samples && n >= 3) {
     // (the choice on the design in fit order, its projection back in the terms' own order)
-    const a = fitDesign(lights, family, terms);
+    const a = fitDesign(lights, family, terms, linear);
     const { g, columns, storage } = gramOf();
     const band = isBand(lights);
     choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
-    p = termProjection(lights, family, terms, choice.terms, choice.lambda, a);
-  } else p = zonalCentring(lights, family, terms) ? termProjection(lights, family, terms, terms, RIDGE) : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
+    p = termProjection(lights, family, terms, choice.terms, choice.lambda, linear, a);
+  } else p = zonalCentring(lights, family, terms) ? termProjection(lights, family, terms, terms, RIDGE, linear) : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
   return termFit(basis, planes, p, choice);
 }
 
@@ -142,15 +144,15 @@ function termFit(basis: BasisName, planes: number, p: Float64Array, choice?: Ter
  * is the largest of those these lights may take (termOrders, termOrderCap) that is no higher
  * than the choice's.
  */
-export function termFitWithChoice(basis: BasisName, planes: number, lights: Vec3[], choice: Pick<TermFitChoice, 'terms' | 'lambda'>): TermFit {
+export function termFitWithChoice(basis: BasisName, planes: number, lights: Vec3[], choice: Pick<TermFitChoice, 'terms' | 'lambda'>, linear = false): TermFit {
   const n = lights.length;
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
-  const a = fitDesign(lights, family, terms);
+  const a = fitDesign(lights, family, terms, linear);
   const cap = termOrderCap(family, terms, n);
   const orders = termOrders(family, terms, n, isBand(lights), a).filter((k) => k <= cap);
   const k = Math.max(...orders.filter((o) => o <= choice.terms), Math.min(...orders));
-  return termFit(basis, planes, termProjection(lights, family, terms, k, choice.lambda, a));
+  return termFit(basis, planes, termProjection(lights, family, terms, k, choice.lambda, linear, a));
 }
 
 /**
@@ -187,7 +189,7 @@ function noteTermChoice(basis: BasisName, planes: number, lights: readonly Vec3[
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   if (zonalCentring(lights, family, terms))
     warn(
-      `--basis ${basis} with ${planes} planes: the ${n} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as doing neither (the smallest coefficients would darken it towards the pole)`,
+      `--basis ${basis} with ${planes} planes: the ${n} lights lie within ${elevationSpread(lights).toFixed(1)}° of elevation (a ring), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as ${family === 'ptm' ? 'brightening towards the pole as a matte surface does' : 'doing neither'} (the smallest coefficients would darken it towards the pole)`,
     );
   if (c.maxTerms < terms && termOrderCap(family, terms, n) >= terms)
     warn(
@@ -283,9 +285,9 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const score = (a: Float64Array, t: number, choice: { terms: number; lambda: number; looPsnr: number }): number =>
     held ? blockedLeaveOneOutPsnr(a, n, t, choice, g, columns, held.blocks, storage, held.scored) : choice.looPsnr;
   // lptm writes colour as albedo × luminance: what that costs on unseen lights, from the rgb estimate
-  const own = score(fitDesign(lights, family, terms), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, held) : 0);
+  const own = score(fitDesign(lights, family, terms, samples.linear), terms, c) - (basis === 'lptm' ? lrgbPenalty(lights, samples, c, held) : 0);
   for (const alt of alternatives) {
-    const a = fitDesign(lights, alt.family, alt.terms);
+    const a = fitDesign(lights, alt.family, alt.terms, samples.linear);
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
     if (loo > own + suggestMargin(basis) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }

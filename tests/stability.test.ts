@@ -14,7 +14,7 @@ import { createModel, computeRenderWeights, effectiveLight } from '../core/model
 import { renderImage, toBytes } from '../core/render.ts';
 import { psnr } from '../core/metrics.ts';
 import { blockedLeaveOneOutPsnr, choiceProjection, chooseTermFit, coverageGaps, isBand, isRing, twoRings, designCondition, elevationBlocks, elevationDegrees, fitColumns, fitDesign, guardLight, leadingColumns, lightWarnings, lightRange, lrgbLeaveOneOutPsnr, nestedOrders, neighbourBlocks, orderCap, ridgeLeaveOneOut, RIDGE_CANDIDATES, termOrderCap, termOrders, sampleGram, sanitizeLight, UNDETERMINED_CONDITION, zonalCentring } from '../core/stability.ts';
-import { designMatrix, leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
+import { centreColumns, designMatrix, leaveOneOutFromGram, meanPsnrOfErrors, ridgeProjection, stridedSampleGram } from '../core/fit.ts';
 import { multiply } from '../core/linalg.ts';
 import { encodeStack } from '../encoder/encode.ts';
 import { loadDataset } from '../encoder/evaluate.ts';
@@ -716,13 +716,13 @@ describe('encoder guards', () => {
     }
   });
 
-  it('on a ring of lights, fits the change with elevation the lights leave undetermined as none, where the ridge would darken the image towards the pole (ptm; hsh below 30°)', () => {
-    const grey = (lights: Vec3[], basis: 'ptm' | 'hsh', terms: number, centred: boolean): number => {
+  it('on a ring of lights, fits the change with elevation the lights leave undetermined as none (hsh below 30°) or as a matte surface brightens (ptm), where the ridge would darken the image towards the pole', () => {
+    const grey = (lights: Vec3[], basis: 'ptm' | 'hsh', terms: number, centred: boolean, linear = false): number => {
       // a uniform grey (1 at every light) fitted with the smallest ridge, evaluated at the pole
       const n = lights.length;
-      const a = centred ? fitDesign(lights, basis, terms) : designMatrix(lights, basis, terms);
+      const a = centred ? fitDesign(lights, basis, terms, linear) : designMatrix(lights, basis, terms);
       const columns = fitColumns(basis, terms);
-      const p = centred ? choiceProjection(a, n, terms, terms, RIDGE_CANDIDATES[0], columns, zonalCentring(lights, basis, terms)) : ridgeProjection(a, n, terms, RIDGE_CANDIDATES[0]);
+      const p = centred ? choiceProjection(a, n, terms, terms, RIDGE_CANDIDATES[0], columns, zonalCentring(lights, basis, terms, linear)) : ridgeProjection(a, n, terms, RIDGE_CANDIDATES[0]);
       const pole = designMatrix([[0, 0, 1]], basis, terms);
       let v = 0;
       for (let r = 0; r < terms; r++) for (let i = 0; i < n; i++) v += p[r * n + i] * pole[r];
@@ -735,7 +735,11 @@ describe('encoder guards', () => {
     // the smallest coefficients: PTM's constant split between 1 and x² + y² (0.72 of it at the pole), HSH's nearly black
     expect(grey(ring20, 'ptm', 6, false)).toBeLessThan(0.75);
     expect(grey(ring20, 'hsh', 4, false)).toBeLessThan(0.1);
-    for (const [basis, terms] of [['ptm', 6], ['hsh', 4], ['hsh', 9]] as const) expect(grey(ring20, basis, terms, true)).toBeCloseTo(1, 4);
+    for (const [basis, terms] of [['hsh', 4], ['hsh', 9]] as const) expect(grey(ring20, basis, terms, true)).toBeCloseTo(1, 4);
+    // ptm: as a matte surface under a light at the pole, 1 / sin 20° times as bright in linear values, to the 1/2.2 in display values
+    const z0 = Math.sin((20 * Math.PI) / 180);
+    expect(grey(ring20, 'ptm', 6, true, true)).toBeCloseTo(1 / z0, 3);
+    expect(grey(ring20, 'ptm', 6, true)).toBeCloseTo(Math.pow(1 / z0, 1 / 2.2), 3);
     // hsh above 30°: its smallest coefficients brighten the image towards the pole, and stay
     const ring45 = ringLights(16, 45);
     expect(zonalCentring(ring45, 'hsh', 4)).toBeNull();
@@ -761,7 +765,43 @@ describe('encoder guards', () => {
     centred.forEach((v, i) => expect(v).toBeCloseTo(y[i], 5));
   });
 
-  it('on a ring of lights at 20°, renders the image towards the pole no darker than on the ring, and hsh 12 planes within 1.5 dB of ptm at unseen lights (pca 9 planes too, at 15°)', async () => {
+  it('fits ptm on a ring of lights (20°–60°) to brighten towards the pole as a matte surface does: closer to the scene at unseen lights than the same fit held flat in elevation', () => {
+    const heldOut = domeLights(24, 15, 1.234);
+    const pixels = SIZE * SIZE * 3;
+    const truth = heldOut.map((l) => renderSyntheticImage(scene, l));
+    for (const elevation of [20, 40, 60]) {
+      const ring = ringLights(16, elevation);
+      const n = ring.length;
+      const images = ring.map((l) => renderSyntheticImage(scene, l));
+      const centring = zonalCentring(ring, 'ptm', 6)!;
+      expect(centring.lift).toBeDefined();
+      const flat = Object.assign(Float64Array.from(centring), { lift: undefined });
+      const held = designMatrix(heldOut, 'ptm', 6);
+      const score = (c: typeof centring): number => {
+        // (fitDesign's constant column holds the lift; the flat fit takes the design centred alone; ptm's fit order is its own)
+        const a = c.lift ? fitDesign(ring, 'ptm', 6) : centreColumns(designMatrix(ring, 'ptm', 6), n, 6, c);
+        const p = choiceProjection(a, n, 6, 6, RIDGE_CANDIDATES[0], fitColumns('ptm', 6), c);
+        let total = 0;
+        heldOut.forEach((_, h) => {
+          const out = new Uint8Array(pixels);
+          for (let k = 0; k < pixels; k++) {
+            let v = 0;
+            for (let r = 0; r < 6; r++) {
+              let coefficient = 0;
+              for (let i = 0; i < n; i++) coefficient += p[r * n + i] * images[i][k];
+              v += held[h * 6 + r] * coefficient;
+            }
+            out[k] = Math.max(0, Math.min(255, Math.round(v)));
+          }
+          total += psnr(out, truth[h]);
+        });
+        return total / heldOut.length;
+      };
+      expect(score(centring), `${elevation}°`).toBeGreaterThan(score(flat) + 0.1);
+    }
+  });
+
+  it('on a ring of lights at 20°, renders the image towards the pole no darker than on the ring, ptm 2 dB better than hsh 12 planes at unseen lights, and pca 9 planes within 1.5 dB of hsh 12 at 15°', async () => {
     const ring = ringLights(16, 20);
     const heldOut = domeLights(24, 15, 1.234);
     const mean = (ds: Awaited<ReturnType<typeof loadDataset>>, l: Vec3): number => renderImage(ds.model, ds.planes, l).reduce((x, v) => x + v, 0);
@@ -770,15 +810,16 @@ describe('encoder guards', () => {
     expect(truthMean([0, 0, 1])).toBeGreaterThan(truthMean(ring[0]));
     const ptm = await encodeLights(ring, 'ptm', 18);
     const hsh = await encodeLights(ring, 'hsh', 12);
-    for (const { dataset, result } of [ptm, hsh]) {
+    for (const [{ dataset, result }, how] of [[ptm, 'brightening towards the pole as a matte surface does'], [hsh, 'doing neither']] as const) {
       expect(mean(dataset, [0, 0, 1])).toBeGreaterThan(0.98 * mean(dataset, ring[0]));
-      expect(result.warnings.join('\n')).toMatch(/the 16 lights lie within 0\.0° of elevation \(a ring\), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as doing neither/);
+      expect(result.warnings.join('\n')).toContain(`the 16 lights lie within 0.0° of elevation (a ring), which cannot show whether the image brightens or darkens as the light rises or falls; fitted as ${how}`);
     }
-    expect(heldOutPsnr(hsh.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm.dataset, heldOut) - 1.5);
-    // pca's HSH trend is centred the same way (it had chosen the 4-term trend and gone dark towards the pole at 15°)
+    // ptm, brightening as a matte surface does, is the better of the two there (hsh 27/48 on a ring are written as ptm: encoder/fits.ts layoutSwap)
+    expect(heldOutPsnr(ptm.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh.dataset, heldOut) + 2);
+    // pca's HSH trend is centred as hsh 12's terms are (it had chosen the 4-term trend and gone dark towards the pole at 15°)
     const ring15 = ringLights(16, 15);
-    const [pca15, ptm15] = [await encodeLights(ring15, 'pca', 9), await encodeLights(ring15, 'ptm', 18)];
-    expect(heldOutPsnr(pca15.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(ptm15.dataset, heldOut) - 1.5);
+    const [pca15, hsh15] = [await encodeLights(ring15, 'pca', 9), await encodeLights(ring15, 'hsh', 12)];
+    expect(heldOutPsnr(pca15.dataset, heldOut)).toBeGreaterThan(heldOutPsnr(hsh15.dataset, heldOut) - 1.5);
     // above 30° hsh keeps its own smallest coefficients, and says nothing of it
     expect((await encodeLights(ringLights(16, 45), 'hsh', 12)).result.warnings.join('\n')).not.toMatch(/fitted as doing neither/);
   });
