@@ -275,7 +275,9 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
  * +16 on synthrti's rings at 10° and 30°), and rings where ptm is more than 0.5 dB under hsh
  * 12 planes 2 → 1 (single4 at 70°: 1.39 dB); the full linear lift z / z₀ on display values
  * gained only 44.6 (single1 at 30°: −1.7), and γ = 1/2.2 on linear values 52.3 against 159.0
- * for γ = 1. In the stability study (display values) 27 encodes on rings, +90.8 dB in all,
+ * for γ = 1; β fitted by least squares to (z / z₀)^γ over the hemisphere (uniform in z) instead
+ * of matched at the pole gained 137.0, −1.31 at worst. In the stability study (display values)
+ * 27 encodes on rings, +90.8 dB in all,
  * none worse. hsh's H₁⁰ lifted the same way gained 199.8 dB for hsh 12 planes on the same
  * rings but lost up to 2.0 at 50°–70°, and made hsh 12 planes better than ptm by more than
  * 0.5 dB on 8 of them (synthrti's rings at 10°, single8's at 30°), where the encoder writes
