@@ -226,9 +226,11 @@ export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
  * term varies with elevation only: on the synthetic 20° ring leave-one-out preferred it to
  * lptm by 0.4 dB, and it was 4.0 dB worse on held-out lights; on the 45° ring the swap lost
  * 0.68 dB for ptm and 0.18 for lptm; since both fit the change with elevation a ring leaves
- * undetermined as none (core/fit.ts zonalCentring), hsh 12 is 1.0 dB under ptm on the 20°
- * ring, and on bench/rings.ts's 99 rings ptm is never more than 0.31 dB under it, against
- * 0.51 before). HSH's terms beyond the first vary with the light's elevation,
+ * undetermined as none (core/fit.ts zonalCentring), hsh 12 was 1.0 dB under ptm on the 20°
+ * ring, and on bench/rings.ts's 99 rings ptm never more than 0.31 dB under it, against
+ * 0.51 before; since ptm's fits it as a matte surface's brightening (zonalCentring's lift),
+ * hsh 12 is 4.8–4.9 dB under ptm on the 20° rings of 16 lights, and ptm at most 0.34 under
+ * hsh 12 on the 99). HSH's terms beyond the first vary with the light's elevation,
  * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
  * lights on the ring, cannot tell what that does at other elevations. PTM's six terms
  * are functions of (lu, lv), which vary around the ring (all but lu² + lv², constant
@@ -242,7 +244,8 @@ export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
  * lights at 20°–80°) ptm did 0.18–0.58 dB better than lptm on held-out lights over the
  * hemisphere in every one, while lptm was more than 0.5 dB under hsh 12 in 24 of them (at
  * 30°–40° and 70°–75°), and ptm in one (0.51); with zonalCentring, ptm 0.19–0.60 better,
- * lptm 15 times more than 0.5 under hsh 12, ptm none. Leave-one-out around the ring, which compares
+ * lptm 15 times more than 0.5 under hsh 12, ptm none; with its lift, ptm 0.19–0.66 better,
+ * lptm 13 times, ptm none. Leave-one-out around the ring, which compares
  * the two fairly (the same six functions of (lu, lv)), saw lptm's colour cost only near the
  * pole with 16 lights or more (0.9–3.8 dB from 70°; 0–0.3 dB below 60° and with 8 lights),
  * so it is not asked. ptm takes about 1.5–2× lptm's bytes.
