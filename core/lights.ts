@@ -228,7 +228,7 @@ export function elevationSpread(lights: readonly Readonly<Vec3>[]): number {
  * 0.68 dB for ptm and 0.18 for lptm; since both fit the change with elevation a ring leaves
  * undetermined as none (core/fit.ts zonalCentring), hsh 12 was 1.0 dB under ptm on the 20°
  * ring, and on bench/rings.ts's 99 rings ptm never more than 0.31 dB under it, against
- * 0.51 before; since ptm's fits it as a matte surface's brightening (zonalCentring's lift),
+ * 0.51 before; since ptm fits it as a matte surface's brightening (zonalCentring's lift),
  * hsh 12 is 4.8–4.9 dB under ptm on the 20° rings of 16 lights, and ptm at most 0.34 under
  * hsh 12 on the 99). HSH's terms beyond the first vary with the light's elevation,
  * which a ring does not sample: ridge settles them, and leave-one-out, which only sees
