@@ -348,13 +348,18 @@ export function centredRidgeProjection(a: Float64Array, n: number, t: number, la
   return uncentreProjection(ridgeProjection(centreColumns(a, n, t, centring), n, t, lambda), n, t, centring);
 }
 
-/** The design with column j less centring[j] times the constant column (zonalCentring). */
+/** The design with column j less centring[j] times the constant column (zonalCentring), its constant then lifted (centreRow). */
 export function centreColumns(a: Float64Array, n: number, t: number, centring: Centring): Float64Array {
   const out = Float64Array.from(a);
-  for (let i = 0; i < n; i++) for (let j = 1; j < t; j++) out[i * t + j] -= centring[j] * a[i * t];
-  const lift = centring.lift;
-  if (lift) for (let i = 0; i < n; i++) for (let j = 1; j < t; j++) out[i * t] += lift[j] * out[i * t + j];
+  for (let i = 0; i < n; i++) centreRow(out.subarray(i * t, (i + 1) * t), t, centring);
   return out;
+}
+
+/** One row of basis values (the first `t` terms) in the centred terms, in place: term j less centring[j] times the constant, then the constant plus lift[j] times each centred term. */
+export function centreRow(row: Float64Array, t: number, centring: Centring): void {
+  for (let j = 1; j < t; j++) row[j] -= centring[j] * row[0];
+  const lift = centring.lift;
+  if (lift) for (let j = 1; j < t; j++) row[0] += lift[j] * row[j];
 }
 
 /** A projection (rows = the first `rows` terms) of centred columns mapped back to the terms: the constant's row takes back what they took from it. */
@@ -595,11 +600,7 @@ export function chooseKernel(lights: readonly Vec3[], resolution: number, y: Sam
     const at = centring ? centreColumns(plain, n, trend, centring) : plain;
     const bt = lookupRows(trend, (node, row) => {
       hshWeights(row, node, trend);
-      if (centring) {
-        for (let j = 1; j < trend; j++) row[j] -= centring[j] * row[0];
-        const lift = (centring as Centring).lift;
-        if (lift) for (let j = 1; j < trend; j++) row[0] += lift[j] * row[j];
-      }
+      if (centring) centreRow(row, trend, centring);
     });
     // the trend's ridge: exact leave-one-out (or leave-block-out) of the trend alone, through
     // the grid lookup (with many lights only the 4-term trend, the trend-alone candidate, needs it)

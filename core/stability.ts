@@ -607,8 +607,7 @@ export function fitColumns(basis: 'ptm' | 'hsh', terms: number): number[] {
  * change with elevation to the ridge (zonalCentring), the columns that change with
  * elevation alone are centred on the constant term.
  */
-export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, linear = false): Float64Array {
-  const centring = zonalCentring(lights, basis, terms, linear);
+export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, linear = false, centring: Centring | null = zonalCentring(lights, basis, terms, linear)): Float64Array {
   const plain = designMatrix(lights, basis, terms);
   const a = centring ? centreColumns(plain, lights.length, terms, centring) : plain;
   const columns = fitColumns(basis, terms);
@@ -623,8 +622,9 @@ export function fitDesign(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: 
  * in fit order with relative ridge `lambda` on these lights: choiceProjection of their
  * fitDesign (given as `a` where the caller has it), with its fitColumns and zonalCentring.
  */
-export function termProjection(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, k: number, lambda: number, linear = false, a = fitDesign(lights, basis, terms, linear)): Float64Array {
-  return choiceProjection(a, lights.length, terms, k, lambda, fitColumns(basis, terms), zonalCentring(lights, basis, terms, linear));
+export function termProjection(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, k: number, lambda: number, linear = false, a?: Float64Array): Float64Array {
+  const centring = zonalCentring(lights, basis, terms, linear);
+  return choiceProjection(a ?? fitDesign(lights, basis, terms, linear, centring), lights.length, terms, k, lambda, fitColumns(basis, terms), centring);
 }
 
 /** Lights per term below which a fit gets the fragile-fit warning. */
