@@ -41,6 +41,7 @@ export function sleepSeconds(seconds: number): void {
 /** bench/encode-child.mjs's options for a config "default" or "basis[:planes]" (memory benches). */
 export function encodeChildArgs(config: string): string[] {
   if (config === 'default') return ['--default', '1'];
+  if (config.startsWith('auto:')) return ['--target-psnr', config.slice(5)];
   const [basis, planes] = config.split(':');
   return ['--basis', basis, ...(planes ? ['--planes', planes] : [])];
 }

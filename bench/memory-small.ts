@@ -4,12 +4,12 @@
  * light) and the colour-profile estimate weigh more than the stack. Renders synthetic
  * captures (encoder/sample.ts writeSampleCapture, 8-bit JPEG) into .tmp/memory-small, then
  * encodes each in a fresh process (bench/encode-child.mjs, as the CLI runs it) with the
- * default options, or the bases given, `--repeat` times; `--tree DIR` times another checkout's
+ * default options, or the bases given (`auto:T`: `--basis auto --target-psnr T`), `--repeat` times; `--tree DIR` times another checkout's
  * encoder on the same captures (a `git worktree add` with node_modules linked), alternating.
  * The real captures' peaks are in bench/encode-speed.ts's CSV. Writes a CSV (capture, width,
  * height, lights, tree, config, repeat, seconds, peak_mb, bar_mb, under_bar).
  *
- *   npx tsx bench/memory-small.ts [--repeat 2] [--configs default,hsh:27,ptm:18] [--tree /tmp/old] [--csv file]
+ *   npx tsx bench/memory-small.ts [--repeat 2] [--configs default,hsh:27,ptm:18,auto:33] [--tree /tmp/old] [--csv file]
  *       [--captures 200x150x40,600x450x60]   (width x height x lights; these five by default)
  */
 import { existsSync, promises as fs } from 'node:fs';

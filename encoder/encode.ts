@@ -7,7 +7,7 @@ import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
 import { planeFileCount, stringifyInfo, type PlaneLayout, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS } from './estimate.ts';
+import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS, tileLayout } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { checkTarget, type AutoChoice } from './auto.ts';
 import { FitPlan } from './fit-plan.ts';
@@ -237,6 +237,33 @@ const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number,
   ptm: { worker: [165e6, 0], inline: [155e6, 0] },
   lptm: { worker: [115e6, 0.5e6], inline: [105e6, 0.4e6] },
 };
+/**
+ * --basis auto on a small stack (projected on this thread): the walk's estimate workers (2,
+ * else 1) and the random sampled pixels (at most `random`, at least MIN_RANDOM_PIXELS) that
+ * keep its peak under the memory bar, by smallStackRoom's reckoning with the walk's costs
+ * (autoWalkCost). With two workers and 60 000 random pixels, realrti's six captures peaked
+ * at 371–468 MB against bars of 315–364; one worker costs 80–105 MB less, and they peaked at
+ * 284–339 MB with this (docs/encode-speed.md, stop 36).
+ */
+export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, random: number, threads: number): { workers: number; random: number } {
+  // (the planes of the choice come after the walk: SMALL_STACK_PIXEL_BYTES is not counted here)
+  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
+  const perPixel = lights * 3 * 4;
+  const room = (workers: number): number => Math.floor((bar - stackBytes - autoWalkCost(workers, lights)) / perPixel) - tiles;
+  for (let workers = Math.min(2, threads); workers > 1; workers--) if (room(workers) >= random) return { workers, random };
+  return { workers: 1, random: Math.max(Math.min(random, MIN_RANDOM_PIXELS), Math.min(random, room(1))) };
+}
+/**
+ * --basis auto's peak on a small stack besides the stack and the sample matrix: a base, and
+ * per estimate worker a part that grows with the lights (each fold's mosaics, PCA subsets
+ * and kernel choice). Fitted to `/usr/bin/time` peaks of `--target-psnr 33` less the stack
+ * and samples (15 000–60 000 random pixels): realrti's six captures (48–72 lights) 209–240
+ * MB with one worker and 280–331 with two; synthetic 600 × 450 × 120, 200 × 150 × 150 and
+ * 120 × 90 × 200 with one, 291, 314 and 351 MB. (SMALL_STACK_MARGIN_BYTES covers the spread.)
+ */
+function autoWalkCost(workers: number, lights: number): number {
+  return 125e6 + workers * (13e6 + 1.2e6 * lights);
+}
 /** The same without a profile estimate (pca's; the other bases' are lower). */
 const NO_ESTIMATE_COST = [87e6, 0.3e6] as const;
 /**
@@ -319,10 +346,19 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // (linear values asked for up front are projected from pixels; display values, or a profile still to choose, may take the coefficient path)
   const mayTakeCoefficients = profileOption !== 'RGB';
   // (ptm/hsh on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
-  const randomPixels = (basis === 'ptm' || basis === 'hsh') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
+  let randomPixels = (basis === 'ptm' || basis === 'hsh') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
   const tileCount = auto ? AUTO_TILES : PROFILE_TILES;
-  let { layout, sample } = encoderSample(capture.width, capture.height, tileCount, randomPixels);
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
+  // --basis auto on a small stack: as many walk workers and random pixels as the memory bar leaves room for
+  let autoWorkers = Math.min(2, threads);
+  let tightWalk = false;
+  if (auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
+    const room = autoWalkRoom(stackBytes, lights.length, tileLayout(capture.width, capture.height, tileCount).pixels.length, randomPixels, threads);
+    tightWalk = room.workers < autoWorkers || room.random < randomPixels;
+    autoWorkers = room.workers;
+    randomPixels = room.random;
+  }
+  let { layout, sample } = encoderSample(capture.width, capture.height, tileCount, randomPixels);
   let estimateProfile = profileOption === 'auto' && lights.length * 0.8 >= minLights + 1;
   // a small stack, held whole: the profile estimate on a worker of its own only where the
   // memory bar leaves room for it, and no more random sampled pixels than it leaves room for
@@ -370,8 +406,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // 1.68 and 1.90 with the worker, shorter in 11 of 14 alternating rounds; ptm 18: 1.59
   // against 1.71, 3 of 6; the same estimates).
   // (and a small stack near the memory bar runs it on this thread too: smallStackRoom)
-  const estimateWorkers = !profileWorker || (streamGuess !== undefined && !auto) ? 0 : auto ? Math.min(2, threads) : 1;
-  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? estimateWorkers : 0, undefined, streamGuess !== undefined);
+  const estimateWorkers = !profileWorker || (streamGuess !== undefined && !auto) ? 0 : auto ? autoWorkers : 1;
+  const pool = new EstimatorPool((estimateProfile || (auto && !knownFit)) && threads > 1 ? estimateWorkers : 0, undefined, streamGuess !== undefined, tightWalk);
   const plan = new FitPlan(
     { basis, planes, quality, resolution, fileQualities, colorProfile: profileOption === 'RGB' ? 'RGB' : 'sRGB' },
     {

@@ -73,6 +73,12 @@ export class EstimatorPool {
     private readonly threads: number,
     private readonly entry = new URL('./estimate-worker-entry.mjs', import.meta.url),
     lazy = false,
+    /**
+     * Workers collect their garbage after each job (autoWalkRoom's tight walks): V8 lets a
+     * worker's freed arrays pile up for a while before it collects, and on realrti item3 (one
+     * worker, 60 000 random pixels) the walk peaked 9–14 MB lower with it.
+     */
+    private readonly collect = false,
   ) {
     if (!lazy) this.start();
   }
@@ -84,7 +90,7 @@ export class EstimatorPool {
     this.started = true;
     const { threads, entry } = this;
     for (let i = 0; i < threads; i++) {
-      const worker = new Worker(entry);
+      const worker = new Worker(entry, { workerData: { collect: this.collect } });
       worker.unref();
       const slot: Slot = { worker, job: null };
       worker.on('message', (msg: { id: number; ok: boolean; result?: unknown; message?: string }) => {

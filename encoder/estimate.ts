@@ -163,13 +163,13 @@ export const DEFAULT_FOLDS = [1, 4, 7];
  */
 export function estimateInput(lights: Vec3[], display: SampleMatrix, samples: number, layout: TileLayout, randomPixels: number, folds?: number[], inPlace = false): EstimateInput {
   const tiles = layout.pixels.length;
-  // the random pixels are stratified in raster order: take every k-th, so they still
-  // cover the whole image (the first ones alone would all lie near the top)
+  // the random pixels are stratified in raster order: take them evenly spaced, so they
+  // still cover the whole image (the first ones alone would all lie near the top)
   const random = samples - tiles;
-  const step = Math.max(1, Math.floor(random / Math.max(1, randomPixels)));
+  const count = Math.min(random, randomPixels);
   const keep: number[] = [];
   for (let k = 0; k < tiles; k++) keep.push(k);
-  for (let k = 0; k < Math.min(random, randomPixels); k++) keep.push(tiles + k * step);
+  for (let k = 0; k < count; k++) keep.push(tiles + Math.floor((k * random) / count));
   if (inPlace) return { lights, display, samples: keep.length, layout, folds, stride: samples, randomColumns: Int32Array.from(keep.slice(tiles)) };
   // in shared memory: the estimator's worker threads read it in place (float32: see SampleMatrix)
   const shared = new Float32Array(new SharedArrayBuffer(lights.length * 3 * keep.length * 4));

@@ -6,7 +6,7 @@ import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
-import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
+import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, tileLayout, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { buildPcaModel } from '../encoder/fits.ts';
 import { srgbToLinearAll } from '../core/color.ts';
@@ -338,6 +338,23 @@ async function smallInput(): Promise<EstimateInput> {
   return estimateInput(capture.images.map((im) => im.light), display, sample.length, layout, ESTIMATE_RANDOM_PIXELS);
 }
 
+describe('estimator input', () => {
+  it('keeps random pixels spread over all of the encoder\'s, also where it has fewer than twice as many', () => {
+    const layout = tileLayout(300, 200, 4);
+    const tiles = layout.pixels.length;
+    for (const random of [15000, 60000, 10000, 4000]) {
+      const samples = tiles + random;
+      const input = estimateInput([[0, 0, 1]], new Float32Array(new SharedArrayBuffer(3 * samples * 4)), samples, layout, ESTIMATE_RANDOM_PIXELS, undefined, true);
+      const columns = Array.from(input.randomColumns!);
+      expect(columns.length).toBe(Math.min(random, ESTIMATE_RANDOM_PIXELS));
+      // every one a random pixel, in order, none twice, from the first to near the last
+      expect(columns[0]).toBe(tiles);
+      columns.forEach((c, k) => k > 0 && expect(c).toBeGreaterThan(columns[k - 1]));
+      expect(columns[columns.length - 1]).toBeGreaterThanOrEqual(samples - Math.ceil(random / columns.length));
+    }
+  });
+});
+
 describe('estimator, part of a family', () => {
   it('a family cut down to some candidates (Family.only) gives exactly their estimates in the whole family, and the pool reuses the whole family\'s folds', async () => {
     const data = await smallInput();
@@ -382,6 +399,17 @@ describe('estimator pool', () => {
     expect(a).toEqual(await estimateFamily(data, ptm));
     expect(b).toEqual(await estimateFamily(data, pca));
     expect(b).toHaveLength(2);
+  });
+
+  it('gives the same estimates with its workers collecting their garbage after each job (a tight walk)', async () => {
+    const data = await input();
+    const pool = new EstimatorPool(1, undefined, false, true);
+    pool.setInput(data);
+    try {
+      expect(await pool.estimate(pca)).toEqual(await estimateFamily(data, pca));
+    } finally {
+      await pool.close();
+    }
   });
 
   it('measures a fold asked for twice once, and hands out queued folds by priority', async () => {

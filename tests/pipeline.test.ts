@@ -11,7 +11,8 @@ import { SpilledPlanes } from '../encoder/spill.ts';
 import { END, endWorker } from '../encoder/end-worker.ts';
 import { Worker } from 'node:worker_threads';
 import { RtiError } from '../core/errors.ts';
-import { encodeStack, holdsPastBar, smallStackRoom, streamsStack } from '../encoder/encode.ts';
+import { AUTO_TILES, tileLayout } from '../encoder/estimate.ts';
+import { autoWalkRoom, encodeStack, holdsPastBar, smallStackRoom, streamsStack } from '../encoder/encode.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { vi } from 'vitest';
 import { decodeImage, InputError, readCapture } from '../encoder/read-stack.ts';
@@ -423,6 +424,34 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
       await fs.rm(out, { recursive: true, force: true });
       await fs.rm(dir, { recursive: true, force: true });
     }
+  });
+});
+
+describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the walk\'s workers, the random samples)', () => {
+  const stack = (w: number, h: number, lights: number): number => w * h * 3 * lights;
+  const tiles = (w: number, h: number): number => tileLayout(w, h, AUTO_TILES).pixels.length;
+
+  it('gives the walk one worker on captures of the real ones\' sizes, with fewer random samples where the bar is near', () => {
+    // realrti item3 (402 × 395, 72 lights): two workers and 60 000 random pixels peaked at 427–467 MB (bar 345)
+    const item3 = autoWalkRoom(stack(402, 395, 72), 72, tiles(402, 395), 60000, 2);
+    expect(item3.workers).toBe(1);
+    expect(item3.random).toBeGreaterThanOrEqual(10000);
+    expect(item3.random).toBeLessThan(30000);
+    // item11 (567 × 534, 54 lights): one worker, and more room for random pixels than item3
+    const item11 = autoWalkRoom(stack(567, 534, 54), 54, tiles(567, 534), 60000, 2);
+    expect(item11.workers).toBe(1);
+    expect(item11.random).toBeGreaterThan(item3.random);
+    // one thread: never more workers than threads
+    expect(autoWalkRoom(stack(402, 395, 72), 72, tiles(402, 395), 60000, 1).workers).toBe(1);
+  });
+
+  it('keeps two workers and every random sample where the bar leaves room, and the fewest samples where nothing fits', () => {
+    // 2000 × 1500 × 60 (bar 1002 MB) peaked at 844–854 MB with two workers and with one (the choice's planes, after the walk, peak there)
+    expect(autoWalkRoom(stack(2000, 1500, 60), 60, tiles(2000, 1500), 60000, 2)).toEqual({ workers: 2, random: 60000 });
+    // 120 × 90 × 200: the walk alone is past the bar; one worker, the fewest random pixels
+    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 10800, 2)).toEqual({ workers: 1, random: 10000 });
+    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 5000, 2)).toEqual({ workers: 1, random: 5000 });
+    expect(autoWalkRoom(stack(200, 150, 400), 400, tiles(200, 150), 30000, 2)).toEqual({ workers: 1, random: 10000 });
   });
 });
 
