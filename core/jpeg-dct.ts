@@ -197,7 +197,7 @@ export function mcuGeometry(l: Pick<JpegLayout, 'width' | 'height' | 'components
  * other (JpegProjection.publishRingRow): per MCU, its blocks' 64 coefficients of each output
  * (padded to a multiple of 4), as the accumulator lays them out. The same for either mode.
  */
-export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'components'>, outputs: number, _mode?: 'separable' | 'joint'): number {
+export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'components'>, outputs: number): number {
   const g = mcuGeometry(l);
   return g.mcux * g.blocksPerMcu * 64 * align(outputs, 4);
 }

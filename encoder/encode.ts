@@ -25,7 +25,7 @@ import { expandFileQualities, planeQuantization, writePlaneFiles, writeSpilledPl
 import type { CodedFiles } from '../core/quantize.ts';
 import type { LentThreads } from './jpeg-stack.ts';
 import type { SpilledPlanes } from './spill.ts';
-import { buildTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
+import { fixedTermFit, ILL_CONDITIONED, datasetInfo, layoutGuarded, makeLut, round, termsOf } from './fits.ts';
 import { trackUnfinished } from './unfinished.ts';
 
 export interface Progress {
@@ -393,7 +393,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   if ((basis === 'ptm' || basis === 'hsh' || basis === 'lptm') && streamsStack(stackBytes, (basis === 'lptm' ? terms + 4 : planes) * pixels * 4, options.streamAboveBytes)) {
     const a = designMatrix(lights, basis === 'hsh' ? 'hsh' : 'ptm', terms);
     if (lights.length >= FRAGILE_LIGHTS_PER_TERM * terms && designCondition(a, lights.length, terms) < ILL_CONDITIONED && !layoutGuarded(basis, planes, lights))
-      streamGuess = { ...buildTermFit(basis, planes, lights, undefined, undefined, profileOption === 'RGB'), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
+      streamGuess = { ...fixedTermFit(basis, planes, lights, profileOption === 'RGB'), lut: makeLut(capture.depth, profileOption === 'RGB' ? 'RGB' : 'sRGB') };
     else sampleFirst = true;
   }
   // the profile estimate gets one worker beside the main thread's fit and projection;

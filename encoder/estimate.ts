@@ -14,7 +14,7 @@ import { projectBand } from '../core/project.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { buildPcaModel, buildTermFit, termFitWithChoice, termSampleGram, kernelColumns, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit, type PcaModel } from './fits.ts';
+import { buildPcaModel, buildTermFit, fixedTermFit, termFitWithChoice, termSampleGram, kernelColumns, selectSamplePixels, datasetInfo, makeLut, pcaFitFromModel, quantizePlanes, samplePixels, type PcaFit, type PcaModel } from './fits.ts';
 import type { TermSampleGram } from './fits.ts';
 import { encodePlaneRgb, expandFileQualities, planeFileRgb } from './write-planes.ts';
 import type { Fit } from './pipeline.ts';
@@ -311,7 +311,7 @@ function foldMoments(input: EstimateInput, rows: readonly number[], profile: 'sR
 function foldTermFit(input: EstimateInput, family: Family, planes: number, trainLights: Vec3[]): Fit {
   const choice = guardChoice(input, family, planes);
   const linear = family.colorProfile === 'RGB';
-  return choice ? termFitWithChoice(family.basis, planes, trainLights, choice, linear) : buildTermFit(family.basis, planes, trainLights, undefined, undefined, linear);
+  return choice ? termFitWithChoice(family.basis, planes, trainLights, choice, linear) : fixedTermFit(family.basis, planes, trainLights, linear);
 }
 
 /** Pixels the guard's choice in the estimator reads (about a third of TERM_CHOICE_COLUMNS' pixels, the PCA's sample thinned). */

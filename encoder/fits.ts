@@ -116,21 +116,30 @@ export function termsOf(basis: BasisName, planes: number): number {
  * leave-one-out over lights (stability guard, docs/stability), unchanged unless that
  * wins by TERM_FIT_MARGIN_DB.
  */
-export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples, gramOf: () => TermSampleGram = () => termSampleGram(samples!, lights.length), linear = samples?.linear ?? false): TermFit {
+export function buildTermFit(basis: BasisName, planes: number, lights: Vec3[], samples?: TermFitSamples, gramOf: () => TermSampleGram = () => termSampleGram(samples!, lights.length)): TermFit {
+  const n = lights.length;
+  if (!samples || n < 3) return fixedTermFit(basis, planes, lights, samples?.linear);
+  const terms = termsOf(basis, planes);
+  const family = basis === 'hsh' ? 'hsh' : 'ptm';
+  // (the choice on the design in fit order, its projection back in the terms' own order)
+  const a = fitDesign(lights, family, terms, samples.linear);
+  const { g, columns, storage } = gramOf();
+  const band = isBand(lights);
+  const choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
+  return termFit(basis, planes, termProjection(lights, family, terms, choice.terms, choice.lambda, samples.linear, a), choice);
+}
+
+/**
+ * ptm/hsh least squares with the fixed tiny ridge (RIDGE), before any sample is read (a
+ * streamed guess, a fold with no choice to follow); `linear`: of linear values, which sets
+ * how a ring's fit brightens towards the pole (core/fit.ts zonalCentring).
+ */
+export function fixedTermFit(basis: BasisName, planes: number, lights: Vec3[], linear = false): TermFit {
   const n = lights.length;
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
-  let p: Float64Array;
-  let choice: TermFitChoice | undefined;
-  if (samples && n >= 3) {
-    // (the choice on the design in fit order, its projection back in the terms' own order)
-    const a = fitDesign(lights, family, terms, linear);
-    const { g, columns, storage } = gramOf();
-    const band = isBand(lights);
-    choice = chooseTermFit(a, n, terms, termOrders(family, terms, n, band, a), g, columns, storage, termOrderCap(family, terms, n));
-    p = termProjection(lights, family, terms, choice.terms, choice.lambda, linear, a);
-  } else p = zonalCentring(lights, family, terms) ? termProjection(lights, family, terms, terms, RIDGE, linear) : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
-  return termFit(basis, planes, p, choice);
+  const p = zonalCentring(lights, family, terms) ? termProjection(lights, family, terms, terms, RIDGE, linear) : ridgeProjection(designMatrix(lights, family, terms), n, terms, RIDGE);
+  return termFit(basis, planes, p);
 }
 
 /** A ptm/hsh fit of these planes from its projection (T × N, the basis's own term order). */

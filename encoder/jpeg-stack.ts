@@ -277,7 +277,7 @@ export class JpegWorkers {
     const mcuWidth = 8 * g.hmax;
     const columns = (j: number): [number, number] => [Math.min(width, Math.round((j * g.mcux) / k) * mcuWidth), Math.min(width, Math.round(((j + 1) * g.mcux) / k) * mcuWidth)];
     const t = fit.outputs;
-    const rowFloats = ringRowFloats(layouts[0], t, fit.mode);
+    const rowFloats = ringRowFloats(layouts[0], t);
     const published = new Int32Array(new SharedArrayBuffer(4 * (k + 1)));
     const slack = k > 1 && t > 0 ? (more.slack ?? ringSlack(k, rowFloats)) : 0;
     const slots = k > 1 && t > 0 ? touchedOnceFloat32((slack + 2) * k * rowFloats) : null;
