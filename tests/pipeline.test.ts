@@ -432,7 +432,7 @@ describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the
   const tiles = (w: number, h: number): number => tileLayout(w, h, AUTO_TILES).pixels.length;
 
   it('gives the walk one worker on captures of the real ones\' sizes, with fewer random samples where the bar is near', () => {
-    // realrti item3 (402 × 395, 72 lights): two workers and 60 000 random pixels peaked at 427–467 MB (bar 345)
+    // realrti item3 (402 × 395, 72 lights): two workers and 60 000 random pixels peaked at 454–468 MB (bar 345), one worker and 10 000 at 319–320
     const item3 = autoWalkRoom(stack(402, 395, 72), 72, tiles(402, 395), 60000, 2);
     expect(item3.workers).toBe(1);
     expect(item3.random).toBeGreaterThanOrEqual(10000);
