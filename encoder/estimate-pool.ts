@@ -39,6 +39,8 @@ type Work = { kind: 'fold'; family: Family; fold: number } | { kind: 'pca'; requ
 interface Job {
   id: number;
   work: Work;
+  /** The input set when the job was asked for (what a job run on this thread reads; workers have it already). */
+  input: EstimateInput | null;
   /** Jobs of higher priority are handed out first (ties in the order queued). */
   priority: number;
   /** Checked when the job's turn comes: a job no longer wanted resolves to undefined without running. */
@@ -181,8 +183,12 @@ export class EstimatorPool {
 
   private submit<T>(work: Work, priority: number, wanted?: () => boolean): Promise<T> {
     return new Promise<T>((resolve, reject) => {
-      const job: Job = { id: this.nextId++, work, priority, wanted, resolve: resolve as (v: unknown) => void, reject };
-      if (this.inline) void this.runInline(job);
+      const job: Job = { id: this.nextId++, work, input: this.input, priority, wanted, resolve: resolve as (v: unknown) => void, reject };
+      if (this.threads === 0) {
+        // (no workers at all: one job at a time, by priority, so that only one job's arrays are held)
+        this.enqueue(job);
+        void this.drainInline();
+      } else if (this.inline) void this.runInline(job);
       else {
         this.start();
         this.enqueue(job);
@@ -190,8 +196,31 @@ export class EstimatorPool {
     });
   }
 
+  private draining: Promise<void> | null = null;
+
+  /**
+   * A pool without workers runs its jobs on this thread one at a time, highest priority first
+   * (the order they are handed out to workers). Started all at once, as when a worker fails,
+   * their arrays were all held together: `--basis auto --threads 1` on a 300 × 220 × 50 capture
+   * peaked at 363 MB (bar 313).
+   */
+  private drainInline(): Promise<void> {
+    this.draining ??= (async () => {
+      try {
+        // (what the caller asks for in the same turn is queued first, and taken by priority)
+        await new Promise((resolve) => setImmediate(resolve));
+        for (let job = this.queue.shift(); job; job = this.queue.shift()) await this.runInline(job);
+      } finally {
+        this.draining = null;
+      }
+    })();
+    return this.draining;
+  }
+
   /** Run the queued folds on the calling thread (it has nothing else to do); resolves when the queue is empty. */
   async helpInline(): Promise<void> {
+    // (without workers the queue is already being run here: wait for it)
+    if (this.threads === 0) return this.drainInline();
     for (let job = this.queue.shift(); job; job = this.queue.shift()) await this.runInline(job);
   }
 
@@ -200,7 +229,7 @@ export class EstimatorPool {
       job.resolve(undefined);
       return Promise.resolve();
     }
-    return runWork(this.input, job.work).then(job.resolve, job.reject);
+    return runWork(job.input, job.work).then(job.resolve, job.reject);
   }
 
   /** Into the queue after every job of at least its priority. */

@@ -412,6 +412,22 @@ describe('estimator pool', () => {
     }
   });
 
+  it('without workers runs its jobs on this thread one at a time, highest priority first, to the same estimates', async () => {
+    const data = await input();
+    const pool = new EstimatorPool(0);
+    pool.setInput(data);
+    const done: string[] = [];
+    // (asked in the same turn: the short ptm job first, at a lower priority than the long pca one)
+    const short = pool.estimate(ptm, undefined, 1).then((e) => (done.push('ptm'), e));
+    const long = pool.estimate(pca, undefined, 2).then((e) => (done.push('pca'), e));
+    const [a, b] = await Promise.all([short, long]);
+    // (started together, the short one would end first)
+    expect(done).toEqual(['pca', 'ptm']);
+    expect(a).toEqual(await estimateFamily(data, ptm));
+    expect(b).toEqual(await estimateFamily(data, pca));
+    await pool.close();
+  });
+
   it('measures a fold asked for twice once, and hands out queued folds by priority', async () => {
     const data = await input();
     const pool = new EstimatorPool(1);
