@@ -7,7 +7,7 @@ import path from 'node:path';
 import { expectationError, RtiError } from '../core/errors.ts';
 import { planeFileCount, stringifyInfo, type PlaneLayout, type RtiInfo } from '../core/format.ts';
 import type { Vec3 } from '../core/lights.ts';
-import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS, tileLayout } from './estimate.ts';
+import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS, tileMosaicPixels } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { checkTarget, type AutoChoice } from './auto.ts';
 import { FitPlan } from './fit-plan.ts';
@@ -214,12 +214,11 @@ export function holdsPastBar(stackBytes: number, planeBytes: number): boolean {
  * are pca's; ptm, hsh and lptm cost less with many lights (ESTIMATE_COSTS, `basis`).
  */
 export function smallStackRoom(stackBytes: number, pixels: number, lights: number, tiles: number, random: number, estimate: boolean, basis: BasisName = 'pca'): { worker: boolean; random: number; estimate: boolean } {
-  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES - SMALL_STACK_PIXEL_BYTES * pixels;
-  const perPixel = lights * 3 * 4;
+  const bar = smallStackBar(stackBytes) - SMALL_STACK_PIXEL_BYTES * pixels;
   const cost = ESTIMATE_COSTS[basis === 'pca' || basis === 'lptm' ? basis : 'ptm'];
-  if (estimate && cost.worker[0] + stackBytes + perPixel * (tiles + random) + cost.worker[1] * lights <= bar) return { worker: true, random, estimate: true };
-  // (random pixels this thread leaves room for, with or without the estimate)
-  const room = ([fixed, perLight]: readonly [number, number]): number => Math.floor((bar - fixed - stackBytes - perLight * lights) / perPixel) - tiles;
+  // (random pixels left room for, with the estimate on a worker, on this thread, or without it)
+  const room = ([fixed, perLight]: readonly [number, number]): number => randomRoom(bar, stackBytes, fixed + perLight * lights, lights, tiles);
+  if (estimate && room(cost.worker) >= random) return { worker: true, random, estimate: true };
   const least = Math.min(random, MIN_RANDOM_PIXELS);
   if (estimate && room(cost.inline) >= least) return { worker: false, random: Math.min(random, room(cost.inline)), estimate: true };
   return { worker: false, random: Math.max(least, Math.min(random, room(NO_ESTIMATE_COST))), estimate: false };
@@ -247,9 +246,8 @@ const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number,
  */
 export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, random: number, threads: number): { workers: number; random: number } {
   // (the planes of the choice come after the walk: SMALL_STACK_PIXEL_BYTES is not counted here)
-  const bar = 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
-  const perPixel = lights * 3 * 4;
-  const room = (workers: number): number => Math.floor((bar - stackBytes - autoWalkCost(workers, lights)) / perPixel) - tiles;
+  const bar = smallStackBar(stackBytes);
+  const room = (workers: number): number => randomRoom(bar, stackBytes, autoWalkCost(workers, lights), lights, tiles);
   for (let workers = Math.min(2, threads); workers > 1; workers--) if (room(workers) >= random) return { workers, random };
   return { workers: 1, random: Math.max(Math.min(random, MIN_RANDOM_PIXELS), Math.min(random, room(1))) };
 }
@@ -263,6 +261,17 @@ export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, 
  */
 function autoWalkCost(workers: number, lights: number): number {
   return 125e6 + workers * (13e6 + 1.2e6 * lights);
+}
+/** Issue #2's memory bar for a stack of these bytes (1.3 × the stack + 300 MB), less SMALL_STACK_MARGIN_BYTES. */
+function smallStackBar(stackBytes: number): number {
+  return 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
+}
+/**
+ * Random sampled pixels that fit under `bar` beside the stack, a peak of `fixed` bytes and
+ * the sample matrix (12 bytes a light a pixel, `tiles` of its pixels the tiles').
+ */
+function randomRoom(bar: number, stackBytes: number, fixed: number, lights: number, tiles: number): number {
+  return Math.floor((bar - fixed - stackBytes) / (lights * 3 * 4)) - tiles;
 }
 /** The same without a profile estimate (pca's; the other bases' are lower). */
 const NO_ESTIMATE_COST = [87e6, 0.3e6] as const;
@@ -353,7 +362,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   let autoWorkers = Math.min(2, threads);
   let tightWalk = false;
   if (auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
-    const room = autoWalkRoom(stackBytes, lights.length, tileLayout(capture.width, capture.height, tileCount).pixels.length, randomPixels, threads);
+    const room = autoWalkRoom(stackBytes, lights.length, tileMosaicPixels(capture.width, capture.height, tileCount), randomPixels, threads);
     tightWalk = room.workers < autoWorkers || room.random < randomPixels;
     autoWorkers = room.workers;
     randomPixels = room.random;

@@ -184,11 +184,7 @@ export class EstimatorPool {
   private submit<T>(work: Work, priority: number, wanted?: () => boolean): Promise<T> {
     return new Promise<T>((resolve, reject) => {
       const job: Job = { id: this.nextId++, work, input: this.input, priority, wanted, resolve: resolve as (v: unknown) => void, reject };
-      if (this.threads === 0) {
-        // (no workers at all: one job at a time, by priority, so that only one job's arrays are held)
-        this.enqueue(job);
-        void this.drainInline();
-      } else if (this.inline) void this.runInline(job);
+      if (this.inline) this.runHere([job]);
       else {
         this.start();
         this.enqueue(job);
@@ -199,11 +195,16 @@ export class EstimatorPool {
   private draining: Promise<void> | null = null;
 
   /**
-   * A pool without workers runs its jobs on this thread one at a time, highest priority first
-   * (the order they are handed out to workers). Started all at once, as when a worker fails,
-   * their arrays were all held together: `--basis auto --threads 1` on a 300 × 220 × 50 capture
-   * peaked at 363 MB (bar 313).
+   * Jobs run on this thread (a pool without workers, or whose workers failed or went): one
+   * at a time, highest priority first (the order they are handed out to workers). Started
+   * all at once, their arrays were all held together: `--basis auto --threads 1` on a 300 ×
+   * 220 × 50 capture peaked at 363 MB (bar 313).
    */
+  private runHere(jobs: readonly Job[]): void {
+    for (const job of jobs) this.enqueue(job);
+    void this.drainInline();
+  }
+
   private drainInline(): Promise<void> {
     this.draining ??= (async () => {
       try {
@@ -220,7 +221,7 @@ export class EstimatorPool {
   /** Run the queued folds on the calling thread (it has nothing else to do); resolves when the queue is empty. */
   async helpInline(): Promise<void> {
     // (without workers the queue is already being run here: wait for it)
-    if (this.threads === 0) return this.drainInline();
+    if (this.inline) return this.drainInline();
     for (let job = this.queue.shift(); job; job = this.queue.shift()) await this.runInline(job);
   }
 
@@ -257,7 +258,7 @@ export class EstimatorPool {
   private fail(e: Error): void {
     if (this.failed) return;
     this.failed = e;
-    for (const job of this.strand()) void this.runInline(job);
+    this.runHere(this.strand());
   }
 
   /** Take every job off the workers and the queue (to run inline). */
@@ -276,7 +277,7 @@ export class EstimatorPool {
   release(): void {
     const stranded = this.strand();
     void this.close();
-    for (const job of stranded) void this.runInline(job);
+    this.runHere(stranded);
   }
 
   /** End the pool (its owner, when the encode is done). */

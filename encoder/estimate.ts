@@ -47,14 +47,25 @@ export interface TileLayout {
   pixels: Int32Array;
 }
 
+/** tileLayout's tile side and its mosaic's columns and rows of tiles. */
+function tileGrid(width: number, height: number, count: number, size: number): { side: number; columns: number; rows: number } {
+  const side = Math.max(8, Math.min(size, Math.floor(Math.min(width, height) / 2) & ~7));
+  const columns = Math.ceil(Math.sqrt(count));
+  return { side, columns, rows: Math.ceil(count / columns) };
+}
+
+/** The pixels of tileLayout's mosaic (its `pixels.length`), without laying it out. */
+export function tileMosaicPixels(width: number, height: number, count = 12, size = 48): number {
+  const { side, columns, rows } = tileGrid(width, height, count, size);
+  return columns * side * rows * side;
+}
+
 /**
  * Tiles spread over the image (a jittered grid), as a mosaic whose raster order is the
  * sample order. Small images get fewer/smaller tiles.
  */
 export function tileLayout(width: number, height: number, count = 12, size = 48, seed = 5): TileLayout {
-  const side = Math.max(8, Math.min(size, Math.floor(Math.min(width, height) / 2) & ~7));
-  const columns = Math.ceil(Math.sqrt(count));
-  const rows = Math.ceil(count / columns);
+  const { side, columns, rows } = tileGrid(width, height, count, size);
   const random = createRandom(seed);
   const origins: [number, number][] = [];
   for (let r = 0; r < rows; r++) {

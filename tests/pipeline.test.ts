@@ -11,7 +11,7 @@ import { SpilledPlanes } from '../encoder/spill.ts';
 import { END, endWorker } from '../encoder/end-worker.ts';
 import { Worker } from 'node:worker_threads';
 import { RtiError } from '../core/errors.ts';
-import { AUTO_TILES, tileLayout } from '../encoder/estimate.ts';
+import { AUTO_TILES, tileLayout, tileMosaicPixels } from '../encoder/estimate.ts';
 import { autoWalkRoom, encodeStack, holdsPastBar, smallStackRoom, streamsStack } from '../encoder/encode.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { vi } from 'vitest';
@@ -429,7 +429,11 @@ describe('smallStackRoom (a small held stack within the memory bar: the profile 
 
 describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the walk\'s workers, the random samples)', () => {
   const stack = (w: number, h: number, lights: number): number => w * h * 3 * lights;
-  const tiles = (w: number, h: number): number => tileLayout(w, h, AUTO_TILES).pixels.length;
+  const tiles = (w: number, h: number): number => tileMosaicPixels(w, h, AUTO_TILES);
+
+  it('counts the tile mosaic\'s pixels as tileLayout lays them out', () => {
+    for (const [w, h] of [[402, 395], [120, 90], [64, 48], [4096, 4096], [9, 9]]) for (const count of [AUTO_TILES, 12]) expect(tileMosaicPixels(w, h, count)).toBe(tileLayout(w, h, count).pixels.length);
+  });
 
   it('gives the walk one worker on captures of the real ones\' sizes, with fewer random samples where the bar is near', () => {
     // realrti item3 (402 × 395, 72 lights): two workers and 60 000 random pixels peaked at 454–468 MB (bar 345), one worker and 10 000 at 319–320
