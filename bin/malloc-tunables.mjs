@@ -20,6 +20,24 @@ import { closeSync, openSync, readdirSync, readFileSync, readSync, statSync } fr
 import path from 'node:path';
 
 export const TUNABLE = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
+/**
+ * Every encode the CLI runs as a program (bin/rti.mjs's first lines, a shell script that
+ * starts Node) has glibc.malloc.arena_max=2, whatever its size: with an arena per thread, the
+ * memory of --basis auto's estimate worker, freed in its arena when it ends, was not reused
+ * by the planes after it. --basis auto --target-psnr 33 peaked at 336–347 MB against 395–435
+ * on a 600 × 450 × 120 capture (bar 426), realrti item3 and item11 at 248 and 305 against 285
+ * and 342; the default encode of item3 at 270–271 against 290–301, of item11 263–264 against
+ * 277, of 600 × 450 × 120 359–360 against 372–374 (`/usr/bin/time`, stop 37). Hugetlb stays for large inputs only (a
+ * small stack's pages are not worth a huge page each).
+ */
+export const ARENA_TUNABLE = 'glibc.malloc.arena_max=2';
+
+/** The environment the CLI's first lines give Node: ARENA_TUNABLE added to GLIBC_TUNABLES unless it sets arena_max already (benches run encodes in it). */
+export function cliEnv(env = process.env) {
+  const current = env.GLIBC_TUNABLES ?? '';
+  if (/(^|:)glibc\.malloc\.arena_max=/.test(current)) return { ...env };
+  return { ...env, GLIBC_TUNABLES: current ? `${current}:${ARENA_TUNABLE}` : ARENA_TUNABLE };
+}
 /** Inputs whose files (the .lp's folder) add up to at least this many bytes are encoded with the tunable. */
 export const LARGE_INPUT_BYTES = 64 * 1024 * 1024;
 

@@ -242,14 +242,19 @@ const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number,
  * keep its peak under the memory bar, by smallStackRoom's reckoning with the walk's costs
  * (autoWalkCost). With two workers and 60 000 random pixels, realrti's six captures peaked
  * at 371–468 MB against bars of 315–364; one worker costs 80–105 MB less, and they peaked at
- * 284–339 MB with this (docs/encode-speed.md, stop 36).
+ * 284–339 MB with this (docs/encode-speed.md, stop 36). `fits` is false where even one worker
+ * with the fewest samples would pass the bar beside the held stack: the encoder then samples
+ * the stack in a pass of its own and decodes it again for the planes, so that the stack is not
+ * held during the walk (realrti item3 287–294 MB against 314–320; 600 × 450 × 120 422 against
+ * 471, bar 426; stop 37).
  */
-export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, random: number, threads: number): { workers: number; random: number } {
+export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, random: number, threads: number): { workers: number; random: number; fits: boolean } {
   // (the planes of the choice come after the walk: SMALL_STACK_PIXEL_BYTES is not counted here)
   const bar = smallStackBar(stackBytes);
   const room = (workers: number): number => randomRoom(bar, stackBytes, autoWalkCost(workers, lights), lights, tiles);
-  for (let workers = Math.min(2, threads); workers > 1; workers--) if (room(workers) >= random) return { workers, random };
-  return { workers: 1, random: Math.max(Math.min(random, MIN_RANDOM_PIXELS), Math.min(random, room(1))) };
+  for (let workers = Math.min(2, threads); workers > 1; workers--) if (room(workers) >= random) return { workers, random, fits: true };
+  const least = Math.min(random, MIN_RANDOM_PIXELS);
+  return { workers: 1, random: Math.max(least, Math.min(random, room(1))), fits: room(1) >= least };
 }
 /**
  * --basis auto's peak on a small stack besides the stack and the sample matrix: a base, and
@@ -361,8 +366,11 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   // --basis auto on a small stack: as many walk workers and random pixels as the memory bar leaves room for
   let autoWorkers = Math.min(2, threads);
   let tightWalk = false;
+  // (a walk that would pass the bar beside the held stack: the samples in a pass of their own, the stack not held during it)
+  let walkSampledFirst = false;
   if (auto && !projectsInParallel(pixels, threads, options.parallelFromPixels)) {
     const room = autoWalkRoom(stackBytes, lights.length, tileMosaicPixels(capture.width, capture.height, tileCount), randomPixels, threads);
+    walkSampledFirst = !room.fits;
     tightWalk = room.workers < autoWorkers || room.random < randomPixels;
     autoWorkers = room.workers;
     randomPixels = room.random;
@@ -450,7 +458,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients && basis !== 'lptm',
     coefficientsAnySize: pcaPastBar,
     // (and where they are not baseline JPEG files on display values: sampled, then streamed)
-    streamPastBar: pcaPastBar,
+    streamPastBar: pcaPastBar || walkSampledFirst,
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
     sharedScale: options.sharedScale ?? true,

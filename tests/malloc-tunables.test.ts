@@ -2,10 +2,11 @@
 import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
+import { pathToFileURL } from 'node:url';
 import sharp from 'sharp';
 import { describe, expect, it } from 'vitest';
 // @ts-expect-error plain JavaScript module without types
-import { decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
+import { ARENA_TUNABLE, cliEnv, decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
 import { captureFixture } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
@@ -25,6 +26,26 @@ describe('malloc tunables', () => {
     expect(tunedEnv({ RTI_MALLOC: 'default' }, 'linux')).toBeUndefined();
     expect(tunedEnv({}, 'darwin')).toBeUndefined();
     expect(tunedEnv({}, 'win32')).toBeUndefined();
+  });
+
+  it.runIf(process.platform === 'linux')('starts Node with glibc kept to two arenas when bin/rti.mjs runs as a program, as cliEnv says, keeping a set arena_max and other tunables', async () => {
+    const report = path.join(capture.dir, 'report-tunables.mjs');
+    await fs.writeFile(report, "import { isMainThread } from 'node:worker_threads';\nif (isMainThread) process.stderr.write('tunables=' + (process.env.GLIBC_TUNABLES ?? '') + '\\n');\n");
+    const tunables = (set: string | undefined): string[] => {
+      const env: NodeJS.ProcessEnv = { ...process.env, NODE_OPTIONS: `--import=${pathToFileURL(report).href}` };
+      if (set === undefined) delete env.GLIBC_TUNABLES;
+      else env.GLIBC_TUNABLES = set;
+      const r = spawnSync(RTI, ['--help'], { encoding: 'utf8', env });
+      expect(r.status).toBe(0);
+      expect(r.stdout).toContain('Usage');
+      return r.stderr.split('\n').filter((l) => l.startsWith('tunables=')).map((l) => l.slice('tunables='.length));
+    };
+    expect(tunables(undefined)).toEqual([ARENA_TUNABLE]);
+    expect(tunables('')).toEqual([ARENA_TUNABLE]);
+    expect(tunables('glibc.malloc.tcache_count=0')).toEqual([`glibc.malloc.tcache_count=0:${ARENA_TUNABLE}`]);
+    expect(tunables('glibc.malloc.arena_max=4')).toEqual(['glibc.malloc.arena_max=4']);
+    // the benches' encodes get the same environment
+    for (const set of [undefined, 'glibc.malloc.tcache_count=0', 'glibc.malloc.arena_max=4']) expect([cliEnv(set === undefined ? {} : { GLIBC_TUNABLES: set }).GLIBC_TUNABLES]).toEqual(tunables(set));
   });
 
   it("sizes the capture a command line names by its .lp folder's files, and tunes only large ones", async () => {

@@ -445,17 +445,22 @@ describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the
     const item11 = autoWalkRoom(stack(567, 534, 54), 54, tiles(567, 534), 60000, 2);
     expect(item11.workers).toBe(1);
     expect(item11.random).toBeGreaterThan(item3.random);
+    // item3's walk beside its held stack would pass the bar even with the fewest samples: the encoder samples it first (fits false); item11's fits
+    expect(item3.fits).toBe(false);
+    expect(item11.fits).toBe(true);
     // one thread: never more workers than threads
     expect(autoWalkRoom(stack(402, 395, 72), 72, tiles(402, 395), 60000, 1).workers).toBe(1);
   });
 
   it('keeps two workers and every random sample where the bar leaves room, and the fewest samples where nothing fits', () => {
     // 2000 × 1500 × 60 (bar 1002 MB) peaked at 844–854 MB with two workers and with one (the choice's planes, after the walk, peak there)
-    expect(autoWalkRoom(stack(2000, 1500, 60), 60, tiles(2000, 1500), 60000, 2)).toEqual({ workers: 2, random: 60000 });
+    expect(autoWalkRoom(stack(2000, 1500, 60), 60, tiles(2000, 1500), 60000, 2)).toEqual({ workers: 2, random: 60000, fits: true });
+    // 600 × 450 × 120: past the bar beside the held stack (471 MB, bar 426), sampled first 422
+    expect(autoWalkRoom(stack(600, 450, 120), 120, tiles(600, 450), 60000, 2)).toEqual({ workers: 1, random: 10000, fits: false });
     // 120 × 90 × 200: the walk alone is past the bar; one worker, the fewest random pixels
-    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 10800, 2)).toEqual({ workers: 1, random: 10000 });
-    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 5000, 2)).toEqual({ workers: 1, random: 5000 });
-    expect(autoWalkRoom(stack(200, 150, 400), 400, tiles(200, 150), 30000, 2)).toEqual({ workers: 1, random: 10000 });
+    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 10800, 2)).toEqual({ workers: 1, random: 10000, fits: false });
+    expect(autoWalkRoom(stack(120, 90, 200), 200, tiles(120, 90), 5000, 2)).toEqual({ workers: 1, random: 5000, fits: false });
+    expect(autoWalkRoom(stack(200, 150, 400), 400, tiles(200, 150), 30000, 2)).toEqual({ workers: 1, random: 10000, fits: false });
   });
 });
 
