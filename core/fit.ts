@@ -243,45 +243,16 @@ function zonalTerms(basis: 'ptm' | 'hsh', terms: number): number[] {
  * from a ring at 20°. Above 30°, H₁⁰ grows towards the pole, and the smallest coefficients
  * brighten the image that way, as a lit surface does; they are kept.
  *
- * Measured through the encoder, at held-out lights over the hemisphere with the viewer's
- * guard: on bench/rings.ts's 99 synthetic rings (docs/stability/rings.md; 8–32 lights at
- * 20°–80°) ptm gained 44.0 dB in all (−0.01 to +1.43 per ring) and hsh 12 planes 40.1 (up to
- * +4.6, at 20°); on synthrti's Dome/ lights at each of their elevations (20 rings of 8–18
- * lights, scored on Test/: the same bench), ptm 0.0 to +1.7 dB on every one and hsh 12 planes
- * +4.2 to +6.4 at 10° (unchanged above 30°), and rings where ptm is more than 0.5 dB under hsh
- * 12 planes went from 7 to 2 (single4 at 50° and 70°: 0.97 and 1.94 dB, where hsh's own
- * smallest coefficients brighten the image towards the pole as it does, and ptm's centred
- * fit holds it flat); in the stability study 21 encodes on rings changed, +26.4 dB in all, and its
- * last 3 misses of the bar (synthrti single8's ring at 30°: ptm, and lptm and hsh 27 written
- * as ptm, 1.41 dB under hsh 12 planes) went. In a first try that fitted with a fixed ridge,
- * hsh's 4 terms centred above 30° were 0.1–3.9 dB worse than as they were (synthrti's rings
- * at 50° and 70°): hence the test. Rings whose lights spread a few degrees in elevation are
- * centred too; there the photos set most of that change, and the centring moves only what
- * the ridge adds (on 16 lights within ±4.5° of 15°–50°, −0.4 to +0.6 dB; within ±0.5° of 20°,
- * as on an exact ring, hsh 12 planes +4.6 dB and ptm +1.4).
- *
  * The HSH trend of pca's kernel (trendProjection) is centred in the same way, and so is the
- * trend chooseKernel scores. On 16 lights at 15° pca 9 planes then held the study's scene
- * 16.6 dB against 11.8 (ptm 16.9, before the lift below); on 16 lights within ±4.5° of 15°,
- * 22.2 against 21.5.
+ * trend chooseKernel scores.
  *
  * ptm's constant is also lifted (`lift`): its column becomes 1 + β (r₀² − r²) in r² = x² + y²
  * (1 on the ring: the same fit of the ring's photos), so that where the ridge leaves the
  * centred terms at zero the image brightens towards the pole as a matte surface's does, to
  * (1 / z₀)^γ times the ring's at the pole for a ring at height z₀ = sin(elevation): γ = 1 on
  * linear values (n·l grows as z for the light's constant part), 1/2.2 on display values.
- * Against the centring alone (the image held flat in elevation), through bench/rings.ts: on
- * display values +160.4 dB over its 99 synthetic and 20 synthrti rings (−0.04 at worst; +4 to
- * +16 on synthrti's rings at 10° and 30°), and rings where ptm is more than 0.5 dB under hsh
- * 12 planes 2 → 1 (single4 at 70°: 1.39 dB); the full linear lift z / z₀ on display values
- * gained only 44.6 (single1 at 30°: −1.7), and γ = 1/2.2 on linear values 52.3 against 159.0
- * for γ = 1; β fitted by least squares to (z / z₀)^γ over the hemisphere (uniform in z) instead
- * of matched at the pole gained 137.0, −1.31 at worst. In the stability study (display values)
- * 27 encodes on rings, +90.8 dB in all,
- * none worse. hsh's H₁⁰ lifted the same way gained 199.8 dB for hsh 12 planes on the same
- * rings but lost up to 2.0 at 50°–70°, and made hsh 12 planes better than ptm by more than
- * 0.5 dB on 8 of them (synthrti's rings at 10°, single8's at 30°), where the encoder writes
- * ptm: not kept.
+ * hsh's H₁⁰ is not lifted. What each choice gained and lost, measured through the encoder:
+ * docs/stability/ring-fits.md.
  */
 export function zonalCentring(lights: readonly Vec3[], basis: 'ptm' | 'hsh', terms: number, linear = false): Centring | null {
   const zonal = zonalTerms(basis, terms);
