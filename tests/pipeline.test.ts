@@ -464,6 +464,29 @@ describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the
   });
 });
 
+describe('--basis auto on a small stack whose walk would pass the bar beside the held stack', () => {
+  it('samples the stack in a pass of its own, walks, then decodes it again for the planes (the stack not held during the walk)', async () => {
+    // 64 × 48 × 90: one walk worker with the fewest samples does not fit beside the held stack (autoWalkRoom fits: false)
+    const lights = 90;
+    expect(autoWalkRoom(64 * 48 * 3 * lights, lights, tileMosaicPixels(64, 48, AUTO_TILES), 60000, 2).fits).toBe(false);
+    const { dir, lp } = await makeCapture({ width: 64, height: 48, lights, format: 'jpg' });
+    const out = await makeTempDir();
+    const stages: string[] = [];
+    try {
+      const r = await encodeStack({ input: lp, output: path.join(out, 'auto'), basis: 'auto', targetPsnr: 30, threads: 2, onProgress: (p) => void (stages[stages.length - 1] !== p.stage && stages.push(p.stage)) });
+      const walk = stages.indexOf('estimate');
+      expect(walk).toBeGreaterThan(stages.indexOf('decode'));
+      // decoded again after the walk (held, the stack is decoded once, before it)
+      expect(stages.indexOf('decode', walk)).toBeGreaterThan(walk);
+      expect(Number.isFinite(r.fitPsnr)).toBe(true);
+      expect(Number.isFinite(r.estimatedPsnr)).toBe(true);
+    } finally {
+      await fs.rm(out, { recursive: true, force: true });
+      await fs.rm(dir, { recursive: true, force: true });
+    }
+  });
+});
+
 describe('streamsStack (which ptm/hsh stacks are held whole)', () => {
   const stack = (side: number, lights: number): number => side * side * 3 * lights;
   const planes = (side: number, n: number): number => side * side * 4 * n;
