@@ -21,22 +21,27 @@ import path from 'node:path';
 
 export const TUNABLE = 'glibc.malloc.hugetlb=1:glibc.malloc.arena_max=2';
 /**
- * Every encode the CLI runs as a program (bin/rti.mjs's first lines, a shell script that
- * starts Node) has glibc.malloc.arena_max=2, whatever its size: with an arena per thread, the
- * memory of --basis auto's estimate worker, freed in its arena when it ends, was not reused
- * by the planes after it. --basis auto --target-psnr 33 peaked at 336–347 MB against 395–435
- * on a 600 × 450 × 120 capture (bar 426), realrti item3 and item11 at 248 and 305 against 285
- * and 342; the default encode of item3 at 270–271 against 290–301, of item11 263–264 against
- * 277, of 600 × 450 × 120 359–360 against 372–374 (`/usr/bin/time`, stop 37). Hugetlb stays for large inputs only (a
- * small stack's pages are not worth a huge page each).
+ * `--basis auto` encodes of any size run in a child with glibc.malloc.arena_max=2 alone (large
+ * inputs get TUNABLE): glibc gives each thread that allocates its own arena, and the memory
+ * of the walk's estimate worker, freed in its arena when it ends, was not reused by the main
+ * thread's planes after it. `--target-psnr 33` peaked at 336–347 MB against 395–435 on a
+ * 600 × 450 × 120 capture (bar 426), realrti item3 and item11 at 248 and 305 against 285 and 342
+ * (`/usr/bin/time`, stop 37); the waiting parent holds 44 MB, so other small encodes, which
+ * gain 10–20 MB (item1's default 258–259 against 274–280), stay in one process. Huge pages stay
+ * for large inputs (a small stack's pages are not worth one each).
  */
 export const ARENA_TUNABLE = 'glibc.malloc.arena_max=2';
 
-/** The environment the CLI's first lines give Node: ARENA_TUNABLE added to GLIBC_TUNABLES unless it sets arena_max already (benches run encodes in it). */
-export function cliEnv(env = process.env) {
+/** `env` with ARENA_TUNABLE added to GLIBC_TUNABLES, or undefined where it sets arena_max already (benches run auto encodes in it). */
+export function arenaEnv(env = process.env) {
   const current = env.GLIBC_TUNABLES ?? '';
-  if (/(^|:)glibc\.malloc\.arena_max=/.test(current)) return { ...env };
+  if (/(^|:)glibc\.malloc\.arena_max=/.test(current)) return undefined;
   return { ...env, GLIBC_TUNABLES: current ? `${current}:${ARENA_TUNABLE}` : ARENA_TUNABLE };
+}
+
+/** Whether an `encode` command line asks for --basis auto. */
+export function asksAuto(args) {
+  return args.some((a, i) => a === '--basis=auto' || (a === '--basis' && args[i + 1] === 'auto'));
 }
 /** Inputs whose files (the .lp's folder) add up to at least this many bytes are encoded with the tunable. */
 export const LARGE_INPUT_BYTES = 64 * 1024 * 1024;
@@ -145,8 +150,7 @@ export function imageSize(b) {
 
 /** The environment to encode this command line in (see tunedEnv), or undefined to encode in this process. */
 export function encodeEnv(args, env = process.env, platform = process.platform) {
-  const tuned = tunedEnv(env, platform);
-  if (!tuned) return undefined;
-  if (env.RTI_MALLOC === 'hugetlb') return tuned;
-  return inputBytes(args) >= LARGE_INPUT_BYTES || decodedBytes(args) >= LARGE_STACK_BYTES ? tuned : undefined;
+  if (platform !== 'linux' || env.RTI_MALLOC === 'default') return undefined;
+  if (env.RTI_MALLOC === 'hugetlb' || inputBytes(args) >= LARGE_INPUT_BYTES || decodedBytes(args) >= LARGE_STACK_BYTES) return tunedEnv(env, platform);
+  return asksAuto(args) ? arenaEnv(env) : undefined;
 }

@@ -1,8 +1,4 @@
-#!/bin/sh
-':' //; case ":$GLIBC_TUNABLES:" in *:glibc.malloc.arena_max=*) ;; *) GLIBC_TUNABLES="${GLIBC_TUNABLES:+$GLIBC_TUNABLES:}glibc.malloc.arena_max=2"; export GLIBC_TUNABLES ;; esac; exec node "$0" "$@"
-// (Run as a program, the two lines above are a shell script that starts Node on this file
-// with glibc's malloc kept to two arenas, as the encoder is measured: see SMALL_TUNABLE in
-// bin/malloc-tunables.mjs. To Node they are a string and a comment.)
+#!/usr/bin/env node
 // Runs the CLI from the bundle of its TypeScript sources (bin/cli-bundle.mjs: made on
 // npm ci and whenever the sources change), else from the sources through tsx.
 // A large encode runs in a child process with glibc's malloc set to use transparent huge

@@ -2,11 +2,10 @@
 import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
-import { pathToFileURL } from 'node:url';
 import sharp from 'sharp';
 import { describe, expect, it } from 'vitest';
 // @ts-expect-error plain JavaScript module without types
-import { ARENA_TUNABLE, cliEnv, decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
+import { ARENA_TUNABLE, arenaEnv, asksAuto, decodedBytes, encodeEnv, imageSize, inputBytes, LARGE_INPUT_BYTES, TUNABLE, tunedEnv } from '../bin/malloc-tunables.mjs';
 import { captureFixture } from './helpers.ts';
 
 const ROOT = path.resolve(import.meta.dirname, '..');
@@ -28,24 +27,28 @@ describe('malloc tunables', () => {
     expect(tunedEnv({}, 'win32')).toBeUndefined();
   });
 
-  it.runIf(process.platform === 'linux')('starts Node with glibc kept to two arenas when bin/rti.mjs runs as a program, as cliEnv says, keeping a set arena_max and other tunables', async () => {
-    const report = path.join(capture.dir, 'report-tunables.mjs');
-    await fs.writeFile(report, "import { isMainThread } from 'node:worker_threads';\nif (isMainThread) process.stderr.write('tunables=' + (process.env.GLIBC_TUNABLES ?? '') + '\\n');\n");
-    const tunables = (set: string | undefined): string[] => {
-      const env: NodeJS.ProcessEnv = { ...process.env, NODE_OPTIONS: `--import=${pathToFileURL(report).href}` };
-      if (set === undefined) delete env.GLIBC_TUNABLES;
-      else env.GLIBC_TUNABLES = set;
-      const r = spawnSync(RTI, ['--help'], { encoding: 'utf8', env });
-      expect(r.status).toBe(0);
-      expect(r.stdout).toContain('Usage');
-      return r.stderr.split('\n').filter((l) => l.startsWith('tunables=')).map((l) => l.slice('tunables='.length));
-    };
-    expect(tunables(undefined)).toEqual([ARENA_TUNABLE]);
-    expect(tunables('')).toEqual([ARENA_TUNABLE]);
-    expect(tunables('glibc.malloc.tcache_count=0')).toEqual([`glibc.malloc.tcache_count=0:${ARENA_TUNABLE}`]);
-    expect(tunables('glibc.malloc.arena_max=4')).toEqual(['glibc.malloc.arena_max=4']);
-    // the benches' encodes get the same environment
-    for (const set of [undefined, 'glibc.malloc.tcache_count=0', 'glibc.malloc.arena_max=4']) expect([cliEnv(set === undefined ? {} : { GLIBC_TUNABLES: set }).GLIBC_TUNABLES]).toEqual(tunables(set));
+  it('runs --basis auto on Linux with glibc kept to two arenas (arena_max=2 alone on a small input), once, keeping other tunables', () => {
+    expect(asksAuto(['x.lp', '--basis', 'auto', '--target-psnr', '33'])).toBe(true);
+    expect(asksAuto(['x.lp', '--basis=auto'])).toBe(true);
+    expect(asksAuto(['x.lp', '--basis', 'pca', 'auto'])).toBe(false);
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], {}, 'linux')?.GLIBC_TUNABLES).toBe(ARENA_TUNABLE);
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], { GLIBC_TUNABLES: 'glibc.malloc.tcache_count=0' }, 'linux')?.GLIBC_TUNABLES).toBe(`glibc.malloc.tcache_count=0:${ARENA_TUNABLE}`);
+    // the child it starts (arena_max set) encodes in its own process, as does a set arena_max
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], { GLIBC_TUNABLES: ARENA_TUNABLE }, 'linux')).toBeUndefined();
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], { GLIBC_TUNABLES: 'glibc.malloc.arena_max=4' }, 'linux')).toBeUndefined();
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], { RTI_MALLOC: 'default' }, 'linux')).toBeUndefined();
+    expect(encodeEnv([capture.lp, '--basis', 'auto'], {}, 'darwin')).toBeUndefined();
+    expect(encodeEnv([capture.lp, '--basis', 'pca'], {}, 'linux')).toBeUndefined();
+    expect(arenaEnv({ PATH: '/bin' })).toEqual({ PATH: '/bin', GLIBC_TUNABLES: ARENA_TUNABLE });
+  });
+
+  it.runIf(process.platform === 'linux')('encodes --basis auto in a child with arena_max=2, passing its output through', async () => {
+    const out = path.join(capture.dir, 'out-auto');
+    const r = spawnSync(process.execPath, ['--import', REPORT, RTI, 'encode', capture.lp, '-o', out, '--basis', 'auto', '--max-bpp', '2', '--json'], { encoding: 'utf8', env: { ...process.env, GLIBC_TUNABLES: '' } });
+    expect(r.status).toBe(0);
+    expect(r.stderr.split('\n').filter((l) => l.startsWith('tunables ')).map((l) => l.replace(/ pid \d+$/, ''))).toEqual([`tunables ${ARENA_TUNABLE}`]);
+    expect(JSON.parse(r.stdout.trim()).auto).toBeDefined();
+    await fs.access(path.join(out, 'info.json'));
   });
 
   it("sizes the capture a command line names by its .lp folder's files, and tunes only large ones", async () => {
