@@ -245,8 +245,8 @@ const ESTIMATE_COSTS: Record<'pca' | 'ptm' | 'lptm', { worker: readonly [number,
  * 284–339 MB with this (docs/encode-speed.md, stop 36). `fits` is false where even one worker
  * with the fewest samples would pass the bar beside the held stack: the encoder then samples
  * the stack in a pass of its own and decodes it again for the planes, so that the stack is not
- * held during the walk (realrti item3 287–294 MB against 314–320; 600 × 450 × 120 422 against
- * 471, bar 426; stop 37).
+ * held during the walk (realrti item3 287–294 MB against 314–320; 600 × 450 × 120 438 against
+ * 490, bar 426, and 361 in the CLI's two malloc arenas, bin/malloc-tunables.mjs; stop 37).
  */
 export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, random: number, threads: number): { workers: number; random: number; fits: boolean } {
   // (the planes of the choice come after the walk: SMALL_STACK_PIXEL_BYTES is not counted here)

@@ -1,4 +1,4 @@
-/** A large encode runs in a child process with glibc's malloc on transparent huge pages (bin/malloc-tunables.mjs, bin/rti.mjs). */
+/** A large encode runs in a child process with glibc's malloc on transparent huge pages, a --basis auto encode in one with two arenas (bin/malloc-tunables.mjs, bin/rti.mjs). */
 import { spawn, spawnSync } from 'node:child_process';
 import { promises as fs } from 'node:fs';
 import path from 'node:path';
