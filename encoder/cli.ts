@@ -52,9 +52,10 @@ Encode options:
   --json                print one JSON object instead of the summary
 
 Environment:
-  RTI_MALLOC=default    on Linux, encode a large capture (files of 64 MB or more, or a stack
-                        that decodes to 400 MB or more) in this process with glibc's usual
-                        malloc, not in a child on transparent huge pages and two arenas
+  RTI_MALLOC=default    on Linux, encode in this process with glibc's usual malloc: not a large
+                        capture (files of 64 MB or more, or a stack that decodes to 400 MB or
+                        more) in a child on transparent huge pages and two arenas, nor
+                        --basis auto in one with two arenas
   RTI_JPEG=pixels       decode a large capture's JPEG files to pixels with sharp (libjpeg-turbo)
                         instead of projecting their DCT coefficients
   RTI_FROM_SOURCE=1     run the TypeScript sources through tsx instead of the bundle
