@@ -41,6 +41,11 @@ function band(elevation: number): string {
 
 const mean = (v: number[]): number => v.reduce((a, b) => a + b, 0) / Math.max(1, v.length);
 
+/** The PSNRs of one item's lights in one set (protocol or folds), in one band of elevation if given. */
+function psnrs(rows: readonly Row[], item: string, set: string, b?: string): number[] {
+  return rows.filter((r) => r.item === item && r.set === set && (b === undefined || band(r.elevation) === b)).map((r) => r.psnr);
+}
+
 async function main(): Promise<void> {
   const items = argValue('items', 'item1,item3,item5,item7,item9,item11').split(',');
   const csv = argValue('csv', path.join(ROOT, 'docs', 'bench', 'per-light.csv'));
@@ -66,8 +71,8 @@ async function main(): Promise<void> {
           rows.push({ item, set: name === 'protocol' ? 'protocol' : 'folds', index: i, x, y, z, elevation, psnr: score.perLight[k].psnr });
         });
       }
-      const of = (set: string, b?: string): number[] => rows.filter((r) => r.item === item && r.set === set && (b === undefined || band(r.elevation) === b)).map((r) => r.psnr);
-      console.log(`${item}: protocol ${mean(of('protocol')).toFixed(2)} dB (${of('protocol').length} lights), folds ${mean(of('folds')).toFixed(2)} dB (${of('folds').length})`);
+      const [protocol, folds] = [psnrs(rows, item, 'protocol'), psnrs(rows, item, 'folds')];
+      console.log(`${item}: protocol ${mean(protocol).toFixed(2)} dB (${protocol.length} lights), folds ${mean(folds).toFixed(2)} dB (${folds.length})`);
     }
   } finally {
     await fs.rm(work, { recursive: true, force: true });
@@ -85,10 +90,7 @@ async function main(): Promise<void> {
     `| --- | --- | --- | ${bands.map(() => '---').join(' | ')} |`,
   ];
   for (const item of items)
-    for (const set of ['protocol', 'folds']) {
-      const of = (b?: string): number[] => rows.filter((r) => r.item === item && r.set === set && (b === undefined || band(r.elevation) === b)).map((r) => r.psnr);
-      lines.push(`| ${item} | ${set} | ${cell(of())} | ${bands.map((b) => cell(of(b))).join(' | ')} |`);
-    }
+    for (const set of ['protocol', 'folds']) lines.push(`| ${item} | ${set} | ${cell(psnrs(rows, item, set))} | ${bands.map((b) => cell(psnrs(rows, item, set, b))).join(' | ')} |`);
   await fs.writeFile(md, lines.join('\n') + '\n');
   console.log(`wrote ${path.relative(process.cwd(), csv)} and ${path.relative(process.cwd(), md)}`);
 }

@@ -34,9 +34,20 @@ export const ARENA_TUNABLE = 'glibc.malloc.arena_max=2';
 
 /** `env` with ARENA_TUNABLE added to GLIBC_TUNABLES, or undefined where it sets arena_max already (benches run auto encodes in it). */
 export function arenaEnv(env = process.env) {
+  return withTunables(env, ARENA_TUNABLE, 'glibc.malloc.arena_max');
+}
+
+/**
+ * `env` with those of `tunables` that GLIBC_TUNABLES does not set yet added to it (a tunable
+ * the environment sets keeps its value), or undefined where it sets `guard` already: the
+ * child a re-exec starts has it, and encodes in its own process.
+ */
+function withTunables(env, tunables, guard) {
   const current = env.GLIBC_TUNABLES ?? '';
-  if (/(^|:)glibc\.malloc\.arena_max=/.test(current)) return undefined;
-  return { ...env, GLIBC_TUNABLES: current ? `${current}:${ARENA_TUNABLE}` : ARENA_TUNABLE };
+  const set = new Set(current.split(':').map((t) => t.split('=')[0]));
+  if (set.has(guard)) return undefined;
+  const added = tunables.split(':').filter((t) => !set.has(t.split('=')[0]));
+  return { ...env, GLIBC_TUNABLES: [...(current ? [current] : []), ...added].join(':') };
 }
 
 /** Whether an `encode` command line asks for --basis auto. */
@@ -53,12 +64,7 @@ export const LARGE_INPUT_BYTES = 64 * 1024 * 1024;
  */
 export function tunedEnv(env = process.env, platform = process.platform) {
   if (platform !== 'linux' || env.RTI_MALLOC === 'default') return undefined;
-  const current = env.GLIBC_TUNABLES ?? '';
-  if (/(^|:)glibc\.malloc\.hugetlb=/.test(current)) return undefined;
-  // (a tunable the environment sets already keeps its value)
-  const set = new Set(current.split(':').map((t) => t.split('=')[0]));
-  const added = TUNABLE.split(':').filter((t) => !set.has(t.split('=')[0]));
-  return { ...env, GLIBC_TUNABLES: [...(current ? [current] : []), ...added].join(':') };
+  return withTunables(env, TUNABLE, 'glibc.malloc.hugetlb');
 }
 
 /**
