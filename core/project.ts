@@ -497,7 +497,7 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
  * luminance S = R + G + B, which the joint kernel projects with P (T × N). Float32 sums (projectLrgb's are float64: the planes agree to float32
  * rounding, tests/project.test.ts); about 10× the JavaScript loop.
  */
-function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
+function projectLrgbWasm(job: ProjectionJob, w: WasmKernels, resident?: LrgbResidence): void {
   const { images, lut, projection, planes, outputs: t, sumSquares } = job;
   if ((job.accumulate || job.partial) && !sumSquares) throw new Error('lrgb projection over groups of images needs sumSquares');
   const n = images.length;
@@ -521,6 +521,18 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
   forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
     if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, n, Math.ceil(len / 16), b * 4, scale);
     else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, n, len, b * 4, l.lutOff);
+    if (resident && job.partial && len % RESIDENT_COLUMNS === 0) {
+      // the sums and terms added where they live, in this memory (no copy in or out)
+      const at = resident.base + p0 * 4;
+      const stride = resident.pixels * 4;
+      if (!accumulate) for (let r = 0; r < 4; r++) f32.fill(0, (at + r * stride) / 4, (at + r * stride) / 4 + len);
+      w.lrgbSums(l.xOff, 3 * b * 4, b * 4, n, len / 4, at, stride, lumOff);
+      for (const [k0, kc] of outputChunks(t)) {
+        const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
+        mac(lumOff, b * 4, n, len / macColumns(kc), l.coefOff + 16 * n * k0, l.initOff + 16 * k0, at + (4 + k0) * stride, stride);
+      }
+      return;
+    }
     if (accumulate) {
       for (let k = 0; k < t; k++) f32.set(planes[3 + k].subarray(p0, p0 + len), out + k * b);
       for (let c = 0; c < 3; c++) f32.set(planes[c].subarray(p0, p0 + len), sums + c * b);
@@ -544,9 +556,32 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels): void {
 }
 
 /**
+ * Planes that live in the lrgb kernels' own memory, from byte `base`: the three albedo sums,
+ * Σ S², then the luminance terms, `pixels` floats each (LrgbAccumulator).
+ */
+interface LrgbResidence {
+  base: number;
+  pixels: number;
+}
+/**
+ * Blocks of a multiple of this many pixels are summed where the planes live: every kernel
+ * then writes whole SIMD column groups (lrgbSums 4, the luminance MAC up to 16 pixels), none
+ * past the block into the next band's pixels. A band's last, shorter block goes through the
+ * kernels' own rows and is copied, as for planes in ordinary memory.
+ */
+const RESIDENT_COLUMNS = 48;
+
+/** Bytes the lrgb kernels' layout takes for groups of up to `images` images (8- or 16-bit), its sums and luminance rows included. */
+function lrgbScratchBytes(images: number, lutLength: number, terms: number): number {
+  const end = Math.max(layout('joint', images, 1, lutLength, terms, false).end, layout('joint', images, 2, lutLength, terms, false).end);
+  return align(end + 4 * WASM_BLOCK * 4 + images * WASM_BLOCK * 4);
+}
+
+/**
  * lrgb's counterpart of PlaneAccumulator, for streaming lptm: each group's luminance terms
  * and albedo sums (projectBand's partial lrgb sums, in WebAssembly) are added into planes
- * held in ordinary memory; `finish` divides the albedo sums by Σ S² once the last group
+ * that live in the kernels' own memory (no copy in or out per group; in ordinary memory
+ * where that cannot be made); `finish` divides the albedo sums by Σ S² once the last group
  * is in, leaving planes 0–2 the albedo and 3… the luminance terms, as projectBand writes.
  */
 export class LrgbAccumulator {
@@ -563,6 +598,8 @@ export class LrgbAccumulator {
     readonly lut: Float32Array,
     planes: Float32Array[],
     sumSquares: Float32Array,
+    private kernels: WasmKernels | null = null,
+    private readonly residence?: LrgbResidence,
   ) {
     this.planes = planes;
     this.sumSquares = sumSquares;
@@ -572,12 +609,25 @@ export class LrgbAccumulator {
   /** Planes of width × height for `terms` luminance terms, groups of at most `maxImages` images. */
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array): LrgbAccumulator {
     const pixels = width * height;
+    const base = lrgbScratchBytes(maxImages, lut.length, terms);
+    const bytes = base + (4 + terms) * pixels * 4;
+    const w = bytes <= 65535 * 65536 ? createWasmKernels(Math.ceil(bytes / 65536)) : null;
+    if (w) return LrgbAccumulator.resident(width, height, terms, maxImages, lut, w, base);
     return new LrgbAccumulator(width, height, terms, maxImages, lut, Array.from({ length: 3 + terms }, () => new Float32Array(pixels)), new Float32Array(pixels));
+  }
+
+  private static resident(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, w: WasmKernels, base: number): LrgbAccumulator {
+    const pixels = width * height;
+    const view = (j: number): Float32Array => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels);
+    const planes = [view(0), view(1), view(2), ...Array.from({ length: terms }, (_, k) => view(4 + k))];
+    return new LrgbAccumulator(width, height, terms, maxImages, lut, planes, view(3), w, { base, pixels });
   }
 
   /** A fresh accumulator on this one's memory (its planes are overwritten; it is not to be used again), or null where they do not fit. */
   reuse(terms: number, lut: Float32Array): LrgbAccumulator | null {
     if (terms > this.terms) return null;
+    if (this.kernels && this.residence && lut.length === this.lut.length) return LrgbAccumulator.resident(this.width, this.height, terms, this.maxImages, lut, this.kernels, this.residence.base);
+    if (this.kernels) return LrgbAccumulator.create(this.width, this.height, terms, this.maxImages, lut);
     return new LrgbAccumulator(this.width, this.height, terms, this.maxImages, lut, this.planes.slice(0, 3 + terms), this.sumSquares);
   }
 
@@ -585,13 +635,16 @@ export class LrgbAccumulator {
   release(): void {
     this.planes.length = 0;
     this.sumSquares = new Float32Array(0);
+    this.kernels = null;
   }
 
   /** Add the projection of `images` (P's columns for them: T × images.length) over rows [rowStart, rowEnd); (no integer kernel: `_steps` is PlaneAccumulator.add's). */
   add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, _steps?: Float64Array): void {
     if (images.length === 0) return;
     const accumulate = this.written[rowStart] === 1;
-    projectBand({ mode: 'lrgb', images, lut: this.lut, projection, offset: new Float32Array(0), outputs: this.terms, planes: this.planes, width: this.width, rowStart, rowEnd, partial: true, accumulate, sumSquares: this.sumSquares });
+    const job: ProjectionJob = { mode: 'lrgb', images, lut: this.lut, projection, offset: new Float32Array(0), outputs: this.terms, planes: this.planes, width: this.width, rowStart, rowEnd, partial: true, accumulate, sumSquares: this.sumSquares };
+    if (this.kernels && this.residence) projectLrgbWasm(job, this.kernels, this.residence);
+    else projectBand(job);
     this.written.fill(1, rowStart, rowEnd);
   }
 

@@ -8,7 +8,7 @@
 import { describe, expect, it } from 'vitest';
 import { gram, rowGram, transpose } from '../core/linalg.ts';
 import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm.ts';
-import { groupColumns, integerSteps, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
+import { groupColumns, integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { lightsMoments, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
@@ -206,6 +206,38 @@ describe('projection kernels', () => {
         acc.add(job.images.slice(a, z), projection, mid, c.height, steps);
       }
       expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(integerKernel(c, projectBand) ? INTEGER_TOLERANCE : TOLERANCE);
+    });
+  }
+
+  for (const [index, c] of CASES.filter((c) => c.mode === 'lrgb').entries()) {
+    const label = `${c.lights} lights, ${c.width}×${c.height}, ${c.depth}-bit ${c.lut}`;
+    const lrgbColumns = (job: ProjectionJob, a: number, z: number): Float32Array => groupColumns('lrgb', job.projection, c.outputs, job.images.length, a, z - a);
+    /** Groups of 5 images, each over two bands of rows, then finish(). */
+    const accumulate = (acc: LrgbAccumulator, job: ProjectionJob): void => {
+      const n = job.images.length;
+      const mid = Math.floor(c.height / 3);
+      for (let a = 0; a < n; a += 5) {
+        const z = Math.min(n, a + 5);
+        acc.add(job.images.slice(a, z), lrgbColumns(job, a, z), 0, mid);
+        acc.add(job.images.slice(a, z), lrgbColumns(job, a, z), mid, c.height);
+      }
+      acc.finish();
+    };
+    // (widths of 801 and 1501 pixels: whole 768-pixel blocks summed in the accumulator's memory, the rest through the kernels' rows)
+    it(`LrgbAccumulator, ${label}: groups and bands give the whole projection`, () => {
+      const job = makeJob(c, 400 + index);
+      const acc = LrgbAccumulator.create(c.width, c.height, c.outputs, 5, job.lut);
+      accumulate(acc, job);
+      expect(worstError({ ...job, planes: acc.planes }, reference(job))).toBeLessThan(TOLERANCE);
+    });
+    it(`LrgbAccumulator, ${label}: reused for a second stream (another LUT), its first planes' sums are not carried over`, () => {
+      const first = makeJob(c, 500 + index);
+      const acc = LrgbAccumulator.create(c.width, c.height, c.outputs, 5, first.lut);
+      accumulate(acc, first);
+      const second = { ...makeJob({ ...c, lut: c.lut === 'linear' ? 'curve' : 'linear' }, 600 + index) };
+      const again = acc.reuse(c.outputs, second.lut)!;
+      accumulate(again, second);
+      expect(worstError({ ...second, planes: again.planes }, reference(second))).toBeLessThan(TOLERANCE);
     });
   }
 
