@@ -564,10 +564,10 @@ interface LrgbResidence {
   pixels: number;
 }
 /**
- * Blocks of a multiple of this many pixels are summed where the planes live: every kernel
- * then writes whole SIMD column groups (lrgbSums 4, the luminance MAC up to 16 pixels), none
- * past the block into the next band's pixels. A band's last, shorter block goes through the
- * kernels' own rows and is copied, as for planes in ordinary memory.
+ * Blocks of a multiple of this many pixels are summed where the planes live (LrgbAccumulator,
+ * and PlaneAccumulator through a LUT): every kernel then writes whole SIMD column groups
+ * (lrgbSums 4 pixels, the MAC up to 16), none past the block into the next band's pixels. A
+ * band's last, shorter block goes through the kernels' own rows, as before.
  */
 const RESIDENT_COLUMNS = 48;
 
@@ -741,6 +741,16 @@ export class PlaneAccumulator {
     band.fill(1);
     const deinterleave = fresh ? w.deinterleaveSet : w.deinterleaveAdd;
     forEachStagedBlock(w, l, images, rowStart * this.width, stop, (p0, len, src) => {
+      if (useLut && len % RESIDENT_COLUMNS === 0) {
+        // values through the LUT as planar R, G, B rows, each channel's sums added where its planes live (no deinterleaving)
+        (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
+        for (let c = 0; c < 3; c++)
+          for (const [k0, kc] of outputChunks(t)) {
+            const mac = fresh ? w.mac[kc - 1].set : w.mac[kc - 1].acc;
+            mac(l.xOff + c * b * 4, 3 * b * 4, l.n, len / macColumns(kc), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, this.base + ((3 * k0 + c) * pixels + p0) * 4, 3 * pixels * 4);
+          }
+        return;
+      }
       separableBlock(w, l, t, useLut, len, src);
       const groups = len >> 2;
       if (groups > 0) deinterleave(l.outOff, 3 * b * 4, this.base + p0 * 4, pixels * 4, t, groups);

@@ -123,6 +123,7 @@ const CASES: Case[] = [
   // over many WebAssembly blocks of pixels (768), a count not a multiple of 4
   { mode: 'separable', width: 1003, height: 31, lights: 9, outputs: 6, depth: 8, lut: 'linear' },
   { mode: 'separable', width: 517, height: 37, lights: 10, outputs: 9, depth: 16, lut: 'curve' },
+  { mode: 'separable', width: 800, height: 9, lights: 11, outputs: 9, depth: 8, lut: 'curve' }, // linear values, whole blocks summed where the planes live
   { mode: 'joint', width: 53, height: 31, lights: 15, outputs: 9, depth: 8, lut: 'linear' }, // pca 9
   { mode: 'joint', width: 19, height: 11, lights: 7, outputs: 1, depth: 8, lut: 'curve' },
   { mode: 'joint', width: 700, height: 20, lights: 9, outputs: 9, depth: 8, lut: 'linear' }, // several staging runs of 8 blocks
