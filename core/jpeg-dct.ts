@@ -17,10 +17,12 @@
  * libjpeg's default ("fancy") upsampling does, edges replicated.
  *
  * Handles what cameras and RTI tools write: baseline (sequential Huffman) 8-bit YCbCr,
- * one interleaved scan, chroma subsampling 4:4:4, 4:2:2 or 4:2:0, restart markers.
- * Anything else (progressive, arithmetic, 12-bit, greyscale, CMYK, RGB JPEG, several
- * scans) is reported by `parseJpeg` as unsupported, for the caller to decode with a
- * full decoder instead.
+ * one interleaved scan, chroma subsampling 4:4:4, 4:2:2 or 4:2:0, restart markers; and
+ * greyscale (one component), read as YCbCr 4:4:4 whose chroma is neutral (`gray`: its
+ * chroma blocks are never decoded, and their sums stay zero), which is how a decoder turns
+ * it into RGB (R = G = B = Y). Anything else (progressive, arithmetic, 12-bit, CMYK, RGB
+ * JPEG, several scans) is reported by `parseJpeg` as unsupported, for the caller to decode
+ * with a full decoder instead.
  *
  * The samples of chosen pixels (for the fit and its checks) come from the same
  * coefficients: the MCUs around them are kept while decoding and reconstructed to 8-bit
@@ -47,8 +49,14 @@ export interface JpegComponent {
 export interface JpegLayout {
   width: number;
   height: number;
-  /** In frame (and scan) order: Y, Cb, Cr. */
+  /** In frame (and scan) order: Y, Cb, Cr (a greyscale file's chroma: neutral, see `gray`). */
   components: JpegComponent[];
+  /**
+   * A greyscale file: its one component is Y (taken as 1 × 1: a scan of one component has
+   * MCUs of one block, whatever its sampling factors), and Cb and Cr are components of the
+   * same table ids that the file does not hold, which decode to nothing (neutral chroma).
+   */
+  gray?: boolean;
   /** Quantization tables by id, in zigzag order. */
   quant: (Uint16Array | undefined)[];
   /** Huffman tables by id as in the DHT segment (16 counts, then the symbols). */
@@ -80,7 +88,7 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
   const dc: (Uint8Array | undefined)[] = [];
   const ac: (Uint8Array | undefined)[] = [];
   let restart = 0;
-  let frame: { width: number; height: number; components: JpegComponent[] } | null = null;
+  let frame: { width: number; height: number; components: JpegComponent[]; gray?: boolean } | null = null;
   let adobeTransform = -1;
   let jfif = false;
   // the chunks of an embedded ICC profile (APP2 "ICC_PROFILE", in sequence order)
@@ -129,14 +137,14 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
       const height = (bytes[s + 1] << 8) | bytes[s + 2];
       const width = (bytes[s + 3] << 8) | bytes[s + 4];
       const count = bytes[s + 5];
-      if (count !== 3) return `${count} components (only YCbCr is projected on coefficients)`;
+      if (count !== 3 && count !== 1) return `${count} components (only YCbCr and greyscale are projected on coefficients)`;
       const components: JpegComponent[] = [];
       for (let i = 0; i < count; i++) {
         const o = s + 6 + 3 * i;
-        components.push({ id: bytes[o], h: bytes[o + 1] >> 4, v: bytes[o + 1] & 15, tq: bytes[o + 2], td: 0, ta: 0 });
+        components.push({ id: bytes[o], h: count === 1 ? 1 : bytes[o + 1] >> 4, v: count === 1 ? 1 : bytes[o + 1] & 15, tq: bytes[o + 2], td: 0, ta: 0 });
       }
       if (!width || !height) return 'no size in the frame header';
-      frame = { width, height, components };
+      frame = { width, height, components, ...(count === 1 ? { gray: true } : {}) };
     } else if ((m >= 0xc2 && m <= 0xcf && m !== 0xc4 && m !== 0xc8 && m !== 0xcc) || m === 0xde) {
       return m === 0xc2 || m === 0xc6 || m === 0xca ? 'progressive JPEG' : `JPEG process 0xff${m.toString(16)} (only baseline Huffman is projected on coefficients)`;
     } else if (m === 0xdd) {
@@ -157,10 +165,12 @@ export function parseJpeg(bytes: Uint8Array): JpegLayout | string {
         c.td = bytes[s + 2 + 2 * i] >> 4;
         c.ta = bytes[s + 2 + 2 * i] & 15;
       }
+      // (greyscale: neutral chroma of the luma's tables, never decoded)
+      if (frame.gray) frame.components.push({ ...frame.components[0], id: -1 }, { ...frame.components[0], id: -2 });
       const [y, cb, cr] = frame.components;
       if (cb.h !== 1 || cb.v !== 1 || cr.h !== 1 || cr.v !== 1 || y.h > 2 || y.v > y.h) return `chroma sampling ${frame.components.map((c) => `${c.h}×${c.v}`).join(', ')}`;
       // what libjpeg reads as RGB rather than YCbCr
-      if (adobeTransform === 0 || (!jfif && adobeTransform < 0 && y.id === 0x52 && cb.id === 0x47 && cr.id === 0x42)) return 'RGB (not YCbCr) JPEG';
+      if (!frame.gray && (adobeTransform === 0 || (!jfif && adobeTransform < 0 && y.id === 0x52 && cb.id === 0x47 && cr.id === 0x42))) return 'RGB (not YCbCr) JPEG';
       // sharp converts an embedded profile's colours to sRGB as it decodes; the coefficients are the file's own
       if (icc.length) {
         const chunks = icc.filter((c) => c !== undefined);
@@ -205,7 +215,7 @@ export function ringRowFloats(l: Pick<JpegLayout, 'width' | 'height' | 'componen
 /** Whether every layout has the same size and sampling (one projection takes them all). */
 export function sameGeometry(layouts: JpegLayout[]): boolean {
   const a = layouts[0];
-  return layouts.every((b) => b.width === a.width && b.height === a.height && b.components.every((c, i) => c.h === a.components[i].h && c.v === a.components[i].v));
+  return layouts.every((b) => b.width === a.width && b.height === a.height && !b.gray === !a.gray && b.components.every((c, i) => c.h === a.components[i].h && c.v === a.components[i].v));
 }
 
 /** IJG's AAN scale factors, folded into the weights for the module's float inverse DCT. */
@@ -693,8 +703,10 @@ export class JpegProjection {
       if (!replay && !job.fileBytes) u8.set(file.subarray(l.scanStart), files[i]);
       const st = states + i * state;
       this.states.push(st);
-      if (replay) ex.init_state(st, replay.regions[i].at, 0, replay.regions[i].bytes, 0, 3);
-      else ex.init_state(st, files[i], 0, this.fileLength(i) - l.scanStart, l.restart, 3);
+      // (greyscale: only Y is in the scan; its chroma blocks are left as they are, zero)
+      const scanned = l.gray ? 1 : 3;
+      if (replay) ex.init_state(st, replay.regions[i].at, 0, replay.regions[i].bytes, 0, scanned);
+      else ex.init_state(st, files[i], 0, this.fileLength(i) - l.scanStart, l.restart, scanned);
       if (job.keep) ex.set_store(st, this.keepAt[i], this.keepAt[i + 1] ?? this.keepEnd);
       // (files of one camera share their tables: one copy of each stays in cache)
       const slot = (kind: 0 | 1, id: number): number => {

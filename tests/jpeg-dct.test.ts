@@ -9,7 +9,7 @@ import { promises as fs } from 'node:fs';
 import path from 'node:path';
 import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
-import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, type JpegLayout } from '../core/jpeg-dct.ts';
+import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
 import { quantileRange, quantileStep } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
@@ -43,7 +43,19 @@ async function jpeg(px: Uint8Array, width: number, height: number, chromaSubsamp
   return new Uint8Array(await sharp(px, { raw: { width, height, channels: 3 } }).jpeg({ quality: 90, chromaSubsampling, ...extra }).toBuffer());
 }
 
-const decode = async (bytes: Uint8Array): Promise<Uint8Array> => new Uint8Array(await sharp(bytes).raw().toBuffer());
+// (RGB, as the encoder decodes: a greyscale file's one channel three times)
+const decode = async (bytes: Uint8Array): Promise<Uint8Array> => new Uint8Array(await sharp(bytes).toColourspace('srgb').raw().toBuffer());
+
+/** A greyscale baseline JPEG; `factors` rewrites its component's sampling factors in the frame header (a scan of one component has MCUs of one block whatever they say). */
+async function greyJpeg(px: Uint8Array, width: number, height: number, factors?: number): Promise<Uint8Array> {
+  const file = new Uint8Array(await sharp(px, { raw: { width, height, channels: 3 } }).toColourspace('b-w').jpeg({ quality: 90 }).toBuffer());
+  if (factors !== undefined) {
+    const sof = file.findIndex((b, i) => b === 0xff && file[i + 1] === 0xc0);
+    if (sof < 0 || file[sof + 9] !== 1) throw new Error('greyJpeg: no one-component frame header');
+    file[sof + 11] = factors;
+  }
+  return file;
+}
 
 interface Projected {
   planes: Float32Array[];
@@ -131,8 +143,14 @@ describe('parseJpeg', () => {
     const restart = parseJpeg(new Uint8Array(await fs.readFile(path.join(FIXTURES, 'i0-420.jpg'))));
     expect(typeof restart === 'string' ? restart : restart.restart).toBe(5);
     expect(parseJpeg(await jpeg(px, 37, 21, '4:2:0', { progressive: true }))).toMatch(/progressive/);
-    const grey = new Uint8Array(await sharp(px, { raw: { width: 37, height: 21, channels: 3 } }).toColourspace('b-w').jpeg().toBuffer());
-    expect(parseJpeg(grey)).toMatch(/component/);
+    // greyscale: Y, and neutral chroma of the same tables (never decoded)
+    const grey = parseJpeg(await greyJpeg(px, 37, 21, 0x22));
+    if (typeof grey === 'string') throw new Error(`unexpected: ${grey}`);
+    expect(grey.gray).toBe(true);
+    expect(grey.components.map((c) => [c.h, c.v])).toEqual([[1, 1], [1, 1], [1, 1]]);
+    expect(sameGeometry([l444, grey])).toBe(false);
+    const cmyk = new Uint8Array(await sharp(px, { raw: { width: 37, height: 21, channels: 3 } }).toColourspace('cmyk').jpeg().toBuffer());
+    expect(parseJpeg(cmyk)).toMatch(/4 components/);
     const png = new Uint8Array(await sharp(px, { raw: { width: 37, height: 21, channels: 3 } }).png().toBuffer());
     expect(parseJpeg(png)).toBe('not a JPEG file');
     expect(parseJpeg(new Uint8Array([0xff, 0xd8, 0xff]))).toMatch(/JPEG/);
@@ -145,6 +163,8 @@ describe('JpegProjection', () => {
     ['4:4:4, 61 × 45', () => Promise.all([0, 1, 2, 3, 4].map((s) => jpeg(testImage(61, 45, s), 61, 45, '4:4:4')))],
     ['4:2:0 with restart markers every 5 MCUs (Pillow), 77 × 53', () => fixtures('420')],
     ['4:2:2 with restart markers every MCU row (Pillow), 77 × 53', () => fixtures('422')],
+    ['greyscale, 61 × 45', () => Promise.all([0, 1, 2, 3, 4].map((s) => greyJpeg(testImage(61, 45, s), 61, 45)))],
+    ['greyscale whose frame header says 2 × 2 sampling, 61 × 45', () => Promise.all([0, 1, 2, 3, 4].map((s) => greyJpeg(testImage(61, 45, s), 61, 45, 0x22)))],
   ];
   const fixtures = (kind: string): Promise<Uint8Array[]> => Promise.all([0, 1, 2].map(async (i) => new Uint8Array(await fs.readFile(path.join(FIXTURES, `i${i}-${kind}.jpg`)))));
 
@@ -523,6 +543,37 @@ describe('the coefficient path of the encoder', () => {
     // (each checked against its own samples, which differ by libjpeg-turbo's rounding)
     expect(on.fitPsnr).toBeGreaterThan(20);
     expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
+    await fs.rm(out, { recursive: true, force: true });
+    await fs.rm(dir, { recursive: true, force: true });
+  });
+
+  it('encodes a greyscale capture (pca, hsh) on the coefficient path to the fit of the pixel path, within 0.15 dB', async () => {
+    const { dir, lp } = await makeCapture({ width: 100, height: 76, lights: 30, format: 'jpg' });
+    // the same capture as one-component JPEG files
+    const folder = path.dirname(lp);
+    const names = (await fs.readdir(folder)).filter((f) => f.endsWith('.jpg'));
+    for (const name of names) {
+      const file = path.join(folder, name);
+      await fs.writeFile(file, await sharp(await fs.readFile(file)).toColourspace('b-w').jpeg({ quality: 90 }).toBuffer());
+    }
+    expect(names.length).toBe(30);
+    expect((await sharp(path.join(folder, names[0])).metadata()).channels).toBe(1);
+    const out = await makeTempDir();
+    for (const [basis, planes] of [['pca', 6], ['hsh', 27]] as const) {
+      const encode = (jpegCoefficients: boolean) =>
+        encodeStack({ input: lp, output: path.join(out, `${basis}-${jpegCoefficients}`), basis, planes, colorProfile: 'sRGB', parallelFromPixels: 1, streamAboveBytes: 0, threads: 2, jpegCoefficients });
+      const project = vi.spyOn(JpegWorkers.prototype, 'project');
+      const coded = vi.spyOn(JpegWorkers.prototype, 'projectCodes');
+      const on = await encode(true);
+      // (on coefficients: pca projects, hsh streams its codes)
+      expect(project.mock.calls.length + coded.mock.calls.length).toBe(1);
+      const off = await encode(false);
+      expect(project.mock.calls.length + coded.mock.calls.length).toBe(1);
+      project.mockRestore();
+      coded.mockRestore();
+      expect(on.fitPsnr).toBeGreaterThan(20);
+      expect(Math.abs(on.fitPsnr - off.fitPsnr)).toBeLessThan(0.15);
+    }
     await fs.rm(out, { recursive: true, force: true });
     await fs.rm(dir, { recursive: true, force: true });
   });
