@@ -529,9 +529,10 @@ export function macColumns(kc: number): number {
 /** The largest output chunk one mac call takes. */
 export const MAX_CHUNK = 8;
 
-export function buildModule(functions: FunctionDef[]): Uint8Array<ArrayBuffer> {
+/** The module of `functions` over an imported memory (`shared`: a shared one, of at most 65536 pages). */
+export function buildModule(functions: FunctionDef[], shared = false): Uint8Array<ArrayBuffer> {
   const types = functions.map((f) => [0x60, ...vec(f.params.map((p) => [p])), 0]);
-  const imports = [[...name('env'), ...name('memory'), 0x02, 0x00, 1]];
+  const imports = [[...name('env'), ...name('memory'), 0x02, ...(shared ? [0x03, 1, ...uleb(65536)] : [0x00, 1])]];
   const exports = functions.map((f, i) => [...name(f.name), 0x00, ...uleb(i)]);
   const bodies = functions.map((f) => {
     const groups: number[][] = [];
@@ -609,31 +610,41 @@ export interface WasmKernels {
   lrgbSums: (x: number, imageStride: number, plane: number, images: number, groups: number, out: number, outPlane: number, lum: number) => void;
 }
 
-let compiled: WebAssembly.Module | null | undefined;
+const compiled = new Map<boolean, WebAssembly.Module | null>();
 
-function kernelModule(): WebAssembly.Module | null {
-  if (compiled !== undefined) return compiled;
+function kernelModule(shared: boolean): WebAssembly.Module | null {
+  const done = compiled.get(shared);
+  if (done !== undefined) return done;
   const functions = [convert8(), convertLut(1), convertLut(2), convertLutInterleaved(1), convertLutInterleaved(2), deinterleaveAdd(), deinterleaveAdd(false), pairs8(), pairRows8(), lrgbSums()];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {
     const mc = macColumns(kc) / 4;
     functions.push(mac(kc, mc, false), mac(kc, mc, true), mac(kc, mc, false, 'u8'), macDot(kc, mc, false), macDot(kc, mc, true));
   }
+  let module: WebAssembly.Module | null;
   try {
-    compiled = new WebAssembly.Module(buildModule(functions));
+    module = new WebAssembly.Module(buildModule(functions, shared));
   } catch {
-    compiled = null;
+    module = null;
   }
-  return compiled;
+  compiled.set(shared, module);
+  return module;
 }
 
 /**
  * A fresh instance of the kernels over its own memory of `pages` × 64 KiB (it grows on
- * demand), or null where WebAssembly SIMD is unavailable.
+ * demand), or null where WebAssembly SIMD is unavailable. `shared`: a shared memory of
+ * exactly `pages` (it cannot grow), whose views other threads can read in place; null where
+ * one cannot be made.
  */
-export function createWasmKernels(pages = 64): WasmKernels | null {
-  const module = kernelModule();
+export function createWasmKernels(pages = 64, shared = false): WasmKernels | null {
+  const module = kernelModule(shared);
   if (!module) return null;
-  const memory = new WebAssembly.Memory({ initial: pages });
+  let memory: WebAssembly.Memory;
+  try {
+    memory = shared ? new WebAssembly.Memory({ initial: pages, maximum: pages, shared: true }) : new WebAssembly.Memory({ initial: pages });
+  } catch {
+    return null;
+  }
   const e = new WebAssembly.Instance(module, { env: { memory } }).exports as Record<string, unknown>;
   const mac: WasmKernels['mac'] = [];
   for (let kc = 1; kc <= MAX_CHUNK; kc++) {

@@ -445,7 +445,7 @@ function separableBlock(w: WasmKernels, l: Layout, outputs: number, useLut: bool
   }
 }
 
-function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
+function projectBandWasm(job: ProjectionJob, w: WasmKernels, resident?: PlanesAt): void {
   const { images, lut, projection, offset, planes, outputs } = job;
   const b = WASM_BLOCK;
   const bps = (images[0] as Uint8Array | Uint16Array).BYTES_PER_ELEMENT as 1 | 2;
@@ -464,6 +464,22 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
   const outPlanes = l.joint ? outputs : 3 * outputs;
   const dest = l.joint ? l.outOff / 4 : l.tmpOff / 4;
   forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
+    if (resident && l.joint && !job.addOffset && len % RESIDENT_COLUMNS === 0) {
+      // each output's sums set or added where its plane lives, in this memory (no copy in or out)
+      const at = resident.base + p0 * 4;
+      const stride = resident.pixels * 4;
+      if (l.dot) {
+        w.pairs8(src, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
+        for (const [k0, kc] of outputChunks(outputs))
+          (accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot)(l.xOff, 2 * b, l.pairs, len / macColumns(kc), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, at + k0 * stride, stride, l.scaleOff + 16 * k0);
+      } else {
+        if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
+        else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
+        for (const [k0, kc] of outputChunks(outputs))
+          (accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set)(l.xOff, b * 4, l.rows, len / macColumns(kc), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, at + k0 * stride, stride);
+      }
+      return;
+    }
     if (accumulate)
       for (let j = 0; j < outPlanes; j++) {
         f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
@@ -497,7 +513,7 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels): void {
  * luminance S = R + G + B, which the joint kernel projects with P (T × N). Float32 sums (projectLrgb's are float64: the planes agree to float32
  * rounding, tests/project.test.ts); about 10× the JavaScript loop.
  */
-function projectLrgbWasm(job: ProjectionJob, w: WasmKernels, resident?: LrgbResidence): void {
+function projectLrgbWasm(job: ProjectionJob, w: WasmKernels, resident?: PlanesAt): void {
   const { images, lut, projection, planes, outputs: t, sumSquares } = job;
   if ((job.accumulate || job.partial) && !sumSquares) throw new Error('lrgb projection over groups of images needs sumSquares');
   const n = images.length;
@@ -556,10 +572,11 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels, resident?: LrgbResi
 }
 
 /**
- * Planes that live in the lrgb kernels' own memory, from byte `base`: the three albedo sums,
- * Σ S², then the luminance terms, `pixels` floats each (LrgbAccumulator).
+ * Planes that live in the kernels' own memory, from byte `base`, `pixels` floats each: a
+ * joint projection's outputs (JointPlaneAccumulator), or lrgb's three albedo sums, Σ S², then
+ * its luminance terms (LrgbAccumulator).
  */
-interface LrgbResidence {
+interface PlanesAt {
   base: number;
   pixels: number;
 }
@@ -599,7 +616,7 @@ export class LrgbAccumulator {
     planes: Float32Array[],
     sumSquares: Float32Array,
     private kernels: WasmKernels | null = null,
-    private readonly residence?: LrgbResidence,
+    private readonly residence?: PlanesAt,
   ) {
     this.planes = planes;
     this.sumSquares = sumSquares;
@@ -655,6 +672,54 @@ export class LrgbAccumulator {
       const plane = this.planes[c];
       for (let p = 0; p < plane.length; p++) plane[p] = albedo(plane[p], ss[p]);
     }
+  }
+}
+
+/**
+ * Joint projection (pca) accumulated over groups of images into planes that live in the
+ * kernels' own memory, a shared one (the plane files' encoders read the planes in place):
+ * no copy of every plane in and out per group and block. The offset comes with the first
+ * group to reach a band of rows (that band's sums are then set, later ones added). null
+ * from `create` where WebAssembly SIMD or shared memory is unavailable, or the planes do
+ * not fit its 4 GiB.
+ */
+export class JointPlaneAccumulator {
+  readonly planes: Float32Array[];
+  private readonly written: Uint8Array;
+
+  private constructor(
+    private readonly w: WasmKernels,
+    private readonly at: PlanesAt,
+    readonly width: number,
+    readonly height: number,
+    readonly outputs: number,
+    planeCount: number,
+    readonly maxImages: number,
+    readonly lut: Float32Array,
+    private readonly offset: Float32Array,
+  ) {
+    this.planes = Array.from({ length: planeCount }, (_, j) => new Float32Array(w.memory.buffer, at.base + j * at.pixels * 4, at.pixels));
+    this.written = new Uint8Array(height);
+  }
+
+  /** `planeCount` planes (at least `outputs`) of width × height, groups of at most `maxImages` images. */
+  static create(width: number, height: number, outputs: number, planeCount: number, maxImages: number, lut: Float32Array, offset: Float32Array): JointPlaneAccumulator | null {
+    const pixels = width * height;
+    const base = align(Math.max(...([1, 2] as const).flatMap((bps) => [false, true].map((dot) => layout('joint', maxImages, bps, lut.length, outputs, dot).end))));
+    const bytes = base + Math.max(planeCount, outputs) * pixels * 4;
+    if (bytes > 65535 * 65536) return null;
+    const w = createWasmKernels(Math.ceil(bytes / 65536), true);
+    return w ? new JointPlaneAccumulator(w, { base, pixels }, width, height, outputs, Math.max(planeCount, outputs), maxImages, lut, offset) : null;
+  }
+
+  /** Add the projection of `images` (P's columns for them: K × 3·images.length) over rows [rowStart, rowEnd), `steps` the whole projection's integerSteps. */
+  add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, steps?: Float64Array): void {
+    if (images.length === 0) return;
+    if (images.length > this.maxImages) throw new Error(`JointPlaneAccumulator: ${images.length} images in one group, more than the ${this.maxImages} it was made for`);
+    const first = this.written[rowStart] === 0;
+    const job: ProjectionJob = { mode: 'joint', images, lut: this.lut, width: this.width, rowStart, rowEnd, projection, offset: this.offset, outputs: this.outputs, planes: this.planes, accumulate: !first, ...(steps ? { integerSteps: steps } : {}) };
+    projectBandWasm(job, this.w, this.at);
+    this.written.fill(1, rowStart, rowEnd);
   }
 }
 

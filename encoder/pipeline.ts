@@ -33,7 +33,7 @@
  * held, and about 10 % faster).
  */
 import { collectGarbage } from './gc.ts';
-import { integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
+import { integerSteps, JointPlaneAccumulator, LrgbAccumulator, PlaneAccumulator, projectBand, type ProjectionMode } from '../core/project.ts';
 import { decodeImages, gatherImageSamples, type Capture, type ImageData } from './read-stack.ts';
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit, type LentThreads } from './jpeg-stack.ts';
@@ -774,13 +774,16 @@ interface StreamedPlanes extends PipelineResult {
 
 /**
  * streamSeparable's accumulator for a joint fit (pca): each group's projection added to the
- * planes band by band (projectBand; the offset with a band's first group), so that a pca fit
- * on linear values, which cannot be projected on the files' coefficients, streams its images
- * instead of holding the decoded stack (at 3840² × 49 that peaked at 2.93–3.24 GB, against a
- * memory bar of 3.12).
+ * planes band by band (the offset with a band's first group), so that a pca fit on linear
+ * values, which cannot be projected on the files' coefficients, streams its images instead
+ * of holding the decoded stack (at 3840² × 49 that peaked at 2.93–3.24 GB, against a memory
+ * bar of 3.12). The planes live in the kernels' own shared memory (core's
+ * JointPlaneAccumulator: no copy in and out per group and block); where that cannot be
+ * made, in shared buffers of their own, projected by projectBand.
  */
 class JointAccumulator {
   readonly planes: Float32Array[];
+  private readonly resident: JointPlaneAccumulator | null;
   /** Rows whose first group's sums are in (the rest are memory never touched). */
   private readonly written: Uint8Array;
 
@@ -793,13 +796,15 @@ class JointAccumulator {
     readonly lut: Float32Array,
     private readonly offset: Float32Array,
   ) {
-    this.planes = Array.from({ length: planeCount }, () => touchedOnceFloat32(width * height));
+    this.resident = JointPlaneAccumulator.create(width, height, outputs, planeCount, maxImages, lut, offset);
+    this.planes = this.resident ? this.resident.planes.slice(0, planeCount) : Array.from({ length: planeCount }, () => touchedOnceFloat32(width * height));
     this.written = new Uint8Array(height);
   }
 
   /** Add the projection of `images` (P's columns for them: K × 3·images.length) over rows [rowStart, rowEnd), `steps` the whole projection's integerSteps. */
   add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, steps?: Float64Array): void {
     if (images.length > this.maxImages) throw new Error(`JointAccumulator: ${images.length} images in one group, more than the ${this.maxImages} it was made for`);
+    if (this.resident) return this.resident.add(images, projection, rowStart, rowEnd, steps);
     const first = this.written[rowStart] === 0;
     projectBand({ mode: 'joint', images, lut: this.lut, width: this.width, rowStart, rowEnd, projection, offset: this.offset, outputs: this.outputs, planes: this.planes, accumulate: !first, ...(steps ? { integerSteps: steps } : {}) });
     this.written.fill(1, rowStart, rowEnd);

@@ -8,7 +8,7 @@
 import { describe, expect, it } from 'vitest';
 import { gram, rowGram, transpose } from '../core/linalg.ts';
 import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm.ts';
-import { groupColumns, integerSteps, LrgbAccumulator, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
+import { groupColumns, integerSteps, JointPlaneAccumulator, LrgbAccumulator, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { lightsMoments, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
@@ -205,6 +205,26 @@ describe('projection kernels', () => {
         const steps = integerSteps('separable', job.projection, c.outputs, n, job.lut);
         acc.add(job.images.slice(a, z), projection, 0, mid, steps);
         acc.add(job.images.slice(a, z), projection, mid, c.height, steps);
+      }
+      expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(integerKernel(c, projectBand) ? INTEGER_TOLERANCE : TOLERANCE);
+    });
+  }
+
+  for (const [index, c] of CASES.filter((c) => c.mode === 'joint').entries()) {
+    it(`JointPlaneAccumulator, ${c.outputs} outputs, ${c.lights} lights, ${c.width}×${c.height}, ${c.depth}-bit ${c.lut}: groups and bands give the whole projection, in shared memory`, () => {
+      const job = makeJob(c, 700 + index);
+      const ref = reference(job);
+      const n = job.images.length;
+      const acc = JointPlaneAccumulator.create(c.width, c.height, c.outputs, c.outputs, 4, job.lut, job.offset)!;
+      expect(acc).not.toBeNull();
+      expect(acc.planes.every((p) => p.buffer instanceof SharedArrayBuffer)).toBe(true);
+      const steps = integerSteps('joint', job.projection, c.outputs, n, job.lut);
+      const mid = Math.floor(c.height / 3);
+      for (let a = 0; a < n; a += 4) {
+        const z = Math.min(n, a + 4);
+        const columns = groupColumns('joint', job.projection, c.outputs, n, a, z - a);
+        acc.add(job.images.slice(a, z), columns, 0, mid, steps);
+        acc.add(job.images.slice(a, z), columns, mid, c.height, steps);
       }
       expect(worstError({ ...job, planes: acc.planes }, ref)).toBeLessThan(integerKernel(c, projectBand) ? INTEGER_TOLERANCE : TOLERANCE);
     });
