@@ -2,7 +2,11 @@
  * Encode speed against the decode floor (issue 2).
  *
  *   npx tsx bench/encode-speed.ts [--size 4096] [--lights 60] [--repeat 2] [--bases ptm:sRGB,hsh:sRGB,pca,ptm,hsh,hsh48]
- *       [--no-real] [--no-synthetic] [--csv file] [--encoder module] [--warm-gb N]
+ *       [--no-real] [--no-synthetic] [--variants grey,tiff] [--csv file] [--encoder module] [--warm-gb N]
+ *
+ * `--variants`: the synthetic stack also as greyscale JPEG files (q90) and as uncompressed TIFF
+ * files (made from it once, into .tmp/speed), each measured as its own dataset
+ * (synthetic-4096-grey, synthetic-4096-tiff) against its own floor.
  *
  * A config is basis[planes][:colour profile] (hsh48: 48 planes; without a number ptm 18, hsh 27,
  * pca 9); without a profile the encoder's default. --encoder
@@ -121,6 +125,27 @@ interface Row {
 }
 
 /** Render (once) the synthetic stack of `size`² under `lights` lights; returns its .lp. */
+/** The stack at `lp` as greyscale JPEG files (q90) or uncompressed TIFF files, made once beside it. */
+async function variantStack(lp: string, kind: 'grey' | 'tiff'): Promise<string> {
+  const dir = `${path.dirname(lp)}-${kind}`;
+  const out = path.join(dir, 'dirs.lp');
+  if (existsSync(path.join(dir, 'complete'))) return out;
+  console.log(`converting ${path.relative(ROOT, path.dirname(lp))} to ${kind === 'grey' ? 'greyscale JPEG files' : 'TIFF files'}…`);
+  await fs.mkdir(dir, { recursive: true });
+  const rows = (await fs.readFile(lp, 'utf8')).trim().split('\n');
+  const lines = [rows[0]];
+  for (const row of rows.slice(1)) {
+    const [name, ...rest] = row.split(/\s+/);
+    const image = sharp(path.join(path.dirname(lp), name));
+    const file = kind === 'grey' ? name : name.replace(/\.jpg$/, '.tif');
+    await (kind === 'grey' ? image.toColourspace('b-w').jpeg({ quality: 90 }) : image.tiff({ compression: 'none' })).toFile(path.join(dir, file));
+    lines.push([file, ...rest].join(' '));
+  }
+  await fs.writeFile(out, lines.join('\n') + '\n');
+  await fs.writeFile(path.join(dir, 'complete'), '');
+  return out;
+}
+
 async function ensureStack(size: number, lights: number): Promise<string> {
   const dir = path.join(TMP, `stack-${size}-${lights}-v2`);
   const lp = path.join(dir, 'dirs.lp');
@@ -230,7 +255,7 @@ function formatStages(stages: Record<string, [number, number]> | undefined): str
     .join('; ');
 }
 
-const BASES: Record<string, number> = { ptm: 18, hsh: 27, pca: 9 };
+const BASES: Record<string, number> = { ptm: 18, lptm: 9, hsh: 27, pca: 9 };
 
 async function measureDataset(name: string, lp: string, bases: string[], repeats: number, rows: Row[]): Promise<void> {
   const meta = await sharp(path.join(path.dirname(lp), (await fs.readFile(lp, 'utf8')).trim().split('\n')[1].split(/\s+/)[0])).metadata();
@@ -422,6 +447,10 @@ async function main(): Promise<void> {
   if (!process.argv.includes('--no-synthetic')) {
     const lp = await ensureStack(size, lights);
     await measureDataset(`synthetic-${size}`, lp, bases, repeats, rows);
+    for (const kind of argValue('variants', '').split(',').filter(Boolean)) {
+      if (kind !== 'grey' && kind !== 'tiff') throw new Error(`--variants: expected grey and/or tiff, found "${kind}"`);
+      await measureDataset(`synthetic-${size}-${kind}`, await variantStack(lp, kind), bases, repeats, rows);
+    }
   }
   if (!process.argv.includes('--no-real') && existsSync(REALRTI)) {
     const items = (await fs.readdir(REALRTI)).filter((d) => /^item\d+$/.test(d)).sort((a, b) => Number(a.slice(4)) - Number(b.slice(4)));
