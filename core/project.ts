@@ -676,40 +676,43 @@ export class LrgbAccumulator {
 }
 
 /**
- * Joint projection (pca) accumulated over groups of images into planes that live in the
- * kernels' own memory, a shared one (the plane files' encoders read the planes in place):
- * no copy of every plane in and out per group and block. The offset comes with the first
- * group to reach a band of rows (that band's sums are then set, later ones added). null
- * from `create` where WebAssembly SIMD or shared memory is unavailable, or the planes do
- * not fit its 4 GiB.
+ * Joint projection (pca) accumulated over groups of images into planes, for streaming: a
+ * pca fit on linear values, which cannot be projected on the files' coefficients, streams
+ * its images instead of holding the decoded stack (at 3840² × 49 that peaked at 2.93–3.24
+ * GB, against a memory bar of 3.12). The planes live in the kernels' own memory, a shared
+ * one (the plane files' encoders read them in place): no copy of every plane in and out per
+ * group and block. Where that cannot be made (no WebAssembly SIMD or shared memory, or
+ * planes past its 4 GiB), in shared planes of `plane`'s, projected by projectBand. The
+ * offset comes with the first group to reach a band of rows (its sums are set, later ones added).
  */
 export class JointPlaneAccumulator {
   readonly planes: Float32Array[];
+  /** Rows whose first group's sums are in (the rest are memory never touched). */
   private readonly written: Uint8Array;
 
   private constructor(
-    private readonly w: WasmKernels,
-    private readonly at: PlanesAt,
+    private readonly resident: { w: WasmKernels; at: PlanesAt } | null,
+    planes: Float32Array[],
     readonly width: number,
     readonly height: number,
     readonly outputs: number,
-    planeCount: number,
     readonly maxImages: number,
     readonly lut: Float32Array,
     private readonly offset: Float32Array,
   ) {
-    this.planes = Array.from({ length: planeCount }, (_, j) => new Float32Array(w.memory.buffer, at.base + j * at.pixels * 4, at.pixels));
+    this.planes = planes;
     this.written = new Uint8Array(height);
   }
 
   /** `planeCount` planes (at least `outputs`) of width × height, groups of at most `maxImages` images. */
-  static create(width: number, height: number, outputs: number, planeCount: number, maxImages: number, lut: Float32Array, offset: Float32Array): JointPlaneAccumulator | null {
+  static create(width: number, height: number, outputs: number, planeCount: number, maxImages: number, lut: Float32Array, offset: Float32Array, plane = (pixels: number): Float32Array => new Float32Array(new SharedArrayBuffer(4 * pixels))): JointPlaneAccumulator {
     const pixels = width * height;
+    const count = Math.max(planeCount, outputs);
     const base = align(Math.max(...([1, 2] as const).flatMap((bps) => [false, true].map((dot) => layout('joint', maxImages, bps, lut.length, outputs, dot).end))));
-    const bytes = base + Math.max(planeCount, outputs) * pixels * 4;
-    if (bytes > 65535 * 65536) return null;
-    const w = createWasmKernels(Math.ceil(bytes / 65536), true);
-    return w ? new JointPlaneAccumulator(w, { base, pixels }, width, height, outputs, Math.max(planeCount, outputs), maxImages, lut, offset) : null;
+    const bytes = base + count * pixels * 4;
+    const w = bytes <= 65535 * 65536 ? createWasmKernels(Math.ceil(bytes / 65536), true) : null;
+    const planes = w ? Array.from({ length: count }, (_, j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels)) : Array.from({ length: count }, () => plane(pixels));
+    return new JointPlaneAccumulator(w ? { w, at: { base, pixels } } : null, planes.slice(0, planeCount), width, height, outputs, maxImages, lut, offset);
   }
 
   /** Add the projection of `images` (P's columns for them: K × 3·images.length) over rows [rowStart, rowEnd), `steps` the whole projection's integerSteps. */
@@ -718,7 +721,8 @@ export class JointPlaneAccumulator {
     if (images.length > this.maxImages) throw new Error(`JointPlaneAccumulator: ${images.length} images in one group, more than the ${this.maxImages} it was made for`);
     const first = this.written[rowStart] === 0;
     const job: ProjectionJob = { mode: 'joint', images, lut: this.lut, width: this.width, rowStart, rowEnd, projection, offset: this.offset, outputs: this.outputs, planes: this.planes, accumulate: !first, ...(steps ? { integerSteps: steps } : {}) };
-    projectBandWasm(job, this.w, this.at);
+    if (this.resident) projectBandWasm(job, this.resident.w, this.resident.at);
+    else projectBand(job);
     this.written.fill(1, rowStart, rowEnd);
   }
 }

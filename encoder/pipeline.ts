@@ -277,7 +277,7 @@ async function takesCoefficients(options: PipelineOptions, fit: Fit): Promise<bo
  * A stack too large to hold with its planes (PipelineOptions.streamPastBar), for a fit that
  * needs the samples first: the samples in a pass of their own (each image decoded and
  * dropped), the fit (a speculative one confirmed first: nothing is projected before), then
- * the planes streamed from a second decode of the stack (a joint fit: JointAccumulator).
+ * the planes streamed from a second decode of the stack (a joint fit: JointPlaneAccumulator).
  * PNG 3000² × 20 lights, pca 9 held whole, peaked at 1046 MB against a bar of 1002.
  */
 async function sampleThenStream(options: PipelineOptions, fit: Fit | FitBuilder, large: boolean): Promise<PipelineResult> {
@@ -349,7 +349,7 @@ async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layout
     await lending.closeUnlent();
   }
   // (linear values: a separable fit streams, in passes where its planes need them, and so does a joint one (pca:
-  // JointAccumulator; this path serves only large stacks and those that held whole would come near the memory
+  // JointPlaneAccumulator; this path serves only large stacks and those that held whole would come near the memory
   // bar, coefficientsAnySize); lrgb is held; the speculative planes and the workers' kept coefficients let go of
   // first: collectGarbage)
   collectGarbage();
@@ -769,46 +769,7 @@ async function decodeAll(options: PipelineOptions, onImage: (index: number, data
 }
 
 interface StreamedPlanes extends PipelineResult {
-  accumulator: PlaneAccumulator | LrgbAccumulator | JointAccumulator;
-}
-
-/**
- * streamSeparable's accumulator for a joint fit (pca): each group's projection added to the
- * planes band by band (the offset with a band's first group), so that a pca fit on linear
- * values, which cannot be projected on the files' coefficients, streams its images instead
- * of holding the decoded stack (at 3840² × 49 that peaked at 2.93–3.24 GB, against a memory
- * bar of 3.12). The planes live in the kernels' own shared memory (core's
- * JointPlaneAccumulator: no copy in and out per group and block); where that cannot be
- * made, in shared buffers of their own, projected by projectBand.
- */
-class JointAccumulator {
-  readonly planes: Float32Array[];
-  private readonly resident: JointPlaneAccumulator | null;
-  /** Rows whose first group's sums are in (the rest are memory never touched). */
-  private readonly written: Uint8Array;
-
-  constructor(
-    readonly width: number,
-    readonly height: number,
-    readonly outputs: number,
-    planeCount: number,
-    readonly maxImages: number,
-    readonly lut: Float32Array,
-    private readonly offset: Float32Array,
-  ) {
-    this.resident = JointPlaneAccumulator.create(width, height, outputs, planeCount, maxImages, lut, offset);
-    this.planes = this.resident ? this.resident.planes.slice(0, planeCount) : Array.from({ length: planeCount }, () => touchedOnceFloat32(width * height));
-    this.written = new Uint8Array(height);
-  }
-
-  /** Add the projection of `images` (P's columns for them: K × 3·images.length) over rows [rowStart, rowEnd), `steps` the whole projection's integerSteps. */
-  add(images: ArrayLike<number>[], projection: Float32Array, rowStart: number, rowEnd: number, steps?: Float64Array): void {
-    if (images.length > this.maxImages) throw new Error(`JointAccumulator: ${images.length} images in one group, more than the ${this.maxImages} it was made for`);
-    if (this.resident) return this.resident.add(images, projection, rowStart, rowEnd, steps);
-    const first = this.written[rowStart] === 0;
-    projectBand({ mode: 'joint', images, lut: this.lut, width: this.width, rowStart, rowEnd, projection, offset: this.offset, outputs: this.outputs, planes: this.planes, accumulate: !first, ...(steps ? { integerSteps: steps } : {}) });
-    this.written.fill(1, rowStart, rowEnd);
-  }
+  accumulator: PlaneAccumulator | LrgbAccumulator | JointPlaneAccumulator;
 }
 
 /**
@@ -832,7 +793,7 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: Pi
   const lut = fit.lut ?? options.lut;
   // a second pass takes over the first's memory where its planes are of the same kind; else they go first
   // (a joint fit's planes are never taken over)
-  const reusable = previous?.accumulator !== undefined && !joint && !(previous.accumulator instanceof JointAccumulator) && previous.accumulator instanceof LrgbAccumulator === lrgb;
+  const reusable = previous?.accumulator !== undefined && !joint && !(previous.accumulator instanceof JointPlaneAccumulator) && previous.accumulator instanceof LrgbAccumulator === lrgb;
   if (previous?.accumulator && reusable) group = Math.min(group, previous.accumulator.maxImages);
   if (previous && !reusable && previous.accumulator instanceof LrgbAccumulator) previous.accumulator.release();
   const accumulator =
@@ -841,7 +802,7 @@ async function streamSeparable(options: PipelineOptions, fit: Fit, previous?: Pi
       : lrgb
         ? LrgbAccumulator.create(width, height, fit.outputs, group, lut)
         : joint
-          ? new JointAccumulator(width, height, fit.outputs, fit.planes, group, lut, fit.offset)
+          ? JointPlaneAccumulator.create(width, height, fit.outputs, fit.planes, group, lut, fit.offset, touchedOnceFloat32)
           : PlaneAccumulator.create(width, height, fit.outputs, group, lut, capture.depth);
   if (!accumulator) return null;
   // every group rounds the integer kernel's coefficients as one job of all the images would
