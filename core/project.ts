@@ -464,23 +464,11 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels, resident?: PlanesAt
   const outPlanes = l.joint ? outputs : 3 * outputs;
   const dest = l.joint ? l.outOff / 4 : l.tmpOff / 4;
   forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
-    if (resident && l.joint && !job.addOffset && len % RESIDENT_COLUMNS === 0) {
-      // each output's sums set or added where its plane lives, in this memory (no copy in or out)
-      const at = resident.base + p0 * 4;
-      const stride = resident.pixels * 4;
-      if (l.dot) {
-        w.pairs8(src, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
-        for (const [k0, kc] of outputChunks(outputs))
-          (accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot)(l.xOff, 2 * b, l.pairs, len / macColumns(kc), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, at + k0 * stride, stride, l.scaleOff + 16 * k0);
-      } else {
-        if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
-        else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
-        for (const [k0, kc] of outputChunks(outputs))
-          (accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set)(l.xOff, b * 4, l.rows, len / macColumns(kc), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, at + k0 * stride, stride);
-      }
-      return;
-    }
-    if (accumulate)
+    // joint: each output's sums set or added where its plane lives (planes in this memory, whole SIMD column groups), else in the kernels' rows, copied
+    const direct = resident !== undefined && l.joint && !job.addOffset && len % RESIDENT_COLUMNS === 0;
+    const outAt = direct ? resident.base + p0 * 4 : l.outOff;
+    const outStride = direct ? resident.pixels * 4 : b * 4;
+    if (accumulate && !direct)
       for (let j = 0; j < outPlanes; j++) {
         f32.set(planes[j].subarray(p0, p0 + len), dest + j * b);
         if (l.joint && job.addOffset) for (let q = dest + j * b, e = q + len; q < e; q++) f32[q] += offset[j];
@@ -489,21 +477,21 @@ function projectBandWasm(job: ProjectionJob, w: WasmKernels, resident?: PlanesAt
       w.pairs8(src, l.stageStride, l.xOff, 2 * b, l.pairs / 3, Math.ceil(len / 16), 0, 0);
       for (const [k0, kc] of outputChunks(outputs)) {
         const mac = accumulate ? w.mac[kc - 1].dotAcc : w.mac[kc - 1].dot;
-        mac(l.xOff, 2 * b, l.pairs, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4, l.scaleOff + 16 * k0);
+        mac(l.xOff, 2 * b, l.pairs, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.pairs * k0, l.initOff + 16 * k0, outAt + k0 * outStride, outStride, l.scaleOff + 16 * k0);
       }
     } else if (l.joint) {
       if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, l.n, Math.ceil(len / 16), b * 4, scale);
       else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, l.n, len, b * 4, l.lutOff);
       for (const [k0, kc] of outputChunks(outputs)) {
         const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
-        mac(l.xOff, b * 4, l.rows, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4);
+        mac(l.xOff, b * 4, l.rows, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * l.rows * k0, l.initOff + 16 * k0, outAt + k0 * outStride, outStride);
       }
     } else {
       separableBlock(w, l, outputs, useLut, len, src);
       if (!accumulate) f32.fill(0, dest, dest + outPlanes * b);
       w.deinterleaveAdd(l.outOff, 3 * b * 4, l.tmpOff, b * 4, outputs, Math.ceil(len / 4));
     }
-    for (let j = 0; j < outPlanes; j++) planes[j].set(f32.subarray(dest + j * b, dest + j * b + len), p0);
+    if (!direct) for (let j = 0; j < outPlanes; j++) planes[j].set(f32.subarray(dest + j * b, dest + j * b + len), p0);
   });
 }
 
@@ -537,28 +525,24 @@ function projectLrgbWasm(job: ProjectionJob, w: WasmKernels, resident?: PlanesAt
   forEachStagedBlock(w, l, images, start, stop, (p0, len, src) => {
     if (!useLut) w.convert8(src, l.stageStride, l.xOff, 3 * b * 4, n, Math.ceil(len / 16), b * 4, scale);
     else (bps === 1 ? w.convertLut8 : w.convertLut16)(src, l.stageStride, l.xOff, 3 * b * 4, n, len, b * 4, l.lutOff);
-    if (resident && job.partial && len % RESIDENT_COLUMNS === 0) {
-      // the sums and terms added where they live, in this memory (no copy in or out)
-      const at = resident.base + p0 * 4;
-      const stride = resident.pixels * 4;
-      if (!accumulate) for (let r = 0; r < 4; r++) f32.fill(0, (at + r * stride) / 4, (at + r * stride) / 4 + len);
-      w.lrgbSums(l.xOff, 3 * b * 4, b * 4, n, len / 4, at, stride, lumOff);
-      for (const [k0, kc] of outputChunks(t)) {
-        const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
-        mac(lumOff, b * 4, n, len / macColumns(kc), l.coefOff + 16 * n * k0, l.initOff + 16 * k0, at + (4 + k0) * stride, stride);
-      }
-      return;
-    }
-    if (accumulate) {
+    // the sums and terms added where they live (planes in this memory, whole SIMD column groups), else in the kernels' rows, copied
+    const direct = resident !== undefined && job.partial === true && len % RESIDENT_COLUMNS === 0;
+    const rowStride = direct ? resident.pixels * 4 : b * 4;
+    const sumsAt = direct ? resident.base + p0 * 4 : sumsOff;
+    const termsAt = direct ? sumsAt + 4 * rowStride : l.outOff;
+    if (direct) {
+      if (!accumulate) for (let r = 0; r < 4; r++) f32.fill(0, sumsAt / 4 + r * resident.pixels, sumsAt / 4 + r * resident.pixels + len);
+    } else if (accumulate) {
       for (let k = 0; k < t; k++) f32.set(planes[3 + k].subarray(p0, p0 + len), out + k * b);
       for (let c = 0; c < 3; c++) f32.set(planes[c].subarray(p0, p0 + len), sums + c * b);
       f32.set(sumSquares!.subarray(p0, p0 + len), sums + 3 * b);
     } else f32.fill(0, sums, sums + 4 * b);
-    w.lrgbSums(l.xOff, 3 * b * 4, b * 4, n, Math.ceil(len / 4), sumsOff, b * 4, lumOff);
+    w.lrgbSums(l.xOff, 3 * b * 4, b * 4, n, Math.ceil(len / 4), sumsAt, rowStride, lumOff);
     for (const [k0, kc] of outputChunks(t)) {
       const mac = accumulate ? w.mac[kc - 1].acc : w.mac[kc - 1].set;
-      mac(lumOff, b * 4, n, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * n * k0, l.initOff + 16 * k0, l.outOff + k0 * b * 4, b * 4);
+      mac(lumOff, b * 4, n, Math.ceil(len / macColumns(kc)), l.coefOff + 16 * n * k0, l.initOff + 16 * k0, termsAt + k0 * rowStride, rowStride);
     }
+    if (direct) return;
     for (let k = 0; k < t; k++) planes[3 + k].set(f32.subarray(out + k * b, out + k * b + len), p0);
     if (job.partial) {
       for (let c = 0; c < 3; c++) planes[c].set(f32.subarray(sums + c * b, sums + c * b + len), p0);
@@ -582,16 +566,24 @@ interface PlanesAt {
 }
 /**
  * Blocks of a multiple of this many pixels are summed where the planes live (LrgbAccumulator,
- * and PlaneAccumulator through a LUT): every kernel then writes whole SIMD column groups
+ * JointPlaneAccumulator, and PlaneAccumulator through a LUT): every kernel then writes whole SIMD column groups
  * (lrgbSums 4 pixels, the MAC up to 16), none past the block into the next band's pixels. A
  * band's last, shorter block goes through the kernels' own rows, as before.
  */
 const RESIDENT_COLUMNS = 48;
 
-/** Bytes the lrgb kernels' layout takes for groups of up to `images` images (8- or 16-bit), its sums and luminance rows included. */
-function lrgbScratchBytes(images: number, lutLength: number, terms: number): number {
-  const end = Math.max(layout('joint', images, 1, lutLength, terms, false).end, layout('joint', images, 2, lutLength, terms, false).end);
-  return align(end + 4 * WASM_BLOCK * 4 + images * WASM_BLOCK * 4);
+/**
+ * Where planes living in a kernel instance's memory may start: after the largest layout its
+ * projections of up to `images` images take (either kernel, the sample depths given), and
+ * `extra` bytes more (lrgb's sums and luminance rows).
+ */
+function residentBase(mode: 'separable' | 'joint', images: number, depths: readonly (1 | 2)[], lutLength: number, outputs: number, extra = 0): number {
+  return align(Math.max(...depths.flatMap((bps) => [false, true].map((dot) => layout(mode, images, bps, lutLength, outputs, dot).end))) + extra);
+}
+
+/** Views of planes `indices` (each `pixels` floats, from byte `base`) of `w`'s memory. */
+function residentPlanes(w: WasmKernels, base: number, pixels: number, indices: readonly number[]): Float32Array[] {
+  return indices.map((j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels));
 }
 
 /**
@@ -626,7 +618,7 @@ export class LrgbAccumulator {
   /** Planes of width × height for `terms` luminance terms, groups of at most `maxImages` images. */
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array): LrgbAccumulator {
     const pixels = width * height;
-    const base = lrgbScratchBytes(maxImages, lut.length, terms);
+    const base = residentBase('joint', maxImages, [1, 2], lut.length, terms, 4 * WASM_BLOCK * 4 + maxImages * WASM_BLOCK * 4);
     const bytes = base + (4 + terms) * pixels * 4;
     const w = bytes <= 65535 * 65536 ? createWasmKernels(Math.ceil(bytes / 65536)) : null;
     if (w) return LrgbAccumulator.resident(width, height, terms, maxImages, lut, w, base);
@@ -635,9 +627,8 @@ export class LrgbAccumulator {
 
   private static resident(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, w: WasmKernels, base: number): LrgbAccumulator {
     const pixels = width * height;
-    const view = (j: number): Float32Array => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels);
-    const planes = [view(0), view(1), view(2), ...Array.from({ length: terms }, (_, k) => view(4 + k))];
-    return new LrgbAccumulator(width, height, terms, maxImages, lut, planes, view(3), w, { base, pixels });
+    const planes = residentPlanes(w, base, pixels, [0, 1, 2, ...Array.from({ length: terms }, (_, k) => 4 + k)]);
+    return new LrgbAccumulator(width, height, terms, maxImages, lut, planes, residentPlanes(w, base, pixels, [3])[0], w, { base, pixels });
   }
 
   /** A fresh accumulator on this one's memory (its planes are overwritten; it is not to be used again), or null where they do not fit. */
@@ -708,10 +699,10 @@ export class JointPlaneAccumulator {
   static create(width: number, height: number, outputs: number, planeCount: number, maxImages: number, lut: Float32Array, offset: Float32Array, plane = (pixels: number): Float32Array => new Float32Array(new SharedArrayBuffer(4 * pixels))): JointPlaneAccumulator {
     const pixels = width * height;
     const count = Math.max(planeCount, outputs);
-    const base = align(Math.max(...([1, 2] as const).flatMap((bps) => [false, true].map((dot) => layout('joint', maxImages, bps, lut.length, outputs, dot).end))));
+    const base = residentBase('joint', maxImages, [1, 2], lut.length, outputs);
     const bytes = base + count * pixels * 4;
     const w = bytes <= 65535 * 65536 ? createWasmKernels(Math.ceil(bytes / 65536), true) : null;
-    const planes = w ? Array.from({ length: count }, (_, j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels)) : Array.from({ length: count }, () => plane(pixels));
+    const planes = w ? residentPlanes(w, base, pixels, Array.from({ length: count }, (_, j) => j)) : Array.from({ length: count }, () => plane(pixels));
     return new JointPlaneAccumulator(w ? { w, at: { base, pixels } } : null, planes.slice(0, planeCount), width, height, outputs, maxImages, lut, offset);
   }
 
@@ -755,7 +746,7 @@ export class PlaneAccumulator {
     this.w = w;
     this.base = base;
     const pixels = width * height;
-    this.planes = Array.from({ length: 3 * terms }, (_, j) => new Float32Array(w.memory.buffer, base + j * pixels * 4, pixels));
+    this.planes = residentPlanes(w, base, pixels, Array.from({ length: 3 * terms }, (_, j) => j));
     this.written = new Uint8Array(height);
   }
 
@@ -766,7 +757,7 @@ export class PlaneAccumulator {
   static create(width: number, height: number, terms: number, maxImages: number, lut: Float32Array, depth: 8 | 16 = 8): PlaneAccumulator | null {
     // room for either kernel's layout (8-bit input by a linear map takes the integer one)
     const bps = depth === 8 ? 1 : 2;
-    const base = align(Math.max(layout('separable', maxImages, bps, lut.length, terms, false).end, layout('separable', maxImages, bps, lut.length, terms, true).end));
+    const base = residentBase('separable', maxImages, [bps], lut.length, terms);
     const bytes = base + 3 * terms * width * height * 4;
     if (bytes > 65535 * 65536) return null;
     const w = createWasmKernels(Math.ceil(bytes / 65536));
