@@ -237,7 +237,7 @@ export class FitPlan {
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
       const guard = guardSamples(display, ctx.lights.length, ctx.samples, ctx.layout.pixels.length, ctx.guardTileStep ?? 1);
-      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { ...guard, curve: profile === 'RGB' ? srgbToLinear : undefined, linear: profile === 'RGB' }, note, ctx.exactBasis));
+      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { ...guard, curve: profile === 'RGB' ? srgbToLinear : undefined, linear: profile === 'RGB' }, note, ctx.auto ? 'off' : ctx.exactBasis ? 'suggest' : 'apply'));
       this.swapped = choice.basis !== asked.basis || choice.planes !== asked.planes;
     }
     fit.lut = makeLut(ctx.depth, profile);

@@ -222,12 +222,22 @@ export interface NotedTermFit {
 }
 
 /**
+ * What the basis guard does with another basis it finds better: write it instead
+ * ('apply', the default), only suggest it (--exact-basis), or not look for one ('off':
+ * --basis auto, whose walk measured the basis asked for against the others on held-out
+ * lights and chose it).
+ */
+export type GuardSwaps = 'apply' | 'suggest' | 'off';
+
+/**
  * buildTermFit with samples, reporting through `warn` what the guard found and did.
  * When leave-one-out says a lower-order basis of the other family (hsh 12 planes for
  * ptm/lptm, ptm for hsh 27/48) is better on unseen lights by switchMargin, that one
- * is fitted and written instead unless `exactBasis` (then it is only suggested).
+ * is fitted and written instead, unless `swaps` says otherwise (GuardSwaps). The order
+ * and ridge of the basis written are chosen (and noted) either way.
  */
-export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, exactBasis = false): NotedTermFit {
+export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[], samples: TermFitSamples, warn: (m: string) => void, swaps: GuardSwaps = 'apply'): NotedTermFit {
+  const exactBasis = swaps !== 'apply';
   // the lights' layout alone may call for the other basis (layoutSwap), whatever leave-one-out says:
   // then only that one is fitted, and only its fit is reported
   const forced = layoutSwap(basis, planes, lights);
@@ -245,6 +255,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
   noteTermChoice(basis, planes, lights, c, warn);
+  if (swaps === 'off') return { fit, basis, planes };
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   if (forced) {

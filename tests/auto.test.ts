@@ -153,6 +153,25 @@ describe('candidates and the basis guard', () => {
   });
 });
 
+describe('the choice is written as measured', () => {
+  it('writes a term-basis choice the guard would swap for another (lptm for hsh 12 on 16 lights) as chosen, with its estimate, smaller than the swap', async () => {
+    const { lp, dir } = await makeCapture({ width: 48, height: 48, lights: 16 });
+    // an encode of lptm 9 planes alone writes hsh 12 instead: leave-one-out prefers it
+    const fixed = await encodeStack({ input: lp, output: path.join(dir, 'lptm'), basis: 'lptm', planes: 9, quality: 50, threads: 1 });
+    expect([fixed.basis, fixed.planes]).toEqual(['hsh', 12]);
+    const walk = await encodeStack({ input: lp, output: path.join(dir, 'walk'), basis: 'auto', targetPsnr: 90, threads: 1 });
+    const lptm = walk.auto!.pareto.find((p) => p.candidate.basis === 'lptm');
+    expect(lptm).toBeDefined();
+    // the budget of that front point: the most accurate candidate within it is the point itself
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', maxBytes: lptm!.bytes, threads: 1 });
+    expect(r.auto!.chosen.candidate).toEqual(lptm!.candidate);
+    expect([r.basis, r.planes, r.quality]).toEqual(['lptm', 9, lptm!.candidate.quality]);
+    expect(r.estimatedPsnr).toBe(lptm!.psnr);
+    expect(r.warnings.some((m) => m.includes('instead') || m.includes('consider'))).toBe(false);
+    expect(r.bytes).toBeLessThan(fixed.bytes);
+  });
+});
+
 describe('per-file quality candidates', () => {
   it('pca families carry the schedules; the estimator measures them as candidates with fileQualities', async () => {
     const fams = autoFamilies(30, 'sRGB', 48 * 48);

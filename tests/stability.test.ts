@@ -285,8 +285,8 @@ describe('encoder guards', () => {
       for (const [basis, planes] of [['ptm', 18], ['lptm', 9], ['hsh', 27]] as const) {
         const notes: string[][] = [[], []];
         // (exactBasis: a better basis is only suggested, its estimate and this one's in the note)
-        const mapped = termFitWithNote(basis, planes, lights, { y, columns: 3 * pixels, curve: srgbToLinear }, (m) => notes[0].push(m), true);
-        const whole = termFitWithNote(basis, planes, lights, { y: copy, columns: 3 * pixels }, (m) => notes[1].push(m), true);
+        const mapped = termFitWithNote(basis, planes, lights, { y, columns: 3 * pixels, curve: srgbToLinear }, (m) => notes[0].push(m), 'suggest');
+        const whole = termFitWithNote(basis, planes, lights, { y: copy, columns: 3 * pixels }, (m) => notes[1].push(m), 'suggest');
         expect(notes[0]).toEqual(notes[1]);
         noted += notes[0].length;
         expect([mapped.basis, mapped.planes]).toEqual([whole.basis, whole.planes]);
