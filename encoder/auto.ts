@@ -55,6 +55,14 @@ const TARGET_TOLERANCE_DB = 0.3;
 function targetMargin(p: { standardError: number }): number {
   return Math.max(TARGET_MARGIN_DB, p.standardError - TARGET_TOLERANCE_DB);
 }
+/**
+ * A byte budget's room for the estimate's error: a candidate must be estimated at most
+ * budget ÷ (1 + BUDGET_MARGIN). On the six real captures (every fifth light held out,
+ * budgets of 40, 100 and 250 kB) the files came to 0.93–1.07 of the estimate from the
+ * tiles (the tiles compress a little differently from the whole image); at 4096² × 60,
+ * 0.98.
+ */
+export const BUDGET_MARGIN = 0.05;
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
 /**
  * pca candidates besides the uniform qualities: plane_0.jpg (the strongest components)
@@ -145,7 +153,7 @@ export async function chooseAutomatically(
   onFamily?: (done: number, total: number) => void,
 ): Promise<AutoChoice> {
   checkTarget(target);
-  const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(e.bpp * pixels + e.infoBytes) }));
+  const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(e.bpp * pixels + e.fixedBytes) }));
   let done = 0;
   const counted = <T>(p: Promise<T>): Promise<T> => {
     const q = p.then((v) => {
@@ -185,11 +193,11 @@ export async function chooseAutomatically(
       ? `smallest candidate estimated to reach ${target.targetPsnr} dB`
       : `no candidate is estimated to reach ${target.targetPsnr} dB; writing the most accurate (${chosen.psnr.toFixed(2)} dB)`;
   } else {
-    const ok = pareto.filter((p) => p.bytes <= budget!);
+    const ok = pareto.filter((p) => p.bytes * (1 + BUDGET_MARGIN) <= budget!);
     met = ok.length > 0;
     chosen = met ? ok[ok.length - 1] : pareto[0];
     message = met
-      ? `most accurate candidate estimated to fit ${Math.round(budget!)} bytes`
+      ? `most accurate candidate estimated to fit ${Math.round(budget!)} bytes with ${BUDGET_MARGIN * 100} % to spare`
       : `no candidate is estimated to fit ${Math.round(budget!)} bytes; writing the smallest (${chosen.bytes} bytes)`;
   }
   return { chosen, met, curve, screenedOut, pareto, message };

@@ -20,6 +20,7 @@ import { encodePlaneRgb, expandFileQualities, planeFileRgb } from './write-plane
 import type { Fit } from './pipeline.ts';
 import { decodeImage, readCapture, gatherImageSamples } from './read-stack.ts';
 import { stringifyInfo, type RtiInfo } from '../core/format.ts';
+import { parseJpeg } from '../core/jpeg-dct.ts';
 import type { BasisName } from './options.ts';
 import { lightsMoments, type SampleMatrix, type SampleMoments } from '../core/fit.ts';
 import { sampleCovariance } from '../core/gram-wasm.ts';
@@ -119,10 +120,10 @@ export interface Estimate {
   psnr: number;
   /** Standard error of that mean (dB): the spread of the per-light PSNRs over √(lights). */
   standardError: number;
-  /** Bytes per pixel of the plane JPEGs on the tiles. */
+  /** Bytes per pixel of the plane JPEGs' entropy-coded data on the tiles. */
   bpp: number;
-  /** Bytes of info.json (the pca basis does not scale with the image). */
-  infoBytes: number;
+  /** Bytes that do not scale with the image: info.json (the pca basis) and the plane JPEGs' markers and tables. */
+  fixedBytes: number;
 }
 
 /** A family of candidates that share their fits: one basis, several plane counts and qualities. */
@@ -378,7 +379,7 @@ function standardError(sum: number, squares: number, count: number): number {
 /** Per-candidate sums of one fold (see estimateFold); `used` is false where the fold had too few lights. */
 export interface FoldSums {
   used: boolean;
-  sums: [string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }][];
+  sums: [string, { psnr: number; squares: number; count: number; bytes: number; fixedBytes: number }][];
 }
 
 function mosaicSize(layout: TileLayout): { mosaicW: number; mosaicH: number; tilePixels: number } {
@@ -455,7 +456,7 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
   const n = lights.length;
   const { mosaicW, mosaicH, tilePixels } = mosaicSize(layout);
   const variants = familyQualities(family);
-  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
+  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; fixedBytes: number }>();
   const train: number[] = [];
   const test: number[] = [];
   for (let i = 0; i < n; i++) (i % FOLD_PERIOD === fold ? test : train).push(i);
@@ -547,12 +548,23 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
         psnr: scores.reduce((a, b) => a + b, 0),
         squares: scores.reduce((a, b) => a + b * b, 0),
         count: scores.length,
-        bytes: trip.reduce((a, b) => a + b.jpeg.length, 0),
-        infoBytes,
+        bytes: trip.reduce((a, b) => a + b.jpeg.length - headers(b.jpeg), 0),
+        fixedBytes: infoBytes + trip.reduce((a, b) => a + headers(b.jpeg), 0),
       });
     }
   }
   return { used: true, sums: [...sums] };
+}
+
+/**
+ * The bytes of a JPEG file that do not grow with its pixels: its markers and tables up to
+ * the entropy-coded data, and EOI (about 350 for a plane file). Counted per tile mosaic and
+ * scaled to the image with the rest, they made a 4096² dataset's estimate about 60 kB a
+ * file too large, and a 48² one's a quarter too small.
+ */
+function headers(jpeg: Uint8Array): number {
+  const layout = parseJpeg(jpeg);
+  return typeof layout === 'string' ? 0 : layout.scanStart + 2;
 }
 
 /**
@@ -572,12 +584,12 @@ export function foldCost(family: Family): number {
 export function mergeFolds(input: EstimateInput, family: Family, folds: readonly FoldSums[]): Estimate[] {
   const { tilePixels } = mosaicSize(input.layout);
   const variants = familyQualities(family);
-  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; infoBytes: number }>();
+  const sums = new Map<string, { psnr: number; squares: number; count: number; bytes: number; fixedBytes: number }>();
   let foldsUsed = 0;
   for (const f of folds) {
     if (f.used) foldsUsed++;
     for (const [key, part] of f.sums) {
-      const entry = sums.get(key) ?? { psnr: 0, squares: 0, count: 0, bytes: 0, infoBytes: part.infoBytes };
+      const entry = sums.get(key) ?? { psnr: 0, squares: 0, count: 0, bytes: 0, fixedBytes: part.fixedBytes };
       entry.psnr += part.psnr;
       entry.squares += part.squares;
       entry.count += part.count;
@@ -602,7 +614,7 @@ export function mergeFolds(input: EstimateInput, family: Family, folds: readonly
         psnr: e.count ? e.psnr / e.count : 0,
         standardError: standardError(e.psnr, e.squares, e.count),
         bpp: e.bytes / (tilePixels * Math.max(1, foldsUsed)),
-        infoBytes: e.infoBytes,
+        fixedBytes: e.fixedBytes,
       });
     }
   return out;

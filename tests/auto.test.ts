@@ -5,14 +5,14 @@
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
-import { AUTO_PCA_SCHEDULES, autoFamilies, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB } from '../encoder/auto.ts';
+import { AUTO_PCA_SCHEDULES, autoFamilies, BUDGET_MARGIN, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB, type AutoPoint } from '../encoder/auto.ts';
 import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, tileLayout, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { buildPcaModel } from '../encoder/fits.ts';
 import { srgbToLinearAll } from '../core/color.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeLut } from '../encoder/fits.ts';
-import { encodeStack } from '../encoder/encode.ts';
+import { encodeStack, overBudget } from '../encoder/encode.ts';
 import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
@@ -27,7 +27,7 @@ function estimator(table: Record<number, [number, number, number?]>): (f: Family
       psnr: table[k][0],
       standardError: table[k][2] ?? 0,
       bpp: table[k][1],
-      infoBytes: 1000,
+      fixedBytes: 1000,
     }));
 }
 
@@ -70,6 +70,10 @@ describe('chooseAutomatically', () => {
     expect(fits.met).toBe(true);
     expect(fits.chosen.candidate.planes).toBe(6);
     expect(fits.chosen.bytes).toBe(0.3 * PIXELS + 1000);
+    // the budget keeps room for the estimate's error: 9 planes (0.45 bpp) fits 0.46 bpp, not with the margin
+    expect(BUDGET_MARGIN).toBeGreaterThan(0.45 / 0.46 - 1 + 0.02);
+    expect((await chooseAutomatically(curve, [family], PIXELS, { maxBpp: 0.46 })).chosen.candidate.planes).toBe(6);
+    expect((await chooseAutomatically(curve, [family], PIXELS, { maxBpp: 0.45 * (1 + BUDGET_MARGIN) + 0.01 })).chosen.candidate.planes).toBe(9);
     const tight = await chooseAutomatically(curve, [family], PIXELS, { maxBytes: 100 });
     expect(tight.met).toBe(false);
     expect(tight.chosen.candidate.planes).toBe(3);
@@ -83,7 +87,7 @@ describe('screening', () => {
     psnr,
     standardError: 0,
     bpp,
-    infoBytes: 1000,
+    fixedBytes: 1000,
   });
   /** pca as in `curve`; hsh on the screening fold and on all folds as given; counts the full measurements asked for. */
   function screenedEstimator(hshScreen: [number, number][], hshAll: [number, number][]) {
@@ -162,13 +166,26 @@ describe('the choice is written as measured', () => {
     const walk = await encodeStack({ input: lp, output: path.join(dir, 'walk'), basis: 'auto', targetPsnr: 90, threads: 1 });
     const lptm = walk.auto!.pareto.find((p) => p.candidate.basis === 'lptm');
     expect(lptm).toBeDefined();
-    // the budget of that front point: the most accurate candidate within it is the point itself
-    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', maxBytes: lptm!.bytes, threads: 1 });
+    // the budget of that front point (and the margin): the most accurate candidate within it is the point itself
+    const r = await encodeStack({ input: lp, output: path.join(dir, 'auto'), basis: 'auto', maxBytes: Math.ceil(lptm!.bytes * (1 + BUDGET_MARGIN)), threads: 1 });
     expect(r.auto!.chosen.candidate).toEqual(lptm!.candidate);
     expect([r.basis, r.planes, r.quality]).toEqual(['lptm', 9, lptm!.candidate.quality]);
     expect(r.estimatedPsnr).toBe(lptm!.psnr);
     expect(r.warnings.some((m) => m.includes('instead') || m.includes('consider'))).toBe(false);
     expect(r.bytes).toBeLessThan(fixed.bytes);
+    // the estimate counts each file's JPEG markers and tables once, not scaled with the tiles' pixels (at 48² they made it a quarter low)
+    expect(r.bytes).toBeLessThanOrEqual(Math.ceil(lptm!.bytes * (1 + BUDGET_MARGIN)));
+    expect(Math.abs(r.bytes / lptm!.bytes - 1)).toBeLessThan(0.1);
+  });
+
+  it('says when the files exceed a byte budget the estimate fitted', () => {
+    const choice = { met: true, chosen: { bytes: 950 } as AutoPoint };
+    expect(overBudget(1001, { maxBytes: 1000 }, 100, choice)).toBe('--basis auto: the dataset is 1001 bytes, over the budget of 1000 (estimated on image tiles: 950)');
+    expect(overBudget(1000, { maxBytes: 1000 }, 100, choice)).toBeUndefined();
+    expect(overBudget(1001, { maxBpp: 10 }, 100, choice)).toMatch(/over the budget of 1000 /);
+    expect(overBudget(1001, { targetPsnr: 30 }, 100, choice)).toBeUndefined();
+    // no candidate fitted: the walk said so already
+    expect(overBudget(1001, { maxBytes: 1000 }, 100, { ...choice, met: false })).toBeUndefined();
   });
 });
 
@@ -540,7 +557,7 @@ describe('screening, failures', () => {
     const estimate = async (f: Family, folds: 'screen' | 'all'): Promise<Estimate[]> => {
       if (f.basis === 'pca' && folds === 'all') throw new Error('pca fold failed');
       await new Promise((r) => setTimeout(r, 20)); // the screening folds take longer
-      return [{ candidate: { basis: f.basis, planes: f.planes[0], quality: 80, resolution: 16, colorProfile: 'sRGB' }, psnr: 30, standardError: 0, bpp: 0.2, infoBytes: 100 }];
+      return [{ candidate: { basis: f.basis, planes: f.planes[0], quality: 80, resolution: 16, colorProfile: 'sRGB' }, psnr: 30, standardError: 0, bpp: 0.2, fixedBytes: 100 }];
     };
     await expect(chooseAutomatically(estimate, [family, hsh], 1000, { targetPsnr: 25 })).rejects.toThrow('pca fold failed');
     await new Promise((r) => setTimeout(r, 10));
