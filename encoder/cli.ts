@@ -120,10 +120,10 @@ function formatBytes(n: number): string {
   return n > 1e6 ? `${(n / 1e6).toFixed(2)} MB` : `${(n / 1e3).toFixed(1)} kB`;
 }
 
-function summary(r: EncodeResult): string {
+export function summary(r: EncodeResult): string {
   const lines = [
     `dataset    ${r.output}`,
-    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.fileQualities ? `${r.fileQualities.join('/')} (per file)` : r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
+    `model      ${r.basis}${r.basis === 'pca' ? ` (bilinear/mrgb, grid ${r.resolution}×${r.resolution})` : ''}, ${r.planes} planes, JPEG quality ${r.fileQualities ? `${r.fileQualities.join('/')} (per file)` : r.quality}, fitted on ${r.colorProfile === 'sRGB' ? 'display (sRGB)' : 'linear'} values${r.estimates ? ` (chosen${r.auto ? ` before the walk, on ${r.estimates[0].basis} ${r.estimates[0].planes} planes q${r.estimates[0].quality}` : ''}: display ${r.estimates[0].psnr.toFixed(2)} dB vs linear ${r.estimates[1].psnr.toFixed(2)} dB estimated)` : ''}`,
     `input      ${r.lights} lights, ${r.width}×${r.height}`,
     `size       ${formatBytes(r.bytes)}, ${r.bpp.toFixed(3)} bytes per pixel${r.layout === 'deepzoom' ? ' (Deep Zoom pyramids: plane_k.dzi + plane_k_files/)' : ''}`,
     `fit error  ${r.fitPsnr.toFixed(2)} dB PSNR at the capture lights${r.estimatedPsnr !== undefined ? `; ${r.estimatedPsnr.toFixed(2)} dB estimated for unseen lights (cross-validation on tiles${r.auto ? '' : ', one fold: a tenth of the lights left out'})` : ''}`,

@@ -10,6 +10,7 @@ import type { Vec3 } from '../core/lights.ts';
 import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS, tileMosaicPixels } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
 import { checkTarget, type AutoChoice, type AutoTarget } from './auto.ts';
+import type { ProfileEstimate } from './fit-plan.ts';
 import { FitPlan } from './fit-plan.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
@@ -136,8 +137,8 @@ export interface EncodeResult {
   looPsnr?: number;
   /** Held-out PSNR (dB) estimated by cross-validation over lights on tiles, full pipeline. */
   estimatedPsnr?: number;
-  /** The estimates behind the colour-profile choice. */
-  estimates?: { colorProfile: 'sRGB' | 'RGB'; psnr: number; bpp: number }[];
+  /** The estimates behind the colour-profile choice (of the configuration asked for: with --basis auto, the one before the walk). */
+  estimates?: ProfileEstimate[];
   /** --basis auto: the candidates measured, the Pareto front and the choice. */
   auto?: AutoChoice;
   warnings: string[];

@@ -66,9 +66,19 @@ export interface PlanContext {
   progress: (stage: 'estimate' | 'fit', done: number, total: number) => void;
 }
 
+/** One estimate behind the colour-profile choice: of the configuration asked for, on one fold of lights. */
+export interface ProfileEstimate {
+  colorProfile: Profile;
+  psnr: number;
+  bpp: number;
+  basis: BasisName;
+  planes: number;
+  quality: number;
+}
+
 export class FitPlan {
   /** The estimates behind the colour-profile choice. */
-  estimates?: { colorProfile: Profile; psnr: number; bpp: number }[];
+  estimates?: ProfileEstimate[];
   autoChoice?: AutoChoice;
   pcaFit?: PcaFit;
   private estimate?: number;
@@ -140,7 +150,7 @@ export class FitPlan {
     // estimates are then made the same way (a pca family projects its largest plane count)
     const linear = walkFamily ? ctx.pool.estimate({ ...walkFamily, colorProfile: 'RGB', only: [candidateKey(choice)] }, PROFILE_FOLDS, Infinity) : alone('RGB');
     return Promise.all([srgb, linear]).then(([[srgb], [linear]]) => {
-      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp }));
+      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp, basis: e.candidate.basis, planes: e.candidate.planes, quality: e.candidate.quality }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
       this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
       return chosen;

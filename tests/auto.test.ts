@@ -13,6 +13,7 @@ import { srgbToLinearAll } from '../core/color.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeLut } from '../encoder/fits.ts';
 import { encodeStack, overBudget } from '../encoder/encode.ts';
+import { summary } from '../encoder/cli.ts';
 import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
 import { writeSampleCapture } from '../encoder/sample.ts';
@@ -217,6 +218,9 @@ describe('encode --basis auto', () => {
     expect(r.info.rti?.estimatedPsnr).toBeCloseTo(r.estimatedPsnr!, 2);
     expect((r.info.rti?.auto as { met: boolean }).met).toBe(r.auto!.met);
     expect(Number.isFinite(r.bytes) && r.bytes > 0).toBe(true);
+    // the colour profile is chosen on the configuration before the walk (the defaults), and the summary says which
+    expect(r.estimates?.map((e) => [e.basis, e.planes, e.quality])).toEqual([['pca', 9, 80], ['pca', 9, 80]]);
+    expect(summary(r)).toContain(`(chosen before the walk, on pca 9 planes q80: display ${r.estimates![0].psnr.toFixed(2)} dB vs linear`);
   });
 
   it('writes the chosen candidate\'s JPEG qualities, not the --file-qualities given', async () => {
