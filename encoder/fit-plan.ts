@@ -70,6 +70,7 @@ export interface PlanContext {
 export interface ProfileEstimate {
   colorProfile: Profile;
   psnr: number;
+  /** The dataset's estimated bytes (plane files and info.json) per image pixel. */
   bpp: number;
   basis: BasisName;
   planes: number;
@@ -150,7 +151,7 @@ export class FitPlan {
     // estimates are then made the same way (a pca family projects its largest plane count)
     const linear = walkFamily ? ctx.pool.estimate({ ...walkFamily, colorProfile: 'RGB', only: [candidateKey(choice)] }, PROFILE_FOLDS, Infinity) : alone('RGB');
     return Promise.all([srgb, linear]).then(([[srgb], [linear]]) => {
-      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp, basis: e.candidate.basis, planes: e.candidate.planes, quality: e.candidate.quality }));
+      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp + e.fixedBytes / ctx.pixels, basis: e.candidate.basis, planes: e.candidate.planes, quality: e.candidate.quality }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
       this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
       return chosen;
