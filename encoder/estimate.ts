@@ -48,11 +48,22 @@ export interface TileLayout {
   pixels: Int32Array;
 }
 
-/** tileLayout's tile side and its mosaic's columns and rows of tiles. */
+/**
+ * tileLayout's tile side and its mosaic's columns and rows of tiles. With --basis auto's
+ * tiles (AUTO_TILES or more) the mosaic holds at most the image's pixels: on a small image
+ * its tiles would otherwise cover it more than once, samples that every light's row of the
+ * sample matrix holds and the walk gains nothing from (25 tiles of 48² on a 200 × 150 image:
+ * 57 600 pixels of 30 000; at 150 lights the sample matrix took 122 MB of an encode's 404,
+ * against a memory bar of 318; with tiles of 32², 295 MB in 15 s against 29–33). The
+ * profile estimate's 12 tiles overlap too on images under about 166², but hold half as
+ * many samples; they are left as they were.
+ */
 function tileGrid(width: number, height: number, count: number, size: number): { side: number; columns: number; rows: number } {
-  const side = Math.max(8, Math.min(size, Math.floor(Math.min(width, height) / 2) & ~7));
   const columns = Math.ceil(Math.sqrt(count));
-  return { side, columns, rows: Math.ceil(count / columns) };
+  const rows = Math.ceil(count / columns);
+  const fits = count >= AUTO_TILES ? Math.floor(Math.sqrt((width * height) / (columns * rows))) & ~7 : Infinity;
+  const side = Math.max(8, Math.min(size, Math.floor(Math.min(width, height) / 2) & ~7, fits));
+  return { side, columns, rows };
 }
 
 /** The pixels of tileLayout's mosaic (its `pixels.length`), without laying it out. */

@@ -433,6 +433,11 @@ describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the
 
   it('counts the tile mosaic\'s pixels as tileLayout lays them out', () => {
     for (const [w, h] of [[402, 395], [120, 90], [64, 48], [4096, 4096], [9, 9]]) for (const count of [AUTO_TILES, 12]) expect(tileMosaicPixels(w, h, count)).toBe(tileLayout(w, h, count).pixels.length);
+    // --basis auto's mosaic holds no more than the image's pixels (tiles of 32² on 200 × 150), 48² tiles where they fit; the profile's 12 tiles as before
+    expect(tileLayout(200, 150, AUTO_TILES).size).toBe(32);
+    expect(tileMosaicPixels(200, 150, AUTO_TILES)).toBeLessThanOrEqual(200 * 150);
+    expect(tileLayout(320, 320, AUTO_TILES).size).toBe(48);
+    expect(tileLayout(200, 150, 12).size).toBe(48);
   });
 
   it('gives the walk one worker on captures of the real ones\' sizes, with fewer random samples where the bar is near', () => {
@@ -466,8 +471,9 @@ describe('autoWalkRoom (--basis auto on a small stack within the memory bar: the
 
 describe('--basis auto on a small stack whose walk would pass the bar beside the held stack', () => {
   it('samples the stack in a pass of its own, walks, then decodes it again for the planes (the stack not held during the walk)', async () => {
-    // 64 × 48 × 90: one walk worker with the fewest samples does not fit beside the held stack (autoWalkRoom fits: false)
-    const lights = 90;
+    // 64 × 48 × 120: one walk worker with the fewest samples does not fit beside the held stack (autoWalkRoom fits: false;
+    // at 90 lights it does since the walk's tiles are no more than the image's pixels)
+    const lights = 120;
     expect(autoWalkRoom(64 * 48 * 3 * lights, lights, tileMosaicPixels(64, 48, AUTO_TILES), 60000, 2).fits).toBe(false);
     const { dir, lp } = await makeCapture({ width: 64, height: 48, lights, format: 'jpg' });
     const out = await makeTempDir();
