@@ -15,6 +15,7 @@ import { holdOutSplit } from '../encoder/evaluate.ts';
 import { BUDGET_MARGIN } from '../encoder/auto.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
 import { REALRTI_ITEMS } from './datasets.ts';
+import { choiceId } from './grid.ts';
 
 interface BudgetRow {
   item: string;
@@ -45,11 +46,10 @@ async function main(): Promise<void> {
       for (const budget of budgets) {
         const r = await encodeStack({ input: lp, output: path.join(work, 'out'), force: true, skipMissing: true, exclude: split.exclude, basis: 'auto', maxBytes: budget, onWarning: () => undefined });
         const c = r.auto!.chosen;
-        const q = c.candidate.fileQualities ? c.candidate.fileQualities.join('/') : String(c.candidate.quality);
         const row: BudgetRow = {
           item,
           budget,
-          chosen: `${r.basis}${r.planes}${r.basis === 'pca' ? `-r${r.resolution}` : ''}-q${q}${r.colorProfile === 'RGB' ? '-lin' : ''}`,
+          chosen: choiceId(r),
           fits: r.auto!.met,
           estimated_bytes: c.bytes,
           bytes: r.bytes,

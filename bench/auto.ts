@@ -22,6 +22,7 @@ import { argValue, REALRTI, ROOT } from './args.ts';
 import { holdOutSplit, loadDataset, scoreDataset } from '../encoder/evaluate.ts';
 import { parseCsv, type ResultRow } from './results.ts';
 import { RELIGHT_REFERENCE } from './relight-reference.ts';
+import { choiceId } from './grid.ts';
 
 const get = argValue;
 const DATA = REALRTI;
@@ -93,7 +94,7 @@ async function main(): Promise<void> {
         item,
         kind: run.kind,
         target: run.target,
-        chosen: `${r.basis}${r.planes}${r.basis === 'pca' ? `-r${r.resolution}` : ''}-q${r.fileQualities ? r.fileQualities.join('/') : r.quality}${r.colorProfile === 'RGB' ? '-lin' : ''}`,
+        chosen: choiceId(r),
         estimated: r.estimatedPsnr ?? NaN,
         psnr,
         met: psnr >= run.target - TOLERANCE,

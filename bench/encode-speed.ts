@@ -54,6 +54,8 @@ import path from 'node:path';
 import sharp from 'sharp';
 import { writeSampleCapture } from '../encoder/sample.ts';
 import { argValue, objectsToCsv, REALRTI, ROOT, touchMemoryInChild } from './args.ts';
+import { choiceId } from './grid.ts';
+import type { BasisName } from '../encoder/options.ts';
 // @ts-expect-error plain JavaScript module without types
 import { encodeEnv, tunedEnv } from '../bin/malloc-tunables.mjs';
 
@@ -72,12 +74,12 @@ interface ChildResult {
 }
 
 interface Choice {
-  basis: string;
+  basis: BasisName;
   planes: number;
   quality: number;
   fileQualities?: number[];
   resolution?: number;
-  colorProfile: string;
+  colorProfile: 'sRGB' | 'RGB';
 }
 
 /** Child arguments that encode exactly `c`. */
@@ -96,7 +98,6 @@ function choiceArgs(c: Choice): string[] {
   ];
 }
 
-const describeChoice = (c: Choice): string => `${c.basis}${c.planes}${c.resolution ? `-r${c.resolution}` : ''}-q${c.fileQualities ? c.fileQualities.join('/') : c.quality}${c.colorProfile === 'RGB' ? '-lin' : ''}`;
 
 interface Row {
   dataset: string;
@@ -355,14 +356,14 @@ async function measureAuto(name: string, lp: string, target: number, rounds: num
       fixed = runChild('encode', ['--lp', lp, ...choiceArgs(choice), '--output', out('fixed')], tuned);
       auto = runAuto();
     }
-    if (describeChoice(auto.choice!) !== describeChoice(choice)) console.log(`round ${round}: auto chose ${describeChoice(auto.choice!)}, round 1 ${describeChoice(choice)}`);
+    if (choiceId(auto.choice!) !== choiceId(choice)) console.log(`round ${round}: auto chose ${choiceId(auto.choice!)}, round 1 ${choiceId(choice)}`);
     const def = runChild('encode', ['--lp', lp, '--default', '1', '--output', out('default')], tuned);
     const row: AutoRow = {
       dataset: name,
       round,
       target,
       order: autoFirst ? 'auto, fixed, default' : 'fixed, auto, default',
-      choice: describeChoice(auto.choice!),
+      choice: choiceId(auto.choice!),
       auto_s: auto.seconds,
       fixed_s: fixed.seconds,
       default_s: def.seconds,

@@ -17,7 +17,16 @@ export interface BenchConfig {
 
 /** Short identifier, e.g. `pca9-r12-q85`, `ptm18-q85-lin`; parsed back by parseConfigId. */
 export function configId(c: BenchConfig): string {
-  return `${c.basis}${c.planes}${c.basis === 'pca' ? `-r${c.resolution}` : ''}-q${c.quality}${c.profile === 'RGB' ? '-lin' : ''}`;
+  return idOf(c.basis, c.planes, String(c.quality), c.resolution, c.profile);
+}
+
+/** configId of what an encode wrote (an EncodeResult, or the choice an encode child reports), per-file qualities as `-q90/80`. */
+export function choiceId(c: { basis: BasisName; planes: number; quality: number; fileQualities?: readonly number[]; resolution?: number; colorProfile: 'sRGB' | 'RGB' }): string {
+  return idOf(c.basis, c.planes, c.fileQualities ? c.fileQualities.join('/') : String(c.quality), c.resolution, c.colorProfile);
+}
+
+function idOf(basis: BasisName, planes: number, quality: string, resolution: number | undefined, profile: 'sRGB' | 'RGB'): string {
+  return `${basis}${planes}${basis === 'pca' ? `-r${resolution}` : ''}-q${quality}${profile === 'RGB' ? '-lin' : ''}`;
 }
 
 export function parseConfigId(id: string): BenchConfig {

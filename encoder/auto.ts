@@ -5,7 +5,7 @@
  * so the whole walk costs a few fits, not one encode per candidate.
  */
 import { RtiError } from '../core/errors.ts';
-import { candidateKey, type Estimate, type Family } from './estimate.ts';
+import { candidateKey, estimateBytes, type Estimate, type Family } from './estimate.ts';
 import { layoutSwap } from './fits.ts';
 import type { Vec3 } from '../core/lights.ts';
 import type { BasisName } from './options.ts';
@@ -63,6 +63,22 @@ function targetMargin(p: { standardError: number }): number {
  * 0.98.
  */
 export const BUDGET_MARGIN = 0.05;
+
+/** A target's byte budget on an image of `pixels` pixels (--max-bytes, or --max-bpp × pixels); undefined for --target-psnr. */
+export function byteBudget(target: AutoTarget, pixels: number): number | undefined {
+  return target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);
+}
+
+/**
+ * With a byte budget, what to say when the files written came to more than it. The choice
+ * is made on bytes estimated from image tiles, with room for their error (BUDGET_MARGIN),
+ * which a capture can still exceed; where no candidate fitted, the walk said so already.
+ */
+export function overBudget(bytes: number, target: AutoTarget, pixels: number, choice: Pick<AutoChoice, 'met' | 'chosen'>): string | undefined {
+  const budget = byteBudget(target, pixels);
+  if (!choice.met || budget === undefined || bytes <= budget) return undefined;
+  return `--basis auto: the dataset is ${bytes} bytes, over the budget of ${Math.round(budget)} (estimated on image tiles: ${choice.chosen.bytes})`;
+}
 export const AUTO_PCA_PLANES = [3, 6, 9, 12, 18, 24];
 /**
  * pca candidates besides the uniform qualities: plane_0.jpg (the strongest components)
@@ -153,7 +169,7 @@ export async function chooseAutomatically(
   onFamily?: (done: number, total: number) => void,
 ): Promise<AutoChoice> {
   checkTarget(target);
-  const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(e.bpp * pixels + e.fixedBytes) }));
+  const points = (estimates: Estimate[]): AutoPoint[] => estimates.map((e) => ({ ...e, bytes: Math.round(estimateBytes(e, pixels)) }));
   let done = 0;
   const counted = <T>(p: Promise<T>): Promise<T> => {
     const q = p.then((v) => {
@@ -179,7 +195,7 @@ export async function chooseAutomatically(
   const curve = (await Promise.all(full)).flat();
   if (curve.length === 0) throw new RtiError('--basis auto: too few lights to cross-validate any candidate');
   const pareto = paretoFront(curve);
-  const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);
+  const budget = byteBudget(target, pixels);
   let chosen: AutoPoint;
   let met: boolean;
   let message: string;

@@ -9,7 +9,7 @@ import { planeFileCount, stringifyInfo, type PlaneLayout, type RtiInfo } from '.
 import type { Vec3 } from '../core/lights.ts';
 import { AUTO_TILES, encoderSample, PROFILE_TILES, SAMPLE_PIXELS, TERM_SAMPLE_PIXELS, tileMosaicPixels } from './estimate.ts';
 import { EstimatorPool } from './estimate-pool.ts';
-import { checkTarget, type AutoChoice, type AutoTarget } from './auto.ts';
+import { checkTarget, overBudget, type AutoChoice } from './auto.ts';
 import { FitPlan, type ProfileEstimate } from './fit-plan.ts';
 import { createModel, computeRenderWeights } from '../core/model.ts';
 import { shadedPsnr } from '../core/render.ts';
@@ -568,17 +568,6 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   } finally {
     await lent?.close();
   }
-}
-
-/**
- * --basis auto with a byte budget: what to say when the files came to more than it. The
- * choice is made on bytes estimated from image tiles, with room for their error
- * (auto.ts BUDGET_MARGIN), which a capture can still exceed.
- */
-export function overBudget(bytes: number, target: AutoTarget, pixels: number, choice: Pick<AutoChoice, 'met' | 'chosen'>): string | undefined {
-  const budget = target.maxBytes ?? (target.maxBpp !== undefined ? target.maxBpp * pixels : undefined);
-  if (!choice.met || budget === undefined || bytes <= budget) return undefined;
-  return `--basis auto: the dataset is ${bytes} bytes, over the budget of ${Math.round(budget)} (estimated on image tiles: ${choice.chosen.bytes})`;
 }
 
 /** What writeDataset writes, and what its fit check reads. */

@@ -137,6 +137,11 @@ export interface Estimate {
   fixedBytes: number;
 }
 
+/** The dataset's bytes an estimate comes to on an image of `pixels` pixels (its plane files' data scaled from the tiles, plus its fixed bytes). */
+export function estimateBytes(e: Pick<Estimate, 'bpp' | 'fixedBytes'>, pixels: number): number {
+  return e.bpp * pixels + e.fixedBytes;
+}
+
 /** A family of candidates that share their fits: one basis, several plane counts and qualities. */
 export interface Family {
   basis: BasisName;

@@ -12,7 +12,7 @@
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { candidateFamily, candidateKey, DEFAULT_FOLDS, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
+import { candidateFamily, candidateKey, DEFAULT_FOLDS, estimateBytes, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
@@ -151,7 +151,7 @@ export class FitPlan {
     // estimates are then made the same way (a pca family projects its largest plane count)
     const linear = walkFamily ? ctx.pool.estimate({ ...walkFamily, colorProfile: 'RGB', only: [candidateKey(choice)] }, PROFILE_FOLDS, Infinity) : alone('RGB');
     return Promise.all([srgb, linear]).then(([[srgb], [linear]]) => {
-      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: e.bpp + e.fixedBytes / ctx.pixels, basis: e.candidate.basis, planes: e.candidate.planes, quality: e.candidate.quality }));
+      this.estimates = [srgb, linear].map((e) => ({ colorProfile: e.candidate.colorProfile, psnr: e.psnr, bpp: estimateBytes(e, ctx.pixels) / ctx.pixels, basis: e.candidate.basis, planes: e.candidate.planes, quality: e.candidate.quality }));
       const chosen = linear.psnr > srgb.psnr + LINEAR_MARGIN_DB ? 'RGB' : 'sRGB';
       this.estimate = chosen === 'RGB' ? linear.psnr : srgb.psnr;
       return chosen;

@@ -5,14 +5,14 @@
 import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
-import { AUTO_PCA_SCHEDULES, autoFamilies, BUDGET_MARGIN, chooseAutomatically, SCREEN_MARGIN_DB, TARGET_MARGIN_DB, type AutoPoint } from '../encoder/auto.ts';
+import { AUTO_PCA_SCHEDULES, autoFamilies, BUDGET_MARGIN, chooseAutomatically, overBudget, SCREEN_MARGIN_DB, TARGET_MARGIN_DB, type AutoPoint } from '../encoder/auto.ts';
 import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, tileLayout, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { buildPcaModel } from '../encoder/fits.ts';
 import { srgbToLinearAll } from '../core/color.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeLut } from '../encoder/fits.ts';
-import { encodeStack, overBudget } from '../encoder/encode.ts';
+import { encodeStack } from '../encoder/encode.ts';
 import { summary } from '../encoder/cli.ts';
 import { domeLights } from '../core/lights.ts';
 import { hasSharedData, makeCapture, makeTempDir, SHARED_DATA } from './helpers.ts';
