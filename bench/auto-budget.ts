@@ -49,7 +49,7 @@ async function main(): Promise<void> {
         const row: BudgetRow = {
           item,
           budget,
-          chosen: choiceId(r),
+          chosen: choiceId({ ...r, fileQualities: c.candidate.fileQualities }),
           fits: r.auto!.met,
           estimated_bytes: c.bytes,
           bytes: r.bytes,
