@@ -560,12 +560,13 @@ export async function estimateFold(input: EstimateInput, family: Family, fold: n
       next = start(j + 1);
       next?.catch(() => undefined);
       const scores = scoreFold(info, trip.map((t) => t.decoded), test, lights, truth, tilePixels);
+      const head = trip.reduce((a, b) => a + headers(b.jpeg), 0);
       sums.set(variantKey(k, v.key), {
         psnr: scores.reduce((a, b) => a + b, 0),
         squares: scores.reduce((a, b) => a + b * b, 0),
         count: scores.length,
-        bytes: trip.reduce((a, b) => a + b.jpeg.length - headers(b.jpeg), 0),
-        fixedBytes: infoBytes + trip.reduce((a, b) => a + headers(b.jpeg), 0),
+        bytes: trip.reduce((a, b) => a + b.jpeg.length, 0) - head,
+        fixedBytes: infoBytes + head,
       });
     }
   }
