@@ -41,4 +41,4 @@ const stages = Object.fromEntries(Object.entries(firstAt).map(([k, v]) => [k, [v
 const choice = { basis: result.basis, planes: result.planes, quality: result.quality, fileQualities: result.fileQualities, resolution: result.basis === 'pca' ? result.resolution : undefined, colorProfile: result.colorProfile };
 await fs.rm(output, { recursive: true, force: true });
 const u = process.resourceUsage();
-console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages, choice }));
+console.log(JSON.stringify({ seconds, cpuSeconds: (u.userCPUTime + u.systemCPUTime) / 1e6 - cpuBefore, maxRssMb: (u.maxRSS * 1024) / 1e6, stages, choice, ...(result.estimates ? { estimates: result.estimates.map((e) => ({ colorProfile: e.colorProfile, psnr: e.psnr })) } : {}) }));

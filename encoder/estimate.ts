@@ -377,6 +377,23 @@ function guardChoice(input: EstimateInput, family: Family, planes: number): { te
   return choice;
 }
 
+/**
+ * The order and ridge the encoder's own fit chose (buildTermFit on all the lights, on its guard
+ * samples) for a profile, basis and planes: this thread's estimates of them on `display` (an
+ * estimate input's samples) then fit each fold with it instead of making the same choice again
+ * on their own sample (guardChoice). So they measure the choice the encoder writes, and the
+ * profile estimate of a fixed encode, which runs on this thread after the display-value fit
+ * when the stack streams (encode.ts), does not pay a second leave-one-out search of its
+ * orders and ridges (about 0.1 s at 4096² for hsh 27, a third of the estimate's time). An
+ * estimate already made, or one on a worker thread, is not affected.
+ */
+export function followGuardChoice(display: SampleMatrix, colorProfile: 'sRGB' | 'RGB', basis: BasisName, planes: number, choice: { terms: number; lambda: number }): void {
+  let cache = guardChoices.get(display);
+  if (!cache) guardChoices.set(display, (cache = { choices: new Map(), grams: new Map() }));
+  const key = `${colorProfile}/${basis}/${planes}`;
+  if (!cache.choices.has(key)) cache.choices.set(key, { terms: choice.terms, lambda: choice.lambda });
+}
+
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
 function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], truth: Uint8Array[], tilePixels: number): number[] {
   const model = createModel(info);

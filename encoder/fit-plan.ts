@@ -12,7 +12,7 @@
  */
 import type { Vec3 } from '../core/lights.ts';
 import { srgbToLinear } from '../core/color.ts';
-import { candidateFamily, candidateKey, DEFAULT_FOLDS, estimateBytes, familyHolds, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
+import { candidateFamily, candidateKey, DEFAULT_FOLDS, estimateBytes, familyHolds, followGuardChoice, sameCandidate, estimateInput, foldCost, ESTIMATE_RANDOM_PIXELS, type Candidate, type TileLayout } from './estimate.ts';
 import type { EstimatorPool } from './estimate-pool.ts';
 import { autoFamilies, chooseAutomatically, type AutoChoice, type AutoEstimator, type AutoTarget } from './auto.ts';
 import type { Fit, SpeculativeFit } from './pipeline.ts';
@@ -248,8 +248,11 @@ export class FitPlan {
       if (fit.planes < asked.planes) note(`pca: components ${fit.planes + 1}–${asked.planes} carry less signal than 8-bit storage noise; writing ${fit.planes} planes instead of ${asked.planes}`);
     } else {
       const guard = guardSamples(display, ctx.lights.length, ctx.samples, ctx.layout.pixels.length, ctx.guardTileStep ?? 1);
-      ({ fit, basis: choice.basis, planes: choice.planes } = termFitWithNote(asked.basis, asked.planes, ctx.lights, { ...guard, curve: profile === 'RGB' ? srgbToLinear : undefined, linear: profile === 'RGB' }, note, ctx.auto ? 'off' : ctx.exactBasis ? 'suggest' : 'apply'));
+      const noted = termFitWithNote(asked.basis, asked.planes, ctx.lights, { ...guard, curve: profile === 'RGB' ? srgbToLinear : undefined, linear: profile === 'RGB' }, note, ctx.auto ? 'off' : ctx.exactBasis ? 'suggest' : 'apply');
+      ({ fit, basis: choice.basis, planes: choice.planes } = noted);
       this.swapped = choice.basis !== asked.basis || choice.planes !== asked.planes;
+      // (the estimates of this configuration still to run on this thread fit their folds with this choice)
+      if (noted.askedChoice) followGuardChoice(display, profile, asked.basis, asked.planes, noted.askedChoice);
     }
     fit.lut = makeLut(ctx.depth, profile);
     return fit;

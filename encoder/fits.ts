@@ -219,6 +219,8 @@ export interface NotedTermFit {
   fit: TermFit;
   basis: BasisName;
   planes: number;
+  /** The order and ridge chosen for the basis and planes asked for (absent where the lights' layout swapped it unasked, or no choice was made): what the written fit has unless the guard swapped it. */
+  askedChoice?: TermFitChoice;
 }
 
 /**
@@ -255,22 +257,23 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const c = fit.choice;
   if (!c) return { fit, basis, planes };
   noteTermChoice(basis, planes, lights, c, warn);
-  if (swaps === 'off') return { fit, basis, planes };
+  const asked = (noted: NotedTermFit): NotedTermFit => ({ ...noted, askedChoice: c });
+  if (swaps === 'off') return asked({ fit, basis, planes });
   const terms = termsOf(basis, planes);
   const family = basis === 'hsh' ? 'hsh' : 'ptm';
   if (forced) {
     warn(`${forced.why}; consider --basis ${forced.basis} --planes ${forced.planes}`);
-    return { fit, basis, planes };
+    return asked({ fit, basis, planes });
   }
   const capped = basis === 'hsh' ? bandOrderCap(planes, lights, c, sampleGramOnce) : null;
   if (capped) {
     const gain = `with these ${lights.length} lights, ${elevationScoreName(lights)} estimates its first 4 terms (--planes 12) ${(capped.low - capped.own).toFixed(1)} dB better on unseen lights (${capped.low.toFixed(1)} vs ${capped.own.toFixed(1)} dB)`;
     if (exactBasis) {
       warn(`--basis hsh with ${planes} planes: ${gain}; consider it`);
-      return { fit, basis, planes };
+      return asked({ fit, basis, planes });
     }
     warn(`--basis hsh with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${planes} planes)`);
-    return { fit: buildTermFit('hsh', 12, lights, samples, sampleGramOnce), basis: 'hsh', planes: 12 };
+    return asked({ fit: buildTermFit('hsh', 12, lights, samples, sampleGramOnce), basis: 'hsh', planes: 12 });
   }
   // a lower-order basis of the other family that the data prefer (the format of the one asked for cannot express it);
   // not hsh on a ring, whose elevation term it cannot determine (RING_SPREAD_DEGREES); not ptm for hsh on a band,
@@ -285,7 +288,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
       : isRing(lights)
         ? []
         : [{ basis: 'hsh' as const, planes: 12, family: 'hsh' as const, terms: 4 }];
-  if (!alternatives.length) return { fit, basis, planes };
+  if (!alternatives.length) return asked({ fit, basis, planes });
   let best: { basis: BasisName; planes: number; loo: number } | undefined;
   const maxTerms = Math.max(terms, ...alternatives.map((a) => a.terms));
   // ptm/lptm on a band of elevations (BAND_SPREAD_DEGREES): unseen lights above and below
@@ -311,7 +314,7 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
     const loo = score(a, alt.terms, chooseTermFit(a, n, alt.terms, nestedOrders(alt.family, alt.terms), g, columns, storage, termOrderCap(alt.family, alt.terms, n)));
     if (loo > own + suggestMargin(basis) && (!best || loo > best.loo)) best = { basis: alt.basis, planes: alt.planes, loo };
   }
-  if (!best) return { fit, basis, planes };
+  if (!best) return asked({ fit, basis, planes });
   const option = `--basis ${best.basis} --planes ${best.planes}`;
   const how = band
     ? elevationScoreName(lights)
@@ -325,10 +328,10 @@ export function termFitWithNote(basis: BasisName, planes: number, lights: Vec3[]
   const gain = `with these ${lights.length} lights, ${how} estimates ${option} ${estimate} (${best.loo.toFixed(1)} vs ${own.toFixed(1)} dB)`;
   if (exactBasis || best.loo < own + switchMargin(basis, range !== null && held !== undefined)) {
     warn(`--basis ${basis} with ${planes} planes: ${gain}; consider it`);
-    return { fit, basis, planes };
+    return asked({ fit, basis, planes });
   }
   warn(`--basis ${basis} with ${planes} planes: ${gain}; writing that instead (--exact-basis keeps ${basis})`);
-  return { fit: buildTermFit(best.basis, best.planes, lights, samples, sampleGramOnce), basis: best.basis, planes: best.planes };
+  return asked({ fit: buildTermFit(best.basis, best.planes, lights, samples, sampleGramOnce), basis: best.basis, planes: best.planes });
 }
 
 /**

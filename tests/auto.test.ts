@@ -6,7 +6,7 @@ import { describe, expect, it } from 'vitest';
 import path from 'node:path';
 import { promises as fs } from 'node:fs';
 import { AUTO_PCA_SCHEDULES, autoFamilies, BUDGET_MARGIN, chooseAutomatically, overBudget, SCREEN_MARGIN_DB, TARGET_MARGIN_DB, type AutoPoint } from '../encoder/auto.ts';
-import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, foldCost, mergeFolds, tileLayout, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
+import { candidateKey, encoderSample, estimateCapture, estimateFamily, estimateFold, estimateInput, followGuardChoice, foldCost, mergeFolds, tileLayout, ESTIMATE_RANDOM_PIXELS, type Estimate, type EstimateInput, type Family } from '../encoder/estimate.ts';
 import { EstimatorPool } from '../encoder/estimate-pool.ts';
 import { buildPcaModel } from '../encoder/fits.ts';
 import { srgbToLinearAll } from '../core/color.ts';
@@ -331,6 +331,32 @@ describe('estimator, shared fits', () => {
     } finally {
       await pool.close();
     }
+  }, 60_000);
+
+  it('fits a ptm/hsh candidate\'s folds with the order and ridge the encoder\'s own fit chose, where it was handed over (followGuardChoice), and else chooses them itself', async () => {
+    const { lp } = await makeCapture({ width: 64, height: 64, lights: 30 });
+    const capture = await readCapture(lp);
+    const { layout, sample } = encoderSample(64, 64, 12, 3000);
+    const n = capture.images.length;
+    const lights = capture.images.map((im) => im.light);
+    const gather = async (): Promise<Float32Array> => {
+      const display = new Float32Array(n * 3 * sample.length);
+      for (let i = 0; i < n; i++) gatherImageSamples(display, i, sample.length, await decodeImage(capture.images[i], capture), makeLut(8, 'sRGB'), sample);
+      return display;
+    };
+    const family: Family = { basis: 'hsh', planes: [27], qualities: [90], resolution: 8, colorProfile: 'sRGB' };
+    const [own] = await estimateFamily(estimateInput(lights, await gather(), sample.length, layout, ESTIMATE_RANDOM_PIXELS, [4], true), family);
+    // the same pixels, another matrix (the choices are kept per sample matrix): the constant term alone handed over
+    const display = await gather();
+    followGuardChoice(display, 'sRGB', 'hsh', 27, { terms: 1, lambda: 1e-6 });
+    const input = estimateInput(lights, display, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [4], true);
+    const [followed] = await estimateFamily(input, family);
+    expect(own.psnr).toBeGreaterThan(followed.psnr + 3);
+    // handed over for another profile, basis or planes: not followed
+    const other = await gather();
+    followGuardChoice(other, 'RGB', 'hsh', 27, { terms: 1, lambda: 1e-6 });
+    followGuardChoice(other, 'sRGB', 'hsh', 12, { terms: 1, lambda: 1e-6 });
+    expect((await estimateFamily(estimateInput(lights, other, sample.length, layout, ESTIMATE_RANDOM_PIXELS, [4], true), family))[0].psnr).toBe(own.psnr);
   }, 60_000);
 
   it('a pca candidate measured within a family (more components, other plane counts and qualities) gets the estimate it gets alone, to a few hundredths of a dB', async () => {
