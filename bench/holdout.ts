@@ -3,7 +3,9 @@
  * light held out; synthrti: fit Dome/, score Test/). Prints one line per run.
  * Usage: npx tsx bench/holdout.ts [--basis pca --planes 9 --quality 80 --resolution 12 --profile sRGB] [--items item1,item3] [--synth]
  *        [--file-qualities 90,80]  (per-file JPEG quality, overriding the configs' quality; issue #6)
- *        [--stream]  (ptm/hsh: stream every stack, as large captures do, instead of holding small ones whole)
+ *        [--stream]  (ptm/hsh/lptm: stream every stack, as large captures do, instead of holding small ones whole)
+ *        [--parallel-from PIXELS]  (images of at least this many pixels are projected on worker threads, as 4.2 MP and larger
+ *                                   ones are: with --stream, ptm/hsh/lptm on display values take the JPEG coefficient path)
  *        [--basis-guard]  (let ptm/lptm/hsh fall back to the lower-order basis leave-one-out prefers; default: the basis as asked)
  */
 import path from 'node:path';
@@ -51,6 +53,7 @@ for (const config of configs) {
       mozjpeg: args.includes('--mozjpeg'),
       exactBasis: !args.includes('--basis-guard'),
       ...(args.includes('--stream') ? { streamAboveBytes: 0 } : {}),
+      ...(get('parallel-from') ? { parallelFromPixels: Number(get('parallel-from')) } : {}),
     });
     const score = await scoreDataset(await loadDataset(out), split.heldOut, !args.includes('--no-ssim'));
     rows.push({ psnr: score.psnr, ssim: score.ssim, bpp: r.bpp });

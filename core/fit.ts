@@ -900,3 +900,76 @@ export function pcaProjection(basis: QuantizedBasis, w: Float64Array, d: number,
   }
   return { projection, offset };
 }
+
+/**
+ * What turns a separable PTM fit's planes into lptm's (lrgb) planes: the luminance terms are
+ * the sum of the channels' terms (the fit is linear), and each channel's albedo is the
+ * least-squares one of the model the viewer renders, a·L̂(l): Σᵢ Cᵢ·L̂ᵢ ÷ Σᵢ L̂ᵢ² over the
+ * training lights, L̂ᵢ = b(lᵢ)·coef. Σᵢ L̂ᵢ² = coefᵀ·G·coef (G = BᵀB of the plain design), and
+ * Σᵢ Cᵢ·L̂ᵢ = coefᵀ·Bᵀ·C = coefᵀ·M·c for the channel's own terms c = P·C, where M solves
+ * Bᵀ = M·P on the terms P keeps (for a ridge fit M = G + μI there). Both need only linear
+ * sums of the images, so lptm can be projected on a JPEG stack's coefficients (the measured
+ * luminance's Σ C·S ÷ Σ S², which needs each pixel's own products, cannot). On the six
+ * realrti items (`npx tsx bench/lrgb-albedo.ts`) this albedo's held-out PSNR was 0.02 dB
+ * better on display values on average (−0.07 … +0.16) and 0.06 on linear ones.
+ */
+export interface LrgbTransform {
+  terms: number;
+  /** M (T × T, zero outside the kept terms). */
+  m: Float64Array;
+  /** G = BᵀB (T × T). */
+  g: Float64Array;
+}
+
+/**
+ * The LrgbTransform of a luminance projection P (T × N, row k: term k's weights over the
+ * lights), or null where Bᵀ is not M·P on P's kept terms to within 1e-6 of its size (a fit
+ * of a centred design, say: then lptm is projected from pixels).
+ */
+export function lrgbTransform(projection: ArrayLike<number>, lights: readonly Vec3[], terms: number): LrgbTransform | null {
+  const n = lights.length;
+  const b = designMatrix(lights, 'ptm', terms);
+  const kept: number[] = [];
+  for (let k = 0; k < terms; k++) {
+    let any = false;
+    for (let i = 0; i < n && !any; i++) any = projection[k * n + i] !== 0;
+    if (any) kept.push(k);
+  }
+  const q = kept.length;
+  if (q === 0) return null;
+  // Mᵀ (on the kept terms) solves (P Pᵀ) X = P B
+  const ppt = new Float64Array(q * q);
+  const pb = new Float64Array(q * q);
+  for (let r = 0; r < q; r++)
+    for (let s = 0; s < q; s++) {
+      let a = 0;
+      let c = 0;
+      for (let i = 0; i < n; i++) {
+        a += projection[kept[r] * n + i] * projection[kept[s] * n + i];
+        c += projection[kept[r] * n + i] * b[i * terms + kept[s]];
+      }
+      ppt[r * q + s] = a;
+      pb[r * q + s] = c;
+    }
+  let x: Float64Array;
+  try {
+    x = solveRidge(ppt, q, pb, q, 0);
+  } catch {
+    return null;
+  }
+  const m = new Float64Array(terms * terms);
+  for (let r = 0; r < q; r++) for (let s = 0; s < q; s++) m[kept[r] * terms + kept[s]] = x[s * q + r];
+  // Bᵀ on the kept terms against M·P
+  let residual = 0;
+  let size = 0;
+  for (let r = 0; r < q; r++)
+    for (let i = 0; i < n; i++) {
+      let v = 0;
+      for (let s = 0; s < q; s++) v += m[kept[r] * terms + kept[s]] * projection[kept[s] * n + i];
+      const bt = b[i * terms + kept[r]];
+      residual += (bt - v) ** 2;
+      size += bt * bt;
+    }
+  if (!(residual <= 1e-12 * size)) return null;
+  return { terms, m, g: gram(b, n, terms) };
+}

@@ -272,6 +272,7 @@ export interface Exports {
   add_f32(dst: number, src: number, len: number): void;
   to_u16_rgb(r: number, g: number, b: number, n: number, lo: number, inv: number, dst: number): number;
   quantize_u16_rgb(src: number, n: number, k: number, c0: number, out: number): void;
+  lrgb_codes(src: number, n: number, t: number, params: number): void;
   optimize_huffman(src: number, len: number, dst: number, cap: number, rec: number, recCap: number): number;
   enc_size(): number;
   enc_planes_len(width: number): number;
@@ -1028,6 +1029,43 @@ export function quantizeCodesRgb(file: Uint16Array, pixels: number, k: readonly 
     src.set(file.subarray(3 * at, 3 * (at + count)));
     ex.quantize_u16_rgb(base, count, params, params + 12, dst);
     out.set(bytes.subarray(0, 3 * count), 3 * at);
+  }
+}
+
+/** Pixels lrgbCodes hands the module at a time. */
+const LRGB_CHUNK = 16384;
+
+/**
+ * lptm's planes as 16-bit codes, made in place from a separable PTM fit's (`files`: its T = 6
+ * plane files of `pixels` pixels, term k of R, G, B interleaved in file k, value = lo + code ·
+ * step): files 0–2 become lptm's (the albedo, then the luminance terms three a file; the
+ * others are left as they were), code = round((v − lo′) · inv′) clamped to 0…65535. The
+ * luminance terms are the channels' sums and the albedo the least-squares one of the fitted
+ * luminance, by `transform` (core/fit.ts lrgbTransform). Pixels start … end − 1 only.
+ */
+export function lrgbCodes(files: readonly Uint16Array[], start: number, end: number, codes: PlaneCodes, transform: { terms: number; m: ArrayLike<number>; g: ArrayLike<number> }, lo: readonly number[], inv: readonly number[]): void {
+  const t = transform.terms;
+  if (t !== 6 || files.length < t) throw new Error(`lrgbCodes: 6 plane files of the separable fit expected, got ${files.length} (${t} terms)`);
+  const ex = (codesInstance ??= instantiate());
+  const base = ((ex.__heap_base.value as number) + 15) & ~15;
+  const params = base + t * 3 * LRGB_CHUNK * 2;
+  const count = 6 * t + 2 * t * t + 2 * (3 + t);
+  const need = params + 4 * count;
+  if (need > ex.memory.buffer.byteLength) ex.memory.grow(Math.ceil((need - ex.memory.buffer.byteLength) / 65536));
+  const mem = ex.memory.buffer;
+  const p = new Float32Array(mem, params, count);
+  p.set(Array.from(codes.lo).slice(0, 3 * t), 0);
+  p.set(Array.from(codes.step).slice(0, 3 * t), 3 * t);
+  p.set(Array.from(transform.m), 6 * t);
+  p.set(Array.from(transform.g), 6 * t + t * t);
+  p.set(lo.slice(0, 3 + t), 6 * t + 2 * t * t);
+  p.set(inv.slice(0, 3 + t), 6 * t + 2 * t * t + 3 + t);
+  const chunk = new Uint16Array(mem, base, t * 3 * LRGB_CHUNK);
+  for (let at = start; at < end; at += LRGB_CHUNK) {
+    const n = Math.min(LRGB_CHUNK, end - at);
+    for (let k = 0; k < t; k++) chunk.set(files[k].subarray(3 * at, 3 * (at + n)), 3 * n * k);
+    ex.lrgb_codes(base, n, t, params);
+    for (let j = 0; j < 3; j++) files[j].set(chunk.subarray(3 * n * j, 3 * n * (j + 1)), 3 * at);
   }
 }
 

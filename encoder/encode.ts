@@ -359,8 +359,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
   const pixels = capture.width * capture.height;
   // (linear values asked for up front are projected from pixels; display values, or a profile still to choose, may take the coefficient path)
   const mayTakeCoefficients = profileOption !== 'RGB';
-  // (ptm/hsh on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
-  let randomPixels = (basis === 'ptm' || basis === 'hsh') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
+  // (ptm/hsh/lptm on display values on worker threads sample fewer random pixels: TERM_SAMPLE_PIXELS)
+  let randomPixels = (basis === 'ptm' || basis === 'hsh' || basis === 'lptm') && mayTakeCoefficients && projectsInParallel(pixels, threads, options.parallelFromPixels) ? TERM_SAMPLE_PIXELS : SAMPLE_PIXELS;
   const tileCount = auto ? AUTO_TILES : PROFILE_TILES;
   const stackBytes = pixels * 3 * lights.length * (capture.depth === 16 ? 2 : 1);
   // --basis auto on a small stack: as many walk workers and random pixels as the memory bar leaves room for
@@ -454,8 +454,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     passStreamBytes: passBudget(stackBytes, stackBytes / lights.length),
     spillFolder,
     parallelFromPixels: options.parallelFromPixels,
-    // (lptm too is projected from pixels: a pass on coefficients would be wasted)
-    jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients && basis !== 'lptm',
+    // (lptm as its luminance projection's separable PTM fit: pipeline.ts jpegLrgb)
+    jpegCoefficients: (options.jpegCoefficients ?? process.env.RTI_JPEG !== 'pixels') && mayTakeCoefficients,
     coefficientsAnySize: pcaPastBar,
     // (and where they are not baseline JPEG files on display values: sampled, then streamed)
     streamPastBar: pcaPastBar || walkSampledFirst,

@@ -23,7 +23,7 @@ import { JPEG_HEADER_BYTES, keepRoom, mcuGeometry, parseJpeg, ringRowFloats, sam
 import { InputError, type Capture } from './read-stack.ts';
 import { touchedOnceFloat32, touchedOnceUint16 } from './touched-once.ts';
 import type { PlaneCodes, PlaneRange } from '../core/quantize.ts';
-import type { JpegJobMessage, JpegRangesMessage, JpegWorkerReply } from './jpeg-worker.ts';
+import type { JpegJobMessage, JpegLrgbMessage, JpegRangesMessage, JpegWorkerReply } from './jpeg-worker.ts';
 
 /** How often the workers' progress is read while they decode. */
 const PROGRESS_MS = 100;
@@ -391,6 +391,17 @@ export class JpegWorkers {
     return out;
   }
 
+  /**
+   * lptm's codes from a separable PTM fit's, in place (core/jpeg-dct.ts lrgbCodes), the pixels
+   * split among the workers (idle once the planes are made).
+   */
+  async lrgbCodes(files: Uint16Array[], pixels: number, codes: PlaneCodes, transform: { terms: number; m: ArrayLike<number>; g: ArrayLike<number> }, lo: number[], inv: number[]): Promise<void> {
+    const k = this.workers.length;
+    const part = Math.ceil(pixels / k / 4) * 4;
+    const message = { type: 'lrgb' as const, files, codes: { lo: Array.from(codes.lo), step: Array.from(codes.step) }, transform: { terms: transform.terms, m: Array.from(transform.m), g: Array.from(transform.g) }, lo, inv };
+    await Promise.all(Array.from({ length: k }, (_, j) => this.run(j, { ...message, start: Math.min(pixels, j * part), end: Math.min(pixels, (j + 1) * part) })));
+  }
+
   async close(): Promise<void> {
     await Promise.all(this.workers.map((w) => endWorker(w)));
   }
@@ -420,7 +431,7 @@ export class JpegWorkers {
   }
 
   /** Runs one job on worker i: a projection resolves with nothing, a ranges job with its ranges. */
-  private run(i: number, job: JpegJobMessage | JpegRangesMessage): Promise<PlaneRange[] | undefined> {
+  private run(i: number, job: JpegJobMessage | JpegRangesMessage | JpegLrgbMessage): Promise<PlaneRange[] | undefined> {
     const worker = this.workers[i];
     return new Promise<PlaneRange[] | undefined>((resolve, reject) => {
       const cleanup = (): void => {

@@ -8,7 +8,7 @@ import { closeSync, fstatSync, openSync, readSync } from 'node:fs';
 import { parentPort } from 'node:worker_threads';
 import { endsWorker } from './end-worker.ts';
 import { planeEncoderMessage } from './plane-encode.ts';
-import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
+import { JPEG_HEADER_BYTES, JpegDataError, JpegProjection, lrgbCodes, parseJpeg, type JpegLayout, type KeptCoefficients } from '../core/jpeg-dct.ts';
 import { quantileRange, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 
 export interface JpegJobMessage {
@@ -62,6 +62,18 @@ export interface JpegJobMessage {
 export interface JpegRangesMessage {
   type: 'ranges';
   values: Float32Array[];
+}
+
+/** lptm's codes from a separable PTM fit's, in place, on pixels start … end − 1 (core/jpeg-dct.ts lrgbCodes; pipeline.ts jpegLrgb). */
+export interface JpegLrgbMessage {
+  type: 'lrgb';
+  files: Uint16Array[];
+  start: number;
+  end: number;
+  codes: { lo: number[]; step: number[] };
+  transform: { terms: number; m: number[]; g: number[] };
+  lo: number[];
+  inv: number[];
 }
 
 export type JpegWorkerReply = { type: 'done'; seconds: number } | { type: 'ranges'; ranges: PlaneRange[] } | { type: 'error'; message: string; input: boolean };
@@ -210,7 +222,7 @@ async function project(job: JpegJobMessage, replay: typeof kept, layouts: JpegLa
   parentPort?.postMessage({ type: 'done', seconds: (performance.now() - t0) / 1000 } satisfies JpegWorkerReply);
 }
 
-parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage) => {
+parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage | JpegLrgbMessage) => {
   if (endsWorker(job)) return;
   // (lent to the plane writer once the projection is done: JpegWorkers.lend)
   if (planeEncoderMessage(job)) {
@@ -219,6 +231,15 @@ parentPort?.on('message', (job: JpegJobMessage | JpegRangesMessage) => {
   }
   if (job.type === 'ranges') {
     parentPort?.postMessage({ type: 'ranges', ranges: job.values.map((v) => quantileRange(v, undefined, v.length)) } satisfies JpegWorkerReply);
+    return;
+  }
+  if (job.type === 'lrgb') {
+    try {
+      lrgbCodes(job.files, job.start, job.end, job.codes, job.transform, job.lo, job.inv);
+      parentPort?.postMessage({ type: 'done', seconds: 0 } satisfies JpegWorkerReply);
+    } catch (e) {
+      parentPort?.postMessage({ type: 'error', message: (e as Error).message, input: false } satisfies JpegWorkerReply);
+    }
     return;
   }
   run(job).catch((e: Error & { input?: boolean }) => parentPort?.postMessage({ type: 'error', message: e.message, input: e.input === true } satisfies JpegWorkerReply));

@@ -38,7 +38,7 @@ import { decodeImages, gatherImageSamples, type Capture, type ImageData } from '
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit, type LentThreads } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
-import type { SampleMatrix } from '../core/fit.ts';
+import { lrgbTransform, type LrgbTransform, type SampleMatrix } from '../core/fit.ts';
 import { quantileStep, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
 import { touchedOnceFloat32 } from './touched-once.ts';
@@ -222,6 +222,11 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // passes the other path takes whatever the settle finds (hsh 48 at 4096² × 60: 4.4 s held, 8.1 s settled
   // otherwise, against 9.6 s; at 2232 × 2312 × 60, 1.73 s against 1.98; docs/encode-speed.md, stop 32).
   const oneCodePass = !!options.planeCodes && !!known && termShares(options, known, codeBytesPerValue(options.capture.width * options.capture.height)).length === 1;
+  // lptm likewise, as the separable PTM fit of its luminance projection, turned into its planes once the guess stands (jpegLrgb)
+  if (known?.mode === 'lrgb' && options.jpegCoefficients !== false && options.planeCodes && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
+    const direct = await jpegLrgb(options, known, guess);
+    if (direct) return direct;
+  }
   if (known?.mode === 'separable' && options.jpegCoefficients !== false && (termShares(options, known).length === 1 || oneCodePass) && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
     try {
       const direct = await jpegSeparable(options, known, guess);
@@ -583,6 +588,95 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
     await lending.closeUnlent();
   }
   return { settled, held };
+}
+
+/**
+ * lptm (an lrgb fit) on a large stack of baseline JPEG files on display values: its
+ * luminance projection P applied to each channel, as a separable PTM fit (core/fit.ts
+ * lrgbTransform), in one pass on the files' coefficients, with the planes as 16-bit codes
+ * and the samples; then, where the guess stands, lptm's planes from those (core/jpeg-dct.ts
+ * lrgbCodes): the luminance terms the channels' sums, each channel's albedo the least-squares
+ * one of the fitted luminance, Σ C·L̂ ÷ Σ L̂² (on decoded pixels the encoder takes the
+ * measured luminance's, Σ C·S ÷ Σ S², which needs each pixel's own products: on the six
+ * realrti items the two differ by +0.02 dB of held-out PSNR on average, −0.07 … +0.16:
+ * bench/lrgb-albedo.ts). Where the settle chooses another fit (linear values, another basis),
+ * that one is projected as computePlanes would: a second pass. Null where this path does not
+ * apply (no transform, files it cannot read, planes past one pass, codes that would not serve).
+ */
+async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | null> {
+  const { capture } = options;
+  const lights = capture.images.map((im) => im.light);
+  const line = linearLut(known.lut ?? options.lut);
+  const transform = line ? lrgbTransform(known.projection, lights, known.outputs) : null;
+  const t = known.outputs;
+  const separable: Fit = { mode: 'separable', projection: known.projection, offset: known.offset, outputs: t, planes: 3 * t };
+  const pixels = capture.width * capture.height;
+  if (!line || !transform || t !== 6 || termShares(options, separable, codeBytesPerValue(pixels)).length !== 1) return null;
+  const layouts = await jpegStackLayouts(capture);
+  if (!layouts) return null;
+  const n = capture.images.length;
+  const samples = touchedOnceFloat32(n * 3 * options.samplePixels.length);
+  const workers = new JpegWorkers(options.threads);
+  const lending = workers.lending();
+  let settled: Fit;
+  try {
+    const step = quantileStep(pixels);
+    const count = Math.ceil(pixels / step);
+    const all = touchedOnceFloat32(3 * t * count);
+    const values = { step, values: Array.from({ length: 3 * t }, (_, p) => all.subarray(p * count, (p + 1) * count)) };
+    const codes = separableCodes(separable, line, n);
+    const clamped = new Int32Array(new SharedArrayBuffer(4 * 3 * t));
+    const job: JpegFit = { mode: 'separable', projection: separable.projection, offset: separable.offset, outputs: t, planes: 3 * t };
+    const files = await workers.projectCodes(capture, layouts, job, line, { codes, clamped }, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, { strided: values });
+    options.onDecode?.(n, n);
+    // the luminance terms' values (the channels' sums) for their quantization ranges, on the workers while the guess settles
+    const luminance = Array.from({ length: t }, (_, k) => {
+      const [r, g, b] = [values.values[3 * k], values.values[3 * k + 1], values.values[3 * k + 2]];
+      const sum = new Float32Array(count);
+      for (let i = 0; i < count; i++) sum[i] = r[i] + g[i] + b[i];
+      return sum;
+    });
+    const ranges = workers.ranges(luminance);
+    ranges.catch(() => undefined);
+    settled = guess ? await settledFit(guess.settle(samples)) : known;
+    if (files && sameFit(settled, known, options.lut)) {
+      const lum = await ranges;
+
+      const made = await lrgbPlaneCodes(files, codes, clamped, lum, transform, options.sharedScale ?? true, (lo, inv) => workers.lrgbCodes(files, pixels, codes, transform, lo, inv));
+      if (made) return lending.lend({ samples, fit: known, planes: [], coded: made.coded, ranges: made.ranges });
+    }
+    await ranges.catch(() => undefined);
+  } finally {
+    await lending.closeUnlent();
+  }
+  // (the separable codes are garbage now: collected first where the process allows it)
+  const stream = afterGarbage(options, 2 * 3 * t * pixels);
+  if (settled.mode === 'separable') return computePlanes(stream, settled);
+  return (await streamSeparable(stream, settled, { samples })) ?? pixelWhole(stream, settled, true);
+}
+
+/**
+ * lptm's codes (three files) and ranges from the separable fit's codes (jpegLrgb), in place in
+ * its first three files; null where they would not serve: a value clamped, or a luminance
+ * term's code step past MAX_CODE_STEP_LEVELS of its quantization step (its three channels'
+ * steps added). The albedo's range is lptm's fixed 0…1 (write-planes.ts planeQuantization), the
+ * luminance terms' their own, widened to the widest's width where the scale is shared.
+ * `convert` makes the codes (JpegWorkers.lrgbCodes) with each plane's lo′ and 1 / step′.
+ */
+async function lrgbPlaneCodes(files: Uint16Array[], codes: PlaneCodes, clamped: Int32Array, luminance: PlaneRange[], transform: LrgbTransform, shared: boolean, convert: (lo: number[], inv: number[]) => Promise<void>): Promise<{ coded: CodedFiles; ranges: PlaneRange[] } | null> {
+  if (clamped.some((c) => c !== 0)) return null;
+  const widest = Math.max(...luminance.map((r) => r.max - r.min));
+  const written = luminance.map((r) => (shared ? { min: (r.min + r.max) / 2 - widest / 2, max: (r.min + r.max) / 2 + widest / 2 } : r));
+  const t = luminance.length;
+  for (let k = 0; k < t; k++) {
+    const quantum = (written[k].max - written[k].min) / 255;
+    if (!(quantum > 0) || codes.step[3 * k] + codes.step[3 * k + 1] + codes.step[3 * k + 2] > MAX_CODE_STEP_LEVELS * quantum) return null;
+  }
+  const lo = [0, 0, 0, ...written.map((r) => r.min)];
+  const step = [1 / 65535, 1 / 65535, 1 / 65535, ...written.map((r) => (r.max - r.min) / 65535)];
+  await convert(lo, step.map((s) => 1 / s));
+  const albedo = { min: 0, max: 1 };
+  return { coded: { files: files.slice(0, 3), codes: { lo: Float32Array.from(lo), step: Float32Array.from(step) } }, ranges: [albedo, albedo, albedo, ...luminance] };
 }
 
 /** Bytes of some arrays. */

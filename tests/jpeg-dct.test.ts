@@ -11,6 +11,7 @@ import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
 import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
+import { designMatrix } from '../core/fit.ts';
 import { quantileRange, quantileStep } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -787,6 +788,90 @@ describe('the coefficient path of the encoder', () => {
       else twice.planes.forEach((p, k) => expect(bytes(p).equals(bytes(direct.planes[k]))).toBe(true));
     }
     await fs.rm(flat, { recursive: true, force: true });
+  });
+
+  it('projects lptm as the separable PTM fit of its luminance projection and turns its codes into lptm\'s (pipeline.ts jpegLrgb): the luminance terms the channels\' sums, the albedo of the fitted luminance, within a few code steps of the same made from float planes', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const n = lights.length;
+    const lut = makeLut(8, 'sRGB');
+    const lrgb = { ...buildTermFit('lptm', 9, lights), lut };
+    expect(lrgb.mode).toBe('lrgb');
+    const separable = { ...lrgb, mode: 'separable' as const, planes: 18 };
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2 };
+    const floats = await computePlanes(base, separable);
+    const spy = vi.spyOn(JpegWorkers.prototype, 'lrgbCodes');
+    const coded = await computePlanes({ ...base, planeCodes: true }, { guess: lrgb, settle: () => lrgb });
+    expect(spy).toHaveBeenCalledTimes(1);
+    spy.mockRestore();
+    expect(coded.fit).toBe(lrgb);
+    expect(coded.samples).toEqual(floats.samples);
+    const { files, codes } = coded.coded!;
+    expect(files).toHaveLength(3);
+    // the reference: lptm from the float planes, by the transform's definition (Σ C·L̂ ÷ Σ L̂², L̂ = b(l)·coef)
+    const b = designMatrix(lights, 'ptm', 6);
+    const pixels = 203 * 77;
+    const want = Array.from({ length: 9 }, () => new Float64Array(pixels));
+    for (let x = 0; x < pixels; x++) {
+      const coef = Array.from({ length: 6 }, (_, k) => floats.planes[3 * k][x] + floats.planes[3 * k + 1][x] + floats.planes[3 * k + 2][x]);
+      let den = 0;
+      const num = [0, 0, 0];
+      for (let i = 0; i < n; i++) {
+        let l = 0;
+        for (let k = 0; k < 6; k++) l += b[i * 6 + k] * coef[k];
+        den += l * l;
+        for (let c = 0; c < 3; c++) {
+          let v = 0;
+          for (let k = 0; k < 6; k++) v += b[i * 6 + k] * floats.planes[3 * k + c][x];
+          num[c] += v * l;
+        }
+      }
+      for (let c = 0; c < 3; c++) want[c][x] = den > 1e-9 ? num[c] / den : 1 / 3;
+      coef.forEach((v, k) => (want[3 + k][x] = v));
+    }
+    // the luminance terms' ranges: their own quantile ranges; the albedo's lptm's fixed 0…1
+    expect(coded.ranges!.slice(0, 3)).toEqual([{ min: 0, max: 1 }, { min: 0, max: 1 }, { min: 0, max: 1 }]);
+    for (let k = 0; k < 6; k++) {
+      const r = quantileRange(want[3 + k]);
+      const got = coded.ranges![3 + k];
+      expect(Math.abs(got.min - r.min) + Math.abs(got.max - r.max)).toBeLessThan(0.01 * (r.max - r.min));
+    }
+    let worst = 0;
+    let lit = 0;
+    for (let p = 0; p < 9; p++) {
+      const file = files[Math.floor(p / 3)];
+      const range = coded.ranges![p];
+      for (let x = 0; x < pixels; x++) {
+        const w = want[p][x];
+        // (values past the range are clamped to it, as quantization would)
+        if (w < range.min || w > range.max) continue;
+        const v = codes.lo[p] + file[3 * x + (p % 3)] * codes.step[p];
+        worst = Math.max(worst, Math.abs(v - w) / (range.max - range.min));
+        if (p < 3) lit++;
+      }
+    }
+    expect(lit).toBeGreaterThan(pixels);
+    // (within a thousandth of each plane's range: a quarter of an 8-bit level)
+    expect(worst).toBeLessThan(1e-3);
+  });
+
+  it('projects lptm on coefficients only where its guess stands: settled on linear values, the planes of the linear fit from the decoded pixels', async () => {
+    const lp = await jpegCapture(203, 77);
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((im) => im.light);
+    const lut = makeLut(8, 'sRGB');
+    const lrgb = { ...buildTermFit('lptm', 9, lights), lut };
+    const linear = { ...buildTermFit('lptm', 9, lights), lut: makeLut(8, 'RGB') };
+    const base = { capture, lut, samplePixels: samplePixels(203 * 77, 300, 5), parallelFromPixels: 1, threads: 2, planeCodes: true };
+    const direct = await computePlanes(base, linear);
+    const spy = vi.spyOn(JpegWorkers.prototype, 'lrgbCodes');
+    const settled = await computePlanes(base, { guess: lrgb, settle: () => linear });
+    expect(spy).not.toHaveBeenCalled();
+    spy.mockRestore();
+    expect(settled.fit).toBe(linear);
+    expect(settled.coded).toBeUndefined();
+    settled.planes.forEach((p, j) => expect(p).toEqual(direct.planes[j]));
   });
 
   it('judges codes by clamping and by their step against the bytes\' quantum (codesServe), and flags a clamped value (to_u16)', async () => {

@@ -11,7 +11,9 @@ import { rowGramWasm, sampleCovariance, sampleGramWasm } from '../core/gram-wasm
 import { groupColumns, integerSteps, JointPlaneAccumulator, LrgbAccumulator, PlaneAccumulator, projectBand, projectBandJs, type ProjectionJob, type ProjectionMode } from '../core/project.ts';
 import { wasmKernels } from '../core/project-wasm.ts';
 import { createRandom } from '../core/synthetic.ts';
-import { lightsMoments, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
+import { designMatrix, lightsMoments, lrgbTransform, ridgeProjection, sampleCovarianceJs, sampleGram, sampleGramJs } from '../core/fit.ts';
+import { domeLights } from '../core/lights.ts';
+import { lrgbCodes } from '../core/jpeg-dct.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
 import { buildPcaModel, buildTermFit, kernelColumns, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
@@ -512,5 +514,84 @@ describe('scoring kernel (the estimator\'s squared error, core/score-wasm.ts)', 
     const w = new Float64Array(9);
     expect(scoredSquaredError([new Uint8Array(3)], w, [0, 0, 0], new Uint8Array(6), 0, 2, 1, 1)).toBeNull();
     expect(scoredSquaredError([new Uint8Array(6)], w, [0, 0, 0], new Uint8Array(3), 0, 2, 1, 1)).toBeNull();
+  });
+});
+
+describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.ts lrgbCodes)', () => {
+  const lights = domeLights(24, 15);
+  const n = lights.length;
+  const t = 6;
+  const px = 43; // (four pixels a vector, and three more one at a time)
+  const random = createRandom(7);
+  // display values of n images, px pixels, RGB
+  const images = Array.from({ length: n }, () => Float64Array.from({ length: 3 * px }, () => random()));
+  const b = designMatrix(lights, 'ptm', t);
+  /** The lptm planes straight from the images: luminance terms of S = R + G + B, albedo against the fitted luminance. */
+  const direct = (p: Float64Array): Float64Array[] => {
+    const out = Array.from({ length: 3 + t }, () => new Float64Array(px));
+    for (let x = 0; x < px; x++) {
+      const coef = new Float64Array(t);
+      for (let i = 0; i < n; i++) for (let k = 0; k < t; k++) coef[k] += p[k * n + i] * (images[i][3 * x] + images[i][3 * x + 1] + images[i][3 * x + 2]);
+      const num = [0, 0, 0];
+      let den = 0;
+      for (let i = 0; i < n; i++) {
+        let l = 0;
+        for (let k = 0; k < t; k++) l += b[i * t + k] * coef[k];
+        for (let c = 0; c < 3; c++) num[c] += images[i][3 * x + c] * l;
+        den += l * l;
+      }
+      for (let c = 0; c < 3; c++) out[c][x] = num[c] / den;
+      for (let k = 0; k < t; k++) out[3 + k][x] = coef[k];
+    }
+    return out;
+  };
+  /** The separable fit's planes (plane 3k + c) of projection p. */
+  const separable = (p: Float64Array): Float32Array[] => {
+    const planes = Array.from({ length: 3 * t }, () => new Float32Array(px));
+    for (let x = 0; x < px; x++) for (let k = 0; k < t; k++) for (let c = 0; c < 3; c++) for (let i = 0; i < n; i++) planes[3 * k + c][x] += p[k * n + i] * images[i][3 * x + c];
+    return planes;
+  };
+  const check = (p: Float64Array): void => {
+    const transform = lrgbTransform(p, lights, t);
+    expect(transform).not.toBeNull();
+    const planes = separable(p);
+    // the separable planes as 16-bit codes over each one's range (term k's file: its R, G, B interleaved)
+    const lo = planes.map((q) => Math.min(...q));
+    const step = planes.map((q, j) => (Math.max(...q) - lo[j]) / 65535 || 1);
+    const files = Array.from({ length: t }, (_, k) => {
+      const file = new Uint16Array(3 * px);
+      for (let x = 0; x < px; x++) for (let c = 0; c < 3; c++) file[3 * x + c] = Math.round((planes[3 * k + c][x] - lo[3 * k + c]) / step[3 * k + c]);
+      return file;
+    });
+    const want = direct(p);
+    // lptm's codes over each of its planes' own range, in place in the first three files (the luminance terms and the albedo: 1 ± 0.5 here)
+    const outLo = want.map((q) => Math.min(...q) - 0.01);
+    const outStep = want.map((q, j) => (Math.max(...q) + 0.01 - outLo[j]) / 65535);
+    lrgbCodes(files, 0, px, { lo, step }, transform!, outLo, outStep.map((s) => 1 / s));
+    for (let j = 0; j < 3 + t; j++)
+      for (let x = 0; x < px; x++) {
+        const got = outLo[j] + files[Math.floor(j / 3)][3 * x + (j % 3)] * outStep[j];
+        // (the codes' steps: a few hundred-thousandths of each range)
+        expect(Math.abs(got - want[j][x])).toBeLessThan(2e-4 * (Math.max(...want[j]) - Math.min(...want[j])) + 1e-6);
+      }
+  };
+
+  it('gives the albedo against the fitted luminance and the luminance terms, of a ridge fit of all 6 terms', () => {
+    check(ridgeProjection(b, n, t, 1e-3));
+  });
+
+  it('and of a fit that keeps 3 of the terms (the others zero)', () => {
+    const keep = [3, 4, 5];
+    const sub = new Float64Array(n * keep.length);
+    for (let i = 0; i < n; i++) keep.forEach((k, j) => (sub[i * keep.length + j] = b[i * t + k]));
+    const ps = ridgeProjection(sub, n, keep.length, 1e-2);
+    const p = new Float64Array(t * n);
+    keep.forEach((k, j) => p.set(ps.subarray(j * n, (j + 1) * n), k * n));
+    check(p);
+  });
+
+  it('is refused for a projection whose rows are not a fit of the plain design', () => {
+    const p = Float64Array.from({ length: t * n }, () => random() - 0.5);
+    expect(lrgbTransform(p, lights, t)).toBeNull();
   });
 });

@@ -1557,3 +1557,187 @@ pub unsafe extern "C" fn quantize_u16_rgb(src: *const u16, n: u32, k: *const f32
         *out.add(j) = if !(v >= 0.0) { 0 } else if v >= 255.0 { 255 } else { v as u8 };
     }
 }
+
+/// lptm's (lrgb) planes from a separable PTM fit's, on 16-bit codes (core's `lrgbCodes`): `src`
+/// holds `t` plane files of `n` pixels, file k at src + 3·n·k, its codes interleaved (term k of
+/// R, G, B; value = lo + code · step). Each pixel's luminance terms are the channels' sum, and
+/// each channel's albedo Σᵢ Cᵢ·L̂ᵢ ÷ Σᵢ L̂ᵢ² = (Mᵀ·coef)·c ÷ coefᵀ·G·coef (core/fit.ts
+/// lrgbTransform; grey, a third, where the fitted luminance is zero at every light). Written in
+/// place as lptm's codes: file 0 the albedo, files 1 … the luminance terms, three a file,
+/// code = clamp(round((v − lo′) · inv′), 0, 65535). `params`, f32: lo[3t], step[3t], M[t·t],
+/// G[t·t] (row-major), lo′[3 + t], inv′[3 + t]. A pixel's codes are all read before any is written.
+#[no_mangle]
+pub unsafe extern "C" fn lrgb_codes(src: *mut u16, n: u32, t: u32, params: *const f32) {
+    // (lptm's 6 terms: a fit of fewer keeps the others zero)
+    if t == 6 {
+        let n = n as usize;
+        let whole = n & !3;
+        lrgb_codes_simd(src, n, whole, params);
+        lrgb_codes_t(src, n, whole, params);
+    }
+}
+
+/// lrgb_codes on pixels 0 … end − 1 (a multiple of 4), four pixels a vector (f32 lanes).
+#[inline(never)]
+unsafe fn lrgb_codes_simd(src: *mut u16, n: usize, end: usize, params: *const f32) {
+    const T: usize = 6;
+    let p = |i: usize| f32x4_splat(*params.add(i));
+    let mut lo = [f32x4_splat(0.0); 18];
+    let mut step = [f32x4_splat(0.0); 18];
+    for i in 0..3 * T {
+        lo[i] = p(i);
+        step[i] = p(3 * T + i);
+    }
+    let mut m = [f32x4_splat(0.0); 36];
+    let mut g = [f32x4_splat(0.0); 36];
+    for i in 0..T * T {
+        m[i] = p(6 * T + i);
+        g[i] = p(6 * T + T * T + i);
+    }
+    let at = 6 * T + 2 * T * T;
+    let mut lo_out = [f32x4_splat(0.0); 9];
+    let mut inv_out = [f32x4_splat(0.0); 9];
+    for i in 0..3 + T {
+        lo_out[i] = p(at + i);
+        inv_out[i] = p(at + 3 + T + i);
+    }
+    let top = f32x4_splat(65535.0);
+    let zero = f32x4_splat(0.0);
+    let tiny = f32x4_splat(1e-9);
+    let third = f32x4_splat(1.0 / 3.0);
+    // (rounded to the nearest code by adding 2²³, whose float's low mantissa bits then hold it: exact for 0 … 65535)
+    let magic = f32x4_splat(8388608.0);
+    let low = i32x4_splat(0xffff);
+    let code = |v: v128, q: usize| -> v128 {
+        let x = f32x4_min(f32x4_max(f32x4_mul(f32x4_sub(v, lo_out[q]), inv_out[q]), zero), top);
+        v128_and(f32x4_add(x, magic), low)
+    };
+    let mut x = 0usize;
+    while x < end {
+        let mut c = [[f32x4_splat(0.0); T]; 3];
+        let mut coef = [f32x4_splat(0.0); T];
+        for k in 0..T {
+            let f = src.add(3 * (n * k + x));
+            // 12 codes: R0 G0 B0 R1 G1 B1 R2 G2 | B2 R3 G3 B3
+            let a = v128_load(f as *const v128);
+            let b = v128_load64_zero(f.add(8) as *const u64);
+            let r = i8x16_shuffle::<0, 1, 6, 7, 12, 13, 18, 19, 0, 0, 0, 0, 0, 0, 0, 0>(a, b);
+            let gg = i8x16_shuffle::<2, 3, 8, 9, 14, 15, 20, 21, 0, 0, 0, 0, 0, 0, 0, 0>(a, b);
+            let bb = i8x16_shuffle::<4, 5, 10, 11, 16, 17, 22, 23, 0, 0, 0, 0, 0, 0, 0, 0>(a, b);
+            let ch = [r, gg, bb];
+            for q in 0..3 {
+                let v = f32x4_convert_i32x4(u32x4_extend_low_u16x8(ch[q]));
+                c[q][k] = f32x4_add(lo[3 * k + q], f32x4_mul(v, step[3 * k + q]));
+            }
+            coef[k] = f32x4_add(f32x4_add(c[0][k], c[1][k]), c[2][k]);
+        }
+        let mut v = [f32x4_splat(0.0); T];
+        let mut den = f32x4_splat(0.0);
+        for s in 0..T {
+            let mut a = f32x4_splat(0.0);
+            let mut u = f32x4_splat(0.0);
+            for r in 0..T {
+                a = f32x4_add(a, f32x4_mul(m[r * T + s], coef[r]));
+                u = f32x4_add(u, f32x4_mul(g[r * T + s], coef[r]));
+            }
+            v[s] = a;
+            den = f32x4_add(den, f32x4_mul(u, coef[s]));
+        }
+        let lit = f32x4_gt(den, tiny);
+        let mut out = [i32x4_splat(0); 9];
+        for q in 0..3 {
+            let mut num = f32x4_splat(0.0);
+            for s in 0..T {
+                num = f32x4_add(num, f32x4_mul(v[s], c[q][s]));
+            }
+            out[q] = code(v128_bitselect(f32x4_div(num, den), third, lit), q);
+        }
+        for k in 0..T {
+            out[3 + k] = code(coef[k], 3 + k);
+        }
+        for j in 0..3 {
+            // the file's three outputs as u16 lanes, interleaved back: R0 G0 B0 R1 G1 B1 R2 G2 | B2 R3 G3 B3
+            let rg = u16x8_narrow_i32x4(out[3 * j], out[3 * j + 1]);
+            let bz = u16x8_narrow_i32x4(out[3 * j + 2], out[3 * j + 2]);
+            let lo8 = i8x16_shuffle::<0, 1, 8, 9, 16, 17, 2, 3, 10, 11, 18, 19, 4, 5, 12, 13>(rg, bz);
+            let hi4 = i8x16_shuffle::<20, 21, 6, 7, 14, 15, 22, 23, 0, 0, 0, 0, 0, 0, 0, 0>(rg, bz);
+            let f = src.add(3 * (n * j + x));
+            v128_store(f as *mut v128, lo8);
+            v128_store64_lane::<0>(hi4, f.add(8) as *mut u64);
+        }
+        x += 4;
+    }
+}
+
+/// lrgb_codes on pixels start … n − 1, one at a time (f64).
+#[inline(never)]
+unsafe fn lrgb_codes_t(src: *mut u16, n: usize, start: usize, params: *const f32) {
+    const T: usize = 6;
+    let p = |i: usize| *params.add(i) as f64;
+    let mut lo = [0f64; 18];
+    let mut step = [0f64; 18];
+    for i in 0..3 * T {
+        lo[i] = p(i);
+        step[i] = p(3 * T + i);
+    }
+    let mut m = [0f64; 36];
+    let mut g = [0f64; 36];
+    for i in 0..T * T {
+        m[i] = p(6 * T + i);
+        g[i] = p(6 * T + T * T + i);
+    }
+    let at = 6 * T + 2 * T * T;
+    let mut lo_out = [0f64; 9];
+    let mut inv_out = [0f64; 9];
+    for i in 0..3 + T {
+        lo_out[i] = p(at + i);
+        inv_out[i] = p(at + 3 + T + i);
+    }
+    let code = |v: f64, q: usize| -> u16 {
+        let x = (v - lo_out[q]) * inv_out[q] + 0.5;
+        if !(x >= 0.0) {
+            0
+        } else if x >= 65535.0 {
+            65535
+        } else {
+            x as u16
+        }
+    };
+    for x in start..n {
+        let mut c = [[0f64; T]; 3];
+        let mut coef = [0f64; T];
+        for k in 0..T {
+            let f = src.add(3 * (n * k + x));
+            for ch in 0..3 {
+                c[ch][k] = lo[3 * k + ch] + *f.add(ch) as f64 * step[3 * k + ch];
+            }
+            coef[k] = c[0][k] + c[1][k] + c[2][k];
+        }
+        let mut v = [0f64; T];
+        let mut den = 0f64;
+        for s in 0..T {
+            let mut a = 0f64;
+            let mut u = 0f64;
+            for r in 0..T {
+                a += m[r * T + s] * coef[r];
+                u += g[r * T + s] * coef[r];
+            }
+            v[s] = a;
+            den += u * coef[s];
+        }
+        let mut out = [0u16; 9];
+        for ch in 0..3 {
+            let mut num = 0f64;
+            for s in 0..T {
+                num += v[s] * c[ch][s];
+            }
+            out[ch] = code(if den > 1e-9 { num / den } else { 1.0 / 3.0 }, ch);
+        }
+        for k in 0..T {
+            out[3 + k] = code(coef[k], 3 + k);
+        }
+        for q in 0..3 + T {
+            *src.add(3 * (n * (q / 3) + x) + q % 3) = out[q];
+        }
+    }
+}
