@@ -535,16 +535,10 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
   let held = 0;
   const lending = workers.lending();
   try {
-    const job = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
+    const job = separableJob;
     // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
     const pixels = capture.width * capture.height;
-    const step = quantileStep(pixels);
-    const strided = (f: Fit) => {
-      // (one buffer for all planes' values: one memory, not a mapping each)
-      const count = Math.ceil(pixels / step);
-      const all = touchedOnceFloat32(f.planes * count);
-      return { step, values: Array.from({ length: f.planes }, (_, p) => all.subarray(p * count, (p + 1) * count)) };
-    };
+    const strided = (f: Fit) => stridedValues(f.planes, pixels);
     // The planes of fit f (with the samples, where asked), as codes where asked for; their
     // ranges computed on the workers (idle once the planes are made) while this thread
     // settles the fit. Codes that do not serve the ranges (a value clamped, too coarse a
@@ -620,14 +614,11 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
   const lending = workers.lending();
   let settled: Fit;
   try {
-    const step = quantileStep(pixels);
-    const count = Math.ceil(pixels / step);
-    const all = touchedOnceFloat32(3 * t * count);
-    const values = { step, values: Array.from({ length: 3 * t }, (_, p) => all.subarray(p * count, (p + 1) * count)) };
+    const values = stridedValues(3 * t, pixels);
+    const count = values.values[0].length;
     const codes = separableCodes(separable, line, n);
     const clamped = new Int32Array(new SharedArrayBuffer(4 * 3 * t));
-    const job: JpegFit = { mode: 'separable', projection: separable.projection, offset: separable.offset, outputs: t, planes: 3 * t };
-    const files = await workers.projectCodes(capture, layouts, job, line, { codes, clamped }, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, { strided: values });
+    const files = await workers.projectCodes(capture, layouts, separableJob(separable), line, { codes, clamped }, { samplePixels: options.samplePixels, samples, lut: options.lut }, options.onProject, { strided: values });
     options.onDecode?.(n, n);
     // the luminance terms' values (the channels' sums) for their quantization ranges, on the workers while the guess settles
     const luminance = Array.from({ length: t }, (_, k) => {
@@ -677,6 +668,17 @@ async function lrgbPlaneCodes(files: Uint16Array[], codes: PlaneCodes, clamped: 
   await convert(lo, step.map((s) => 1 / s));
   const albedo = { min: 0, max: 1 };
   return { coded: { files: files.slice(0, 3), codes: { lo: Float32Array.from(lo), step: Float32Array.from(step) } }, ranges: [albedo, albedo, albedo, ...luminance] };
+}
+
+/** A separable fit as the coefficient path's workers take it. */
+const separableJob = (f: Fit): JpegFit => ({ mode: 'separable', projection: f.projection, offset: f.offset, outputs: f.outputs, planes: f.planes });
+
+/** Room for each of `planes` planes' values at every quantileStep-th pixel (JpegProjectionJob.strided), in one buffer: one memory, not a mapping each. */
+function stridedValues(planes: number, pixels: number): { step: number; values: Float32Array[] } {
+  const step = quantileStep(pixels);
+  const count = Math.ceil(pixels / step);
+  const all = touchedOnceFloat32(planes * count);
+  return { step, values: Array.from({ length: planes }, (_, p) => all.subarray(p * count, (p + 1) * count)) };
 }
 
 /** Bytes of some arrays. */
