@@ -856,7 +856,7 @@ describe('the coefficient path of the encoder', () => {
     expect(worst).toBeLessThan(1e-3);
   });
 
-  it('projects lptm on coefficients only where its guess stands: settled on linear values, the planes of the linear fit from the decoded pixels', async () => {
+  it('projects lptm on coefficients only where its guess stands: settled on linear values, the planes of the linear fit from the decoded pixels; on another basis, that basis\' planes', async () => {
     const lp = await jpegCapture(203, 77);
     const capture = await readCapture(lp);
     const lights = capture.images.map((im) => im.light);
@@ -872,6 +872,13 @@ describe('the coefficient path of the encoder', () => {
     expect(settled.fit).toBe(linear);
     expect(settled.coded).toBeUndefined();
     settled.planes.forEach((p, j) => expect(p).toEqual(direct.planes[j]));
+    // settled on another basis (the guard's hsh 12 planes, say): that one on coefficients, as a fixed encode of it
+    const hsh = { ...buildTermFit('hsh', 12, lights), lut };
+    const fixed = await computePlanes(base, hsh);
+    const swapped = await computePlanes(base, { guess: lrgb, settle: () => hsh });
+    expect(swapped.fit).toBe(hsh);
+    expect(swapped.coded!.files).toEqual(fixed.coded!.files);
+    expect(swapped.ranges).toEqual(fixed.ranges);
   });
 
   it('judges codes by clamping and by their step against the bytes\' quantum (codesServe), and flags a clamped value (to_u16)', async () => {
