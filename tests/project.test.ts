@@ -16,7 +16,7 @@ import { domeLights } from '../core/lights.ts';
 import { lrgbCodes } from '../core/jpeg-dct.ts';
 import { scoredSquaredError } from '../core/score-wasm.ts';
 import { quantileRange } from '../core/quantize.ts';
-import { buildPcaModel, buildTermFit, kernelColumns, makeLut, pcaFitFromModel, samplePixels } from '../encoder/fits.ts';
+import { buildPcaModel, buildTermFit, kernelColumns, makeLut, pcaFitFromModel, samplePixels, selectSamplePixels } from '../encoder/fits.ts';
 import { srgbToLinear } from '../core/color.ts';
 import { decodeImage, gatherImageSamples, readCapture } from '../encoder/read-stack.ts';
 import { makeCapture } from './helpers.ts';
@@ -593,5 +593,38 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
   it('is refused for a projection whose rows are not a fit of the plain design', () => {
     const p = Float64Array.from({ length: t * n }, () => random() - 0.5);
     expect(lrgbTransform(p, lights, t)).toBeNull();
+  });
+});
+
+describe('selectSamplePixels', () => {
+  it('gives each kept column of each row (runs copied whole, scattered columns one by one), mapped by a curve where given, into float32 or float64', () => {
+    const random = createRandom(3);
+    const n = 5;
+    const s = 120;
+    const y = Float64Array.from({ length: n * 3 * s }, () => random());
+    // scattered columns, then a run of 40, then a short run, then the last ones
+    const keep = [3, 7, 9, ...Array.from({ length: 40 }, (_, j) => 20 + j), 70, 71, 72, ...Array.from({ length: 20 }, (_, j) => 100 + j)];
+    const rows = [4, 0, 2];
+    const curve = (v: number) => v * v;
+    for (const [out, r, f] of [
+      [undefined, undefined, undefined],
+      [new Float32Array(n * 3 * keep.length), undefined, undefined],
+      [undefined, rows, undefined],
+      [undefined, rows, curve],
+      [new Float32Array(rows.length * 3 * keep.length), rows, undefined],
+    ] as const) {
+      const got = selectSamplePixels(y, n, s, keep, out, r, f);
+      expect(got.s).toBe(keep.length);
+      const lights = r ?? Array.from({ length: n }, (_, i) => i);
+      lights.forEach((light, i) =>
+        keep.forEach((col, j) => {
+          for (let c = 0; c < 3; c++) {
+            const v = y[light * 3 * s + 3 * col + c];
+            const want = f ? f(v) : v;
+            expect(got.y[i * 3 * keep.length + 3 * j + c]).toBe(out ? Math.fround(want) : want);
+          }
+        }),
+      );
+    }
   });
 });
