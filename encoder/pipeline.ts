@@ -535,7 +535,6 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
   let held = 0;
   const lending = workers.lending();
   try {
-    const job = separableJob;
     // (the planes' quantization ranges from the values quantileRange would read, gathered as the rows are made: no pass over the planes after)
     const pixels = capture.width * capture.height;
     const strided = (f: Fit) => stridedValues(f.planes, pixels);
@@ -550,8 +549,8 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
       const clamped = new Int32Array(new SharedArrayBuffer(4 * f.planes));
       const codesInto = into?.coded && into.coded.length >= f.outputs ? { into: into.coded } : {};
       const planesInto = into?.planes && into.planes.length >= f.planes ? { into: into.planes } : {};
-      let coded = codes ? await workers.projectCodes(capture, layouts, job(f), l, { codes, clamped }, sampling, options.onProject, { strided: values, ...codesInto }) : null;
-      const planes = coded ? null : await workers.project(capture, layouts, job(f), l, sampling, options.onProject, false, { strided: values, ...planesInto });
+      let coded = codes ? await workers.projectCodes(capture, layouts, separableJob(f), l, { codes, clamped }, sampling, options.onProject, { strided: values, ...codesInto }) : null;
+      const planes = coded ? null : await workers.project(capture, layouts, separableJob(f), l, sampling, options.onProject, false, { strided: values, ...planesInto });
       const ranges = workers.ranges(values.values);
       // (a failure is the settle's to report first, or is awaited by result())
       ranges.catch(() => undefined);
@@ -564,7 +563,7 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
         coded = null;
         if (termShares(options, f).length > 1) throw new FloatsInPasses(f, codeBytes);
         // (the strided values' memory too: their ranges are read)
-        const floats = await workers.project(capture, layouts, job(f), l, undefined, options.onProject, false, { strided: values });
+        const floats = await workers.project(capture, layouts, separableJob(f), l, undefined, options.onProject, false, { strided: values });
         return { planes: floats, ranges: await workers.ranges(values.values) };
       };
       return { result, ranges, coded, planes, values };
@@ -632,7 +631,6 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
     settled = guess ? await settledFit(guess.settle(samples)) : known;
     if (files && sameFit(settled, known, options.lut)) {
       const lum = await ranges;
-
       const made = await lrgbPlaneCodes(files, codes, clamped, lum, transform, options.sharedScale ?? true, (lo, inv) => workers.lrgbCodes(files, pixels, codes, transform, lo, inv));
       if (made) return lending.lend({ samples, fit: known, planes: [], coded: made.coded, ranges: made.ranges });
     }
