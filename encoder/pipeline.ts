@@ -19,6 +19,8 @@
  *   take the coefficient path instead (jpegSeparable): the planes and the samples in one
  *   pass over the files' DCT coefficients, on worker threads, nothing decoded to pixels
  *   (at 4096² × 60, ptm 18: 1.46–1.57× the decode floor against 1.74–1.88× streamed, 1.8 GB peak against 2.9);
+ *   lptm as well, as the separable PTM fit of its luminance projection, turned into its
+ *   planes once the guess stands (jpegLrgb);
  * - whole stack, when the fit needs the samples (pca, or a colour profile chosen from
  *   them): every image is kept, the fit is built, then projected band by band.
  * The whole stack is decoded, held and projected on worker threads, a run of
@@ -310,8 +312,9 @@ async function pixelWhole(options: PipelineOptions, fit: Fit | FitBuilder, large
 /**
  * The whole-stack path on JPEG coefficients: the samples (the images shared among the
  * workers), the fit, then the planes (the images shared again, each file decoded a second
- * time). A fit on linear values (or lrgb) cannot be projected on coefficients: it is
- * projected from the decoded pixels instead (a second decode of the stack).
+ * time). A fit on linear values cannot be projected on coefficients, nor here an lrgb one
+ * (only a streamed one is: jpegLrgb): it is projected from the decoded pixels instead (a
+ * second decode of the stack).
  */
 async function jpegWhole(options: PipelineOptions, fit: Fit | FitBuilder, layouts: JpegLayout[], large: boolean): Promise<PipelineResult> {
   const { capture } = options;
