@@ -904,21 +904,23 @@ export function pcaProjection(basis: QuantizedBasis, w: Float64Array, d: number,
 /**
  * What turns a separable PTM fit's planes into lptm's (lrgb) planes: the luminance terms are
  * the sum of the channels' terms (the fit is linear), and each channel's albedo is the
- * least-squares one of the model the viewer renders, a·L̂(l): Σᵢ Cᵢ·L̂ᵢ ÷ Σᵢ L̂ᵢ² over the
- * training lights, L̂ᵢ = b(lᵢ)·coef. Σᵢ L̂ᵢ² = coefᵀ·G·coef (G = BᵀB of the plain design), and
- * Σᵢ Cᵢ·L̂ᵢ = coefᵀ·Bᵀ·C = coefᵀ·M·c for the channel's own terms c = P·C, where M solves
- * Bᵀ = M·P on the terms P keeps (for a ridge fit M = G + μI there). Both need only linear
- * sums of the images, so lptm can be projected on a JPEG stack's coefficients (the measured
- * luminance's Σ C·S ÷ Σ S², which needs each pixel's own products, cannot). On the six
- * realrti items (`npx tsx bench/lrgb-albedo.ts`) this albedo's held-out PSNR was 0.02 dB
- * better on display values on average (−0.07 … +0.16) and 0.06 on linear ones.
+ * least-squares albedo against the least-squares (unregularized) fit L̃ of the luminance
+ * S = R + G + B on the terms the fit keeps: Σᵢ Cᵢ·L̃ᵢ ÷ Σᵢ L̃ᵢ² over the training lights. With
+ * c = P·C a channel's own terms of the (ridge) fit P and coef the luminance's, M solving
+ * Bᵀ = M·P on the kept terms (for a ridge fit M = G + μI, G = BᵀB of the plain design) gives
+ * the unregularized coefficients G⁻¹·M·c, so that both sums are quadratic forms of one matrix,
+ * Q = Mᵀ·G⁻¹·M: Σ C·L̃ = cᵀ·Q·coef and Σ L̃² = coefᵀ·Q·coef. They need only linear sums of
+ * the images, so lptm can be projected on a JPEG stack's coefficients (the measured
+ * luminance's Σ C·S ÷ Σ S², which needs each pixel's own products, cannot). On the six realrti
+ * items (`npx tsx bench/lrgb-albedo.ts`, display values) this albedo's held-out PSNR is the
+ * measured one's or better: +0.04 dB on average with a ridge of 10⁻³ (−0.00 … +0.16), +0.05
+ * with 0.1 (0.00 … +0.26), where the albedo against the ridge fit itself, L̂ (Q = M here
+ * replaced by G, Σ C·L̂ ÷ Σ L̂²), swung −1.6 … +1.2 dB with the larger ridge.
  */
 export interface LrgbTransform {
   terms: number;
-  /** M (T × T, zero outside the kept terms). */
-  m: Float64Array;
-  /** G = BᵀB (T × T). */
-  g: Float64Array;
+  /** Q = Mᵀ·G⁻¹·M (T × T, symmetric, zero outside the kept terms). */
+  q: Float64Array;
 }
 
 /**
@@ -971,5 +973,31 @@ export function lrgbTransform(projection: ArrayLike<number>, lights: readonly Ve
       size += bt * bt;
     }
   if (!(residual <= 1e-12 * size)) return null;
-  return { terms, m, g: gram(b, n, terms) };
+  // Q = Mᵀ·G⁻¹·M on the kept terms (G's kept block: the unregularized fit on them)
+  const g = gram(b, n, terms);
+  const gk = new Float64Array(q * q);
+  const mk = new Float64Array(q * q);
+  for (let r = 0; r < q; r++)
+    for (let c = 0; c < q; c++) {
+      gk[r * q + c] = g[kept[r] * terms + kept[c]];
+      mk[r * q + c] = m[kept[r] * terms + kept[c]];
+    }
+  let gm: Float64Array;
+  try {
+    gm = solveRidge(gk, q, mk, q, 0);
+  } catch {
+    return null;
+  }
+  const out = new Float64Array(terms * terms);
+  for (let r = 0; r < q; r++)
+    for (let c = 0; c < q; c++) {
+      let v = 0;
+      for (let k = 0; k < q; k++) v += mk[k * q + r] * gm[k * q + c];
+      out[kept[r] * terms + kept[c]] = v;
+    }
+  // (symmetric up to rounding: made exactly so)
+  for (let r = 0; r < terms; r++)
+    for (let c = r + 1; c < terms; c++) out[r * terms + c] = out[c * terms + r] = (out[r * terms + c] + out[c * terms + r]) / 2;
+  if (!out.every(Number.isFinite)) return null;
+  return { terms, q: out };
 }

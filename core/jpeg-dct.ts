@@ -1040,26 +1040,25 @@ const LRGB_CHUNK = 16384;
  * plane files of `pixels` pixels, term k of R, G, B interleaved in file k, value = lo + code ·
  * step): files 0–2 become lptm's (the albedo, then the luminance terms three a file; the
  * others are left as they were), code = round((v − lo′) · inv′) clamped to 0…65535. The
- * luminance terms are the channels' sums and the albedo the least-squares one of the fitted
- * luminance, by `transform` (core/fit.ts lrgbTransform). Pixels start … end − 1 only.
+ * luminance terms are the channels' sums and the albedo the least-squares one against the
+ * luminance's least-squares fit, by `transform` (core/fit.ts lrgbTransform). Pixels start … end − 1 only.
  */
-export function lrgbCodes(files: readonly Uint16Array[], start: number, end: number, codes: PlaneCodes, transform: { terms: number; m: ArrayLike<number>; g: ArrayLike<number> }, lo: readonly number[], inv: readonly number[]): void {
+export function lrgbCodes(files: readonly Uint16Array[], start: number, end: number, codes: PlaneCodes, transform: { terms: number; q: ArrayLike<number> }, lo: readonly number[], inv: readonly number[]): void {
   const t = transform.terms;
   if (t !== 6 || files.length < t) throw new Error(`lrgbCodes: 6 plane files of the separable fit expected, got ${files.length} (${t} terms)`);
   const ex = (codesInstance ??= instantiate());
   const base = ((ex.__heap_base.value as number) + 15) & ~15;
   const params = base + t * 3 * LRGB_CHUNK * 2;
-  const count = 6 * t + 2 * t * t + 2 * (3 + t);
+  const count = 6 * t + t * t + 2 * (3 + t);
   const need = params + 4 * count;
   if (need > ex.memory.buffer.byteLength) ex.memory.grow(Math.ceil((need - ex.memory.buffer.byteLength) / 65536));
   const mem = ex.memory.buffer;
   const p = new Float32Array(mem, params, count);
   p.set(Array.from(codes.lo).slice(0, 3 * t), 0);
   p.set(Array.from(codes.step).slice(0, 3 * t), 3 * t);
-  p.set(Array.from(transform.m), 6 * t);
-  p.set(Array.from(transform.g), 6 * t + t * t);
-  p.set(lo.slice(0, 3 + t), 6 * t + 2 * t * t);
-  p.set(inv.slice(0, 3 + t), 6 * t + 2 * t * t + 3 + t);
+  p.set(Array.from(transform.q), 6 * t);
+  p.set(lo.slice(0, 3 + t), 6 * t + t * t);
+  p.set(inv.slice(0, 3 + t), 6 * t + t * t + 3 + t);
   const chunk = new Uint16Array(mem, base, t * 3 * LRGB_CHUNK);
   for (let at = start; at < end; at += LRGB_CHUNK) {
     const n = Math.min(LRGB_CHUNK, end - at);

@@ -395,10 +395,10 @@ export class JpegWorkers {
    * lptm's codes from a separable PTM fit's, in place (core/jpeg-dct.ts lrgbCodes), the pixels
    * split among the workers (idle once the planes are made).
    */
-  async lrgbCodes(files: Uint16Array[], pixels: number, codes: PlaneCodes, transform: { terms: number; m: ArrayLike<number>; g: ArrayLike<number> }, lo: number[], inv: number[]): Promise<void> {
+  async lrgbCodes(files: Uint16Array[], pixels: number, codes: PlaneCodes, transform: { terms: number; q: ArrayLike<number> }, lo: number[], inv: number[]): Promise<void> {
     const k = this.workers.length;
     const part = Math.ceil(pixels / k / 4) * 4;
-    const message = { type: 'lrgb' as const, files, codes: { lo: Array.from(codes.lo), step: Array.from(codes.step) }, transform: { terms: transform.terms, m: Array.from(transform.m), g: Array.from(transform.g) }, lo, inv };
+    const message = { type: 'lrgb' as const, files, codes: { lo: Array.from(codes.lo), step: Array.from(codes.step) }, transform: { terms: transform.terms, q: Array.from(transform.q) }, lo, inv };
     await Promise.all(Array.from({ length: k }, (_, j) => this.run(j, { ...message, start: Math.min(pixels, j * part), end: Math.min(pixels, (j + 1) * part) })));
   }
 

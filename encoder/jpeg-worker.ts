@@ -71,7 +71,7 @@ export interface JpegLrgbMessage {
   start: number;
   end: number;
   codes: { lo: number[]; step: number[] };
-  transform: { terms: number; m: number[]; g: number[] };
+  transform: { terms: number; q: number[] };
   lo: number[];
   inv: number[];
 }

@@ -595,8 +595,9 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
  * one of the fitted luminance, Σ C·L̂ ÷ Σ L̂² (on decoded pixels the encoder takes the
  * measured luminance's, Σ C·S ÷ Σ S², which needs each pixel's own products: on the six
  * realrti items the two differ by +0.02 dB of held-out PSNR on average, −0.07 … +0.16:
- * bench/lrgb-albedo.ts). Where the settle chooses another fit (linear values, another basis),
- * that one is projected as computePlanes would: a second pass. Null where this path does not
+ * bench/lrgb-albedo.ts). Where the settle chooses another fit, that one is projected in a
+ * second pass: on coefficients again where it can be (another order or ridge of lptm, or
+ * another basis, as computePlanes would), else from the decoded pixels (linear values). Null where this path does not
  * apply (no transform, files it cannot read, planes past one pass, codes that would not serve).
  */
 async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | null> {
@@ -644,6 +645,11 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
   // (the separable codes are garbage now: collected first where the process allows it)
   const stream = afterGarbage(options, 2 * 3 * t * pixels);
   if (settled.mode === 'separable') return computePlanes(stream, settled);
+  // (lptm settled with another order or ridge, on display values: a second pass on coefficients)
+  if (settled !== known && settled.mode === 'lrgb') {
+    const again = await jpegLrgb(stream, settled, null);
+    if (again) return again;
+  }
   return (await streamSeparable(stream, settled, { samples })) ?? pixelWhole(stream, settled, true);
 }
 

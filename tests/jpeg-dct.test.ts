@@ -11,7 +11,7 @@ import sharp, { type JpegOptions } from 'sharp';
 import { describe, expect, it, vi } from 'vitest';
 import { JpegDataError, JpegProjection, optimizeHuffman, parseJpeg, sameGeometry, type JpegLayout } from '../core/jpeg-dct.ts';
 import { domeLights } from '../core/lights.ts';
-import { designMatrix } from '../core/fit.ts';
+import { designMatrix, ridgeProjection } from '../core/fit.ts';
 import { quantileRange, quantileStep } from '../core/quantize.ts';
 import { createRandom } from '../core/synthetic.ts';
 import { encodeStack } from '../encoder/encode.ts';
@@ -790,7 +790,7 @@ describe('the coefficient path of the encoder', () => {
     await fs.rm(flat, { recursive: true, force: true });
   });
 
-  it('projects lptm as the separable PTM fit of its luminance projection and turns its codes into lptm\'s (pipeline.ts jpegLrgb): the luminance terms the channels\' sums, the albedo of the fitted luminance, within a few code steps of the same made from float planes', async () => {
+  it('projects lptm as the separable PTM fit of its luminance projection and turns its codes into lptm\'s (pipeline.ts jpegLrgb): the luminance terms the channels\' sums, the albedo against the luminance\'s least-squares fit, within a few code steps of the same made from float planes', async () => {
     const lp = await jpegCapture(203, 77);
     const capture = await readCapture(lp);
     const lights = capture.images.map((im) => im.light);
@@ -809,25 +809,26 @@ describe('the coefficient path of the encoder', () => {
     expect(coded.samples).toEqual(floats.samples);
     const { files, codes } = coded.coded!;
     expect(files).toHaveLength(3);
-    // the reference: lptm from the float planes, by the transform's definition (Σ C·L̂ ÷ Σ L̂², L̂ = b(l)·coef)
+    // the reference: lptm from float planes, the luminance terms the fit's, the albedo Σ C·L̃ ÷ Σ L̃² against the
+    // luminance's least-squares fit L̃ = B·c̃ (c̃ from float planes of the unregularized projection): Σᵢ Cᵢ·L̃ᵢ = (Bᵀ C)·c̃ = (G·c̃_C)·c̃
     const b = designMatrix(lights, 'ptm', 6);
+    const g = Array.from({ length: 36 }, (_, rc) => {
+      let v = 0;
+      for (let i = 0; i < n; i++) v += b[i * 6 + Math.floor(rc / 6)] * b[i * 6 + (rc % 6)];
+      return v;
+    });
+    for (let k = 0; k < 6; k++) expect(Array.from(lrgb.projection.subarray(k * n, (k + 1) * n)).some((v) => v !== 0)).toBe(true);
+    const ols = await computePlanes(base, { ...separable, projection: Float32Array.from(ridgeProjection(b, n, 6, 0)) });
     const pixels = 203 * 77;
     const want = Array.from({ length: 9 }, () => new Float64Array(pixels));
     for (let x = 0; x < pixels; x++) {
       const coef = Array.from({ length: 6 }, (_, k) => floats.planes[3 * k][x] + floats.planes[3 * k + 1][x] + floats.planes[3 * k + 2][x]);
-      let den = 0;
-      const num = [0, 0, 0];
-      for (let i = 0; i < n; i++) {
-        let l = 0;
-        for (let k = 0; k < 6; k++) l += b[i * 6 + k] * coef[k];
-        den += l * l;
-        for (let c = 0; c < 3; c++) {
-          let v = 0;
-          for (let k = 0; k < 6; k++) v += b[i * 6 + k] * floats.planes[3 * k + c][x];
-          num[c] += v * l;
-        }
-      }
-      for (let c = 0; c < 3; c++) want[c][x] = den > 1e-9 ? num[c] / den : 1 / 3;
+      const fitted = (c: number) => Array.from({ length: 6 }, (_, k) => ols.planes[3 * k + c][x]);
+      const channels = [fitted(0), fitted(1), fitted(2)];
+      const s = channels[0].map((v, k) => v + channels[1][k] + channels[2][k]);
+      const form = (u: number[], v: number[]) => u.reduce((sum, ur, r) => sum + ur * v.reduce((t, vc, c) => t + g[r * 6 + c] * vc, 0), 0);
+      const den = form(s, s);
+      for (let c = 0; c < 3; c++) want[c][x] = den > 1e-9 ? form(channels[c], s) / den : 1 / 3;
       coef.forEach((v, k) => (want[3 + k][x] = v));
     }
     // the luminance terms' ranges: their own quantile ranges; the albedo's lptm's fixed 0…1
@@ -856,7 +857,7 @@ describe('the coefficient path of the encoder', () => {
     expect(worst).toBeLessThan(1e-3);
   });
 
-  it('projects lptm on coefficients only where its guess stands: settled on linear values, the planes of the linear fit from the decoded pixels; on another basis, that basis\' planes', async () => {
+  it('projects lptm on coefficients only where its guess stands: settled on linear values, the planes of the linear fit from the decoded pixels; on another basis or another lptm fit, those planes on coefficients', async () => {
     const lp = await jpegCapture(203, 77);
     const capture = await readCapture(lp);
     const lights = capture.images.map((im) => im.light);
@@ -879,6 +880,17 @@ describe('the coefficient path of the encoder', () => {
     expect(swapped.fit).toBe(hsh);
     expect(swapped.coded!.files).toEqual(fixed.coded!.files);
     expect(swapped.ranges).toEqual(fixed.ranges);
+    // settled on lptm with another ridge (the guard's choice): a second pass on coefficients, as a fixed encode of it
+    const b = designMatrix(lights, 'ptm', 6);
+    const ridged = { ...lrgb, projection: Float32Array.from(ridgeProjection(b, lights.length, 6, 0.1)) };
+    const once = vi.spyOn(JpegWorkers.prototype, 'lrgbCodes');
+    const again = await computePlanes(base, { guess: lrgb, settle: () => ridged });
+    expect(once).toHaveBeenCalledTimes(1);
+    once.mockRestore();
+    const known = await computePlanes(base, ridged);
+    expect(again.fit).toBe(ridged);
+    expect(again.coded!.files).toEqual(known.coded!.files);
+    expect(again.ranges).toEqual(known.ranges);
   });
 
   it('judges codes by clamping and by their step against the bytes\' quantum (codesServe), and flags a clamped value (to_u16)', async () => {

@@ -526,17 +526,28 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
   // display values of n images, px pixels, RGB
   const images = Array.from({ length: n }, () => Float64Array.from({ length: 3 * px }, () => random()));
   const b = designMatrix(lights, 'ptm', t);
-  /** The lptm planes straight from the images: luminance terms of S = R + G + B, albedo against the fitted luminance. */
-  const direct = (p: Float64Array): Float64Array[] => {
+  /**
+   * The lptm planes straight from the images: the luminance terms of S = R + G + B by the fit p,
+   * the albedo against the least-squares (unregularized) fit L̃ of S on the terms `kept`.
+   */
+  const direct = (p: Float64Array, kept: number[]): Float64Array[] => {
+    const bk = new Float64Array(n * kept.length);
+    for (let i = 0; i < n; i++) kept.forEach((k, j) => (bk[i * kept.length + j] = b[i * t + k]));
+    const ols = ridgeProjection(bk, n, kept.length, 0);
     const out = Array.from({ length: 3 + t }, () => new Float64Array(px));
     for (let x = 0; x < px; x++) {
       const coef = new Float64Array(t);
-      for (let i = 0; i < n; i++) for (let k = 0; k < t; k++) coef[k] += p[k * n + i] * (images[i][3 * x] + images[i][3 * x + 1] + images[i][3 * x + 2]);
+      const fitted = new Float64Array(kept.length);
+      for (let i = 0; i < n; i++) {
+        const s = images[i][3 * x] + images[i][3 * x + 1] + images[i][3 * x + 2];
+        for (let k = 0; k < t; k++) coef[k] += p[k * n + i] * s;
+        for (let j = 0; j < kept.length; j++) fitted[j] += ols[j * n + i] * s;
+      }
       const num = [0, 0, 0];
       let den = 0;
       for (let i = 0; i < n; i++) {
         let l = 0;
-        for (let k = 0; k < t; k++) l += b[i * t + k] * coef[k];
+        for (let j = 0; j < kept.length; j++) l += bk[i * kept.length + j] * fitted[j];
         for (let c = 0; c < 3; c++) num[c] += images[i][3 * x + c] * l;
         den += l * l;
       }
@@ -551,7 +562,7 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
     for (let x = 0; x < px; x++) for (let k = 0; k < t; k++) for (let c = 0; c < 3; c++) for (let i = 0; i < n; i++) planes[3 * k + c][x] += p[k * n + i] * images[i][3 * x + c];
     return planes;
   };
-  const check = (p: Float64Array): void => {
+  const check = (p: Float64Array, kept = [0, 1, 2, 3, 4, 5]): void => {
     const transform = lrgbTransform(p, lights, t);
     expect(transform).not.toBeNull();
     const planes = separable(p);
@@ -563,7 +574,7 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
       for (let x = 0; x < px; x++) for (let c = 0; c < 3; c++) file[3 * x + c] = Math.round((planes[3 * k + c][x] - lo[3 * k + c]) / step[3 * k + c]);
       return file;
     });
-    const want = direct(p);
+    const want = direct(p, kept);
     // lptm's codes over each of its planes' own range, in place in the first three files (the luminance terms and the albedo: 1 ± 0.5 here)
     const outLo = want.map((q) => Math.min(...q) - 0.01);
     const outStep = want.map((q, j) => (Math.max(...q) + 0.01 - outLo[j]) / 65535);
@@ -576,8 +587,9 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
       }
   };
 
-  it('gives the albedo against the fitted luminance and the luminance terms, of a ridge fit of all 6 terms', () => {
+  it('gives the albedo against the luminance\'s least-squares fit and the luminance terms, of ridge fits of all 6 terms (a small ridge and a large one)', () => {
     check(ridgeProjection(b, n, t, 1e-3));
+    check(ridgeProjection(b, n, t, 0.3));
   });
 
   it('and of a fit that keeps 3 of the terms (the others zero)', () => {
@@ -587,7 +599,7 @@ describe('lptm from a separable PTM fit\'s codes (lrgbTransform, core/jpeg-dct.t
     const ps = ridgeProjection(sub, n, keep.length, 1e-2);
     const p = new Float64Array(t * n);
     keep.forEach((k, j) => p.set(ps.subarray(j * n, (j + 1) * n), k * n));
-    check(p);
+    check(p, keep);
   });
 
   it('is refused for a projection whose rows are not a fit of the plain design', () => {

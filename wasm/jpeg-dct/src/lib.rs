@@ -1561,11 +1561,11 @@ pub unsafe extern "C" fn quantize_u16_rgb(src: *const u16, n: u32, k: *const f32
 /// lptm's (lrgb) planes from a separable PTM fit's, on 16-bit codes (core's `lrgbCodes`): `src`
 /// holds `t` plane files of `n` pixels, file k at src + 3·n·k, its codes interleaved (term k of
 /// R, G, B; value = lo + code · step). Each pixel's luminance terms are the channels' sum, and
-/// each channel's albedo Σᵢ Cᵢ·L̂ᵢ ÷ Σᵢ L̂ᵢ² = (Mᵀ·coef)·c ÷ coefᵀ·G·coef (core/fit.ts
-/// lrgbTransform; grey, a third, where the fitted luminance is zero at every light). Written in
-/// place as lptm's codes: file 0 the albedo, files 1 … the luminance terms, three a file,
-/// code = clamp(round((v − lo′) · inv′), 0, 65535). `params`, f32: lo[3t], step[3t], M[t·t],
-/// G[t·t] (row-major), lo′[3 + t], inv′[3 + t]. A pixel's codes are all read before any is written.
+/// each channel's albedo (Q·coef)·c ÷ coefᵀ·Q·coef (core/fit.ts lrgbTransform; grey, a third,
+/// where the luminance is zero at every light). Written in place as lptm's codes: file 0 the
+/// albedo, files 1 … the luminance terms, three a file, code = clamp(round((v − lo′) · inv′),
+/// 0, 65535). `params`, f32: lo[3t], step[3t], Q[t·t] (row-major, symmetric), lo′[3 + t],
+/// inv′[3 + t]. A pixel's codes are all read before any is written.
 #[no_mangle]
 pub unsafe extern "C" fn lrgb_codes(src: *mut u16, n: u32, t: u32, params: *const f32) {
     // (lptm's 6 terms: a fit of fewer keeps the others zero)
@@ -1588,13 +1588,11 @@ unsafe fn lrgb_codes_simd(src: *mut u16, n: usize, end: usize, params: *const f3
         lo[i] = p(i);
         step[i] = p(3 * T + i);
     }
-    let mut m = [f32x4_splat(0.0); 36];
-    let mut g = [f32x4_splat(0.0); 36];
+    let mut qm = [f32x4_splat(0.0); 36];
     for i in 0..T * T {
-        m[i] = p(6 * T + i);
-        g[i] = p(6 * T + T * T + i);
+        qm[i] = p(6 * T + i);
     }
-    let at = 6 * T + 2 * T * T;
+    let at = 6 * T + T * T;
     let mut lo_out = [f32x4_splat(0.0); 9];
     let mut inv_out = [f32x4_splat(0.0); 9];
     for i in 0..3 + T {
@@ -1635,13 +1633,11 @@ unsafe fn lrgb_codes_simd(src: *mut u16, n: usize, end: usize, params: *const f3
         let mut den = f32x4_splat(0.0);
         for s in 0..T {
             let mut a = f32x4_splat(0.0);
-            let mut u = f32x4_splat(0.0);
             for r in 0..T {
-                a = f32x4_add(a, f32x4_mul(m[r * T + s], coef[r]));
-                u = f32x4_add(u, f32x4_mul(g[r * T + s], coef[r]));
+                a = f32x4_add(a, f32x4_mul(qm[r * T + s], coef[r]));
             }
             v[s] = a;
-            den = f32x4_add(den, f32x4_mul(u, coef[s]));
+            den = f32x4_add(den, f32x4_mul(a, coef[s]));
         }
         let lit = f32x4_gt(den, tiny);
         let mut out = [i32x4_splat(0); 9];
@@ -1680,13 +1676,11 @@ unsafe fn lrgb_codes_t(src: *mut u16, n: usize, start: usize, params: *const f32
         lo[i] = p(i);
         step[i] = p(3 * T + i);
     }
-    let mut m = [0f64; 36];
-    let mut g = [0f64; 36];
+    let mut qm = [0f64; 36];
     for i in 0..T * T {
-        m[i] = p(6 * T + i);
-        g[i] = p(6 * T + T * T + i);
+        qm[i] = p(6 * T + i);
     }
-    let at = 6 * T + 2 * T * T;
+    let at = 6 * T + T * T;
     let mut lo_out = [0f64; 9];
     let mut inv_out = [0f64; 9];
     for i in 0..3 + T {
@@ -1717,13 +1711,11 @@ unsafe fn lrgb_codes_t(src: *mut u16, n: usize, start: usize, params: *const f32
         let mut den = 0f64;
         for s in 0..T {
             let mut a = 0f64;
-            let mut u = 0f64;
             for r in 0..T {
-                a += m[r * T + s] * coef[r];
-                u += g[r * T + s] * coef[r];
+                a += qm[r * T + s] * coef[r];
             }
             v[s] = a;
-            den += u * coef[s];
+            den += a * coef[s];
         }
         let mut out = [0u16; 9];
         for ch in 0..3 {
