@@ -185,6 +185,20 @@ export function widenRange(min: number, max: number): PlaneRange {
   return { min: lo, max: hi };
 }
 
+/**
+ * The ranges planes are quantized over: each plane's own, or with `shared` every plane the
+ * widest's width, centred on its own range (equal error per plane). Planes `fixed` (lrgb's
+ * albedo) keep theirs and do not count toward the widest.
+ */
+export function quantizedRanges(ranges: readonly PlaneRange[], shared: boolean, fixed: (p: number) => boolean = () => false): PlaneRange[] {
+  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
+  return ranges.map((range, p) => {
+    if (!shared || fixed(p)) return range;
+    const mid = (range.min + range.max) / 2;
+    return { min: mid - step / 2, max: mid + step / 2 };
+  });
+}
+
 /** scale and bias as info.json stores them. */
 export function rangeToScaleBias(range: PlaneRange): { scale: number; bias: number } {
   const scale = range.max - range.min;

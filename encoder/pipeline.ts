@@ -40,8 +40,8 @@ import { decodeImages, gatherImageSamples, type Capture, type ImageData } from '
 import { projectsInParallel, StackWorkers } from './parallel.ts';
 import { JpegWorkers, jpegStackLayouts, keepsCoefficients, linearLut, type JpegFit, type LentThreads } from './jpeg-stack.ts';
 import type { JpegLayout } from '../core/jpeg-dct.ts';
-import { lrgbTransform, type LrgbTransform, type SampleMatrix } from '../core/fit.ts';
-import { quantileStep, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
+import { lrgbTransform, type SampleMatrix } from '../core/fit.ts';
+import { quantileStep, quantizedRanges, type CodedFiles, type PlaneCodes, type PlaneRange } from '../core/quantize.ts';
 import { SpilledPlanes } from './spill.ts';
 import { touchedOnceFloat32 } from './touched-once.ts';
 
@@ -592,13 +592,13 @@ async function projectOnCodes(options: PipelineOptions, known: Fit, guess: Strea
  * lrgbTransform), in one pass on the files' coefficients, with the planes as 16-bit codes
  * and the samples; then, where the guess stands, lptm's planes from those (core/jpeg-dct.ts
  * lrgbCodes): the luminance terms the channels' sums, each channel's albedo the least-squares
- * one of the fitted luminance, Σ C·L̂ ÷ Σ L̂² (on decoded pixels the encoder takes the
- * measured luminance's, Σ C·S ÷ Σ S², which needs each pixel's own products: on the six
- * realrti items the two differ by +0.02 dB of held-out PSNR on average, −0.07 … +0.16:
- * bench/lrgb-albedo.ts). Where the settle chooses another fit, that one is projected in a
- * second pass: on coefficients again where it can be (another order or ridge of lptm, or
- * another basis, as computePlanes would), else from the decoded pixels (linear values). Null where this path does not
- * apply (no transform, files it cannot read, planes past one pass, codes that would not serve).
+ * one against the luminance's least-squares fit, Σ C·L̃ ÷ Σ L̃² (on decoded pixels the encoder
+ * takes the measured luminance's, Σ C·S ÷ Σ S², which needs each pixel's own products; held
+ * out, the first is as good or better: core/fit.ts lrgbTransform). Where the settle chooses
+ * another fit, that one is projected in a second pass: on coefficients again where it can be
+ * (another order or ridge of lptm, or another basis, as computePlanes would), else from the
+ * decoded pixels (linear values). Null where this path does not apply (no transform, files it
+ * cannot read, planes past one pass, codes that would not serve).
  */
 async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess | null): Promise<PipelineResult | null> {
   const { capture } = options;
@@ -635,7 +635,7 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
     settled = guess ? await settledFit(guess.settle(samples)) : known;
     if (files && sameFit(settled, known, options.lut)) {
       const lum = await ranges;
-      const made = await lrgbPlaneCodes(files, codes, clamped, lum, transform, options.sharedScale ?? true, (lo, inv) => workers.lrgbCodes(files, pixels, codes, transform, lo, inv));
+      const made = await lrgbPlaneCodes(files, codes, clamped, lum, options.sharedScale ?? true, (lo, inv) => workers.lrgbCodes(files, pixels, codes, transform, lo, inv));
       if (made) return lending.lend({ samples, fit: known, planes: [], coded: made.coded, ranges: made.ranges });
     }
     await ranges.catch(() => undefined);
@@ -657,24 +657,25 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
  * lptm's codes (three files) and ranges from the separable fit's codes (jpegLrgb), in place in
  * its first three files; null where they would not serve: a value clamped, or a luminance
  * term's code step past MAX_CODE_STEP_LEVELS of its quantization step (its three channels'
- * steps added). The albedo's range is lptm's fixed 0…1 (write-planes.ts planeQuantization), the
- * luminance terms' their own, widened to the widest's width where the scale is shared.
+ * steps added). The codes cover the ranges the planes are quantized over (core/quantize.ts
+ * quantizedRanges): the albedo's lptm's fixed 0…1, the luminance terms' their own, widened to
+ * the widest's width where the scale is shared.
  * `convert` makes the codes (JpegWorkers.lrgbCodes) with each plane's lo′ and 1 / step′.
  */
-async function lrgbPlaneCodes(files: Uint16Array[], codes: PlaneCodes, clamped: Int32Array, luminance: PlaneRange[], transform: LrgbTransform, shared: boolean, convert: (lo: number[], inv: number[]) => Promise<void>): Promise<{ coded: CodedFiles; ranges: PlaneRange[] } | null> {
+async function lrgbPlaneCodes(files: Uint16Array[], codes: PlaneCodes, clamped: Int32Array, luminance: PlaneRange[], shared: boolean, convert: (lo: number[], inv: number[]) => Promise<void>): Promise<{ coded: CodedFiles; ranges: PlaneRange[] } | null> {
   if (clamped.some((c) => c !== 0)) return null;
-  const widest = Math.max(...luminance.map((r) => r.max - r.min));
-  const written = luminance.map((r) => (shared ? { min: (r.min + r.max) / 2 - widest / 2, max: (r.min + r.max) / 2 + widest / 2 } : r));
-  const t = luminance.length;
-  for (let k = 0; k < t; k++) {
-    const quantum = (written[k].max - written[k].min) / 255;
+  const albedo = { min: 0, max: 1 };
+  const ranges = [albedo, albedo, albedo, ...luminance];
+  // (the codes cover the ranges the planes are quantized over)
+  const written = quantizedRanges(ranges, shared, (p) => p < 3);
+  for (let k = 0; k < luminance.length; k++) {
+    const quantum = (written[3 + k].max - written[3 + k].min) / 255;
     if (!(quantum > 0) || codes.step[3 * k] + codes.step[3 * k + 1] + codes.step[3 * k + 2] > MAX_CODE_STEP_LEVELS * quantum) return null;
   }
-  const lo = [0, 0, 0, ...written.map((r) => r.min)];
-  const step = [1 / 65535, 1 / 65535, 1 / 65535, ...written.map((r) => (r.max - r.min) / 65535)];
+  const lo = written.map((r) => r.min);
+  const step = written.map((r) => (r.max - r.min) / 65535);
   await convert(lo, step.map((s) => 1 / s));
-  const albedo = { min: 0, max: 1 };
-  return { coded: { files: files.slice(0, 3), codes: { lo: Float32Array.from(lo), step: Float32Array.from(step) } }, ranges: [albedo, albedo, albedo, ...luminance] };
+  return { coded: { files: files.slice(0, 3), codes: { lo: Float32Array.from(lo), step: Float32Array.from(step) } }, ranges };
 }
 
 /** A separable fit as the coefficient path's workers take it. */

@@ -18,7 +18,7 @@ import path from 'node:path';
 import { Worker } from 'node:worker_threads';
 import { sharp } from './sharp.ts';
 import type { RtiInfo } from '../core/format.ts';
-import { quantileRange, rangeToScaleBias, type CodedFiles, type PlaneRange } from '../core/quantize.ts';
+import { quantileRange, quantizedRanges, rangeToScaleBias, type CodedFiles, type PlaneRange } from '../core/quantize.ts';
 import { quantizeRgbWasm } from './quantize-wasm.ts';
 import { inOrder } from './in-order.ts';
 import { optimizeHuffman, quantizeCodesRgb } from '../core/jpeg-dct.ts';
@@ -44,19 +44,13 @@ export function planeQuantization(planeData: readonly Float32Array[], info: RtiI
   const fixed = (p: number): boolean => info.colorspace === 'lrgb' && p < 3;
   // (known: the ranges of planes taken before they were spilled, planeData's first entries being placeholders, or of planes held as codes)
   const ranges = planeData.map((plane, p) => (fixed(p) ? { min: 0, max: 1 } : p < known.length ? known[p] : quantileRange(plane, undefined, quantileSamples)));
-  const step = Math.max(...ranges.map((r, p) => (fixed(p) ? 0 : r.max - r.min)));
   const scale: number[] = [];
   const bias: number[] = [];
-  ranges.forEach((r, p) => {
-    let range = r;
-    if (shared && !fixed(p)) {
-      const mid = (range.min + range.max) / 2;
-      range = { min: mid - step / 2, max: mid + step / 2 };
-    }
+  for (const range of quantizedRanges(ranges, shared, fixed)) {
     const sb = rangeToScaleBias(range);
     scale.push(sb.scale);
     bias.push(sb.bias);
-  });
+  }
   info.materials[0].scale = scale.slice();
   info.materials[0].bias = bias.slice();
   return { scale, bias };
