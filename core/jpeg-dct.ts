@@ -1062,9 +1062,14 @@ export function lrgbCodes(files: readonly Uint16Array[], start: number, end: num
   const chunk = new Uint16Array(mem, base, t * 3 * LRGB_CHUNK);
   for (let at = start; at < end; at += LRGB_CHUNK) {
     const n = Math.min(LRGB_CHUNK, end - at);
-    for (let k = 0; k < t; k++) chunk.set(files[k].subarray(3 * at, 3 * (at + n)), 3 * n * k);
-    ex.lrgb_codes(base, n, t, params);
-    for (let j = 0; j < 3; j++) files[j].set(chunk.subarray(3 * n * j, 3 * n * (j + 1)), 3 * at);
+    // (the kernel takes four pixels at a time: a last chunk is padded with zero codes, its padding not copied back)
+    const padded = Math.ceil(n / 4) * 4;
+    for (let k = 0; k < t; k++) {
+      chunk.set(files[k].subarray(3 * at, 3 * (at + n)), 3 * padded * k);
+      chunk.fill(0, 3 * (padded * k + n), 3 * padded * (k + 1));
+    }
+    ex.lrgb_codes(base, padded, t, params);
+    for (let j = 0; j < 3; j++) files[j].set(chunk.subarray(3 * padded * j, 3 * (padded * j + n)), 3 * at);
   }
 }
 

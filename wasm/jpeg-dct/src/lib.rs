@@ -1565,15 +1565,14 @@ pub unsafe extern "C" fn quantize_u16_rgb(src: *const u16, n: u32, k: *const f32
 /// where the luminance is zero at every light). Written in place as lptm's codes: file 0 the
 /// albedo, files 1 … the luminance terms, three a file, code = clamp(round((v − lo′) · inv′),
 /// 0, 65535). `params`, f32: lo[3t], step[3t], Q[t·t] (row-major, symmetric), lo′[3 + t],
-/// inv′[3 + t]. A pixel's codes are all read before any is written.
+/// inv′[3 + t]. A pixel's codes are all read before any is written. `n` a multiple of 4 (four
+/// pixels a vector; the caller pads: core/jpeg-dct.ts lrgbCodes), any rest left as it is.
 #[no_mangle]
 pub unsafe extern "C" fn lrgb_codes(src: *mut u16, n: u32, t: u32, params: *const f32) {
     // (lptm's 6 terms: a fit of fewer keeps the others zero)
     if t == 6 {
         let n = n as usize;
-        let whole = n & !3;
-        lrgb_codes_simd(src, n, whole, params);
-        lrgb_codes_t(src, n, whole, params);
+        lrgb_codes_simd(src, n, n & !3, params);
     }
 }
 
@@ -1665,71 +1664,3 @@ unsafe fn lrgb_codes_simd(src: *mut u16, n: usize, end: usize, params: *const f3
     }
 }
 
-/// lrgb_codes on pixels start … n − 1, one at a time (f64).
-#[inline(never)]
-unsafe fn lrgb_codes_t(src: *mut u16, n: usize, start: usize, params: *const f32) {
-    const T: usize = 6;
-    let p = |i: usize| *params.add(i) as f64;
-    let mut lo = [0f64; 18];
-    let mut step = [0f64; 18];
-    for i in 0..3 * T {
-        lo[i] = p(i);
-        step[i] = p(3 * T + i);
-    }
-    let mut qm = [0f64; 36];
-    for i in 0..T * T {
-        qm[i] = p(6 * T + i);
-    }
-    let at = 6 * T + T * T;
-    let mut lo_out = [0f64; 9];
-    let mut inv_out = [0f64; 9];
-    for i in 0..3 + T {
-        lo_out[i] = p(at + i);
-        inv_out[i] = p(at + 3 + T + i);
-    }
-    let code = |v: f64, q: usize| -> u16 {
-        let x = (v - lo_out[q]) * inv_out[q] + 0.5;
-        if !(x >= 0.0) {
-            0
-        } else if x >= 65535.0 {
-            65535
-        } else {
-            x as u16
-        }
-    };
-    for x in start..n {
-        let mut c = [[0f64; T]; 3];
-        let mut coef = [0f64; T];
-        for k in 0..T {
-            let f = src.add(3 * (n * k + x));
-            for ch in 0..3 {
-                c[ch][k] = lo[3 * k + ch] + *f.add(ch) as f64 * step[3 * k + ch];
-            }
-            coef[k] = c[0][k] + c[1][k] + c[2][k];
-        }
-        let mut v = [0f64; T];
-        let mut den = 0f64;
-        for s in 0..T {
-            let mut a = 0f64;
-            for r in 0..T {
-                a += qm[r * T + s] * coef[r];
-            }
-            v[s] = a;
-            den += a * coef[s];
-        }
-        let mut out = [0u16; 9];
-        for ch in 0..3 {
-            let mut num = 0f64;
-            for s in 0..T {
-                num += v[s] * c[ch][s];
-            }
-            out[ch] = code(if den > 1e-9 { num / den } else { 1.0 / 3.0 }, ch);
-        }
-        for k in 0..T {
-            out[3 + k] = code(coef[k], 3 + k);
-        }
-        for q in 0..3 + T {
-            *src.add(3 * (n * (q / 3) + x) + q % 3) = out[q];
-        }
-    }
-}
