@@ -350,9 +350,8 @@ const guardChoices = new WeakMap<SampleMatrix, { choices: Map<string, { terms: n
 function guardChoice(input: EstimateInput, family: Family, planes: number): { terms: number; lambda: number } | null {
   const n = input.lights.length;
   if (n < 3) return null;
-  let cache = guardChoices.get(input.display);
-  if (!cache) guardChoices.set(input.display, (cache = { choices: new Map(), grams: new Map() }));
-  const key = `${family.colorProfile}/${family.basis}/${planes}`;
+  const cache = guardCache(input.display);
+  const key = guardKey(family.colorProfile, family.basis, planes);
   let choice = cache.choices.get(key);
   if (choice === undefined) {
     if (!cache.samples) {
@@ -388,11 +387,20 @@ function guardChoice(input: EstimateInput, family: Family, planes: number): { te
  * estimate already made, or one on a worker thread, is not affected.
  */
 export function followGuardChoice(display: SampleMatrix, colorProfile: 'sRGB' | 'RGB', basis: BasisName, planes: number, choice: { terms: number; lambda: number }): void {
+  const { choices } = guardCache(display);
+  const key = guardKey(colorProfile, basis, planes);
+  if (!choices.has(key)) choices.set(key, { terms: choice.terms, lambda: choice.lambda });
+}
+
+/** guardChoices' entry of a sample matrix, made where there is none. */
+function guardCache(display: SampleMatrix): NonNullable<ReturnType<typeof guardChoices.get>> {
   let cache = guardChoices.get(display);
   if (!cache) guardChoices.set(display, (cache = { choices: new Map(), grams: new Map() }));
-  const key = `${colorProfile}/${basis}/${planes}`;
-  if (!cache.choices.has(key)) cache.choices.set(key, { terms: choice.terms, lambda: choice.lambda });
+  return cache;
 }
+
+/** The key of a guard choice in guardChoices' entry: profile, basis and planes. */
+const guardKey = (colorProfile: 'sRGB' | 'RGB', basis: BasisName, planes: number): string => `${colorProfile}/${basis}/${planes}`;
 
 /** Mean PSNR of the model (decoded planes) at the test lights over the mosaic pixels. */
 function scoreFold(info: RtiInfo, decoded: Uint8Array[], test: number[], lights: Vec3[], truth: Uint8Array[], tilePixels: number): number[] {
