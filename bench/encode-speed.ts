@@ -98,7 +98,6 @@ function choiceArgs(c: Choice): string[] {
   ];
 }
 
-
 interface Row {
   dataset: string;
   width: number;
@@ -125,7 +124,6 @@ interface Row {
   stages: string;
 }
 
-/** Render (once) the synthetic stack of `size`² under `lights` lights; returns its .lp. */
 /** The stack at `lp` as greyscale JPEG files (q90) or uncompressed TIFF files, made once beside it. */
 async function variantStack(lp: string, kind: 'grey' | 'tiff'): Promise<string> {
   const dir = `${path.dirname(lp)}-${kind}`;
@@ -147,6 +145,7 @@ async function variantStack(lp: string, kind: 'grey' | 'tiff'): Promise<string> 
   return out;
 }
 
+/** Render (once) the synthetic stack of `size`² under `lights` lights; returns its .lp. */
 async function ensureStack(size: number, lights: number): Promise<string> {
   const dir = path.join(TMP, `stack-${size}-${lights}-v2`);
   const lp = path.join(dir, 'dirs.lp');
