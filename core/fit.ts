@@ -939,65 +939,35 @@ export function lrgbTransform(projection: ArrayLike<number>, lights: readonly Ve
   }
   const q = kept.length;
   if (q === 0) return null;
-  // Mᵀ (on the kept terms) solves (P Pᵀ) X = P B
-  const ppt = new Float64Array(q * q);
-  const pb = new Float64Array(q * q);
-  for (let r = 0; r < q; r++)
-    for (let s = 0; s < q; s++) {
-      let a = 0;
-      let c = 0;
-      for (let i = 0; i < n; i++) {
-        a += projection[kept[r] * n + i] * projection[kept[s] * n + i];
-        c += projection[kept[r] * n + i] * b[i * terms + kept[s]];
-      }
-      ppt[r * q + s] = a;
-      pb[r * q + s] = c;
-    }
-  let x: Float64Array;
+  // P and B on the kept terms (q × n, n × q)
+  const pk = Float64Array.from({ length: q * n }, (_, j) => projection[kept[Math.floor(j / n)] * n + (j % n)]);
+  const bk = Float64Array.from({ length: n * q }, (_, j) => b[Math.floor(j / q) * terms + kept[j % q]]);
+  const square = (): Float64Array => new Float64Array(q * q);
+  let mt: Float64Array;
+  let gm: Float64Array;
   try {
-    x = solveRidge(ppt, q, pb, q, 0);
+    // Mᵀ solves (P Pᵀ) X = P B
+    mt = solveRidge(multiply(square(), pk, transpose(pk, q, n), q, n, q), q, multiply(square(), pk, bk, q, n, q), q, 0);
+    // G⁻¹·M, G the kept terms' Gram matrix
+    gm = solveRidge(gram(bk, n, q), q, transpose(mt, q, q), q, 0);
   } catch {
     return null;
   }
-  const m = new Float64Array(terms * terms);
-  for (let r = 0; r < q; r++) for (let s = 0; s < q; s++) m[kept[r] * terms + kept[s]] = x[s * q + r];
-  // Bᵀ on the kept terms against M·P
+  // Bᵀ against M·P, on the kept terms
+  const mp = multiply(new Float64Array(q * n), transpose(mt, q, q), pk, q, q, n);
   let residual = 0;
   let size = 0;
   for (let r = 0; r < q; r++)
     for (let i = 0; i < n; i++) {
-      let v = 0;
-      for (let s = 0; s < q; s++) v += m[kept[r] * terms + kept[s]] * projection[kept[s] * n + i];
-      const bt = b[i * terms + kept[r]];
-      residual += (bt - v) ** 2;
+      const bt = bk[i * q + r];
+      residual += (bt - mp[r * n + i]) ** 2;
       size += bt * bt;
     }
   if (!(residual <= 1e-12 * size)) return null;
-  // Q = Mᵀ·G⁻¹·M on the kept terms (G's kept block: the unregularized fit on them)
-  const g = gram(b, n, terms);
-  const gk = new Float64Array(q * q);
-  const mk = new Float64Array(q * q);
-  for (let r = 0; r < q; r++)
-    for (let c = 0; c < q; c++) {
-      gk[r * q + c] = g[kept[r] * terms + kept[c]];
-      mk[r * q + c] = m[kept[r] * terms + kept[c]];
-    }
-  let gm: Float64Array;
-  try {
-    gm = solveRidge(gk, q, mk, q, 0);
-  } catch {
-    return null;
-  }
+  // Q = Mᵀ·G⁻¹·M, made exactly symmetric, on the kept terms of T × T
+  const qk = multiply(square(), mt, gm, q, q, q);
   const out = new Float64Array(terms * terms);
-  for (let r = 0; r < q; r++)
-    for (let c = 0; c < q; c++) {
-      let v = 0;
-      for (let k = 0; k < q; k++) v += mk[k * q + r] * gm[k * q + c];
-      out[kept[r] * terms + kept[c]] = v;
-    }
-  // (symmetric up to rounding: made exactly so)
-  for (let r = 0; r < terms; r++)
-    for (let c = r + 1; c < terms; c++) out[r * terms + c] = out[c * terms + r] = (out[r * terms + c] + out[c * terms + r]) / 2;
+  for (let r = 0; r < q; r++) for (let c = 0; c < q; c++) out[kept[r] * terms + kept[c]] = (qk[r * q + c] + qk[c * q + r]) / 2;
   if (!out.every(Number.isFinite)) return null;
   return { terms, q: out };
 }
