@@ -902,39 +902,38 @@ export class JpegProjection {
     const row0 = row * mcuHeight;
     const row1 = Math.min(height, row0 + mcuHeight);
     const { stride, w: cw, h: ch } = this.chroma;
-    for (let o = 0; o < job.outputs; o++) {
+    const combine = (o: number): void => {
       if (job.mode === 'separable')
         ex.combine_rgb(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 8 * this.ringRows, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
       else ex.combine_sum(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[o], 8 * this.ringRows, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
-    }
+    };
     const mem = ex.memory.buffer;
-    const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
     const [x0, x1] = this.columns;
-    if (job.strided) {
-      const { step, values } = job.strided;
+    /** Plane k's values of pixel row y (its row in `r`, from the MCU row's first) at the strided pixels into job.strided. */
+    const gather = (k: number, r: Float32Array, y: number): void => {
+      const { step, values } = job.strided!;
+      const out = values[k];
       const base = row0 * width;
-      for (let k = 0; k < rows.length; k++) {
-        const r = rows[k];
-        const out = values[k];
-        for (let y = row0; y < row1; y++) {
-          const end = y * width + x1;
-          let i = Math.ceil((y * width + x0) / step) * step;
-          for (let o = i / step; i < end; i += step, o++) out[o] = r[i - base];
-        }
-      }
-    }
+      const end = y * width + x1;
+      let i = Math.ceil((y * width + x0) / step) * step;
+      for (let o = i / step; i < end; i += step, o++) out[o] = r[i - base];
+    };
     if (job.codes) {
-      // each output's three rows of the formed columns as interleaved codes, a pixel row at a time, into its file
+      // each output formed, then its three rows of the formed columns gathered and stored as interleaved codes, a pixel
+      // row at a time, into its file, while they are still in cache
       const cols = x1 - x0;
       // (each plane's lo, then each plane's 1 / step: see the constructor)
       const lo = this.codeParams;
       const inv = lo + 4 * this.outRows.length;
       const codeRow = new Uint16Array(mem, this.codeRow, 3 * cols);
       job.beforeStore?.(row);
-      for (let o = 0; o < this.planes.length; o++) {
+      for (let o = 0; o < job.outputs; o++) {
+        combine(o);
         const [r, gr, b] = [this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2]];
+        const rows = job.strided ? [r, gr, b].map((p) => new Float32Array(mem, p, (row1 - row0) * width)) : undefined;
         let clamped = 0;
         for (let dy = 0; dy < row1 - row0; dy++) {
+          if (rows) for (let c = 0; c < 3; c++) gather(3 * o + c, rows[c], row0 + dy);
           const at = 4 * (dy * width + x0);
           clamped |= ex.to_u16_rgb(r + at, gr + at, b + at, cols, lo + 12 * o, inv + 12 * o, this.codeRow);
           this.planes[o].set(codeRow, 3 * ((row0 + dy) * width + x0));
@@ -943,6 +942,9 @@ export class JpegProjection {
       }
       return;
     }
+    for (let o = 0; o < job.outputs; o++) combine(o);
+    const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
+    if (job.strided) for (let k = 0; k < rows.length; k++) for (let y = row0; y < row1; y++) gather(k, rows[k], y);
     job.beforeStore?.(row);
     if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
     else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
