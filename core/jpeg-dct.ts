@@ -541,7 +541,7 @@ export class JpegProjection {
   /** Per output: the Y ring (3 MCU rows of pixels), the chroma rings (3 MCU rows of chroma each: separable Cb, Cr; joint one). */
   private readonly yRings: number[];
   private readonly chromaRings: number[];
-  /** One MCU row of each plane, combined, before it is copied out. */
+  /** One MCU row of one output's planes (separable: R, G, B; joint: one), combined, before it is copied out. */
   private readonly outRows: number[];
   /** With job.onRingRow: one MCU row of one plane (Y or chroma), for addRingRow. */
   private readonly scratch: number;
@@ -660,7 +660,8 @@ export class JpegProjection {
     const ringRows = this.ringRows;
     this.yRings = Array.from({ length: t }, () => take(ringRows * mcuHeight * width * 4));
     this.chromaRings = Array.from({ length: chromaPlanes }, () => take(ringRows * 8 * chromaStride * 4));
-    this.outRows = Array.from({ length: planeCount }, () => take(mcuHeight * width * 4));
+    // (one output's rows at a time: combineRow forms, gathers and stores each output before the next)
+    this.outRows = Array.from({ length: job.mode === 'separable' ? 3 : 1 }, () => take(mcuHeight * width * 4));
     this.scratch = job.onRingRow ? take(g.mcux * this.mcuFloats * 4) : 0;
     // (codes: each plane's lo and 1 / step, and a row of a file's interleaved codes)
     this.codeParams = job.codes ? take(2 * planeCount * 4) : 0;
@@ -904,8 +905,8 @@ export class JpegProjection {
     const { stride, w: cw, h: ch } = this.chroma;
     const combine = (o: number): void => {
       if (job.mode === 'separable')
-        ex.combine_rgb(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 8 * this.ringRows, this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
-      else ex.combine_sum(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[o], 8 * this.ringRows, this.outRows[o], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
+        ex.combine_rgb(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[2 * o], this.chromaRings[2 * o + 1], 8 * this.ringRows, this.outRows[0], this.outRows[1], this.outRows[2], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
+      else ex.combine_sum(this.yRings[o], this.ringRows * mcuHeight, this.chromaRings[o], 8 * this.ringRows, this.outRows[0], width, stride, cw, ch, g.hmax, g.vmax, row0, row1, job.scale, this.biases[o], this.tmp, ...this.columns);
     };
     const mem = ex.memory.buffer;
     const [x0, x1] = this.columns;
@@ -924,12 +925,12 @@ export class JpegProjection {
       const cols = x1 - x0;
       // (each plane's lo, then each plane's 1 / step: see the constructor)
       const lo = this.codeParams;
-      const inv = lo + 4 * this.outRows.length;
+      const inv = lo + 4 * 3 * job.outputs;
       const codeRow = new Uint16Array(mem, this.codeRow, 3 * cols);
       job.beforeStore?.(row);
       for (let o = 0; o < job.outputs; o++) {
         combine(o);
-        const [r, gr, b] = [this.outRows[3 * o], this.outRows[3 * o + 1], this.outRows[3 * o + 2]];
+        const [r, gr, b] = this.outRows;
         const rows = job.strided ? [r, gr, b].map((p) => new Float32Array(mem, p, (row1 - row0) * width)) : undefined;
         let clamped = 0;
         for (let dy = 0; dy < row1 - row0; dy++) {
@@ -942,12 +943,18 @@ export class JpegProjection {
       }
       return;
     }
-    for (let o = 0; o < job.outputs; o++) combine(o);
-    const rows = this.outRows.map((p) => new Float32Array(mem, p, (row1 - row0) * width));
-    if (job.strided) for (let k = 0; k < rows.length; k++) for (let y = row0; y < row1; y++) gather(k, rows[k], y);
+    // each output formed, then its rows gathered and stored (as above)
     job.beforeStore?.(row);
-    if (x0 === 0 && x1 === width) rows.forEach((r, k) => this.planes[k].set(r, row0 * width));
-    else for (let y = row0; y < row1; y++) rows.forEach((r, k) => this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0));
+    const perOutput = job.mode === 'separable' ? 3 : 1;
+    for (let o = 0; o < job.outputs; o++) {
+      combine(o);
+      for (let k = perOutput * o; k < perOutput * (o + 1); k++) {
+        const r = new Float32Array(mem, this.outRows[k - perOutput * o], (row1 - row0) * width);
+        if (job.strided) for (let y = row0; y < row1; y++) gather(k, r, y);
+        if (x0 === 0 && x1 === width) this.planes[k].set(r, row0 * width);
+        else for (let y = row0; y < row1; y++) this.planes[k].set(r.subarray((y - row0) * width + x0, (y - row0) * width + x1), y * width + x0);
+      }
+    }
   }
 
   /**
