@@ -267,6 +267,16 @@ export function autoWalkRoom(stackBytes: number, lights: number, tiles: number, 
 function autoWalkCost(workers: number, lights: number): number {
   return 125e6 + workers * (13e6 + 1.2e6 * lights);
 }
+/**
+ * --basis auto on a small stack held whole: the process's peak once the walk is done, besides
+ * the stack, the samples and the choice's planes (PipelineOptions.holdBytes). Fitted to
+ * `/usr/bin/time`-style peaks of `--target-psnr 33` choosing pca 24 (synthetic 1500 × 1000 ×
+ * 120, 1600 × 1200 × 80 and 2000 × 2000 × 120: 286, 354 and 514 MB past the stack and samples,
+ * 91 bytes a pixel and 150 MB); where the choice's planes would pass the bar beside the held
+ * stack (1600 × 1200 × 80 peaked at 909–928 MB against a bar of 899), they are streamed from a
+ * second decode instead.
+ */
+const AUTO_CHOICE_BASE_BYTES = 160e6;
 /** Issue #2's memory bar for a stack of these bytes (1.3 × the stack + 300 MB), less SMALL_STACK_MARGIN_BYTES. */
 function smallStackBar(stackBytes: number): number {
   return 1.3 * stackBytes + 300e6 - SMALL_STACK_MARGIN_BYTES;
@@ -459,6 +469,8 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     coefficientsAnySize: pcaPastBar,
     // (and where they are not baseline JPEG files on display values: sampled, then streamed)
     streamPastBar: pcaPastBar || walkSampledFirst,
+    // (--basis auto on a small stack held whole: its choice's planes, up to hsh 48's, beside the stack and the samples)
+    ...(auto && !walkSampledFirst && !projectsInParallel(pixels, threads, options.parallelFromPixels) ? { holdBytes: smallStackBar(stackBytes) - lights.length * 12 * sample.length - AUTO_CHOICE_BASE_BYTES } : {}),
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
     sharedScale: options.sharedScale ?? true,

@@ -124,6 +124,15 @@ export interface PipelineOptions {
    */
   streamPastBar?: boolean;
   /**
+   * A stack decoded and held whole on this thread (decodeFitProject): the most bytes the
+   * held images and the fit's float planes may take together. Where a fit's planes would
+   * pass it (--basis auto choosing pca 24 or hsh 48 beside a stack of a few megapixels), the
+   * held images are let go once the fit is built and the planes are streamed from a second
+   * decode (streamSeparable). Unset: the planes are projected from the held images.
+   * (A plane value counts HELD_PLANE_VALUE_BYTES: its float and the byte it is quantized to.)
+   */
+  holdBytes?: number;
+  /**
    * ptm and hsh in one pass on coefficients (jpegSeparable): hold the planes as 16-bit codes
    * (PipelineResult.coded, half the memory) where their precision serves the written bytes
    * (separableCodes); encode.ts asks for it. `sharedScale`: the planes will be quantized with
@@ -777,6 +786,9 @@ export function codesServe(codes: PlaneCodes, clamped: Int32Array, ranges: reado
   });
 }
 
+/** What a plane value takes beside a held stack (PipelineOptions.holdBytes): its float, and its byte once quantized. */
+const HELD_PLANE_VALUE_BYTES = 5;
+
 /** Whether two fits project the same planes (the same weights, offsets and sample map). */
 function sameFit(a: Fit, b: Fit, lut: Float32Array): boolean {
   const same = (x: ArrayLike<number>, y: ArrayLike<number>): boolean => {
@@ -806,6 +818,16 @@ async function decodeFitProject(options: PipelineOptions, fit: Fit | FitBuilder,
   const result = typeof fit === 'function' ? await fit(samples) : fit;
   const speculative = 'confirm' in result ? result : null;
   let built = speculative ? speculative.fit : (result as Fit);
+  const pixels = capture.width * capture.height;
+  const held = images.reduce((t, im) => t + im.byteLength, 0);
+  if (!stack && !speculative && built.mode !== 'lrgb' && options.holdBytes !== undefined && held + built.planes * pixels * HELD_PLANE_VALUE_BYTES > options.holdBytes) {
+    // (the held images let go first: the stream decodes them again, a group at a time)
+    images.length = 0;
+    collectGarbage();
+    const streamed = await streamSeparable(options, built, { samples });
+    if (streamed) return { planes: streamed.planes, samples, fit: built };
+    return decodeFitProject({ ...options, holdBytes: undefined }, built);
+  }
   let planes = await projectWhole(options, stack ?? images, built);
   await speculative?.whileWaiting?.();
   const replacement = await speculative?.confirm;

@@ -300,6 +300,37 @@ describe('computePlanes', () => {
     // the two fits differ, so the comparison above can fail
     expect(kept.planes[0]).not.toEqual(direct.planes[0]);
   });
+
+  it('lets the held stack go and streams the planes from a second decode where they would pass holdBytes beside it; holds them under it', async () => {
+    const { lp } = await makeCapture({ width: 48, height: 40, lights: 24 });
+    const capture = await readCapture(lp);
+    const lights = capture.images.map((i) => i.light);
+    const lut = makeLut(8, 'sRGB');
+    const pixels = 48 * 40;
+    const stackBytes = pixels * 3 * lights.length;
+    for (const fit of [{ ...buildTermFit('hsh', 27, lights), lut }, { mode: 'joint' as const, projection: Float32Array.from({ length: 4 * 3 * lights.length }, (_, k) => Math.sin(k + 1) / lights.length), offset: Float32Array.from([0.5, 0, 0, 0]), outputs: 4, planes: 4, lut }]) {
+      let decoded = 0;
+      const options = { capture, lut, threads: 2, samplePixels: samplePixels(pixels, 300, 3), onDecode: (done: number) => void (decoded = Math.max(decoded, done)) };
+      const held = await computePlanes(options, () => fit);
+      const heldDecodes = decoded;
+      decoded = 0;
+      // (the planes' 5 bytes a value: one byte too few beside the stack for them)
+      let decodes = 0;
+      const streamed = await computePlanes({ ...options, holdBytes: stackBytes + fit.planes * pixels * 5 - 1, onDecode: (done: number, total: number) => void (done === total && decodes++) }, () => fit);
+      const under = await computePlanes({ ...options, holdBytes: stackBytes + fit.planes * pixels * 5, onDecode: (done: number, total: number) => void (done === total && decodes++) }, () => fit);
+      expect(heldDecodes).toBe(lights.length);
+      // streamed: the stack decoded twice (held for the fit, then again for the planes); under the limit, once
+      expect(decodes).toBe(3);
+      expect(streamed.samples).toEqual(held.samples);
+      expect(under.planes).toEqual(held.planes);
+      expect(streamed.planes.length).toBe(fit.planes);
+      let worst = 0;
+      streamed.planes.forEach((p, j) => p.forEach((v, i) => (worst = Math.max(worst, Math.abs(v - held.planes[j][i])))));
+      expect(worst).toBeLessThan(1e-4);
+      // (the planes are not all zeros: the comparison can fail)
+      expect(held.planes[1].some((v) => Math.abs(v) > 1e-3)).toBe(true);
+    }
+  });
 });
 
 describe('inOrder (the decoders\' and the plane writer\'s runner)', () => {
