@@ -232,7 +232,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // is projected again into the same memory, a second decode of the files, against the samples pass and the float
   // passes the other path takes whatever the settle finds (hsh 48 at 4096² × 60: 4.4 s held, 8.1 s settled
   // otherwise, against 9.6 s; at 2232 × 2312 × 60, 1.73 s against 1.98; docs/encode-speed.md, stop 32).
-  const oneCodePass = !!options.planeCodes && !!known && termShares(options, known, codeBytesPerValue(options.capture.width * options.capture.height)).length === 1;
+  const oneCodePass = !!options.planeCodes && !!known && termShares(coefficientPass(options), known, codeBytesPerValue(options.capture.width * options.capture.height)).length === 1;
   // lptm likewise, as the separable PTM fit of its luminance projection, turned into its planes once the guess stands (jpegLrgb)
   if (known?.mode === 'lrgb' && options.jpegCoefficients !== false && options.planeCodes && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
     const direct = await jpegLrgb(options, known, guess);
@@ -617,7 +617,7 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
   const t = known.outputs;
   const separable: Fit = { mode: 'separable', projection: known.projection, offset: known.offset, outputs: t, planes: 3 * t };
   const pixels = capture.width * capture.height;
-  if (!line || !transform || t !== 6 || termShares(options, separable, codeBytesPerValue(pixels)).length !== 1) return null;
+  if (!line || !transform || t !== 6 || termShares(coefficientPass(options), separable, codeBytesPerValue(pixels)).length !== 1) return null;
   const layouts = await jpegStackLayouts(capture);
   if (!layouts) return null;
   const n = capture.images.length;
@@ -711,6 +711,19 @@ function afterGarbage(options: PipelineOptions, held: number): PipelineOptions {
   return { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - held }) };
 }
 
+
+/**
+ * termShares' budget for one projection on the files' coefficients (jpegSeparable, jpegLrgb),
+ * which holds no decoded image: the pass budget without the two groups of images it keeps
+ * for a stream of decoded pixels. With them, hsh 27 at 4096² × 30 (codes and strided values
+ * 1.02 GB against 1.01) took a pass that kept the coefficients and two more that replayed
+ * them: 6.6 s against a floor of 1.9.
+ */
+function coefficientPass(options: PipelineOptions): PipelineOptions {
+  if (options.passStreamBytes === undefined) return options;
+  const { width, height, depth } = options.capture;
+  return { ...options, passStreamBytes: options.passStreamBytes + 2 * MIN_GROUP * width * height * 3 * (depth / 8) };
+}
 
 /**
  * Memory per plane value of a projection to 16-bit codes (JpegWorkers.projectCodes): the code,

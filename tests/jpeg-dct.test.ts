@@ -760,9 +760,17 @@ describe('the coefficient path of the encoder', () => {
     expect(under.coded).toBeUndefined();
     expect(under.spilled).toBeDefined();
     await under.spilled!.remove();
+    // a stream's budget of planes and images (passStreamBytes): one pass on codes holds no decoded image, so the two
+    // groups of 4 images a stream of pixels keeps are not counted against its codes (pipeline.ts coefficientPass): 66
+    // bytes a pixel hold the codes' 60, not the floats' 72, nor the codes beside the 24 of those images
+    const streamed = await computePlanes({ ...bigBase, capture: big, passPlaneBytes: undefined, passStreamBytes: 66 * side * side }, bigFit);
+    expect(coded).toHaveBeenCalledTimes(3);
+    expect(streamed.coded).toBeDefined();
+    expect(streamed.spilled).toBeUndefined();
+    expect(streamed.coded!.files.every((f, j) => fileBytes(f).equals(fileBytes(one.coded!.files[j])))).toBe(true);
     const bigFlatFit = { ...buildTermFit('ptm', 18, bigFlatCapture.images.map((im) => im.light)), lut };
     const passes = await computePlanes({ ...bigBase, capture: bigFlatCapture }, bigFlatFit);
-    expect(coded).toHaveBeenCalledTimes(3);
+    expect(coded).toHaveBeenCalledTimes(4);
     expect(passes.coded).toBeUndefined();
     expect(passes.spilled).toBeDefined();
     expect(passes.planes).toHaveLength(18);
