@@ -270,7 +270,7 @@ function autoWalkCost(workers: number, lights: number): number {
 /**
  * --basis auto on a small stack held whole: the process's peak once the walk is done, besides
  * the stack, the samples and the choice's planes (PipelineOptions.holdBytes). Fitted to
- * `/usr/bin/time`-style peaks of `--target-psnr 33` choosing pca 24 (synthetic 1500 × 1000 ×
+ * the peaks (the CLI's two processes together) of `--target-psnr 33` choosing pca 24 (synthetic 1500 × 1000 ×
  * 120, 1600 × 1200 × 80 and 2000 × 2000 × 120: 286, 354 and 514 MB past the stack and samples,
  * 91 bytes a pixel and 150 MB); where the choice's planes would pass the bar beside the held
  * stack (1600 × 1200 × 80 peaked at 909–928 MB against a bar of 899), they are streamed from a

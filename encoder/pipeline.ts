@@ -711,7 +711,6 @@ function afterGarbage(options: PipelineOptions, held: number): PipelineOptions {
   return { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - held }) };
 }
 
-
 /**
  * termShares' budget for one projection on the files' coefficients (jpegSeparable, jpegLrgb),
  * which holds no decoded image: the pass budget without the two groups of images it keeps
