@@ -286,7 +286,11 @@ function smallStackBar(stackBytes: number): number {
  * the sample matrix (12 bytes a light a pixel, `tiles` of its pixels the tiles').
  */
 function randomRoom(bar: number, stackBytes: number, fixed: number, lights: number, tiles: number): number {
-  return Math.floor((bar - fixed - stackBytes) / (lights * 3 * 4)) - tiles;
+  return Math.floor((bar - fixed - stackBytes) / sampleMatrixBytes(lights, 1)) - tiles;
+}
+/** The sample matrix's bytes: three float32 values a light a sampled pixel. */
+function sampleMatrixBytes(lights: number, samples: number): number {
+  return lights * 3 * 4 * samples;
 }
 /** The same without a profile estimate (pca's; the other bases' are lower). */
 const NO_ESTIMATE_COST = [87e6, 0.3e6] as const;
@@ -470,7 +474,7 @@ export async function encodeStack(options: EncodeOptions): Promise<EncodeResult>
     // (and where they are not baseline JPEG files on display values: sampled, then streamed)
     streamPastBar: pcaPastBar || walkSampledFirst,
     // (--basis auto on a small stack held whole: its choice's planes, up to hsh 48's, beside the stack and the samples)
-    ...(auto && !walkSampledFirst && !projectsInParallel(pixels, threads, options.parallelFromPixels) ? { holdBytes: smallStackBar(stackBytes) - lights.length * 12 * sample.length - AUTO_CHOICE_BASE_BYTES } : {}),
+    ...(auto && !walkSampledFirst && !projectsInParallel(pixels, threads, options.parallelFromPixels) ? { holdBytes: smallStackBar(stackBytes) - sampleMatrixBytes(lights.length, sample.length) - AUTO_CHOICE_BASE_BYTES } : {}),
     // (ptm and hsh on coefficients: planes as 16-bit codes, half the memory; RTI_PLANES=float keeps floats)
     planeCodes: options.planeCodes ?? process.env.RTI_PLANES !== 'float',
     sharedScale: options.sharedScale ?? true,

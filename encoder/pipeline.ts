@@ -232,7 +232,7 @@ export async function computePlanes(options: PipelineOptions, fit: Fit | StreamG
   // is projected again into the same memory, a second decode of the files, against the samples pass and the float
   // passes the other path takes whatever the settle finds (hsh 48 at 4096² × 60: 4.4 s held, 8.1 s settled
   // otherwise, against 9.6 s; at 2232 × 2312 × 60, 1.73 s against 1.98; docs/encode-speed.md, stop 32).
-  const oneCodePass = !!options.planeCodes && !!known && termShares(coefficientPass(options), known, codeBytesPerValue(options.capture.width * options.capture.height)).length === 1;
+  const oneCodePass = !!options.planeCodes && !!known && termShares(options, known, codeBytesPerValue(options.capture.width * options.capture.height), false).length === 1;
   // lptm likewise, as the separable PTM fit of its luminance projection, turned into its planes once the guess stands (jpegLrgb)
   if (known?.mode === 'lrgb' && options.jpegCoefficients !== false && options.planeCodes && projectsInParallel(options.capture.width * options.capture.height, options.threads, options.parallelFromPixels)) {
     const direct = await jpegLrgb(options, known, guess);
@@ -303,9 +303,17 @@ async function sampleThenStream(options: PipelineOptions, fit: Fit | FitBuilder,
   await speculative?.whileWaiting?.();
   const built = (await speculative?.confirm) ?? (speculative ? speculative.fit : (result as Fit));
   // (the first pass's decoded images let go of)
+  return (await streamAgain(options, built, samples)) ?? pixelWhole(options, built, large);
+}
+
+/**
+ * The planes of `built` streamed from another decode of the stack, the samples in hand (no
+ * gathering again), once the decoded images held before are let go (collectGarbage); null for
+ * an lrgb fit, or where the planes take more than the kernels' memory holds.
+ */
+async function streamAgain(options: PipelineOptions, built: Fit, samples: SampleMatrix): Promise<PipelineResult | null> {
   collectGarbage();
-  const streamed = built.mode === 'lrgb' ? null : await streamSeparable(options, built, { samples });
-  return streamed ?? pixelWhole(options, built, large);
+  return built.mode === 'lrgb' ? null : streamSeparable(options, built, { samples });
 }
 
 /** The whole-stack path on decoded pixels: large images on worker threads, which start now (before the capture is decoded). */
@@ -403,12 +411,16 @@ const ACCUMULATOR_PLANE_BYTES = 3.9e9;
  * that do, of nearly equal shares (the first the largest, so that the later ones fit in
  * its memory). One pass where no spill folder is given.
  */
-export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'passStreamBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>, bytesPerValue = 4): [number, number][] {
+export function termShares(options: Pick<PipelineOptions, 'capture' | 'passPlaneBytes' | 'passStreamBytes' | 'spillFolder'>, fit: Pick<Fit, 'mode' | 'outputs' | 'planes'>, bytesPerValue = 4, holdsImages = true): [number, number][] {
   const t = fit.outputs;
   const { width, height, depth } = options.capture;
   const perTerm = 3 * width * height * bytesPerValue;
-  // (what a pass may hold, less two groups of the smallest size: the images it must hold beside its planes)
-  const fromStream = options.passStreamBytes === undefined ? Infinity : Math.max(PASS_MIN_PLANE_BYTES, options.passStreamBytes - 2 * MIN_GROUP * width * height * 3 * (depth / 8));
+  // (what a pass may hold, less two groups of the smallest size: the images a stream of decoded pixels holds beside
+  // its planes. A pass on the files' coefficients, `holdsImages` false, holds none: with them counted, hsh 27 at
+  // 4096² × 30, codes and strided values 1.02 GB against 1.01, took a pass that kept the coefficients and two more
+  // that replayed them, 6.6 s against a floor of 1.9)
+  const images = holdsImages ? 2 * MIN_GROUP * width * height * 3 * (depth / 8) : 0;
+  const fromStream = options.passStreamBytes === undefined ? Infinity : Math.max(PASS_MIN_PLANE_BYTES, options.passStreamBytes - images);
   const limit = Math.min(options.passPlaneBytes ?? fromStream, ACCUMULATOR_PLANE_BYTES);
   if (fit.mode !== 'separable' || fit.planes !== 3 * t || !options.spillFolder || t * perTerm <= limit) return [[0, t]];
   let passes = 2;
@@ -617,7 +629,7 @@ async function jpegLrgb(options: PipelineOptions, known: Fit, guess: StreamGuess
   const t = known.outputs;
   const separable: Fit = { mode: 'separable', projection: known.projection, offset: known.offset, outputs: t, planes: 3 * t };
   const pixels = capture.width * capture.height;
-  if (!line || !transform || t !== 6 || termShares(coefficientPass(options), separable, codeBytesPerValue(pixels)).length !== 1) return null;
+  if (!line || !transform || t !== 6 || termShares(options, separable, codeBytesPerValue(pixels), false).length !== 1) return null;
   const layouts = await jpegStackLayouts(capture);
   if (!layouts) return null;
   const n = capture.images.length;
@@ -709,19 +721,6 @@ const byteTotal = (arrays: readonly ArrayBufferView[]): number => arrays.reduce(
 function afterGarbage(options: PipelineOptions, held: number): PipelineOptions {
   if (collectGarbage() || !(held > 0)) return options;
   return { ...options, streamBytes: (options.streamBytes ?? STREAM_BYTES) - held, ...(options.passStreamBytes === undefined ? {} : { passStreamBytes: options.passStreamBytes - held }) };
-}
-
-/**
- * termShares' budget for one projection on the files' coefficients (jpegSeparable, jpegLrgb),
- * which holds no decoded image: the pass budget without the two groups of images it keeps
- * for a stream of decoded pixels. With them, hsh 27 at 4096² × 30 (codes and strided values
- * 1.02 GB against 1.01) took a pass that kept the coefficients and two more that replayed
- * them: 6.6 s against a floor of 1.9.
- */
-function coefficientPass(options: PipelineOptions): PipelineOptions {
-  if (options.passStreamBytes === undefined) return options;
-  const { width, height, depth } = options.capture;
-  return { ...options, passStreamBytes: options.passStreamBytes + 2 * MIN_GROUP * width * height * 3 * (depth / 8) };
 }
 
 /**
@@ -835,10 +834,7 @@ async function decodeFitProject(options: PipelineOptions, fit: Fit | FitBuilder,
   if (!stack && !speculative && built.mode !== 'lrgb' && options.holdBytes !== undefined && held + built.planes * pixels * HELD_PLANE_VALUE_BYTES > options.holdBytes) {
     // (the held images let go first: the stream decodes them again, a group at a time)
     images.length = 0;
-    collectGarbage();
-    const streamed = await streamSeparable(options, built, { samples });
-    if (streamed) return { planes: streamed.planes, samples, fit: built };
-    return decodeFitProject({ ...options, holdBytes: undefined }, built);
+    return (await streamAgain(options, built, samples)) ?? decodeFitProject({ ...options, holdBytes: undefined }, built);
   }
   let planes = await projectWhole(options, stack ?? images, built);
   await speculative?.whileWaiting?.();

@@ -761,7 +761,7 @@ describe('the coefficient path of the encoder', () => {
     expect(under.spilled).toBeDefined();
     await under.spilled!.remove();
     // a stream's budget of planes and images (passStreamBytes): one pass on codes holds no decoded image, so the two
-    // groups of 4 images a stream of pixels keeps are not counted against its codes (pipeline.ts coefficientPass): 66
+    // groups of 4 images a stream of pixels keeps are not counted against its codes (termShares with holdsImages false): 66
     // bytes a pixel hold the codes' 60, not the floats' 72, nor the codes beside the 24 of those images
     const streamed = await computePlanes({ ...bigBase, capture: big, passPlaneBytes: undefined, passStreamBytes: 66 * side * side }, bigFit);
     expect(coded).toHaveBeenCalledTimes(3);
