@@ -4,11 +4,11 @@
  * cross-validation done at full resolution, and that cross-validation against the
  * benchmark's held-out photos.
  *
- *   npx tsx bench/estimate-check.ts [--captures item1,item3,…,single_object1_material1] [--config pca:9:80:16:sRGB]
+ *   npx tsx bench/estimate-check.ts [--captures item1,item3,…,single_object1_material1] [--config pca9-r16-q80]
  *                                   [--csv docs/bench/estimate-check.csv] [--md docs/bench/estimate-check.md]
  *
  * For each capture (realrti: every fifth light held out, index mod 5 = 2; synthrti: fitted
- * on Dome/, scored on Test/) and one configuration (basis:planes:quality:grid:profile):
+ * on Dome/, scored on Test/; bench/datasets.ts) and one configuration (bench/grid.ts configId):
  * - estimate: the estimator's own number, as --basis auto takes it (24 tiles, the three
  *   default folds of the given lights: index mod 10 = 1, 4, 7), without encoding;
  * - folds at full resolution: for each of those folds, the capture encoded without the
@@ -24,13 +24,14 @@
 import { promises as fs } from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { holdOutSplit, loadDataset, scoreDataset, testSet, type HeldOutImage } from '../encoder/evaluate.ts';
+import { loadDataset, scoreDataset } from '../encoder/evaluate.ts';
 import { readCapture } from '../encoder/read-stack.ts';
 import { encodeStack, type EncodeOptions } from '../encoder/encode.ts';
 import { AUTO_TILES, candidateFamily, captureEstimateInput, DEFAULT_FOLDS, estimateFamily, FOLD_PERIOD, type Candidate } from '../encoder/estimate.ts';
-import { argValue, objectsToCsv, REALRTI, ROOT } from './args.ts';
-
-const SYNTHRTI = path.resolve(ROOT, '../shared/data/synthrti');
+import { argValue, objectsToCsv, ROOT } from './args.ts';
+import { listDatasets, prepareDataset, REALRTI_ITEMS, SYNTHRTI_SETS } from './datasets.ts';
+import { configId, parseConfigId } from './grid.ts';
+import { mean } from './results.ts';
 
 interface Row {
   capture: string;
@@ -45,28 +46,11 @@ interface Row {
   total: number;
 }
 
-/** basis:planes:quality:grid:profile → the candidate it names. */
-function parseConfig(config: string): Candidate {
-  const [basis, planes, quality, resolution, profile] = config.split(':');
-  return { basis: basis as Candidate['basis'], planes: Number(planes), quality: Number(quality), resolution: Number(resolution || 16), colorProfile: profile === 'RGB' ? 'RGB' : 'sRGB' };
-}
-
-/** The .lp the encoder is given and the photos it is scored on, realrti or synthrti. */
-async function protocol(capture: string): Promise<{ lp: string; exclude: number[]; heldOut: HeldOutImage[] }> {
-  if (capture.startsWith('item')) {
-    const lp = path.join(REALRTI, capture, 'dirs.lp');
-    return { lp, ...(await holdOutSplit(lp)) };
-  }
-  return { lp: path.join(SYNTHRTI, capture, 'Dome', 'dirs.lp'), exclude: [], heldOut: await testSet(path.join(SYNTHRTI, capture, 'Test', 'dirs.lp')) };
-}
-
-const mean = (v: number[]): number => v.reduce((a, b) => a + b, 0) / Math.max(1, v.length);
-
 async function main(): Promise<void> {
-  const defaults = 'item1,item3,item5,item7,item9,item11,multi_object1_material1,multi_object1_material5,single_object1_material1,single_object1_material4,single_object1_material8';
-  const captures = argValue('captures', defaults).split(',');
-  const config = argValue('config', 'pca:9:80:16:sRGB');
-  const candidate = parseConfig(config);
+  const captures = argValue('captures', [...REALRTI_ITEMS, ...SYNTHRTI_SETS].join(',')).split(',');
+  const bench = parseConfigId(argValue('config', 'pca9-r16-q80'));
+  const config = configId(bench);
+  const candidate: Candidate = { basis: bench.basis, planes: bench.planes, quality: bench.quality, resolution: bench.resolution ?? 16, colorProfile: bench.profile };
   const csv = argValue('csv', path.join(ROOT, 'docs', 'bench', 'estimate-check.csv'));
   const md = argValue('md', path.join(ROOT, 'docs', 'bench', 'estimate-check.md'));
   const work = await fs.mkdtemp(path.join(os.tmpdir(), 'estimate-check-'));
@@ -76,12 +60,14 @@ async function main(): Promise<void> {
     return encodeStack(options);
   };
   try {
-    for (const name of captures) {
-      const p = await protocol(name);
+    // (each dataset's training .lp holds only the lights the encoder is given: realrti's without the held-out rows)
+    for (const d of listDatasets({ quick: false, filter: captures.join(','), onNotice: console.log }).filter((d) => d.group !== 'synthetic' && captures.includes(d.name))) {
+      const name = d.name;
+      const p = await prepareDataset(d, { scratch: path.join(work, 'data'), quick: false });
       const capture = await readCapture(p.lp, { skipMissing: true });
-      const given = capture.images.map((_, i) => i).filter((i) => !p.exclude.includes(i));
+      const given = capture.images.map((_, i) => i);
       // the estimator, as --basis auto runs it
-      const { input } = await captureEstimateInput(p.lp, { skipMissing: true, exclude: p.exclude }, AUTO_TILES);
+      const { input } = await captureEstimateInput(p.lp, { skipMissing: true }, AUTO_TILES);
       const [estimate] = await estimateFamily(input, candidateFamily(candidate));
       // the same folds at full resolution (fold f: the given lights j with j mod FOLD_PERIOD = f)
       const foldScores: number[] = [];
@@ -89,14 +75,14 @@ async function main(): Promise<void> {
         const fold = given.filter((_, j) => j % FOLD_PERIOD === f);
         if (fold.length === 0) continue;
         const output = path.join(work, `fold-${f}`);
-        await encode(p.lp, output, [...p.exclude, ...fold]);
+        await encode(p.lp, output, fold);
         const score = await scoreDataset(await loadDataset(output), fold.map((i) => ({ path: capture.images[i].absolutePath, light: capture.images[i].light })), false);
         foldScores.push(...score.perLight.map((l) => l.psnr));
         await fs.rm(output, { recursive: true, force: true });
       }
       // the benchmark's protocol
       const output = path.join(work, 'held-out');
-      await encode(p.lp, output, p.exclude);
+      await encode(p.lp, output, []);
       const measured = (await scoreDataset(await loadDataset(output), p.heldOut, false)).psnr;
       await fs.rm(output, { recursive: true, force: true });
       const folds = mean(foldScores);
@@ -124,7 +110,7 @@ async function main(): Promise<void> {
   const lines = [
     '# Where the held-out estimate differs from the held-out photos',
     '',
-    `Written by \`npx tsx bench/estimate-check.ts\`; raw data [${path.basename(csv)}](${path.basename(csv)}). Configuration ${config} (basis:planes:quality:grid:profile) on every capture. "estimate": the encoder's estimator as \`--basis auto\` runs it (${AUTO_TILES} tiles, the folds of the given lights with index mod ${FOLD_PERIOD} in ${DEFAULT_FOLDS.join(', ')}). "folds at full resolution": the same folds, each encoded without its lights and scored on their photos at full resolution. "held-out photos": the benchmark's protocol (realrti: every fifth light, index mod 5 = 2, held out; synthrti: Dome/ fitted, Test/ scored). PSNR in dB on display values.`,
+    `Written by \`npx tsx bench/estimate-check.ts\`; raw data [${path.basename(csv)}](${path.basename(csv)}). Configuration ${config} on every capture. "estimate": the encoder's estimator as \`--basis auto\` runs it (${AUTO_TILES} tiles, the folds of the given lights with index mod ${FOLD_PERIOD} in ${DEFAULT_FOLDS.join(', ')}). "folds at full resolution": the same folds, each encoded without its lights and scored on their photos at full resolution. "held-out photos": the benchmark's protocol (realrti: every fifth light, index mod 5 = 2, held out; synthrti: Dome/ fitted, Test/ scored). PSNR in dB on display values.`,
     '',
     '| capture | estimate | folds at full resolution | held-out photos | estimator − folds | folds − held-out |',
     '| --- | --- | --- | --- | --- | --- |',
